@@ -1,0 +1,5 @@
+"""``python -m bertctl``."""
+
+from bertctl.cli import main
+
+main()

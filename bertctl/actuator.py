@@ -1,0 +1,156 @@
+"""Series-elastic actuators (SEA) of bert, modelled outside the physics engine, in pure numpy.
+
+Eight actuators, ordered ``[FR_hip, FR_knee, FL_hip, FL_knee, HR_hip, HR_knee, HL_hip, HL_knee]``.
+Each has a motor-side state (theta, theta_dot) after the gearbox and a linear torsion spring
+to its joint: tau = k (theta - q) (eq. torque). The motor is a position servo whose output
+torque is limited to ``max_motor_torque_nm`` and whose velocity is capped at
+``max_motor_velocity_radps``; the cap is applied after every integration step, so no step
+ever exceeds it.
+
+The joint coordinates q here are the paper's (both angles against the trunk's vertical, see
+``bertctl.kinematics``); ``paper_from_urdf`` and ``urdf_torques_from_paper`` translate to the
+URDF's relative knee joint through the belt transmission.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from bertctl.errors import ConfigError
+
+__all__ = [
+    "HIP",
+    "KNEE",
+    "ActuatorParams",
+    "motor_step",
+    "paper_from_urdf",
+    "paper_torques_from_urdf",
+    "spring_torque_nm",
+    "urdf_from_paper",
+    "urdf_torques_from_paper",
+]
+
+HIP = slice(0, 8, 2)
+KNEE = slice(1, 8, 2)
+
+
+@dataclass(frozen=True)
+class ActuatorParams:
+    """Parameters of the eight identical SEAs.
+
+    Attributes:
+        stiffness_nm_per_rad: spring constant k (paper: about 2.75 Nm/rad).
+        rigid: ablation without springs: the joint is held to the motor by the physics
+            engine's implicit position constraint (an explicit stiff spring would need a much
+            finer physics step); ``stiffness_nm_per_rad`` is then unused.
+        max_motor_velocity_radps: safety cap on the motor velocity (paper: 4 rad/s).
+        max_motor_torque_nm: the motor's peak output torque (paper: about 4 Nm).
+        rotor_inertia_kgm2: rotor inertia reflected through the gearbox (estimate).
+        servo_kp_nm_per_rad, servo_kd_nms_per_rad: gains of the motor's position servo.
+        joint_damping_nms_per_rad: viscous friction of bearings and belts on each joint.
+    """
+
+    stiffness_nm_per_rad: float = 2.75
+    rigid: bool = False
+    max_motor_velocity_radps: float = 4.0
+    max_motor_torque_nm: float = 4.0
+    rotor_inertia_kgm2: float = 5e-3
+    servo_kp_nm_per_rad: float = 150.0
+    servo_kd_nms_per_rad: float = 1.7
+    joint_damping_nms_per_rad: float = 0.01
+
+    def __post_init__(self) -> None:
+        positive = (
+            "stiffness_nm_per_rad",
+            "max_motor_velocity_radps",
+            "max_motor_torque_nm",
+            "rotor_inertia_kgm2",
+            "servo_kp_nm_per_rad",
+        )
+        for name in positive:
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+                raise ConfigError(f"actuator {name} must be a positive number, got {value!r}")
+        for name in ("servo_kd_nms_per_rad", "joint_damping_nms_per_rad"):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value < 0:
+                raise ConfigError(f"actuator {name} must be >= 0, got {value!r}")
+
+    def stable_physics_step_s(self, min_inertia_kgm2: float) -> float:
+        """Largest physics step for which the explicit spring and servo stay well inside
+        their stability limit (dt * sqrt(stiffness / inertia) <= 0.5, a quarter of the limit 2)."""
+        omega_spring = math.sqrt(self.stiffness_nm_per_rad / min_inertia_kgm2)
+        omega_servo = math.sqrt((self.servo_kp_nm_per_rad + self.stiffness_nm_per_rad) / self.rotor_inertia_kgm2)
+        return 0.5 / max(omega_spring, omega_servo)
+
+
+def spring_torque_nm(theta_rad: np.ndarray, q_rad: np.ndarray, stiffness_nm_per_rad: float) -> np.ndarray:
+    """Eq. torque: tau = k (theta - q)."""
+    return stiffness_nm_per_rad * (theta_rad - q_rad)
+
+
+def motor_step(
+    theta_rad: np.ndarray,
+    theta_dot_radps: np.ndarray,
+    target_rad: np.ndarray,
+    load_torque_nm: np.ndarray,
+    params: ActuatorParams,
+    dt_s: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Advance the motors by one semi-implicit Euler step.
+
+    Args:
+        theta_rad, theta_dot_radps: motor positions and velocities (8,).
+        target_rad: the motors' position targets (8,).
+        load_torque_nm: torque the springs exert back on the motors (8,), i.e. tau_spring.
+        params: actuator parameters.
+        dt_s: step length.
+
+    Returns:
+        (theta, theta_dot, motor_torque): the new state and the torque the motor produced.
+    """
+    limit = params.max_motor_torque_nm
+    torque = params.servo_kp_nm_per_rad * (target_rad - theta_rad) - params.servo_kd_nms_per_rad * theta_dot_radps
+    # np.minimum/np.maximum instead of np.clip: this runs every physics step, and np.clip's
+    # Python wrapper costs several microseconds on 8-element arrays.
+    np.minimum(np.maximum(torque, -limit, out=torque), limit, out=torque)
+    velocity = theta_dot_radps + dt_s / params.rotor_inertia_kgm2 * (torque - load_torque_nm)
+    cap = params.max_motor_velocity_radps
+    np.minimum(np.maximum(velocity, -cap, out=velocity), cap, out=velocity)
+    return theta_rad + dt_s * velocity, velocity, torque
+
+
+def paper_from_urdf(q_urdf: np.ndarray) -> np.ndarray:
+    """Paper joint coordinates (absolute knee angle) from the URDF's relative ones.
+    The same map converts velocities."""
+    q = np.array(q_urdf, dtype=float)
+    q[KNEE] += q[HIP]
+    return q
+
+
+def urdf_from_paper(q_paper: np.ndarray) -> np.ndarray:
+    """Inverse of ``paper_from_urdf``."""
+    q = np.array(q_paper, dtype=float)
+    q[KNEE] -= q[HIP]
+    return q
+
+
+def urdf_torques_from_paper(tau_paper: np.ndarray) -> np.ndarray:
+    """Generalized URDF joint torques from torques on the paper's coordinates.
+
+    The knee spring acts between trunk and shank, i.e. on q2 = q_hip + q_knee_rel, so by virtual
+    work it loads both the hip joint and the knee joint: Q = T^T tau with T = [[1, 0], [1, 1]].
+    """
+    tau = np.array(tau_paper, dtype=float)
+    tau[HIP] += tau[KNEE]
+    return tau
+
+
+def paper_torques_from_urdf(tau_urdf: np.ndarray) -> np.ndarray:
+    """Inverse of ``urdf_torques_from_paper``."""
+    tau = np.array(tau_urdf, dtype=float)
+    tau[HIP] -= tau[KNEE]
+    return tau

@@ -1,0 +1,58 @@
+"""The contract every backend fulfils, simulated or real."""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+from bertctl.kinematics import LegGeometry
+from bertctl.noise import TrialNoise
+from bertctl.sensors import Sensors
+
+__all__ = ["Backend"]
+
+
+class Backend(Protocol):
+    """A robot that takes motor position targets and reports its sensors.
+
+    A trial is ``reset`` once, then alternates ``command`` and ``advance``. Backends are not
+    thread safe: one trial at a time per backend.
+    """
+
+    name: str
+    geometry: LegGeometry
+    total_mass_kg: float
+
+    def reset(self, noise: TrialNoise, standing_targets_rad: np.ndarray) -> Sensors:
+        """Put the robot at the start of the treadmill, standing on the given motor targets.
+
+        Args:
+            noise: this trial's variation (start pose, friction, mass, latency, sensor noise).
+            standing_targets_rad: motor targets (8,) of the standing pose.
+
+        Returns:
+            The sensors at time 0 of the trial clock.
+        """
+        ...
+
+    def command(self, motor_targets_rad: np.ndarray) -> None:
+        """Set new motor position targets (8,), paper joint coordinates."""
+        ...
+
+    def advance(self, duration_s: float) -> Sensors:
+        """Run for ``duration_s`` under the current targets and return the sensors.
+
+        Raises:
+            SimulationError: the state became non-finite.
+        """
+        ...
+
+    def peak_velocities(self) -> tuple[np.ndarray, np.ndarray]:
+        """Largest |q_dot| and |theta_dot| (8,) of every joint and motor since ``reset``,
+        sampled at the backend's own rate (every physics step in simulation)."""
+        ...
+
+    def close(self) -> None:
+        """Release the backend's resources."""
+        ...

@@ -1,0 +1,348 @@
+"""The PyBullet backend: bert's URDF driven through the series-elastic actuator model.
+
+The actuators live outside PyBullet (``bertctl.actuator``): every physics step reads the joints
+with one batched call, integrates the motors, and writes the spring torques with one batched
+``TORQUE_CONTROL`` call (a torque lasts one ``stepSimulation``). PyBullet's default velocity
+motors are disabled first, or they would fight the springs.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from bertctl.actuator import (
+    ActuatorParams,
+    motor_step,
+    paper_from_urdf,
+    paper_torques_from_urdf,
+    urdf_from_paper,
+)
+from bertctl.backends._quiet import quiet_stdout
+from bertctl.errors import ConfigError, ModelError, SimulationError
+from bertctl.gaits import LEGS
+from bertctl.kinematics import LegGeometry
+from bertctl.noise import TrialNoise
+from bertctl.paths import default_urdf_path
+from bertctl.sensors import Sensors, TrackingSample
+
+__all__ = ["JOINT_NAMES", "PyBulletSim", "SimSettings"]
+
+JOINT_NAMES: tuple[str, ...] = tuple(f"{leg}_{j}" for leg in LEGS for j in ("hip", "knee"))
+_GRAVITY_MPS2 = 9.81
+# q_paper = _TO_PAPER @ q_urdf (knee angle against the trunk = hip + relative knee); its
+# transpose maps torques on the paper's coordinates to URDF joint torques (virtual work).
+_TO_PAPER = np.eye(8) + np.kron(np.eye(4), np.array([[0.0, 0.0], [1.0, 0.0]]))
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """How the simulation runs.
+
+    Attributes:
+        urdf_path: the robot model.
+        physics_hz: physics rate; checked against the springs' stability limit at start-up.
+        tracking_hz: rate of the simulated tracking system (the paper's: 60 Hz).
+        start_x_m: start of the trunk along the treadmill, from its centre (the robot faces +x
+            and starts 0.2 m from the rear end of the 3 m treadmill).
+        settle_s: time the robot stands on its springs before the trial clock starts.
+        ground_friction: the treadmill belt's friction coefficient (PyBullet multiplies it
+            with the feet's).
+    """
+
+    urdf_path: Path = field(default_factory=default_urdf_path)
+    physics_hz: float = 1000.0
+    tracking_hz: float = 60.0
+    start_x_m: float = -1.3
+    settle_s: float = 0.5
+    ground_friction: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not self.physics_hz > 0 or not self.tracking_hz > 0:
+            raise ConfigError("physics_hz and tracking_hz must be positive")
+        if self.tracking_hz > self.physics_hz:
+            raise ConfigError("tracking_hz cannot exceed physics_hz")
+        if self.settle_s < 0:
+            raise ConfigError("settle_s must be >= 0")
+
+
+class PyBulletSim:
+    """A PyBullet simulation of bert in DIRECT mode; implements ``bertctl.backends.Backend``.
+
+    One instance owns one ``BulletClient``: create it inside the process that uses it.
+    """
+
+    name = "sim"
+
+    def __init__(
+        self,
+        settings: SimSettings | None = None,
+        actuator: ActuatorParams | None = None,
+        geometry: LegGeometry | None = None,
+    ) -> None:
+        self.settings = settings or SimSettings()
+        self.actuator = actuator or ActuatorParams()
+        self.geometry = geometry or LegGeometry()
+        self.dt_s = 1.0 / self.settings.physics_hz
+        self._client = self._connect()
+        self._robot, self._plane = self._load_world()
+        self._joint_ids, self._foot_links = self._index_joints()
+        self._disable_default_motors()
+        self.spring_frequency_radps = self._spring_frequency_radps()
+        self._check_step_stability()
+        self._nominal_mass = self._client.getDynamicsInfo(self._robot, -1)[0]
+        self._nominal_inertia = self._client.getDynamicsInfo(self._robot, -1)[2]
+        self.total_mass_kg = sum(
+            self._client.getDynamicsInfo(self._robot, link)[0]
+            for link in range(-1, self._client.getNumJoints(self._robot))
+        )
+        self._saved_state = self._client.saveState()
+        self._theta = np.zeros(8)
+        self._theta_dot = np.zeros(8)
+        self._target = np.zeros(8)
+        self._pending: list[tuple[int, np.ndarray]] = []
+
+    # -- set-up -------------------------------------------------------------------------
+    def _connect(self):
+        with quiet_stdout():
+            import pybullet
+            from pybullet_utils import bullet_client
+
+            client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        self._pb = pybullet
+        client.setGravity(0, 0, -_GRAVITY_MPS2)
+        client.setPhysicsEngineParameter(fixedTimeStep=self.dt_s, numSubSteps=0, deterministicOverlappingPairs=1)
+        return client
+
+    def _load_world(self) -> tuple[int, int]:
+        path = Path(self.settings.urdf_path)
+        if not path.is_file():
+            raise ModelError(f"robot model not found: {path}")
+        c = self._client
+        plane_shape = c.createCollisionShape(self._pb.GEOM_PLANE)
+        plane = c.createMultiBody(baseMass=0, baseCollisionShapeIndex=plane_shape)
+        c.changeDynamics(plane, -1, lateralFriction=self.settings.ground_friction)
+        flags = self._pb.URDF_USE_INERTIA_FROM_FILE | self._pb.URDF_MERGE_FIXED_LINKS
+        try:
+            with quiet_stdout():
+                robot = c.loadURDF(str(path), [0, 0, 0.2], flags=flags)
+        except self._pb.error as exc:
+            raise ModelError(f"cannot load robot model {path}: {exc}") from None
+        for link in range(-1, c.getNumJoints(robot)):
+            # PyBullet adds 0.04 linear and angular damping to every link by default.
+            c.changeDynamics(robot, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0)
+        return robot, plane
+
+    def _index_joints(self) -> tuple[list[int], list[int]]:
+        c = self._client
+        by_name = {c.getJointInfo(self._robot, i)[1].decode(): i for i in range(c.getNumJoints(self._robot))}
+        missing = [n for n in JOINT_NAMES if n not in by_name]
+        if missing:
+            raise ModelError(f"robot model {self.settings.urdf_path} has no joint {missing[0]!r}")
+        # Fixed foot links are merged into the shanks at load time (URDF_MERGE_FIXED_LINKS,
+        # 15% cheaper physics steps), so a foot's contact is a contact of its shank's link,
+        # whose only collision shape is the foot sphere.
+        ids = [by_name[n] for n in JOINT_NAMES]
+        return ids, ids[1::2]
+
+    def _disable_default_motors(self) -> None:
+        self._client.setJointMotorControlArray(
+            self._robot, self._joint_ids, self._pb.VELOCITY_CONTROL, forces=[0.0] * 8
+        )
+
+    def _spring_frequency_radps(self) -> float:
+        """Highest natural frequency of the springs on the legs: sqrt of the largest eigenvalue
+        of M^-1 K, M the joints' mass matrix at the standing pose, K = T^T k T the springs'
+        stiffness in URDF coordinates."""
+        q_urdf = urdf_from_paper(self._standing_paper_angles())
+        for jid, q in zip(self._joint_ids, q_urdf, strict=False):
+            self._client.resetJointState(self._robot, jid, q)
+        full = np.array(self._client.calculateMassMatrix(self._robot, list(q_urdf)))
+        mass = full[-8:, -8:]  # floating base: the last 8 DoF are the joints
+        stiffness = self.actuator.stiffness_nm_per_rad * _TO_PAPER.T @ _TO_PAPER
+        return float(math.sqrt(max(np.linalg.eigvals(np.linalg.solve(mass, stiffness)).real)))
+
+    def _check_step_stability(self) -> None:
+        if self.actuator.rigid:
+            return
+        limit_s = self.actuator.stable_physics_step_s(self.spring_frequency_radps)
+        if self.dt_s > limit_s:
+            raise ConfigError(
+                f"physics step {self.dt_s * 1e3:.3g} ms is too coarse for k="
+                f"{self.actuator.stiffness_nm_per_rad:g} Nm/rad (stable below {limit_s * 1e3:.3g} ms)"
+            )
+
+    def _standing_paper_angles(self) -> np.ndarray:
+        from bertctl.kinematics import inverse_kinematics
+
+        g = self.geometry
+        q1, q2 = inverse_kinematics(np.array([g.nominal_foot_x_m]), np.array([g.nominal_foot_z_m]), g)
+        return np.tile([q1[0], q2[0]], 4)
+
+    # -- Backend contract ---------------------------------------------------------------
+    def reset(self, noise: TrialNoise, standing_targets_rad: np.ndarray) -> Sensors:
+        c = self._client
+        c.restoreState(self._saved_state)
+        self._noise = noise
+        self._rng = np.random.default_rng(noise.sensor_seed)
+        self._apply_dynamics_noise(noise)
+        foot_clearance_m = 0.012 + 0.001  # foot radius plus 1 mm so the robot starts in the air
+        x0 = self.settings.start_x_m + noise.start_xy_m[0]
+        base_z = -self.geometry.nominal_foot_z_m + foot_clearance_m
+        orientation = c.getQuaternionFromEuler([0.0, 0.0, noise.start_yaw_rad])
+        c.resetBasePositionAndOrientation(self._robot, [x0, noise.start_xy_m[1], base_z], orientation)
+        c.resetBaseVelocity(self._robot, [0, 0, 0], [0, 0, 0])
+        targets = np.asarray(standing_targets_rad, dtype=float)
+        q_start = urdf_from_paper(targets + noise.joint_offsets_rad)
+        for jid, q in zip(self._joint_ids, q_start, strict=False):
+            c.resetJointState(self._robot, jid, float(q), 0.0)
+        self._theta = targets.copy()
+        self._theta_dot = np.zeros(8)
+        self._target = targets.copy()
+        self._pending = []
+        self._peak_joint, self._peak_motor = np.zeros(8), np.zeros(8)
+        self._latency_steps = round(noise.latency_s * self.settings.physics_hz)
+        self._step = 0
+        self._run_physics(round(self.settings.settle_s * self.settings.physics_hz), track=False)
+        return self._start_clock()
+
+    def command(self, motor_targets_rad: np.ndarray) -> None:
+        targets = np.array(motor_targets_rad, dtype=float)
+        if self._latency_steps == 0:
+            self._target = targets
+        else:
+            self._pending.append((self._step + self._latency_steps, targets))
+
+    def advance(self, duration_s: float) -> Sensors:
+        steps = max(1, round(duration_s * self.settings.physics_hz))
+        lin_before = np.array(self._client.getBaseVelocity(self._robot)[0])
+        self._new_tracking = []
+        self._run_physics(steps, track=True)
+        return self._sensors(lin_before, steps * self.dt_s)
+
+    def peak_velocities(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._peak_joint.copy(), self._peak_motor.copy()
+
+    def close(self) -> None:
+        if getattr(self, "_client", None) is not None:
+            with contextlib.suppress(self._pb.error):
+                self._client.disconnect()
+            self._client = None
+
+    # -- internals ----------------------------------------------------------------------
+    def _apply_dynamics_noise(self, noise: TrialNoise) -> None:
+        c = self._client
+        scale = noise.trunk_mass_scale
+        c.changeDynamics(
+            self._robot,
+            -1,
+            mass=self._nominal_mass * scale,
+            localInertiaDiagonal=[v * scale for v in self._nominal_inertia],
+        )
+        for link in self._foot_links:
+            c.changeDynamics(self._robot, link, lateralFriction=noise.foot_friction)
+
+    def _start_clock(self) -> Sensors:
+        self._step = 0
+        self._peak_joint = np.zeros(8)
+        self._peak_motor = np.zeros(8)
+        self._track_period = self.settings.physics_hz / self.settings.tracking_hz
+        self._next_track_index = 0
+        self._new_tracking = []
+        self._sample_tracking()
+        lin = np.array(self._client.getBaseVelocity(self._robot)[0])
+        return self._sensors(lin, self.dt_s)
+
+    def _run_physics(self, steps: int, *, track: bool) -> None:
+        """The hot path: one batched read, the actuator model, one batched write, one step."""
+        c, robot, ids = self._client, self._robot, self._joint_ids
+        act = self.actuator
+        get_states, set_array, step_sim = c.getJointStates, c.setJointMotorControlArray, c.stepSimulation
+        torque_mode = self._pb.TORQUE_CONTROL
+        to_paper, torque_map = _TO_PAPER, _TO_PAPER.T
+        k, damping, dt = act.stiffness_nm_per_rad, act.joint_damping_nms_per_rad, self.dt_s
+        peak_q, peak_m = self._peak_joint, self._peak_motor
+        for _ in range(steps):
+            while self._pending and self._pending[0][0] <= self._step:
+                self._target = self._pending.pop(0)[1]
+            states = get_states(robot, ids)
+            q = to_paper @ [s[0] for s in states]
+            qd_urdf = np.array([s[1] for s in states])
+            if act.rigid:
+                self._step_rigid(states)
+            else:
+                load = k * (self._theta - q)
+                self._theta, self._theta_dot, _ = motor_step(self._theta, self._theta_dot, self._target, load, act, dt)
+                set_array(robot, ids, torque_mode, forces=(torque_map @ load - damping * qd_urdf).tolist())
+            step_sim()
+            self._step += 1
+            if track:
+                np.maximum(peak_q, np.abs(to_paper @ qd_urdf), out=peak_q)
+                np.maximum(peak_m, np.abs(self._theta_dot), out=peak_m)
+                if self._step >= self._next_track_index * self._track_period:
+                    self._sample_tracking()
+
+    def _step_rigid(self, states: list) -> None:
+        """Rigid ablation: the motor holds the joint through PyBullet's implicit position
+        constraint, limited to the motor's torque; the load on the motor is that torque."""
+        load = paper_torques_from_urdf([s[3] for s in states])
+        self._theta, self._theta_dot, _ = motor_step(
+            self._theta, self._theta_dot, self._target, load, self.actuator, self.dt_s
+        )
+        self._client.setJointMotorControlArray(
+            self._robot,
+            self._joint_ids,
+            self._pb.POSITION_CONTROL,
+            targetPositions=urdf_from_paper(self._theta).tolist(),
+            targetVelocities=urdf_from_paper(self._theta_dot).tolist(),
+            forces=[self.actuator.max_motor_torque_nm] * 8,
+        )
+
+    def _sample_tracking(self) -> None:
+        c, s = self._client, self._noise.settings
+        position, orientation = c.getBasePositionAndOrientation(self._robot)
+        rpy = np.array(c.getEulerFromQuaternion(orientation))
+        sample = TrackingSample(
+            time_s=self._step * self.dt_s,
+            position_m=np.array(position) + self._rng.normal(0.0, s.tracking_position_sigma_m, 3),
+            rpy_rad=rpy + self._rng.normal(0.0, s.tracking_angle_sigma_rad, 3),
+        )
+        self._tracking = sample
+        self._new_tracking.append(sample)
+        self._next_track_index += 1
+
+    def _sensors(self, lin_before: np.ndarray, period_s: float) -> Sensors:
+        c, s, rng = self._client, self._noise.settings, self._rng
+        states = c.getJointStates(self._robot, self._joint_ids)
+        q = paper_from_urdf([st[0] for st in states])
+        qd = paper_from_urdf([st[1] for st in states])
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
+            raise SimulationError("the simulation diverged (non-finite joint state)")
+        if self.actuator.rigid:
+            torque = paper_torques_from_urdf([st[3] for st in states])
+        else:
+            torque = self.actuator.stiffness_nm_per_rad * (self._theta - q)
+        _, orientation = c.getBasePositionAndOrientation(self._robot)
+        rotation = np.array(c.getMatrixFromQuaternion(orientation)).reshape(3, 3)
+        lin, ang = (np.array(v) for v in c.getBaseVelocity(self._robot))
+        specific_force = (lin - lin_before) / period_s + np.array([0.0, 0.0, _GRAVITY_MPS2])
+        contacts = c.getContactPoints(bodyA=self._robot, bodyB=self._plane)
+        touching = {pt[3] for pt in contacts}
+        return Sensors(
+            time_s=self._step * self.dt_s,
+            joint_position_rad=q + rng.normal(0.0, s.joint_position_sigma_rad, 8),
+            joint_velocity_radps=qd + rng.normal(0.0, s.joint_velocity_sigma_radps, 8),
+            motor_position_rad=self._theta.copy(),
+            motor_velocity_radps=self._theta_dot.copy(),
+            spring_torque_nm=torque,
+            imu_acceleration_mps2=rotation.T @ specific_force + rng.normal(0.0, s.imu_acceleration_sigma_mps2, 3),
+            imu_angular_velocity_radps=rotation.T @ ang + rng.normal(0.0, s.imu_gyro_sigma_radps, 3),
+            tracking=self._tracking,
+            new_tracking=tuple(self._new_tracking),
+            foot_contacts=np.array([link in touching for link in self._foot_links]),
+            trunk_contact=-1 in touching,
+        )

@@ -1,0 +1,217 @@
+"""The ``bertctl`` command line: parse, call one library function, render.
+
+Library errors (``BertctlError``) become one red line on stderr and the error's exit code
+(2 for bad input); usage errors exit 2 the same way; Ctrl-C exits 130. Heavy modules are
+imported inside the commands, so ``bertctl --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from bertctl.errors import BertctlError, ConfigError
+
+__all__ = ["app", "main"]
+
+app = typer.Typer(
+    help="Learn legged locomotion on DLR's elastic quadruped bert (simulated or real).",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+stdout = Console()
+stderr = Console(stderr=True)
+
+
+def _parse_params(pairs: list[str]) -> dict[str, float]:
+    values: dict[str, float] = {}
+    for pair in pairs:
+        name, sep, raw = pair.partition("=")
+        if not sep or not name:
+            raise ConfigError(f"--param expects NAME=VALUE, got {pair!r}")
+        try:
+            values[name.strip()] = float(raw)
+        except ValueError:
+            raise ConfigError(f"--param {name}: {raw!r} is not a number") from None
+    return values
+
+
+def _parse_stiffness(raw: str | None) -> tuple[float | None, bool]:
+    if raw is None:
+        return None, False
+    if raw.lower() == "rigid":
+        return None, True
+    try:
+        value = float(raw)
+    except ValueError:
+        raise ConfigError(f"--stiffness expects a number in Nm/rad or 'rigid', got {raw!r}") from None
+    return value, False
+
+
+def _json_safe(value: Any) -> Any:
+    """NaN and infinities are not JSON: write them as null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    return value
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, float):
+        return "—" if not math.isfinite(value) else f"{value:.4g}"
+    return str(value)
+
+
+def _metrics_table(results: list[dict[str, Any]]) -> Table:
+    table = Table(title="Trial metrics")
+    table.add_column("metric")
+    for result in results:
+        table.add_column(f"{result['gait']} (seed {result['seed']})", justify="right")
+    rows = [
+        ("termination", "termination"),
+        ("duration (s)", "duration_s"),
+        ("speed (m/s)", "speed_mps"),
+        ("mean ratio R", "mean_ratio"),
+        ("max motor velocity (rad/s)", "max_motor_velocity_radps"),
+        ("max joint velocity (rad/s)", "max_joint_velocity_radps"),
+        ("max height gain (m)", "max_height_gain_m"),
+        ("reward", "reward"),
+        ("objective", "objective"),
+        ("wall time (s)", "wall_s"),
+    ]
+    for label, key in rows:
+        table.add_row(label, *(_fmt(r[key]) for r in results))
+    terms = dict.fromkeys(t for r in results for t in r["reward_terms"])
+    for term in terms:
+        table.add_row(f"  reward term {term}", *(_fmt(r["reward_terms"].get(term, float("nan"))) for r in results))
+    return table
+
+
+@app.command()
+def simulate(
+    gait: Annotated[str, typer.Argument(help="Gait name: a study file studies/<GAIT>.toml (trot, pronk, ...).")],
+    param: Annotated[
+        list[str] | None, typer.Option("--param", "-p", help="Override a CPG parameter, NAME=VALUE (SI units).")
+    ] = None,
+    seconds: Annotated[float, typer.Option(help="Trial timeout in seconds (the paper's: 5).")] = 5.0,
+    seed: Annotated[int, typer.Option(help="Seed of the trial noise.")] = 0,
+    deterministic: Annotated[bool, typer.Option("--deterministic", help="Turn all trial noise off.")] = False,
+    stiffness: Annotated[
+        str | None, typer.Option(help="Spring stiffness in Nm/rad, or 'rigid' for the no-spring ablation.")
+    ] = None,
+    urdf: Annotated[Path | None, typer.Option(help="Robot model (default: urdf/bert.urdf).")] = None,
+    save_trajectory: Annotated[Path | None, typer.Option(help="Write the time series to this .npz file.")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")] = False,
+) -> None:
+    """Run one trial of GAIT in simulation and print its metrics.
+
+    Example: bertctl simulate trot --param step_length_m=0.04 --seed 3 --json
+    """
+    from bertctl.simulation import SimulationRequest, simulate_trial
+
+    rigid_k, rigid = _parse_stiffness(stiffness)
+    request = SimulationRequest(
+        gait=gait,
+        overrides=_parse_params(param or []),
+        seconds=seconds,
+        seed=seed,
+        deterministic=deterministic,
+        stiffness_nm_per_rad=rigid_k,
+        rigid=rigid,
+        urdf_path=urdf,
+        record=save_trajectory is not None,
+    )
+    result = simulate_trial(request)
+    if save_trajectory is not None:
+        from bertctl.trial import save_trajectory as save
+
+        written = save(result, save_trajectory)
+        if not as_json:
+            stderr.print(f"trajectory written to {written}")
+    if as_json:
+        print(json.dumps(_json_safe(result.as_dict())))
+    else:
+        stdout.print(_metrics_table([result.as_dict()]))
+
+
+@app.command()
+def demo(
+    seed: Annotated[int, typer.Option(help="Seed of the trial noise.")] = 0,
+    as_json: Annotated[bool, typer.Option("--json", help="Print a JSON list on stdout.")] = False,
+) -> None:
+    """The main job: simulate the hand-tuned trot and pronk and print their metrics.
+
+    Example: bertctl demo --seed 1
+    """
+    from bertctl.simulation import SimulationRequest, simulate_trial
+
+    results = [simulate_trial(SimulationRequest(gait=g, seed=seed)).as_dict() for g in ("trot", "pronk")]
+    if as_json:
+        print(json.dumps(_json_safe(results)))
+    else:
+        stdout.print(_metrics_table(results))
+
+
+@app.command()
+def gaits(
+    as_json: Annotated[bool, typer.Option("--json", help="Print a JSON list on stdout.")] = False,
+) -> None:
+    """List the gaits that have a study file, with their hand-tuned parameters.
+
+    Example: bertctl gaits
+    """
+    from bertctl.config import gait_names, load_gait
+
+    configs = [load_gait(name) for name in gait_names()]
+    if as_json:
+        print(
+            json.dumps(
+                [
+                    {
+                        "gait": c.name,
+                        "pattern": c.pattern,
+                        "objective": c.objective,
+                        "hand_tuned": c.hand_tuned.as_dict(),
+                    }
+                    for c in configs
+                ]
+            )
+        )
+        return
+    table = Table(title="Gaits (studies/*.toml)")
+    for column in ("gait", "pattern", "objective", *(n for n in configs[0].hand_tuned.names())) if configs else ():
+        table.add_column(column)
+    for c in configs:
+        table.add_row(c.name, c.pattern, c.objective, *(f"{v:.4g}" for v in c.hand_tuned.as_dict().values()))
+    stdout.print(table)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point: run the app and map errors to exit codes."""
+    command = typer.main.get_command(app)
+    try:
+        command.main(args=argv, prog_name="bertctl", standalone_mode=False)
+    except BertctlError as exc:
+        stderr.print(f"[red]error:[/red] {exc}", highlight=False, soft_wrap=True)
+        sys.exit(exc.exit_code)
+    except typer.TyperException as exc:  # usage errors: unknown option, missing argument, ...
+        if not exc.format_message():  # bare ``bertctl``: the help was printed
+            sys.exit(0)
+        stderr.print(f"[red]error:[/red] {exc.format_message()}", highlight=False, soft_wrap=True)
+        sys.exit(exc.exit_code or 2)
+    except (KeyboardInterrupt, typer.Abort):
+        stderr.print("interrupted")
+        sys.exit(130)
+    except typer.Exit as exc:
+        sys.exit(exc.exit_code)

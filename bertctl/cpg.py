@@ -1,0 +1,186 @@
+"""The Hopf central pattern generator of the paper (eqs. hopf and cpg_traj), in pure numpy.
+
+Four coupled oscillators, one per leg (order ``gaits.LEGS``). Each has an amplitude rho that
+converges to sqrt(mu) and a phase phi whose speed is omega_swing while sin(phi) > 0 (the foot
+is in the air) and omega_stance otherwise. The phase-bias matrix chooses the gait.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from bertctl.errors import ConfigError, UnknownNameError
+
+__all__ = [
+    "PARAM_RANGES",
+    "CpgParams",
+    "CpgSettings",
+    "CpgState",
+    "derivatives",
+    "foot_offsets_m",
+    "in_swing",
+    "initial_state",
+    "rk4_step",
+]
+
+# Physical ranges of the five gait parameters: beyond them the foot leaves bert's workspace
+# (two 8 cm segments) or a phase lasts longer than 1 s / shorter than 50 ms.
+PARAM_RANGES: dict[str, tuple[float, float]] = {
+    "ground_clearance_m": (0.0, 0.08),
+    "ground_penetration_m": (0.0, 0.03),
+    "step_length_m": (0.0, 0.06),
+    "omega_swing_radps": (math.pi / 1.0, math.pi / 0.05),
+    "omega_stance_radps": (math.pi / 1.0, math.pi / 0.05),
+}
+
+
+@dataclass(frozen=True)
+class CpgParams:
+    """The five parameters that shape a gait (the paper's theta).
+
+    ``step_length_m`` is Delta x_len of eq. cpg_traj: the foot moves +/- step_length_m around the
+    nominal point, so the fore-aft span of the foot ellipse is twice it. A phase that lasts T s
+    has omega = pi / T (half a cycle).
+    """
+
+    ground_clearance_m: float
+    ground_penetration_m: float
+    step_length_m: float
+    omega_swing_radps: float
+    omega_stance_radps: float
+
+    def __post_init__(self) -> None:
+        for name, (low, high) in PARAM_RANGES.items():
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+                raise ConfigError(f"{name} must be a finite number, got {value!r}")
+            if not low <= value <= high:
+                raise ConfigError(f"{name}={value:g} is outside its physical range [{low:g}, {high:g}]")
+
+    @classmethod
+    def names(cls) -> list[str]:
+        """The parameter names, in declaration order."""
+        return [f.name for f in fields(cls)]
+
+    @classmethod
+    def from_mapping(cls, values: dict[str, float]) -> CpgParams:
+        """Build from a mapping; unknown or missing names raise ``ConfigError``."""
+        unknown = sorted(set(values) - set(cls.names()))
+        if unknown:
+            raise UnknownNameError(f"unknown CPG parameter {unknown[0]!r}; known: {', '.join(cls.names())}")
+        missing = [n for n in cls.names() if n not in values]
+        if missing:
+            raise ConfigError(f"missing CPG parameter {missing[0]!r}")
+        return cls(**{n: float(values[n]) for n in cls.names()})
+
+    def as_dict(self) -> dict[str, float]:
+        """The parameters as a plain dict."""
+        return {n: float(getattr(self, n)) for n in self.names()}
+
+    @property
+    def swing_duration_s(self) -> float:
+        """How long one swing phase lasts."""
+        return math.pi / self.omega_swing_radps
+
+    @property
+    def stance_duration_s(self) -> float:
+        """How long one stance phase lasts."""
+        return math.pi / self.omega_stance_radps
+
+
+@dataclass(frozen=True)
+class CpgSettings:
+    """Constants of the oscillator network (a published implementation: a = 50, coupling 1, 200 Hz).
+
+    Attributes:
+        convergence_gain: a in eq. hopf, the rate at which rho converges to sqrt(mu).
+        mu: sqrt(mu) is the limit-cycle amplitude.
+        coupling_weight: w_ij for every pair i != j.
+        rate_hz: integration rate of the RK4 step.
+        initial_amplitude: rho at the start of a trial (the feet start near the nominal point).
+    """
+
+    convergence_gain: float = 50.0
+    mu: float = 1.0
+    coupling_weight: float = 1.0
+    rate_hz: float = 200.0
+    initial_amplitude: float = 0.1
+
+    def __post_init__(self) -> None:
+        for name in ("convergence_gain", "mu", "rate_hz", "initial_amplitude"):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value <= 0:
+                raise ConfigError(f"CPG {name} must be positive, got {value!r}")
+        if not math.isfinite(self.coupling_weight) or self.coupling_weight < 0:
+            raise ConfigError(f"CPG coupling_weight must be >= 0, got {self.coupling_weight!r}")
+
+
+@dataclass(frozen=True)
+class CpgState:
+    """Amplitudes ``rho`` (4,) and phases ``phi_rad`` (4,) of the oscillators."""
+
+    rho: np.ndarray
+    phi_rad: np.ndarray
+
+
+def in_swing(phi_rad: np.ndarray) -> np.ndarray:
+    """True where a leg is in swing (sin phi > 0, eq. hopf)."""
+    return np.sin(phi_rad) > 0.0
+
+
+def derivatives(
+    rho: np.ndarray,
+    phi_rad: np.ndarray,
+    params: CpgParams,
+    settings: CpgSettings,
+    phase_bias_rad: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Right-hand side of eq. hopf: (d rho/dt, d phi/dt) for all four oscillators."""
+    omega = np.where(in_swing(phi_rad), params.omega_swing_radps, params.omega_stance_radps)
+    rho_dot = settings.convergence_gain * (settings.mu - rho**2) * rho
+    # coupling[i, j] = rho_j * w_ij * sin(phi_j - phi_i - Phi_ij); the diagonal is sin(0) = 0.
+    coupling = rho[None, :] * settings.coupling_weight * np.sin(phi_rad[None, :] - phi_rad[:, None] - phase_bias_rad)
+    return rho_dot, omega + coupling.sum(axis=1)
+
+
+def rk4_step(
+    state: CpgState,
+    params: CpgParams,
+    settings: CpgSettings,
+    phase_bias_rad: np.ndarray,
+    dt_s: float,
+) -> CpgState:
+    """One classical Runge-Kutta step of eq. hopf; phases are wrapped to [0, 2 pi)."""
+    r, p = state.rho, state.phi_rad
+    k1r, k1p = derivatives(r, p, params, settings, phase_bias_rad)
+    k2r, k2p = derivatives(r + 0.5 * dt_s * k1r, p + 0.5 * dt_s * k1p, params, settings, phase_bias_rad)
+    k3r, k3p = derivatives(r + 0.5 * dt_s * k2r, p + 0.5 * dt_s * k2p, params, settings, phase_bias_rad)
+    k4r, k4p = derivatives(r + dt_s * k3r, p + dt_s * k3p, params, settings, phase_bias_rad)
+    rho = r + dt_s / 6.0 * (k1r + 2 * k2r + 2 * k3r + k4r)
+    phi = p + dt_s / 6.0 * (k1p + 2 * k2p + 2 * k3p + k4p)
+    return CpgState(rho=rho, phi_rad=np.mod(phi, 2 * math.pi))
+
+
+def initial_state(phase_offsets_rad: np.ndarray, settings: CpgSettings) -> CpgState:
+    """Oscillators at small amplitude, already at the gait's phase offsets."""
+    return CpgState(
+        rho=np.full(4, settings.initial_amplitude),
+        phi_rad=np.mod(np.asarray(phase_offsets_rad, dtype=float), 2 * math.pi),
+    )
+
+
+def foot_offsets_m(state: CpgState, params: CpgParams) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. cpg_traj: foot offsets (x forward, z up) from the nominal foot point, each (4,).
+
+    The paper's figure shows the foot moving forward in swing. With phi increasing, x = Δx ρ cos φ
+    moves the foot from +Δx to -Δx during swing, so the paper's x points to the rear; in bertctl's
+    body frame (x forward) that is x = -Δx ρ cos φ. The height term is the paper's exactly.
+    """
+    sin_phi = np.sin(state.phi_rad)
+    dz = np.where(sin_phi > 0.0, params.ground_clearance_m, params.ground_penetration_m)
+    x = -params.step_length_m * state.rho * np.cos(state.phi_rad)
+    z = dz * state.rho * sin_phi
+    return x, z

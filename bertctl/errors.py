@@ -1,0 +1,38 @@
+"""Errors raised by bertctl; the CLI maps each class to an exit code."""
+
+from __future__ import annotations
+
+__all__ = [
+    "BertctlError",
+    "ConfigError",
+    "ModelError",
+    "SimulationError",
+    "UnknownNameError",
+]
+
+
+class BertctlError(Exception):
+    """Base class of every error bertctl raises on purpose.
+
+    ``exit_code`` is what the CLI exits with; 2 means the user's input was wrong.
+    """
+
+    exit_code: int = 2
+
+
+class ConfigError(BertctlError):
+    """A configuration value or file is invalid (out of range, unknown key, broken TOML)."""
+
+
+class UnknownNameError(ConfigError):
+    """A name (gait, parameter, pattern) is not one bertctl knows."""
+
+
+class ModelError(ConfigError):
+    """The robot model (URDF) is missing or unusable."""
+
+
+class SimulationError(BertctlError):
+    """The simulation diverged (non-finite state); the run's result is not usable."""
+
+    exit_code = 1

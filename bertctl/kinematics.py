@@ -1,0 +1,73 @@
+"""Closed-form kinematics of bert's planar two-segment leg, in pure numpy.
+
+Angles follow the paper's leg drawing: both are measured against the trunk's vertical axis.
+``q1`` is the thigh angle and ``q2`` the shank angle; positive angles swing a segment towards the
+rear (a positive rotation about the trunk's +y axis, which points to the robot's left). Because
+the knee motor sits in the trunk and drives the knee through a belt, its spring acts on the
+shank's angle against the trunk (q2), not on the angle between thigh and shank (see
+docs/model.md). The URDF's knee joint is the relative angle ``q2 - q1``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from bertctl.errors import ConfigError
+
+__all__ = ["LegGeometry", "forward_kinematics", "inverse_kinematics"]
+
+
+@dataclass(frozen=True)
+class LegGeometry:
+    """Segment lengths and the nominal foot point, relative to the hip, in the trunk frame.
+
+    The default nominal point puts both joints at 30 degrees (the paper's standing pose):
+    z = -(l1 + l2) cos(30 deg) = -0.1386 m directly below the hip.
+    """
+
+    thigh_length_m: float = 0.08
+    shank_length_m: float = 0.08
+    nominal_foot_x_m: float = 0.0
+    nominal_foot_z_m: float = -0.16 * math.cos(math.radians(30.0))
+    min_reach_m: float = 0.03
+
+    def __post_init__(self) -> None:
+        if self.thigh_length_m <= 0 or self.shank_length_m <= 0:
+            raise ConfigError("leg segment lengths must be positive")
+        if not 0 < self.min_reach_m < self.max_reach_m:
+            raise ConfigError("min_reach_m must lie between 0 and the leg's full length")
+        if math.hypot(self.nominal_foot_x_m, self.nominal_foot_z_m) >= self.max_reach_m:
+            raise ConfigError("the nominal foot point is out of the leg's reach")
+
+    @property
+    def max_reach_m(self) -> float:
+        """Hip-to-foot distance with the leg 1 mm short of straight (a singular pose)."""
+        return self.thigh_length_m + self.shank_length_m - 1e-3
+
+
+def forward_kinematics(q1_rad: np.ndarray, q2_rad: np.ndarray, geometry: LegGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """Foot position (x forward, z up) relative to the hip from the two absolute angles."""
+    l1, l2 = geometry.thigh_length_m, geometry.shank_length_m
+    x = -l1 * np.sin(q1_rad) - l2 * np.sin(q2_rad)
+    z = -l1 * np.cos(q1_rad) - l2 * np.cos(q2_rad)
+    return x, z
+
+
+def inverse_kinematics(x_m: np.ndarray, z_m: np.ndarray, geometry: LegGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """Absolute angles (q1, q2) that put the foot at (x, z), with the knee pointing to the rear.
+
+    Targets out of reach are pulled radially back into [min_reach_m, max_reach_m]; this keeps
+    a CPG or residual that overshoots the workspace from producing NaN motor targets.
+    """
+    l1, l2 = geometry.thigh_length_m, geometry.shank_length_m
+    x = np.asarray(x_m, dtype=float)
+    z = np.asarray(z_m, dtype=float)
+    distance = np.clip(np.hypot(x, z), geometry.min_reach_m, geometry.max_reach_m)
+    # Direction of the hip-to-foot line, measured like q (0 = straight down, + = to the rear).
+    line_rad = np.arctan2(-x, -z)
+    thigh_to_line = np.arccos((l1**2 + distance**2 - l2**2) / (2 * l1 * distance))
+    shank_to_line = np.arccos((l2**2 + distance**2 - l1**2) / (2 * l2 * distance))
+    return line_rad + thigh_to_line, line_rad - shank_to_line
