@@ -43,9 +43,9 @@ class ActuatorParams:
 
     Attributes:
         stiffness_nm_per_rad: spring constant k (paper: about 2.75 Nm/rad).
-        rigid: ablation without springs: the joint is held to the motor by the physics
-            engine's implicit position constraint (an explicit stiff spring would need a much
-            finer physics step); ``stiffness_nm_per_rad`` is then unused.
+        rigid: ablation without springs: the joint is locked to the motor by the physics
+            engine's implicit joint constraint (an explicit spring as stiff as a gearbox
+            would need a 4 kHz step and rings at impacts); ``stiffness_nm_per_rad`` is unused.
         max_motor_velocity_radps: safety cap on the motor velocity (paper: 4 rad/s).
         max_motor_torque_nm: the motor's peak output torque (paper: about 4 Nm).
         rotor_inertia_kgm2: rotor inertia reflected through the gearbox (estimate).
@@ -79,12 +79,18 @@ class ActuatorParams:
             if not math.isfinite(value) or value < 0:
                 raise ConfigError(f"actuator {name} must be >= 0, got {value!r}")
 
-    def stable_physics_step_s(self, min_inertia_kgm2: float) -> float:
-        """Largest physics step for which the explicit spring and servo stay well inside
-        their stability limit (dt * sqrt(stiffness / inertia) <= 0.5, a quarter of the limit 2)."""
-        omega_spring = math.sqrt(self.stiffness_nm_per_rad / min_inertia_kgm2)
+    def stable_physics_step_s(self, spring_frequency_radps: float) -> float:
+        """Largest physics step for which the explicit spring and the motor servo stay well
+        inside the stability limit of explicit integration (dt * omega <= 0.5, a quarter of
+        the limit 2).
+
+        Args:
+            spring_frequency_radps: highest natural frequency of the springs on the legs,
+                sqrt(k / I) at the smallest inertia (the simulation computes it from the
+                mass matrix).
+        """
         omega_servo = math.sqrt((self.servo_kp_nm_per_rad + self.stiffness_nm_per_rad) / self.rotor_inertia_kgm2)
-        return 0.5 / max(omega_spring, omega_servo)
+        return 0.5 / max(spring_frequency_radps, omega_servo)
 
 
 def spring_torque_nm(theta_rad: np.ndarray, q_rad: np.ndarray, stiffness_nm_per_rad: float) -> np.ndarray:

@@ -36,6 +36,15 @@ JOINT_NAMES: tuple[str, ...] = tuple(f"{leg}_{j}" for leg in LEGS for j in ("hip
 _GRAVITY_MPS2 = 9.81
 # q_paper = _TO_PAPER @ q_urdf (knee angle against the trunk = hip + relative knee); its
 # transpose maps torques on the paper's coordinates to URDF joint torques (virtual work).
+_NO_LOAD = np.zeros(8)
+# A stiff gear train transmits whatever torque an impact needs; this bound only keeps the
+# rigid ablation's constraint finite.
+_RIGID_TORQUE_LIMIT_NM = 50.0
+# PyBullet's position motor asks for velocity = velocityGain * target_velocity + positionGain *
+# position_error / dt. The motor's velocity is fed forward, so the position term only removes
+# drift; at 0.05 it does so over 20 physics steps (20 ms) instead of one, whose dead-beat
+# corrections would show up as joint velocity that no rigid joint has.
+_RIGID_POSITION_GAIN = 0.05
 _TO_PAPER = np.eye(8) + np.kron(np.eye(4), np.array([[0.0, 0.0], [1.0, 0.0]]))
 
 
@@ -273,7 +282,7 @@ class PyBulletSim:
             q = to_paper @ [s[0] for s in states]
             qd_urdf = np.array([s[1] for s in states])
             if act.rigid:
-                self._step_rigid(states)
+                self._step_rigid()
             else:
                 load = k * (self._theta - q)
                 self._theta, self._theta_dot, _ = motor_step(self._theta, self._theta_dot, self._target, load, act, dt)
@@ -286,12 +295,12 @@ class PyBulletSim:
                 if self._step >= self._next_track_index * self._track_period:
                     self._sample_tracking()
 
-    def _step_rigid(self, states: list) -> None:
-        """Rigid ablation: the motor holds the joint through PyBullet's implicit position
-        constraint, limited to the motor's torque; the load on the motor is that torque."""
-        load = paper_torques_from_urdf([s[3] for s in states])
+    def _step_rigid(self) -> None:
+        """Rigid ablation: an ideal stiff transmission. The motor is a velocity-capped position
+        source (its servo feels no spring) and PyBullet's implicit joint constraint locks the
+        joint to it; the torque that constraint needs is the actuator's torque."""
         self._theta, self._theta_dot, _ = motor_step(
-            self._theta, self._theta_dot, self._target, load, self.actuator, self.dt_s
+            self._theta, self._theta_dot, self._target, _NO_LOAD, self.actuator, self.dt_s
         )
         self._client.setJointMotorControlArray(
             self._robot,
@@ -299,7 +308,9 @@ class PyBulletSim:
             self._pb.POSITION_CONTROL,
             targetPositions=urdf_from_paper(self._theta).tolist(),
             targetVelocities=urdf_from_paper(self._theta_dot).tolist(),
-            forces=[self.actuator.max_motor_torque_nm] * 8,
+            forces=[_RIGID_TORQUE_LIMIT_NM] * 8,
+            positionGains=[_RIGID_POSITION_GAIN] * 8,
+            velocityGains=[1.0] * 8,
         )
 
     def _sample_tracking(self) -> None:
