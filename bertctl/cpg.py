@@ -59,6 +59,7 @@ class CpgParams:
                 raise ConfigError(f"{name} must be a finite number, got {value!r}")
             if not low <= value <= high:
                 raise ConfigError(f"{name}={value:g} is outside its physical range [{low:g}, {high:g}]")
+            object.__setattr__(self, name, float(value))
 
     @classmethod
     def names(cls) -> list[str]:
@@ -74,7 +75,7 @@ class CpgParams:
         missing = [n for n in cls.names() if n not in values]
         if missing:
             raise ConfigError(f"missing CPG parameter {missing[0]!r}")
-        return cls(**{n: float(values[n]) for n in cls.names()})
+        return cls(**{n: values[n] for n in cls.names()})
 
     def as_dict(self) -> dict[str, float]:
         """The parameters as a plain dict."""

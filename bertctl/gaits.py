@@ -27,8 +27,9 @@ PHASE_OFFSETS_RAD: dict[str, tuple[float, float, float, float]] = {
     "pace": (0.0, _PI, 0.0, _PI),
     # Bound: the front pair together, the hind pair half a cycle later.
     "bound": (0.0, 0.0, _PI, _PI),
-    # Lateral-sequence walk (HL, FL, HR, FR a quarter cycle apart).
-    "walk": (0.0, _PI, 1.5 * _PI, 0.5 * _PI),
+    # Lateral-sequence walk: HL, FL, HR, FR lift off a quarter cycle apart. A leg whose phase
+    # leads by an extra quarter cycle lifts off a quarter cycle earlier.
+    "walk": (0.0, _PI, 0.5 * _PI, 1.5 * _PI),
 }
 
 

@@ -35,11 +35,20 @@ class LegGeometry:
     min_reach_m: float = 0.03
 
     def __post_init__(self) -> None:
+        values = (
+            self.thigh_length_m,
+            self.shank_length_m,
+            self.nominal_foot_x_m,
+            self.nominal_foot_z_m,
+            self.min_reach_m,
+        )
+        if not all(math.isfinite(v) for v in values):
+            raise ConfigError("leg geometry values must be finite numbers")
         if self.thigh_length_m <= 0 or self.shank_length_m <= 0:
             raise ConfigError("leg segment lengths must be positive")
         if not 0 < self.min_reach_m < self.max_reach_m:
             raise ConfigError("min_reach_m must lie between 0 and the leg's full length")
-        if math.hypot(self.nominal_foot_x_m, self.nominal_foot_z_m) >= self.max_reach_m:
+        if not self.min_reach_m <= math.hypot(self.nominal_foot_x_m, self.nominal_foot_z_m) < self.max_reach_m:
             raise ConfigError("the nominal foot point is out of the leg's reach")
 
     @property
