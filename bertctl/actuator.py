@@ -26,8 +26,10 @@ __all__ = [
     "KNEE",
     "ActuatorParams",
     "motor_step",
+    "motor_step_lists",
     "paper_from_urdf",
     "paper_torques_from_urdf",
+    "sea_step",
     "spring_torque_nm",
     "urdf_from_paper",
     "urdf_torques_from_paper",
@@ -98,6 +100,77 @@ def spring_torque_nm(theta_rad: np.ndarray, q_rad: np.ndarray, stiffness_nm_per_
     return stiffness_nm_per_rad * (theta_rad - q_rad)
 
 
+def motor_step_lists(
+    theta_rad: list[float],
+    theta_dot_radps: list[float],
+    target_rad: list[float],
+    load_torque_nm: list[float],
+    params: ActuatorParams,
+    dt_s: float,
+) -> tuple[list[float], list[float], list[float]]:
+    """Advance every motor by one semi-implicit Euler step, on Python floats.
+
+    This runs at every physics step, where numpy's per-call overhead on 8-element arrays
+    (about 1 us a call) would cost more than the physics step itself; ``motor_step`` is the
+    same model for arrays.
+
+    Args:
+        theta_rad, theta_dot_radps: motor positions and velocities.
+        target_rad: the motors' position targets.
+        load_torque_nm: torque the springs exert back on the motors, i.e. tau_spring.
+        params: actuator parameters.
+        dt_s: step length.
+
+    Returns:
+        (theta, theta_dot, motor_torque): the new state and the torque each motor produced.
+    """
+    kp, kd = params.servo_kp_nm_per_rad, params.servo_kd_nms_per_rad
+    limit, cap = params.max_motor_torque_nm, params.max_motor_velocity_radps
+    gain = dt_s / params.rotor_inertia_kgm2
+    thetas, velocities, torques = [], [], []
+    for theta, velocity, target, load in zip(theta_rad, theta_dot_radps, target_rad, load_torque_nm, strict=True):
+        torque = kp * (target - theta) - kd * velocity
+        torque = -limit if torque < -limit else limit if torque > limit else torque
+        velocity += gain * (torque - load)
+        velocity = -cap if velocity < -cap else cap if velocity > cap else velocity
+        thetas.append(theta + dt_s * velocity)
+        velocities.append(velocity)
+        torques.append(torque)
+    return thetas, velocities, torques
+
+
+def sea_step(
+    theta_rad: list[float],
+    theta_dot_radps: list[float],
+    target_rad: list[float],
+    q_urdf_rad: list[float],
+    qd_urdf_radps: list[float],
+    params: ActuatorParams,
+    dt_s: float,
+) -> tuple[list[float], list[float], list[float]]:
+    """One physics step of the eight SEAs, from the URDF joint readings to the URDF joint torques.
+
+    Per leg: the paper's joint angles (knee against the trunk), the spring torques
+    tau = k (theta - q) (eq. torque), the motors' step under that load, and the generalized
+    torques Q = T^T tau minus the joints' viscous friction (the knee spring loads the hip
+    joint too). Python floats, one pass: see ``motor_step_lists``.
+
+    Returns:
+        (theta, theta_dot, urdf_torques): the motors' new state and the torques to apply.
+    """
+    k, friction = params.stiffness_nm_per_rad, params.joint_damping_nms_per_rad
+    load = [0.0] * 8
+    for i in range(0, 8, 2):
+        q_hip, q_knee = q_urdf_rad[i], q_urdf_rad[i] + q_urdf_rad[i + 1]
+        load[i], load[i + 1] = k * (theta_rad[i] - q_hip), k * (theta_rad[i + 1] - q_knee)
+    theta, theta_dot, _ = motor_step_lists(theta_rad, theta_dot_radps, target_rad, load, params, dt_s)
+    torques = [0.0] * 8
+    for i in range(0, 8, 2):
+        torques[i] = load[i] + load[i + 1] - friction * qd_urdf_radps[i]
+        torques[i + 1] = load[i + 1] - friction * qd_urdf_radps[i + 1]
+    return theta, theta_dot, torques
+
+
 def motor_step(
     theta_rad: np.ndarray,
     theta_dot_radps: np.ndarray,
@@ -106,27 +179,17 @@ def motor_step(
     params: ActuatorParams,
     dt_s: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Advance the motors by one semi-implicit Euler step.
-
-    Args:
-        theta_rad, theta_dot_radps: motor positions and velocities (8,).
-        target_rad: the motors' position targets (8,).
-        load_torque_nm: torque the springs exert back on the motors (8,), i.e. tau_spring.
-        params: actuator parameters.
-        dt_s: step length.
-
-    Returns:
-        (theta, theta_dot, motor_torque): the new state and the torque the motor produced.
-    """
-    limit = params.max_motor_torque_nm
-    torque = params.servo_kp_nm_per_rad * (target_rad - theta_rad) - params.servo_kd_nms_per_rad * theta_dot_radps
-    # np.minimum/np.maximum instead of np.clip: this runs every physics step, and np.clip's
-    # Python wrapper costs several microseconds on 8-element arrays.
-    np.minimum(np.maximum(torque, -limit, out=torque), limit, out=torque)
-    velocity = theta_dot_radps + dt_s / params.rotor_inertia_kgm2 * (torque - load_torque_nm)
-    cap = params.max_motor_velocity_radps
-    np.minimum(np.maximum(velocity, -cap, out=velocity), cap, out=velocity)
-    return theta_rad + dt_s * velocity, velocity, torque
+    """``motor_step_lists`` on arrays (8,): the new (theta, theta_dot, motor_torque)."""
+    lists = motor_step_lists(
+        np.asarray(theta_rad, dtype=float).tolist(),
+        np.asarray(theta_dot_radps, dtype=float).tolist(),
+        np.asarray(target_rad, dtype=float).tolist(),
+        np.asarray(load_torque_nm, dtype=float).tolist(),
+        params,
+        dt_s,
+    )
+    theta, velocity, torque = (np.array(column) for column in lists)
+    return theta, velocity, torque
 
 
 def paper_from_urdf(q_urdf: np.ndarray) -> np.ndarray:

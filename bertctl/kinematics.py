@@ -74,9 +74,11 @@ def inverse_kinematics(x_m: np.ndarray, z_m: np.ndarray, geometry: LegGeometry) 
     l1, l2 = geometry.thigh_length_m, geometry.shank_length_m
     x = np.asarray(x_m, dtype=float)
     z = np.asarray(z_m, dtype=float)
-    distance = np.clip(np.hypot(x, z), geometry.min_reach_m, geometry.max_reach_m)
+    # np.minimum/np.maximum: np.clip's wrapper costs microseconds, and this runs every control step
+    distance = np.minimum(np.maximum(np.hypot(x, z), geometry.min_reach_m), geometry.max_reach_m)
     # Direction of the hip-to-foot line, measured like q (0 = straight down, + = to the rear).
     line_rad = np.arctan2(-x, -z)
-    thigh_to_line = np.arccos((l1**2 + distance**2 - l2**2) / (2 * l1 * distance))
-    shank_to_line = np.arccos((l2**2 + distance**2 - l1**2) / (2 * l2 * distance))
+    d2 = distance * distance
+    thigh_to_line = np.arccos((l1 * l1 - l2 * l2 + d2) / (2 * l1 * distance))
+    shank_to_line = np.arccos((l2 * l2 - l1 * l1 + d2) / (2 * l2 * distance))
     return line_rad + thigh_to_line, line_rad - shank_to_line

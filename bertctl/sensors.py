@@ -35,8 +35,7 @@ class Sensors:
         spring_torque_nm: k (theta - q) (8,), or the holding torque with rigid actuators.
         imu_acceleration_mps2: specific force in the trunk frame (3,), gravity included.
         imu_angular_velocity_radps: trunk angular velocity in the trunk frame (3,).
-        tracking: the latest tracking sample; ``new_tracking`` lists the samples taken
-            during this period (usually 0 or 1 at 60 Hz).
+        tracking: the latest tracking sample.
         foot_contacts: which feet touch the ground (4,), or None if the backend cannot tell.
         trunk_contact: whether the trunk touches the ground, or None if unknown.
     """
@@ -50,6 +49,5 @@ class Sensors:
     imu_acceleration_mps2: np.ndarray
     imu_angular_velocity_radps: np.ndarray
     tracking: TrackingSample
-    new_tracking: tuple[TrackingSample, ...]
     foot_contacts: np.ndarray | None
     trunk_contact: bool | None

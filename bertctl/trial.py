@@ -160,18 +160,22 @@ def run_trial(
     tracking = [sensors.tracking]
     recorder = _Recorder() if record else None
     termination = "timeout"
+    steps_done = 0
     for _ in range(round(settings.duration_s / controller.dt_s)):
+        steps_done += 1
         targets = motor_targets_rad(controller.step(), backend.geometry)
         backend.command(targets)
-        sensors = backend.advance(controller.dt_s)
-        tracking.extend(sensors.new_tracking)
+        samples = backend.advance(controller.dt_s)
         if recorder is not None:
-            recorder.add(sensors, controller, targets)
-        reason = _termination(sensors.tracking, sensors.trunk_contact, settings)
-        if reason is not None:
-            termination = reason
-            break
-    return _result(gait, params, backend, seed, noise, sensors, tracking, termination, recorder, wall_start)
+            recorder.add(backend.sensors(), controller, targets)
+        if samples:  # falls and the area are judged at the tracking rate, as on the robot
+            tracking.extend(samples)
+            reason = _termination(samples[-1], backend.trunk_on_ground(), settings)
+            if reason is not None:
+                termination = reason
+                break
+    duration_s = steps_done * controller.dt_s
+    return _result(gait, params, backend, seed, noise, tracking, termination, recorder, wall_start, duration_s)
 
 
 def _result(
@@ -180,11 +184,11 @@ def _result(
     backend: Backend,
     seed: int,
     noise: NoiseSettings,
-    sensors: Sensors,
     tracking: list[TrackingSample],
     termination: str,
     recorder: _Recorder | None,
     wall_start: float,
+    duration_s: float,
 ) -> TrialResult:
     times = np.array([s.time_s for s in tracking])
     positions = np.stack([s.position_m for s in tracking])
@@ -209,7 +213,7 @@ def _result(
         deterministic=noise == NoiseSettings.off(),
         params=params.as_dict(),
         backend=backend.name,
-        duration_s=float(sensors.time_s),
+        duration_s=duration_s,
         termination=termination,
         fell=termination == "fell",
         speed_mps=speed,

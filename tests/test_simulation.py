@@ -99,7 +99,7 @@ def test_spring_torque_is_applied_every_physics_step(sim: PyBulletSim, trot: Gai
 
     def read(*args: object, **kwargs: object) -> list:
         states = real_read(*args, **kwargs)
-        reads.append((np.array([s[0] for s in states]), np.array([s[1] for s in states]), sim._theta.copy()))
+        reads.append((np.array([s[0] for s in states]), np.array([s[1] for s in states]), theta_before))
         return states
 
     def write(*args: object, **kwargs: object) -> None:
@@ -108,7 +108,9 @@ def test_spring_torque_is_applied_every_physics_step(sim: PyBulletSim, trot: Gai
 
     client.getJointStates, client.setJointMotorControlArray = read, write
     try:
-        sim._run_physics(50, track=False)
+        for _ in range(50):  # one step at a time: the motor state is written back after each call
+            theta_before = sim._theta.copy()
+            sim._run_physics(1, track=False)
     finally:
         del client.getJointStates, client.setJointMotorControlArray
     assert len(reads) == len(writes) == 50
@@ -116,7 +118,8 @@ def test_spring_torque_is_applied_every_physics_step(sim: PyBulletSim, trot: Gai
     for (q_urdf, qd_urdf, theta), forces in zip(reads, writes, strict=True):
         expected = urdf_torques_from_paper(k * (theta - _TO_PAPER @ q_urdf)) - friction * qd_urdf
         np.testing.assert_allclose(forces, expected, rtol=0, atol=1e-12)
-    sensors = sim.advance(0.005)
+    sim.advance(0.005)
+    sensors = sim.sensors()
     q_now = _TO_PAPER @ np.array([s[0] for s in client.getJointStates(sim._robot, sim._joint_ids)])
     np.testing.assert_allclose(sensors.spring_torque_nm, k * (sensors.motor_position_rad - q_now), atol=1e-12)
 

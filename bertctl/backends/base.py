@@ -8,7 +8,7 @@ import numpy as np
 
 from bertctl.kinematics import LegGeometry
 from bertctl.noise import TrialNoise
-from bertctl.sensors import Sensors
+from bertctl.sensors import Sensors, TrackingSample
 
 __all__ = ["Backend"]
 
@@ -16,7 +16,8 @@ __all__ = ["Backend"]
 class Backend(Protocol):
     """A robot that takes motor position targets and reports its sensors.
 
-    A trial is ``reset`` once, then alternates ``command`` and ``advance``. Backends are not
+    A trial is ``reset`` once, then alternates ``command`` and ``advance``; ``sensors`` reads
+    everything on demand (``advance`` stays cheap for open-loop trials). Backends are not
     thread safe: one trial at a time per backend.
     """
 
@@ -40,12 +41,23 @@ class Backend(Protocol):
         """Set new motor position targets (8,), paper joint coordinates."""
         ...
 
-    def advance(self, duration_s: float) -> Sensors:
-        """Run for ``duration_s`` under the current targets and return the sensors.
+    def advance(self, duration_s: float) -> tuple[TrackingSample, ...]:
+        """Run for ``duration_s`` under the current targets.
+
+        Returns:
+            The tracking samples taken meanwhile (0 or 1 per 1/60 s on the robot).
 
         Raises:
             SimulationError: the state became non-finite.
         """
+        ...
+
+    def sensors(self) -> Sensors:
+        """All sensor readings now (joint, motor, spring, IMU, latest tracking sample)."""
+        ...
+
+    def trunk_on_ground(self) -> bool | None:
+        """Whether the trunk touches the ground now; None where the backend cannot tell."""
         ...
 
     def peak_velocities(self) -> tuple[np.ndarray, np.ndarray]:

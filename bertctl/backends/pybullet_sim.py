@@ -17,9 +17,9 @@ import numpy as np
 
 from bertctl.actuator import (
     ActuatorParams,
-    motor_step,
-    paper_from_urdf,
+    motor_step_lists,
     paper_torques_from_urdf,
+    sea_step,
     urdf_from_paper,
 )
 from bertctl.backends._quiet import quiet_stdout
@@ -36,10 +36,10 @@ JOINT_NAMES: tuple[str, ...] = tuple(f"{leg}_{j}" for leg in LEGS for j in ("hip
 _GRAVITY_MPS2 = 9.81
 # q_paper = _TO_PAPER @ q_urdf (knee angle against the trunk = hip + relative knee); its
 # transpose maps torques on the paper's coordinates to URDF joint torques (virtual work).
-_NO_LOAD = np.zeros(8)
 # A stiff gear train transmits whatever torque an impact needs; this bound only keeps the
 # rigid ablation's constraint finite.
 _RIGID_TORQUE_LIMIT_NM = 50.0
+_NO_LOAD = [0.0] * 8
 # PyBullet's position motor asks for velocity = velocityGain * target_velocity + positionGain *
 # position_error / dt. The motor's velocity is fed forward, so the position term only removes
 # drift; at 0.05 it does so over 20 physics steps (20 ms) instead of one, whose dead-beat
@@ -226,12 +226,41 @@ class PyBulletSim:
         else:
             self._pending.append((self._step + self._latency_steps, targets))
 
-    def advance(self, duration_s: float) -> Sensors:
+    def advance(self, duration_s: float) -> tuple[TrackingSample, ...]:
         steps = max(1, round(duration_s * self.settings.physics_hz))
-        lin_before = np.array(self._client.getBaseVelocity(self._robot)[0])
+        self._lin_before = self._client.getBaseVelocity(self._robot)[0]
+        self._period_s = steps * self.dt_s
         self._new_tracking = []
         self._run_physics(steps, track=True)
-        return self._sensors(lin_before, steps * self.dt_s)
+        return tuple(self._new_tracking)
+
+    def sensors(self) -> Sensors:
+        c, s, rng = self._client, self._noise.settings, self._rng
+        states = c.getJointStates(self._robot, self._joint_ids)
+        q = _TO_PAPER @ [st[0] for st in states]
+        qd = _TO_PAPER @ [st[1] for st in states]
+        _, orientation = c.getBasePositionAndOrientation(self._robot)
+        rotation = np.array(c.getMatrixFromQuaternion(orientation)).reshape(3, 3)
+        lin, ang = (np.array(v) for v in c.getBaseVelocity(self._robot))
+        specific_force = (lin - self._lin_before) / self._period_s + np.array([0.0, 0.0, _GRAVITY_MPS2])
+        touching = {pt[3] for pt in c.getContactPoints(bodyA=self._robot, bodyB=self._plane)}
+        noise = rng.normal(0.0, 1.0, 22)
+        return Sensors(
+            time_s=self._step * self.dt_s,
+            joint_position_rad=q + s.joint_position_sigma_rad * noise[:8],
+            joint_velocity_radps=qd + s.joint_velocity_sigma_radps * noise[8:16],
+            motor_position_rad=self._theta.copy(),
+            motor_velocity_radps=self._theta_dot.copy(),
+            spring_torque_nm=self._spring_torque_nm(q, qd, states),
+            imu_acceleration_mps2=rotation.T @ specific_force + s.imu_acceleration_sigma_mps2 * noise[16:19],
+            imu_angular_velocity_radps=rotation.T @ ang + s.imu_gyro_sigma_radps * noise[19:22],
+            tracking=self._tracking,
+            foot_contacts=np.array([link in touching for link in self._foot_links]),
+            trunk_contact=-1 in touching,
+        )
+
+    def trunk_on_ground(self) -> bool:
+        return bool(self._client.getContactPoints(bodyA=self._robot, bodyB=self._plane, linkIndexA=-1))
 
     def peak_velocities(self) -> tuple[np.ndarray, np.ndarray]:
         return self._peak_joint.copy(), self._peak_motor.copy()
@@ -263,51 +292,58 @@ class PyBulletSim:
         self._next_track_index = 0
         self._new_tracking = []
         self._sample_tracking()
-        lin = np.array(self._client.getBaseVelocity(self._robot)[0])
-        return self._sensors(lin, self.dt_s)
+        self._lin_before = self._client.getBaseVelocity(self._robot)[0]
+        self._period_s = self.dt_s
+        return self.sensors()
 
     def _run_physics(self, steps: int, *, track: bool) -> None:
-        """The hot path: one batched read, the actuator model, one batched write, one step."""
-        c, robot, ids = self._client, self._robot, self._joint_ids
-        act = self.actuator
+        """The hot path: one batched read, the actuator model, one batched write, one step.
+
+        On Python floats: on 8-element arrays each numpy call costs about 1 us, which would
+        make this loop dearer than the physics step itself.
+        """
+        c, robot, ids, act, dt = self._client, self._robot, self._joint_ids, self.actuator, self.dt_s
         get_states, set_array, step_sim = c.getJointStates, c.setJointMotorControlArray, c.stepSimulation
         torque_mode = self._pb.TORQUE_CONTROL
-        to_paper, torque_map = _TO_PAPER, _TO_PAPER.T
-        k, damping, dt = act.stiffness_nm_per_rad, act.joint_damping_nms_per_rad, self.dt_s
-        peak_q, peak_m = self._peak_joint, self._peak_motor
+        theta, theta_dot, target = self._theta.tolist(), self._theta_dot.tolist(), self._target.tolist()
+        peak_q, peak_m = self._peak_joint.tolist(), self._peak_motor.tolist()
         for _ in range(steps):
             while self._pending and self._pending[0][0] <= self._step:
-                self._target = self._pending.pop(0)[1]
+                target = self._pending.pop(0)[1].tolist()
             states = get_states(robot, ids)
-            q = to_paper @ [s[0] for s in states]
-            qd_urdf = np.array([s[1] for s in states])
+            q_urdf = [s[0] for s in states]
+            qd_urdf = [s[1] for s in states]
             if act.rigid:
-                self._step_rigid()
+                theta, theta_dot, _ = motor_step_lists(theta, theta_dot, target, _NO_LOAD, act, dt)
+                self._step_rigid(theta, theta_dot)
             else:
-                load = k * (self._theta - q)
-                self._theta, self._theta_dot, _ = motor_step(self._theta, self._theta_dot, self._target, load, act, dt)
-                set_array(robot, ids, torque_mode, forces=(torque_map @ load - damping * qd_urdf).tolist())
+                theta, theta_dot, torques = sea_step(theta, theta_dot, target, q_urdf, qd_urdf, act, dt)
+                set_array(robot, ids, torque_mode, forces=torques)
             step_sim()
             self._step += 1
             if track:
-                np.maximum(peak_q, np.abs(to_paper @ qd_urdf), out=peak_q)
-                np.maximum(peak_m, np.abs(self._theta_dot), out=peak_m)
+                for i in range(0, 8, 2):  # peaks of the paper's joint velocities (knee: hip + relative)
+                    hip, knee = abs(qd_urdf[i]), abs(qd_urdf[i] + qd_urdf[i + 1])
+                    if hip > peak_q[i]:
+                        peak_q[i] = hip
+                    if knee > peak_q[i + 1]:
+                        peak_q[i + 1] = knee
+                peak_m = [max(p, abs(v)) for p, v in zip(peak_m, theta_dot, strict=True)]
                 if self._step >= self._next_track_index * self._track_period:
                     self._sample_tracking()
+        self._theta, self._theta_dot, self._target = np.array(theta), np.array(theta_dot), np.array(target)
+        self._peak_joint, self._peak_motor = np.array(peak_q), np.array(peak_m)
 
-    def _step_rigid(self) -> None:
+    def _step_rigid(self, theta: list[float], theta_dot: list[float]) -> None:
         """Rigid ablation: an ideal stiff transmission. The motor is a velocity-capped position
         source (its servo feels no spring) and PyBullet's implicit joint constraint locks the
         joint to it; the torque that constraint needs is the actuator's torque."""
-        self._theta, self._theta_dot, _ = motor_step(
-            self._theta, self._theta_dot, self._target, _NO_LOAD, self.actuator, self.dt_s
-        )
         self._client.setJointMotorControlArray(
             self._robot,
             self._joint_ids,
             self._pb.POSITION_CONTROL,
-            targetPositions=urdf_from_paper(self._theta).tolist(),
-            targetVelocities=urdf_from_paper(self._theta_dot).tolist(),
+            targetPositions=urdf_from_paper(theta).tolist(),
+            targetVelocities=urdf_from_paper(theta_dot).tolist(),
             forces=[_RIGID_TORQUE_LIMIT_NM] * 8,
             positionGains=[_RIGID_POSITION_GAIN] * 8,
             velocityGains=[1.0] * 8,
@@ -316,6 +352,8 @@ class PyBulletSim:
     def _sample_tracking(self) -> None:
         c, s = self._client, self._noise.settings
         position, orientation = c.getBasePositionAndOrientation(self._robot)
+        if not all(map(math.isfinite, position)):
+            raise SimulationError("the simulation diverged (non-finite trunk position)")
         rpy = np.array(c.getEulerFromQuaternion(orientation))
         sample = TrackingSample(
             time_s=self._step * self.dt_s,
@@ -326,34 +364,7 @@ class PyBulletSim:
         self._new_tracking.append(sample)
         self._next_track_index += 1
 
-    def _sensors(self, lin_before: np.ndarray, period_s: float) -> Sensors:
-        c, s, rng = self._client, self._noise.settings, self._rng
-        states = c.getJointStates(self._robot, self._joint_ids)
-        q = paper_from_urdf([st[0] for st in states])
-        qd = paper_from_urdf([st[1] for st in states])
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
-            raise SimulationError("the simulation diverged (non-finite joint state)")
+    def _spring_torque_nm(self, q: np.ndarray, qd: np.ndarray, states: list) -> np.ndarray:
         if self.actuator.rigid:
-            torque = paper_torques_from_urdf([st[3] for st in states])
-        else:
-            torque = self.actuator.stiffness_nm_per_rad * (self._theta - q)
-        _, orientation = c.getBasePositionAndOrientation(self._robot)
-        rotation = np.array(c.getMatrixFromQuaternion(orientation)).reshape(3, 3)
-        lin, ang = (np.array(v) for v in c.getBaseVelocity(self._robot))
-        specific_force = (lin - lin_before) / period_s + np.array([0.0, 0.0, _GRAVITY_MPS2])
-        contacts = c.getContactPoints(bodyA=self._robot, bodyB=self._plane)
-        touching = {pt[3] for pt in contacts}
-        return Sensors(
-            time_s=self._step * self.dt_s,
-            joint_position_rad=q + rng.normal(0.0, s.joint_position_sigma_rad, 8),
-            joint_velocity_radps=qd + rng.normal(0.0, s.joint_velocity_sigma_radps, 8),
-            motor_position_rad=self._theta.copy(),
-            motor_velocity_radps=self._theta_dot.copy(),
-            spring_torque_nm=torque,
-            imu_acceleration_mps2=rotation.T @ specific_force + rng.normal(0.0, s.imu_acceleration_sigma_mps2, 3),
-            imu_angular_velocity_radps=rotation.T @ ang + rng.normal(0.0, s.imu_gyro_sigma_radps, 3),
-            tracking=self._tracking,
-            new_tracking=tuple(self._new_tracking),
-            foot_contacts=np.array([link in touching for link in self._foot_links]),
-            trunk_contact=-1 in touching,
-        )
+            return paper_torques_from_urdf([st[3] for st in states])
+        return self.actuator.stiffness_nm_per_rad * (self._theta - q)

@@ -1,0 +1,140 @@
+"""CLI tests: the commands users type, their output, and their answer to bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import typer
+
+from bertctl.cli import app, main
+
+REQUIRED_JSON_KEYS = {
+    "gait",
+    "seed",
+    "params",
+    "duration_s",
+    "termination",
+    "fell",
+    "speed_mps",
+    "mean_ratio",
+    "ratio_per_joint",
+    "max_motor_velocity_radps",
+    "max_height_gain_m",
+    "reward",
+    "reward_terms",
+    "wall_s",
+}
+
+
+def run_cli(capfd: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
+    """Run ``bertctl ARGS`` in-process; return (exit code, stdout, stderr) at the fd level."""
+    code = 0
+    try:
+        main(list(args))
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    out, err = capfd.readouterr()
+    return code, out, err
+
+
+def test_every_command_has_help_with_an_example() -> None:
+    command = typer.main.get_command(app)
+    for name, sub in command.commands.items():  # type: ignore[attr-defined]
+        assert sub.help, name
+        assert "Example: bertctl " + name in sub.help, name
+
+
+@pytest.mark.sim
+def test_simulate_json_is_one_object_with_the_metrics(capfd: pytest.CaptureFixture[str]) -> None:
+    code, out, err = run_cli(capfd, "simulate", "pronk", "--seconds", "1", "--seed", "3", "--json")
+    assert code == 0, err
+    data = json.loads(out)  # nothing but the JSON object on stdout
+    assert data.keys() >= REQUIRED_JSON_KEYS
+    assert data["gait"] == "pronk"
+    assert data["seed"] == 3
+    assert data["duration_s"] == pytest.approx(1.0)
+    assert set(data["ratio_per_joint"]) == {f"{leg}_{j}" for leg in ("FR", "FL", "HR", "HL") for j in ("hip", "knee")}
+
+
+@pytest.mark.sim
+def test_simulate_param_override_reaches_the_trial(capfd: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = run_cli(
+        capfd, "simulate", "trot", "--seconds", "0.5", "--param", "step_length_m=0.04", "--deterministic", "--json"
+    )
+    assert code == 0
+    data = json.loads(out)
+    assert data["params"]["step_length_m"] == 0.04
+    assert data["deterministic"] is True
+
+
+@pytest.mark.sim
+def test_simulate_saves_a_trajectory(capfd: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    target = tmp_path / "trot.npz"
+    code, _, err = run_cli(capfd, "simulate", "trot", "--seconds", "0.5", "--save-trajectory", str(target))
+    assert code == 0, err
+    with np.load(target) as data:
+        assert data["joint_velocity_radps"].shape[1] == 8
+
+
+@pytest.mark.sim
+def test_simulate_renders_a_table(capfd: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = run_cli(capfd, "simulate", "trot", "--seconds", "0.5")
+    assert code == 0
+    assert "speed (m/s)" in out and "mean ratio R" in out
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["simulate", "gallop"], "unknown gait 'gallop'"),
+        (["simulate", "trot", "--param", "speed=1"], "unknown CPG parameter 'speed'"),
+        (["simulate", "trot", "--param", "step_length_m=0.5"], "outside its physical range"),
+        (["simulate", "trot", "--param", "step_length_m"], "NAME=VALUE"),
+        (["simulate", "trot", "--param", "step_length_m=fast"], "not a number"),
+        (["simulate", "trot", "--seconds", "-1"], "trial duration"),
+        (["simulate", "trot", "--urdf", "/nonexistent/bert.urdf"], "robot model not found"),
+        (["simulate", "trot", "--stiffness", "soft"], "--stiffness"),
+        (["simulate", "trot", "--stiffness", "-2"], "stiffness_nm_per_rad"),
+        (["simulate", "trot", "--no-such-option"], "No such option"),
+        (["simulate"], "Missing argument"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_code_2(
+    capfd: pytest.CaptureFixture[str], args: list[str], message: str
+) -> None:
+    code, out, err = run_cli(capfd, *args)
+    assert code == 2
+    assert out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert message in lines[0]
+    assert "Traceback" not in err
+
+
+def test_bad_input_from_a_real_process_has_no_traceback(tmp_path: Path) -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "bertctl", "simulate", "trot", "--urdf", str(tmp_path / "missing.urdf")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [f"error: robot model not found: {tmp_path / 'missing.urdf'}"]
+
+
+def test_gaits_lists_the_study_files(capfd: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = run_cli(capfd, "gaits", "--json")
+    assert code == 0
+    names = {g["gait"] for g in json.loads(out)}
+    assert {"trot", "pronk"} <= names
+
+
+def test_bare_command_prints_help(capfd: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = run_cli(capfd)
+    assert code == 0
+    assert "simulate" in out
