@@ -30,12 +30,14 @@ def _loop(mode: str, steps: int) -> None:
         from bertctl.trial import TrialSettings, run_trial
 
         gait = load_gait("trot")
-        run_trial(gait, gait.hand_tuned, sim, seed=0, settings=TrialSettings(duration_s=steps / sim.physics_hz))
+        run_trial(
+            gait, gait.hand_tuned, sim, seed=0, settings=TrialSettings(duration_s=steps / sim.settings.physics_hz)
+        )
         return
     c, robot, ids, torque_mode = sim._client, sim._robot, sim._joint_ids, sim._pb.TORQUE_CONTROL
     c.restoreState(sim._saved_state)
     stand = [s[0] for s in c.getJointStates(robot, ids)]
-    for _ in range(round(sim.settings.settle_s * sim.physics_hz) + steps):  # same settle as a trial
+    for _ in range(round(sim.settings.settle_s * sim.settings.physics_hz) + steps):  # same settle as a trial
         states = c.getJointStates(robot, ids)
         forces = [2.75 * (s0 - st[0]) - 0.01 * st[1] for s0, st in zip(stand, states, strict=True)]
         c.setJointMotorControlArray(robot, ids, torque_mode, forces=forces)

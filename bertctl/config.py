@@ -16,11 +16,12 @@ from bertctl.errors import ConfigError, UnknownNameError
 from bertctl.gaits import pattern_names
 from bertctl.paths import studies_dir
 from bertctl.rewards import PronkWeights
+from bertctl.search_space import SearchSpace, parse_search_space
 
 __all__ = ["OBJECTIVES", "GaitConfig", "gait_names", "load_gait", "parse_gait"]
 
 OBJECTIVES: tuple[str, ...] = ("forward_speed", "pronk_reward")
-_TOP_KEYS = {"gait", "hand_tuned", "objective"}
+_TOP_KEYS = {"gait", "hand_tuned", "objective", "search_space"}
 
 
 @dataclass(frozen=True)
@@ -34,6 +35,7 @@ class GaitConfig:
         hand_tuned: the hand-tuned baseline parameters.
         objective: ``forward_speed`` (mean forward speed, m/s) or ``pronk_reward``.
         pronk_weights: the reward weights (used by ``pronk_reward``; also reported for trot).
+        search_space: what ``bertctl optimize`` searches; holds the hand-tuned parameters.
         source: the file it came from.
     """
 
@@ -43,6 +45,7 @@ class GaitConfig:
     hand_tuned: CpgParams
     objective: str
     pronk_weights: PronkWeights
+    search_space: SearchSpace
     source: Path
 
 
@@ -103,6 +106,9 @@ def parse_gait(name: str, data: dict[str, Any], source: Path) -> GaitConfig:
         pronk_weights = PronkWeights(**weights)
     except TypeError:
         raise ConfigError(f"{source}: [objective.weights] needs z_velocity, angular_velocity and drift") from None
+    space = parse_search_space(data.get("search_space"), str(source))
+    if not space.contains(params):
+        raise ConfigError(f"{source}: the hand-tuned parameters lie outside [search_space]")
     return GaitConfig(
         name=name,
         pattern=pattern,
@@ -110,5 +116,6 @@ def parse_gait(name: str, data: dict[str, Any], source: Path) -> GaitConfig:
         hand_tuned=params,
         objective=kind,
         pronk_weights=pronk_weights,
+        search_space=space,
         source=source,
     )

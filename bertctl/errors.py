@@ -5,8 +5,11 @@ from __future__ import annotations
 __all__ = [
     "BertctlError",
     "ConfigError",
+    "InterruptError",
     "ModelError",
     "SimulationError",
+    "StorageError",
+    "StudyError",
     "UnknownNameError",
 ]
 
@@ -36,3 +39,17 @@ class SimulationError(BertctlError):
     """The simulation diverged (non-finite state); the run's result is not usable."""
 
     exit_code = 1
+
+
+class StorageError(ConfigError):
+    """The study storage cannot be opened: unreachable server, a file that is not a database."""
+
+
+class StudyError(ConfigError):
+    """A study is missing, empty, or does not fit the request (another gait, too few trials)."""
+
+
+class InterruptError(BertctlError):
+    """The user stopped a long command (Ctrl-C, SIGTERM); what was finished is stored."""
+
+    exit_code = 130

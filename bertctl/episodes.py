@@ -1,0 +1,106 @@
+"""bertctl's own table beside Optuna's: one row per evaluation episode.
+
+Optuna keeps the optimization trials; re-evaluations of candidates (and, later, of RL
+policies) are episodes that belong to no trial, so they live here. The schema is versioned in
+``bertctl_meta`` independently of Optuna's own (``optuna storage upgrade`` leaves it alone).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import math
+from typing import Any
+
+import sqlalchemy as sa
+from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column
+
+__all__ = ["SCHEMA_VERSION", "Base", "Episode", "Meta", "create_tables", "episodes_of", "next_episode_index"]
+
+SCHEMA_VERSION = 1
+
+
+class Base(DeclarativeBase):
+    """Declarative base of bertctl's tables."""
+
+
+class Meta(Base):
+    """Key-value facts about bertctl's tables (their schema version)."""
+
+    __tablename__ = "bertctl_meta"
+    key: Mapped[str] = mapped_column(sa.String(64), primary_key=True)
+    value: Mapped[str] = mapped_column(sa.Text)
+
+
+class Episode(Base):
+    """One evaluation episode of one candidate of a study.
+
+    ``candidate`` names what ran: ``hand-tuned`` or ``trial-<number>``; ``episode_index``
+    counts that candidate's episodes, so a candidate never has two rows for the same index.
+    """
+
+    __tablename__ = "bertctl_episodes"
+    __table_args__ = (sa.UniqueConstraint("study_name", "candidate", "episode_index"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True, autoincrement=True)
+    study_name: Mapped[str] = mapped_column(sa.String(512), index=True)
+    candidate: Mapped[str] = mapped_column(sa.String(64))
+    label: Mapped[str] = mapped_column(sa.String(64))
+    trial_number: Mapped[int | None]
+    episode_index: Mapped[int]
+    seed: Mapped[int] = mapped_column(sa.BigInteger)
+    params_json: Mapped[str] = mapped_column(sa.Text)
+    objective: Mapped[float]
+    speed_mps: Mapped[float]
+    mean_ratio: Mapped[float | None]
+    reward: Mapped[float]
+    max_height_gain_m: Mapped[float]
+    termination: Mapped[str] = mapped_column(sa.String(32))
+    fell: Mapped[bool]
+    duration_s: Mapped[float]
+    metrics_json: Mapped[str] = mapped_column(sa.Text)
+    config_json: Mapped[str] = mapped_column(sa.Text)
+    backend: Mapped[str] = mapped_column(sa.String(32))
+    bertctl_version: Mapped[str] = mapped_column(sa.String(64))
+    created_at: Mapped[dt.datetime] = mapped_column(sa.DateTime(timezone=True))
+
+    @property
+    def params(self) -> dict[str, float]:
+        """The CPG parameters the episode ran with."""
+        return json.loads(self.params_json)
+
+    @property
+    def metrics(self) -> dict[str, Any]:
+        """Every metric of the episode (``TrialResult.as_dict``)."""
+        return json.loads(self.metrics_json)
+
+
+def create_tables(engine: sa.Engine) -> None:
+    """Create bertctl's tables if missing and record their schema version."""
+    Base.metadata.create_all(engine, checkfirst=True)
+    with Session(engine) as session, session.begin():
+        if session.get(Meta, "schema_version") is None:
+            session.add(Meta(key="schema_version", value=str(SCHEMA_VERSION)))
+
+
+def finite_or_none(value: float) -> float | None:
+    """NaN (a ratio with a motor that never moved) is stored as NULL."""
+    return value if math.isfinite(value) else None
+
+
+def episodes_of(session: Session, study_name: str, candidate: str | None = None) -> list[Episode]:
+    """The study's episodes (of one candidate), oldest first."""
+    query = sa.select(Episode).where(Episode.study_name == study_name)
+    if candidate is not None:
+        query = query.where(Episode.candidate == candidate)
+    return list(session.scalars(query.order_by(Episode.id)))
+
+
+def next_episode_index(session: Session, study_name: str, candidate: str) -> int:
+    """The index the candidate's next episode gets."""
+    current = session.scalar(
+        sa.select(sa.func.max(Episode.episode_index)).where(
+            Episode.study_name == study_name, Episode.candidate == candidate
+        )
+    )
+    return 0 if current is None else current + 1

@@ -1,0 +1,169 @@
+"""The study database: Optuna's RDB storage, used as it is, plus bertctl's own tables beside it.
+
+Optuna's tables hold every optimization trial, so ``optuna-dashboard sqlite:///studies/bertctl.db``
+opens a bertctl study unchanged. bertctl adds only what Optuna has no place for (evaluation
+episodes; later RL runs), in tables prefixed ``bertctl_`` and versioned on their own.
+
+SQLite files are opened with a 60 s busy timeout and in WAL mode, so that several local
+processes can write one study; PostgreSQL is the storage for studies that span machines.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sqlite3
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import sqlalchemy as sa
+from sqlalchemy.engine import make_url
+from sqlalchemy.exc import ArgumentError, SQLAlchemyError
+from sqlalchemy.orm import Session
+
+from bertctl.errors import StorageError
+from bertctl.paths import studies_dir
+
+__all__ = [
+    "DEFAULT_DB_NAME",
+    "GRACE_PERIOD_S",
+    "HEARTBEAT_INTERVAL_S",
+    "default_storage_url",
+    "display_url",
+    "open_storage",
+    "resolve_storage_url",
+    "session_scope",
+]
+
+DEFAULT_DB_NAME = "bertctl.db"
+# Every writer sends a heartbeat this often; a RUNNING trial without one for the grace period
+# is stale (its process died) and gets failed and retried.
+HEARTBEAT_INTERVAL_S = 2
+GRACE_PERIOD_S = 10
+_SQLITE_MAGIC = b"SQLite format 3\x00"
+
+
+def default_storage_url() -> str:
+    """``sqlite:///studies/bertctl.db`` of the project: embedded, nothing to start."""
+    return f"sqlite:///{studies_dir() / DEFAULT_DB_NAME}"
+
+
+def display_url(url: str) -> str:
+    """The URL with any password hidden."""
+    try:
+        return make_url(url).render_as_string(hide_password=True)
+    except ArgumentError:
+        return url
+
+
+def resolve_storage_url(url: str | None, *, must_exist: bool = False) -> str:
+    """Check a storage URL before anything touches it.
+
+    A bare path is taken as an SQLite file. For SQLite, the folder must exist, and an existing
+    file must be an SQLite database; with ``must_exist`` the file must exist too.
+
+    Raises:
+        StorageError: malformed URL, missing folder or file, or a file that is not a database.
+    """
+    url = url or default_storage_url()
+    if "://" not in url:
+        url = f"sqlite:///{Path(url).resolve()}"
+    try:
+        parsed = make_url(url)
+    except ArgumentError:
+        raise StorageError(f"not a storage URL: {url!r}") from None
+    if parsed.get_backend_name() != "sqlite":
+        return url
+    path = Path(parsed.database or "")
+    if not parsed.database or parsed.database == ":memory:":
+        raise StorageError("an in-memory SQLite storage would lose every trial; give a file")
+    if not path.parent.is_dir():
+        raise StorageError(f"cannot open storage {display_url(url)}: folder {path.parent} does not exist")
+    if path.exists():
+        _check_sqlite_file(path)
+    elif must_exist:
+        raise StorageError(f"no study database at {path}")
+    return url
+
+
+def _check_sqlite_file(path: Path) -> None:
+    try:
+        with open(path, "rb") as handle:
+            header = handle.read(len(_SQLITE_MAGIC))
+    except OSError as exc:
+        raise StorageError(f"cannot read storage file {path}: {exc.strerror}") from None
+    if header and header != _SQLITE_MAGIC:
+        raise StorageError(f"{path} is not an SQLite database")
+
+
+def _engine_kwargs(url: str) -> dict[str, Any]:
+    if make_url(url).get_backend_name() == "sqlite":
+        return {"connect_args": {"timeout": 60}}
+    return {"pool_pre_ping": True, "connect_args": {"connect_timeout": 10}}
+
+
+def _enable_wal(url: str) -> None:
+    """WAL lets readers and one writer work at once; the mode is stored in the file."""
+    path = make_url(url).database
+    with contextlib.closing(sqlite3.connect(path, timeout=60)) as connection:
+        connection.execute("PRAGMA journal_mode=WAL")
+
+
+def open_storage(url: str, *, heartbeat: bool = True, create: bool = True) -> Any:
+    """Open Optuna's RDB storage (and bertctl's tables) at a checked URL.
+
+    Args:
+        url: from ``resolve_storage_url``.
+        heartbeat: send heartbeats for the trials this process runs, and fail and retry the
+            trials of writers that died (``RetryFailedTrialCallback``).
+        create: create the schema if the database is new. Pass False in workers, which must
+            find it created by their parent (concurrent creation races on SQLite).
+
+    Raises:
+        StorageError: the database cannot be reached or opened.
+    """
+    import optuna
+
+    from bertctl.episodes import create_tables
+
+    try:
+        if make_url(url).get_backend_name() == "sqlite" and create:
+            _enable_wal(url)
+        kwargs: dict[str, Any] = {"engine_kwargs": _engine_kwargs(url), "skip_table_creation": not create}
+        if heartbeat:
+            kwargs.update(
+                heartbeat_interval=HEARTBEAT_INTERVAL_S,
+                grace_period=GRACE_PERIOD_S,
+                failed_trial_callback=optuna.storages.RetryFailedTrialCallback(max_retry=3),
+            )
+        storage = optuna.storages.RDBStorage(url, **kwargs)
+        if create:
+            create_tables(storage.engine)
+    except (SQLAlchemyError, sqlite3.Error, ModuleNotFoundError) as exc:
+        raise StorageError(f"cannot open storage {display_url(url)}: {_reason(exc)}") from None
+    except RuntimeError as exc:  # optuna: schema of an older/newer version
+        raise StorageError(f"cannot use storage {display_url(url)}: {exc}") from None
+    return storage
+
+
+def _reason(exc: BaseException) -> str:
+    text = str(getattr(exc, "orig", None) or exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__
+
+
+@contextlib.contextmanager
+def session_scope(engine: sa.Engine) -> Iterator[Session]:
+    """One database session that commits on success, rolls back on error, and turns database
+    errors into ``StorageError``."""
+    session = Session(engine)
+    try:
+        yield session
+        session.commit()
+    except SQLAlchemyError as exc:
+        session.rollback()
+        raise StorageError(f"database error: {_reason(exc)}") from None
+    except BaseException:
+        session.rollback()
+        raise
+    finally:
+        session.close()
