@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import shlex
 import sys
 from pathlib import Path
 from typing import Annotated, Any
@@ -17,7 +18,8 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from bertctl.errors import BertctlError, ConfigError
+from bertctl.errors import BertctlError, ConfigError, InterruptError
+from bertctl.render import evaluation_table, metrics_table, optimize_table, progress_bar
 
 __all__ = ["app", "main"]
 
@@ -67,37 +69,6 @@ def _json_safe(value: Any) -> Any:
     return value
 
 
-def _fmt(value: Any) -> str:
-    if isinstance(value, float):
-        return "—" if not math.isfinite(value) else f"{value:.4g}"
-    return str(value)
-
-
-def _metrics_table(results: list[dict[str, Any]]) -> Table:
-    table = Table(title="Trial metrics")
-    table.add_column("metric")
-    for result in results:
-        table.add_column(f"{result['gait']} (seed {result['seed']})", justify="right")
-    rows = [
-        ("termination", "termination"),
-        ("duration (s)", "duration_s"),
-        ("speed (m/s)", "speed_mps"),
-        ("mean ratio R", "mean_ratio"),
-        ("max motor velocity (rad/s)", "max_motor_velocity_radps"),
-        ("max joint velocity (rad/s)", "max_joint_velocity_radps"),
-        ("max height gain (m)", "max_height_gain_m"),
-        ("reward", "reward"),
-        ("objective", "objective"),
-        ("wall time (s)", "wall_s"),
-    ]
-    for label, key in rows:
-        table.add_row(label, *(_fmt(r[key]) for r in results))
-    terms = dict.fromkeys(t for r in results for t in r["reward_terms"])
-    for term in terms:
-        table.add_row(f"  reward term {term}", *(_fmt(r["reward_terms"].get(term, float("nan"))) for r in results))
-    return table
-
-
 @app.command()
 def simulate(
     gait: Annotated[str, typer.Argument(help="Gait name: a study file studies/<GAIT>.toml (trot, pronk, ...).")],
@@ -142,7 +113,7 @@ def simulate(
     if as_json:
         print(json.dumps(_json_safe(result.as_dict())))
     else:
-        stdout.print(_metrics_table([result.as_dict()]))
+        stdout.print(metrics_table([result.as_dict()]))
 
 
 @app.command()
@@ -160,7 +131,92 @@ def demo(
     if as_json:
         print(json.dumps(_json_safe(results)))
     else:
-        stdout.print(_metrics_table(results))
+        stdout.print(metrics_table(results))
+
+
+def _command_line() -> str:
+    return shlex.join(["bertctl", *sys.argv[1:]])
+
+
+@app.command()
+def optimize(
+    gait: Annotated[str, typer.Argument(help="Gait name: a study file studies/<GAIT>.toml (trot, pronk, ...).")],
+    trials: Annotated[
+        int | None, typer.Option(help="Finished trials the study should hold in total (default: the paper's budget).")
+    ] = None,
+    storage: Annotated[
+        str | None, typer.Option(help="Storage URL or SQLite file (default: studies/bertctl.db).")
+    ] = None,
+    study: Annotated[str | None, typer.Option(help="Study name (default: the gait's name).")] = None,
+    sampler: Annotated[str, typer.Option(help="tpe (multivariate), cmaes or random.")] = "tpe",
+    seed: Annotated[int, typer.Option(help="Seed of the sampler and of the trials' noise.")] = 0,
+    n_jobs: Annotated[int, typer.Option("--n-jobs", help="Simulation processes on this machine.")] = 1,
+    backend: Annotated[str, typer.Option(help="Where trials run: sim.")] = "sim",
+    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON on stdout.")] = False,
+) -> None:
+    """Optimize GAIT's five CPG parameters with Optuna, every trial kept in the study.
+
+    Re-running the command resumes the study until it holds --trials finished trials.
+    Ctrl-C or SIGTERM stops it with a summary (exit 130); finished trials are never lost.
+
+    Example: bertctl optimize trot --trials 250 --n-jobs 2
+    """
+    from bertctl.config import load_gait
+    from bertctl.optimize import OptimizeRequest
+    from bertctl.optimize import optimize as run
+
+    budget = trials if trials is not None else load_gait(gait).paper_trials
+    request = OptimizeRequest(
+        gait=gait,
+        trials=budget,
+        storage=storage,
+        study=study,
+        sampler=sampler,
+        seed=seed,
+        n_jobs=n_jobs,
+        backend=backend,
+        command_line=_command_line(),
+    )
+    try:
+        with progress_bar(stderr, f"optimize {request.study_name}", budget) as update:
+            summary = run(request, lambda p: update(p.complete, p.best_value, p.baseline_value))
+    except InterruptError as exc:
+        _show(exc.summary.as_dict(), optimize_table, as_json, to_stderr=not as_json)  # type: ignore[attr-defined]
+        raise
+    _show(summary.as_dict(), optimize_table, as_json)
+
+
+@app.command()
+def evaluate(
+    study: Annotated[str | None, typer.Option(help="Study name (default: the storage's only study).")] = None,
+    top: Annotated[int, typer.Option(help="How many of the best finished trials to re-evaluate.")] = 5,
+    episodes: Annotated[int, typer.Option(help="New episodes per candidate (and for the hand-tuned gait).")] = 5,
+    storage: Annotated[
+        str | None, typer.Option(help="Storage URL or SQLite file (default: studies/bertctl.db).")
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON on stdout.")] = False,
+) -> None:
+    """Re-evaluate the best trials of a study and the hand-tuned gait for more episodes.
+
+    Prints each candidate's mean and 95% bootstrap interval and names the most reliable
+    one, which later commands use as the optimized CPG. Running it again adds episodes.
+
+    Example: bertctl evaluate --study trot --top 5 --episodes 5
+    """
+    from bertctl.evaluate import EvaluateRequest
+    from bertctl.evaluate import evaluate as run
+
+    request = EvaluateRequest(study=study, storage=storage, top=top, episodes=episodes, command_line=_command_line())
+    with progress_bar(stderr, "evaluate", (top + 1) * episodes) as update:
+        summary = run(request, lambda done, total: update(done))
+    _show(summary.as_dict(), evaluation_table, as_json)
+
+
+def _show(data: dict[str, Any], table: Any, as_json: bool, to_stderr: bool = False) -> None:
+    if as_json:
+        print(json.dumps(_json_safe(data)))
+    else:
+        (stderr if to_stderr else stdout).print(table(data))
 
 
 @app.command()

@@ -36,6 +36,7 @@ class GaitConfig:
         objective: ``forward_speed`` (mean forward speed, m/s) or ``pronk_reward``.
         pronk_weights: the reward weights (used by ``pronk_reward``; also reported for trot).
         search_space: what ``bertctl optimize`` searches; holds the hand-tuned parameters.
+        paper_trials: the paper's optimization budget for the gait (the default ``--trials``).
         source: the file it came from.
     """
 
@@ -46,6 +47,7 @@ class GaitConfig:
     objective: str
     pronk_weights: PronkWeights
     search_space: SearchSpace
+    paper_trials: int
     source: Path
 
 
@@ -88,7 +90,10 @@ def parse_gait(name: str, data: dict[str, Any], source: Path) -> GaitConfig:
     unknown = sorted(set(data) - _TOP_KEYS)
     if unknown:
         raise ConfigError(f"{source}: unknown table {unknown[0]!r}")
-    gait = _table(data, "gait", {"pattern", "description"}, source)
+    gait = _table(data, "gait", {"pattern", "description", "paper_trials"}, source)
+    trials = gait.get("paper_trials", 100)
+    if not isinstance(trials, int) or isinstance(trials, bool) or trials < 1:
+        raise ConfigError(f"{source}: [gait] paper_trials must be a positive integer")
     pattern = gait.get("pattern")
     if pattern not in pattern_names():
         raise UnknownNameError(f"{source}: unknown pattern {pattern!r}; known: {', '.join(pattern_names())}")
@@ -117,5 +122,6 @@ def parse_gait(name: str, data: dict[str, Any], source: Path) -> GaitConfig:
         objective=kind,
         pronk_weights=pronk_weights,
         search_space=space,
+        paper_trials=trials,
         source=source,
     )

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import sqlite3
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -126,6 +127,9 @@ def open_storage(url: str, *, heartbeat: bool = True, create: bool = True) -> An
 
     from bertctl.episodes import create_tables
 
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    from bertctl.study import retry_trial
+
     try:
         if make_url(url).get_backend_name() == "sqlite" and create:
             _enable_wal(url)
@@ -134,9 +138,11 @@ def open_storage(url: str, *, heartbeat: bool = True, create: bool = True) -> An
             kwargs.update(
                 heartbeat_interval=HEARTBEAT_INTERVAL_S,
                 grace_period=GRACE_PERIOD_S,
-                failed_trial_callback=optuna.storages.RetryFailedTrialCallback(max_retry=3),
+                heartbeat_stale_trial_callback=retry_trial,
             )
-        storage = optuna.storages.RDBStorage(url, **kwargs)
+        with warnings.catch_warnings():  # heartbeats are "experimental" since Optuna 2.9; we rely on them
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            storage = optuna.storages.RDBStorage(url, **kwargs)
         if create:
             create_tables(storage.engine)
     except (SQLAlchemyError, sqlite3.Error, ModuleNotFoundError) as exc:

@@ -1,0 +1,304 @@
+"""``bertctl evaluate``: re-run the best candidates of a study, because one trial is noisy.
+
+The K best finished trials and the hand-tuned baseline run E more episodes each, with seeds no
+trial used. Every episode becomes a row of ``bertctl_episodes`` as soon as it ends; statistics
+use all of a candidate's stored episodes, so running evaluate again adds episodes and never
+duplicates or drops one. The candidate with the best mean objective is recorded on the study
+as "the optimized CPG" (``bertctl_optimized_cpg``), which later commands build on.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from bertctl import __version__
+from bertctl.config import GaitConfig, load_gait
+from bertctl.cpg import CpgParams
+from bertctl.episodes import Episode, create_tables, episodes_of, finite_or_none, next_episode_index
+from bertctl.errors import ConfigError, StudyError
+from bertctl.stats import Estimate, bootstrap_mean
+from bertctl.storage import display_url, open_storage, resolve_storage_url, session_scope
+from bertctl.study import BASELINE_ATTR, GAIT_ATTR, load_existing_study, reap_dead_trials, record_invocation
+
+__all__ = [
+    "EVAL_SEED_BASE",
+    "HAND_TUNED",
+    "OPTIMIZED_ATTR",
+    "CandidateStats",
+    "EvaluateRequest",
+    "EvaluationSummary",
+    "candidate_stats",
+    "evaluate",
+]
+
+EVAL_SEED_BASE = 10**12  # far above every trial seed (study_seed * 1_000_003 + trial number)
+HAND_TUNED = "hand-tuned"
+OPTIMIZED_ATTR = "bertctl_optimized_cpg"
+LABELS = {HAND_TUNED: "cpg-hand-tuned"}
+
+
+@dataclass(frozen=True)
+class EvaluateRequest:
+    """What ``bertctl evaluate`` was asked to do."""
+
+    study: str | None = None
+    storage: str | None = None
+    top: int = 5
+    episodes: int = 5
+    command_line: str = ""
+
+    def __post_init__(self) -> None:
+        if self.top < 1:
+            raise ConfigError(f"--top must be at least 1, got {self.top}")
+        if self.episodes < 1:
+            raise ConfigError(f"--episodes must be at least 1, got {self.episodes}")
+
+
+@dataclass
+class CandidateStats:
+    """A candidate's stored episodes, summarized."""
+
+    candidate: str
+    trial_number: int | None
+    params: dict[str, float]
+    trial_value: float | None
+    objective: Estimate
+    speed_mps: Estimate
+    mean_ratio: Estimate
+    falls: int
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain JSON-able data."""
+        data = asdict(self)
+        for key in ("objective", "speed_mps", "mean_ratio"):
+            data[key] = getattr(self, key).as_dict()
+        return data
+
+
+@dataclass
+class EvaluationSummary:
+    """The result of ``evaluate``: every candidate's statistics and the most reliable one."""
+
+    study: str
+    storage: str
+    gait: str
+    objective: str
+    episodes_added: int
+    candidates: list[CandidateStats]
+    most_reliable: str
+    hand_tuned: CandidateStats
+    wall_s: float = 0.0
+    reaped_trials: list[int] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain JSON-able data."""
+        return {
+            "study": self.study,
+            "storage": self.storage,
+            "gait": self.gait,
+            "objective": self.objective,
+            "episodes_added": self.episodes_added,
+            "most_reliable": self.most_reliable,
+            "candidates": [c.as_dict() for c in self.candidates],
+            "hand_tuned": self.hand_tuned.as_dict(),
+            "wall_s": self.wall_s,
+            "reaped_trials": self.reaped_trials,
+        }
+
+
+@dataclass(frozen=True)
+class _Candidate:
+    name: str
+    trial_number: int | None
+    params: CpgParams
+    trial_value: float | None
+
+
+def _pick_study(storage: Any, requested: str | None) -> str:
+    import optuna
+
+    if requested:
+        return requested
+    names = sorted(s.study_name for s in optuna.get_all_study_summaries(storage, include_best_trial=False))
+    if len(names) == 1:
+        return names[0]
+    if not names:
+        raise StudyError("the storage holds no study; run bertctl optimize first")
+    raise StudyError(f"the storage holds several studies ({', '.join(names)}); choose one with --study")
+
+
+def _candidates(study: Any, gait: GaitConfig, top: int) -> list[_Candidate]:
+    from optuna.trial import TrialState
+
+    finished = [
+        t
+        for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+        if not t.user_attrs.get(BASELINE_ATTR)
+    ]
+    finished.sort(key=lambda t: t.value, reverse=True)
+    chosen: list[_Candidate] = []
+    seen: set[tuple[float, ...]] = set()
+    for trial in finished:
+        params = CpgParams.from_mapping(
+            {**gait.hand_tuned.as_dict(), **trial.user_attrs.get("all_params", trial.params)}
+        )
+        key = tuple(params.as_dict().values())
+        if key in seen:  # a retried trial runs the same parameters again
+            continue
+        seen.add(key)
+        chosen.append(_Candidate(f"trial-{trial.number}", trial.number, params, trial.value))
+        if len(chosen) == top:
+            return chosen
+    raise StudyError(
+        f"--top {top} asks for more candidates than the study's {len(chosen)} finished trials "
+        "(besides the hand-tuned baseline)"
+    )
+
+
+def evaluate(request: EvaluateRequest, on_episode: Callable[[int, int], None] | None = None) -> EvaluationSummary:
+    """Re-evaluate the study's top candidates and its hand-tuned baseline.
+
+    Args:
+        request: the validated request.
+        on_episode: called as ``on_episode(done, total)`` after each stored episode.
+
+    Raises:
+        StorageError, StudyError, ConfigError: bad input; nothing is written.
+    """
+    import optuna
+
+    from bertctl.backends.pybullet_sim import PyBulletSim
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    start = time.perf_counter()
+    url = resolve_storage_url(request.storage, must_exist=True)
+    storage = open_storage(url, heartbeat=True, create=False)
+    study = load_existing_study(storage, _pick_study(storage, request.study))
+    gait_name = study.user_attrs.get(GAIT_ATTR)
+    if gait_name is None:
+        raise StudyError(f"study {study.study_name!r} was not made by bertctl optimize")
+    gait = load_gait(gait_name)
+    candidates = _candidates(study, gait, request.top)
+    create_tables(storage.engine)
+    reaped = reap_dead_trials(study)
+    record_invocation(
+        study,
+        request.command_line,
+        study.user_attrs.get("bertctl_config", {}),
+        {"command": "evaluate", "top": request.top, "episodes": request.episodes},
+    )
+    everyone = [_Candidate(HAND_TUNED, None, gait.hand_tuned, None), *candidates]
+    backend = PyBulletSim()
+    try:
+        added = _run_episodes(storage.engine, study.study_name, gait, everyone, request.episodes, backend, on_episode)
+    finally:
+        backend.close()
+    with session_scope(storage.engine) as session:
+        stats = [
+            candidate_stats(session, study.study_name, c.name, c.trial_number, c.params.as_dict(), c.trial_value)
+            for c in everyone
+        ]
+    best = max(stats[1:], key=lambda s: s.objective.mean)
+    study.set_user_attr(
+        OPTIMIZED_ATTR,
+        {
+            "candidate": best.candidate,
+            "trial_number": best.trial_number,
+            "params": best.params,
+            "mean_objective": best.objective.mean,
+            "episodes": best.objective.n,
+        },
+    )
+    return EvaluationSummary(
+        study=study.study_name,
+        storage=display_url(url),
+        gait=gait.name,
+        objective=gait.objective,
+        episodes_added=added,
+        candidates=stats[1:],
+        most_reliable=best.candidate,
+        hand_tuned=stats[0],
+        wall_s=time.perf_counter() - start,
+        reaped_trials=reaped,
+    )
+
+
+def _run_episodes(
+    engine: Any,
+    study_name: str,
+    gait: GaitConfig,
+    candidates: list[_Candidate],
+    episodes: int,
+    backend: Any,
+    on_episode: Callable[[int, int], None] | None,
+) -> int:
+    """Run and store ``episodes`` new episodes per candidate; each row is committed at once."""
+    from bertctl.optimize import robot_description
+    from bertctl.trial import run_trial
+
+    config = json.dumps({"gait": gait.name, "robot": robot_description()})
+    total, done = len(candidates) * episodes, 0
+    for candidate in candidates:
+        for _ in range(episodes):
+            with session_scope(engine) as session:
+                index = next_episode_index(session, study_name, candidate.name)
+            seed = EVAL_SEED_BASE + index
+            result = run_trial(gait, candidate.params, backend, seed=seed)
+            with session_scope(engine) as session:
+                session.add(_episode_row(study_name, candidate, index, seed, result, config))
+            done += 1
+            if on_episode is not None:
+                on_episode(done, total)
+    return done
+
+
+def _episode_row(study_name: str, candidate: _Candidate, index: int, seed: int, result: Any, config: str) -> Episode:
+    return Episode(
+        study_name=study_name,
+        candidate=candidate.name,
+        label=LABELS.get(candidate.name, "cpg-optimized-candidate"),
+        trial_number=candidate.trial_number,
+        episode_index=index,
+        seed=seed,
+        params_json=json.dumps(result.params),
+        objective=result.objective,
+        speed_mps=result.speed_mps,
+        mean_ratio=finite_or_none(result.mean_ratio),
+        reward=result.reward,
+        max_height_gain_m=result.max_height_gain_m,
+        termination=result.termination,
+        fell=result.fell,
+        duration_s=result.duration_s,
+        metrics_json=json.dumps(result.as_dict(), allow_nan=True),
+        config_json=config,
+        backend=result.backend,
+        bertctl_version=__version__,
+        created_at=dt.datetime.now(dt.UTC),
+    )
+
+
+def candidate_stats(
+    session: Any,
+    study_name: str,
+    candidate: str,
+    trial_number: int | None,
+    params: dict[str, float],
+    trial_value: float | None,
+) -> CandidateStats:
+    """Statistics over every stored episode of one candidate."""
+    rows = episodes_of(session, study_name, candidate)
+    return CandidateStats(
+        candidate=candidate,
+        trial_number=trial_number,
+        params=params,
+        trial_value=trial_value,
+        objective=bootstrap_mean([r.objective for r in rows]),
+        speed_mps=bootstrap_mean([r.speed_mps for r in rows]),
+        mean_ratio=bootstrap_mean([r.mean_ratio for r in rows if r.mean_ratio is not None]),
+        falls=sum(r.fell for r in rows),
+    )

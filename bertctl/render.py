@@ -1,0 +1,142 @@
+"""Rich rendering for the CLI: tables and progress bars. The library returns data; this shows it."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from collections.abc import Callable, Iterator
+from typing import Any
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.table import Table
+
+__all__ = ["evaluation_table", "fmt", "metrics_table", "optimize_table", "progress_bar"]
+
+
+def fmt(value: Any, digits: int = 4) -> str:
+    """A number with ``digits`` significant digits; missing or NaN values as an em dash."""
+    if value is None:
+        return "—"
+    if isinstance(value, float):
+        return "—" if not math.isfinite(value) else f"{value:.{digits}g}"
+    return str(value)
+
+
+def metrics_table(results: list[dict[str, Any]]) -> Table:
+    """One column per trial result (``TrialResult.as_dict``)."""
+    table = Table(title="Trial metrics")
+    table.add_column("metric")
+    for result in results:
+        table.add_column(f"{result['gait']} (seed {result['seed']})", justify="right")
+    rows = [
+        ("termination", "termination"),
+        ("duration (s)", "duration_s"),
+        ("speed (m/s)", "speed_mps"),
+        ("mean ratio R", "mean_ratio"),
+        ("max motor velocity (rad/s)", "max_motor_velocity_radps"),
+        ("max joint velocity (rad/s)", "max_joint_velocity_radps"),
+        ("max height gain (m)", "max_height_gain_m"),
+        ("reward", "reward"),
+        ("objective", "objective"),
+        ("wall time (s)", "wall_s"),
+    ]
+    for label, key in rows:
+        table.add_row(label, *(fmt(r[key]) for r in results))
+    terms = dict.fromkeys(t for r in results for t in r["reward_terms"])
+    for term in terms:
+        table.add_row(f"  reward term {term}", *(fmt(r["reward_terms"].get(term)) for r in results))
+    return table
+
+
+def optimize_table(summary: dict[str, Any]) -> Table:
+    """The state of a study after ``optimize``."""
+    table = Table(title=f"Study {summary['study']} ({summary['gait']}, {summary['objective']})", show_header=False)
+    table.add_column("key")
+    table.add_column("value", justify="right")
+    ratio = None
+    if summary["best_value"] is not None and summary["baseline_value"]:
+        ratio = summary["best_value"] / summary["baseline_value"]
+    rows = [
+        ("storage", summary["storage"]),
+        ("finished trials", f"{summary['complete']} of {summary['target']} ({summary['run_now']} run now)"),
+        ("failed / running / waiting", f"{summary['failed']} / {summary['running']} / {summary['waiting']}"),
+        ("hand-tuned trial value", fmt(summary["baseline_value"])),
+        (
+            "best trial",
+            f"#{summary['best_trial']}: {fmt(summary['best_value'])}" if summary["best_trial"] is not None else "—",
+        ),
+        ("best / hand-tuned (single trials)", fmt(ratio, 3) + "x" if ratio is not None else "—"),
+        ("wall time (s)", fmt(summary["wall_s"], 3)),
+    ]
+    for name, value in summary["best_params"].items():
+        rows.append((f"  best {name}", fmt(value)))
+    if summary["reaped_trials"]:
+        rows.append(("trials of dead workers failed and retried", ", ".join(map(str, summary["reaped_trials"]))))
+    for key, value in rows:
+        table.add_row(key, value)
+    return table
+
+
+def _interval(estimate: dict[str, Any]) -> str:
+    if estimate["mean"] is None:
+        return "—"
+    return f"{fmt(estimate['mean'])} [{fmt(estimate['low'])}, {fmt(estimate['high'])}]"
+
+
+def evaluation_table(summary: dict[str, Any]) -> Table:
+    """Each candidate's mean and 95% bootstrap interval over its stored episodes."""
+    table = Table(title=f"Evaluation of study {summary['study']}: mean [95% bootstrap CI]")
+    for column in ("candidate", "episodes", "trial value", "objective", "speed (m/s)", "mean ratio R", "falls"):
+        table.add_column(column, justify="left" if column == "candidate" else "right")
+    for candidate in [summary["hand_tuned"], *summary["candidates"]]:
+        name = candidate["candidate"]
+        if name == summary["most_reliable"]:
+            name = f"[bold green]{name} (most reliable)[/bold green]"
+        table.add_row(
+            name,
+            str(candidate["objective"]["n"]),
+            fmt(candidate["trial_value"]),
+            _interval(candidate["objective"]),
+            _interval(candidate["speed_mps"]),
+            _interval(candidate["mean_ratio"]),
+            str(candidate["falls"]),
+        )
+    return table
+
+
+@contextlib.contextmanager
+def progress_bar(console: Console, description: str, total: int) -> Iterator[Callable[..., None]]:
+    """A progress bar with an ETA; yields ``update(completed, best=None, baseline=None)``.
+
+    The bar appears with the first update, so that input errors found before any work starts
+    stay the only line on stderr.
+    """
+    columns = (
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[status]}"),
+        TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+    )
+    progress = Progress(*columns, console=console, transient=False)
+    task = progress.add_task(description, total=total, status="")
+    started = False
+
+    def update(completed: int, best: float | None = None, baseline: float | None = None) -> None:
+        nonlocal started
+        if not started:
+            progress.start()
+            started = True
+        status = ""
+        if best is not None:
+            status = f"best {fmt(best)}" + (f" (hand-tuned {fmt(baseline)})" if baseline is not None else "")
+        progress.update(task, completed=min(completed, total), status=status)
+
+    try:
+        yield update
+    finally:
+        if started:
+            progress.stop()

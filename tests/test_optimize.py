@@ -1,0 +1,278 @@
+"""``bertctl optimize``: the study as the trial database, resuming, crashes, and parallel writers."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import time
+from collections import Counter
+from pathlib import Path
+
+import optuna
+import pytest
+from optuna.trial import FixedTrial, TrialState
+
+from bertctl.config import load_gait
+from bertctl.errors import ConfigError, StorageError, UnknownNameError
+from bertctl.optimize import OptimizeRequest, optimize, trial_seed
+from tests.conftest import bertctl_command
+
+pytestmark = pytest.mark.sim
+
+
+def _study(db: Path | str, name: str = "trot") -> optuna.Study:
+    url = db if isinstance(db, str) else f"sqlite:///{db}"
+    return optuna.load_study(study_name=name, storage=url)
+
+
+def _states(study: optuna.Study) -> Counter:
+    return Counter(t.state for t in study.get_trials(deepcopy=False))
+
+
+# -- search space --------------------------------------------------------------------------
+def test_search_space_samples_typed_parameters() -> None:
+    pronk = load_gait("pronk")
+    fixed = {
+        "ground_clearance_m": 0.02,
+        "ground_penetration_m": 0.01,
+        "omega_swing_radps": 30.0,
+        "omega_stance_radps": 12.0,
+    }
+    params = pronk.search_space.sample(FixedTrial(fixed))
+    assert params.step_length_m == 0.0  # fixed for the pronk, never searched
+    assert "step_length_m" not in pronk.search_space.searched()
+    assert params.omega_swing_radps == 30.0
+    assert set(load_gait("trot").search_space.searched()) == set(params.names())
+
+
+def test_hand_tuned_parameters_lie_in_the_search_space() -> None:
+    for name in ("trot", "pronk"):
+        gait = load_gait(name)
+        assert gait.search_space.contains(gait.hand_tuned)
+
+
+# -- a study ---------------------------------------------------------------------------------
+def test_first_trial_is_the_hand_tuned_baseline_and_metrics_are_stored(tmp_path: Path) -> None:
+    db = tmp_path / "s.db"
+    summary = optimize(OptimizeRequest(gait="trot", trials=4, storage=str(db), command_line="bertctl optimize trot"))
+    assert summary.complete == 4 and summary.running == 0
+    study = _study(db)
+    trials = study.get_trials()
+    first = trials[0]
+    assert first.user_attrs["baseline"] is True
+    gait = load_gait("trot")
+    assert first.params == pytest.approx(gait.search_space.searched_values(gait.hand_tuned))
+    for key in (
+        "speed_mps",
+        "mean_ratio",
+        "ratio_per_joint",
+        "reward",
+        "reward_terms",
+        "max_height_gain_m",
+        "termination",
+        "fell",
+        "sim_seed",
+        "wall_s",
+        "backend",
+        "version",
+        "worker",
+    ):
+        assert key in first.user_attrs, key
+    assert first.value == first.user_attrs["speed_mps"]  # the trot's objective: mean forward speed
+    assert [t.user_attrs["sim_seed"] for t in trials] == [trial_seed(0, t.number) for t in trials]
+    attrs = study.user_attrs
+    assert attrs["bertctl_gait"] == "trot"
+    assert attrs["bertctl_invocations"][-1]["command_line"] == "bertctl optimize trot"
+    assert attrs["bertctl_config"]["robot"]["actuator"]["stiffness_nm_per_rad"] == 2.75
+    assert "[search_space]" in attrs["bertctl_config"]["study_file"]
+    assert attrs["bertctl_version"]
+
+
+def test_trials_counts_finished_trials_and_rerunning_resumes(tmp_path: Path) -> None:
+    db = tmp_path / "s.db"
+    optimize(OptimizeRequest(gait="trot", trials=3, storage=str(db)))
+    first = [(t.number, t.value, t.params) for t in _study(db).get_trials()]
+    summary = optimize(OptimizeRequest(gait="trot", trials=5, storage=str(db)))
+    assert summary.complete == 5 and summary.run_now == 2
+    trials = _study(db).get_trials()
+    assert [(t.number, t.value, t.params) for t in trials[:3]] == first
+    assert sum(bool(t.user_attrs.get("baseline")) for t in trials) == 1  # not enqueued again
+    assert optimize(OptimizeRequest(gait="trot", trials=5, storage=str(db))).run_now == 0
+
+
+def test_same_seed_same_study(tmp_path: Path) -> None:
+    runs = []
+    for name in ("a.db", "b.db"):
+        optimize(OptimizeRequest(gait="pronk", trials=4, storage=str(tmp_path / name), seed=7))
+        runs.append([(t.params, t.value) for t in _study(tmp_path / name, "pronk").get_trials()])
+    assert runs[0] == runs[1]
+
+
+def test_a_study_keeps_its_gait(tmp_path: Path) -> None:
+    db = tmp_path / "s.db"
+    optimize(OptimizeRequest(gait="trot", trials=1, storage=str(db), study="shared"))
+    with pytest.raises(ConfigError, match="optimizes 'trot'"):
+        optimize(OptimizeRequest(gait="pronk", trials=1, storage=str(db), study="shared"))
+
+
+def test_parallel_jobs_share_the_study(tmp_path: Path) -> None:
+    db = tmp_path / "s.db"
+    summary = optimize(OptimizeRequest(gait="trot", trials=8, storage=str(db), n_jobs=2))
+    states = _states(_study(db))
+    assert 8 <= states[TrialState.COMPLETE] <= 9  # a worker's last trial may finish after the 8th
+    assert states[TrialState.RUNNING] == 0
+    assert summary.complete == states[TrialState.COMPLETE]
+    workers = {t.user_attrs["worker"] for t in _study(db).get_trials()}
+    assert len(workers) >= 2  # the trials really ran in several processes
+
+
+# -- bad input ---------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("kwargs", "error", "message"),
+    [
+        ({"trials": 0}, ConfigError, "--trials"),
+        ({"sampler": "grid"}, UnknownNameError, "unknown sampler"),
+        ({"n_jobs": 0}, ConfigError, "--n-jobs"),
+        ({"backend": "robot"}, UnknownNameError, "unknown backend"),
+    ],
+)
+def test_bad_requests_are_refused(kwargs: dict, error: type, message: str) -> None:
+    with pytest.raises(error, match=message):
+        OptimizeRequest(gait="trot", **{"trials": 3, **kwargs})
+
+
+def _run(*args: str, timeout: float = 120, **kwargs: object) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(bertctl_command(*args), capture_output=True, text=True, timeout=timeout, **kwargs)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["optimize", "trot", "--trials", "0"], "--trials must be at least 1"),
+        (["optimize", "gallop", "--trials", "2"], "unknown gait 'gallop'"),
+        (["optimize", "trot", "--trials", "2", "--sampler", "grid"], "unknown sampler 'grid'"),
+        (
+            ["optimize", "trot", "--trials", "2", "--storage", "postgresql+psycopg2://u@127.0.0.1:1/x"],
+            "cannot open storage",
+        ),
+        (["optimize", "trot", "--trials", "2", "--storage", "/nonexistent/dir/s.db"], "does not exist"),
+    ],
+)
+def test_bad_input_exits_2_with_one_line(args: list[str], message: str) -> None:
+    proc = _run(*args)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], proc.stderr
+
+
+def test_a_file_that_is_not_a_database_is_left_alone(tmp_path: Path) -> None:
+    notes = tmp_path / "notes.db"
+    notes.write_text("my lab notes\n")
+    proc = _run("optimize", "trot", "--trials", "2", "--storage", str(notes))
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [f"error: {notes} is not an SQLite database"]
+    assert notes.read_text() == "my lab notes\n"
+    assert not list(tmp_path.glob("notes.db-*"))
+
+
+def test_storage_errors_are_storage_errors(tmp_path: Path) -> None:
+    with pytest.raises(StorageError):
+        optimize(OptimizeRequest(gait="trot", trials=1, storage="sqlite:///:memory:"))
+
+
+# -- crashes and interrupts --------------------------------------------------------------------
+def _wait_for(predicate, timeout_s: float = 90.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        time.sleep(0.05)
+    raise AssertionError("timed out")
+
+
+def _running_after(db: Path, finished: int) -> bool:
+    try:
+        states = _states(_study(db))
+    except Exception:
+        return False
+    return states[TrialState.COMPLETE] >= finished and states[TrialState.RUNNING] == 1
+
+
+def test_kill_9_mid_trial_loses_nothing_and_the_rerun_completes(tmp_path: Path) -> None:
+    db = tmp_path / "s.db"
+    args = ("optimize", "trot", "--trials", "7", "--storage", str(db))
+    proc = subprocess.Popen(bertctl_command(*args), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _wait_for(lambda: _running_after(db, 3))
+    time.sleep(0.2)  # into the trial
+    proc.kill()
+    proc.wait()
+    before = {t.number: (t.value, t.params) for t in _study(db).get_trials() if t.state == TrialState.COMPLETE}
+    killed = [t.number for t in _study(db).get_trials() if t.state == TrialState.RUNNING]
+    assert len(killed) == 1  # the zombie Optuna would leave RUNNING forever
+    rerun = _run(*args, "--json")
+    assert rerun.returncode == 0, rerun.stderr
+    summary = json.loads(rerun.stdout)
+    assert summary["reaped_trials"] == killed
+    trials = _study(db).get_trials()
+    states = Counter(t.state for t in trials)
+    assert states[TrialState.RUNNING] == 0 and states[TrialState.COMPLETE] == 7
+    assert {t.number: (t.value, t.params) for t in trials if t.number in before} == before
+    assert trials[killed[0]].state == TrialState.FAIL
+    retried = [t for t in trials if t.system_attrs.get("failed_trial") == killed[0]]
+    assert len(retried) == 1 and retried[0].state == TrialState.COMPLETE
+    assert retried[0].params == trials[killed[0]].params  # its parameters were tried again
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_interrupt_exits_130_with_a_consistent_study(tmp_path: Path, sig: signal.Signals) -> None:
+    db = tmp_path / "s.db"
+    proc = subprocess.Popen(
+        bertctl_command("optimize", "trot", "--trials", "50", "--storage", str(db)),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    _wait_for(lambda: _running_after(db, 2))
+    before = {t.number: t.value for t in _study(db).get_trials() if t.state == TrialState.COMPLETE}
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "finished trials are stored" in err
+    trials = _study(db).get_trials()
+    assert Counter(t.state for t in trials)[TrialState.RUNNING] == 0
+    assert {t.number: t.value for t in trials if t.number in before} == before
+
+
+# -- several processes on one study -------------------------------------------------------------
+def _concurrent(url: str, processes: int, trials: int, tmp_path: Path) -> None:
+    first = _run("optimize", "trot", "--trials", "1", "--storage", url, "--study", "shared")  # schema + study
+    assert first.returncode == 0, first.stderr
+    procs = [
+        subprocess.Popen(
+            bertctl_command(
+                "optimize", "trot", "--trials", str(trials), "--storage", url, "--study", "shared", "--seed", str(seed)
+            ),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for seed in range(processes)
+    ]
+    errors = [p.communicate(timeout=300)[1] for p in procs]
+    assert [p.returncode for p in procs] == [0] * processes, errors
+    assert not any("locked" in e for e in errors), errors
+    trials_ = _study(url, "shared").get_trials()
+    states = Counter(t.state for t in trials_)
+    assert trials <= states[TrialState.COMPLETE] <= trials + processes - 1
+    assert states[TrialState.RUNNING] == 0 and states[TrialState.WAITING] == 0
+    assert len({t.number for t in trials_}) == len(trials_)  # every trial recorded once
+    assert sum(bool(t.user_attrs.get("baseline")) for t in trials_) == 1
+
+
+def test_two_processes_share_one_sqlite_study(tmp_path: Path) -> None:
+    _concurrent(f"sqlite:///{tmp_path / 's.db'}", 2, 10, tmp_path)
+
+
+def test_three_processes_share_one_postgresql_study(postgres_url: str, tmp_path: Path) -> None:
+    _concurrent(postgres_url, 3, 12, tmp_path)
