@@ -19,7 +19,7 @@ from rich.console import Console
 from rich.table import Table
 
 from bertctl.errors import BertctlError, ConfigError, InterruptError
-from bertctl.render import evaluation_table, metrics_table, optimize_table, progress_bar
+from bertctl.render import evaluation_table, fmt, metrics_table, optimize_table, progress_bar
 
 __all__ = ["app", "main"]
 
@@ -118,20 +118,55 @@ def simulate(
 
 @app.command()
 def demo(
-    seed: Annotated[int, typer.Option(help="Seed of the trial noise.")] = 0,
-    as_json: Annotated[bool, typer.Option("--json", help="Print a JSON list on stdout.")] = False,
+    trials: Annotated[int, typer.Option(help="Optimization budget (the paper's: 250).")] = 40,
+    episodes: Annotated[int, typer.Option(help="Evaluation episodes per candidate.")] = 3,
+    seed: Annotated[int, typer.Option(help="Seed of the sampler and the trial noise.")] = 0,
+    storage: Annotated[
+        str | None, typer.Option(help="Storage URL or SQLite file (default: studies/bertctl.db).")
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the evaluation as JSON on stdout.")] = False,
 ) -> None:
-    """The main job: simulate the hand-tuned trot and pronk and print their metrics.
+    """The main job: optimize the trot on a small budget (study demo-trot, 2 processes),
+    re-evaluate the 5 best trials and the hand-tuned gait, and compare them.
 
-    Example: bertctl demo --seed 1
+    Example: bertctl demo --trials 40
     """
-    from bertctl.simulation import SimulationRequest, simulate_trial
+    from bertctl.evaluate import EvaluateRequest, evaluate
+    from bertctl.optimize import OptimizeRequest, optimize
 
-    results = [simulate_trial(SimulationRequest(gait=g, seed=seed)).as_dict() for g in ("trot", "pronk")]
+    request = OptimizeRequest(
+        gait="trot",
+        trials=trials,
+        storage=storage,
+        study="demo-trot",
+        seed=seed,
+        n_jobs=2,
+        command_line=_command_line(),
+    )
+    with progress_bar(stderr, "optimize demo-trot", trials) as update:
+        optimize(request, lambda p: update(p.complete, p.best_value, p.baseline_value))
+    top = min(5, trials - 1)
+    with progress_bar(stderr, "evaluate", (top + 1) * episodes) as update:
+        summary = evaluate(
+            EvaluateRequest(
+                study="demo-trot", storage=storage, top=top, episodes=episodes, command_line=_command_line()
+            ),
+            lambda done, total: update(done),
+        )
+    data = summary.as_dict()
     if as_json:
-        print(json.dumps(_json_safe(results)))
-    else:
-        stdout.print(metrics_table(results))
+        print(json.dumps(_json_safe(data)))
+        return
+    stdout.print(evaluation_table(data))
+    best = next(c for c in data["candidates"] if c["candidate"] == data["most_reliable"])
+    hand = data["hand_tuned"]
+    speed, ratio = best["speed_mps"]["mean"], best["mean_ratio"]["mean"]
+    stdout.print(
+        f"optimized CPG ({best['candidate']}): {fmt(speed, 3)} m/s, R {fmt(ratio, 3)}"
+        f"  vs  hand-tuned: {fmt(hand['speed_mps']['mean'], 3)} m/s, R {fmt(hand['mean_ratio']['mean'], 3)}"
+        f"  ->  {best['speed_mps']['mean'] / hand['speed_mps']['mean']:.2f}x faster"
+        f"  (stored in {data['storage']}, study demo-trot)"
+    )
 
 
 def _command_line() -> str:

@@ -22,7 +22,7 @@ from bertctl.cpg import CpgParams
 from bertctl.episodes import Episode, create_tables, episodes_of, finite_or_none, next_episode_index
 from bertctl.errors import ConfigError, StudyError
 from bertctl.stats import Estimate, bootstrap_mean
-from bertctl.storage import display_url, open_storage, resolve_storage_url, session_scope
+from bertctl.storage import close_storage, display_url, open_storage, resolve_storage_url, session_scope
 from bertctl.study import BASELINE_ATTR, GAIT_ATTR, load_existing_study, reap_dead_trials, record_invocation
 
 __all__ = [
@@ -214,6 +214,7 @@ def evaluate(request: EvaluateRequest, on_episode: Callable[[int, int], None] | 
             "episodes": best.objective.n,
         },
     )
+    close_storage(storage)
     return EvaluationSummary(
         study=study.study_name,
         storage=display_url(url),

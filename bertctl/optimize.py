@@ -25,7 +25,7 @@ from typing import Any
 
 from bertctl.config import GaitConfig, load_gait
 from bertctl.errors import ConfigError, InterruptError, SimulationError, UnknownNameError
-from bertctl.storage import display_url, open_storage, resolve_storage_url
+from bertctl.storage import close_storage, display_url, open_storage, resolve_storage_url
 from bertctl.study import (
     BASELINE_ATTR,
     WORKER_ATTR,
@@ -224,6 +224,7 @@ def _run_worker(spec: _WorkerSpec, on_trial: Callable[[Any], None] | None = None
             ran += 1
     finally:
         backend.close()
+        close_storage(storage)
 
 
 def _worker_main(spec: _WorkerSpec) -> None:
@@ -298,6 +299,7 @@ def optimize(request: OptimizeRequest, on_progress: Callable[[Progress], None] |
         if previous_term is not None:
             signal.signal(signal.SIGTERM, previous_term)
     summary = _summary(study, request, url, gait, before, reaped, interrupted, time.perf_counter() - start)
+    close_storage(storage)
     if interrupted:
         error = InterruptError(f"interrupted; {summary.complete} finished trials are stored in {summary.storage}")
         error.summary = summary  # type: ignore[attr-defined]
@@ -325,8 +327,9 @@ def _drain_waiting(spec: _WorkerSpec, report: Callable[[Any], None]) -> None:
     while True:
         counts = _counts(study)
         if counts[TrialState.WAITING] == 0 or counts[TrialState.COMPLETE] >= spec.target:
-            return
+            break
         _run_worker(_limited(spec, counts[TrialState.COMPLETE] + 1), report)
+    close_storage(storage)
 
 
 def _limited(spec: _WorkerSpec, target: int) -> _WorkerSpec:
@@ -347,7 +350,8 @@ def _run_parallel(spec: _WorkerSpec, n_jobs: int, report: Callable[[Any], None])
         process = context.Process(target=_worker_main, args=(worker_spec,), name=f"bertctl-worker-{index}")
         process.start()
         workers.append(process)
-    study = optuna.load_study(study_name=spec.study, storage=open_storage(spec.url, heartbeat=False, create=False))
+    storage = open_storage(spec.url, heartbeat=False, create=False)
+    study = optuna.load_study(study_name=spec.study, storage=storage)
     try:
         while any(p.is_alive() for p in workers):
             report(study)
@@ -363,7 +367,9 @@ def _run_parallel(spec: _WorkerSpec, n_jobs: int, report: Callable[[Any], None])
         for process in workers:
             process.join()
         raise
-    report(study)
+    finally:
+        report(study)
+        close_storage(storage)
 
 
 def _reporter(study: Any, target: int, on_progress: Callable[[Progress], None] | None) -> Callable[[Any], None]:

@@ -87,21 +87,27 @@ def _interval(estimate: dict[str, Any]) -> str:
 def evaluation_table(summary: dict[str, Any]) -> Table:
     """Each candidate's mean and 95% bootstrap interval over its stored episodes."""
     table = Table(title=f"Evaluation of study {summary['study']}: mean [95% bootstrap CI]")
-    for column in ("candidate", "episodes", "trial value", "objective", "speed (m/s)", "mean ratio R", "falls"):
+    show_objective = summary["objective"] != "forward_speed"  # the trot's objective is its speed
+    columns = [
+        "candidate",
+        "episodes",
+        "trial value",
+        *(["objective"] if show_objective else []),
+        "speed (m/s)",
+        "mean ratio R",
+        "falls",
+    ]
+    for column in columns:
         table.add_column(column, justify="left" if column == "candidate" else "right")
     for candidate in [summary["hand_tuned"], *summary["candidates"]]:
         name = candidate["candidate"]
         if name == summary["most_reliable"]:
             name = f"[bold green]{name} (most reliable)[/bold green]"
-        table.add_row(
-            name,
-            str(candidate["objective"]["n"]),
-            fmt(candidate["trial_value"]),
-            _interval(candidate["objective"]),
-            _interval(candidate["speed_mps"]),
-            _interval(candidate["mean_ratio"]),
-            str(candidate["falls"]),
-        )
+        cells = [name, str(candidate["objective"]["n"]), fmt(candidate["trial_value"])]
+        if show_objective:
+            cells.append(_interval(candidate["objective"]))
+        cells += [_interval(candidate["speed_mps"]), _interval(candidate["mean_ratio"]), str(candidate["falls"])]
+        table.add_row(*cells)
     return table
 
 

@@ -29,6 +29,7 @@ __all__ = [
     "DEFAULT_DB_NAME",
     "GRACE_PERIOD_S",
     "HEARTBEAT_INTERVAL_S",
+    "close_storage",
     "default_storage_url",
     "display_url",
     "open_storage",
@@ -173,3 +174,11 @@ def session_scope(engine: sa.Engine) -> Iterator[Session]:
         raise
     finally:
         session.close()
+
+
+def close_storage(storage: Any) -> None:
+    """Close the storage's connections; for SQLite in WAL mode this also folds the write-ahead
+    log back into the database file, so that the ``.db`` file alone holds the whole study."""
+    with contextlib.suppress(SQLAlchemyError):
+        storage.remove_session()
+        storage.engine.dispose()
