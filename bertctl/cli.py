@@ -10,7 +10,9 @@ from __future__ import annotations
 import json
 import math
 import shlex
+import signal
 import sys
+import threading
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -288,9 +290,16 @@ def gaits(
     stdout.print(table)
 
 
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> None:
-    """Entry point: run the app and map errors to exit codes."""
+    """Entry point: run the app and map errors to exit codes. SIGTERM stops a command like
+    Ctrl-C does, so that what it finished is stored and it exits 130."""
     command = typer.main.get_command(app)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _interrupt)
     try:
         command.main(args=argv, prog_name="bertctl", standalone_mode=False)
     except BertctlError as exc:
