@@ -257,6 +257,114 @@ def _show(data: dict[str, Any], table: Any, as_json: bool, to_stderr: bool = Fal
 
 
 @app.command()
+def report(
+    study: Annotated[
+        list[str] | None, typer.Option("--study", help="Study to report (repeatable; default: all).")
+    ] = None,
+    fmt: Annotated[
+        list[str] | None, typer.Option("--format", help="md, csv, latex, html or json (repeatable; default: all).")
+    ] = None,
+    out: Annotated[Path, typer.Option(help="Folder for the tables, figures and report.html.")] = Path("report"),
+    storage: Annotated[
+        str | None, typer.Option(help="Storage URL or SQLite file (default: studies/bertctl.db).")
+    ] = None,
+    no_figures: Annotated[bool, typer.Option("--no-figures", help="Tables only.")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the tables as JSON on stdout.")] = False,
+) -> None:
+    """Write the paper's tables (Table I for trot, Table II for pronk) and figures for studies.
+
+    Every cell is a mean with its 95% bootstrap interval over stored evaluation episodes.
+
+    Example: bertctl report --study trot --format md --format html --out report
+    """
+    from bertctl.report import ReportRequest, build_report
+    from bertctl.report_tables import FORMATS, render_tables
+
+    request = ReportRequest(
+        studies=tuple(study or ()), storage=storage, formats=tuple(fmt or FORMATS), out=out, figures=not no_figures
+    )
+    result = build_report(request)
+    if as_json:
+        print(json.dumps(_json_safe(result.as_dict())))
+        return
+    print(render_tables(result.tables, "md"))
+    stderr.print(
+        f"report written to {result.out}/ ({len(result.files)} files, {result.wall_s:.1f} s)"
+        + (f"; open {result.out / 'report.html'}" if "html" in request.formats else "")
+    )
+
+
+@app.command()
+def studies(
+    storage: Annotated[
+        str | None, typer.Option(help="Storage URL or SQLite file (default: studies/bertctl.db).")
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print a JSON list on stdout.")] = False,
+) -> None:
+    """List the studies in a storage with their gait, trial and episode counts.
+
+    Example: bertctl studies --storage studies/bertctl.db
+    """
+    from bertctl.inspect import list_studies
+
+    rows = list_studies(storage)
+    if as_json:
+        print(json.dumps(_json_safe(rows)))
+        return
+    table = Table(title="Studies")
+    for column in ("study", "gait", "finished", "failed", "running", "best value", "episodes", "optimized CPG"):
+        table.add_column(column)
+    for row in rows:
+        table.add_row(
+            row["study"],
+            str(row["gait"]),
+            str(row["complete"]),
+            str(row["failed"]),
+            str(row["running"]),
+            fmt(row["best_value"]),
+            str(row["episodes"]),
+            str(row["optimized"] or "—"),
+        )
+    stdout.print(table)
+
+
+@app.command()
+def trials(
+    study: Annotated[str | None, typer.Option(help="Study name (default: the storage's only study).")] = None,
+    top: Annotated[int | None, typer.Option(help="Only the K best finished trials.")] = None,
+    storage: Annotated[
+        str | None, typer.Option(help="Storage URL or SQLite file (default: studies/bertctl.db).")
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print a JSON list on stdout.")] = False,
+) -> None:
+    """List a study's trials with their parameters and metrics, best first with --top.
+
+    Example: bertctl trials --study trot --top 10
+    """
+    from bertctl.inspect import list_trials
+
+    rows = list_trials(storage, study, top)
+    if as_json:
+        print(json.dumps(_json_safe(rows)))
+        return
+    columns = [
+        "number",
+        "state",
+        "value",
+        "speed_mps",
+        "mean_ratio",
+        "termination",
+        *(rows[0]["params"] if rows else []),
+    ]
+    table = Table(title="Trials")
+    for column in columns:
+        table.add_column(column, justify="right")
+    for row in rows:
+        table.add_row(*(fmt(row.get(c, row["params"].get(c))) for c in columns))
+    stdout.print(table)
+
+
+@app.command()
 def gaits(
     as_json: Annotated[bool, typer.Option("--json", help="Print a JSON list on stdout.")] = False,
 ) -> None:

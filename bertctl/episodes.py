@@ -15,9 +15,29 @@ from typing import Any
 import sqlalchemy as sa
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column
 
-__all__ = ["SCHEMA_VERSION", "Base", "Episode", "Meta", "create_tables", "episodes_of", "next_episode_index"]
+__all__ = [
+    "LABEL_CPG_RL_HAND_TUNED",
+    "LABEL_CPG_RL_OPTIMIZED",
+    "LABEL_HAND_TUNED",
+    "LABEL_OPTIMIZED_CANDIDATE",
+    "LABEL_RL_SCRATCH",
+    "SCHEMA_VERSION",
+    "Base",
+    "Episode",
+    "Meta",
+    "Trajectory",
+    "create_tables",
+    "episodes_of",
+    "next_episode_index",
+]
 
 SCHEMA_VERSION = 1
+# What an episode evaluated; the report's columns select episodes by these labels.
+LABEL_HAND_TUNED = "cpg-hand-tuned"
+LABEL_OPTIMIZED_CANDIDATE = "cpg-optimized-candidate"
+LABEL_RL_SCRATCH = "rl-scratch"
+LABEL_CPG_RL_HAND_TUNED = "cpg+rl-hand-tuned"
+LABEL_CPG_RL_OPTIMIZED = "cpg+rl-optimized"
 
 
 class Base(DeclarativeBase):
@@ -73,6 +93,22 @@ class Episode(Base):
     def metrics(self) -> dict[str, Any]:
         """Every metric of the episode (``TrialResult.as_dict``)."""
         return json.loads(self.metrics_json)
+
+
+class Trajectory(Base):
+    """A recorded time series of one candidate's episode (``trial.save_trajectory``'s .npz bytes),
+    kept so that figures can be redrawn without simulating again."""
+
+    __tablename__ = "bertctl_trajectories"
+    __table_args__ = (sa.UniqueConstraint("study_name", "candidate", "seed"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True, autoincrement=True)
+    study_name: Mapped[str] = mapped_column(sa.String(512), index=True)
+    candidate: Mapped[str] = mapped_column(sa.String(64))
+    seed: Mapped[int] = mapped_column(sa.BigInteger)
+    npz: Mapped[bytes] = mapped_column(sa.LargeBinary)
+    bertctl_version: Mapped[str] = mapped_column(sa.String(64))
+    created_at: Mapped[dt.datetime] = mapped_column(sa.DateTime(timezone=True))
 
 
 def create_tables(engine: sa.Engine) -> None:

@@ -19,7 +19,15 @@ from typing import Any
 from bertctl import __version__
 from bertctl.config import GaitConfig, load_gait
 from bertctl.cpg import CpgParams
-from bertctl.episodes import Episode, create_tables, episodes_of, finite_or_none, next_episode_index
+from bertctl.episodes import (
+    LABEL_HAND_TUNED,
+    LABEL_OPTIMIZED_CANDIDATE,
+    Episode,
+    create_tables,
+    episodes_of,
+    finite_or_none,
+    next_episode_index,
+)
 from bertctl.errors import ConfigError, StudyError
 from bertctl.stats import Estimate, bootstrap_mean
 from bertctl.storage import close_storage, display_url, open_storage, resolve_storage_url, session_scope
@@ -39,7 +47,7 @@ __all__ = [
 EVAL_SEED_BASE = 10**12  # far above every trial seed (study_seed * 1_000_003 + trial number)
 HAND_TUNED = "hand-tuned"
 OPTIMIZED_ATTR = "bertctl_optimized_cpg"
-LABELS = {HAND_TUNED: "cpg-hand-tuned"}
+LABELS = {HAND_TUNED: LABEL_HAND_TUNED}
 
 
 @dataclass(frozen=True)
@@ -262,7 +270,7 @@ def _episode_row(study_name: str, candidate: _Candidate, index: int, seed: int, 
     return Episode(
         study_name=study_name,
         candidate=candidate.name,
-        label=LABELS.get(candidate.name, "cpg-optimized-candidate"),
+        label=LABELS.get(candidate.name, LABEL_OPTIMIZED_CANDIDATE),
         trial_number=candidate.trial_number,
         episode_index=index,
         seed=seed,

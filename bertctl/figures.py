@@ -1,0 +1,126 @@
+"""The report's figures (matplotlib, headless). Each function takes plain data and returns a
+Figure; ``save`` writes it as PNG and SVG."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["gait_pattern", "joint_vs_motor_velocity", "optimization_history", "pronk_energy", "save"]
+
+LEG_NAMES = ("FR", "FL", "HR", "HL")
+
+
+def _pyplot() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def optimization_history(
+    numbers: Sequence[int], values: Sequence[float], hand_tuned: float | None, title: str, ylabel: str
+) -> Any:
+    """Every finished trial, the best so far, and the hand-tuned level (cf. paper, optim_history)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
+    order = np.argsort(numbers)
+    n, v = np.asarray(numbers)[order], np.asarray(values, dtype=float)[order]
+    ax.scatter(n, v, s=10, alpha=0.6, label="trial")
+    ax.step(n, np.maximum.accumulate(v), where="post", color="C3", label="best so far")
+    if hand_tuned is not None:
+        ax.axhline(hand_tuned, color="k", linestyle="--", label="hand-tuned")
+    ax.set(xlabel="trial", ylabel=ylabel, title=title)
+    ax.legend(loc="lower right")
+    return fig
+
+
+def gait_pattern(time_s: np.ndarray, contacts: np.ndarray, title: str, window_s: float = 2.0) -> Any:
+    """Stance (dark) and swing (light) of each leg over ``window_s`` (cf. pattern_trot_optimized)."""
+    plt = _pyplot()
+    start = (
+        time_s[0] + max(0.0, (time_s[-1] - time_s[0]) - window_s) / 2
+        if time_s[-1] - time_s[0] > window_s
+        else time_s[0]
+    )
+    keep = (time_s >= start) & (time_s <= start + window_s)
+    t, c = time_s[keep], contacts[keep].astype(bool)
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.005
+    fig, ax = plt.subplots(figsize=(7, 2.6), constrained_layout=True)
+    for leg in range(4):
+        ax.broken_barh([(t[0], t[-1] - t[0] + dt)], (leg - 0.4, 0.8), facecolors="#dde3ea")
+        runs = _runs(c[:, leg])
+        ax.broken_barh([(t[a], (b - a) * dt) for a, b in runs], (leg - 0.4, 0.8), facecolors="#34495e")
+    ax.set_yticks(range(4), LEG_NAMES)
+    ax.invert_yaxis()
+    ax.set(xlabel="time (s)", title=title)
+    return fig
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Start and end indices of the True runs of ``mask``."""
+    padded = np.concatenate([[False], mask, [False]]).astype(int)
+    edges = np.flatnonzero(np.diff(padded))
+    return list(zip(edges[0::2], edges[1::2], strict=True))
+
+
+def joint_vs_motor_velocity(
+    time_s: np.ndarray,
+    joint_radps: np.ndarray,
+    motor_radps: np.ndarray,
+    stance: np.ndarray,
+    title: str,
+    labels: Sequence[str] = ("hip", "knee"),
+) -> Any:
+    """Joint (blue) against motor (orange) velocity of one leg, stance shaded, peaks dashed
+    (cf. Motor_vel_vs_joint_vel_trotting_optimized)."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(len(labels), 1, figsize=(7, 2.4 * len(labels)), sharex=True, constrained_layout=True)
+    dt = float(np.median(np.diff(time_s))) if len(time_s) > 1 else 0.005
+    for i, ax in enumerate(np.atleast_1d(axes)):
+        for a, b in _runs(stance.astype(bool)):
+            ax.axvspan(time_s[a], time_s[min(b, len(time_s) - 1)] + dt, color="0.9", lw=0)
+        ax.plot(time_s, joint_radps[:, i], color="C0", label="joint velocity q̇")
+        ax.plot(time_s, motor_radps[:, i], color="C1", label="motor velocity θ̇")
+        for series, color in ((joint_radps[:, i], "C0"), (motor_radps[:, i], "C1")):
+            ax.axvline(time_s[int(np.argmax(np.abs(series)))], color=color, linestyle="--", lw=1)
+        ratio = np.max(np.abs(joint_radps[:, i])) / max(np.max(np.abs(motor_radps[:, i])), 1e-9)
+        ax.set(
+            ylabel=f"{labels[i]} (rad/s)",
+            title=f"{labels[i]}: R = {ratio:.2f}" if i else f"{title}\n{labels[i]}: R = {ratio:.2f}",
+        )
+    np.atleast_1d(axes)[0].legend(loc="upper right", fontsize=8)
+    np.atleast_1d(axes)[-1].set_xlabel("time (s), stance shaded")
+    return fig
+
+
+def pronk_energy(time_s: np.ndarray, energies: dict[str, np.ndarray], title: str) -> Any:
+    """Spring potential, gravitational and kinetic energy over a pronking cycle (cf. the paper's
+    energy figure)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 3.5), constrained_layout=True)
+    names = {
+        "spring_potential_j": "spring potential",
+        "gravitational_j": "gravitational (from start)",
+        "kinetic_j": "kinetic (trunk translation)",
+    }
+    for key, label in names.items():
+        ax.plot(time_s, energies[key], label=label)
+    ax.set(xlabel="time (s)", ylabel="energy (J)", title=title)
+    ax.legend(fontsize=8)
+    return fig
+
+
+def save(fig: Any, folder: Path, stem: str) -> list[Path]:
+    """Write ``stem.png`` and ``stem.svg`` into ``folder``; close the figure."""
+    plt = _pyplot()
+    paths = [folder / f"{stem}.png", folder / f"{stem}.svg"]
+    fig.savefig(paths[0], dpi=110)
+    fig.savefig(paths[1])
+    plt.close(fig)
+    return paths

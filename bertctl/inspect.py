@@ -1,0 +1,84 @@
+"""``bertctl studies`` and ``bertctl trials``: what a storage holds, as plain rows."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from bertctl.errors import ConfigError
+from bertctl.storage import close_storage, open_storage, resolve_storage_url, session_scope
+
+__all__ = ["list_studies", "list_trials"]
+
+
+def list_studies(storage_url: str | None) -> list[dict[str, Any]]:
+    """One row per study: gait, trial counts by state, best value, episodes, optimized candidate.
+
+    Raises:
+        StorageError: missing or broken storage.
+    """
+    import optuna
+    import sqlalchemy as sa
+
+    from bertctl.episodes import Episode, create_tables
+
+    storage = open_storage(resolve_storage_url(storage_url, must_exist=True), heartbeat=False, create=False)
+    create_tables(storage.engine)
+    rows = []
+    with session_scope(storage.engine) as session:
+        counts = dict(
+            session.execute(sa.select(Episode.study_name, sa.func.count()).group_by(Episode.study_name)).all()
+        )
+    for summary in sorted(
+        optuna.get_all_study_summaries(storage, include_best_trial=False), key=lambda s: s.study_name
+    ):
+        study = optuna.load_study(study_name=summary.study_name, storage=storage)
+        states = [t.state.name for t in study.get_trials(deepcopy=False)]
+        values = [t.value for t in study.get_trials(deepcopy=False) if t.state.name == "COMPLETE"]
+        rows.append(
+            {
+                "study": summary.study_name,
+                "gait": study.user_attrs.get("bertctl_gait"),
+                "complete": states.count("COMPLETE"),
+                "failed": states.count("FAIL"),
+                "running": states.count("RUNNING"),
+                "best_value": max(values) if values else None,
+                "episodes": counts.get(summary.study_name, 0),
+                "optimized": study.user_attrs.get("bertctl_optimized_cpg", {}).get("candidate"),
+            }
+        )
+    close_storage(storage)
+    return rows
+
+
+def list_trials(storage_url: str | None, study_name: str | None, top: int | None) -> list[dict[str, Any]]:
+    """The study's trials (all, by number; or the ``top`` best finished ones, best first).
+
+    Raises:
+        StorageError, StudyError: missing storage or study.
+        ConfigError: ``top`` below 1.
+    """
+    from optuna.trial import TrialState
+
+    from bertctl.evaluate import _pick_study
+    from bertctl.study import load_existing_study
+
+    if top is not None and top < 1:
+        raise ConfigError(f"--top must be at least 1, got {top}")
+    storage = open_storage(resolve_storage_url(storage_url, must_exist=True), heartbeat=False, create=False)
+    study = load_existing_study(storage, _pick_study(storage, study_name))
+    trials = study.get_trials(deepcopy=False)
+    if top is not None:
+        trials = sorted((t for t in trials if t.state == TrialState.COMPLETE), key=lambda t: t.value, reverse=True)
+        trials = trials[:top]
+    rows = [
+        {
+            "number": t.number,
+            "state": t.state.name,
+            "value": t.value,
+            "params": dict(t.user_attrs.get("all_params", t.params)),
+            **{k: v for k, v in t.user_attrs.items() if k != "all_params"},
+        }
+        for t in trials
+    ]
+    close_storage(storage)
+    return rows

@@ -1,0 +1,313 @@
+"""``bertctl report``: the paper's tables and figures, regenerated from what a study stores.
+
+Tables come from the evaluation episodes only (``bertctl.report_tables``). Figures: the
+optimization history, and, from a recorded trajectory of the optimized candidate (or the
+hand-tuned gait before any evaluation), the gait pattern, joint against motor velocity of the
+front-right leg, and for pronking studies the energy over one cycle. A trajectory that is not
+stored yet is simulated once from the candidate's stored parameters and seed, then kept in
+``bertctl_trajectories``. Everything lands in ``--out``: the tables in each format, PNG and SVG
+figures, and one self-contained HTML file.
+"""
+
+from __future__ import annotations
+
+import base64
+import datetime as dt
+import io
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bertctl import __version__
+from bertctl.errors import ConfigError, StudyError
+from bertctl.report_tables import FORMATS, ReportTable, build_table, render_tables
+from bertctl.storage import close_storage, display_url, open_storage, resolve_storage_url, session_scope
+
+__all__ = ["EXTENSIONS", "ReportRequest", "ReportResult", "build_report"]
+
+EXTENSIONS = {"md": "md", "csv": "csv", "latex": "tex", "html": "html", "json": "json"}
+
+
+@dataclass(frozen=True)
+class ReportRequest:
+    """What ``bertctl report`` was asked for; an empty ``studies`` means every study."""
+
+    studies: tuple[str, ...] = ()
+    storage: str | None = None
+    formats: tuple[str, ...] = FORMATS
+    out: Path = Path("report")
+    figures: bool = True
+
+    def __post_init__(self) -> None:
+        from bertctl.errors import UnknownNameError
+
+        unknown = [f for f in self.formats if f not in FORMATS]
+        if unknown:
+            raise UnknownNameError(f"unknown format {unknown[0]!r}; known: {', '.join(FORMATS)}")
+
+
+@dataclass
+class ReportResult:
+    """Where the report went and what it holds."""
+
+    out: Path
+    files: list[Path]
+    tables: list[ReportTable]
+    wall_s: float = 0.0
+    recorded_trajectories: list[str] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain JSON-able data."""
+        return {
+            "out": str(self.out),
+            "files": [str(f) for f in self.files],
+            "tables": [t.as_dict() for t in self.tables],
+            "wall_s": self.wall_s,
+            "recorded_trajectories": self.recorded_trajectories,
+        }
+
+
+def _prepare_out(out: Path) -> Path:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".bertctl-write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise ConfigError(f"cannot write the report to {out}: {exc.strerror or exc}") from None
+    return out
+
+
+def _study_names(storage: Any, requested: tuple[str, ...]) -> list[str]:
+    import optuna
+
+    names = sorted(s.study_name for s in optuna.get_all_study_summaries(storage, include_best_trial=False))
+    if not names:
+        raise StudyError("the storage holds no study; run bertctl optimize first")
+    for name in requested:
+        if name not in names:
+            raise StudyError(f"no study {name!r} in this storage; studies: {', '.join(names)}")
+    return list(requested) or names
+
+
+@dataclass
+class _StudyData:
+    name: str
+    gait: Any
+    study: Any
+    trials: list[Any]
+    episodes: list[Any]
+    optimized: str | None
+    table: ReportTable
+
+
+def _load(storage: Any, name: str) -> _StudyData:
+    import optuna
+    from optuna.trial import TrialState
+
+    from bertctl.config import load_gait
+    from bertctl.episodes import episodes_of
+    from bertctl.evaluate import OPTIMIZED_ATTR
+    from bertctl.study import GAIT_ATTR
+
+    study = optuna.load_study(study_name=name, storage=storage)
+    trials = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+    if not trials:
+        raise StudyError(f"study {name!r} has no finished trial yet; nothing to report")
+    gait_name = study.user_attrs.get(GAIT_ATTR)
+    if gait_name is None:
+        raise StudyError(f"study {name!r} was not made by bertctl optimize")
+    with session_scope(storage.engine) as session:
+        episodes = episodes_of(session, name)
+        session.expunge_all()
+    optimized = study.user_attrs.get(OPTIMIZED_ATTR, {}).get("candidate")
+    gait = load_gait(gait_name)
+    return _StudyData(name, gait, study, trials, episodes, optimized, build_table(name, gait.name, episodes, optimized))
+
+
+def build_report(request: ReportRequest) -> ReportResult:
+    """Write the report of the requested studies into ``request.out``.
+
+    Raises:
+        StorageError, StudyError: unknown or empty study, missing or broken storage.
+        ConfigError: ``out`` cannot be written, unknown format.
+    """
+    start = time.perf_counter()
+    url = resolve_storage_url(request.storage, must_exist=True)
+    storage = open_storage(url, heartbeat=False, create=False)
+    studies = [_load(storage, name) for name in _study_names(storage, request.studies)]
+    out = _prepare_out(Path(request.out))
+    from bertctl.episodes import create_tables
+
+    create_tables(storage.engine)  # bertctl_trajectories may be missing from older files
+    result = ReportResult(out=out, files=[], tables=[s.table for s in studies])
+    figures: dict[str, list[tuple[str, Path]]] = {}
+    if request.figures:
+        for data in studies:
+            figures[data.name] = _figures(storage, data, out, result)
+    for fmt in request.formats:
+        path = out / f"tables.{EXTENSIONS[fmt]}"
+        if fmt == "html":
+            path = out / "report.html"
+            text = _html(studies, figures, url)
+        else:
+            text = render_tables(result.tables, fmt)
+        path.write_text(text, encoding="utf-8")
+        result.files.append(path)
+    close_storage(storage)
+    result.wall_s = time.perf_counter() - start
+    return result
+
+
+def _hand_tuned_level(data: _StudyData) -> float | None:
+    hand = [e.objective for e in data.episodes if e.candidate == "hand-tuned"]
+    if hand:
+        return float(np.mean(hand))
+    baseline = [t.value for t in data.trials if t.user_attrs.get("baseline")]
+    return baseline[0] if baseline else None
+
+
+def _figures(storage: Any, data: _StudyData, out: Path, result: ReportResult) -> list[tuple[str, Path]]:
+    from bertctl import figures
+
+    made: list[tuple[str, Path]] = []
+    ylabel = "mean forward speed (m/s)" if data.gait.objective == "forward_speed" else "episode reward"
+    fig = figures.optimization_history(
+        [t.number for t in data.trials],
+        [t.value for t in data.trials],
+        _hand_tuned_level(data),
+        f"Optimization history: study {data.name}",
+        ylabel,
+    )
+    made.append(("Optimization history", figures.save(fig, out, f"{data.name}-optimization-history")[0]))
+    candidate = data.optimized or "hand-tuned"
+    traj = _trajectory(storage, data, candidate, result)
+    label = f"{data.name}, {candidate}"
+    t, contacts = traj["time_s"], traj["foot_contacts"]
+    fig = figures.gait_pattern(t, contacts, f"Gait pattern ({label}): stance dark, swing light")
+    made.append(("Gait pattern", figures.save(fig, out, f"{data.name}-gait-pattern")[0]))
+    window = (t >= t[-1] - 2.0) if t[-1] > 2.5 else np.ones_like(t, dtype=bool)
+    fig = figures.joint_vs_motor_velocity(
+        t[window],
+        traj["joint_velocity_radps"][window][:, :2],
+        traj["motor_velocity_radps"][window][:, :2],
+        contacts[window][:, 0],
+        f"Front-right leg, joint vs motor velocity ({label})",
+    )
+    made.append(("Joint vs motor velocity", figures.save(fig, out, f"{data.name}-joint-vs-motor-velocity")[0]))
+    if data.gait.pattern == "pronk":
+        params = data.gait.hand_tuned.as_dict()
+        if candidate != "hand-tuned":
+            params = data.study.user_attrs.get("bertctl_optimized_cpg", {}).get("params", params)
+        cycle_s = np.pi / params["omega_swing_radps"] + np.pi / params["omega_stance_radps"]
+        keep = (t >= t[-1] - cycle_s) if t[-1] > cycle_s else np.ones_like(t, dtype=bool)
+        energies = {k: traj[k][keep] for k in ("spring_potential_j", "gravitational_j", "kinetic_j")}
+        fig = figures.pronk_energy(t[keep], energies, f"Energy over one pronking cycle ({label})")
+        made.append(("Energy over a pronking cycle", figures.save(fig, out, f"{data.name}-pronk-energy")[0]))
+    result.files += [p for _, p in made] + [p.with_suffix(".svg") for _, p in made]
+    return made
+
+
+def _trajectory(storage: Any, data: _StudyData, candidate: str, result: ReportResult) -> dict[str, np.ndarray]:
+    """The stored trajectory of ``candidate``, recorded (and stored) first if there is none."""
+    import sqlalchemy as sa
+
+    from bertctl.episodes import Trajectory
+    from bertctl.evaluate import EVAL_SEED_BASE
+
+    seed = EVAL_SEED_BASE
+    with session_scope(storage.engine) as session:
+        row = session.scalar(
+            sa.select(Trajectory).where(
+                Trajectory.study_name == data.name, Trajectory.candidate == candidate, Trajectory.seed == seed
+            )
+        )
+        blob = row.npz if row is not None else None
+    if blob is None:
+        blob = _record(data, candidate, seed)
+        with session_scope(storage.engine) as session:
+            session.add(
+                Trajectory(
+                    study_name=data.name,
+                    candidate=candidate,
+                    seed=seed,
+                    npz=blob,
+                    bertctl_version=__version__,
+                    created_at=dt.datetime.now(dt.UTC),
+                )
+            )
+        result.recorded_trajectories.append(f"{data.name}/{candidate}")
+    with np.load(io.BytesIO(blob)) as arrays:
+        return {k: arrays[k] for k in arrays.files}
+
+
+def _record(data: _StudyData, candidate: str, seed: int) -> bytes:
+    from bertctl.backends.pybullet_sim import PyBulletSim
+    from bertctl.cpg import CpgParams
+    from bertctl.trial import run_trial
+
+    params = data.gait.hand_tuned
+    if candidate != "hand-tuned":
+        params = CpgParams.from_mapping(data.study.user_attrs["bertctl_optimized_cpg"]["params"])
+    backend = PyBulletSim()
+    try:
+        result = run_trial(data.gait, params, backend, seed=seed, record=True)
+    finally:
+        backend.close()
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, metrics_json=np.array(json.dumps(result.as_dict())), **result.trajectory)
+    return buffer.getvalue()
+
+
+_HTML = """<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>bertctl report</title>
+<style>
+body { font-family: sans-serif; margin: 2em auto; max-width: 1100px; color: #222; }
+table.results { border-collapse: collapse; margin: 1em 0; font-size: 0.9em; }
+table.results th, table.results td { border: 1px solid #bbb; padding: 0.3em 0.6em; text-align: right; }
+.note { color: #666; font-size: 0.9em; margin: 0.2em 0; }
+img { max-width: 100%; border: 1px solid #ddd; margin: 0.5em 0; }
+pre { background: #f6f6f6; padding: 0.8em; overflow-x: auto; font-size: 0.8em; }
+</style></head><body>
+<h1>bertctl report</h1>
+<p>Generated {{ generated }} by bertctl {{ version }} from <code>{{ storage }}</code>.
+Each cell: mean [95% bootstrap interval] (number of evaluation episodes), from stored episodes only.</p>
+{% for study in studies %}
+<h2>Study {{ study.name }} ({{ study.gait }})</h2>
+{{ study.table_html | safe }}
+{% for caption, image in study.figures %}
+<figure><img alt="{{ caption }}" src="data:image/png;base64,{{ image }}"><figcaption>{{ caption }}</figcaption></figure>
+{% endfor %}
+<h3>Provenance</h3>
+<ul>{% for run in study.invocations %}<li><code>{{ run.command_line }}</code> (bertctl {{ run.bertctl_version }},
+{{ run.started_at }})</li>{% endfor %}</ul>
+<details><summary>Configuration</summary><pre>{{ study.config }}</pre></details>
+{% endfor %}
+</body></html>
+"""
+
+
+def _html(studies: list[_StudyData], figures: dict[str, list[tuple[str, Path]]], url: str) -> str:
+    import jinja2
+
+    template = jinja2.Environment(autoescape=True).from_string(_HTML)
+    return template.render(
+        generated=dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        version=__version__,
+        storage=display_url(url),
+        studies=[
+            {
+                "name": s.name,
+                "gait": s.gait.name,
+                "table_html": render_tables([s.table], "html"),
+                "figures": [(c, base64.b64encode(p.read_bytes()).decode()) for c, p in figures.get(s.name, [])],
+                "invocations": s.study.user_attrs.get("bertctl_invocations", []),
+                "config": json.dumps(s.study.user_attrs.get("bertctl_config", {}), indent=1),
+            }
+            for s in studies
+        ],
+    )

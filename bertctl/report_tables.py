@@ -1,0 +1,220 @@
+"""The paper's tables, computed only from stored evaluation episodes.
+
+Table I (trot): speed and mean ratio R for RL, CPG hand-tuned, CPG optimized, CPG+RL hand-tuned,
+CPG+RL optimized. Table II (pronk): mean reward, drift cost, angular-velocity cost, max height,
+failures and mean R for the four CPG columns. Each cell is a mean with its 95% bootstrap
+interval and its episode count; a column with no episodes says why, and is never filled in
+from anywhere else.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from bertctl.episodes import (
+    LABEL_CPG_RL_HAND_TUNED,
+    LABEL_CPG_RL_OPTIMIZED,
+    LABEL_HAND_TUNED,
+    LABEL_RL_SCRATCH,
+    Episode,
+)
+from bertctl.errors import UnknownNameError
+from bertctl.stats import Estimate, bootstrap_mean
+
+__all__ = ["FORMATS", "Cell", "ReportTable", "build_table", "render_tables"]
+
+FORMATS: tuple[str, ...] = ("md", "csv", "latex", "html", "json")
+_NO_RL = "no RL run stored yet (bertctl train-residual / train-scratch)"
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One table cell: an estimate over ``estimate.n`` episodes, or a count (failures)."""
+
+    estimate: Estimate | None = None
+    count: int | None = None
+    episodes: int = 0
+
+    def text(self, digits: int = 3) -> str:
+        """``mean [low, high] (n=N)``, ``K of N`` for counts, ``—`` when empty."""
+        if self.count is not None:
+            return f"{self.count} of {self.episodes}"
+        if self.estimate is None or self.estimate.n == 0:
+            return "—"
+        e = self.estimate
+        return f"{e.mean:.{digits}g} [{e.low:.{digits}g}, {e.high:.{digits}g}] (n={e.n})"
+
+
+@dataclass
+class ReportTable:
+    """A paper-style table of one study."""
+
+    study: str
+    gait: str
+    title: str
+    columns: list[str]
+    rows: list[str]
+    cells: dict[tuple[str, str], Cell]
+    missing: dict[str, str] = field(default_factory=dict)  # column -> why it is empty
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain data: every cell's mean, interval and count."""
+
+        def cell(c: Cell) -> dict[str, Any]:
+            if c.count is not None:
+                return {"count": c.count, "episodes": c.episodes}
+            return c.estimate.as_dict() if c.estimate else {"mean": None, "low": None, "high": None, "n": 0}
+
+        return {
+            "study": self.study,
+            "gait": self.gait,
+            "title": self.title,
+            "columns": self.columns,
+            "rows": self.rows,
+            "cells": {row: {col: cell(self.cells[row, col]) for col in self.columns} for row in self.rows},
+            "missing": self.missing,
+        }
+
+
+_Metric = Callable[[Episode], float | None]
+
+
+def _terms(episode: Episode) -> dict[str, float]:
+    return json.loads(episode.metrics_json).get("reward_terms", {})
+
+
+TROT_ROWS: dict[str, _Metric] = {
+    "Speed (m/s)": lambda e: e.speed_mps,
+    "Mean R": lambda e: e.mean_ratio,
+}
+PRONK_ROWS: dict[str, _Metric | None] = {
+    "Mean reward": lambda e: e.reward,
+    "Drift cost": lambda e: _terms(e).get("drift_cost"),
+    "Angular vel. cost": lambda e: _terms(e).get("angular_velocity_cost"),
+    "Max height (cm)": lambda e: 100.0 * e.max_height_gain_m,
+    "Failures": None,  # a count, not a mean
+    "Mean R": lambda e: e.mean_ratio,
+}
+
+
+def _columns(gait: str, optimized: str | None) -> list[tuple[str, Callable[[Episode], bool], str]]:
+    """(column, which episodes belong to it, why it may be empty) in the paper's order."""
+
+    def label(name: str) -> Callable[[Episode], bool]:
+        return lambda e: e.label == name
+
+    optimized_note = "no optimized candidate yet (bertctl evaluate)"
+    columns = [
+        ("CPG hand-tuned", label(LABEL_HAND_TUNED), "hand-tuned gait not evaluated yet (bertctl evaluate)"),
+        ("CPG optimized", (lambda e: optimized is not None and e.candidate == optimized), optimized_note),
+        ("CPG+RL hand-tuned", label(LABEL_CPG_RL_HAND_TUNED), _NO_RL),
+        ("CPG+RL optimized", label(LABEL_CPG_RL_OPTIMIZED), _NO_RL),
+    ]
+    if gait == "trot":
+        columns.insert(0, ("RL", label(LABEL_RL_SCRATCH), _NO_RL))
+    return columns
+
+
+def build_table(study: str, gait: str, episodes: Sequence[Episode], optimized_candidate: str | None) -> ReportTable:
+    """Table I (trot) or Table II (pronk and other gaits scored by the pronk reward).
+
+    Args:
+        study: the study's name.
+        gait: its gait; ``trot`` gets Table I, every other gait Table II.
+        episodes: every stored episode of the study.
+        optimized_candidate: the candidate ``evaluate`` named most reliable, if any.
+    """
+    rows = TROT_ROWS if gait == "trot" else PRONK_ROWS
+    title = (
+        "Table I: trot, speed and joint/motor velocity ratio"
+        if gait == "trot"
+        else f"Table II: {gait}, reward terms, height, failures and joint/motor velocity ratio"
+    )
+    table = ReportTable(study=study, gait=gait, title=title, columns=[], rows=list(rows), cells={})
+    for name, belongs, why in _columns(gait, optimized_candidate):
+        chosen = [e for e in episodes if belongs(e)]
+        table.columns.append(name)
+        if not chosen:
+            table.missing[name] = why
+        for row, metric in rows.items():
+            if metric is None:
+                table.cells[row, name] = (
+                    Cell(count=sum(e.fell for e in chosen), episodes=len(chosen)) if chosen else Cell()
+                )
+                continue
+            values = [v for v in (metric(e) for e in chosen) if v is not None and math.isfinite(v)]
+            table.cells[row, name] = Cell(estimate=bootstrap_mean(values), episodes=len(chosen))
+    return table
+
+
+def _frame(table: ReportTable) -> Any:
+    import pandas as pd
+
+    data = {col: [table.cells[row, col].text() for row in table.rows] for col in table.columns}
+    return pd.DataFrame(data, index=pd.Index(table.rows, name=table.study))
+
+
+def _notes(table: ReportTable) -> list[str]:
+    return [f"{col}: — because {why}" for col, why in table.missing.items()]
+
+
+def _long_rows(table: ReportTable) -> list[dict[str, Any]]:
+    rows = []
+    for row in table.rows:
+        for col in table.columns:
+            cell = table.cells[row, col]
+            e = cell.estimate
+            rows.append(
+                {
+                    "study": table.study,
+                    "gait": table.gait,
+                    "row": row,
+                    "column": col,
+                    "mean": e.mean if e and e.n else None,
+                    "low": e.low if e and e.n else None,
+                    "high": e.high if e and e.n else None,
+                    "count": cell.count,
+                    "episodes": cell.episodes,
+                    "note": table.missing.get(col, ""),
+                }
+            )
+    return rows
+
+
+def render_tables(tables: Sequence[ReportTable], fmt: str) -> str:
+    """All tables in one text format: md, csv, latex (booktabs), html or json.
+
+    Raises:
+        UnknownNameError: an unknown format.
+    """
+    if fmt not in FORMATS:
+        raise UnknownNameError(f"unknown format {fmt!r}; known: {', '.join(FORMATS)}")
+    if fmt == "json":
+        return json.dumps([t.as_dict() for t in tables], indent=1, allow_nan=False)
+    if fmt == "csv":
+        import pandas as pd
+
+        buffer = io.StringIO()
+        pd.DataFrame([r for t in tables for r in _long_rows(t)]).to_csv(buffer, index=False)
+        return buffer.getvalue()
+    parts = []
+    for table in tables:
+        frame = _frame(table)
+        notes = _notes(table)
+        if fmt == "md":
+            parts.append(f"### {table.title} (study {table.study})\n\n{frame.to_markdown()}\n")
+            parts += [f"- {n}" for n in notes]
+        elif fmt == "latex":
+            latex = frame.style.to_latex(hrules=True, caption=f"{table.title} (study {table.study})")
+            parts.append(latex.replace("_", r"\_").replace("%", r"\%"))
+            parts += [f"% {n}" for n in notes]
+        else:
+            parts.append(f"<h3>{table.title} (study {table.study})</h3>\n{frame.to_html(classes='results')}")
+            parts += [f"<p class='note'>{n}</p>" for n in notes]
+        parts.append("")
+    return "\n".join(parts)
