@@ -118,6 +118,42 @@ def simulate(
         stdout.print(metrics_table([result.as_dict()]))
 
 
+def _pipeline(request: Any, as_json: bool) -> None:
+    from bertctl.pipeline import comparison, run_pipeline
+
+    with (
+        progress_bar(stderr, f"optimize {request.study or request.gait}", request.trials) as trial_bar,
+        progress_bar(stderr, "evaluate", (request.top + 1) * request.episodes) as episode_bar,
+    ):
+        result = run_pipeline(
+            request,
+            lambda p: trial_bar(p.complete, p.best_value, p.baseline_value),
+            lambda done, total: episode_bar(done),
+        )
+    data = result.evaluation.as_dict()
+    if as_json:
+        print(
+            json.dumps(
+                _json_safe(
+                    {
+                        "optimization": result.optimization.as_dict(),
+                        "evaluation": data,
+                        "report": result.report.as_dict(),
+                    }
+                )
+            )
+        )
+        return
+    stdout.print(evaluation_table(data))
+    stdout.print(comparison(data), highlight=False, soft_wrap=True)
+    stdout.print(
+        f"study {result.optimization.study} in {result.optimization.storage}; "
+        f"report: {result.report.out / 'report.html'}",
+        highlight=False,
+        soft_wrap=True,
+    )
+
+
 @app.command()
 def demo(
     trials: Annotated[int, typer.Option(help="Optimization budget (the paper's: 250).")] = 40,
@@ -126,48 +162,66 @@ def demo(
     storage: Annotated[
         str | None, typer.Option(help="Storage URL or SQLite file (default: studies/bertctl.db).")
     ] = None,
-    as_json: Annotated[bool, typer.Option("--json", help="Print the evaluation as JSON on stdout.")] = False,
+    out: Annotated[Path, typer.Option(help="Folder for the report.")] = Path("report"),
+    as_json: Annotated[bool, typer.Option("--json", help="Print the results as JSON on stdout.")] = False,
 ) -> None:
     """The main job: optimize the trot on a small budget (study demo-trot, 2 processes),
-    re-evaluate the 5 best trials and the hand-tuned gait, and compare them.
+    re-evaluate the 5 best trials and the hand-tuned gait, compare them, and write the report.
 
     Example: bertctl demo --trials 40
     """
-    from bertctl.evaluate import EvaluateRequest, evaluate
-    from bertctl.optimize import OptimizeRequest, optimize
+    from bertctl.pipeline import PipelineRequest
 
-    request = OptimizeRequest(
-        gait="trot",
-        trials=trials,
-        storage=storage,
-        study="demo-trot",
-        seed=seed,
-        n_jobs=2,
-        command_line=_command_line(),
+    _pipeline(
+        PipelineRequest(
+            gait="trot",
+            trials=trials,
+            top=5,
+            episodes=episodes,
+            study="demo-trot",
+            storage=storage,
+            seed=seed,
+            out=out,
+            command_line=_command_line(),
+        ),
+        as_json,
     )
-    with progress_bar(stderr, "optimize demo-trot", trials) as update:
-        optimize(request, lambda p: update(p.complete, p.best_value, p.baseline_value))
-    top = min(5, trials - 1)
-    with progress_bar(stderr, "evaluate", (top + 1) * episodes) as update:
-        summary = evaluate(
-            EvaluateRequest(
-                study="demo-trot", storage=storage, top=top, episodes=episodes, command_line=_command_line()
-            ),
-            lambda done, total: update(done),
-        )
-    data = summary.as_dict()
-    if as_json:
-        print(json.dumps(_json_safe(data)))
-        return
-    stdout.print(evaluation_table(data))
-    best = next(c for c in data["candidates"] if c["candidate"] == data["most_reliable"])
-    hand = data["hand_tuned"]
-    speed, ratio = best["speed_mps"]["mean"], best["mean_ratio"]["mean"]
-    stdout.print(
-        f"optimized CPG ({best['candidate']}): {fmt(speed, 3)} m/s, R {fmt(ratio, 3)}"
-        f"  vs  hand-tuned: {fmt(hand['speed_mps']['mean'], 3)} m/s, R {fmt(hand['mean_ratio']['mean'], 3)}"
-        f"  ->  {best['speed_mps']['mean'] / hand['speed_mps']['mean']:.2f}x faster"
-        f"  (stored in {data['storage']}, study demo-trot)"
+
+
+@app.command()
+def reproduce(
+    gait: Annotated[str, typer.Argument(help="trot or pronk (any gait with a study file).")],
+    storage: Annotated[
+        str | None, typer.Option(help="Storage URL or SQLite file (default: studies/bertctl.db).")
+    ] = None,
+    n_jobs: Annotated[int, typer.Option("--n-jobs", help="Simulation processes on this machine.")] = 2,
+    seed: Annotated[int, typer.Option(help="Seed of the sampler and the trial noise.")] = 0,
+    out: Annotated[Path, typer.Option(help="Folder for the report.")] = Path("report"),
+    as_json: Annotated[bool, typer.Option("--json", help="Print the results as JSON on stdout.")] = False,
+) -> None:
+    """The paper's experiment for GAIT with its budgets: optimize (250 trials for trot, 160 for
+    pronk), evaluate the top 5 for 5 episodes each, report. Re-running resumes every stage.
+
+    Example: bertctl reproduce trot
+    """
+    from bertctl.config import load_gait
+    from bertctl.pipeline import PipelineRequest
+
+    config = load_gait(gait)
+    _pipeline(
+        PipelineRequest(
+            gait=gait,
+            trials=config.paper_trials,
+            top=5,
+            episodes=5,
+            study=gait,
+            storage=storage,
+            seed=seed,
+            n_jobs=n_jobs,
+            out=out,
+            command_line=_command_line(),
+        ),
+        as_json,
     )
 
 

@@ -58,6 +58,7 @@ class EvaluateRequest:
     storage: str | None = None
     top: int = 5
     episodes: int = 5
+    top_up: bool = False  # run only what each candidate lacks to reach ``episodes`` stored episodes
     command_line: str = ""
 
     def __post_init__(self) -> None:
@@ -132,7 +133,7 @@ def _pick_study(storage: Any, requested: str | None) -> str:
 
     if requested:
         return requested
-    names = sorted(s.study_name for s in optuna.get_all_study_summaries(storage, include_best_trial=False))
+    names = sorted(optuna.get_all_study_names(storage))
     if len(names) == 1:
         return names[0]
     if not names:
@@ -203,7 +204,9 @@ def evaluate(request: EvaluateRequest, on_episode: Callable[[int, int], None] | 
     everyone = [_Candidate(HAND_TUNED, None, gait.hand_tuned, None), *candidates]
     backend = PyBulletSim()
     try:
-        added = _run_episodes(storage.engine, study.study_name, gait, everyone, request.episodes, backend, on_episode)
+        added = _run_episodes(
+            storage.engine, study.study_name, gait, everyone, request.episodes, request.top_up, backend, on_episode
+        )
     finally:
         backend.close()
     with session_scope(storage.engine) as session:
@@ -243,17 +246,24 @@ def _run_episodes(
     gait: GaitConfig,
     candidates: list[_Candidate],
     episodes: int,
+    top_up: bool,
     backend: Any,
     on_episode: Callable[[int, int], None] | None,
 ) -> int:
-    """Run and store ``episodes`` new episodes per candidate; each row is committed at once."""
+    """Run and store ``episodes`` new episodes per candidate (with ``top_up``, only as many as
+    it lacks to have ``episodes``); each row is committed as soon as its episode ends."""
     from bertctl.optimize import robot_description
     from bertctl.trial import run_trial
 
     config = json.dumps({"gait": gait.name, "robot": robot_description()})
-    total, done = len(candidates) * episodes, 0
+    todo = {}
     for candidate in candidates:
-        for _ in range(episodes):
+        with session_scope(engine) as session:
+            have = next_episode_index(session, study_name, candidate.name)
+        todo[candidate.name] = max(0, episodes - have) if top_up else episodes
+    total, done = sum(todo.values()), 0
+    for candidate in candidates:
+        for _ in range(todo[candidate.name]):
             with session_scope(engine) as session:
                 index = next_episode_index(session, study_name, candidate.name)
             seed = EVAL_SEED_BASE + index

@@ -31,7 +31,7 @@ def optimization_history(
     fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
     order = np.argsort(numbers)
     n, v = np.asarray(numbers)[order], np.asarray(values, dtype=float)[order]
-    ax.scatter(n, v, s=10, alpha=0.6, label="trial")
+    ax.scatter(n, v, s=10, alpha=0.6, label="trial", rasterized=len(n) > 300)  # SVG stays light
     ax.step(n, np.maximum.accumulate(v), where="post", color="C3", label="best so far")
     if hand_tuned is not None:
         ax.axhline(hand_tuned, color="k", linestyle="--", label="hand-tuned")

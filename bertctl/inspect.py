@@ -28,21 +28,20 @@ def list_studies(storage_url: str | None) -> list[dict[str, Any]]:
         counts = dict(
             session.execute(sa.select(Episode.study_name, sa.func.count()).group_by(Episode.study_name)).all()
         )
-    for summary in sorted(
-        optuna.get_all_study_summaries(storage, include_best_trial=False), key=lambda s: s.study_name
-    ):
-        study = optuna.load_study(study_name=summary.study_name, storage=storage)
-        states = [t.state.name for t in study.get_trials(deepcopy=False)]
-        values = [t.value for t in study.get_trials(deepcopy=False) if t.state.name == "COMPLETE"]
+    for name in sorted(optuna.get_all_study_names(storage)):
+        study = optuna.load_study(study_name=name, storage=storage)
+        trials = study.get_trials(deepcopy=False)
+        states = [t.state.name for t in trials]
+        values = [t.value for t in trials if t.state.name == "COMPLETE"]
         rows.append(
             {
-                "study": summary.study_name,
+                "study": name,
                 "gait": study.user_attrs.get("bertctl_gait"),
                 "complete": states.count("COMPLETE"),
                 "failed": states.count("FAIL"),
                 "running": states.count("RUNNING"),
                 "best_value": max(values) if values else None,
-                "episodes": counts.get(summary.study_name, 0),
+                "episodes": counts.get(name, 0),
                 "optimized": study.user_attrs.get("bertctl_optimized_cpg", {}).get("candidate"),
             }
         )

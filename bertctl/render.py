@@ -112,11 +112,12 @@ def evaluation_table(summary: dict[str, Any]) -> Table:
 
 
 @contextlib.contextmanager
-def progress_bar(console: Console, description: str, total: int) -> Iterator[Callable[..., None]]:
-    """A progress bar with an ETA; yields ``update(completed, best=None, baseline=None)``.
+def progress_bars(console: Console, tasks: list[tuple[str, int]]) -> Iterator[list[Callable[..., None]]]:
+    """Progress bars with ETAs, one per ``(description, total)``, in one live display; yields
+    one ``update(completed, best=None, baseline=None)`` per bar.
 
-    The bar appears with the first update, so that input errors found before any work starts
-    stay the only line on stderr.
+    The display appears with the first update, so that input errors found before any work
+    starts stay the only line on stderr.
     """
     columns = (
         TextColumn("[bold]{task.description}"),
@@ -128,21 +129,34 @@ def progress_bar(console: Console, description: str, total: int) -> Iterator[Cal
         TimeRemainingColumn(),
     )
     progress = Progress(*columns, console=console, transient=False)
-    task = progress.add_task(description, total=total, status="")
     started = False
 
-    def update(completed: int, best: float | None = None, baseline: float | None = None) -> None:
-        nonlocal started
-        if not started:
-            progress.start()
-            started = True
-        status = ""
-        if best is not None:
-            status = f"best {fmt(best)}" + (f" (hand-tuned {fmt(baseline)})" if baseline is not None else "")
-        progress.update(task, completed=min(completed, total), status=status)
+    def updater(description: str, total: int) -> Callable[..., None]:
+        task = None
+
+        def update(completed: int, best: float | None = None, baseline: float | None = None) -> None:
+            nonlocal started, task
+            if not started:
+                progress.start()
+                started = True
+            if task is None:
+                task = progress.add_task(description, total=total, status="")
+            status = ""
+            if best is not None:
+                status = f"best {fmt(best)}" + (f" (hand-tuned {fmt(baseline)})" if baseline is not None else "")
+            progress.update(task, completed=min(completed, total), status=status)
+
+        return update
 
     try:
-        yield update
+        yield [updater(description, total) for description, total in tasks]
     finally:
         if started:
             progress.stop()
+
+
+@contextlib.contextmanager
+def progress_bar(console: Console, description: str, total: int) -> Iterator[Callable[..., None]]:
+    """One bar of ``progress_bars``."""
+    with progress_bars(console, [(description, total)]) as (update,):
+        yield update

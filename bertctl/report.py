@@ -85,7 +85,7 @@ def _prepare_out(out: Path) -> Path:
 def _study_names(storage: Any, requested: tuple[str, ...]) -> list[str]:
     import optuna
 
-    names = sorted(s.study_name for s in optuna.get_all_study_summaries(storage, include_best_trial=False))
+    names = sorted(optuna.get_all_study_names(storage))  # summaries would load every trial
     if not names:
         raise StudyError("the storage holds no study; run bertctl optimize first")
     for name in requested:

@@ -84,7 +84,7 @@ def load_existing_study(storage: Any, name: str, sampler: Any = None) -> Any:
     """
     import optuna
 
-    names = [s.study_name for s in optuna.get_all_study_summaries(storage, include_best_trial=False)]
+    names = optuna.get_all_study_names(storage)
     if name not in names:
         known = ", ".join(sorted(names)) or "none"
         raise StudyError(f"no study {name!r} in this storage; studies: {known}")

@@ -1,0 +1,99 @@
+"""The whole pipeline on one study: optimize, evaluate, report. Every stage resumes.
+
+``bertctl demo`` runs it on a small budget, ``bertctl reproduce GAIT`` with the paper's. Re-running
+either picks up where it stopped: optimize tops the study up to its trial budget, evaluate tops
+each candidate up to its episode count, and the report is redrawn from what is stored.
+(Residual RL, the paper's second stage, joins once ``train-residual`` exists.)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from bertctl.evaluate import EvaluateRequest, EvaluationSummary, evaluate
+from bertctl.optimize import OptimizeRequest, OptimizeSummary, Progress, optimize
+from bertctl.report import ReportRequest, ReportResult, build_report
+
+__all__ = ["PipelineRequest", "PipelineResult", "run_pipeline"]
+
+
+@dataclass(frozen=True)
+class PipelineRequest:
+    """Budgets and places for one run of the pipeline."""
+
+    gait: str
+    trials: int
+    top: int
+    episodes: int
+    study: str | None = None
+    storage: str | None = None
+    seed: int = 0
+    n_jobs: int = 2
+    out: Path = Path("report")
+    command_line: str = ""
+
+
+@dataclass
+class PipelineResult:
+    """What each stage left."""
+
+    optimization: OptimizeSummary
+    evaluation: EvaluationSummary
+    report: ReportResult
+
+
+def run_pipeline(
+    request: PipelineRequest,
+    on_trial: Callable[[Progress], None] | None = None,
+    on_episode: Callable[[int, int], None] | None = None,
+) -> PipelineResult:
+    """Optimize, evaluate (top-up), report.
+
+    Raises:
+        BertctlError: whatever a stage raises; stages already done stay stored.
+    """
+    optimization = optimize(
+        OptimizeRequest(
+            gait=request.gait,
+            trials=request.trials,
+            storage=request.storage,
+            study=request.study,
+            seed=request.seed,
+            n_jobs=request.n_jobs,
+            command_line=request.command_line,
+        ),
+        on_trial,
+    )
+    top = min(request.top, max(1, optimization.complete - 1))
+    evaluation = evaluate(
+        EvaluateRequest(
+            study=optimization.study,
+            storage=request.storage,
+            top=top,
+            episodes=request.episodes,
+            top_up=True,
+            command_line=request.command_line,
+        ),
+        on_episode,
+    )
+    report = build_report(ReportRequest(studies=(optimization.study,), storage=request.storage, out=request.out))
+    return PipelineResult(optimization, evaluation, report)
+
+
+def comparison(evaluation: dict[str, Any]) -> str:
+    """One line: the optimized CPG against the hand-tuned gait (speed, ratio R, objective)."""
+    best = next(c for c in evaluation["candidates"] if c["candidate"] == evaluation["most_reliable"])
+    hand = evaluation["hand_tuned"]
+
+    def mean(c: dict[str, Any], key: str) -> float:
+        return c[key]["mean"]
+
+    gain = mean(best, "objective") / mean(hand, "objective") if mean(hand, "objective") else float("nan")
+    return (
+        f"optimized CPG ({best['candidate']}): {mean(best, 'speed_mps'):.3f} m/s, R {mean(best, 'mean_ratio'):.2f}, "
+        f"objective {mean(best, 'objective'):.4g}  vs  hand-tuned: {mean(hand, 'speed_mps'):.3f} m/s, "
+        f"R {mean(hand, 'mean_ratio'):.2f}, objective {mean(hand, 'objective'):.4g}  ->  {gain:.2f}x"
+    )
