@@ -29,10 +29,13 @@ from bertctl.evaluate import EvaluateRequest, evaluate
 from bertctl.optimize import OptimizeRequest, optimize
 
 
-def _best_so_far(study: optuna.Study) -> list[float]:
+def _best_so_far(study: optuna.Study, *, without_baseline: bool = False) -> list[float]:
+    """Best value after each finished trial; ``without_baseline`` leaves the hand-tuned trial out
+    (it counts as a trial, but matching the hand-tuned gait with it proves nothing)."""
     best, curve = float("-inf"), []
     for trial in sorted(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)), key=lambda t: t.number):
-        best = max(best, trial.value)
+        if not (without_baseline and trial.user_attrs.get("baseline")):
+            best = max(best, trial.value)
         curve.append(best)
     return curve
 
@@ -49,14 +52,15 @@ def run_seed(gait: str, seed: int, trials: int, n_jobs: int, top: int, episodes:
     result = evaluate(EvaluateRequest(study=gait, storage=url, top=top, episodes=episodes))
     study = optuna.load_study(study_name=gait, storage=url)
     curve = _best_so_far(study)
+    searched = _best_so_far(study, without_baseline=True)
     best = next(c for c in result.candidates if c.candidate == result.most_reliable)
     hand = result.hand_tuned
     baseline_trial = next(t.value for t in study.trials if t.user_attrs.get("baseline"))
     return {
         "seed": seed,
         "optimize_s": optimize_s,
-        "trials_to_hand_tuned_mean": _first_reaching(curve, hand.objective.mean),
-        "trials_to_baseline_trial": _first_reaching(curve, baseline_trial),
+        "trials_to_hand_tuned_mean": _first_reaching(searched, hand.objective.mean),
+        "trials_to_baseline_trial": _first_reaching(searched, baseline_trial),
         "best_trial_value": curve[-1],
         "best_at": {n: curve[n - 1] for n in (30, 60, 100, len(curve)) if n <= len(curve)},
         "hand_objective": hand.objective.mean,
@@ -110,8 +114,9 @@ def main() -> None:
         f"evaluate --top {args.top} --episodes {args.episodes}"
     )
     print(f"median optimize wall time: {median_of('optimize_s'):.0f} s")
-    print(f"median trials until best >= hand-tuned evaluated mean: {median_of('trials_to_hand_tuned_mean')}")
-    print(f"median trials until best >= hand-tuned single trial: {median_of('trials_to_baseline_trial')}")
+    print("median trials (counting the hand-tuned first trial, not letting it count as a match) until the best")
+    print(f"  reached the hand-tuned evaluated mean: {median_of('trials_to_hand_tuned_mean')}")
+    print(f"  reached the hand-tuned single trial: {median_of('trials_to_baseline_trial')}")
     print(f"median optimized / hand-tuned objective: {median_of('objective_ratio'):.2f}x")
     print(f"median speed hand-tuned {median_of('hand_speed'):.3f} m/s, optimized {median_of('opt_speed'):.3f} m/s")
     print(f"median ratio R hand-tuned {median_of('hand_ratio_R'):.2f}, optimized {median_of('opt_ratio_R'):.2f}")

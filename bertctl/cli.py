@@ -34,6 +34,15 @@ app = typer.Typer(
 stdout = Console()
 stderr = Console(stderr=True)
 
+# Options several commands share.
+GaitArg = Annotated[str, typer.Argument(help="Gait name: a study file studies/<GAIT>.toml (trot, pronk, ...).")]
+StorageOpt = Annotated[str | None, typer.Option(help="Storage URL or SQLite file (default: studies/bertctl.db).")]
+StudyOpt = Annotated[str | None, typer.Option(help="Study name (default: the storage's only study).")]
+SeedOpt = Annotated[int, typer.Option(help="Seed of the sampler and of the trial noise.")]
+JobsOpt = Annotated[int, typer.Option("--n-jobs", help="Simulation processes on this machine.")]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print the result as JSON on stdout.")]
+ReportDirOpt = Annotated[Path, typer.Option(help="Folder for the tables, figures and report.html.")]
+
 
 def _parse_params(pairs: list[str]) -> dict[str, float]:
     values: dict[str, float] = {}
@@ -73,7 +82,7 @@ def _json_safe(value: Any) -> Any:
 
 @app.command()
 def simulate(
-    gait: Annotated[str, typer.Argument(help="Gait name: a study file studies/<GAIT>.toml (trot, pronk, ...).")],
+    gait: GaitArg,
     param: Annotated[
         list[str] | None, typer.Option("--param", "-p", help="Override a CPG parameter, NAME=VALUE (SI units).")
     ] = None,
@@ -85,7 +94,7 @@ def simulate(
     ] = None,
     urdf: Annotated[Path | None, typer.Option(help="Robot model (default: urdf/bert.urdf).")] = None,
     save_trajectory: Annotated[Path | None, typer.Option(help="Write the time series to this .npz file.")] = None,
-    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout.")] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """Run one trial of GAIT in simulation and print its metrics.
 
@@ -158,12 +167,10 @@ def _pipeline(request: Any, as_json: bool) -> None:
 def demo(
     trials: Annotated[int, typer.Option(help="Optimization budget (the paper's: 250).")] = 40,
     episodes: Annotated[int, typer.Option(help="Evaluation episodes per candidate.")] = 3,
-    seed: Annotated[int, typer.Option(help="Seed of the sampler and the trial noise.")] = 0,
-    storage: Annotated[
-        str | None, typer.Option(help="Storage URL or SQLite file (default: studies/bertctl.db).")
-    ] = None,
-    out: Annotated[Path, typer.Option(help="Folder for the report.")] = Path("report"),
-    as_json: Annotated[bool, typer.Option("--json", help="Print the results as JSON on stdout.")] = False,
+    seed: SeedOpt = 0,
+    storage: StorageOpt = None,
+    out: ReportDirOpt = Path("report"),
+    as_json: JsonOpt = False,
 ) -> None:
     """The main job: optimize the trot on a small budget (study demo-trot, 2 processes),
     re-evaluate the 5 best trials and the hand-tuned gait, compare them, and write the report.
@@ -191,13 +198,11 @@ def demo(
 @app.command()
 def reproduce(
     gait: Annotated[str, typer.Argument(help="trot or pronk (any gait with a study file).")],
-    storage: Annotated[
-        str | None, typer.Option(help="Storage URL or SQLite file (default: studies/bertctl.db).")
-    ] = None,
-    n_jobs: Annotated[int, typer.Option("--n-jobs", help="Simulation processes on this machine.")] = 2,
-    seed: Annotated[int, typer.Option(help="Seed of the sampler and the trial noise.")] = 0,
-    out: Annotated[Path, typer.Option(help="Folder for the report.")] = Path("report"),
-    as_json: Annotated[bool, typer.Option("--json", help="Print the results as JSON on stdout.")] = False,
+    storage: StorageOpt = None,
+    n_jobs: JobsOpt = 2,
+    seed: SeedOpt = 0,
+    out: ReportDirOpt = Path("report"),
+    as_json: JsonOpt = False,
 ) -> None:
     """The paper's experiment for GAIT with its budgets: optimize (250 trials for trot, 160 for
     pronk), evaluate the top 5 for 5 episodes each, report. Re-running resumes every stage.
@@ -231,19 +236,17 @@ def _command_line() -> str:
 
 @app.command()
 def optimize(
-    gait: Annotated[str, typer.Argument(help="Gait name: a study file studies/<GAIT>.toml (trot, pronk, ...).")],
+    gait: GaitArg,
     trials: Annotated[
         int | None, typer.Option(help="Finished trials the study should hold in total (default: the paper's budget).")
     ] = None,
-    storage: Annotated[
-        str | None, typer.Option(help="Storage URL or SQLite file (default: studies/bertctl.db).")
-    ] = None,
+    storage: StorageOpt = None,
     study: Annotated[str | None, typer.Option(help="Study name (default: the gait's name).")] = None,
     sampler: Annotated[str, typer.Option(help="tpe (multivariate), cmaes or random.")] = "tpe",
     seed: Annotated[int, typer.Option(help="Seed of the sampler and of the trials' noise.")] = 0,
-    n_jobs: Annotated[int, typer.Option("--n-jobs", help="Simulation processes on this machine.")] = 1,
+    n_jobs: JobsOpt = 1,
     backend: Annotated[str, typer.Option(help="Where trials run: sim.")] = "sim",
-    as_json: Annotated[bool, typer.Option("--json", help="Print the summary as JSON on stdout.")] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """Optimize GAIT's five CPG parameters with Optuna, every trial kept in the study.
 
@@ -279,13 +282,11 @@ def optimize(
 
 @app.command()
 def evaluate(
-    study: Annotated[str | None, typer.Option(help="Study name (default: the storage's only study).")] = None,
+    study: StudyOpt = None,
     top: Annotated[int, typer.Option(help="How many of the best finished trials to re-evaluate.")] = 5,
     episodes: Annotated[int, typer.Option(help="New episodes per candidate (and for the hand-tuned gait).")] = 5,
-    storage: Annotated[
-        str | None, typer.Option(help="Storage URL or SQLite file (default: studies/bertctl.db).")
-    ] = None,
-    as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON on stdout.")] = False,
+    storage: StorageOpt = None,
+    as_json: JsonOpt = False,
 ) -> None:
     """Re-evaluate the best trials of a study and the hand-tuned gait for more episodes.
 
@@ -318,12 +319,10 @@ def report(
     fmt: Annotated[
         list[str] | None, typer.Option("--format", help="md, csv, latex, html or json (repeatable; default: all).")
     ] = None,
-    out: Annotated[Path, typer.Option(help="Folder for the tables, figures and report.html.")] = Path("report"),
-    storage: Annotated[
-        str | None, typer.Option(help="Storage URL or SQLite file (default: studies/bertctl.db).")
-    ] = None,
+    out: ReportDirOpt = Path("report"),
+    storage: StorageOpt = None,
     no_figures: Annotated[bool, typer.Option("--no-figures", help="Tables only.")] = False,
-    as_json: Annotated[bool, typer.Option("--json", help="Print the tables as JSON on stdout.")] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """Write the paper's tables (Table I for trot, Table II for pronk) and figures for studies.
 
@@ -350,10 +349,8 @@ def report(
 
 @app.command()
 def studies(
-    storage: Annotated[
-        str | None, typer.Option(help="Storage URL or SQLite file (default: studies/bertctl.db).")
-    ] = None,
-    as_json: Annotated[bool, typer.Option("--json", help="Print a JSON list on stdout.")] = False,
+    storage: StorageOpt = None,
+    as_json: JsonOpt = False,
 ) -> None:
     """List the studies in a storage with their gait, trial and episode counts.
 
@@ -384,12 +381,10 @@ def studies(
 
 @app.command()
 def trials(
-    study: Annotated[str | None, typer.Option(help="Study name (default: the storage's only study).")] = None,
+    study: StudyOpt = None,
     top: Annotated[int | None, typer.Option(help="Only the K best finished trials.")] = None,
-    storage: Annotated[
-        str | None, typer.Option(help="Storage URL or SQLite file (default: studies/bertctl.db).")
-    ] = None,
-    as_json: Annotated[bool, typer.Option("--json", help="Print a JSON list on stdout.")] = False,
+    storage: StorageOpt = None,
+    as_json: JsonOpt = False,
 ) -> None:
     """List a study's trials with their parameters and metrics, best first with --top.
 
@@ -420,7 +415,7 @@ def trials(
 
 @app.command()
 def gaits(
-    as_json: Annotated[bool, typer.Option("--json", help="Print a JSON list on stdout.")] = False,
+    as_json: JsonOpt = False,
 ) -> None:
     """List the gaits that have a study file, with their hand-tuned parameters.
 
