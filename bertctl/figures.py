@@ -28,7 +28,8 @@ def optimization_history(
 ) -> Any:
     """Every finished trial, the best so far, and the hand-tuned level (cf. paper, optim_history)."""
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.12, top=0.91)
     order = np.argsort(numbers)
     n, v = np.asarray(numbers)[order], np.asarray(values, dtype=float)[order]
     ax.scatter(n, v, s=10, alpha=0.6, label="trial", rasterized=len(n) > 300)  # SVG stays light
@@ -51,7 +52,8 @@ def gait_pattern(time_s: np.ndarray, contacts: np.ndarray, title: str, window_s:
     keep = (time_s >= start) & (time_s <= start + window_s)
     t, c = time_s[keep], contacts[keep].astype(bool)
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.005
-    fig, ax = plt.subplots(figsize=(7, 2.6), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(7, 2.6))
+    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.19, top=0.87)
     for leg in range(4):
         ax.broken_barh([(t[0], t[-1] - t[0] + dt)], (leg - 0.4, 0.8), facecolors="#dde3ea")
         runs = _runs(c[:, leg])
@@ -80,7 +82,8 @@ def joint_vs_motor_velocity(
     """Joint (blue) against motor (orange) velocity of one leg, stance shaded, peaks dashed
     (cf. Motor_vel_vs_joint_vel_trotting_optimized)."""
     plt = _pyplot()
-    fig, axes = plt.subplots(len(labels), 1, figsize=(7, 2.4 * len(labels)), sharex=True, constrained_layout=True)
+    fig, axes = plt.subplots(len(labels), 1, figsize=(7, 2.4 * len(labels)), sharex=True)
+    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.1, top=0.88, hspace=0.35)
     dt = float(np.median(np.diff(time_s))) if len(time_s) > 1 else 0.005
     for i, ax in enumerate(np.atleast_1d(axes)):
         for a, b in _runs(stance.astype(bool)):
@@ -103,7 +106,8 @@ def pronk_energy(time_s: np.ndarray, energies: dict[str, np.ndarray], title: str
     """Spring potential, gravitational and kinetic energy over a pronking cycle (cf. the paper's
     energy figure)."""
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7, 3.5), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.14, top=0.9)
     names = {
         "spring_potential_j": "spring potential",
         "gravitational_j": "gravitational (from start)",
@@ -117,6 +121,8 @@ def pronk_energy(time_s: np.ndarray, energies: dict[str, np.ndarray], title: str
 
 
 def save(fig: Any, folder: Path, stem: str) -> list[Path]:
+    # Fixed margins (subplots_adjust) rather than constrained layout: the layout engine draws
+    # every figure twice, which doubled the report's figure time.
     """Write ``stem.png`` and ``stem.svg`` into ``folder``; close the figure."""
     plt = _pyplot()
     paths = [folder / f"{stem}.png", folder / f"{stem}.svg"]

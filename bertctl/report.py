@@ -21,9 +21,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from sqlalchemy.exc import SQLAlchemyError
 
 from bertctl import __version__
-from bertctl.errors import ConfigError, StudyError
+from bertctl.errors import ConfigError, StorageError, StudyError
 from bertctl.report_tables import FORMATS, ReportTable, build_table, render_tables
 from bertctl.storage import close_storage, display_url, open_storage, resolve_storage_url, session_scope
 
@@ -138,8 +139,11 @@ def build_report(request: ReportRequest) -> ReportResult:
     """
     start = time.perf_counter()
     url = resolve_storage_url(request.storage, must_exist=True)
-    storage = open_storage(url, heartbeat=False, create=False)
-    studies = [_load(storage, name) for name in _study_names(storage, request.studies)]
+    storage = open_storage(url, heartbeat=False, create=False, check_schema=False)
+    try:
+        studies = [_load(storage, name) for name in _study_names(storage, request.studies)]
+    except SQLAlchemyError as exc:
+        raise StorageError(f"cannot read {display_url(url)} (try `optuna storage upgrade`): {exc}") from None
     out = _prepare_out(Path(request.out))
     from bertctl.episodes import create_tables
 

@@ -9,11 +9,13 @@ from anywhere else.
 
 from __future__ import annotations
 
+import csv
 import io
 import json
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from html import escape
 from typing import Any
 
 from bertctl.episodes import (
@@ -152,11 +154,10 @@ def build_table(study: str, gait: str, episodes: Sequence[Episode], optimized_ca
     return table
 
 
-def _frame(table: ReportTable) -> Any:
-    import pandas as pd
-
-    data = {col: [table.cells[row, col].text() for row in table.rows] for col in table.columns}
-    return pd.DataFrame(data, index=pd.Index(table.rows, name=table.study))
+def _grid(table: ReportTable) -> tuple[list[str], list[list[str]]]:
+    """Headers and rows of cell texts, the study's name above the row labels."""
+    headers = [table.study, *table.columns]
+    return headers, [[row, *(table.cells[row, col].text() for col in table.columns)] for row in table.rows]
 
 
 def _notes(table: ReportTable) -> list[str]:
@@ -197,24 +198,35 @@ def render_tables(tables: Sequence[ReportTable], fmt: str) -> str:
     if fmt == "json":
         return json.dumps([t.as_dict() for t in tables], indent=1, allow_nan=False)
     if fmt == "csv":
-        import pandas as pd
-
+        records = [r for t in tables for r in _long_rows(t)]
         buffer = io.StringIO()
-        pd.DataFrame([r for t in tables for r in _long_rows(t)]).to_csv(buffer, index=False)
+        writer = csv.DictWriter(buffer, fieldnames=list(records[0]) if records else ["study"])
+        writer.writeheader()
+        writer.writerows(records)
         return buffer.getvalue()
+    from tabulate import tabulate
+
     parts = []
     for table in tables:
-        frame = _frame(table)
+        headers, rows = _grid(table)
+        caption = f"{table.title} (study {table.study})"
         notes = _notes(table)
         if fmt == "md":
-            parts.append(f"### {table.title} (study {table.study})\n\n{frame.to_markdown()}\n")
+            parts.append(f"### {caption}\n\n{tabulate(rows, headers=headers, tablefmt='pipe')}\n")
             parts += [f"- {n}" for n in notes]
         elif fmt == "latex":
-            latex = frame.style.to_latex(hrules=True, caption=f"{table.title} (study {table.study})")
-            parts.append(latex.replace("_", r"\_").replace("%", r"\%"))
+            body = tabulate(rows, headers=headers, tablefmt="latex_booktabs")
+            parts.append(f"\\begin{{table}}\n\\caption{{{_latex_escape(caption)}}}\n{body}\n\\end{{table}}")
             parts += [f"% {n}" for n in notes]
         else:
-            parts.append(f"<h3>{table.title} (study {table.study})</h3>\n{frame.to_html(classes='results')}")
-            parts += [f"<p class='note'>{n}</p>" for n in notes]
+            html = tabulate(rows, headers=headers, tablefmt="html").replace("<table>", '<table class="results">', 1)
+            parts.append(f"<h3>{escape(caption)}</h3>\n{html}")
+            parts += [f"<p class='note'>{escape(n)}</p>" for n in notes]
         parts.append("")
     return "\n".join(parts)
+
+
+def _latex_escape(text: str) -> str:
+    for char in ("\\", "&", "%", "$", "#", "_", "{", "}"):
+        text = text.replace(char, "\\" + char)
+    return text

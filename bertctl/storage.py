@@ -111,7 +111,7 @@ def _enable_wal(url: str) -> None:
         connection.execute("PRAGMA journal_mode=WAL")
 
 
-def open_storage(url: str, *, heartbeat: bool = True, create: bool = True) -> Any:
+def open_storage(url: str, *, heartbeat: bool = True, create: bool = True, check_schema: bool = True) -> Any:
     """Open Optuna's RDB storage (and bertctl's tables) at a checked URL.
 
     Args:
@@ -120,6 +120,9 @@ def open_storage(url: str, *, heartbeat: bool = True, create: bool = True) -> An
             trials of writers that died (``RetryFailedTrialCallback``).
         create: create the schema if the database is new. Pass False in workers, which must
             find it created by their parent (concurrent creation races on SQLite).
+        check_schema: compare the schema's version with Optuna's (0.5 s: alembic loads its
+            scripts). Read-only commands skip it; a schema they cannot read then fails with a
+            ``StorageError`` at the first query instead.
 
     Raises:
         StorageError: the database cannot be reached or opened.
@@ -134,7 +137,11 @@ def open_storage(url: str, *, heartbeat: bool = True, create: bool = True) -> An
     try:
         if make_url(url).get_backend_name() == "sqlite" and create:
             _enable_wal(url)
-        kwargs: dict[str, Any] = {"engine_kwargs": _engine_kwargs(url), "skip_table_creation": not create}
+        kwargs: dict[str, Any] = {
+            "engine_kwargs": _engine_kwargs(url),
+            "skip_table_creation": not create,
+            "skip_compatibility_check": not check_schema,
+        }
         if heartbeat:
             kwargs.update(
                 heartbeat_interval=HEARTBEAT_INTERVAL_S,
