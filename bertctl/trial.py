@@ -205,8 +205,8 @@ def _result(
     trajectory = None
     if recorder is not None:
         trajectory = recorder.arrays()
-        trajectory.update(_energies(trajectory, backend))
         trajectory.update(tracking_time_s=times, tracking_position_m=positions, tracking_rpy_rad=rpys)
+        trajectory.update(_energies(trajectory, backend))
     return TrialResult(
         gait=gait.name,
         seed=seed,
@@ -233,7 +233,10 @@ def _result(
 def _energies(trajectory: dict[str, np.ndarray], backend: Backend) -> dict[str, np.ndarray]:
     actuator = getattr(backend, "actuator", None)
     stiffness = None if actuator is None or actuator.rigid else actuator.stiffness_nm_per_rad
-    position = trajectory["base_position_m"]
+    # The 60 Hz tracking samples, interpolated onto the control steps: differentiating the
+    # sample-and-hold series would give zero velocity between samples and spikes at each one.
+    time_s, tracked = trajectory["tracking_time_s"], trajectory["tracking_position_m"]
+    position = np.stack([np.interp(trajectory["time_s"], time_s, tracked[:, axis]) for axis in range(3)], axis=1)
     return energies_j(
         trajectory["time_s"],
         position[:, 2],
