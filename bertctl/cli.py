@@ -18,6 +18,7 @@ from typing import Annotated, Any
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from bertctl.errors import BertctlError, ConfigError, InterruptError
@@ -42,6 +43,9 @@ SeedOpt = Annotated[int, typer.Option(help="Seed of the sampler and of the trial
 JobsOpt = Annotated[int, typer.Option("--n-jobs", help="Simulation processes on this machine.")]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print the result as JSON on stdout.")]
 ReportDirOpt = Annotated[Path, typer.Option(help="Folder for the tables, figures and report.html.")]
+BackendOpt = Annotated[str, typer.Option(help="Where trials run: sim (PyBullet) or hardware (a robot driver).")]
+RobotOpt = Annotated[str | None, typer.Option(help="The robot driver's HOST:PORT (with --backend hardware).")]
+TokenOpt = Annotated[str | None, typer.Option(help="Shared token of the robot driver.", envvar="BERTCTL_ROBOT_TOKEN")]
 
 
 def _parse_params(pairs: list[str]) -> dict[str, float]:
@@ -103,6 +107,8 @@ def simulate(
     from bertctl.simulation import SimulationRequest, simulate_trial
 
     rigid_k, rigid = _parse_stiffness(stiffness)
+    if save_trajectory is not None and (save_trajectory.is_dir() or not save_trajectory.parent.is_dir()):
+        raise ConfigError(f"--save-trajectory {save_trajectory}: give a file in an existing folder")
     request = SimulationRequest(
         gait=gait,
         overrides=_parse_params(param or []),
@@ -245,7 +251,9 @@ def optimize(
     sampler: Annotated[str, typer.Option(help="tpe (multivariate), cmaes or random.")] = "tpe",
     seed: Annotated[int, typer.Option(help="Seed of the sampler and of the trials' noise.")] = 0,
     n_jobs: JobsOpt = 1,
-    backend: Annotated[str, typer.Option(help="Where trials run: sim.")] = "sim",
+    backend: BackendOpt = "sim",
+    robot: RobotOpt = None,
+    token: TokenOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Optimize GAIT's five CPG parameters with Optuna, every trial kept in the study.
@@ -269,6 +277,8 @@ def optimize(
         seed=seed,
         n_jobs=n_jobs,
         backend=backend,
+        robot=robot,
+        token=token,
         command_line=_command_line(),
     )
     try:
@@ -286,6 +296,9 @@ def evaluate(
     top: Annotated[int, typer.Option(help="How many of the best finished trials to re-evaluate.")] = 5,
     episodes: Annotated[int, typer.Option(help="New episodes per candidate (and for the hand-tuned gait).")] = 5,
     storage: StorageOpt = None,
+    backend: BackendOpt = "sim",
+    robot: RobotOpt = None,
+    token: TokenOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Re-evaluate the best trials of a study and the hand-tuned gait for more episodes.
@@ -298,7 +311,16 @@ def evaluate(
     from bertctl.evaluate import EvaluateRequest
     from bertctl.evaluate import evaluate as run
 
-    request = EvaluateRequest(study=study, storage=storage, top=top, episodes=episodes, command_line=_command_line())
+    request = EvaluateRequest(
+        study=study,
+        storage=storage,
+        top=top,
+        episodes=episodes,
+        backend=backend,
+        robot=robot,
+        token=token,
+        command_line=_command_line(),
+    )
     with progress_bar(stderr, "evaluate", (top + 1) * episodes) as update:
         summary = run(request, lambda done, total: update(done))
     _show(summary.as_dict(), evaluation_table, as_json)
@@ -413,6 +435,41 @@ def trials(
     stdout.print(table)
 
 
+@app.command("driver-stub")
+def driver_stub(
+    host: Annotated[str, typer.Option(help="Address to listen on (loopback unless --allow-remote).")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="Port to listen on (0: any free port, printed at start).")] = 7770,
+    token: TokenOpt = None,
+    allow_remote: Annotated[bool, typer.Option("--allow-remote", help="Listen on a non-loopback address.")] = False,
+    realtime: Annotated[bool, typer.Option("--realtime", help="Run the simulation in real time.")] = False,
+    inject: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="Inject a fault after N commands: FAULT@N (drop_frames, late_frames, "
+            "tracking_loss, joint_limit, die); repeatable."
+        ),
+    ] = None,
+) -> None:
+    """A stand-in for bert's driver: protocol v1 over TCP, backed by the PyBullet model,
+    enforcing the velocity cap, joint limits, a 100 ms watchdog and a latched e-stop.
+
+    Example: bertctl driver-stub --port 7770 --inject tracking_loss@2000
+    """
+    from bertctl.hardware.stub import DriverStub, StubSettings, parse_injection
+
+    settings = StubSettings(
+        host=host,
+        port=port,
+        token=token,
+        allow_remote=allow_remote,
+        realtime=realtime,
+        injections=tuple(parse_injection(i) for i in inject or ()),
+    )
+    stub = DriverStub(settings)
+    stderr.print(f"driver stub listening on {stub.address[0]}:{stub.address[1]}", highlight=False)
+    stub.serve_forever()
+
+
 @app.command()
 def gaits(
     as_json: JsonOpt = False,
@@ -458,17 +515,25 @@ def main(argv: list[str] | None = None) -> None:
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _interrupt)
     try:
-        command.main(args=argv, prog_name="bertctl", standalone_mode=False)
+        # standalone_mode=False: typer returns, not raises, the Exit(130) of a Ctrl-C it caught
+        code = command.main(args=argv, prog_name="bertctl", standalone_mode=False)
     except BertctlError as exc:
-        stderr.print(f"[red]error:[/red] {exc}", highlight=False, soft_wrap=True)
+        _error(str(exc))
         sys.exit(exc.exit_code)
     except typer.TyperException as exc:  # usage errors: unknown option, missing argument, ...
         if not exc.format_message():  # bare ``bertctl``: the help was printed
             sys.exit(0)
-        stderr.print(f"[red]error:[/red] {exc.format_message()}", highlight=False, soft_wrap=True)
+        _error(exc.format_message())
         sys.exit(exc.exit_code or 2)
     except (KeyboardInterrupt, typer.Abort):
-        stderr.print("interrupted")
-        sys.exit(130)
+        code = 130
     except typer.Exit as exc:
-        sys.exit(exc.exit_code)
+        code = exc.exit_code
+    if code == 130:
+        stderr.print("interrupted; what was finished is stored")
+    sys.exit(code if isinstance(code, int) else 0)
+
+
+def _error(message: str) -> None:
+    """One red line on stderr; the message itself is never read as markup."""
+    stderr.print(f"[red]error:[/red] {escape(message)}", highlight=False, soft_wrap=True)

@@ -11,10 +11,13 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import logging
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
+
+from sqlalchemy.orm import Session
 
 from bertctl import __version__
 from bertctl.config import GaitConfig, load_gait
@@ -48,6 +51,8 @@ EVAL_SEED_BASE = 10**12  # far above every trial seed (study_seed * 1_000_003 + 
 HAND_TUNED = "hand-tuned"
 OPTIMIZED_ATTR = "bertctl_optimized_cpg"
 LABELS = {HAND_TUNED: LABEL_HAND_TUNED}
+MAX_FAULT_RETRIES = 3
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -59,6 +64,9 @@ class EvaluateRequest:
     top: int = 5
     episodes: int = 5
     top_up: bool = False  # run only what each candidate lacks to reach ``episodes`` stored episodes
+    backend: str = "sim"
+    robot: str | None = None
+    token: str | None = None
     command_line: str = ""
 
     def __post_init__(self) -> None:
@@ -66,6 +74,10 @@ class EvaluateRequest:
             raise ConfigError(f"--top must be at least 1, got {self.top}")
         if self.episodes < 1:
             raise ConfigError(f"--episodes must be at least 1, got {self.episodes}")
+        if self.backend not in ("sim", "hardware"):
+            raise ConfigError(f"unknown backend {self.backend!r}; known: sim, hardware")
+        if self.backend == "hardware" and not self.robot:
+            raise ConfigError("--backend hardware needs --robot HOST:PORT")
 
 
 @dataclass
@@ -181,7 +193,7 @@ def evaluate(request: EvaluateRequest, on_episode: Callable[[int, int], None] | 
     """
     import optuna
 
-    from bertctl.backends.pybullet_sim import PyBulletSim
+    from bertctl.optimize import make_backend
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     start = time.perf_counter()
@@ -202,7 +214,7 @@ def evaluate(request: EvaluateRequest, on_episode: Callable[[int, int], None] | 
         {"command": "evaluate", "top": request.top, "episodes": request.episodes},
     )
     everyone = [_Candidate(HAND_TUNED, None, gait.hand_tuned, None), *candidates]
-    backend = PyBulletSim()
+    backend = make_backend(request.backend, request.robot, request.token)
     try:
         added = _run_episodes(
             storage.engine, study.study_name, gait, everyone, request.episodes, request.top_up, backend, on_episode
@@ -253,7 +265,6 @@ def _run_episodes(
     """Run and store ``episodes`` new episodes per candidate (with ``top_up``, only as many as
     it lacks to have ``episodes``); each row is committed as soon as its episode ends."""
     from bertctl.optimize import robot_description
-    from bertctl.trial import run_trial
 
     config = json.dumps({"gait": gait.name, "robot": robot_description()})
     todo = {}
@@ -267,13 +278,43 @@ def _run_episodes(
             with session_scope(engine) as session:
                 index = next_episode_index(session, study_name, candidate.name)
             seed = EVAL_SEED_BASE + index
-            result = run_trial(gait, candidate.params, backend, seed=seed)
-            with session_scope(engine) as session:
-                session.add(_episode_row(study_name, candidate, index, seed, result, config))
+            result = _run_episode(gait, candidate.params, backend, seed)
+            _store_episode(engine, study_name, candidate, index, seed, result, config)
             done += 1
             if on_episode is not None:
                 on_episode(done, total)
     return done
+
+
+def _store_episode(
+    engine: Any, study_name: str, candidate: _Candidate, index: int, seed: int, result: Any, config: str
+) -> None:
+    """Insert the episode; if another evaluate took its index meanwhile, the next free index
+    (and its seed) is what this episode becomes known as: an episode is never lost."""
+    from sqlalchemy.exc import IntegrityError
+
+    for _ in range(10):
+        try:
+            with Session(engine) as session, session.begin():
+                session.add(_episode_row(study_name, candidate, index, seed, result, config))
+            return
+        except IntegrityError:
+            with session_scope(engine) as session:
+                index = next_episode_index(session, study_name, candidate.name)
+    raise StudyError(f"could not store an episode of {candidate.name}: its index kept being taken")
+
+
+def _run_episode(gait: GaitConfig, params: CpgParams, backend: Any, seed: int) -> Any:
+    """One episode; a hardware fault is no result: the episode runs again (the operator re-arms)."""
+    from bertctl.hardware.client import HardwareFault
+    from bertctl.trial import run_trial
+
+    for _ in range(MAX_FAULT_RETRIES):
+        try:
+            return run_trial(gait, params, backend, seed=seed)
+        except HardwareFault as fault:
+            log.warning("episode with seed %d hit a %s fault; running it again", seed, fault.kind)
+    raise StudyError(f"the episode with seed {seed} hit {MAX_FAULT_RETRIES} hardware faults in a row; stopping")
 
 
 def _episode_row(study_name: str, candidate: _Candidate, index: int, seed: int, result: Any, config: str) -> Episode:

@@ -19,15 +19,18 @@ def list_studies(storage_url: str | None) -> list[dict[str, Any]]:
     import optuna
     import sqlalchemy as sa
 
-    from bertctl.episodes import Episode, create_tables
+    from bertctl.episodes import Episode
 
-    storage = open_storage(resolve_storage_url(storage_url, must_exist=True), heartbeat=False, create=False)
-    create_tables(storage.engine)
+    storage = open_storage(
+        resolve_storage_url(storage_url, must_exist=True), heartbeat=False, create=False, check_schema=False
+    )
     rows = []
-    with session_scope(storage.engine) as session:
-        counts = dict(
-            session.execute(sa.select(Episode.study_name, sa.func.count()).group_by(Episode.study_name)).all()
-        )
+    counts: dict[str, int] = {}
+    if sa.inspect(storage.engine).has_table(Episode.__tablename__):  # read-only: create nothing
+        with session_scope(storage.engine) as session:
+            counts = dict(
+                session.execute(sa.select(Episode.study_name, sa.func.count()).group_by(Episode.study_name)).all()
+            )
     for name in sorted(optuna.get_all_study_names(storage)):
         study = optuna.load_study(study_name=name, storage=storage)
         trials = study.get_trials(deepcopy=False)

@@ -12,9 +12,11 @@ optimize`` commands on several machines can share a PostgreSQL URL.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import multiprocessing
 import os
+import re
 import signal
 import sys
 import threading
@@ -25,14 +27,18 @@ from typing import Any
 
 from bertctl.config import GaitConfig, load_gait
 from bertctl.errors import ConfigError, InterruptError, SimulationError, UnknownNameError
+from bertctl.hardware.client import HardwareFault
+from bertctl.hardware.protocol import DriverLostError
 from bertctl.storage import close_storage, display_url, open_storage, resolve_storage_url
 from bertctl.study import (
     BASELINE_ATTR,
+    FAULT_ATTR,
     WORKER_ATTR,
     create_or_load_study,
     provenance,
     reap_dead_trials,
     record_invocation,
+    retry_faulted_trials,
     worker_id,
 )
 
@@ -40,8 +46,12 @@ __all__ = ["BACKENDS", "SAMPLERS", "OptimizeRequest", "OptimizeSummary", "Progre
 
 log = logging.getLogger(__name__)
 SAMPLERS: tuple[str, ...] = ("tpe", "cmaes", "random")
-BACKENDS: tuple[str, ...] = ("sim",)
+BACKENDS: tuple[str, ...] = ("sim", "hardware")
 _POLL_S = 0.5
+# Trial seeds are seed * 1_000_003 + trial number: below evaluate's 10**12 for any seed up to this.
+MAX_SEED = 100_000
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
+MAX_CONSECUTIVE_FAULTS = 3
 
 
 @dataclass(frozen=True)
@@ -56,6 +66,8 @@ class OptimizeRequest:
     seed: int = 0
     n_jobs: int = 1
     backend: str = "sim"
+    robot: str | None = None
+    token: str | None = None
     command_line: str = ""
 
     def __post_init__(self) -> None:
@@ -67,8 +79,14 @@ class OptimizeRequest:
             raise ConfigError(f"--n-jobs must be between 1 and 64, got {self.n_jobs}")
         if self.backend not in BACKENDS:
             raise UnknownNameError(f"unknown backend {self.backend!r}; known: {', '.join(BACKENDS)}")
-        if self.seed < 0:
-            raise ConfigError(f"--seed must be >= 0, got {self.seed}")
+        if not 0 <= self.seed <= MAX_SEED:
+            raise ConfigError(f"--seed must be in 0..{MAX_SEED}, got {self.seed}")
+        if not _NAME.fullmatch(self.study_name):
+            raise ConfigError(f"--study {self.study_name!r}: use letters, digits, '.', '_' and '-' (at most 100)")
+        if self.backend == "hardware" and not self.robot:
+            raise ConfigError("--backend hardware needs --robot HOST:PORT")
+        if self.backend == "hardware" and self.n_jobs != 1:
+            raise ConfigError("--backend hardware runs one trial at a time: there is one robot (--n-jobs 1)")
 
     @property
     def study_name(self) -> str:
@@ -118,6 +136,18 @@ def trial_seed(study_seed: int, trial_number: int) -> int:
     return study_seed * 1_000_003 + trial_number
 
 
+def sampler_seed(seed: int, trials_stored: int, worker: int = 0) -> int:
+    """The sampler's seed for a run that starts with ``trials_stored`` trials in the study.
+
+    A resumed study must not restart the sampler's random stream, or its random draws (all of
+    random search, TPE's first trials) would repeat the earlier ones; the same history still
+    gives the same seed, so a resumed run stays reproducible.
+    """
+    import numpy as np
+
+    return int(np.random.SeedSequence([seed, trials_stored, worker]).generate_state(1)[0])
+
+
 def make_sampler(name: str, seed: int, gait: GaitConfig) -> Any:
     """The Optuna sampler called ``name``, seeded."""
     import optuna
@@ -161,9 +191,15 @@ class Objective:
         from bertctl.trial import run_trial
 
         trial.set_user_attr(WORKER_ATTR, worker_id())
+        trial.set_user_attr("backend", self.backend.name)
         params = self.gait.search_space.sample(trial)
         seed = trial_seed(self.study_seed, trial.number)
-        result = run_trial(self.gait, params, self.backend, seed=seed)
+        try:
+            result = run_trial(self.gait, params, self.backend, seed=seed)
+        except (HardwareFault, DriverLostError) as fault:
+            # not the gait's doing: the trial fails and its parameters are tried again
+            trial.set_user_attr(FAULT_ATTR, getattr(fault, "kind", "driver_lost"))
+            raise
         metrics = result.as_dict()
         for key in ("gait", "params", "seed", "deterministic"):
             metrics.pop(key)
@@ -183,6 +219,20 @@ class _WorkerSpec:
     sampler: str
     sampler_seed: int
     study_seed: int
+    backend: str = "sim"
+    robot: str | None = None
+    token: str | None = None
+
+
+def make_backend(kind: str, robot: str | None, token: str | None) -> Any:
+    """The backend trials run on: the PyBullet model, or a robot driver at ``robot``."""
+    if kind == "hardware":
+        from bertctl.hardware.client import HardwareBackend
+
+        return HardwareBackend(robot or "", token=token)
+    from bertctl.backends.pybullet_sim import PyBulletSim
+
+    return PyBulletSim()
 
 
 def _counts(study: Any) -> dict[Any, int]:
@@ -199,7 +249,7 @@ def _run_worker(spec: _WorkerSpec, on_trial: Callable[[Any], None] | None = None
     import optuna
     from optuna.trial import TrialState
 
-    from bertctl.backends.pybullet_sim import PyBulletSim
+    from bertctl.study import retry_faulted_trials
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     gait = load_gait(spec.gait)
@@ -207,10 +257,21 @@ def _run_worker(spec: _WorkerSpec, on_trial: Callable[[Any], None] | None = None
     study = optuna.load_study(
         study_name=spec.study, storage=storage, sampler=make_sampler(spec.sampler, spec.sampler_seed, gait)
     )
-    backend = PyBulletSim()
+    backend = make_backend(spec.backend, spec.robot, spec.token)
     objective = Objective(gait, backend, spec.study_seed)
     ran = 0
-    callbacks = [lambda study, trial: on_trial(study)] if on_trial else []
+    # A trial failed by a hardware fault is queued again at once (it runs before any new one);
+    # a robot that faults trial after trial stops the run instead of burning the budget.
+    faults: list[str] = []
+
+    def after_trial(study: Any, trial: Any) -> None:
+        fault = trial.user_attrs.get(FAULT_ATTR) if trial.state == TrialState.FAIL else None
+        faults[:] = [*faults, fault] if fault else []
+        retry_faulted_trials(study)
+
+    callbacks = [after_trial]
+    if on_trial:
+        callbacks.append(lambda study, trial: on_trial(study))
     try:
         while True:
             counts = _counts(study)
@@ -219,9 +280,16 @@ def _run_worker(spec: _WorkerSpec, on_trial: Callable[[Any], None] | None = None
                 return ran
             if complete + counts[TrialState.RUNNING] >= spec.target:
                 time.sleep(_POLL_S)  # the last trials are running elsewhere; one may still fail
+                reap_dead_trials(study)  # ... or belong to a process that died
                 continue
-            study.optimize(objective, n_trials=1, catch=(SimulationError,), callbacks=callbacks)
+            study.optimize(objective, n_trials=1, catch=(SimulationError, HardwareFault), callbacks=callbacks)
             ran += 1
+            if len(faults) >= MAX_CONSECUTIVE_FAULTS:
+                raise HardwareFault(
+                    "repeated",
+                    f"the robot faulted in {len(faults)} trials in a row ({', '.join(faults)}); "
+                    "their parameters are queued again: fix the robot and run the command again",
+                )
     finally:
         backend.close()
         close_storage(storage)
@@ -266,8 +334,7 @@ def optimize(request: OptimizeRequest, on_progress: Callable[[Progress], None] |
     url = resolve_storage_url(request.storage)
     start = time.perf_counter()
     storage = open_storage(url, heartbeat=True, create=True)
-    sampler = make_sampler(request.sampler, request.seed, gait)
-    study = create_or_load_study(storage, request.study_name, gait, sampler)
+    study = create_or_load_study(storage, request.study_name, gait, None)
     record_invocation(
         study,
         request.command_line,
@@ -281,9 +348,21 @@ def optimize(request: OptimizeRequest, on_progress: Callable[[Progress], None] |
         },
     )
     reaped = reap_dead_trials(study)
+    retry_faulted_trials(study)
     _enqueue_baseline(study, gait)
     before = _counts(study)
-    spec = _WorkerSpec(url, request.study_name, gait.name, request.trials, request.sampler, request.seed, request.seed)
+    spec = _WorkerSpec(
+        url,
+        request.study_name,
+        gait.name,
+        request.trials,
+        request.sampler,
+        sampler_seed(request.seed, sum(before.values())),
+        request.seed,
+        request.backend,
+        request.robot,
+        request.token,
+    )
     report = _reporter(study, request.trials, on_progress)
     previous_term = _catch_sigterm()
     interrupted = False
@@ -295,6 +374,10 @@ def optimize(request: OptimizeRequest, on_progress: Callable[[Progress], None] |
             _run_parallel(spec, request.n_jobs, report)
     except KeyboardInterrupt:
         interrupted = True
+    except DriverLostError:
+        retry_faulted_trials(study)  # the lost trial runs again when the driver is back
+        close_storage(storage)
+        raise
     finally:
         if previous_term is not None:
             signal.signal(signal.SIGTERM, previous_term)
@@ -333,7 +416,7 @@ def _drain_waiting(spec: _WorkerSpec, report: Callable[[Any], None]) -> None:
 
 
 def _limited(spec: _WorkerSpec, target: int) -> _WorkerSpec:
-    return _WorkerSpec(spec.url, spec.study, spec.gait, target, spec.sampler, spec.sampler_seed, spec.study_seed)
+    return dataclasses.replace(spec, target=target)
 
 
 def _run_parallel(spec: _WorkerSpec, n_jobs: int, report: Callable[[Any], None]) -> None:
@@ -344,9 +427,7 @@ def _run_parallel(spec: _WorkerSpec, n_jobs: int, report: Callable[[Any], None])
     context = multiprocessing.get_context("spawn")
     workers = []
     for index in range(n_jobs):
-        worker_spec = _WorkerSpec(
-            spec.url, spec.study, spec.gait, spec.target, spec.sampler, spec.sampler_seed + index, spec.study_seed
-        )
+        worker_spec = dataclasses.replace(spec, sampler_seed=sampler_seed(spec.sampler_seed, 0, index + 1))
         process = context.Process(target=_worker_main, args=(worker_spec,), name=f"bertctl-worker-{index}")
         process.start()
         workers.append(process)
@@ -360,6 +441,12 @@ def _run_parallel(spec: _WorkerSpec, n_jobs: int, report: Callable[[Any], None])
             time.sleep(_POLL_S)
         for process in workers:
             process.join()
+        crashed = [p.exitcode for p in workers if p.exitcode not in (0, None)]
+        if crashed:
+            raise SimulationError(
+                f"{len(crashed)} of {n_jobs} workers stopped with exit codes {crashed}; "
+                "their finished trials are stored"
+            )
     except KeyboardInterrupt:
         for process in workers:
             if process.is_alive():

@@ -83,6 +83,24 @@ def run_pipeline(
     return PipelineResult(optimization, evaluation, report)
 
 
+def _distinct_candidates(storage: str | None, study_name: str) -> int:
+    """How many distinct parameter sets besides the hand-tuned one the study's finished trials hold."""
+    import optuna
+    from optuna.trial import TrialState
+
+    from bertctl.storage import close_storage, open_storage, resolve_storage_url
+
+    opened = open_storage(resolve_storage_url(storage), heartbeat=False, create=False, check_schema=False)
+    study = optuna.load_study(study_name=study_name, storage=opened)
+    seen = {
+        tuple(sorted(t.params.items()))
+        for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+        if not t.user_attrs.get("baseline")
+    }
+    close_storage(opened)
+    return max(1, len(seen))
+
+
 def comparison(evaluation: dict[str, Any]) -> str:
     """One line: the optimized CPG against the hand-tuned gait (speed, ratio R, objective)."""
     best = next(c for c in evaluation["candidates"] if c["candidate"] == evaluation["most_reliable"])

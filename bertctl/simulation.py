@@ -7,7 +7,8 @@ from pathlib import Path
 
 from bertctl.actuator import ActuatorParams
 from bertctl.config import load_gait
-from bertctl.cpg import CpgParams
+from bertctl.cpg import CpgParams, CpgSettings
+from bertctl.errors import ConfigError
 from bertctl.noise import NoiseSettings
 from bertctl.trial import TrialResult, TrialSettings, run_trial
 
@@ -38,9 +39,13 @@ def simulate_trial(request: SimulationRequest) -> TrialResult:
     """
     from bertctl.backends.pybullet_sim import PyBulletSim, SimSettings
 
+    if not 0 <= request.seed < 2**63:
+        raise ConfigError(f"--seed must be a non-negative integer below 2**63, got {request.seed}")
     gait = load_gait(request.gait)
     params = CpgParams.from_mapping({**gait.hand_tuned.as_dict(), **request.overrides})
     settings = TrialSettings(duration_s=request.seconds)
+    if settings.duration_s < 1.0 / CpgSettings().rate_hz:
+        raise ConfigError(f"--seconds must cover at least one control step ({1.0 / CpgSettings().rate_hz:g} s)")
     actuator = ActuatorParams(rigid=request.rigid)
     if request.stiffness_nm_per_rad is not None:
         actuator = replace(actuator, stiffness_nm_per_rad=request.stiffness_nm_per_rad)

@@ -74,6 +74,13 @@ def resolve_storage_url(url: str | None, *, must_exist: bool = False) -> str:
         parsed = make_url(url)
     except ArgumentError:
         raise StorageError(f"not a storage URL: {url!r}") from None
+    if (
+        parsed.get_backend_name() == "postgresql"
+        and parsed.get_driver_name() in ("psycopg", "psycopg2")
+        and "+" not in parsed.drivername
+    ):
+        # SQLAlchemy 2.1 maps a bare postgresql:// to psycopg 3; bertctl ships psycopg2.
+        return parsed.set(drivername="postgresql+psycopg2").render_as_string(hide_password=False)
     if parsed.get_backend_name() != "sqlite":
         return url
     path = Path(parsed.database or "")
@@ -81,6 +88,8 @@ def resolve_storage_url(url: str | None, *, must_exist: bool = False) -> str:
         raise StorageError("an in-memory SQLite storage would lose every trial; give a file")
     if not path.parent.is_dir():
         raise StorageError(f"cannot open storage {display_url(url)}: folder {path.parent} does not exist")
+    if path.is_dir():
+        raise StorageError(f"{path} is a folder, not an SQLite database")
     if path.exists():
         _check_sqlite_file(path)
     elif must_exist:
@@ -89,13 +98,23 @@ def resolve_storage_url(url: str | None, *, must_exist: bool = False) -> str:
 
 
 def _check_sqlite_file(path: Path) -> None:
+    """An existing file must be an SQLite database that is empty or already holds a study."""
     try:
         with open(path, "rb") as handle:
             header = handle.read(len(_SQLITE_MAGIC))
     except OSError as exc:
         raise StorageError(f"cannot read storage file {path}: {exc.strerror}") from None
-    if header and header != _SQLITE_MAGIC:
+    if not header:
+        return
+    if header != _SQLITE_MAGIC:
         raise StorageError(f"{path} is not an SQLite database")
+    try:
+        with contextlib.closing(sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=60)) as connection:
+            tables = {row[0] for row in connection.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+    except sqlite3.Error as exc:
+        raise StorageError(f"cannot read {path}: {exc}") from None
+    if tables and "studies" not in tables:
+        raise StorageError(f"{path} is an SQLite database of something else (no Optuna study tables); left alone")
 
 
 def _engine_kwargs(url: str) -> dict[str, Any]:
@@ -153,7 +172,7 @@ def open_storage(url: str, *, heartbeat: bool = True, create: bool = True, check
             storage = optuna.storages.RDBStorage(url, **kwargs)
         if create:
             create_tables(storage.engine)
-    except (SQLAlchemyError, sqlite3.Error, ModuleNotFoundError) as exc:
+    except (SQLAlchemyError, sqlite3.Error, ImportError, optuna.exceptions.StorageInternalError) as exc:
         raise StorageError(f"cannot open storage {display_url(url)}: {_reason(exc)}") from None
     except RuntimeError as exc:  # optuna: schema of an older/newer version
         raise StorageError(f"cannot use storage {display_url(url)}: {exc}") from None
@@ -161,7 +180,8 @@ def open_storage(url: str, *, heartbeat: bool = True, create: bool = True, check
 
 
 def _reason(exc: BaseException) -> str:
-    text = str(getattr(exc, "orig", None) or exc).strip().splitlines()
+    cause = exc.__cause__ if isinstance(exc.__cause__, SQLAlchemyError) else exc
+    text = str(getattr(cause, "orig", None) or cause).strip().splitlines()
     return text[0] if text else type(exc).__name__
 
 

@@ -21,6 +21,7 @@ from bertctl.errors import StudyError
 
 __all__ = [
     "BASELINE_ATTR",
+    "FAULT_ATTR",
     "GAIT_ATTR",
     "WORKER_ATTR",
     "create_or_load_study",
@@ -28,6 +29,7 @@ __all__ = [
     "provenance",
     "reap_dead_trials",
     "record_invocation",
+    "retry_faulted_trials",
     "retry_trial",
     "worker_id",
 ]
@@ -35,6 +37,7 @@ __all__ = [
 WORKER_ATTR = "worker"
 BASELINE_ATTR = "baseline"
 GAIT_ATTR = "bertctl_gait"
+FAULT_ATTR = "fault"
 MAX_RETRIES = 3
 
 
@@ -150,7 +153,7 @@ def reap_dead_trials(study: Any) -> list[int]:
     return reaped
 
 
-def retry_trial(study: Any, trial: Any) -> None:
+def retry_trial(study: Any, trial: Any) -> bool:
     """Enqueue the parameters of a trial that failed for a reason not its own (its process died).
 
     Like Optuna's ``RetryFailedTrialCallback`` (same ``failed_trial`` and ``retry_history``
@@ -161,7 +164,7 @@ def retry_trial(study: Any, trial: Any) -> None:
 
     history = [*trial.system_attrs.get("retry_history", []), trial.number]
     if len(history) > MAX_RETRIES:
-        return
+        return False
     user_attrs = {k: v for k, v in trial.user_attrs.items() if k in (BASELINE_ATTR,)}
     study.add_trial(
         optuna.create_trial(
@@ -172,3 +175,19 @@ def retry_trial(study: Any, trial: Any) -> None:
             system_attrs={**trial.system_attrs, "failed_trial": trial.number, "retry_history": history},
         )
     )
+    return True
+
+
+def retry_faulted_trials(study: Any) -> list[int]:
+    """Queue again the trials that failed by a hardware fault (``fault`` attribute) and have no
+    retry yet; returns their numbers."""
+    from optuna.trial import TrialState
+
+    trials = study.get_trials(deepcopy=False)
+    retried = {t.system_attrs.get("failed_trial") for t in trials}
+    queued = []
+    for trial in trials:
+        faulted = trial.state == TrialState.FAIL and trial.user_attrs.get(FAULT_ATTR)
+        if faulted and trial.number not in retried and retry_trial(study, trial):
+            queued.append(trial.number)
+    return queued

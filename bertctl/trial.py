@@ -161,19 +161,22 @@ def run_trial(
     recorder = _Recorder() if record else None
     termination = "timeout"
     steps_done = 0
-    for _ in range(round(settings.duration_s / controller.dt_s)):
-        steps_done += 1
-        targets = motor_targets_rad(controller.step(), backend.geometry)
-        backend.command(targets)
-        samples = backend.advance(controller.dt_s)
-        if recorder is not None:
-            recorder.add(backend.sensors(), controller, targets)
-        if samples:  # falls and the area are judged at the tracking rate, as on the robot
-            tracking.extend(samples)
-            reason = _termination(samples[-1], backend.trunk_on_ground(), settings)
-            if reason is not None:
-                termination = reason
-                break
+    try:
+        for _ in range(round(settings.duration_s / controller.dt_s)):
+            steps_done += 1
+            targets = motor_targets_rad(controller.step(), backend.geometry)
+            backend.command(targets)
+            samples = backend.advance(controller.dt_s)
+            if recorder is not None:
+                recorder.add(backend.sensors(), controller, targets)
+            if samples:  # falls and the area are judged at the tracking rate, as on the robot
+                tracking.extend(samples)
+                reason = _termination(samples[-1], backend.trunk_on_ground(), settings)
+                if reason is not None:
+                    termination = reason
+                    break
+    finally:
+        backend.end_trial()
     duration_s = steps_done * controller.dt_s
     return _result(gait, params, backend, seed, noise, tracking, termination, recorder, wall_start, duration_s)
 

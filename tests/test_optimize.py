@@ -276,3 +276,50 @@ def test_two_processes_share_one_sqlite_study(tmp_path: Path) -> None:
 
 def test_three_processes_share_one_postgresql_study(postgres_url: str, tmp_path: Path) -> None:
     _concurrent(postgres_url, 3, 12, tmp_path)
+
+
+def test_a_resumed_study_does_not_repeat_its_random_draws(tmp_path: Path) -> None:
+    db = tmp_path / "s.db"
+    optimize(OptimizeRequest(gait="trot", trials=3, storage=str(db), sampler="random"))
+    optimize(OptimizeRequest(gait="trot", trials=5, storage=str(db), sampler="random"))
+    params = [tuple(sorted(t.params.items())) for t in _study(db).get_trials()]
+    assert len(set(params)) == len(params) == 5
+
+
+def test_study_names_are_plain_words() -> None:
+    with pytest.raises(ConfigError, match="--study"):
+        OptimizeRequest(gait="trot", trials=1, study="../escaped")
+
+
+def test_a_database_of_something_else_is_left_alone(tmp_path: Path) -> None:
+    import sqlite3
+
+    foreign = tmp_path / "lab.db"
+    with sqlite3.connect(foreign) as connection:
+        connection.execute("create table notes(text)")
+    before = foreign.read_bytes()
+    with pytest.raises(StorageError, match="something else"):
+        optimize(OptimizeRequest(gait="trot", trials=1, storage=str(foreign)))
+    assert foreign.read_bytes() == before
+
+
+def test_a_bare_postgresql_url_uses_the_shipped_driver() -> None:
+    from bertctl.storage import resolve_storage_url
+
+    assert resolve_storage_url("postgresql://u@db.example/bertctl").startswith("postgresql+psycopg2://")
+
+
+def test_sigterm_stops_evaluate_with_130(tmp_path: Path) -> None:
+    db = tmp_path / "s.db"
+    optimize(OptimizeRequest(gait="trot", trials=3, storage=str(db)))
+    proc = subprocess.Popen(
+        bertctl_command("evaluate", "--storage", str(db), "--top", "2", "--episodes", "20"),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(6)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err

@@ -65,6 +65,11 @@ class Backend(Protocol):
         sampled at the backend's own rate (every physics step in simulation)."""
         ...
 
+    def end_trial(self) -> None:
+        """The trial is over: no more commands until the next ``reset`` (a robot disarms and
+        holds, so that its watchdog does not trip while the study is being written)."""
+        ...
+
     def close(self) -> None:
         """Release the backend's resources."""
         ...

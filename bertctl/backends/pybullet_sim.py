@@ -265,6 +265,9 @@ class PyBulletSim:
     def peak_velocities(self) -> tuple[np.ndarray, np.ndarray]:
         return self._peak_joint.copy(), self._peak_motor.copy()
 
+    def end_trial(self) -> None:
+        pass  # the simulation simply waits for the next reset
+
     def close(self) -> None:
         if getattr(self, "_client", None) is not None:
             with contextlib.suppress(self._pb.error):

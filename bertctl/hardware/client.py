@@ -1,0 +1,234 @@
+"""The hardware backend: bertctl's side of protocol v1, implementing ``bertctl.backends.Backend``.
+
+The client's half of the safety: every command is clamped to the motor velocity cap, the joint
+limits and the step limit the driver announced, and non-finite targets are refused before they
+are sent. Faults of the robot or its surroundings (e-stop, watchdog, a joint at its limit,
+tracking loss, a driver that stops answering) raise ``HardwareFault``: the trial is failed and
+retried after the operator re-arms, so the optimizer never learns from a fault. A fall is not
+a fault: it ends the trial with its measured value, as in simulation.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import socket
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from bertctl import __version__
+from bertctl.errors import BertctlError
+from bertctl.hardware.protocol import PROTOCOL_VERSION, Connection, DriverLostError, ProtocolError, parse_address
+from bertctl.hardware.safety import SafetyLimits, clamp_targets
+from bertctl.kinematics import LegGeometry
+from bertctl.noise import TrialNoise
+from bertctl.sensors import Sensors, TrackingSample
+
+__all__ = ["AutoOperator", "HardwareBackend", "HardwareFault", "Operator", "OperatorAbort", "PromptOperator"]
+
+
+class HardwareFault(BertctlError):  # noqa: N818 - a fault, not a programming error
+    """A fault that is not the gait's doing; ``kind`` says which (estop, watchdog, joint_limit,
+    tracking_loss, driver_timeout)."""
+
+    exit_code = 1
+
+    def __init__(self, kind: str, message: str) -> None:
+        super().__init__(message)
+        self.kind = kind
+
+
+class OperatorAbort(KeyboardInterrupt):
+    """The operator chose to abort between trials (handled like Ctrl-C)."""
+
+
+class Operator(Protocol):
+    """Who puts the robot back at the start between trials."""
+
+    def between_trials(self, backend: HardwareBackend, fault: str | None) -> None:
+        """Return when the robot is at the start and may be armed; raise ``OperatorAbort`` to stop."""
+        ...
+
+
+class AutoOperator:
+    """The driver stub resets its simulation itself; latched faults are re-armed automatically."""
+
+    def between_trials(self, backend: HardwareBackend, fault: str | None) -> None:
+        if fault is not None:
+            backend.control("rearm")
+
+
+@dataclass
+class PromptOperator:
+    """A person at the robot: asked to reset it, and to re-arm after a fault (continue, pause, abort)."""
+
+    ask: Callable[[str], str] = input
+
+    def between_trials(self, backend: HardwareBackend, fault: str | None) -> None:
+        note = f"The last trial ended with a {fault} fault. " if fault else ""
+        while True:
+            answer = self.ask(f"{note}Put bert at the start of the treadmill. [c]ontinue, [p]ause, [a]bort: ").strip()
+            if answer in ("", "c", "continue"):
+                break
+            if answer in ("a", "abort"):
+                raise OperatorAbort
+            note = "Paused. "
+        if fault is not None:
+            backend.control("rearm")
+
+
+def _array(values: Any) -> np.ndarray:
+    return np.asarray(values, dtype=float)
+
+
+class HardwareBackend:
+    """A robot behind a driver that speaks protocol v1 (``bertctl driver-stub`` stands in for it)."""
+
+    name = "hardware"
+
+    def __init__(
+        self,
+        address: str,
+        *,
+        token: str | None = None,
+        operator: Operator | None = None,
+        geometry: LegGeometry | None = None,
+        timeout_s: float = 1.0,
+        protocol: int = PROTOCOL_VERSION,
+    ) -> None:
+        host, port = parse_address(address)
+        try:
+            sock = socket.create_connection((host, port), timeout=5.0)
+        except OSError as exc:
+            raise DriverLostError(f"cannot reach the robot driver at {host}:{port}: {exc.strerror or exc}") from None
+        sock.settimeout(timeout_s)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.connection = Connection(sock)
+        self.connection.send(
+            {"type": "hello", "protocol": protocol, "token": token, "client": f"bertctl {__version__}"}
+        )
+        welcome = self.connection.receive()
+        if welcome["type"] == "refused":
+            self.connection.close()
+            raise ProtocolError(f"the robot driver refused the connection: {welcome.get('reason')}")
+        if welcome["type"] != "welcome" or welcome.get("protocol") != PROTOCOL_VERSION:
+            self.connection.close()
+            raise ProtocolError(
+                f"the robot driver answered {welcome['type']!r} with protocol {welcome.get('protocol')}"
+            )
+        self.welcome = welcome
+        self.limits = SafetyLimits.from_dict(welcome["limits"])
+        self.total_mass_kg = float(welcome["total_mass_kg"])
+        self.geometry = geometry or LegGeometry()
+        self.operator = operator or (AutoOperator() if welcome.get("simulated") else PromptOperator())
+        self._seq = 0
+        self._targets = np.zeros(8)
+        self._sent = np.zeros(8)
+        self._fault: str | None = None
+
+    # -- Backend contract ---------------------------------------------------------------
+    def reset(self, noise: TrialNoise, standing_targets_rad: np.ndarray) -> Sensors:
+        latched = self.control("disarm")["status"].get("latched")
+        self.operator.between_trials(self, self._fault or latched)
+        self._fault = None
+        reply = self._request(
+            {
+                "type": "reset",
+                "seed": noise.sensor_seed,
+                "deterministic": noise.settings.tracking_position_sigma_m == 0.0,
+            },
+            "reset_done",
+        )
+        status = self.control("arm")["status"]
+        if not status["armed"]:
+            raise HardwareFault(status.get("latched") or "not_armed", f"the robot did not arm: {status}")
+        self._last = reply
+        self._sent = _array(reply["state"]["theta"])
+        self._targets = _array(standing_targets_rad)
+        self._peaks = (np.zeros(8), np.zeros(8))
+        return self._sensors(reply["state"])
+
+    def command(self, motor_targets_rad: np.ndarray) -> None:
+        self._targets = _array(motor_targets_rad)
+
+    def advance(self, duration_s: float) -> tuple[TrackingSample, ...]:
+        safe = clamp_targets(self._targets, self._sent, self.limits, duration_s)
+        self._seq += 1
+        self.connection.send({"type": "command", "seq": self._seq, "targets": safe.tolist(), "duration_s": duration_s})
+        try:
+            reply = self.connection.receive()
+        except DriverLostError as exc:
+            if "timed out" in str(exc) or "timeout" in str(exc):
+                self._fault = "driver_timeout"
+                raise HardwareFault("driver_timeout", "the robot driver did not answer in time") from None
+            raise
+        if reply.get("type") != "state" or reply.get("seq") != self._seq:
+            raise ProtocolError(f"expected state {self._seq}, got {reply.get('type')} {reply.get('seq')}")
+        self._sent = safe
+        self._last = reply
+        latched = reply["status"].get("latched")
+        if latched:
+            self._fault = latched
+            raise HardwareFault(latched, f"the robot stopped: {latched}")
+        samples = tuple(self._tracking(t) for t in reply["tracking"])
+        if any(t["stale"] for t in reply["tracking"]):
+            self._fault = "tracking_loss"
+            raise HardwareFault("tracking_loss", "the tracking system lost the robot")
+        self._peaks = (_array(reply["peak_joint_radps"]), _array(reply["peak_motor_radps"]))
+        return samples
+
+    def sensors(self) -> Sensors:
+        return self._sensors(self._last["state"])
+
+    def end_trial(self) -> None:
+        self.control("disarm")
+
+    def trunk_on_ground(self) -> bool | None:
+        return None  # the robot has no trunk contact sensor; falls are judged from the tracking
+
+    def peak_velocities(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._peaks[0].copy(), self._peaks[1].copy()
+
+    def close(self) -> None:
+        with contextlib.suppress(BertctlError):
+            self.control("disarm")
+        self.connection.close()
+
+    # -- protocol helpers ---------------------------------------------------------------
+    def control(self, kind: str) -> dict[str, Any]:
+        """Send arm, disarm, estop or rearm; the driver's ack with its status."""
+        return self._request({"type": kind}, "ack")
+
+    def stats(self) -> dict[str, Any]:
+        """The driver stub's counters (largest commanded motor velocity, commands)."""
+        return self._request({"type": "stats"}, "stats")
+
+    def _request(self, message: dict[str, Any], expected: str) -> dict[str, Any]:
+        self.connection.send(message)
+        reply = self.connection.receive()
+        if reply.get("type") != expected:
+            raise ProtocolError(f"expected {expected}, got {reply.get('type')}: {reply.get('reason', '')}")
+        return reply
+
+    @staticmethod
+    def _tracking(sample: dict[str, Any]) -> TrackingSample:
+        return TrackingSample(
+            time_s=float(sample["t"]), position_m=_array(sample["position"]), rpy_rad=_array(sample["rpy"])
+        )
+
+    def _sensors(self, state: dict[str, Any]) -> Sensors:
+        return Sensors(
+            time_s=float(state["t"]),
+            joint_position_rad=_array(state["q"]),
+            joint_velocity_radps=_array(state["qd"]),
+            motor_position_rad=_array(state["theta"]),
+            motor_velocity_radps=_array(state["theta_dot"]),
+            spring_torque_nm=_array(state["tau"]),
+            imu_acceleration_mps2=_array(state["imu_acc"]),
+            imu_angular_velocity_radps=_array(state["imu_gyro"]),
+            tracking=self._tracking(state["tracking"]),
+            foot_contacts=None,
+            trunk_contact=None,
+        )

@@ -1,0 +1,71 @@
+"""Command limits, enforced on both sides of the wire: in the client before sending, and again
+in the driver before anything reaches a motor. Pure numpy."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from bertctl.errors import BertctlError
+
+__all__ = ["SafetyLimits", "UnsafeCommandError", "clamp_targets"]
+
+
+class UnsafeCommandError(BertctlError):
+    """A command with NaN or infinite targets: refused, never clamped into something else."""
+
+    exit_code = 1
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """What a motor target may be.
+
+    Attributes:
+        max_motor_velocity_radps: the motors' velocity cap; a target may move at most
+            ``cap * dt`` from the previous one.
+        position_low_rad, position_high_rad: per joint (8,), paper coordinates.
+        max_step_change_rad: the most a target may jump in one command, whatever its duration.
+    """
+
+    max_motor_velocity_radps: float
+    position_low_rad: tuple[float, ...]
+    position_high_rad: tuple[float, ...]
+    max_step_change_rad: float
+
+    def as_dict(self) -> dict[str, Any]:
+        """For the handshake."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> SafetyLimits:
+        """From a handshake."""
+        return cls(
+            max_motor_velocity_radps=float(data["max_motor_velocity_radps"]),
+            position_low_rad=tuple(float(v) for v in data["position_low_rad"]),
+            position_high_rad=tuple(float(v) for v in data["position_high_rad"]),
+            max_step_change_rad=float(data["max_step_change_rad"]),
+        )
+
+
+def clamp_targets(targets: Any, previous: np.ndarray, limits: SafetyLimits, dt_s: float) -> np.ndarray:
+    """The targets made safe: within the joint limits, and within ``cap * dt`` (and the step
+    limit) of the previous targets.
+
+    Raises:
+        UnsafeCommandError: a target is not a finite number, or there are not 8.
+    """
+    values = np.asarray(targets, dtype=float)
+    if values.shape != (8,) or not np.all(np.isfinite(values)):
+        raise UnsafeCommandError("refused a motor command with non-finite or missing targets")
+    step = min(limits.max_motor_velocity_radps * max(dt_s, 0.0), limits.max_step_change_rad)
+    values = np.clip(values, previous - step, previous + step)
+    return np.clip(values, limits.position_low_rad, limits.position_high_rad)
+
+
+def commanded_velocity(targets: np.ndarray, previous: np.ndarray, dt_s: float) -> float:
+    """The largest target velocity a command asks of a motor."""
+    return float(np.max(np.abs(targets - previous)) / dt_s) if dt_s > 0 else math.inf
