@@ -251,7 +251,7 @@ def _run_worker(spec: _WorkerSpec, on_trial: Callable[[Any], None] | None = None
 
     from bertctl.study import retry_faulted_trials
 
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    optuna.logging.set_verbosity(optuna.logging.ERROR)  # failed trials are counted in the summary
     gait = load_gait(spec.gait)
     storage = open_storage(spec.url, heartbeat=True, create=False)
     study = optuna.load_study(
@@ -330,6 +330,8 @@ def optimize(request: OptimizeRequest, on_progress: Callable[[Progress], None] |
         ConfigError, StorageError, StudyError: bad input; nothing is written.
         InterruptError: Ctrl-C or SIGTERM; finished trials are stored, ``summary`` is attached.
     """
+    from optuna.trial import TrialState
+
     gait = load_gait(request.gait)
     url = resolve_storage_url(request.storage)
     start = time.perf_counter()
@@ -374,10 +376,14 @@ def optimize(request: OptimizeRequest, on_progress: Callable[[Progress], None] |
             _run_parallel(spec, request.n_jobs, report)
     except KeyboardInterrupt:
         interrupted = True
-    except DriverLostError:
+    except DriverLostError as exc:
         retry_faulted_trials(study)  # the lost trial runs again when the driver is back
+        complete = _counts(study)[TrialState.COMPLETE]
         close_storage(storage)
-        raise
+        raise DriverLostError(
+            f"lost the robot driver ({exc}); {complete} finished trials are stored and the interrupted trial "
+            "runs again next time"
+        ) from None
     finally:
         if previous_term is not None:
             signal.signal(signal.SIGTERM, previous_term)

@@ -150,7 +150,8 @@ def open_storage(url: str, *, heartbeat: bool = True, create: bool = True, check
 
     from bertctl.episodes import create_tables
 
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    if optuna.logging.get_verbosity() < optuna.logging.WARNING:
+        optuna.logging.set_verbosity(optuna.logging.WARNING)
     from bertctl.study import retry_trial
 
     try:

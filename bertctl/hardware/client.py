@@ -98,16 +98,31 @@ class HardwareBackend:
         timeout_s: float = 1.0,
         protocol: int = PROTOCOL_VERSION,
     ) -> None:
-        host, port = parse_address(address)
+        self._address, self._token, self._timeout_s, self._protocol = address, token, timeout_s, protocol
+        welcome = self._connect()
+        self.welcome = welcome
+        self.limits = SafetyLimits.from_dict(welcome["limits"])
+        self.total_mass_kg = float(welcome["total_mass_kg"])
+        self.geometry = geometry or LegGeometry()
+        self.operator = operator or (AutoOperator() if welcome.get("simulated") else PromptOperator())
+        self._seq = 0
+        self._targets = np.zeros(8)
+        self._sent = np.zeros(8)
+        self._fault: str | None = None
+        self._broken = False
+
+    def _connect(self) -> dict[str, Any]:
+        """Open the connection and shake hands; the driver's welcome."""
+        host, port = parse_address(self._address)
         try:
             sock = socket.create_connection((host, port), timeout=5.0)
         except OSError as exc:
             raise DriverLostError(f"cannot reach the robot driver at {host}:{port}: {exc.strerror or exc}") from None
-        sock.settimeout(timeout_s)
+        sock.settimeout(self._timeout_s)
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.connection = Connection(sock)
         self.connection.send(
-            {"type": "hello", "protocol": protocol, "token": token, "client": f"bertctl {__version__}"}
+            {"type": "hello", "protocol": self._protocol, "token": self._token, "client": f"bertctl {__version__}"}
         )
         welcome = self.connection.receive()
         if welcome["type"] == "refused":
@@ -118,18 +133,14 @@ class HardwareBackend:
             raise ProtocolError(
                 f"the robot driver answered {welcome['type']!r} with protocol {welcome.get('protocol')}"
             )
-        self.welcome = welcome
-        self.limits = SafetyLimits.from_dict(welcome["limits"])
-        self.total_mass_kg = float(welcome["total_mass_kg"])
-        self.geometry = geometry or LegGeometry()
-        self.operator = operator or (AutoOperator() if welcome.get("simulated") else PromptOperator())
-        self._seq = 0
-        self._targets = np.zeros(8)
-        self._sent = np.zeros(8)
-        self._fault: str | None = None
+        return welcome
 
     # -- Backend contract ---------------------------------------------------------------
     def reset(self, noise: TrialNoise, standing_targets_rad: np.ndarray) -> Sensors:
+        if self._broken:  # after a timeout the stream is out of step: start a new session
+            self.connection.close()
+            self._connect()
+            self._broken = False
         latched = self.control("disarm")["status"].get("latched")
         self.operator.between_trials(self, self._fault or latched)
         self._fault = None
@@ -161,7 +172,7 @@ class HardwareBackend:
             reply = self.connection.receive()
         except DriverLostError as exc:
             if "timed out" in str(exc) or "timeout" in str(exc):
-                self._fault = "driver_timeout"
+                self._fault, self._broken = "driver_timeout", True
                 raise HardwareFault("driver_timeout", "the robot driver did not answer in time") from None
             raise
         if reply.get("type") != "state" or reply.get("seq") != self._seq:
@@ -183,7 +194,8 @@ class HardwareBackend:
         return self._sensors(self._last["state"])
 
     def end_trial(self) -> None:
-        self.control("disarm")
+        if not self._broken:  # a session out of step is replaced at the next reset
+            self.control("disarm")
 
     def trunk_on_ground(self) -> bool | None:
         return None  # the robot has no trunk contact sensor; falls are judged from the tracking

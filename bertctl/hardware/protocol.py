@@ -38,7 +38,7 @@ __all__ = [
 PROTOCOL_VERSION = 1
 DEFAULT_PORT = 7770
 CONTROL_TYPES = ("arm", "disarm", "estop", "rearm", "reset")
-FAULTS = ("drop_frames", "late_frames", "tracking_loss", "joint_limit", "die")
+FAULTS = ("drop_frames", "late_frames", "tracking_loss", "joint_limit", "estop", "die")
 _MAX_LINE = 1 << 20
 
 

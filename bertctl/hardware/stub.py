@@ -30,6 +30,7 @@ __all__ = ["DriverStub", "StubSettings", "parse_injection", "stub_limits"]
 log = logging.getLogger(__name__)
 _DROP_COUNT = 3
 _LATE_S = 0.3
+_TRACKING_LOSS_COMMANDS = 40  # 0.2 s at 200 Hz
 
 
 @dataclass(frozen=True)
@@ -96,7 +97,7 @@ class DriverStub:
         self.latched: str | None = None
         self.last_command_at = time.monotonic()
         self.targets = np.zeros(8)
-        self.tracking_lost_until = -1
+        self.tracking_lost_left = 0  # commands whose tracking samples are stale
         self.drop_left = 0
         self.late_left = 0
 
@@ -215,6 +216,8 @@ class DriverStub:
             standing = CpgController("pronk", _standing_params(), self.sim.geometry).standing_targets_rad()
             sensors = self.sim.reset(noise, standing)
             self.targets = standing.copy()
+            self.tracking_lost_left = 0  # the operator put the robot back in view
+            self.drop_left = self.late_left = 0
         return {"type": "reset_done", "status": self._status(), "state": _state_dict(sensors, self.sim)}
 
     def _command(self, message: dict[str, Any]) -> dict[str, Any] | None:
@@ -249,7 +252,8 @@ class DriverStub:
             samples = self.sim.advance(duration)
             sensors = self.sim.sensors()
             peak_joint, peak_motor = self.sim.peak_velocities()
-            stale = self.sim._step * self.sim.dt_s < self.tracking_lost_until
+            stale = self.tracking_lost_left > 0
+            self.tracking_lost_left = max(0, self.tracking_lost_left - 1)
         if self.late_left > 0:
             self.late_left -= 1
             time.sleep(_LATE_S)
@@ -281,9 +285,9 @@ class DriverStub:
             elif fault == "late_frames":
                 self.late_left = _DROP_COUNT
             elif fault == "tracking_loss":
-                self.tracking_lost_until = self.sim._step * self.sim.dt_s + 0.5
-            elif fault == "joint_limit":
-                self._latch("joint_limit")
+                self.tracking_lost_left = _TRACKING_LOSS_COMMANDS
+            elif fault in ("joint_limit", "estop"):
+                self._latch(fault)
 
 
 def _joint_names() -> tuple[str, ...]:

@@ -1,0 +1,280 @@
+"""The hardware path end to end against ``bertctl driver-stub``: trials, faults, safety, security."""
+
+from __future__ import annotations
+
+import json
+import re
+import socket
+import subprocess
+import time
+from collections import Counter
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import optuna
+import pytest
+from optuna.trial import TrialState
+
+from bertctl.errors import ConfigError
+from bertctl.hardware.client import HardwareBackend, HardwareFault
+from bertctl.hardware.protocol import Connection, DriverLostError, ProtocolError
+from bertctl.hardware.safety import UnsafeCommandError
+from bertctl.hardware.stub import StubSettings
+from bertctl.noise import NoiseSettings, sample_noise
+from tests.conftest import bertctl_command
+
+pytestmark = pytest.mark.sim
+
+
+class Stub:
+    """A ``bertctl driver-stub`` process on a free loopback port."""
+
+    def __init__(self, *args: str) -> None:
+        self.process = subprocess.Popen(
+            bertctl_command("driver-stub", "--port", "0", *args),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        line = self.process.stderr.readline()
+        match = re.search(r"listening on ([\d.]+):(\d+)", line)
+        assert match, line
+        self.address = f"{match[1]}:{match[2]}"
+
+    def stop(self) -> None:
+        if self.process.poll() is None:
+            self.process.terminate()
+        self.process.wait(timeout=10)
+
+
+@pytest.fixture
+def stub() -> Iterator[Stub]:
+    running = Stub()
+    yield running
+    running.stop()
+
+
+def _noise(seed: int = 0):
+    return sample_noise(NoiseSettings(), np.random.default_rng(seed))
+
+
+def _standing(backend: HardwareBackend) -> np.ndarray:
+    from bertctl.controller import CpgController
+    from bertctl.cpg import CpgParams
+
+    return CpgController("pronk", CpgParams(0, 0, 0, 10, 10), backend.geometry).standing_targets_rad()
+
+
+def _study(db: Path) -> optuna.Study:
+    return optuna.load_study(study_name="trot", storage=f"sqlite:///{db}")
+
+
+def _optimize(stub: Stub, db: Path, trials: int, timeout: float = 240) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        bertctl_command(
+            "optimize",
+            "trot",
+            "--trials",
+            str(trials),
+            "--backend",
+            "hardware",
+            "--robot",
+            stub.address,
+            "--storage",
+            str(db),
+            "--json",
+        ),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def test_optimize_and_evaluate_over_the_driver_stub(stub: Stub, tmp_path: Path) -> None:
+    db = tmp_path / "hw.db"
+    proc = _optimize(stub, db, 10)
+    assert proc.returncode == 0, proc.stderr
+    trials = _study(db).get_trials()
+    assert Counter(t.state for t in trials)[TrialState.COMPLETE] == 10
+    sim_keys = {
+        "speed_mps",
+        "mean_ratio",
+        "ratio_per_joint",
+        "reward",
+        "reward_terms",
+        "max_height_gain_m",
+        "termination",
+        "fell",
+        "sim_seed",
+        "wall_s",
+        "max_motor_velocity_radps",
+    }
+    assert all(sim_keys <= t.user_attrs.keys() and t.user_attrs["backend"] == "hardware" for t in trials)
+    assert trials[0].user_attrs["baseline"] is True
+    evaluation = subprocess.run(
+        bertctl_command(
+            "evaluate",
+            "--top",
+            "3",
+            "--episodes",
+            "1",
+            "--backend",
+            "hardware",
+            "--robot",
+            stub.address,
+            "--storage",
+            str(db),
+            "--json",
+        ),
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
+    assert evaluation.returncode == 0, evaluation.stderr
+    data = json.loads(evaluation.stdout)
+    assert len(data["candidates"]) == 3 and data["hand_tuned"]["objective"]["n"] == 1
+
+
+def test_the_watchdog_trips_and_latches(stub: Stub) -> None:
+    backend = HardwareBackend(stub.address)
+    try:
+        standing = _standing(backend)
+        backend.reset(_noise(), standing)
+        backend.command(standing)
+        backend.advance(0.005)
+        time.sleep(0.25)  # no command for 250 ms: the driver holds and latches
+        with pytest.raises(HardwareFault) as fault:
+            backend.advance(0.005)
+        assert fault.value.kind == "watchdog"
+        assert backend.control("arm")["status"] == {"armed": False, "latched": "watchdog"}  # refused until rearmed
+        backend.control("rearm")
+        backend.reset(_noise(1), standing)
+        backend.advance(0.005)
+    finally:
+        backend.close()
+
+
+def test_an_estop_latches_until_rearmed(stub: Stub) -> None:
+    backend = HardwareBackend(stub.address)
+    try:
+        standing = _standing(backend)
+        backend.reset(_noise(), standing)
+        backend.control("estop")
+        with pytest.raises(HardwareFault, match="estop"):
+            backend.advance(0.005)
+        assert backend.control("arm")["status"]["latched"] == "estop"
+    finally:
+        backend.close()
+
+
+@pytest.mark.parametrize("fault", ["tracking_loss", "estop", "joint_limit", "drop_frames"])
+def test_a_fault_mid_trial_fails_the_trial_and_its_parameters_run_again(tmp_path: Path, fault: str) -> None:
+    stub = Stub("--inject", f"{fault}@1500")  # in the middle of the second trial
+    try:
+        db = tmp_path / "hw.db"
+        proc = _optimize(stub, db, 4)
+        assert proc.returncode == 0, proc.stderr
+    finally:
+        stub.stop()
+    trials = _study(db).get_trials()
+    failed = [t for t in trials if t.state == TrialState.FAIL]
+    expected = "driver_timeout" if fault == "drop_frames" else fault
+    assert [t.user_attrs["fault"] for t in failed] == [expected]
+    retries = [t for t in trials if t.system_attrs.get("failed_trial") == failed[0].number]
+    assert len(retries) == 1 and retries[0].state == TrialState.COMPLETE
+    assert retries[0].params == failed[0].params
+    assert Counter(t.state for t in trials)[TrialState.COMPLETE] == 4
+
+
+def test_a_dying_driver_gives_one_error_and_a_consistent_study(tmp_path: Path) -> None:
+    db = tmp_path / "hw.db"
+    dying = Stub("--inject", "die@1500")
+    try:
+        proc = _optimize(dying, db, 4)
+    finally:
+        dying.stop()
+    assert proc.returncode == 1
+    errors = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and "lost the robot driver" in errors[0], proc.stderr
+    assert "Traceback" not in proc.stderr
+    trials = _study(db).get_trials()
+    assert Counter(t.state for t in trials)[TrialState.RUNNING] == 0
+    finished = {t.number: t.value for t in trials if t.state == TrialState.COMPLETE}
+    lost = [t for t in trials if t.state == TrialState.FAIL]
+    assert len(finished) == 1 and len(lost) == 1 and lost[0].user_attrs["fault"] == "driver_lost"
+    fresh = Stub()
+    try:
+        assert _optimize(fresh, db, 4).returncode == 0
+    finally:
+        fresh.stop()
+    trials = _study(db).get_trials()
+    assert {t.number: t.value for t in trials if t.number in finished} == finished
+    assert any(t.system_attrs.get("failed_trial") == lost[0].number and t.state == TrialState.COMPLETE for t in trials)
+
+
+def test_no_command_above_the_velocity_cap_reaches_the_motors(stub: Stub) -> None:
+    backend = HardwareBackend(stub.address)
+    rng = np.random.default_rng(0)
+    try:
+        backend.reset(_noise(), _standing(backend))
+        for _ in range(200):
+            backend.command(rng.uniform(-100, 100, 8))  # wild targets
+            backend.advance(0.005)
+        with pytest.raises(UnsafeCommandError):
+            backend.command(np.full(8, np.nan))
+            backend.advance(0.005)
+        stats = backend.stats()
+    finally:
+        backend.close()
+    assert stats["commands"] >= 200
+    assert stats["max_commanded_velocity_radps"] <= 4.0 + 1e-9
+
+
+def test_the_driver_enforces_the_cap_on_its_own(stub: Stub) -> None:
+    """A client that skips its own clamping still cannot drive a motor past the cap."""
+    host, port = stub.address.split(":")
+    connection = Connection(socket.create_connection((host, int(port)), timeout=5))
+    try:
+        connection.send({"type": "hello", "protocol": 1, "token": None})
+        assert connection.receive()["type"] == "welcome"
+        connection.send({"type": "reset", "seed": 0})
+        assert connection.receive()["type"] == "reset_done"
+        connection.send({"type": "arm"})
+        connection.receive()
+        for seq in range(50):
+            connection.send({"type": "command", "seq": seq, "targets": [50.0 * (-1) ** seq] * 8, "duration_s": 0.005})
+            assert connection.receive()["type"] == "state"
+        connection.send({"type": "command", "seq": 99, "targets": [1e309] * 8, "duration_s": 0.005})
+        with pytest.raises(DriverLostError):  # the driver drops a session that sends non-finite numbers
+            connection.receive()
+    finally:
+        connection.close()
+    backend = HardwareBackend(stub.address)
+    try:
+        assert backend.stats()["max_commanded_velocity_radps"] <= 4.0 + 1e-9
+    finally:
+        backend.close()
+
+
+def test_wrong_token_or_protocol_is_refused() -> None:
+    guarded = Stub("--token", "s3cret")
+    try:
+        with pytest.raises(ProtocolError, match="wrong token"):
+            HardwareBackend(guarded.address, token="guess")
+        with pytest.raises(ProtocolError, match="protocol 2 not supported"):
+            HardwareBackend(guarded.address, token="s3cret", protocol=2)
+        HardwareBackend(guarded.address, token="s3cret").close()
+    finally:
+        guarded.stop()
+
+
+def test_a_non_loopback_address_needs_the_flag_and_a_token() -> None:
+    with pytest.raises(ConfigError, match="not loopback"):
+        StubSettings(host="0.0.0.0")
+    with pytest.raises(ConfigError, match="--token"):
+        StubSettings(host="0.0.0.0", allow_remote=True)
+    proc = subprocess.run(
+        bertctl_command("driver-stub", "--host", "0.0.0.0", "--port", "0"), capture_output=True, text=True, timeout=60
+    )
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
