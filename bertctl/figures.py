@@ -14,13 +14,20 @@ __all__ = ["gait_pattern", "joint_vs_motor_velocity", "optimization_history", "p
 LEG_NAMES = ("FR", "FL", "HR", "HL")
 
 
-def _pyplot() -> Any:
-    import matplotlib
+class _Figures:
+    """``subplots`` on bare matplotlib Figures: no pyplot, no GUI backend, nothing global (and
+    0.15 s less start-up)."""
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    @staticmethod
+    def subplots(*args: Any, figsize: tuple[float, float], **kwargs: Any) -> tuple[Any, Any]:
+        from matplotlib.figure import Figure
 
-    return plt
+        fig = Figure(figsize=figsize)
+        return fig, fig.subplots(*args, **kwargs)
+
+
+def _pyplot() -> _Figures:
+    return _Figures()
 
 
 def optimization_history(
@@ -84,10 +91,11 @@ def joint_vs_motor_velocity(
     plt = _pyplot()
     fig, axes = plt.subplots(len(labels), 1, figsize=(7, 2.4 * len(labels)), sharex=True)
     fig.subplots_adjust(left=0.1, right=0.97, bottom=0.1, top=0.88, hspace=0.35)
-    dt = float(np.median(np.diff(time_s))) if len(time_s) > 1 else 0.005
     for i, ax in enumerate(np.atleast_1d(axes)):
-        for a, b in _runs(stance.astype(bool)):
-            ax.axvspan(time_s[a], time_s[min(b, len(time_s) - 1)] + dt, color="0.9", lw=0)
+        # one shaded collection per axis (not one span per stance phase: hundreds of artists)
+        ax.fill_between(
+            time_s, 0, 1, where=stance.astype(bool), step="post", color="0.9", lw=0, transform=ax.get_xaxis_transform()
+        )
         ax.plot(time_s, joint_radps[:, i], color="C0", label="joint velocity q̇")
         ax.plot(time_s, motor_radps[:, i], color="C1", label="motor velocity θ̇")
         for series, color in ((joint_radps[:, i], "C0"), (motor_radps[:, i], "C1")):
@@ -124,9 +132,7 @@ def save(fig: Any, folder: Path, stem: str) -> list[Path]:
     # Fixed margins (subplots_adjust) rather than constrained layout: the layout engine draws
     # every figure twice, which doubled the report's figure time.
     """Write ``stem.png`` and ``stem.svg`` into ``folder``; close the figure."""
-    plt = _pyplot()
     paths = [folder / f"{stem}.png", folder / f"{stem}.svg"]
     fig.savefig(paths[0], dpi=110)
     fig.savefig(paths[1])
-    plt.close(fig)
     return paths
