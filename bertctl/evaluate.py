@@ -74,10 +74,9 @@ class EvaluateRequest:
             raise ConfigError(f"--top must be at least 1, got {self.top}")
         if self.episodes < 1:
             raise ConfigError(f"--episodes must be at least 1, got {self.episodes}")
-        if self.backend not in ("sim", "hardware"):
-            raise ConfigError(f"unknown backend {self.backend!r}; known: sim, hardware")
-        if self.backend == "hardware" and not self.robot:
-            raise ConfigError("--backend hardware needs --robot HOST:PORT")
+        from bertctl.optimize import check_backend
+
+        check_backend(self.backend, self.robot)
 
 
 @dataclass

@@ -77,14 +77,11 @@ class OptimizeRequest:
             raise UnknownNameError(f"unknown sampler {self.sampler!r}; known: {', '.join(SAMPLERS)}")
         if not 1 <= self.n_jobs <= 64:
             raise ConfigError(f"--n-jobs must be between 1 and 64, got {self.n_jobs}")
-        if self.backend not in BACKENDS:
-            raise UnknownNameError(f"unknown backend {self.backend!r}; known: {', '.join(BACKENDS)}")
+        check_backend(self.backend, self.robot)
         if not 0 <= self.seed <= MAX_SEED:
             raise ConfigError(f"--seed must be in 0..{MAX_SEED}, got {self.seed}")
         if not _NAME.fullmatch(self.study_name):
             raise ConfigError(f"--study {self.study_name!r}: use letters, digits, '.', '_' and '-' (at most 100)")
-        if self.backend == "hardware" and not self.robot:
-            raise ConfigError("--backend hardware needs --robot HOST:PORT")
         if self.backend == "hardware" and self.n_jobs != 1:
             raise ConfigError("--backend hardware runs one trial at a time: there is one robot (--n-jobs 1)")
 
@@ -222,6 +219,18 @@ class _WorkerSpec:
     backend: str = "sim"
     robot: str | None = None
     token: str | None = None
+
+
+def check_backend(kind: str, robot: str | None) -> None:
+    """A known backend, with the robot's address where it needs one.
+
+    Raises:
+        UnknownNameError, ConfigError: otherwise.
+    """
+    if kind not in BACKENDS:
+        raise UnknownNameError(f"unknown backend {kind!r}; known: {', '.join(BACKENDS)}")
+    if kind == "hardware" and not robot:
+        raise ConfigError("--backend hardware needs --robot HOST:PORT")
 
 
 def make_backend(kind: str, robot: str | None, token: str | None) -> Any:

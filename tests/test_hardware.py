@@ -278,3 +278,25 @@ def test_a_non_loopback_address_needs_the_flag_and_a_token() -> None:
         bertctl_command("driver-stub", "--host", "0.0.0.0", "--port", "0"), capture_output=True, text=True, timeout=60
     )
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_the_operator_resets_pauses_and_aborts(stub: Stub) -> None:
+    from bertctl.hardware.client import OperatorAbort, PromptOperator
+
+    answers = iter(["p", "c", "a"])
+    asked: list[str] = []
+
+    def ask(prompt: str) -> str:
+        asked.append(prompt)
+        return next(answers)
+
+    backend = HardwareBackend(stub.address, operator=PromptOperator(ask=ask))
+    try:
+        backend.reset(_noise(), _standing(backend))  # pause, then continue
+        assert len(asked) == 2 and asked[1].startswith("Paused.")
+        assert backend.control("disarm")["status"]["latched"] is None
+        with pytest.raises(OperatorAbort):  # abort: handled like Ctrl-C by the commands
+            backend.reset(_noise(), _standing(backend))
+        assert isinstance(OperatorAbort(), KeyboardInterrupt)
+    finally:
+        backend.close()
