@@ -36,12 +36,17 @@ def wrap_angle_rad(angle: np.ndarray) -> np.ndarray:
 
 
 def pronk_reward(
-    time_s: np.ndarray, position_m: np.ndarray, rpy_rad: np.ndarray, weights: PronkWeights
+    time_s: np.ndarray,
+    position_m: np.ndarray,
+    rpy_rad: np.ndarray,
+    weights: PronkWeights,
+    origin_xy_m: np.ndarray | None = None,
 ) -> tuple[float, dict[str, float]]:
     """Episode reward of the pronk from tracking samples (N,), (N, 3), (N, 3).
 
     Velocities are finite differences between consecutive samples; drift is the horizontal
-    distance from the first sample. Terms: ``z_velocity`` (w1 sum |z_dot|), ``angular_velocity_cost``
+    distance from ``origin_xy_m`` (default: the first sample; an RL step passes the episode's
+    start). Terms: ``z_velocity`` (w1 sum |z_dot|), ``angular_velocity_cost``
     (w2 sum of squared roll and yaw rates), ``drift_cost`` (w3 sum of squared drift).
     """
     if len(time_s) < 2:
@@ -50,7 +55,8 @@ def pronk_reward(
     z_dot = np.diff(position_m[:, 2]) / dt
     roll_rate = wrap_angle_rad(np.diff(rpy_rad[:, 0])) / dt
     yaw_rate = wrap_angle_rad(np.diff(rpy_rad[:, 2])) / dt
-    drift = np.hypot(*(position_m[1:, :2] - position_m[0, :2]).T)
+    origin = position_m[0, :2] if origin_xy_m is None else np.asarray(origin_xy_m)
+    drift = np.hypot(*(position_m[1:, :2] - origin).T)
     terms = {
         "z_velocity": float(weights.z_velocity * np.abs(z_dot).sum()),
         "angular_velocity_cost": float(weights.angular_velocity * (roll_rate**2 + yaw_rate**2).sum()),

@@ -116,7 +116,8 @@ class _Recorder:
         return {k: np.stack(v) for k, v in self.rows.items()}
 
 
-def _termination(sample: TrackingSample, trunk_contact: bool | None, settings: TrialSettings) -> str | None:
+def termination_reason(sample: TrackingSample, trunk_contact: bool | None, settings: TrialSettings) -> str | None:
+    """Why a trial ends at this tracking sample: ``fell``, ``left_area``, or None."""
     roll, pitch = sample.rpy_rad[0], sample.rpy_rad[1]
     if abs(roll) > settings.max_tilt_rad or abs(pitch) > settings.max_tilt_rad or trunk_contact:
         return "fell"
@@ -171,7 +172,7 @@ def run_trial(
                 recorder.add(backend.sensors(), controller, targets)
             if samples:  # falls and the area are judged at the tracking rate, as on the robot
                 tracking.extend(samples)
-                reason = _termination(samples[-1], backend.trunk_on_ground(), settings)
+                reason = termination_reason(samples[-1], backend.trunk_on_ground(), settings)
                 if reason is not None:
                     termination = reason
                     break

@@ -196,6 +196,11 @@ class PyBulletSim:
     def reset(self, noise: TrialNoise, standing_targets_rad: np.ndarray) -> Sensors:
         c = self._client
         c.restoreState(self._saved_state)
+        # restoreState keeps the contact manifolds of the last episode (their warm-start
+        # impulses): lift the robot clear and detect collisions once, so that every reset
+        # starts from the same solver state and a seed gives the same episode.
+        c.resetBasePositionAndOrientation(self._robot, [0.0, 0.0, 10.0], [0.0, 0.0, 0.0, 1.0])
+        c.performCollisionDetection()
         self._noise = noise
         self._rng = np.random.default_rng(noise.sensor_seed)
         self._apply_dynamics_noise(noise)

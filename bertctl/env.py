@@ -1,0 +1,154 @@
+"""A Gymnasium environment for residual RL on top of the CPG (paper, eq. cpg_rl).
+
+The policy acts at ``control_hz`` (30 Hz in the paper's training): its action in ``Box(-1, 1)``
+is a Cartesian offset (x, z) per foot, scaled by ``residual_scale_m`` and added to the CPG's
+foot targets before inverse kinematics. Between two actions the CPG keeps running at its own
+200 Hz. The observation is the paper's: joint positions and velocities, spring torques, IMU
+linear acceleration and angular velocity, and the CPG's desired foot positions, plus the CPG
+phase (sin, cos). Rewards are the tasks' (trot: forward velocity; pronk: the optimize reward),
+from the tracking samples of the step, with the terms in ``info``. Episodes end as trials do:
+``terminated`` on a fall or leaving the treadmill, ``truncated`` at the 5 s timeout.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from bertctl.config import GaitConfig, load_gait
+from bertctl.controller import CpgController, FootTargets, motor_targets_rad
+from bertctl.cpg import CpgParams
+from bertctl.noise import NoiseSettings, sample_noise
+from bertctl.rewards import pronk_reward
+from bertctl.trial import TrialSettings, termination_reason
+
+__all__ = ["OBSERVATION_SIZE", "ResidualCpgEnv", "register_envs"]
+
+OBSERVATION_SIZE = 8 + 8 + 8 + 3 + 3 + 8 + 8
+
+
+class ResidualCpgEnv(gym.Env):
+    """bert with a CPG gait and a residual policy on top.
+
+    Args:
+        gait: the gait's study file name, or its config.
+        params: the CPG parameters (default: the gait's hand-tuned ones).
+        control_hz: the policy's rate.
+        residual_scale_m: the largest offset an action of 1 means, per axis (x, z).
+        backend_factory: builds the backend (default: the PyBullet model, made on first reset).
+        noise: trial noise settings.
+        settings: trial rules (timeout, fall, area).
+    """
+
+    metadata = {"render_modes": []}  # noqa: RUF012 - Gymnasium's convention
+
+    def __init__(
+        self,
+        gait: str | GaitConfig = "trot",
+        params: CpgParams | None = None,
+        control_hz: float = 30.0,
+        residual_scale_m: tuple[float, float] = (0.02, 0.02),
+        backend_factory: Callable[[], Any] | None = None,
+        noise: NoiseSettings | None = None,
+        settings: TrialSettings | None = None,
+    ) -> None:
+        self.gait = gait if isinstance(gait, GaitConfig) else load_gait(gait)
+        self.params = params or self.gait.hand_tuned
+        self.control_dt_s = 1.0 / control_hz
+        self.residual_scale_m = np.asarray(residual_scale_m, dtype=float)
+        self.noise = noise if noise is not None else NoiseSettings()
+        self.settings = settings or TrialSettings()
+        self._backend_factory = backend_factory
+        self.backend: Any = None
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(8,), dtype=np.float32)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(OBSERVATION_SIZE,), dtype=np.float32)
+
+    def _make_backend(self) -> Any:
+        if self._backend_factory is not None:
+            return self._backend_factory()
+        from bertctl.backends.pybullet_sim import PyBulletSim
+
+        return PyBulletSim()
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+        super().reset(seed=seed)
+        if self.backend is None:
+            self.backend = self._make_backend()
+        self.controller = CpgController(self.gait.pattern, self.params, self.backend.geometry)
+        noise = sample_noise(self.noise, self.np_random)
+        sensors = self.backend.reset(noise, self.controller.standing_targets_rad())
+        self._time_s = 0.0
+        self._steps = 0
+        self._last = sensors.tracking
+        self._start = sensors.tracking
+        return self._observation(sensors), {}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        offsets = np.clip(np.asarray(action, dtype=float), -1.0, 1.0).reshape(2, 4) * self.residual_scale_m[:, None]
+        residual = FootTargets(x_m=offsets[0], z_m=offsets[1])
+        samples, reason = [], None
+        self._steps += 1
+        end = self._steps * self.control_dt_s  # from the step count: no drift between 6 and 7 CPG steps
+        while self._time_s < end - 1e-9 and reason is None:
+            # eq. cpg_rl: x_des = CPG x + pi_x(s), z_des = CPG z + pi_z(s), then IK
+            targets = motor_targets_rad(self.controller.step(), self.backend.geometry, residual)
+            self.backend.command(targets)
+            new = self.backend.advance(self.controller.dt_s)
+            self._time_s += self.controller.dt_s
+            samples.extend(new)
+            if new:
+                reason = termination_reason(new[-1], self.backend.trunk_on_ground(), self.settings)
+        reward, terms = self._reward(samples)
+        if samples:
+            self._last = samples[-1]
+        truncated = reason is None and self._time_s >= self.settings.duration_s - 1e-9
+        info = {
+            "reward_terms": terms,
+            "termination": reason or ("timeout" if truncated else None),
+            "time_s": self._time_s,
+        }
+        return self._observation(self.backend.sensors()), reward, reason is not None, truncated, info
+
+    def _reward(self, samples: list[Any]) -> tuple[float, dict[str, float]]:
+        track = [self._last, *samples]
+        times = np.array([s.time_s for s in track])
+        positions = np.stack([s.position_m for s in track])
+        if self.gait.objective == "pronk_reward":
+            rpys = np.stack([s.rpy_rad for s in track])
+            return pronk_reward(times, positions, rpys, self.gait.pronk_weights, self._start.position_m[:2])
+        if len(track) < 2 or times[-1] <= times[0]:
+            return 0.0, {"forward_velocity": 0.0}
+        velocity = float((positions[-1, 0] - positions[0, 0]) / (times[-1] - times[0]))
+        return velocity, {"forward_velocity": velocity}
+
+    def _observation(self, sensors: Any) -> np.ndarray:
+        feet = self.controller.foot_targets()
+        phase = self.controller.state.phi_rad
+        parts = [
+            sensors.joint_position_rad,
+            sensors.joint_velocity_radps,
+            sensors.spring_torque_nm,
+            sensors.imu_acceleration_mps2,
+            sensors.imu_angular_velocity_radps,
+            feet.x_m,
+            feet.z_m,
+            np.sin(phase),
+            np.cos(phase),
+        ]
+        return np.concatenate(parts).astype(np.float32)
+
+    def close(self) -> None:
+        if self.backend is not None:
+            self.backend.close()
+            self.backend = None
+
+
+def register_envs() -> None:
+    """Register ``bertctl/ResidualTrot-v0`` and ``bertctl/ResidualPronk-v0`` with Gymnasium."""
+    for gait, name in (("trot", "ResidualTrot"), ("pronk", "ResidualPronk")):
+        env_id = f"bertctl/{name}-v0"
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point="bertctl.env:ResidualCpgEnv", kwargs={"gait": gait})
