@@ -70,3 +70,28 @@ def test_the_envs_are_registered() -> None:
         assert env.reset(seed=0)[0].shape == (OBSERVATION_SIZE,)
     finally:
         env.close()
+
+
+def test_tqc_with_gsde_trains_on_the_env_for_64_steps() -> None:
+    """The paper's learner runs on the env (tiny nets, 64 steps: a smoke test, not a result)."""
+    from sb3_contrib import TQC
+
+    env = ResidualCpgEnv("trot", settings=TrialSettings(duration_s=0.5))
+    try:
+        model = TQC(
+            "MlpPolicy",
+            env,
+            use_sde=True,
+            learning_starts=32,
+            batch_size=16,
+            buffer_size=1000,
+            policy_kwargs={"net_arch": [16, 16], "log_std_init": -3},
+            seed=0,
+            device="cpu",
+        )
+        model.learn(total_timesteps=64)
+        action, _ = model.predict(env.reset(seed=1)[0], deterministic=True)
+    finally:
+        env.close()
+    assert action.shape == (8,) and np.all(np.abs(action) <= 1.0)
+    assert model.num_timesteps == 64
