@@ -299,18 +299,33 @@ def evaluate(
     backend: BackendOpt = "sim",
     robot: RobotOpt = None,
     token: TokenOpt = None,
+    run_id: Annotated[
+        int | None, typer.Option("--run", help="Re-evaluate this RL run's policy instead (see bertctl runs).")
+    ] = None,
+    pushes: Annotated[
+        bool, typer.Option("--pushes", help="One random lateral push per episode; stored apart (@push).")
+    ] = False,
     as_json: JsonOpt = False,
 ) -> None:
     """Re-evaluate the best trials of a study and the hand-tuned gait for more episodes.
 
     Prints each candidate's mean and 95% bootstrap interval and names the most reliable
     one, which later commands use as the optimized CPG. Running it again adds episodes.
+    With --run RUN it evaluates a stored RL policy instead (deterministic actions).
 
     Example: bertctl evaluate --study trot --top 5 --episodes 5
     """
     from bertctl.evaluate import EvaluateRequest
     from bertctl.evaluate import evaluate as run
 
+    if run_id is not None:
+        from bertctl.render import run_evaluation_table
+        from bertctl.training import evaluate_stored_run
+
+        with progress_bar(stderr, f"evaluate run-{run_id}", episodes) as update:
+            result = evaluate_stored_run(storage, run_id, episodes, True if pushes else None, lambda d, t: update(d))
+        _show(result.summary(), run_evaluation_table, as_json)
+        return
     request = EvaluateRequest(
         study=study,
         storage=storage,
@@ -319,11 +334,184 @@ def evaluate(
         backend=backend,
         robot=robot,
         token=token,
+        pushes=pushes,
         command_line=_command_line(),
     )
     with progress_bar(stderr, "evaluate", (top + 1) * episodes) as update:
         summary = run(request, lambda done, total: update(done))
     _show(summary.as_dict(), evaluation_table, as_json)
+
+
+PresetOpt = Annotated[
+    str | None, typer.Option(help="TQC settings: zoo, cpu-light, scratch or smoke (bertctl presets lists them).")
+]
+StepsOpt = Annotated[int, typer.Option(help="Environment steps in total.")]
+ResumeOpt = Annotated[
+    int | None, typer.Option("--resume", help="Continue this interrupted run from its last checkpoint.")
+]
+EvalEpisodesOpt = Annotated[int, typer.Option(help="Episodes of the final evaluation (deterministic policy).")]
+CheckpointOpt = Annotated[int, typer.Option(help="Steps between checkpoints (model and replay buffer).")]
+ThreadsOpt = Annotated[int | None, typer.Option(help="torch CPU threads (default: torch's choice).")]
+ControlOpt = Annotated[float, typer.Option(help="The policy's rate (Hz), in training and evaluation.")]
+TrainPushOpt = Annotated[bool, typer.Option("--pushes", help="Random lateral pushes in training and evaluation.")]
+DeviceOpt = Annotated[str, typer.Option(help="torch device: auto, cpu or cuda.")]
+
+
+def _train(request: Any, as_json: bool) -> None:
+    from bertctl.render import training_progress, training_table
+    from bertctl.training import train
+
+    label = f"resume run-{request.resume}" if request.resume is not None else f"train {request.kind}"
+    with training_progress(stderr, label) as update, progress_bar(stderr, "evaluate", request.eval_episodes) as ep:
+
+        def on_episode(done: int, total: int) -> None:
+            update.stop()  # one live display at a time: the training bar ends where evaluation starts
+            ep(done)
+
+        result = train(request, update, on_episode)
+    _show(result.as_dict(), training_table, as_json)
+
+
+@app.command("train-residual")
+def train_residual(
+    study: StudyOpt = None,
+    storage: StorageOpt = None,
+    cpg: Annotated[
+        str, typer.Option(help="best (evaluate's most reliable candidate), hand-tuned, or a trial number.")
+    ] = "best",
+    steps: StepsOpt = 100_000,
+    seed: SeedOpt = 0,
+    preset: PresetOpt = None,
+    resume: ResumeOpt = None,
+    eval_episodes: EvalEpisodesOpt = 5,
+    checkpoint_every: CheckpointOpt = 10_000,
+    control_hz: ControlOpt = 30.0,
+    residual_scale: Annotated[
+        float, typer.Option(help="Largest foot offset per axis (m) an action of 1 means.")
+    ] = 0.02,
+    pushes: TrainPushOpt = False,
+    torch_threads: ThreadsOpt = None,
+    device: DeviceOpt = "auto",
+    as_json: JsonOpt = False,
+) -> None:
+    """Learn residual foot offsets on top of a CPG with TQC + gSDE (default preset: the RL Zoo's).
+
+    The run, its learning curve and its artefacts are kept in the study; it ends with an
+    evaluation of the deterministic policy. Ctrl-C saves a checkpoint and exits 130.
+
+    Example: bertctl train-residual --study trot --steps 100000
+    """
+    from bertctl.training import TrainRequest
+
+    _train(
+        TrainRequest(
+            kind="residual",
+            study=study,
+            storage=storage,
+            cpg=cpg,
+            steps=steps,
+            seed=seed,
+            preset=preset,
+            resume=resume,
+            eval_episodes=eval_episodes,
+            checkpoint_every=checkpoint_every,
+            control_hz=control_hz,
+            residual_scale_m=residual_scale,
+            pushes=pushes,
+            torch_threads=torch_threads,
+            device=device,
+            command_line=_command_line(),
+        ),
+        as_json,
+    )
+
+
+@app.command("train-scratch")
+def train_scratch(
+    gait: GaitArg,
+    study: Annotated[str | None, typer.Option(help="Study to store the run in (default: the gait's name).")] = None,
+    storage: StorageOpt = None,
+    steps: StepsOpt = 100_000,
+    seed: SeedOpt = 0,
+    preset: PresetOpt = None,
+    resume: ResumeOpt = None,
+    eval_episodes: EvalEpisodesOpt = 5,
+    checkpoint_every: CheckpointOpt = 10_000,
+    control_hz: ControlOpt = 30.0,
+    pushes: TrainPushOpt = False,
+    torch_threads: ThreadsOpt = None,
+    device: DeviceOpt = "auto",
+    as_json: JsonOpt = False,
+) -> None:
+    """The RL baseline without a CPG: TQC at 10 gradient steps per env step (preset scratch),
+    its actions foot targets in the CPG's workspace.
+
+    Example: bertctl train-scratch trot --steps 100000
+    """
+    from bertctl.training import TrainRequest
+
+    _train(
+        TrainRequest(
+            kind="scratch",
+            gait=gait,
+            study=study,
+            storage=storage,
+            steps=steps,
+            seed=seed,
+            preset=preset,
+            resume=resume,
+            eval_episodes=eval_episodes,
+            checkpoint_every=checkpoint_every,
+            control_hz=control_hz,
+            pushes=pushes,
+            torch_threads=torch_threads,
+            device=device,
+            command_line=_command_line(),
+        ),
+        as_json,
+    )
+
+
+@app.command()
+def runs(
+    study: Annotated[str | None, typer.Option(help="Only this study's runs.")] = None,
+    storage: StorageOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """List the RL runs: status, steps, wall time, last training return (dead runs are marked
+    interrupted on the way).
+
+    Example: bertctl runs --study trot
+    """
+    from bertctl.render import runs_table
+    from bertctl.training import list_runs
+
+    found = list_runs(storage, study)
+    if as_json:
+        print(json.dumps(_json_safe(found)))
+    else:
+        stdout.print(runs_table(found))
+
+
+@app.command()
+def presets() -> None:
+    """The TQC presets of train-residual and train-scratch."""
+    from bertctl.rl_presets import PRESETS
+
+    table = Table(title="TQC presets")
+    for column in ("preset", "net", "grad steps / env step", "learning starts", "batch", "buffer", "about"):
+        table.add_column(column)
+    for p in PRESETS.values():
+        table.add_row(
+            p.name,
+            str(list(p.net_arch)),
+            f"{p.updates_per_step:g}",
+            str(p.learning_starts),
+            str(p.batch_size),
+            str(p.buffer_size),
+            p.description,
+        )
+    stdout.print(table)
 
 
 def _show(data: dict[str, Any], table: Any, as_json: bool, to_stderr: bool = False) -> None:

@@ -8,10 +8,17 @@ linear acceleration and angular velocity, and the CPG's desired foot positions, 
 phase (sin, cos). Rewards are the tasks' (trot: forward velocity; pronk: the optimize reward),
 from the tracking samples of the step, with the terms in ``info``. Episodes end as trials do:
 ``terminated`` on a fall or leaving the treadmill, ``truncated`` at the 5 s timeout.
+
+With ``cpg=False`` (the RL-from-scratch baseline) there is no CPG: the action is the whole foot
+target in the CPG's own workspace, x = nominal ± ``SCRATCH_SCALE_M[0]`` and z from
+``SCRATCH_Z_RANGE_M`` about the nominal point; the CPG slots of the observation then hold the
+last foot targets and a zero phase. ``push`` adds one lateral push per episode (``bertctl.push``).
+At the end of an episode ``episode_result()`` measures it as a trial is measured.
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -21,13 +28,19 @@ import numpy as np
 from bertctl.config import GaitConfig, load_gait
 from bertctl.controller import CpgController, FootTargets, motor_targets_rad
 from bertctl.cpg import CpgParams
+from bertctl.errors import ConfigError
 from bertctl.noise import NoiseSettings, sample_noise
+from bertctl.push import PushSettings, sample_push
 from bertctl.rewards import pronk_reward
-from bertctl.trial import TrialSettings, termination_reason
+from bertctl.trial import TrialResult, TrialSettings, apply_push, measure_trial, termination_reason
 
-__all__ = ["OBSERVATION_SIZE", "ResidualCpgEnv", "register_envs"]
+__all__ = ["OBSERVATION_SIZE", "SCRATCH_SCALE_M", "SCRATCH_Z_RANGE_M", "ResidualCpgEnv", "register_envs"]
 
 OBSERVATION_SIZE = 8 + 8 + 8 + 3 + 3 + 8 + 8
+# The CPG's workspace (search-space bounds): step length up to 6 cm, clearance up to 8 cm,
+# penetration up to 3 cm. The scratch policy's action spans the same box.
+SCRATCH_SCALE_M = 0.06
+SCRATCH_Z_RANGE_M = (-0.03, 0.08)
 
 
 class ResidualCpgEnv(gym.Env):
@@ -41,6 +54,8 @@ class ResidualCpgEnv(gym.Env):
         backend_factory: builds the backend (default: the PyBullet model, made on first reset).
         noise: trial noise settings.
         settings: trial rules (timeout, fall, area).
+        cpg: False for RL from scratch: no CPG, the action is the whole foot target.
+        push: one lateral push per episode, drawn after the noise from the episode's generator.
     """
 
     metadata = {"render_modes": []}  # noqa: RUF012 - Gymnasium's convention
@@ -54,9 +69,15 @@ class ResidualCpgEnv(gym.Env):
         backend_factory: Callable[[], Any] | None = None,
         noise: NoiseSettings | None = None,
         settings: TrialSettings | None = None,
+        cpg: bool = True,
+        push: PushSettings | None = None,
     ) -> None:
+        if not 1.0 <= control_hz <= 200.0:
+            raise ConfigError(f"control rate must be in [1, 200] Hz, got {control_hz!r}")
         self.gait = gait if isinstance(gait, GaitConfig) else load_gait(gait)
         self.params = params or self.gait.hand_tuned
+        self.cpg = cpg
+        self.push = push
         self.control_dt_s = 1.0 / control_hz
         self.residual_scale_m = np.asarray(residual_scale_m, dtype=float)
         self.noise = noise if noise is not None else NoiseSettings()
@@ -79,22 +100,45 @@ class ResidualCpgEnv(gym.Env):
             self.backend = self._make_backend()
         self.controller = CpgController(self.gait.pattern, self.params, self.backend.geometry)
         noise = sample_noise(self.noise, self.np_random)
+        self._push = sample_push(self.push, self.np_random) if self.push is not None else None
+        if self._push is not None and not hasattr(self.backend, "push"):
+            raise ConfigError(f"the {self.backend.name} backend cannot apply pushes")
+        self._push_drawn = self._push
         sensors = self.backend.reset(noise, self.controller.standing_targets_rad())
         self._time_s = 0.0
         self._steps = 0
         self._last = sensors.tracking
         self._start = sensors.tracking
+        self._tracking = [sensors.tracking]
+        self._termination: str | None = None
+        self._wall_start = time.perf_counter()
+        g = self.backend.geometry
+        self._scratch_feet = FootTargets(x_m=np.full(4, g.nominal_foot_x_m), z_m=np.full(4, g.nominal_foot_z_m))
         return self._observation(sensors), {}
 
+    def _foot_targets(self, action: np.ndarray) -> tuple[FootTargets, FootTargets | None]:
+        """The base foot targets and the residual of one action (eq. cpg_rl)."""
+        a = np.clip(np.asarray(action, dtype=float), -1.0, 1.0).reshape(2, 4)
+        if self.cpg:
+            offsets = a * self.residual_scale_m[:, None]
+            return self.controller.foot_targets(), FootTargets(x_m=offsets[0], z_m=offsets[1])
+        g = self.backend.geometry
+        low, high = SCRATCH_Z_RANGE_M
+        z = g.nominal_foot_z_m + low + (a[1] + 1.0) * 0.5 * (high - low)
+        return FootTargets(x_m=g.nominal_foot_x_m + a[0] * SCRATCH_SCALE_M, z_m=z), None
+
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        offsets = np.clip(np.asarray(action, dtype=float), -1.0, 1.0).reshape(2, 4) * self.residual_scale_m[:, None]
-        residual = FootTargets(x_m=offsets[0], z_m=offsets[1])
+        base, residual = self._foot_targets(action)
+        if not self.cpg:
+            self._scratch_feet = base
         samples, reason = [], None
         self._steps += 1
         end = self._steps * self.control_dt_s  # from the step count: no drift between 6 and 7 CPG steps
         while self._time_s < end - 1e-9 and reason is None:
+            self._push = apply_push(self.backend, self._push, self._time_s)
             # eq. cpg_rl: x_des = CPG x + pi_x(s), z_des = CPG z + pi_z(s), then IK
-            targets = motor_targets_rad(self.controller.step(), self.backend.geometry, residual)
+            feet = self.controller.step() if self.cpg else base
+            targets = motor_targets_rad(feet, self.backend.geometry, residual)
             self.backend.command(targets)
             new = self.backend.advance(self.controller.dt_s)
             self._time_s += self.controller.dt_s
@@ -104,7 +148,10 @@ class ResidualCpgEnv(gym.Env):
         reward, terms = self._reward(samples)
         if samples:
             self._last = samples[-1]
+            self._tracking.extend(samples)
         truncated = reason is None and self._time_s >= self.settings.duration_s - 1e-9
+        if reason is not None or truncated:
+            self._termination = reason or "timeout"
         info = {
             "reward_terms": terms,
             "termination": reason or ("timeout" if truncated else None),
@@ -124,9 +171,37 @@ class ResidualCpgEnv(gym.Env):
         velocity = float((positions[-1, 0] - positions[0, 0]) / (times[-1] - times[0]))
         return velocity, {"forward_velocity": velocity}
 
+    def episode_result(self, seed: int) -> TrialResult:
+        """The finished (or cut-short) episode measured as a trial: speed, R, reward, height gain.
+
+        Raises:
+            ConfigError: no episode was started.
+        """
+        if self.backend is None or not hasattr(self, "_tracking"):
+            raise ConfigError("no episode to measure: call reset() and step() first")
+        result = measure_trial(
+            self.gait,
+            self.params if self.cpg else None,
+            self.backend,
+            seed,
+            self.noise,
+            self._tracking,
+            self._termination or "cut_short",
+            None,
+            self._wall_start,
+            self._time_s,
+        )
+        if self._push_drawn is not None:
+            from dataclasses import asdict
+
+            result.push = asdict(self._push_drawn)
+        return result
+
     def _observation(self, sensors: Any) -> np.ndarray:
-        feet = self.controller.foot_targets()
-        phase = self.controller.state.phi_rad
+        if self.cpg:
+            feet, phase = self.controller.foot_targets(), self.controller.state.phi_rad
+        else:
+            feet, phase = self._scratch_feet, np.full(4, -np.pi / 2)  # sin -1, cos 0: "no phase"
         parts = [
             sensors.joint_position_rad,
             sensors.joint_velocity_radps,
@@ -147,8 +222,10 @@ class ResidualCpgEnv(gym.Env):
 
 
 def register_envs() -> None:
-    """Register ``bertctl/ResidualTrot-v0`` and ``bertctl/ResidualPronk-v0`` with Gymnasium."""
-    for gait, name in (("trot", "ResidualTrot"), ("pronk", "ResidualPronk")):
-        env_id = f"bertctl/{name}-v0"
-        if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point="bertctl.env:ResidualCpgEnv", kwargs={"gait": gait})
+    """Register ``bertctl/ResidualTrot-v0``, ``bertctl/ResidualPronk-v0`` and the CPG-free
+    ``bertctl/ScratchTrot-v0``, ``bertctl/ScratchPronk-v0`` with Gymnasium."""
+    for gait, name in (("trot", "Trot"), ("pronk", "Pronk")):
+        for prefix, cpg in (("Residual", True), ("Scratch", False)):
+            env_id = f"bertctl/{prefix}{name}-v0"
+            if env_id not in gym.registry:
+                gym.register(id=env_id, entry_point="bertctl.env:ResidualCpgEnv", kwargs={"gait": gait, "cpg": cpg})

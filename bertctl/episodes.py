@@ -16,6 +16,8 @@ import sqlalchemy as sa
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column
 
 __all__ = [
+    "CONDITION_NOMINAL",
+    "CONDITION_PUSH",
     "LABEL_CPG_RL_HAND_TUNED",
     "LABEL_CPG_RL_OPTIMIZED",
     "LABEL_HAND_TUNED",
@@ -31,13 +33,16 @@ __all__ = [
     "next_episode_index",
 ]
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: episodes gained ``condition`` and ``run_id``; table bertctl_rl_runs
 # What an episode evaluated; the report's columns select episodes by these labels.
 LABEL_HAND_TUNED = "cpg-hand-tuned"
 LABEL_OPTIMIZED_CANDIDATE = "cpg-optimized-candidate"
 LABEL_RL_SCRATCH = "rl-scratch"
 LABEL_CPG_RL_HAND_TUNED = "cpg+rl-hand-tuned"
 LABEL_CPG_RL_OPTIMIZED = "cpg+rl-optimized"
+# The conditions an episode ran under; the report's main table uses nominal episodes only.
+CONDITION_NOMINAL = "nominal"
+CONDITION_PUSH = "push"
 
 
 class Base(DeclarativeBase):
@@ -55,8 +60,10 @@ class Meta(Base):
 class Episode(Base):
     """One evaluation episode of one candidate of a study.
 
-    ``candidate`` names what ran: ``hand-tuned`` or ``trial-<number>``; ``episode_index``
-    counts that candidate's episodes, so a candidate never has two rows for the same index.
+    ``candidate`` names what ran: ``hand-tuned``, ``trial-<number>`` or ``run-<id>`` (an RL
+    policy), with ``@push`` appended for episodes with a lateral push (``condition`` "push");
+    ``episode_index`` counts that candidate's episodes, so a candidate never has two rows for
+    the same index.
     """
 
     __tablename__ = "bertctl_episodes"
@@ -83,6 +90,8 @@ class Episode(Base):
     backend: Mapped[str] = mapped_column(sa.String(32))
     bertctl_version: Mapped[str] = mapped_column(sa.String(64))
     created_at: Mapped[dt.datetime] = mapped_column(sa.DateTime(timezone=True))
+    condition: Mapped[str] = mapped_column(sa.String(32), default=CONDITION_NOMINAL, server_default=CONDITION_NOMINAL)
+    run_id: Mapped[int | None] = mapped_column(default=None)
 
     @property
     def params(self) -> dict[str, float]:
@@ -111,12 +120,30 @@ class Trajectory(Base):
     created_at: Mapped[dt.datetime] = mapped_column(sa.DateTime(timezone=True))
 
 
+# Columns added after schema version 1, with their DDL (SQLite and PostgreSQL alike).
+_ADDED_COLUMNS = {
+    "condition": f"VARCHAR(32) NOT NULL DEFAULT '{CONDITION_NOMINAL}'",
+    "run_id": "INTEGER",
+}
+
+
 def create_tables(engine: sa.Engine) -> None:
-    """Create bertctl's tables if missing and record their schema version."""
+    """Create bertctl's tables if missing, bring older ones up to ``SCHEMA_VERSION`` (adding
+    columns, never dropping data) and record the version."""
+    import bertctl.rl_runs  # noqa: F401 - registers bertctl_rl_runs with Base.metadata
+
     Base.metadata.create_all(engine, checkfirst=True)
+    present = {c["name"] for c in sa.inspect(engine).get_columns(Episode.__tablename__)}
+    with engine.begin() as connection:
+        for name, ddl in _ADDED_COLUMNS.items():
+            if name not in present:
+                connection.execute(sa.text(f"ALTER TABLE {Episode.__tablename__} ADD COLUMN {name} {ddl}"))
     with Session(engine) as session, session.begin():
-        if session.get(Meta, "schema_version") is None:
+        meta = session.get(Meta, "schema_version")
+        if meta is None:
             session.add(Meta(key="schema_version", value=str(SCHEMA_VERSION)))
+        elif int(meta.value) < SCHEMA_VERSION:
+            meta.value = str(SCHEMA_VERSION)
 
 
 def finite_or_none(value: float) -> float | None:
@@ -124,11 +151,15 @@ def finite_or_none(value: float) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def episodes_of(session: Session, study_name: str, candidate: str | None = None) -> list[Episode]:
-    """The study's episodes (of one candidate), oldest first."""
+def episodes_of(
+    session: Session, study_name: str, candidate: str | None = None, condition: str | None = CONDITION_NOMINAL
+) -> list[Episode]:
+    """The study's episodes (of one candidate; under one condition, None for all), oldest first."""
     query = sa.select(Episode).where(Episode.study_name == study_name)
     if candidate is not None:
         query = query.where(Episode.candidate == candidate)
+    if condition is not None:
+        query = query.where(Episode.condition == condition)
     return list(session.scalars(query.order_by(Episode.id)))
 
 

@@ -14,7 +14,7 @@ import json
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 from sqlalchemy.orm import Session
@@ -23,6 +23,8 @@ from bertctl import __version__
 from bertctl.config import GaitConfig, load_gait
 from bertctl.cpg import CpgParams
 from bertctl.episodes import (
+    CONDITION_NOMINAL,
+    CONDITION_PUSH,
     LABEL_HAND_TUNED,
     LABEL_OPTIMIZED_CANDIDATE,
     Episode,
@@ -32,6 +34,7 @@ from bertctl.episodes import (
     next_episode_index,
 )
 from bertctl.errors import ConfigError, StudyError
+from bertctl.push import PushSettings
 from bertctl.stats import Estimate, bootstrap_mean
 from bertctl.storage import close_storage, display_url, open_storage, resolve_storage_url, session_scope
 from bertctl.study import BASELINE_ATTR, GAIT_ATTR, load_existing_study, reap_dead_trials, record_invocation
@@ -52,6 +55,7 @@ HAND_TUNED = "hand-tuned"
 OPTIMIZED_ATTR = "bertctl_optimized_cpg"
 LABELS = {HAND_TUNED: LABEL_HAND_TUNED}
 MAX_FAULT_RETRIES = 3
+PUSH_SUFFIX = "@push"
 log = logging.getLogger(__name__)
 
 
@@ -68,6 +72,7 @@ class EvaluateRequest:
     robot: str | None = None
     token: str | None = None
     command_line: str = ""
+    pushes: bool = False  # one lateral push per episode (bertctl.push); stored apart, as "<candidate>@push"
 
     def __post_init__(self) -> None:
         if self.top < 1:
@@ -133,10 +138,15 @@ class EvaluationSummary:
 
 @dataclass(frozen=True)
 class _Candidate:
+    """What an episode evaluates; ``label`` None means the label of ``name`` (LABELS)."""
+
     name: str
     trial_number: int | None
-    params: CpgParams
+    params: CpgParams | None
     trial_value: float | None
+    label: str | None = None
+    condition: str = CONDITION_NOMINAL
+    run_id: int | None = None
 
 
 def _pick_study(storage: Any, requested: str | None) -> str:
@@ -213,29 +223,45 @@ def evaluate(request: EvaluateRequest, on_episode: Callable[[int, int], None] | 
         {"command": "evaluate", "top": request.top, "episodes": request.episodes},
     )
     everyone = [_Candidate(HAND_TUNED, None, gait.hand_tuned, None), *candidates]
+    if request.pushes:
+        if request.backend != "sim":
+            raise ConfigError("--pushes needs the sim backend (nobody pushes the real robot from here)")
+        everyone = [pushed(c) for c in everyone]
+    push = PushSettings() if request.pushes else None
     backend = make_backend(request.backend, request.robot, request.token)
     try:
         added = _run_episodes(
-            storage.engine, study.study_name, gait, everyone, request.episodes, request.top_up, backend, on_episode
+            storage.engine,
+            study.study_name,
+            gait,
+            everyone,
+            request.episodes,
+            request.top_up,
+            backend,
+            on_episode,
+            push,
         )
     finally:
         backend.close()
     with session_scope(storage.engine) as session:
         stats = [
-            candidate_stats(session, study.study_name, c.name, c.trial_number, c.params.as_dict(), c.trial_value)
+            candidate_stats(
+                session, study.study_name, c.name, c.trial_number, c.params.as_dict(), c.trial_value, c.condition
+            )
             for c in everyone
         ]
     best = max(stats[1:], key=lambda s: s.objective.mean)
-    study.set_user_attr(
-        OPTIMIZED_ATTR,
-        {
-            "candidate": best.candidate,
-            "trial_number": best.trial_number,
-            "params": best.params,
-            "mean_objective": best.objective.mean,
-            "episodes": best.objective.n,
-        },
-    )
+    if not request.pushes:  # the optimized CPG is chosen on nominal episodes only
+        study.set_user_attr(
+            OPTIMIZED_ATTR,
+            {
+                "candidate": best.candidate,
+                "trial_number": best.trial_number,
+                "params": best.params,
+                "mean_objective": best.objective.mean,
+                "episodes": best.objective.n,
+            },
+        )
     close_storage(storage)
     return EvaluationSummary(
         study=study.study_name,
@@ -251,6 +277,12 @@ def evaluate(request: EvaluateRequest, on_episode: Callable[[int, int], None] | 
     )
 
 
+def pushed(candidate: _Candidate) -> _Candidate:
+    """The same candidate, evaluated with lateral pushes: its episodes are kept apart."""
+    label = candidate.label or LABELS.get(candidate.name, LABEL_OPTIMIZED_CANDIDATE)
+    return replace(candidate, name=f"{candidate.name}{PUSH_SUFFIX}", label=label, condition=CONDITION_PUSH)
+
+
 def _run_episodes(
     engine: Any,
     study_name: str,
@@ -260,6 +292,7 @@ def _run_episodes(
     top_up: bool,
     backend: Any,
     on_episode: Callable[[int, int], None] | None,
+    push: PushSettings | None = None,
 ) -> int:
     """Run and store ``episodes`` new episodes per candidate (with ``top_up``, only as many as
     it lacks to have ``episodes``); each row is committed as soon as its episode ends."""
@@ -277,7 +310,7 @@ def _run_episodes(
             with session_scope(engine) as session:
                 index = next_episode_index(session, study_name, candidate.name)
             seed = EVAL_SEED_BASE + index
-            result = _run_episode(gait, candidate.params, backend, seed)
+            result = _run_episode(gait, candidate.params, backend, seed, push)
             _store_episode(engine, study_name, candidate, index, seed, result, config)
             done += 1
             if on_episode is not None:
@@ -303,14 +336,14 @@ def _store_episode(
     raise StudyError(f"could not store an episode of {candidate.name}: its index kept being taken")
 
 
-def _run_episode(gait: GaitConfig, params: CpgParams, backend: Any, seed: int) -> Any:
+def _run_episode(gait: GaitConfig, params: CpgParams, backend: Any, seed: int, push: PushSettings | None) -> Any:
     """One episode; a hardware fault is no result: the episode runs again (the operator re-arms)."""
     from bertctl.hardware.client import HardwareFault
     from bertctl.trial import run_trial
 
     for _ in range(MAX_FAULT_RETRIES):
         try:
-            return run_trial(gait, params, backend, seed=seed)
+            return run_trial(gait, params, backend, seed=seed, push=push)
         except HardwareFault as fault:
             log.warning("episode with seed %d hit a %s fault; running it again", seed, fault.kind)
     raise StudyError(f"the episode with seed {seed} hit {MAX_FAULT_RETRIES} hardware faults in a row; stopping")
@@ -320,7 +353,9 @@ def _episode_row(study_name: str, candidate: _Candidate, index: int, seed: int, 
     return Episode(
         study_name=study_name,
         candidate=candidate.name,
-        label=LABELS.get(candidate.name, LABEL_OPTIMIZED_CANDIDATE),
+        label=candidate.label or LABELS.get(candidate.name, LABEL_OPTIMIZED_CANDIDATE),
+        condition=candidate.condition,
+        run_id=candidate.run_id,
         trial_number=candidate.trial_number,
         episode_index=index,
         seed=seed,
@@ -348,9 +383,10 @@ def candidate_stats(
     trial_number: int | None,
     params: dict[str, float],
     trial_value: float | None,
+    condition: str = CONDITION_NOMINAL,
 ) -> CandidateStats:
-    """Statistics over every stored episode of one candidate."""
-    rows = episodes_of(session, study_name, candidate)
+    """Statistics over every stored episode of one candidate (under one condition)."""
+    rows = episodes_of(session, study_name, candidate, condition)
     return CandidateStats(
         candidate=candidate,
         trial_number=trial_number,

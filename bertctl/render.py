@@ -160,3 +160,109 @@ def progress_bar(console: Console, description: str, total: int) -> Iterator[Cal
     """One bar of ``progress_bars``."""
     with progress_bars(console, [(description, total)]) as (update,):
         yield update
+
+
+@contextlib.contextmanager
+def training_progress(console: Console, description: str) -> Iterator[Callable[[int, int, float | None], None]]:
+    """A bar for RL training: steps done of the target, steps/s, the recent episode return and
+    the ETA; yields ``update(steps_done, steps_target, recent_return)``. Appears with the first
+    update, like ``progress_bars``."""
+    from rich.progress import TaskProgressColumn
+
+    progress = Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TaskProgressColumn(),
+        TextColumn("{task.fields[rate]} steps/s"),
+        TextColumn("return {task.fields[ret]}"),
+        TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+        console=console,
+    )
+    state: dict[str, Any] = {"task": None, "first": None}
+
+    def update(steps: int, total: int, recent_return: float | None) -> None:
+        import time
+
+        now = time.perf_counter()
+        if state["task"] == "stopped":
+            return
+        if state["task"] is None:
+            progress.start()
+            state["task"] = progress.add_task(description, total=total, completed=steps, rate="—", ret="—")
+            state["first"] = (now, steps)
+        t0, s0 = state["first"]
+        rate = (steps - s0) / (now - t0) if now > t0 and steps > s0 else None
+        progress.update(state["task"], completed=steps, rate=fmt(rate, 3), ret=fmt(recent_return, 3))
+
+    def stop() -> None:
+        if state["task"] is not None:
+            progress.stop()
+            state["task"] = "stopped"
+
+    update.stop = stop  # type: ignore[attr-defined]
+    try:
+        yield update
+    finally:
+        stop()
+
+
+def training_table(result: dict[str, Any]) -> Table:
+    """How an RL run ended, and its evaluation (``TrainResult.as_dict``)."""
+    table = Table(title=f"RL {result['run']} ({result['status']})")
+    table.add_column("")
+    table.add_column("value", justify="right")
+    table.add_row("study", result["study"])
+    table.add_row("steps", f"{result['steps_done']} of {result['steps_target']}")
+    table.add_row("wall time (s)", fmt(result["wall_s"]))
+    table.add_row("env steps/s (this process)", fmt(result["steps_per_s"], 3))
+    table.add_row("run folder", result["run_dir"])
+    evaluation = result.get("evaluation")
+    if evaluation:
+        _evaluation_rows(table, evaluation)
+    return table
+
+
+def _evaluation_rows(table: Table, evaluation: dict[str, Any]) -> None:
+    table.add_row("evaluation episodes", f"{evaluation['episodes']} ({evaluation['condition']})")
+    for key, name in (
+        ("speed_mps", "speed (m/s)"),
+        ("reward", "reward"),
+        ("mean_ratio", "R (joint/motor velocity)"),
+        ("angular_velocity_cost", "angular velocity cost"),
+    ):
+        if evaluation[key]["n"]:
+            table.add_row(name, _interval(evaluation[key]))
+    table.add_row("falls", str(evaluation["falls"]))
+
+
+def run_evaluation_table(evaluation: dict[str, Any]) -> Table:
+    """The episodes of ``evaluate --run`` (``RunEvaluation.summary``)."""
+    table = Table(title=f"Evaluation of {evaluation['run']}")
+    table.add_column("")
+    table.add_column("value", justify="right")
+    _evaluation_rows(table, evaluation)
+    return table
+
+
+def runs_table(runs: list[dict[str, Any]]) -> Table:
+    """One row per RL run."""
+    table = Table(title="RL runs")
+    for column in ("run", "study", "kind", "cpg", "preset", "seed", "status", "steps", "wall (s)", "last return"):
+        table.add_column(column)
+    for r in runs:
+        table.add_row(
+            r["run"],
+            r["study"],
+            r["kind"],
+            r["cpg"] or "—",
+            r["preset"],
+            str(r["seed"]),
+            r["status"],
+            f"{r['steps_done']}/{r['steps_target']}",
+            fmt(r["wall_s"], 4),
+            fmt(r["last_return"], 4),
+        )
+    return table

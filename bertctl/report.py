@@ -175,14 +175,15 @@ def build_report(request: ReportRequest) -> ReportResult:
     start = time.perf_counter()
     url = resolve_storage_url(request.storage, must_exist=True)
     storage = open_storage(url, heartbeat=False, create=False, check_schema=False)
+    from bertctl.episodes import create_tables
+
     try:
-        studies = [_load(storage, name) for name in _study_names(storage, request.studies)]
+        names = _study_names(storage, request.studies)
+        create_tables(storage.engine)  # older files may lack bertctl_trajectories or newer columns
+        studies = [_load(storage, name) for name in names]
     except SQLAlchemyError as exc:
         raise StorageError(f"cannot read {display_url(url)} (try `optuna storage upgrade`): {exc}") from None
     out = _prepare_out(Path(request.out))
-    from bertctl.episodes import create_tables
-
-    create_tables(storage.engine)  # bertctl_trajectories may be missing from older files
     result = ReportResult(out=out, files=[], tables=[s.table for s in studies])
     figures: dict[str, list[tuple[str, Path]]] = {}
     if request.figures:

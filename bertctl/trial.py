@@ -19,10 +19,19 @@ from bertctl.errors import ConfigError
 from bertctl.gaits import LEGS
 from bertctl.metrics import energies_j, forward_speed_mps, max_height_gain_m, velocity_ratios
 from bertctl.noise import NoiseSettings, sample_noise
+from bertctl.push import Push, PushSettings, sample_push
 from bertctl.rewards import pronk_reward, trot_reward
 from bertctl.sensors import Sensors, TrackingSample
 
-__all__ = ["TERMINATIONS", "TrialResult", "TrialSettings", "run_trial", "save_trajectory"]
+__all__ = [
+    "TERMINATIONS",
+    "TrialResult",
+    "TrialSettings",
+    "apply_push",
+    "measure_trial",
+    "run_trial",
+    "save_trajectory",
+]
 
 TERMINATIONS: tuple[str, ...] = ("timeout", "fell", "left_area")
 JOINT_LABELS: tuple[str, ...] = tuple(f"{leg}_{j}" for leg in LEGS for j in ("hip", "knee"))
@@ -74,6 +83,7 @@ class TrialResult:
     objective: float
     wall_s: float
     version: str = __version__
+    push: dict[str, Any] | None = None
     trajectory: dict[str, np.ndarray] | None = field(default=None, repr=False)
 
     def as_dict(self) -> dict[str, Any]:
@@ -137,6 +147,7 @@ def run_trial(
     settings: TrialSettings | None = None,
     cpg_settings: CpgSettings | None = None,
     record: bool = False,
+    push: PushSettings | None = None,
 ) -> TrialResult:
     """Run one trial of ``gait`` with ``params`` on ``backend`` and measure it.
 
@@ -149,15 +160,22 @@ def run_trial(
         settings: trial rules (timeout, fall, area).
         cpg_settings: oscillator constants.
         record: keep the time series in ``TrialResult.trajectory``.
+        push: draw one lateral push (after the noise, from the same seed) and apply it.
 
     Raises:
         SimulationError: the backend diverged.
+        ConfigError: a push was asked of a backend that cannot push.
     """
     noise = noise if noise is not None else NoiseSettings()
     settings = settings or TrialSettings()
     wall_start = time.perf_counter()
     controller = CpgController(gait.pattern, params, backend.geometry, cpg_settings)
-    sensors = backend.reset(sample_noise(noise, np.random.default_rng(seed)), controller.standing_targets_rad())
+    rng = np.random.default_rng(seed)
+    trial_noise = sample_noise(noise, rng)
+    drawn = sample_push(push, rng) if push is not None else None
+    if drawn is not None and not hasattr(backend, "push"):
+        raise ConfigError(f"the {backend.name} backend cannot apply pushes")
+    sensors = backend.reset(trial_noise, controller.standing_targets_rad())
     tracking = [sensors.tracking]
     recorder = _Recorder() if record else None
     termination = "timeout"
@@ -165,6 +183,7 @@ def run_trial(
     try:
         for _ in range(round(settings.duration_s / controller.dt_s)):
             steps_done += 1
+            drawn = apply_push(backend, drawn, (steps_done - 1) * controller.dt_s)
             targets = motor_targets_rad(controller.step(), backend.geometry)
             backend.command(targets)
             samples = backend.advance(controller.dt_s)
@@ -179,12 +198,31 @@ def run_trial(
     finally:
         backend.end_trial()
     duration_s = steps_done * controller.dt_s
-    return _result(gait, params, backend, seed, noise, tracking, termination, recorder, wall_start, duration_s)
+    result = measure_trial(gait, params, backend, seed, noise, tracking, termination, recorder, wall_start, duration_s)
+    if push is not None:
+        result.push = asdict(sample_push(push, _push_rng(seed, noise)))
+    return result
 
 
-def _result(
+def _push_rng(seed: int, noise: NoiseSettings) -> np.random.Generator:
+    """The generator as it stands after the trial noise was drawn (to report the push drawn)."""
+    rng = np.random.default_rng(seed)
+    sample_noise(noise, rng)
+    return rng
+
+
+def apply_push(backend: Any, push: Push | None, time_s: float) -> Push | None:
+    """Start ``push`` on the backend once ``time_s`` reaches its start; returns the push still
+    waiting (None once applied)."""
+    if push is not None and time_s >= push.start_s - 1e-9:
+        backend.push(push.force_n, push.duration_s)
+        return None
+    return push
+
+
+def measure_trial(
     gait: GaitConfig,
-    params: CpgParams,
+    params: CpgParams | None,
     backend: Backend,
     seed: int,
     noise: NoiseSettings,
@@ -194,6 +232,7 @@ def _result(
     wall_start: float,
     duration_s: float,
 ) -> TrialResult:
+    """A trial's metrics from its tracking samples and the backend's velocity peaks."""
     times = np.array([s.time_s for s in tracking])
     positions = np.stack([s.position_m for s in tracking])
     rpys = np.stack([s.rpy_rad for s in tracking])
@@ -215,7 +254,7 @@ def _result(
         gait=gait.name,
         seed=seed,
         deterministic=noise == NoiseSettings.off(),
-        params=params.as_dict(),
+        params=params.as_dict() if params is not None else {},
         backend=backend.name,
         duration_s=duration_s,
         termination=termination,

@@ -95,3 +95,78 @@ def test_tqc_with_gsde_trains_on_the_env_for_64_steps() -> None:
         env.close()
     assert action.shape == (8,) and np.all(np.abs(action) <= 1.0)
     assert model.num_timesteps == 64
+
+
+def test_the_action_offsets_the_cpg_foot_targets_by_its_documented_scale() -> None:
+    """Eq. cpg_rl: the commanded motor targets put each foot at CPG target + action x scale."""
+    from bertctl.kinematics import forward_kinematics
+
+    env = ResidualCpgEnv("trot", settings=TrialSettings(duration_s=0.5), residual_scale_m=(0.02, 0.015))
+    env.reset(seed=2)
+    commanded, cpg_feet = [], []
+    send = env.backend.command
+
+    def spy(targets: np.ndarray) -> None:
+        commanded.append(np.array(targets))
+        cpg_feet.append(env.controller.foot_targets())
+        send(targets)
+
+    env.backend.command = spy
+    action = np.array([0.5, -1.0, 0.25, 0.0, -0.5, 1.0, 0.0, 0.75], dtype=np.float32)
+    try:
+        env.step(action)
+    finally:
+        env.close()
+    assert len(commanded) == 7  # 1/30 s of a 200 Hz CPG: 6 or 7 commands
+    for targets, feet in zip(commanded, cpg_feet, strict=True):
+        x, z = forward_kinematics(targets[0::2], targets[1::2], env.backend.geometry if env.backend else _geometry())
+        np.testing.assert_allclose(x - feet.x_m, action[:4] * 0.02, atol=1e-9)
+        np.testing.assert_allclose(z - feet.z_m, action[4:] * 0.015, atol=1e-9)
+
+
+def _geometry():
+    from bertctl.kinematics import LegGeometry
+
+    return LegGeometry()
+
+
+def test_scratch_actions_span_the_cpg_workspace() -> None:
+    from bertctl.env import SCRATCH_SCALE_M, SCRATCH_Z_RANGE_M
+
+    env = ResidualCpgEnv("trot", cpg=False, settings=TrialSettings(duration_s=0.5))
+    env.reset(seed=0)
+    g = env.backend.geometry
+    low, _ = env._foot_targets(-np.ones(8))
+    high, _ = env._foot_targets(np.ones(8))
+    env.close()
+    np.testing.assert_allclose(low.x_m - g.nominal_foot_x_m, -SCRATCH_SCALE_M)
+    np.testing.assert_allclose(high.z_m - g.nominal_foot_z_m, SCRATCH_Z_RANGE_M[1])
+    np.testing.assert_allclose(low.z_m - g.nominal_foot_z_m, SCRATCH_Z_RANGE_M[0])
+
+
+def test_a_push_moves_the_robot_sideways_and_is_the_same_in_env_and_trial(trot) -> None:
+    """The same seed draws the same push for a CPG trial and for an env episode."""
+    from bertctl.backends.pybullet_sim import PyBulletSim
+    from bertctl.push import PushSettings
+    from bertctl.trial import run_trial
+
+    backend = PyBulletSim()
+    try:
+        plain = run_trial(trot, trot.hand_tuned, backend, seed=11, record=True)
+        pushed = run_trial(trot, trot.hand_tuned, backend, seed=11, record=True, push=PushSettings())
+    finally:
+        backend.close()
+    y_plain = plain.trajectory["base_position_m"][:, 1]
+    y_pushed = pushed.trajectory["base_position_m"][:, 1]
+    push = pushed.push
+    before = plain.trajectory["time_s"] < push["start_s"]
+    np.testing.assert_allclose(y_plain[before], y_pushed[before])  # nothing changes before the push
+    # 1.5 N s on 3.1 kg: up to 0.48 m/s sideways, less what the feet's friction takes; by the
+    # end of the 0.1 s push the trunk has moved in the push's direction
+    end = np.searchsorted(plain.trajectory["time_s"], push["start_s"] + push["duration_s"])
+    shift = y_pushed[end] - y_plain[end]
+    assert np.sign(shift) == np.sign(push["force_n"][1]) and abs(shift) > 0.005
+    env = ResidualCpgEnv(trot, push=PushSettings())
+    env.reset(seed=11)
+    env.close()
+    assert env._push_drawn.start_s == push["start_s"] and env._push_drawn.force_n == tuple(push["force_n"])

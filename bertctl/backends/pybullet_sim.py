@@ -114,6 +114,8 @@ class PyBulletSim:
         self._theta_dot = np.zeros(8)
         self._target = np.zeros(8)
         self._pending: list[tuple[int, np.ndarray]] = []
+        self._push_force: list[float] = [0.0, 0.0, 0.0]
+        self._push_steps_left = 0
 
     # -- set-up -------------------------------------------------------------------------
     def _connect(self):
@@ -218,6 +220,7 @@ class PyBulletSim:
         self._theta_dot = np.zeros(8)
         self._target = targets.copy()
         self._pending = []
+        self._push_steps_left = 0
         self._peak_joint, self._peak_motor = np.zeros(8), np.zeros(8)
         self._latency_steps = round(noise.latency_s * self.settings.physics_hz)
         self._step = 0
@@ -230,6 +233,12 @@ class PyBulletSim:
             self._target = targets
         else:
             self._pending.append((self._step + self._latency_steps, targets))
+
+    def push(self, force_n: tuple[float, float, float], duration_s: float) -> None:
+        """Apply a constant world-frame force at the trunk's centre of mass for ``duration_s``,
+        starting with the next physics step (a lateral push)."""
+        self._push_force = [float(f) for f in force_n]
+        self._push_steps_left = max(1, round(duration_s * self.settings.physics_hz))
 
     def advance(self, duration_s: float) -> tuple[TrackingSample, ...]:
         steps = max(1, round(duration_s * self.settings.physics_hz))
@@ -327,6 +336,8 @@ class PyBulletSim:
             else:
                 theta, theta_dot, torques = sea_step(theta, theta_dot, target, q_urdf, qd_urdf, act, dt)
                 set_array(robot, ids, torque_mode, forces=torques)
+            if self._push_steps_left:
+                self._apply_push()
             step_sim()
             self._step += 1
             if track:
@@ -341,6 +352,11 @@ class PyBulletSim:
                     self._sample_tracking()
         self._theta, self._theta_dot, self._target = np.array(theta), np.array(theta_dot), np.array(target)
         self._peak_joint, self._peak_motor = np.array(peak_q), np.array(peak_m)
+
+    def _apply_push(self) -> None:
+        position = self._client.getBasePositionAndOrientation(self._robot)[0]
+        self._client.applyExternalForce(self._robot, -1, self._push_force, position, self._pb.WORLD_FRAME)
+        self._push_steps_left -= 1
 
     def _step_rigid(self, theta: list[float], theta_dot: list[float]) -> None:
         """Rigid ablation: an ideal stiff transmission. The motor is a velocity-capped position

@@ -1,0 +1,109 @@
+"""Named TQC hyper-parameter sets for ``train-residual`` and ``train-scratch`` (plain data).
+
+``zoo`` is the RL Zoo's tuned setting for PyBullet robots, which the paper started from.
+``cpu-light`` trades some sample efficiency for about twice the speed on a laptop CPU.
+``scratch`` is the RL-from-scratch baseline of Smith et al. (2022): the Zoo's setting with a
+high update-to-data ratio (10 gradient steps per environment step). ``smoke`` is for tests and
+the demo only: tiny networks, learning from the 100th step; its results mean nothing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from bertctl.errors import UnknownNameError
+
+__all__ = ["PRESETS", "RlPreset", "get_preset"]
+
+
+@dataclass(frozen=True)
+class RlPreset:
+    """TQC's settings (sb3-contrib's names); ``net_arch`` is shared by actor and critics."""
+
+    name: str
+    description: str
+    learning_rate: float = 7.3e-4
+    buffer_size: int = 300_000
+    batch_size: int = 256
+    gamma: float = 0.98
+    tau: float = 0.02
+    train_freq: int = 8
+    gradient_steps: int = 8
+    learning_starts: int = 10_000
+    ent_coef: str = "auto"
+    use_sde: bool = True
+    log_std_init: float = -3.0
+    net_arch: tuple[int, ...] = (400, 300)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def updates_per_step(self) -> float:
+        """Gradient steps per environment step (the update-to-data ratio)."""
+        return self.gradient_steps / self.train_freq
+
+    def tqc_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments for ``sb3_contrib.TQC``."""
+        return {
+            "learning_rate": self.learning_rate,
+            "buffer_size": self.buffer_size,
+            "batch_size": self.batch_size,
+            "gamma": self.gamma,
+            "tau": self.tau,
+            "train_freq": self.train_freq,
+            "gradient_steps": self.gradient_steps,
+            "learning_starts": self.learning_starts,
+            "ent_coef": self.ent_coef,
+            "use_sde": self.use_sde,
+            "policy_kwargs": {"log_std_init": self.log_std_init, "net_arch": list(self.net_arch)},
+            **self.extra,
+        }
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain JSON-able data (stored with every run)."""
+        data = asdict(self)
+        data["net_arch"] = list(self.net_arch)
+        return data
+
+
+PRESETS: dict[str, RlPreset] = {
+    p.name: p
+    for p in (
+        RlPreset("zoo", "RL Zoo's tuned TQC for PyBullet robots (the paper's starting point)"),
+        RlPreset(
+            "cpu-light",
+            "[256, 256] nets, 1 gradient step per 2 env steps, learning from step 5000",
+            net_arch=(256, 256),
+            gradient_steps=4,
+            learning_starts=5_000,
+        ),
+        RlPreset(
+            "scratch",
+            "the Zoo's setting at 10 gradient steps per env step (Smith et al. 2022)",
+            train_freq=1,
+            gradient_steps=10,
+        ),
+        RlPreset(
+            "smoke",
+            "tests and demo only: [32, 32] nets, learning from step 100; results mean nothing",
+            net_arch=(32, 32),
+            buffer_size=20_000,
+            batch_size=64,
+            learning_starts=100,
+            train_freq=4,
+            gradient_steps=1,
+        ),
+    )
+}
+
+
+def get_preset(name: str) -> RlPreset:
+    """The preset called ``name``.
+
+    Raises:
+        UnknownNameError: no such preset.
+    """
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise UnknownNameError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}") from None

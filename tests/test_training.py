@@ -1,0 +1,244 @@
+"""``train-residual`` / ``train-scratch``: runs kept in the study, resumable, evaluated like the CPG.
+
+Budgets here are a few hundred steps with the ``smoke`` preset: they test the plumbing (rows,
+artefacts, resume, interrupts, episodes), not what RL learns; that is measured in docs/results.md.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import shutil
+import signal
+import sqlite3
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+import sqlalchemy as sa
+from sqlalchemy.orm import Session
+
+from bertctl.episodes import (
+    CONDITION_PUSH,
+    LABEL_CPG_RL_HAND_TUNED,
+    LABEL_CPG_RL_OPTIMIZED,
+    LABEL_RL_SCRATCH,
+    Episode,
+    create_tables,
+)
+from bertctl.evaluate import EVAL_SEED_BASE, EvaluateRequest, evaluate
+from bertctl.optimize import OptimizeRequest, optimize
+from bertctl.rl_runs import RlRun
+from tests.conftest import bertctl_command
+
+pytestmark = pytest.mark.sim
+
+SMOKE = ["--preset", "smoke", "--torch-threads", "1"]
+
+
+@pytest.fixture(scope="module")
+def base_db(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A trot study with 4 finished trials and an evaluated most reliable candidate."""
+    db = tmp_path_factory.mktemp("rl") / "base.db"
+    optimize(OptimizeRequest(gait="trot", trials=4, storage=str(db), seed=1))
+    evaluate(EvaluateRequest(storage=str(db), top=1, episodes=1))
+    return db
+
+
+@pytest.fixture
+def db(base_db: Path, tmp_path: Path) -> Path:
+    copy = tmp_path / "study.db"
+    shutil.copy(base_db, copy)
+    return copy
+
+
+def _bertctl(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(bertctl_command(*args), capture_output=True, text=True, timeout=timeout)
+
+
+def _runs(db: Path) -> list[RlRun]:
+    engine = sa.create_engine(f"sqlite:///{db}")
+    with Session(engine) as session:
+        rows = list(session.scalars(sa.select(RlRun).order_by(RlRun.id)))
+        session.expunge_all()
+    engine.dispose()
+    return rows
+
+
+def _episodes(db: Path, candidate: str) -> list[Episode]:
+    engine = sa.create_engine(f"sqlite:///{db}")
+    with Session(engine) as session:
+        rows = list(session.scalars(sa.select(Episode).where(Episode.candidate == candidate).order_by(Episode.id)))
+        session.expunge_all()
+    engine.dispose()
+    return rows
+
+
+def _wait_for_checkpoint(db: Path, run_id: int, proc: subprocess.Popen, timeout_s: float = 240) -> int:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, proc.stderr.read() if proc.stderr else "training ended early"
+        with sqlite3.connect(db, timeout=30) as connection:
+            row = connection.execute("SELECT checkpoint_step FROM bertctl_rl_runs WHERE id = ?", (run_id,)).fetchone()
+        if row and row[0] > 0:
+            return row[0]
+        time.sleep(0.3)
+    raise AssertionError("no checkpoint in time")
+
+
+def test_train_residual_stores_the_run_its_artefacts_and_its_evaluation(db: Path) -> None:
+    proc = _bertctl(
+        "train-residual", "--storage", str(db), "--steps", "300", "--checkpoint-every", "100",
+        "--eval-episodes", "2", "--json", *SMOKE,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout)
+    (run,) = _runs(db)
+    assert (run.status, run.steps_done, run.steps_target, run.kind) == ("finished", 300, 300, "residual")
+    assert run.label == LABEL_CPG_RL_OPTIMIZED and run.cpg_candidate.startswith("trial-")
+    assert run.config["preset"]["name"] == "smoke" and run.config["versions"]["sb3-contrib"]
+    assert run.curve and all(0 < point[0] <= 300 for point in run.curve)
+    folder = Path(run.run_dir)
+    assert folder.parent == db.with_name("study.runs")
+    for name in ("model.zip", "replay_buffer.pkl", "config.json"):
+        assert (folder / name).is_file()
+    assert Path(run.tensorboard_dir).is_dir()
+    assert not list(folder.glob(".*.tmp"))  # no temporary file left behind
+    episodes = _episodes(db, run.name)
+    assert [e.seed for e in episodes] == [EVAL_SEED_BASE, EVAL_SEED_BASE + 1]
+    assert all(e.label == LABEL_CPG_RL_OPTIMIZED and e.run_id == run.id for e in episodes)
+    assert result["evaluation"]["episodes"] == 2
+    assert result["evaluation"]["speed_mps"]["mean"] == pytest.approx(sum(e.speed_mps for e in episodes) / 2)
+    # the policy's episodes carry the CPG's parameters they sat on
+    assert episodes[0].params == json.loads(run.cpg_params_json)
+
+
+def test_train_scratch_and_hand_tuned_runs_get_their_labels(db: Path) -> None:
+    scratch = _bertctl("train-scratch", "trot", "--storage", str(db), "--steps", "200", "--eval-episodes", "1", *SMOKE)
+    assert scratch.returncode == 0, scratch.stderr
+    hand = _bertctl(
+        "train-residual", "--storage", str(db), "--cpg", "hand-tuned", "--steps", "200", "--eval-episodes", "1", *SMOKE
+    )
+    assert hand.returncode == 0, hand.stderr
+    first, second = _runs(db)
+    assert (first.kind, first.label, first.cpg_candidate, first.preset) == ("scratch", LABEL_RL_SCRATCH, None, "smoke")
+    assert (second.label, second.cpg_candidate) == (LABEL_CPG_RL_HAND_TUNED, "hand-tuned")
+    assert [e.label for e in _episodes(db, first.name)] == [LABEL_RL_SCRATCH]
+    assert _episodes(db, first.name)[0].params == {}
+
+
+def test_kill_9_then_resume_continues_from_the_checkpoint_with_its_buffer(db: Path) -> None:
+    args = ["train-residual", "--storage", str(db), "--steps", "600", "--checkpoint-every", "200", *SMOKE]
+    proc = subprocess.Popen(bertctl_command(*args, "--eval-episodes", "1"), stderr=subprocess.PIPE, text=True)
+    try:
+        checkpoint = _wait_for_checkpoint(db, 1, proc)
+    finally:
+        proc.kill()
+        proc.wait()
+    listed = _bertctl("runs", "--storage", str(db), "--json")
+    assert listed.returncode == 0, listed.stderr
+    (shown,) = json.loads(listed.stdout)
+    assert shown["status"] == "interrupted"  # the dead process's run is not left "running"
+    checkpoint = shown["checkpoint_step"]
+    with open(Path(shown["replay_buffer_path"]), "rb") as handle:
+        assert pickle.load(handle).size() == checkpoint  # the buffer holds exactly the checkpoint's steps
+    resumed = _bertctl("train-residual", "--storage", str(db), "--resume", "1", "--json", "--torch-threads", "1")
+    assert resumed.returncode == 0, resumed.stderr
+    (run,) = _runs(db)
+    assert (run.status, run.steps_done) == ("finished", 600)
+    first, second = run.segments
+    assert second == {**second, "start_step": checkpoint, "buffer_size": checkpoint, "resumed": True}
+    assert not first["resumed"]
+    assert len(_episodes(db, run.name)) == 1
+
+
+def test_ctrl_c_saves_a_checkpoint_and_exits_130(db: Path) -> None:
+    args = ["train-residual", "--storage", str(db), "--steps", "5000", "--checkpoint-every", "100", *SMOKE]
+    proc = subprocess.Popen(bertctl_command(*args), stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        _wait_for_checkpoint(db, 1, proc)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert "--resume 1" in err
+    (run,) = _runs(db)
+    assert run.status == "interrupted" and 0 < run.checkpoint_step == run.steps_done < 5000
+    assert Path(run.model_path).is_file()
+
+
+def test_evaluate_run_adds_episodes_and_pushes_are_kept_apart(db: Path) -> None:
+    trained = _bertctl("train-residual", "--storage", str(db), "--steps", "150", "--eval-episodes", "1", *SMOKE)
+    assert trained.returncode == 0, trained.stderr
+    again = _bertctl("evaluate", "--storage", str(db), "--run", "1", "--episodes", "2", "--json")
+    assert again.returncode == 0, again.stderr
+    pushed = _bertctl("evaluate", "--storage", str(db), "--run", "1", "--episodes", "1", "--pushes", "--json")
+    assert pushed.returncode == 0, pushed.stderr
+    assert json.loads(pushed.stdout)["condition"] == CONDITION_PUSH
+    assert [e.episode_index for e in _episodes(db, "run-1")] == [0, 1, 2]
+    (push_episode,) = _episodes(db, "run-1@push")
+    assert push_episode.condition == CONDITION_PUSH and push_episode.metrics["push"]["force_n"][1] != 0
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["train-residual", "--resume", "999"], "no RL run 999"),
+        (["train-residual", "--steps", "0"], "--steps must be in"),
+        (["train-residual", "--preset", "huge"], "unknown preset 'huge'"),
+        (["train-residual", "--cpg", "fast"], "--cpg must be"),
+        (["train-residual", "--cpg", "77"], "no finished trial 77"),
+        (["train-scratch", "gallop"], "gallop"),
+        (["evaluate", "--run", "999"], "no RL run 999"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(db: Path, args: list[str], message: str) -> None:
+    before = db.read_bytes()
+    proc = _bertctl(*args, "--storage", str(db), timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and message in proc.stderr
+    assert _runs_count(db, before) == 0
+
+
+def _runs_count(db: Path, before: bytes) -> int:
+    with sqlite3.connect(db) as connection:
+        tables = {r[0] for r in connection.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+        if "bertctl_rl_runs" not in tables:
+            return 0
+        return connection.execute("SELECT count(*) FROM bertctl_rl_runs").fetchone()[0]
+
+
+def test_a_study_without_evaluated_candidates_is_refused(tmp_path: Path) -> None:
+    db = tmp_path / "fresh.db"
+    optimize(OptimizeRequest(gait="trot", trials=2, storage=str(db), seed=2))
+    proc = _bertctl("train-residual", "--storage", str(db), "--steps", "100", *SMOKE, timeout=120)
+    assert proc.returncode == 2
+    assert len(proc.stderr.strip().splitlines()) == 1 and "no evaluated candidates" in proc.stderr
+    assert _runs_count(db, b"") == 0
+
+
+def test_a_running_row_of_a_dead_process_is_reaped(db: Path) -> None:
+    import datetime as dt
+    import socket
+
+    engine = sa.create_engine(f"sqlite:///{db}")
+    create_tables(engine)
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    now = dt.datetime.now(dt.UTC)
+    with Session(engine) as session, session.begin():
+        session.add(
+            RlRun(
+                study_name="trot", kind="residual", gait="trot", label=LABEL_CPG_RL_OPTIMIZED, preset="zoo",
+                config_json="{}", seed=0, status="running", steps_target=10, run_dir=str(db.parent),
+                host=socket.gethostname(), pid=dead.pid, heartbeat_at=now, bertctl_version="test", created_at=now,
+            )
+        )  # fmt: skip
+    engine.dispose()
+    listed = _bertctl("runs", "--storage", str(db), "--json")
+    assert listed.returncode == 0, listed.stderr
+    assert [r["status"] for r in json.loads(listed.stdout)] == ["interrupted"]
+    assert os.getpid() != dead.pid
