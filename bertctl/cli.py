@@ -135,15 +135,18 @@ def simulate(
 
 def _pipeline(request: Any, as_json: bool) -> None:
     from bertctl.pipeline import comparison, run_pipeline
+    from bertctl.render import training_progress
 
     with (
         progress_bar(stderr, f"optimize {request.study or request.gait}", request.trials) as trial_bar,
         progress_bar(stderr, "evaluate", (request.top + 1) * request.episodes) as episode_bar,
+        training_progress(stderr, "train residual") as step_bar,
     ):
         result = run_pipeline(
             request,
             lambda p: trial_bar(p.complete, p.best_value, p.baseline_value),
             lambda done, total: episode_bar(done),
+            step_bar,
         )
     data = result.evaluation.as_dict()
     if as_json:
@@ -154,6 +157,7 @@ def _pipeline(request: Any, as_json: bool) -> None:
                         "optimization": result.optimization.as_dict(),
                         "evaluation": data,
                         "report": result.report.as_dict(),
+                        "training": result.training.as_dict() if result.training else None,
                     }
                 )
             )
@@ -161,6 +165,11 @@ def _pipeline(request: Any, as_json: bool) -> None:
         return
     stdout.print(evaluation_table(data))
     stdout.print(comparison(data), highlight=False, soft_wrap=True)
+    for table in result.report.tables:
+        rl = table.cells.get((table.rows[0], "CPG+RL optimized"))
+        if rl is not None and rl.episodes and "push" not in table.title:
+            source = table.sources.get("CPG+RL optimized", "")
+            stdout.print(f"CPG+RL optimized ({source}): {table.rows[0]} {rl.text()}", highlight=False, soft_wrap=True)
     stdout.print(
         f"study {result.optimization.study} in {result.optimization.storage}; "
         f"report: {result.report.out / 'report.html'}",
@@ -173,13 +182,17 @@ def _pipeline(request: Any, as_json: bool) -> None:
 def demo(
     trials: Annotated[int, typer.Option(help="Optimization budget (the paper's: 250).")] = 40,
     episodes: Annotated[int, typer.Option(help="Evaluation episodes per candidate.")] = 3,
+    rl_steps: Annotated[int, typer.Option(help="Residual RL steps on the optimized CPG (0: no RL stage).")] = 8000,
+    rl_preset: Annotated[str, typer.Option(help="TQC preset of the RL stage.")] = "cpu-light",
     seed: SeedOpt = 0,
     storage: StorageOpt = None,
     out: ReportDirOpt = Path("report"),
     as_json: JsonOpt = False,
 ) -> None:
     """The main job: optimize the trot on a small budget (study demo-trot, 2 processes),
-    re-evaluate the 5 best trials and the hand-tuned gait, compare them, and write the report.
+    re-evaluate the 5 best trials and the hand-tuned gait, train a short residual policy on the
+    optimized CPG, compare them, and write the report. The RL stage is a demonstration of the
+    pipeline at 8000 steps; the paper's budget is train-residual --steps 100000.
 
     Example: bertctl demo --trials 40
     """
@@ -195,6 +208,8 @@ def demo(
             storage=storage,
             seed=seed,
             out=out,
+            rl_steps=rl_steps,
+            rl_preset=rl_preset,
             command_line=_command_line(),
         ),
         as_json,
@@ -207,11 +222,14 @@ def reproduce(
     storage: StorageOpt = None,
     n_jobs: JobsOpt = 2,
     seed: SeedOpt = 0,
+    rl_steps: Annotated[int, typer.Option(help="Residual RL steps on the optimized CPG (0: no RL stage).")] = 100_000,
+    rl_preset: Annotated[str, typer.Option(help="TQC preset of the RL stage.")] = "zoo",
     out: ReportDirOpt = Path("report"),
     as_json: JsonOpt = False,
 ) -> None:
     """The paper's experiment for GAIT with its budgets: optimize (250 trials for trot, 160 for
-    pronk), evaluate the top 5 for 5 episodes each, report. Re-running resumes every stage.
+    pronk), evaluate the top 5 for 5 episodes each, train a residual policy on the optimized CPG
+    (TQC + gSDE, 100k steps: about an hour on a laptop CPU), report. Re-running resumes every stage.
 
     Example: bertctl reproduce trot
     """
@@ -230,6 +248,8 @@ def reproduce(
             seed=seed,
             n_jobs=n_jobs,
             out=out,
+            rl_steps=rl_steps,
+            rl_preset=rl_preset,
             command_line=_command_line(),
         ),
         as_json,

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["gait_pattern", "joint_vs_motor_velocity", "optimization_history", "pronk_energy", "save"]
+__all__ = ["gait_pattern", "joint_vs_motor_velocity", "learning_curves", "optimization_history", "pronk_energy", "save"]
 
 LEG_NAMES = ("FR", "FL", "HR", "HL")
 
@@ -136,3 +136,17 @@ def save(fig: Any, folder: Path, stem: str) -> list[Path]:
     fig.savefig(paths[0], dpi=110)
     fig.savefig(paths[1])
     return paths
+
+
+def learning_curves(curves: Sequence[tuple[str, Sequence[Sequence[float]]]], title: str, ylabel: str) -> Any:
+    """Mean training-episode return against environment steps, one line per RL run
+    (points ``[step, mean_return, mean_length, wall_s]`` as ``RlRun.curve`` stores them)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.12, top=0.91)
+    for name, points in curves:
+        data = np.asarray(points, dtype=float)
+        ax.plot(data[:, 0], data[:, 1], label=name)
+    ax.set(xlabel="environment steps", ylabel=ylabel, title=title)
+    ax.legend(loc="lower right", fontsize="small")
+    return fig

@@ -1,21 +1,23 @@
-"""The whole pipeline on one study: optimize, evaluate, report. Every stage resumes.
+"""The whole pipeline on one study: optimize, evaluate, train a residual, report. Every stage resumes.
 
 ``bertctl demo`` runs it on a small budget, ``bertctl reproduce GAIT`` with the paper's. Re-running
 either picks up where it stopped: optimize tops the study up to its trial budget, evaluate tops
-each candidate up to its episode count, and the report is redrawn from what is stored.
-(Residual RL, the paper's second stage, joins once ``train-residual`` exists.)
+each candidate up to its episode count, the residual RL run is reused when one with the same
+settings finished (and resumed when one was interrupted), and the report is redrawn from what
+is stored.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from bertctl.evaluate import EvaluateRequest, EvaluationSummary, evaluate
 from bertctl.optimize import OptimizeRequest, OptimizeSummary, Progress, optimize
 from bertctl.report import ReportRequest, ReportResult, build_report
+from bertctl.training import TrainResult
 
 __all__ = ["PipelineRequest", "PipelineResult", "run_pipeline"]
 
@@ -34,6 +36,16 @@ class PipelineRequest:
     n_jobs: int = 2
     out: Path = Path("report")
     command_line: str = ""
+    rl_steps: int = 0  # 0: no RL stage
+    rl_preset: str = "zoo"
+
+    def __post_init__(self) -> None:
+        from bertctl.errors import ConfigError
+        from bertctl.rl_presets import get_preset
+
+        if self.rl_steps < 0:
+            raise ConfigError(f"--rl-steps must be 0 (no RL stage) or more, got {self.rl_steps}")
+        get_preset(self.rl_preset)  # an unknown preset fails before any stage runs
 
 
 @dataclass
@@ -43,14 +55,16 @@ class PipelineResult:
     optimization: OptimizeSummary
     evaluation: EvaluationSummary
     report: ReportResult
+    training: TrainResult | None = None
 
 
 def run_pipeline(
     request: PipelineRequest,
     on_trial: Callable[[Progress], None] | None = None,
     on_episode: Callable[[int, int], None] | None = None,
+    on_step: Callable[[int, int, float | None], None] | None = None,
 ) -> PipelineResult:
-    """Optimize, evaluate (top-up), report.
+    """Optimize, evaluate (top-up), train a residual on the optimized CPG (if ``rl_steps``), report.
 
     Raises:
         BertctlError: whatever a stage raises; stages already done stay stored.
@@ -79,8 +93,37 @@ def run_pipeline(
         ),
         on_episode,
     )
+    training = None
+    if request.rl_steps > 0:
+        training = _train_residual(request, optimization.study, on_step)
     report = build_report(ReportRequest(studies=(optimization.study,), storage=request.storage, out=request.out))
-    return PipelineResult(optimization, evaluation, report)
+    return PipelineResult(optimization, evaluation, report, training)
+
+
+def _train_residual(
+    request: PipelineRequest, study: str, on_step: Callable[[int, int, float | None], None] | None
+) -> TrainResult | None:
+    """The RL stage: reuse a finished run with these settings, resume an interrupted one, or
+    start one."""
+    from bertctl.training import TrainRequest, find_run, train
+
+    wanted = TrainRequest(
+        kind="residual",
+        study=study,
+        storage=request.storage,
+        cpg="best",
+        steps=request.rl_steps,
+        seed=request.seed,
+        preset=request.rl_preset,
+        eval_episodes=request.episodes,  # as many as each CPG candidate gets
+        command_line=request.command_line,
+    )
+    found = find_run(wanted)
+    if found is not None and found["status"] == "finished":
+        return None
+    if found is not None and found["checkpoint_step"] > 0:
+        return train(replace(wanted, resume=found["id"]), on_step)
+    return train(wanted, on_step)
 
 
 def _distinct_candidates(storage: str | None, study_name: str) -> int:

@@ -104,6 +104,13 @@ class _StudyData:
     episodes: list[Any]
     optimized: str | None
     table: ReportTable
+    runs: list[Any] = field(default_factory=list)
+    push_table: ReportTable | None = None
+
+    @property
+    def tables(self) -> list[ReportTable]:
+        """The main table, and the pushed one where episodes with pushes exist."""
+        return [self.table] if self.push_table is None else [self.table, self.push_table]
 
 
 @dataclass(frozen=True)
@@ -146,8 +153,9 @@ def _load(storage: Any, name: str) -> _StudyData:
     import optuna
 
     from bertctl.config import load_gait
-    from bertctl.episodes import episodes_of
+    from bertctl.episodes import CONDITION_PUSH, episodes_of
     from bertctl.evaluate import OPTIMIZED_ATTR
+    from bertctl.rl_runs import runs_of
     from bertctl.study import GAIT_ATTR
 
     study = optuna.load_study(study_name=name, storage=storage)
@@ -158,11 +166,18 @@ def _load(storage: Any, name: str) -> _StudyData:
     if gait_name is None:
         raise StudyError(f"study {name!r} was not made by bertctl optimize")
     with session_scope(storage.engine) as session:
-        episodes = episodes_of(session, name)
+        episodes = episodes_of(session, name, condition=None)
+        runs = runs_of(session, name)
         session.expunge_all()
     optimized = study.user_attrs.get(OPTIMIZED_ATTR, {}).get("candidate")
     gait = load_gait(gait_name)
-    return _StudyData(name, gait, study, trials, episodes, optimized, build_table(name, gait.name, episodes, optimized))
+    notes = {r.id: f"preset {r.preset}, {r.steps_done} env steps, seed {r.seed}" for r in runs}
+    table = build_table(name, gait.name, episodes, optimized, run_notes=notes)
+    push_table = None
+    if any(e.condition == CONDITION_PUSH for e in episodes):
+        push_table = build_table(name, gait.name, episodes, optimized, CONDITION_PUSH, notes)
+    nominal = [e for e in episodes if e.condition != CONDITION_PUSH]
+    return _StudyData(name, gait, study, trials, nominal, optimized, table, runs, push_table)
 
 
 def build_report(request: ReportRequest) -> ReportResult:
@@ -184,7 +199,7 @@ def build_report(request: ReportRequest) -> ReportResult:
     except SQLAlchemyError as exc:
         raise StorageError(f"cannot read {display_url(url)} (try `optuna storage upgrade`): {exc}") from None
     out = _prepare_out(Path(request.out))
-    result = ReportResult(out=out, files=[], tables=[s.table for s in studies])
+    result = ReportResult(out=out, files=[], tables=[t for s in studies for t in s.tables])
     figures: dict[str, list[tuple[str, Path]]] = {}
     if request.figures:
         for data in studies:
@@ -248,6 +263,10 @@ def _figures(storage: Any, data: _StudyData, out: Path, result: ReportResult) ->
         energies = {k: traj[k][keep] for k in ("spring_potential_j", "gravitational_j", "kinetic_j")}
         fig = figures.pronk_energy(t[keep], energies, f"Energy over one pronking cycle ({label})")
         made.append(("Energy over a pronking cycle", figures.save(fig, out, f"{data.name}-pronk-energy")[0]))
+    curves = [(f"{r.name} {r.label} ({r.preset})", r.curve) for r in data.runs if r.curve]
+    if curves:
+        fig = figures.learning_curves(curves, f"RL learning curves: study {data.name}", "training episode return")
+        made.append(("RL learning curves", figures.save(fig, out, f"{data.name}-learning-curves")[0]))
     result.files += [p for _, p in made] + [p.with_suffix(".svg") for _, p in made]
     return made
 
@@ -343,7 +362,7 @@ def _html(studies: list[_StudyData], figures: dict[str, list[tuple[str, Path]]],
             {
                 "name": s.name,
                 "gait": s.gait.name,
-                "table_html": render_tables([s.table], "html"),
+                "table_html": render_tables(s.tables, "html"),
                 "figures": [(c, base64.b64encode(p.read_bytes()).decode()) for c, p in figures.get(s.name, [])],
                 "invocations": s.study.user_attrs.get("bertctl_invocations", []),
                 "config": json.dumps(s.study.user_attrs.get("bertctl_config", {}), indent=1),

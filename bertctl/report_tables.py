@@ -19,6 +19,8 @@ from html import escape
 from typing import Any
 
 from bertctl.episodes import (
+    CONDITION_NOMINAL,
+    CONDITION_PUSH,
     LABEL_CPG_RL_HAND_TUNED,
     LABEL_CPG_RL_OPTIMIZED,
     LABEL_HAND_TUNED,
@@ -63,6 +65,7 @@ class ReportTable:
     rows: list[str]
     cells: dict[tuple[str, str], Cell]
     missing: dict[str, str] = field(default_factory=dict)  # column -> why it is empty
+    sources: dict[str, str] = field(default_factory=dict)  # column -> which RL run filled it
 
     def as_dict(self) -> dict[str, Any]:
         """Plain data: every cell's mean, interval and count."""
@@ -80,6 +83,7 @@ class ReportTable:
             "rows": self.rows,
             "cells": {row: {col: cell(self.cells[row, col]) for col in self.columns} for row in self.rows},
             "missing": self.missing,
+            "sources": self.sources,
         }
 
 
@@ -104,7 +108,7 @@ PRONK_ROWS: dict[str, _Metric | None] = {
 }
 
 
-def _columns(gait: str, optimized: str | None) -> list[tuple[str, Callable[[Episode], bool], str]]:
+def _columns(gait: str, optimized: str | None, suffix: str) -> list[tuple[str, Callable[[Episode], bool], str]]:
     """(column, which episodes belong to it, why it may be empty) in the paper's order."""
 
     def label(name: str) -> Callable[[Episode], bool]:
@@ -113,7 +117,7 @@ def _columns(gait: str, optimized: str | None) -> list[tuple[str, Callable[[Epis
     optimized_note = "no optimized candidate yet (bertctl evaluate)"
     columns = [
         ("CPG hand-tuned", label(LABEL_HAND_TUNED), "hand-tuned gait not evaluated yet (bertctl evaluate)"),
-        ("CPG optimized", (lambda e: optimized is not None and e.candidate == optimized), optimized_note),
+        ("CPG optimized", (lambda e: optimized is not None and e.candidate == optimized + suffix), optimized_note),
         ("CPG+RL hand-tuned", label(LABEL_CPG_RL_HAND_TUNED), _NO_RL),
         ("CPG+RL optimized", label(LABEL_CPG_RL_OPTIMIZED), _NO_RL),
     ]
@@ -122,14 +126,33 @@ def _columns(gait: str, optimized: str | None) -> list[tuple[str, Callable[[Epis
     return columns
 
 
-def build_table(study: str, gait: str, episodes: Sequence[Episode], optimized_candidate: str | None) -> ReportTable:
+def _newest_run(chosen: list[Episode]) -> list[Episode]:
+    """An RL column shows one run: the newest one with episodes (runs with other presets or
+    budgets are never pooled)."""
+    runs = [e.run_id for e in chosen if e.run_id is not None]
+    if not runs:
+        return chosen
+    newest = max(runs)
+    return [e for e in chosen if e.run_id == newest]
+
+
+def build_table(
+    study: str,
+    gait: str,
+    episodes: Sequence[Episode],
+    optimized_candidate: str | None,
+    condition: str = CONDITION_NOMINAL,
+    run_notes: dict[int, str] | None = None,
+) -> ReportTable:
     """Table I (trot) or Table II (pronk and other gaits scored by the pronk reward).
 
     Args:
         study: the study's name.
         gait: its gait; ``trot`` gets Table I, every other gait Table II.
-        episodes: every stored episode of the study.
+        episodes: the study's stored episodes (those of other conditions are left out).
         optimized_candidate: the candidate ``evaluate`` named most reliable, if any.
+        condition: ``nominal``, or ``push`` for the episodes with a lateral push.
+        run_notes: a description of each RL run (preset, steps), for the columns' sources.
     """
     rows = TROT_ROWS if gait == "trot" else PRONK_ROWS
     title = (
@@ -137,9 +160,22 @@ def build_table(study: str, gait: str, episodes: Sequence[Episode], optimized_ca
         if gait == "trot"
         else f"Table II: {gait}, reward terms, height, failures and joint/motor velocity ratio"
     )
+    suffix = ""
+    if condition == CONDITION_PUSH:
+        title += ", with one lateral push per episode"
+        suffix = "@push"
+        rows = {**rows, "Failures": None} if "Failures" not in rows else rows
+    episodes = [e for e in episodes if e.condition == condition]
     table = ReportTable(study=study, gait=gait, title=title, columns=[], rows=list(rows), cells={})
-    for name, belongs, why in _columns(gait, optimized_candidate):
+    for name, belongs, why in _columns(gait, optimized_candidate, suffix):
         chosen = [e for e in episodes if belongs(e)]
+        if name.startswith(("RL", "CPG+RL")):
+            chosen = _newest_run(chosen)
+            if chosen and chosen[0].run_id is not None:
+                run_id = chosen[0].run_id
+                table.sources[name] = f"run-{run_id}" + (
+                    f" ({run_notes[run_id]})" if run_notes and run_id in run_notes else ""
+                )
         table.columns.append(name)
         if not chosen:
             table.missing[name] = why
@@ -161,7 +197,8 @@ def _grid(table: ReportTable) -> tuple[list[str], list[list[str]]]:
 
 
 def _notes(table: ReportTable) -> list[str]:
-    return [f"{col}: — because {why}" for col, why in table.missing.items()]
+    notes = [f"{col}: {source}" for col, source in table.sources.items()]
+    return notes + [f"{col}: — because {why}" for col, why in table.missing.items()]
 
 
 def _long_rows(table: ReportTable) -> list[dict[str, Any]]:

@@ -53,6 +53,7 @@ __all__ = [
     "TrainResult",
     "evaluate_run",
     "evaluate_stored_run",
+    "find_run",
     "list_runs",
     "train",
 ]
@@ -390,6 +391,7 @@ def _new_run(storage: Any, url: str, request: TrainRequest, study: Any) -> int:
         "eval_episodes": request.eval_episodes,
         "checkpoint_every": request.checkpoint_every,
         "cpg_trial_number": trial_number,
+        "cpg_choice": request.cpg,
         "robot": robot_description(),
         "command_line": request.command_line,
         "device": request.device,
@@ -710,6 +712,22 @@ def _episode_summary(result: TrialResult) -> dict[str, Any]:
     }
 
 
+def find_run(request: TrainRequest) -> dict[str, Any] | None:
+    """The newest run of the request's study that was started with the same kind, CPG choice,
+    preset, steps and seed (and did not fail), or None."""
+    for run in reversed(list_runs(request.storage, request.study)):
+        if (
+            run["kind"] == request.kind
+            and run["preset"] == request.preset_name
+            and run["steps_target"] == request.steps
+            and run["seed"] == request.seed
+            and run["config"].get("cpg_choice") == request.cpg
+            and run["status"] != "failed"
+        ):
+            return run
+    return None
+
+
 def list_runs(storage_url: str | None, study: str | None = None) -> list[dict[str, Any]]:
     """Every RL run (of one study) as plain data, after marking dead runs interrupted.
 
@@ -747,6 +765,7 @@ def _run_dict(run: RlRun) -> dict[str, Any]:
         "wall_s": run.wall_s,
         "last_return": curve[-1][1] if curve else None,
         "curve": curve,
+        "config": run.config,
         "segments": run.segments,
         "run_dir": run.run_dir,
         "model_path": run.model_path,

@@ -242,3 +242,23 @@ def test_a_running_row_of_a_dead_process_is_reaped(db: Path) -> None:
     assert listed.returncode == 0, listed.stderr
     assert [r["status"] for r in json.loads(listed.stdout)] == ["interrupted"]
     assert os.getpid() != dead.pid
+
+
+def test_the_report_shows_the_newest_run_per_column_and_a_pushed_table(db: Path, tmp_path: Path) -> None:
+    from bertctl.report import ReportRequest, build_report
+
+    for _ in range(2):
+        trained = _bertctl("train-residual", "--storage", str(db), "--steps", "150", "--eval-episodes", "2", *SMOKE)
+        assert trained.returncode == 0, trained.stderr
+    pushed = _bertctl("evaluate", "--storage", str(db), "--run", "2", "--episodes", "1", "--pushes")
+    assert pushed.returncode == 0, pushed.stderr
+    result = build_report(ReportRequest(storage=str(db), out=tmp_path / "report", figures=True))
+    main, push = result.tables
+    newest = _episodes(db, "run-2")
+    cell = main.cells["Speed (m/s)", "CPG+RL optimized"]
+    assert cell.estimate.n == 2 and cell.estimate.mean == pytest.approx(sum(e.speed_mps for e in newest) / 2)
+    assert main.sources["CPG+RL optimized"].startswith("run-2 (preset smoke, 150 env steps")
+    assert "lateral push" in push.title
+    assert push.cells["Failures", "CPG+RL optimized"].episodes == 1
+    assert push.cells["Speed (m/s)", "CPG hand-tuned"].episodes == 0  # only what was pushed is shown
+    assert (tmp_path / "report" / "trot-learning-curves.png").is_file()
