@@ -262,3 +262,13 @@ def test_the_report_shows_the_newest_run_per_column_and_a_pushed_table(db: Path,
     assert push.cells["Failures", "CPG+RL optimized"].episodes == 1
     assert push.cells["Speed (m/s)", "CPG hand-tuned"].episodes == 0  # only what was pushed is shown
     assert (tmp_path / "report" / "trot-learning-curves.png").is_file()
+
+
+def test_the_same_seed_gives_the_same_run(db: Path) -> None:
+    for _ in range(2):
+        proc = _bertctl("train-residual", "--storage", str(db), "--steps", "250", "--eval-episodes", "1", *SMOKE)
+        assert proc.returncode == 0, proc.stderr
+    first, second = _runs(db)
+    assert [p[:3] for p in first.curve] == [p[:3] for p in second.curve]
+    (a,), (b,) = _episodes(db, first.name), _episodes(db, second.name)
+    assert (a.seed, a.speed_mps, a.reward) == (b.seed, b.speed_mps, b.reward)
