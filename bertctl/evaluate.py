@@ -82,6 +82,8 @@ class EvaluateRequest:
         from bertctl.optimize import check_backend
 
         check_backend(self.backend, self.robot)
+        if self.pushes and self.backend != "sim":
+            raise ConfigError("--pushes needs the sim backend (nobody pushes the real robot from here)")
 
 
 @dataclass
@@ -224,8 +226,6 @@ def evaluate(request: EvaluateRequest, on_episode: Callable[[int, int], None] | 
     )
     everyone = [_Candidate(HAND_TUNED, None, gait.hand_tuned, None), *candidates]
     if request.pushes:
-        if request.backend != "sim":
-            raise ConfigError("--pushes needs the sim backend (nobody pushes the real robot from here)")
         everyone = [pushed(c) for c in everyone]
     push = PushSettings() if request.pushes else None
     backend = make_backend(request.backend, request.robot, request.token)

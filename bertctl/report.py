@@ -171,7 +171,10 @@ def _load(storage: Any, name: str) -> _StudyData:
         session.expunge_all()
     optimized = study.user_attrs.get(OPTIMIZED_ATTR, {}).get("candidate")
     gait = load_gait(gait_name)
-    notes = {r.id: f"preset {r.preset}, {r.steps_done} env steps, seed {r.seed}" for r in runs}
+    # only finished runs fill the RL columns (an interrupted run's checkpoint is not its result)
+    notes = {
+        r.id: f"preset {r.preset}, {r.steps_done} env steps, seed {r.seed}" for r in runs if r.status == "finished"
+    }
     table = build_table(name, gait.name, episodes, optimized, run_notes=notes)
     push_table = None
     if any(e.condition == CONDITION_PUSH for e in episodes):

@@ -152,7 +152,8 @@ def build_table(
         episodes: the study's stored episodes (those of other conditions are left out).
         optimized_candidate: the candidate ``evaluate`` named most reliable, if any.
         condition: ``nominal``, or ``push`` for the episodes with a lateral push.
-        run_notes: a description of each RL run (preset, steps), for the columns' sources.
+        run_notes: a description of each finished RL run (preset, steps), for the columns'
+            sources; where given, RL episodes of other runs are left out.
     """
     rows = TROT_ROWS if gait == "trot" else PRONK_ROWS
     title = (
@@ -170,6 +171,8 @@ def build_table(
     for name, belongs, why in _columns(gait, optimized_candidate, suffix):
         chosen = [e for e in episodes if belongs(e)]
         if name.startswith(("RL", "CPG+RL")):
+            if run_notes is not None:
+                chosen = [e for e in chosen if e.run_id in run_notes]
             chosen = _newest_run(chosen)
             if chosen and chosen[0].run_id is not None:
                 run_id = chosen[0].run_id

@@ -119,12 +119,13 @@ def run_folder(storage_url: str, run_id: int) -> Path:
 
 
 def is_dead(run: RlRun, now: dt.datetime | None = None) -> bool:
-    """Whether a ``running`` row's process is gone (or silent for ``STALE_HEARTBEAT_S``)."""
+    """Whether a ``running`` row's process is gone: on this machine, its pid; on another one,
+    a heartbeat silent for ``STALE_HEARTBEAT_S``."""
+    if run.host == socket.gethostname():
+        return not pid_alive(run.pid)
     now = now or _now()
     beat = run.heartbeat_at if run.heartbeat_at.tzinfo else run.heartbeat_at.replace(tzinfo=dt.UTC)
-    if (now - beat).total_seconds() > STALE_HEARTBEAT_S:
-        return True
-    return run.host == socket.gethostname() and not pid_alive(run.pid)
+    return (now - beat).total_seconds() > STALE_HEARTBEAT_S
 
 
 def reap_dead_runs(session: Session, study_name: str | None = None) -> list[int]:

@@ -243,9 +243,22 @@ def _learner(run: RlRun, env: Any, preset: RlPreset, device: str, resume: bool) 
 
 
 def _save_checkpoint(model: Any, run_dir: Path) -> tuple[Path, Path]:
-    model_path = atomic_write(run_dir / "model.zip", model.save)
-    buffer_path = atomic_write(run_dir / "replay_buffer.pkl", model.save_replay_buffer)
+    """Write ``model-<step>.zip`` and ``replay_buffer-<step>.pkl`` (each atomically). The row
+    pointing at them is the commit point: until it is updated, the previous pair stays the
+    checkpoint, so a crash in between never pairs a model with another step's buffer."""
+    step = model.num_timesteps
+    model_path = atomic_write(run_dir / f"model-{step}.zip", model.save)
+    buffer_path = atomic_write(run_dir / f"replay_buffer-{step}.pkl", model.save_replay_buffer)
     return model_path, buffer_path
+
+
+def _remove_stale_checkpoints(run_dir: Path, keep: set[Path]) -> None:
+    """Delete the checkpoint files the row no longer points at."""
+    for pattern in ("model-*.zip", "replay_buffer-*.pkl"):
+        for path in run_dir.glob(pattern):
+            if path not in keep:
+                with contextlib.suppress(FileNotFoundError):
+                    path.unlink()
 
 
 class _Tracker:
@@ -289,10 +302,11 @@ class _Tracker:
                 tracker.on_step(self.model, self.num_timesteps, self.locals.get("infos", []))
                 return not tracker.stop_requested
 
-            def _on_rollout_end(self) -> None:
-                # Here every transition up to num_timesteps is in the replay buffer (in
-                # _on_step the last one is not yet), so a checkpoint holds exactly its steps.
-                tracker.on_rollout_end(self.model, self.num_timesteps)
+            def _on_rollout_start(self) -> None:
+                # Here (the start of the next rollout) every transition up to num_timesteps is
+                # in the replay buffer and the gradient steps on it are done: a checkpoint then
+                # holds exactly its steps (in _on_step the last transition is not stored yet).
+                tracker.on_rollout_start(self.model, self.num_timesteps)
 
         return _Callback()
 
@@ -317,14 +331,16 @@ class _Tracker:
             self.last_progress = now
             self.on_progress(steps, self.target, self.recent_return())
 
-    def on_rollout_end(self, model: Any, steps: int) -> None:
+    def on_rollout_start(self, model: Any, steps: int) -> None:
         if self.checkpoint_due:
             self.checkpoint_due = False
             self.checkpoint(model, steps)
 
     def checkpoint(self, model: Any, steps: int) -> None:
+        """Save model and buffer at ``steps`` (== model.num_timesteps), then commit the row."""
         model_path, buffer_path = _save_checkpoint(model, self.run_dir)
         self.update(steps=steps, checkpoint_step=steps, model_path=str(model_path), replay_buffer_path=str(buffer_path))
+        _remove_stale_checkpoints(self.run_dir, {model_path, buffer_path})
 
     def update(self, **values: Any) -> None:
         """Write the row's progress (and ``values``) and refresh its heartbeat."""
@@ -448,20 +464,39 @@ def _versions() -> dict[str, str]:
 
 
 def _claim_for_resume(storage: Any, run_id: int) -> RlRun:
-    """Take over an interrupted run: it must exist, be interrupted and have a checkpoint."""
+    """Take over an interrupted run: it must exist, be interrupted and have a checkpoint. The
+    claim is one conditional UPDATE, so two resumes of one run cannot both win."""
+    import sqlalchemy as sa
+
     with session_scope(storage.engine) as session:
         run = get_run(session, run_id)
         if run.status == "running":
             raise StudyError(f"run {run_id} is running (pid {run.pid} on {run.host}); it cannot be resumed twice")
         if run.status == "finished":
             raise StudyError(f"run {run_id} has finished; nothing to resume (bertctl evaluate --run {run_id})")
-        done = run.steps_done >= run.steps_target and run.model_path
-        if not done and (not run.model_path or run.checkpoint_step == 0):
+        if not run.model_path or run.checkpoint_step == 0:
             raise StudyError(f"run {run_id} has no checkpoint to resume from; start a new run")
-        run.status, run.error = "running", None
-        run.host, run.pid = socket.gethostname(), os.getpid()
-        run.heartbeat_at = dt.datetime.now(dt.UTC)
-        session.flush()
+        status = run.status
+        # what the dead process logged after its last checkpoint is replayed by the resume
+        curve = [p for p in run.curve if p[0] <= run.checkpoint_step]
+    with session_scope(storage.engine) as session:
+        claimed = session.execute(
+            sa.update(RlRun)
+            .where(RlRun.id == run_id, RlRun.status == status)
+            .values(
+                status="running",
+                error=None,
+                host=socket.gethostname(),
+                pid=os.getpid(),
+                heartbeat_at=dt.datetime.now(dt.UTC),
+                steps_done=RlRun.checkpoint_step,
+                curve_json=json.dumps(curve),
+            )
+        ).rowcount
+    if claimed != 1:
+        raise StudyError(f"run {run_id} was just taken over by another process")
+    with session_scope(storage.engine) as session:
+        run = get_run(session, run_id)
         session.expunge(run)
         return run
 
@@ -482,6 +517,7 @@ def train(
         StorageError, StudyError, ConfigError: bad input; nothing is written.
         InterruptError: Ctrl-C or SIGTERM; a checkpoint was saved and the run is interrupted.
     """
+    _check_device(request.device)
     url, storage = _open(request.storage)
     try:
         with session_scope(storage.engine) as session:
@@ -494,6 +530,22 @@ def train(
         return _train_run(storage, url, run, request, reaped, on_progress, on_episode)
     finally:
         close_storage(storage)
+
+
+def _check_device(device: str) -> None:
+    """``auto``, ``cpu`` or an available ``cuda[:N]``; anything else is bad input.
+
+    Raises:
+        ConfigError: an unknown or unavailable device.
+    """
+    if device in ("auto", "cpu"):
+        return
+    if device != "cuda" and not (device.startswith("cuda:") and device[5:].isdigit()):
+        raise ConfigError(f"--device must be auto, cpu or cuda[:N], got {device!r}")
+    import torch
+
+    if not torch.cuda.is_available():
+        raise ConfigError(f"--device {device}: torch sees no CUDA GPU here (this torch is {torch.__version__})")
 
 
 def _load_run(storage: Any, run_id: int) -> RlRun:
@@ -525,33 +577,33 @@ def _train_run(
     tracker = _Tracker(
         storage.engine, run.id, run_dir, config["checkpoint_every"], run.steps_target, run.wall_s, on_progress
     )
-    env = Monitor(make_env(run))
     model = None
+    env = None
     try:
-        if run.steps_done < run.steps_target or not resume:
+        env = Monitor(make_env(run))
+        if run.checkpoint_step < run.steps_target:
             model = _learner(run, env, preset, config.get("device", "auto"), resume)
-            buffer_size = model.replay_buffer.size() if resume else 0
-            _add_segment(storage.engine, run.id, start_step, buffer_size, resume)
-            tracker.update(steps=start_step)
+            start_step = model.num_timesteps
+            if resume:
+                _check_buffer(model, run)
+            _add_segment(storage.engine, run.id, start_step, model.replay_buffer.size(), resume)
             with _stop_on_signals(tracker):
                 model.learn(
-                    total_timesteps=run.steps_target - start_step,
+                    total_timesteps=run.steps_target - start_step,  # SB3 adds num_timesteps back
                     callback=tracker.callback(),
                     reset_num_timesteps=not resume,
                     tb_log_name="tqc",
                 )
             if tracker.stop_requested:
                 raise KeyboardInterrupt
-            model_path, buffer_path = _save_checkpoint(model, run_dir)
-            tracker.update(
-                steps=run.steps_target,
-                checkpoint_step=run.steps_target,
-                model_path=str(model_path),
-                replay_buffer_path=str(buffer_path),
-            )
+            tracker.checkpoint(model, model.num_timesteps)
     except KeyboardInterrupt:
-        steps = model.num_timesteps if model is not None else start_step
-        if model is not None and steps > start_step:
+        steps = start_step
+        if model is not None and model.num_timesteps > start_step:
+            if tracker.stop_requested:
+                # stopped from _on_step: SB3 counted this step but never stored its transition
+                model.num_timesteps -= 1
+            steps = model.num_timesteps
             tracker.checkpoint(model, steps)
         _finish(storage.engine, run.id, "interrupted", f"interrupted at step {steps}")
         raise InterruptError(f"training interrupted at step {steps}; resume with --resume {run.id}") from None
@@ -559,20 +611,26 @@ def _train_run(
         _finish(storage.engine, run.id, "failed", f"{type(exc).__name__}: {exc}")
         raise
     finally:
-        env.close()
+        if env is not None:
+            env.close()
     evaluation = None
     try:
         stored = _load_run(storage, run.id)
+        candidate = _episode_candidate(stored, config["pushes"])
         with session_scope(storage.engine) as session:  # a resumed run only tops its evaluation up
-            have = next_episode_index(session, stored.study_name, _episode_candidate(stored, config["pushes"]))
+            have = next_episode_index(session, stored.study_name, candidate)
         if config["eval_episodes"] > 0:
             todo = max(0, config["eval_episodes"] - have)
-            evaluation = evaluate_run(storage.engine, stored, todo, config["pushes"], on_episode)
+            evaluate_run(storage.engine, stored, todo, config["pushes"], _beating(tracker, on_episode))
+            evaluation = _stored_evaluation(storage.engine, stored, candidate, config["pushes"])
     except KeyboardInterrupt:
         _finish(storage.engine, run.id, "interrupted", "interrupted in its final evaluation")
         raise InterruptError(
             f"run {run.id} trained but its evaluation was interrupted; resume with --resume {run.id}"
         ) from None
+    except Exception as exc:
+        _finish(storage.engine, run.id, "failed", f"evaluation: {type(exc).__name__}: {exc}")
+        raise
     _finish(storage.engine, run.id, "finished", None)
     final = _load_run(storage, run.id)
     trained_s = max(final.wall_s - run.wall_s, 1e-9)
@@ -612,6 +670,61 @@ def _stop_on_signals(tracker: _Tracker) -> Iterator[None]:
             signal.signal(sig, handler)
 
 
+def _check_buffer(model: Any, run: RlRun) -> None:
+    """A resumed checkpoint must pair its model with its own replay buffer.
+
+    Raises:
+        StudyError: the buffer holds another number of transitions than the model's steps.
+    """
+    buffer = model.replay_buffer
+    expected = min(model.num_timesteps, buffer.buffer_size)
+    if model.num_timesteps != run.checkpoint_step or buffer.size() != expected:
+        raise StudyError(
+            f"run {run.id}'s checkpoint is inconsistent (model at step {model.num_timesteps}, row at "
+            f"{run.checkpoint_step}, buffer of {buffer.size()} transitions); start a new run"
+        )
+
+
+def _beating(tracker: _Tracker, on_episode: Callable[[int, int], None] | None) -> Callable[[int, int], None]:
+    """An episode callback that also refreshes the run's heartbeat."""
+
+    def beat(done: int, total: int) -> None:
+        tracker.update()
+        if on_episode is not None:
+            on_episode(done, total)
+
+    return beat
+
+
+def _stored_evaluation(engine: Any, run: RlRun, candidate: str, pushes: bool) -> RunEvaluation:
+    """The run's whole final evaluation as stored (a resumed run's episodes included)."""
+    import sqlalchemy as sa
+
+    from bertctl.episodes import Episode
+
+    with session_scope(engine) as session:
+        rows = session.scalars(
+            sa.select(Episode)
+            .where(Episode.study_name == run.study_name, Episode.candidate == candidate)
+            .order_by(Episode.episode_index)
+        )
+        episodes = [_episode_summary_row(e) for e in rows]
+    return RunEvaluation(run=run.name, condition=CONDITION_PUSH if pushes else CONDITION_NOMINAL, episodes=episodes)
+
+
+def _episode_summary_row(episode: Any) -> dict[str, Any]:
+    terms = episode.metrics.get("reward_terms", {})
+    return {
+        "seed": episode.seed,
+        "speed_mps": episode.speed_mps,
+        "reward": episode.reward,
+        "mean_ratio": episode.mean_ratio,
+        "fell": episode.fell,
+        "termination": episode.termination,
+        "angular_velocity_cost": terms.get("angular_velocity_cost"),
+    }
+
+
 def _add_segment(engine: Any, run_id: int, start_step: int, buffer_size: int, resume: bool) -> None:
     with session_scope(engine) as session:
         run = session.get(RlRun, run_id)
@@ -647,6 +760,7 @@ def evaluate_run(
     episodes: int,
     pushes: bool,
     on_episode: Callable[[int, int], None] | None = None,
+    checkpoint: bool = False,
 ) -> RunEvaluation:
     """Run ``episodes`` episodes of the run's deterministic policy and store each one in
     ``bertctl_episodes`` (candidate ``run-<id>``, ``@push`` with pushes) as soon as it ends.
@@ -664,9 +778,13 @@ def evaluate_run(
     env = make_env(run, push=pushes)
     condition = CONDITION_PUSH if pushes else CONDITION_NOMINAL
     name = _episode_candidate(run, pushes)
+    label = run.label
+    if checkpoint:  # an unfinished run's checkpoint: kept apart from the run's final evaluation
+        name = f"{run.name}@step{run.checkpoint_step}" + name[len(run.name) :]
+        label = f"{run.label}@checkpoint"
     params = CpgParams.from_mapping(json.loads(run.cpg_params_json)) if run.cpg_params_json else None
     trial_number = run.config.get("cpg_trial_number")
-    candidate = _Candidate(name, trial_number, params, None, label=run.label, condition=condition, run_id=run.id)
+    candidate = _Candidate(name, trial_number, params, None, label=label, condition=condition, run_id=run.id)
     config = json.dumps({"gait": run.gait, "run": run.id, "run_config": run.config})
     rows = []
     try:
@@ -784,7 +902,9 @@ def evaluate_stored_run(
     on_episode: Callable[[int, int], None] | None = None,
 ) -> RunEvaluation:
     """``bertctl evaluate --run RUN``: more episodes of a stored policy (with or without pushes;
-    default: as it trained).
+    default: as it trained). An unfinished run's last checkpoint is evaluated as candidate
+    ``run-<id>@step<k>`` (label ``...@checkpoint``): never mixed with a final evaluation, and
+    not in the report's columns.
 
     Raises:
         StorageError, StudyError: unknown run, or one without a saved policy.
@@ -803,6 +923,7 @@ def evaluate_stored_run(
         if not run.model_path:
             raise StudyError(f"run {run_id} has no saved policy yet")
         use_pushes = run.config["pushes"] if pushes is None else pushes
-        return evaluate_run(storage.engine, run, episodes, use_pushes, on_episode)
+        unfinished = run.status != "finished"
+        return evaluate_run(storage.engine, run, episodes, use_pushes, on_episode, checkpoint=unfinished)
     finally:
         close_storage(storage)

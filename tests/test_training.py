@@ -102,10 +102,11 @@ def test_train_residual_stores_the_run_its_artefacts_and_its_evaluation(db: Path
     assert run.curve and all(0 < point[0] <= 300 for point in run.curve)
     folder = Path(run.run_dir)
     assert folder.parent == db.with_name("study.runs")
-    for name in ("model.zip", "replay_buffer.pkl", "config.json"):
-        assert (folder / name).is_file()
+    assert Path(run.model_path) == folder / "model-300.zip" and (folder / "config.json").is_file()
+    assert Path(run.replay_buffer_path) == folder / "replay_buffer-300.pkl"
+    # one checkpoint pair is kept: the one the row points at; no temporary file is left behind
+    assert sorted(p.name for p in folder.iterdir()) == ["config.json", "model-300.zip", "replay_buffer-300.pkl", "tb"]
     assert Path(run.tensorboard_dir).is_dir()
-    assert not list(folder.glob(".*.tmp"))  # no temporary file left behind
     episodes = _episodes(db, run.name)
     assert [e.seed for e in episodes] == [EVAL_SEED_BASE, EVAL_SEED_BASE + 1]
     assert all(e.label == LABEL_CPG_RL_OPTIMIZED and e.run_id == run.id for e in episodes)
@@ -167,7 +168,13 @@ def test_ctrl_c_saves_a_checkpoint_and_exits_130(db: Path) -> None:
     assert "--resume 1" in err
     (run,) = _runs(db)
     assert run.status == "interrupted" and 0 < run.checkpoint_step == run.steps_done < 5000
-    assert Path(run.model_path).is_file()
+    with open(run.replay_buffer_path, "rb") as handle:
+        assert pickle.load(handle).size() == run.checkpoint_step
+    # an unfinished run's checkpoint can be evaluated, but apart from any final evaluation
+    checked = _bertctl("evaluate", "--storage", str(db), "--run", "1", "--episodes", "1")
+    assert checked.returncode == 0, checked.stderr
+    (episode,) = _episodes(db, f"run-1@step{run.checkpoint_step}")
+    assert episode.label == f"{LABEL_CPG_RL_OPTIMIZED}@checkpoint" and not _episodes(db, "run-1")
 
 
 def test_evaluate_run_adds_episodes_and_pushes_are_kept_apart(db: Path) -> None:
@@ -191,6 +198,7 @@ def test_evaluate_run_adds_episodes_and_pushes_are_kept_apart(db: Path) -> None:
         (["train-residual", "--preset", "huge"], "unknown preset 'huge'"),
         (["train-residual", "--cpg", "fast"], "--cpg must be"),
         (["train-residual", "--cpg", "77"], "no finished trial 77"),
+        (["train-residual", "--device", "tpu"], "--device must be"),
         (["train-scratch", "gallop"], "gallop"),
         (["evaluate", "--run", "999"], "no RL run 999"),
     ],
@@ -248,7 +256,7 @@ def test_the_report_shows_the_newest_run_per_column_and_a_pushed_table(db: Path,
     from bertctl.report import ReportRequest, build_report
 
     for _ in range(2):
-        trained = _bertctl("train-residual", "--storage", str(db), "--steps", "150", "--eval-episodes", "2", *SMOKE)
+        trained = _bertctl("train-residual", "--storage", str(db), "--steps", "160", "--eval-episodes", "2", *SMOKE)
         assert trained.returncode == 0, trained.stderr
     pushed = _bertctl("evaluate", "--storage", str(db), "--run", "2", "--episodes", "1", "--pushes")
     assert pushed.returncode == 0, pushed.stderr
@@ -257,7 +265,7 @@ def test_the_report_shows_the_newest_run_per_column_and_a_pushed_table(db: Path,
     newest = _episodes(db, "run-2")
     cell = main.cells["Speed (m/s)", "CPG+RL optimized"]
     assert cell.estimate.n == 2 and cell.estimate.mean == pytest.approx(sum(e.speed_mps for e in newest) / 2)
-    assert main.sources["CPG+RL optimized"].startswith("run-2 (preset smoke, 150 env steps")
+    assert main.sources["CPG+RL optimized"].startswith("run-2 (preset smoke, 160 env steps")
     assert "lateral push" in push.title
     assert push.cells["Failures", "CPG+RL optimized"].episodes == 1
     assert push.cells["Speed (m/s)", "CPG hand-tuned"].episodes == 0  # only what was pushed is shown
