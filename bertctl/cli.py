@@ -323,8 +323,12 @@ def evaluate(
         int | None, typer.Option("--run", help="Re-evaluate this RL run's policy instead (see bertctl runs).")
     ] = None,
     pushes: Annotated[
-        bool, typer.Option("--pushes", help="One random lateral push per episode; stored apart (@push).")
-    ] = False,
+        bool | None,
+        typer.Option(
+            "--pushes/--no-pushes",
+            help="One random lateral push per episode, stored apart (@push). Default: none; with --run, as it trained.",
+        ),
+    ] = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Re-evaluate the best trials of a study and the hand-tuned gait for more episodes.
@@ -343,7 +347,7 @@ def evaluate(
         from bertctl.training import evaluate_stored_run
 
         with progress_bar(stderr, f"evaluate run-{run_id}", episodes) as update:
-            result = evaluate_stored_run(storage, run_id, episodes, True if pushes else None, lambda d, t: update(d))
+            result = evaluate_stored_run(storage, run_id, episodes, pushes, lambda d, t: update(d))
         _show(result.summary(), run_evaluation_table, as_json)
         return
     request = EvaluateRequest(
@@ -354,7 +358,7 @@ def evaluate(
         backend=backend,
         robot=robot,
         token=token,
-        pushes=pushes,
+        pushes=bool(pushes),
         command_line=_command_line(),
     )
     with progress_bar(stderr, "evaluate", (top + 1) * episodes) as update:

@@ -3,8 +3,11 @@
 ``zoo`` is the RL Zoo's tuned setting for PyBullet robots, which the paper started from.
 ``cpu-light`` trades some sample efficiency for about twice the speed on a laptop CPU.
 ``scratch`` is the RL-from-scratch baseline of Smith et al. (2022): the Zoo's setting with a
-high update-to-data ratio (10 gradient steps per environment step). ``smoke`` is for tests and
-the demo only: tiny networks, learning from the 100th step; its results mean nothing.
+high update-to-data ratio (10 gradient steps per environment step). ``zoo-residual`` is the
+Zoo's setting with two conventions of residual RL: the policy starts at a zero residual (its
+output layer zeroed, so the first policy is the CPG alone) and the warm-up explores with gSDE
+around it instead of uniform random actions. ``smoke`` is for tests only: tiny networks,
+learning from the 100th step; its results mean nothing.
 """
 
 from __future__ import annotations
@@ -35,6 +38,8 @@ class RlPreset:
     use_sde: bool = True
     log_std_init: float = -3.0
     net_arch: tuple[int, ...] = (400, 300)
+    use_sde_at_warmup: bool = False
+    zero_init_policy: bool = False  # applied by training._learner to a new model
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -55,6 +60,7 @@ class RlPreset:
             "learning_starts": self.learning_starts,
             "ent_coef": self.ent_coef,
             "use_sde": self.use_sde,
+            "use_sde_at_warmup": self.use_sde_at_warmup,
             "policy_kwargs": {"log_std_init": self.log_std_init, "net_arch": list(self.net_arch)},
             **self.extra,
         }
@@ -70,6 +76,12 @@ PRESETS: dict[str, RlPreset] = {
     p.name: p
     for p in (
         RlPreset("zoo", "RL Zoo's tuned TQC for PyBullet robots (the paper's starting point)"),
+        RlPreset(
+            "zoo-residual",
+            "the Zoo's setting; the policy starts at zero residual and warms up with gSDE around it",
+            use_sde_at_warmup=True,
+            zero_init_policy=True,
+        ),
         RlPreset(
             "cpu-light",
             "[256, 256] nets, 1 gradient step per 2 env steps, learning from step 5000",

@@ -239,7 +239,21 @@ def _learner(run: RlRun, env: Any, preset: RlPreset, device: str, resume: bool) 
         model = TQC.load(run.model_path, env=env, device=device, tensorboard_log=tb)
         model.load_replay_buffer(run.replay_buffer_path)
         return model
-    return TQC("MlpPolicy", env, seed=run.seed, device=device, tensorboard_log=tb, verbose=0, **preset.tqc_kwargs())
+    model = TQC("MlpPolicy", env, seed=run.seed, device=device, tensorboard_log=tb, verbose=0, **preset.tqc_kwargs())
+    if preset.zero_init_policy:
+        _zero_policy_output(model)
+    return model
+
+
+def _zero_policy_output(model: Any) -> None:
+    """Zero the actor's output layer: the first policy adds no residual (the CPG alone)."""
+    import torch
+
+    mu = model.actor.mu
+    layer = mu[0] if isinstance(mu, torch.nn.Sequential) else mu
+    with torch.no_grad():
+        layer.weight.zero_()
+        layer.bias.zero_()
 
 
 def _save_checkpoint(model: Any, run_dir: Path) -> tuple[Path, Path]:
