@@ -280,3 +280,28 @@ def test_the_same_seed_gives_the_same_run(db: Path) -> None:
     assert [p[:3] for p in first.curve] == [p[:3] for p in second.curve]
     (a,), (b,) = _episodes(db, first.name), _episodes(db, second.name)
     assert (a.seed, a.speed_mps, a.reward) == (b.seed, b.speed_mps, b.reward)
+
+
+def test_zoo_residual_starts_at_the_cpg_alone() -> None:
+    """Its first policy adds no residual; the Zoo's default starts elsewhere."""
+    from dataclasses import replace
+
+    import numpy as np
+    from sb3_contrib import TQC
+
+    from bertctl.env import ResidualCpgEnv
+    from bertctl.rl_presets import get_preset
+    from bertctl.training import _zero_policy_output
+
+    env = ResidualCpgEnv("trot")
+    obs, _ = env.reset(seed=0)
+    actions = {}
+    for name in ("zoo", "zoo-residual"):
+        preset = replace(get_preset(name), buffer_size=1000)
+        model = TQC("MlpPolicy", env, seed=0, device="cpu", **preset.tqc_kwargs())
+        if preset.zero_init_policy:
+            _zero_policy_output(model)
+        actions[name] = model.predict(obs, deterministic=True)[0]
+    env.close()
+    assert np.all(actions["zoo-residual"] == 0.0) and np.any(actions["zoo"] != 0.0)
+    assert get_preset("zoo-residual").tqc_kwargs()["use_sde_at_warmup"] is True
