@@ -519,7 +519,10 @@ def runs(
 
 @app.command()
 def presets() -> None:
-    """The TQC presets of train-residual and train-scratch."""
+    """The TQC presets of train-residual and train-scratch (see docs/rl.md).
+
+    Example: bertctl presets
+    """
     from bertctl.rl_presets import PRESETS
 
     table = Table(title="TQC presets")

@@ -171,14 +171,14 @@ def _load(storage: Any, name: str) -> _StudyData:
         session.expunge_all()
     optimized = study.user_attrs.get(OPTIMIZED_ATTR, {}).get("candidate")
     gait = load_gait(gait_name)
-    # only finished runs fill the RL columns (an interrupted run's checkpoint is not its result)
-    notes = {
-        r.id: f"preset {r.preset}, {r.steps_done} env steps, seed {r.seed}" for r in runs if r.status == "finished"
-    }
-    table = build_table(name, gait.name, episodes, optimized, run_notes=notes)
+    # a finished run's final evaluation fills an RL column; an unfinished run's evaluated
+    # checkpoint only where no run of that column finished, and its source says so
+    notes = {r.id: f"preset {r.preset}, {r.steps_done} of {r.steps_target} env steps, seed {r.seed}" for r in runs}
+    finished = {r.id for r in runs if r.status == "finished"}
+    table = build_table(name, gait.name, episodes, optimized, run_notes=notes, finished_runs=finished)
     push_table = None
     if any(e.condition == CONDITION_PUSH for e in episodes):
-        push_table = build_table(name, gait.name, episodes, optimized, CONDITION_PUSH, notes)
+        push_table = build_table(name, gait.name, episodes, optimized, CONDITION_PUSH, notes, finished)
     nominal = [e for e in episodes if e.condition != CONDITION_PUSH]
     return _StudyData(name, gait, study, trials, nominal, optimized, table, runs, push_table)
 

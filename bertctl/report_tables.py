@@ -126,6 +126,31 @@ def _columns(gait: str, optimized: str | None, suffix: str) -> list[tuple[str, C
     return columns
 
 
+_RL_LABELS = {
+    "RL": LABEL_RL_SCRATCH,
+    "CPG+RL hand-tuned": LABEL_CPG_RL_HAND_TUNED,
+    "CPG+RL optimized": LABEL_CPG_RL_OPTIMIZED,
+}
+
+
+def _rl_episodes(
+    episodes: Sequence[Episode], column: str, chosen: list[Episode], finished: set[int] | None
+) -> tuple[list[Episode], int | None]:
+    """The episodes an RL column shows, and the checkpoint step when they are a checkpoint's."""
+    if finished is None:
+        return _newest_run(chosen), None
+    final = _newest_run([e for e in chosen if e.run_id in finished])
+    if final:
+        return final, None
+    checkpoint_label = f"{_RL_LABELS[column]}@checkpoint"
+    checkpoints = _newest_run([e for e in episodes if e.label == checkpoint_label])
+    if not checkpoints:
+        return [], None
+    steps = [int(e.candidate.split("@step")[1].split("@")[0]) for e in checkpoints]
+    newest = max(steps)
+    return [e for e, k in zip(checkpoints, steps, strict=True) if k == newest], newest
+
+
 def _newest_run(chosen: list[Episode]) -> list[Episode]:
     """An RL column shows one run: the newest one with episodes (runs with other presets or
     budgets are never pooled)."""
@@ -143,6 +168,7 @@ def build_table(
     optimized_candidate: str | None,
     condition: str = CONDITION_NOMINAL,
     run_notes: dict[int, str] | None = None,
+    finished_runs: set[int] | None = None,
 ) -> ReportTable:
     """Table I (trot) or Table II (pronk and other gaits scored by the pronk reward).
 
@@ -152,8 +178,10 @@ def build_table(
         episodes: the study's stored episodes (those of other conditions are left out).
         optimized_candidate: the candidate ``evaluate`` named most reliable, if any.
         condition: ``nominal``, or ``push`` for the episodes with a lateral push.
-        run_notes: a description of each finished RL run (preset, steps), for the columns'
-            sources; where given, RL episodes of other runs are left out.
+        run_notes: a description of each RL run (preset, steps), for the columns' sources.
+        finished_runs: the finished runs; where given, an RL column shows the newest finished
+            run's final evaluation, and only if there is none, the newest evaluated checkpoint
+            of an unfinished run (labelled so in its source).
     """
     rows = TROT_ROWS if gait == "trot" else PRONK_ROWS
     title = (
@@ -171,13 +199,12 @@ def build_table(
     for name, belongs, why in _columns(gait, optimized_candidate, suffix):
         chosen = [e for e in episodes if belongs(e)]
         if name.startswith(("RL", "CPG+RL")):
-            if run_notes is not None:
-                chosen = [e for e in chosen if e.run_id in run_notes]
-            chosen = _newest_run(chosen)
+            chosen, checkpoint = _rl_episodes(episodes, name, chosen, finished_runs)
             if chosen and chosen[0].run_id is not None:
                 run_id = chosen[0].run_id
-                table.sources[name] = f"run-{run_id}" + (
-                    f" ({run_notes[run_id]})" if run_notes and run_id in run_notes else ""
+                note = f" ({run_notes[run_id]})" if run_notes and run_id in run_notes else ""
+                table.sources[name] = f"run-{run_id}{note}" + (
+                    f"; the checkpoint at step {checkpoint} of an unfinished run" if checkpoint else ""
                 )
         table.columns.append(name)
         if not chosen:

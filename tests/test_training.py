@@ -175,6 +175,12 @@ def test_ctrl_c_saves_a_checkpoint_and_exits_130(db: Path) -> None:
     assert checked.returncode == 0, checked.stderr
     (episode,) = _episodes(db, f"run-1@step{run.checkpoint_step}")
     assert episode.label == f"{LABEL_CPG_RL_OPTIMIZED}@checkpoint" and not _episodes(db, "run-1")
+    # with no finished run in its column, the report shows the checkpoint, and says so
+    from bertctl.report import ReportRequest, build_report
+
+    (table,) = build_report(ReportRequest(storage=str(db), out=db.parent / "report", figures=False)).tables
+    assert table.cells["Speed (m/s)", "CPG+RL optimized"].estimate.mean == pytest.approx(episode.speed_mps)
+    assert f"the checkpoint at step {run.checkpoint_step} of an unfinished run" in table.sources["CPG+RL optimized"]
 
 
 def test_evaluate_run_adds_episodes_and_pushes_are_kept_apart(db: Path) -> None:
@@ -265,7 +271,7 @@ def test_the_report_shows_the_newest_run_per_column_and_a_pushed_table(db: Path,
     newest = _episodes(db, "run-2")
     cell = main.cells["Speed (m/s)", "CPG+RL optimized"]
     assert cell.estimate.n == 2 and cell.estimate.mean == pytest.approx(sum(e.speed_mps for e in newest) / 2)
-    assert main.sources["CPG+RL optimized"].startswith("run-2 (preset smoke, 160 env steps")
+    assert main.sources["CPG+RL optimized"].startswith("run-2 (preset smoke, 160 of 160 env steps")
     assert "lateral push" in push.title
     assert push.cells["Failures", "CPG+RL optimized"].episodes == 1
     assert push.cells["Speed (m/s)", "CPG hand-tuned"].episodes == 0  # only what was pushed is shown
