@@ -232,6 +232,10 @@ def test_interrupt_exits_130_with_a_consistent_study(tmp_path: Path, sig: signal
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # A shell without job control starts background jobs with SIGINT ignored, and children
+        # inherit that (Python then installs no KeyboardInterrupt handler): give the command the
+        # default disposition a user's terminal gives it, however pytest itself was started.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     _wait_for(lambda: _running_after(db, 2))
     before = {t.number: t.value for t in _study(db).get_trials() if t.state == TrialState.COMPLETE}
