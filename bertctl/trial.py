@@ -172,7 +172,7 @@ def run_trial(
     controller = CpgController(gait.pattern, params, backend.geometry, cpg_settings)
     rng = np.random.default_rng(seed)
     trial_noise = sample_noise(noise, rng)
-    drawn = sample_push(push, rng) if push is not None else None
+    drawn = pending = sample_push(push, rng) if push is not None else None
     if drawn is not None and not hasattr(backend, "push"):
         raise ConfigError(f"the {backend.name} backend cannot apply pushes")
     sensors = backend.reset(trial_noise, controller.standing_targets_rad())
@@ -183,7 +183,7 @@ def run_trial(
     try:
         for _ in range(round(settings.duration_s / controller.dt_s)):
             steps_done += 1
-            drawn = apply_push(backend, drawn, (steps_done - 1) * controller.dt_s)
+            pending = apply_push(backend, pending, (steps_done - 1) * controller.dt_s)
             targets = motor_targets_rad(controller.step(), backend.geometry)
             backend.command(targets)
             samples = backend.advance(controller.dt_s)
@@ -199,16 +199,9 @@ def run_trial(
         backend.end_trial()
     duration_s = steps_done * controller.dt_s
     result = measure_trial(gait, params, backend, seed, noise, tracking, termination, recorder, wall_start, duration_s)
-    if push is not None:
-        result.push = asdict(sample_push(push, _push_rng(seed, noise)))
+    if drawn is not None:
+        result.push = asdict(drawn)
     return result
-
-
-def _push_rng(seed: int, noise: NoiseSettings) -> np.random.Generator:
-    """The generator as it stands after the trial noise was drawn (to report the push drawn)."""
-    rng = np.random.default_rng(seed)
-    sample_noise(noise, rng)
-    return rng
 
 
 def apply_push(backend: Any, push: Push | None, time_s: float) -> Push | None:
