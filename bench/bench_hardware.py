@@ -33,10 +33,10 @@ def main() -> None:
     )
     try:
         address = re.search(r"listening on ([\d.]+:\d+)", stub.stderr.readline())[1]
-        from bertctl.controller import CpgController
-        from bertctl.cpg import CpgParams
+        from bertctl.core.controller import CpgController
+        from bertctl.core.cpg import CpgParams
+        from bertctl.core.noise import NoiseSettings, sample_noise
         from bertctl.hardware.client import HardwareBackend
-        from bertctl.noise import NoiseSettings, sample_noise
 
         backend = HardwareBackend(address)
         standing = CpgController("pronk", CpgParams(0, 0, 0, 10, 10), backend.geometry).standing_targets_rad()

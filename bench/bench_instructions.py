@@ -22,12 +22,12 @@ import sys
 
 
 def _loop(mode: str, steps: int) -> None:
-    from bertctl.backends.pybullet_sim import PyBulletSim
+    from bertctl.robot.pybullet_sim import PyBulletSim
 
     sim = PyBulletSim()
     if mode == "trial":
-        from bertctl.config import load_gait
-        from bertctl.trial import TrialSettings, run_trial
+        from bertctl.core.config import load_gait
+        from bertctl.robot.trial import TrialSettings, run_trial
 
         gait = load_gait("trot")
         run_trial(

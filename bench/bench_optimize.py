@@ -24,9 +24,9 @@ from pathlib import Path
 import optuna
 from optuna.trial import TrialState
 
-from bertctl.config import load_gait
-from bertctl.evaluate import EvaluateRequest, evaluate
-from bertctl.optimize import OptimizeRequest, optimize
+from bertctl.core.config import load_gait
+from bertctl.optimize.evaluation import EvaluateRequest, evaluate
+from bertctl.optimize.optimizer import OptimizeRequest, optimize
 
 
 def _best_so_far(study: optuna.Study, *, without_baseline: bool = False) -> list[float]:

@@ -23,9 +23,9 @@ import sqlalchemy as sa
 from optuna.trial import TrialState
 from sqlalchemy.orm import Session
 
-from bertctl.episodes import Episode
-from bertctl.evaluate import EvaluateRequest, evaluate
-from bertctl.optimize import OptimizeRequest, optimize
+from bertctl.optimize.evaluation import EvaluateRequest, evaluate
+from bertctl.optimize.optimizer import OptimizeRequest, optimize
+from bertctl.study.tables import Episode
 
 
 def build_study(db: Path, trials: int, episodes: int) -> None:

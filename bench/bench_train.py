@@ -47,8 +47,8 @@ def bench(preset_name: str, warmup: int, steps: int, threads: int) -> dict[str, 
     from sb3_contrib import TQC
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from bertctl.env import ResidualCpgEnv
-    from bertctl.rl_presets import get_preset
+    from bertctl.rl.env import ResidualCpgEnv
+    from bertctl.rl.presets import get_preset
 
     torch.set_num_threads(threads)
     preset = replace(get_preset(preset_name), learning_starts=warmup)

@@ -30,9 +30,9 @@ def _machine() -> str:
 
 
 def _trial_runner():
-    from bertctl.backends.pybullet_sim import PyBulletSim
-    from bertctl.config import load_gait
-    from bertctl.trial import run_trial
+    from bertctl.core.config import load_gait
+    from bertctl.robot.pybullet_sim import PyBulletSim
+    from bertctl.robot.trial import run_trial
 
     sim = PyBulletSim()
     gait = load_gait("trot")

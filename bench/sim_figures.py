@@ -10,10 +10,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from bertctl.actuator import ActuatorParams
-from bertctl.backends.pybullet_sim import PyBulletSim
-from bertctl.config import load_gait
-from bertctl.trial import run_trial
+from bertctl.core.actuator import ActuatorParams
+from bertctl.core.config import load_gait
+from bertctl.robot.pybullet_sim import PyBulletSim
+from bertctl.robot.trial import run_trial
 
 SEEDS = range(5)
 

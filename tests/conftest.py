@@ -6,13 +6,13 @@ from collections.abc import Iterator
 
 import pytest
 
-from bertctl.config import GaitConfig, load_gait
+from bertctl.core.config import GaitConfig, load_gait
 
 
 @pytest.fixture(scope="module")
 def sim() -> Iterator[object]:
     """A PyBullet backend with bert's default springs."""
-    from bertctl.backends.pybullet_sim import PyBulletSim
+    from bertctl.robot.pybullet_sim import PyBulletSim
 
     backend = PyBulletSim()
     yield backend

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from bertctl.actuator import (
+from bertctl.core.actuator import (
     HIP,
     KNEE,
     ActuatorParams,

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import typer
 
-from bertctl.cli import app, main
+from bertctl.cli.app import app, main
 
 REQUIRED_JSON_KEYS = {
     "gait",

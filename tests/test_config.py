@@ -9,12 +9,12 @@ from typing import Any
 import numpy as np
 import pytest
 
-from bertctl.config import OBJECTIVES, gait_names, load_gait, parse_gait
-from bertctl.cpg import CpgState, foot_offsets_m
+from bertctl.core.config import OBJECTIVES, gait_names, load_gait, parse_gait
+from bertctl.core.cpg import CpgState, foot_offsets_m
+from bertctl.core.gaits import pattern_names
+from bertctl.core.kinematics import LegGeometry
+from bertctl.core.paths import studies_dir
 from bertctl.errors import ConfigError, UnknownNameError
-from bertctl.gaits import pattern_names
-from bertctl.kinematics import LegGeometry
-from bertctl.paths import studies_dir
 
 SOURCE = Path("test.toml")
 

@@ -5,12 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from bertctl import cpg
-from bertctl.actuator import HIP, KNEE
-from bertctl.controller import CpgController, FootTargets, motor_targets_rad
+from bertctl.core import cpg
+from bertctl.core.actuator import HIP, KNEE
+from bertctl.core.controller import CpgController, FootTargets, motor_targets_rad
+from bertctl.core.gaits import phase_bias_matrix_rad, phase_offsets_rad
+from bertctl.core.kinematics import LegGeometry, inverse_kinematics
 from bertctl.errors import UnknownNameError
-from bertctl.gaits import phase_bias_matrix_rad, phase_offsets_rad
-from bertctl.kinematics import LegGeometry, inverse_kinematics
 
 GEOMETRY = LegGeometry()
 TROT = cpg.CpgParams(

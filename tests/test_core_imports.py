@@ -6,18 +6,18 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 CORE_MODULES = (
-    "bertctl.actuator",
-    "bertctl.config",
-    "bertctl.controller",
-    "bertctl.cpg",
+    "bertctl.core.actuator",
+    "bertctl.core.config",
+    "bertctl.core.controller",
+    "bertctl.core.cpg",
     "bertctl.errors",
-    "bertctl.gaits",
-    "bertctl.kinematics",
-    "bertctl.metrics",
-    "bertctl.noise",
-    "bertctl.paths",
-    "bertctl.rewards",
-    "bertctl.sensors",
+    "bertctl.core.gaits",
+    "bertctl.core.kinematics",
+    "bertctl.core.metrics",
+    "bertctl.core.noise",
+    "bertctl.core.paths",
+    "bertctl.core.rewards",
+    "bertctl.core.sensors",
 )
 HEAVY = ("pybullet", "torch")
 
@@ -38,8 +38,8 @@ def loaded_after_import(modules: tuple[str, ...], watch: tuple[str, ...] = HEAVY
 
 
 def test_probe_detects_loaded_modules() -> None:
-    """The probe itself works: a module pulled in by an import is reported (numpy by bertctl.cpg)."""
-    assert loaded_after_import(("bertctl.cpg",), watch=("numpy", "tomllib")) == ["numpy"]
+    """The probe itself works: a module pulled in by an import is reported (numpy by bertctl.core.cpg)."""
+    assert loaded_after_import(("bertctl.core.cpg",), watch=("numpy", "tomllib")) == ["numpy"]
 
 
 def test_core_modules_do_not_import_pybullet_or_torch() -> None:
@@ -48,5 +48,5 @@ def test_core_modules_do_not_import_pybullet_or_torch() -> None:
 
 
 def test_cli_does_not_import_pybullet_or_torch() -> None:
-    """Importing bertctl.cli (what `bertctl --help` does) loads neither pybullet nor torch."""
-    assert loaded_after_import(("bertctl.cli",)) == []
+    """Importing bertctl.cli.app (what `bertctl --help` does) loads neither pybullet nor torch."""
+    assert loaded_after_import(("bertctl.cli.app",)) == []

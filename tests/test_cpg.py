@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from bertctl import gaits
-from bertctl.cpg import (
+from bertctl.core import gaits
+from bertctl.core.cpg import (
     PARAM_RANGES,
     CpgParams,
     CpgSettings,

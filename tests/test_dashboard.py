@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from bertctl.evaluate import EvaluateRequest, evaluate
-from bertctl.optimize import OptimizeRequest, optimize
+from bertctl.optimize.evaluation import EvaluateRequest, evaluate
+from bertctl.optimize.optimizer import OptimizeRequest, optimize
 
 pytestmark = pytest.mark.sim
 

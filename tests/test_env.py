@@ -6,8 +6,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from bertctl.env import OBSERVATION_SIZE, ResidualCpgEnv, register_envs
-from bertctl.trial import TrialSettings
+from bertctl.rl.env import OBSERVATION_SIZE, ResidualCpgEnv, register_envs
+from bertctl.robot.trial import TrialSettings
 
 pytestmark = pytest.mark.sim
 
@@ -99,7 +99,7 @@ def test_tqc_with_gsde_trains_on_the_env_for_64_steps() -> None:
 
 def test_the_action_offsets_the_cpg_foot_targets_by_its_documented_scale() -> None:
     """Eq. cpg_rl: the commanded motor targets put each foot at CPG target + action x scale."""
-    from bertctl.kinematics import forward_kinematics
+    from bertctl.core.kinematics import forward_kinematics
 
     env = ResidualCpgEnv("trot", settings=TrialSettings(duration_s=0.5), residual_scale_m=(0.02, 0.015))
     env.reset(seed=2)
@@ -125,13 +125,13 @@ def test_the_action_offsets_the_cpg_foot_targets_by_its_documented_scale() -> No
 
 
 def _geometry():
-    from bertctl.kinematics import LegGeometry
+    from bertctl.core.kinematics import LegGeometry
 
     return LegGeometry()
 
 
 def test_scratch_actions_span_the_cpg_workspace() -> None:
-    from bertctl.env import SCRATCH_SCALE_M, SCRATCH_Z_RANGE_M
+    from bertctl.rl.env import SCRATCH_SCALE_M, SCRATCH_Z_RANGE_M
 
     env = ResidualCpgEnv("trot", cpg=False, settings=TrialSettings(duration_s=0.5))
     env.reset(seed=0)
@@ -146,9 +146,9 @@ def test_scratch_actions_span_the_cpg_workspace() -> None:
 
 def test_a_push_moves_the_robot_sideways_and_is_the_same_in_env_and_trial(trot) -> None:
     """The same seed draws the same push for a CPG trial and for an env episode."""
-    from bertctl.backends.pybullet_sim import PyBulletSim
-    from bertctl.push import PushSettings
-    from bertctl.trial import run_trial
+    from bertctl.core.push import PushSettings
+    from bertctl.robot.pybullet_sim import PyBulletSim
+    from bertctl.robot.trial import run_trial
 
     backend = PyBulletSim()
     try:

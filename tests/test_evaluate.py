@@ -15,11 +15,11 @@ from optuna.trial import TrialState
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from bertctl.episodes import Episode, episodes_of
+from bertctl.core.stats import bootstrap_mean
 from bertctl.errors import StorageError, StudyError
-from bertctl.evaluate import EVAL_SEED_BASE, OPTIMIZED_ATTR, EvaluateRequest, evaluate
-from bertctl.optimize import OptimizeRequest, optimize
-from bertctl.stats import bootstrap_mean
+from bertctl.optimize.evaluation import EVAL_SEED_BASE, OPTIMIZED_ATTR, EvaluateRequest, evaluate
+from bertctl.optimize.optimizer import OptimizeRequest, optimize
+from bertctl.study.tables import Episode, episodes_of
 from tests.conftest import bertctl_command
 
 pytestmark = pytest.mark.sim

@@ -16,12 +16,12 @@ import optuna
 import pytest
 from optuna.trial import TrialState
 
+from bertctl.core.noise import NoiseSettings, sample_noise
 from bertctl.errors import ConfigError
 from bertctl.hardware.client import HardwareBackend, HardwareFault
 from bertctl.hardware.protocol import Connection, DriverLostError, ProtocolError
 from bertctl.hardware.safety import UnsafeCommandError
-from bertctl.hardware.stub import StubSettings
-from bertctl.noise import NoiseSettings, sample_noise
+from bertctl.testing.driver_stub import StubSettings
 from tests.conftest import bertctl_command
 
 pytestmark = pytest.mark.sim
@@ -60,8 +60,8 @@ def _noise(seed: int = 0):
 
 
 def _standing(backend: HardwareBackend) -> np.ndarray:
-    from bertctl.controller import CpgController
-    from bertctl.cpg import CpgParams
+    from bertctl.core.controller import CpgController
+    from bertctl.core.cpg import CpgParams
 
     return CpgController("pronk", CpgParams(0, 0, 0, 10, 10), backend.geometry).standing_targets_rad()
 

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
+from bertctl.core.kinematics import LegGeometry, forward_kinematics, inverse_kinematics
 from bertctl.errors import ConfigError
-from bertctl.kinematics import LegGeometry, forward_kinematics, inverse_kinematics
 
 GEOMETRY = LegGeometry()
 

@@ -13,9 +13,9 @@ import optuna
 import pytest
 from optuna.trial import FixedTrial, TrialState
 
-from bertctl.config import load_gait
+from bertctl.core.config import load_gait
 from bertctl.errors import ConfigError, StorageError, UnknownNameError
-from bertctl.optimize import OptimizeRequest, optimize, trial_seed
+from bertctl.optimize.optimizer import OptimizeRequest, optimize, trial_seed
 from tests.conftest import bertctl_command
 
 pytestmark = pytest.mark.sim
@@ -308,7 +308,7 @@ def test_a_database_of_something_else_is_left_alone(tmp_path: Path) -> None:
 
 
 def test_a_bare_postgresql_url_uses_the_shipped_driver() -> None:
-    from bertctl.storage import resolve_storage_url
+    from bertctl.study.storage import resolve_storage_url
 
     assert resolve_storage_url("postgresql://u@db.example/bertctl").startswith("postgresql+psycopg2://")
 

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
+from bertctl.cli.pipeline import PipelineRequest, run_pipeline
 from bertctl.errors import ConfigError, UnknownNameError
-from bertctl.pipeline import PipelineRequest, run_pipeline
-from bertctl.training import list_runs
+from bertctl.rl.training import list_runs
 from tests.conftest import bertctl_command
 
 pytestmark = pytest.mark.sim

@@ -15,12 +15,12 @@ import pytest
 import sqlalchemy as sa
 from sqlalchemy.orm import Session
 
-from bertctl.episodes import Episode
+from bertctl.core.stats import bootstrap_mean
 from bertctl.errors import ConfigError, StorageError, StudyError, UnknownNameError
-from bertctl.evaluate import EvaluateRequest, evaluate
-from bertctl.optimize import OptimizeRequest, optimize
-from bertctl.report import ReportRequest, build_report
-from bertctl.stats import bootstrap_mean
+from bertctl.optimize.evaluation import EvaluateRequest, evaluate
+from bertctl.optimize.optimizer import OptimizeRequest, optimize
+from bertctl.report.build import ReportRequest, build_report
+from bertctl.study.tables import Episode
 from tests.conftest import bertctl_command
 
 pytestmark = pytest.mark.sim

@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
+from bertctl.core.metrics import energies_j, forward_speed_mps, max_height_gain_m, velocity_ratios
+from bertctl.core.rewards import PronkWeights, pronk_reward, trot_reward, wrap_angle_rad
 from bertctl.errors import ConfigError
-from bertctl.metrics import energies_j, forward_speed_mps, max_height_gain_m, velocity_ratios
-from bertctl.rewards import PronkWeights, pronk_reward, trot_reward, wrap_angle_rad
 
 WEIGHTS = PronkWeights(z_velocity=10.0, angular_velocity=1.0, drift=5.0)
 

@@ -14,12 +14,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from bertctl.actuator import ActuatorParams, urdf_torques_from_paper
-from bertctl.backends.pybullet_sim import _TO_PAPER, PyBulletSim, SimSettings
-from bertctl.config import GaitConfig
+from bertctl.core.actuator import ActuatorParams, urdf_torques_from_paper
+from bertctl.core.config import GaitConfig
+from bertctl.core.noise import NoiseSettings
 from bertctl.errors import ConfigError, ModelError
-from bertctl.noise import NoiseSettings
-from bertctl.trial import TrialResult, TrialSettings, run_trial, save_trajectory
+from bertctl.robot.pybullet_sim import _TO_PAPER, PyBulletSim, SimSettings
+from bertctl.robot.trial import TrialResult, TrialSettings, run_trial, save_trajectory
 
 pytestmark = pytest.mark.sim
 SEEDS = range(5)

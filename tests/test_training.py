@@ -20,7 +20,10 @@ import pytest
 import sqlalchemy as sa
 from sqlalchemy.orm import Session
 
-from bertctl.episodes import (
+from bertctl.optimize.evaluation import EVAL_SEED_BASE, EvaluateRequest, evaluate
+from bertctl.optimize.optimizer import OptimizeRequest, optimize
+from bertctl.rl.runs import RlRun
+from bertctl.study.tables import (
     CONDITION_PUSH,
     LABEL_CPG_RL_HAND_TUNED,
     LABEL_CPG_RL_OPTIMIZED,
@@ -28,9 +31,6 @@ from bertctl.episodes import (
     Episode,
     create_tables,
 )
-from bertctl.evaluate import EVAL_SEED_BASE, EvaluateRequest, evaluate
-from bertctl.optimize import OptimizeRequest, optimize
-from bertctl.rl_runs import RlRun
 from tests.conftest import bertctl_command
 
 pytestmark = pytest.mark.sim
@@ -176,7 +176,7 @@ def test_ctrl_c_saves_a_checkpoint_and_exits_130(db: Path) -> None:
     (episode,) = _episodes(db, f"run-1@step{run.checkpoint_step}")
     assert episode.label == f"{LABEL_CPG_RL_OPTIMIZED}@checkpoint" and not _episodes(db, "run-1")
     # with no finished run in its column, the report shows the checkpoint, and says so
-    from bertctl.report import ReportRequest, build_report
+    from bertctl.report.build import ReportRequest, build_report
 
     (table,) = build_report(ReportRequest(storage=str(db), out=db.parent / "report", figures=False)).tables
     assert table.cells["Speed (m/s)", "CPG+RL optimized"].estimate.mean == pytest.approx(episode.speed_mps)
@@ -259,7 +259,7 @@ def test_a_running_row_of_a_dead_process_is_reaped(db: Path) -> None:
 
 
 def test_the_report_shows_the_newest_run_per_column_and_a_pushed_table(db: Path, tmp_path: Path) -> None:
-    from bertctl.report import ReportRequest, build_report
+    from bertctl.report.build import ReportRequest, build_report
 
     for _ in range(2):
         trained = _bertctl("train-residual", "--storage", str(db), "--steps", "160", "--eval-episodes", "2", *SMOKE)
@@ -295,9 +295,9 @@ def test_zoo_residual_starts_at_the_cpg_alone() -> None:
     import numpy as np
     from sb3_contrib import TQC
 
-    from bertctl.env import ResidualCpgEnv
-    from bertctl.rl_presets import get_preset
-    from bertctl.training import _zero_policy_output
+    from bertctl.rl.env import ResidualCpgEnv
+    from bertctl.rl.presets import get_preset
+    from bertctl.rl.training import _zero_policy_output
 
     env = ResidualCpgEnv("trot")
     obs, _ = env.reset(seed=0)

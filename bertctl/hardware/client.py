@@ -1,4 +1,4 @@
-"""The hardware backend: bertctl's side of protocol v1, implementing ``bertctl.backends.Backend``.
+"""The hardware backend: bertctl's side of protocol v1, implementing ``bertctl.robot.Backend``.
 
 The client's half of the safety: every command is clamped to the motor velocity cap, the joint
 limits and the step limit the driver announced, and non-finite targets are refused before they
@@ -19,12 +19,12 @@ from typing import Any, Protocol
 import numpy as np
 
 from bertctl import __version__
+from bertctl.core.kinematics import LegGeometry
+from bertctl.core.noise import TrialNoise
+from bertctl.core.sensors import Sensors, TrackingSample
 from bertctl.errors import BertctlError
 from bertctl.hardware.protocol import PROTOCOL_VERSION, Connection, DriverLostError, ProtocolError, parse_address
 from bertctl.hardware.safety import SafetyLimits, clamp_targets
-from bertctl.kinematics import LegGeometry
-from bertctl.noise import TrialNoise
-from bertctl.sensors import Sensors, TrackingSample
 
 __all__ = ["AutoOperator", "HardwareBackend", "HardwareFault", "Operator", "OperatorAbort", "PromptOperator"]
 

@@ -20,9 +20,20 @@ from typing import Any
 from sqlalchemy.orm import Session
 
 from bertctl import __version__
-from bertctl.config import GaitConfig, load_gait
-from bertctl.cpg import CpgParams
-from bertctl.episodes import (
+from bertctl.core.config import GaitConfig, load_gait
+from bertctl.core.cpg import CpgParams
+from bertctl.core.push import PushSettings
+from bertctl.core.stats import Estimate, bootstrap_mean
+from bertctl.errors import ConfigError, StudyError
+from bertctl.study.optuna_study import (
+    BASELINE_ATTR,
+    GAIT_ATTR,
+    load_existing_study,
+    reap_dead_trials,
+    record_invocation,
+)
+from bertctl.study.storage import close_storage, display_url, open_storage, resolve_storage_url, session_scope
+from bertctl.study.tables import (
     CONDITION_NOMINAL,
     CONDITION_PUSH,
     LABEL_HAND_TUNED,
@@ -33,11 +44,6 @@ from bertctl.episodes import (
     finite_or_none,
     next_episode_index,
 )
-from bertctl.errors import ConfigError, StudyError
-from bertctl.push import PushSettings
-from bertctl.stats import Estimate, bootstrap_mean
-from bertctl.storage import close_storage, display_url, open_storage, resolve_storage_url, session_scope
-from bertctl.study import BASELINE_ATTR, GAIT_ATTR, load_existing_study, reap_dead_trials, record_invocation
 
 __all__ = [
     "EVAL_SEED_BASE",
@@ -72,14 +78,14 @@ class EvaluateRequest:
     robot: str | None = None
     token: str | None = None
     command_line: str = ""
-    pushes: bool = False  # one lateral push per episode (bertctl.push); stored apart, as "<candidate>@push"
+    pushes: bool = False  # one lateral push per episode (bertctl.core.push); stored apart, as "<candidate>@push"
 
     def __post_init__(self) -> None:
         if self.top < 1:
             raise ConfigError(f"--top must be at least 1, got {self.top}")
         if self.episodes < 1:
             raise ConfigError(f"--episodes must be at least 1, got {self.episodes}")
-        from bertctl.optimize import check_backend
+        from bertctl.optimize.optimizer import check_backend
 
         check_backend(self.backend, self.robot)
         if self.pushes and self.backend != "sim":
@@ -204,7 +210,7 @@ def evaluate(request: EvaluateRequest, on_episode: Callable[[int, int], None] | 
     """
     import optuna
 
-    from bertctl.optimize import make_backend
+    from bertctl.optimize.optimizer import make_backend
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     start = time.perf_counter()
@@ -296,7 +302,7 @@ def _run_episodes(
 ) -> int:
     """Run and store ``episodes`` new episodes per candidate (with ``top_up``, only as many as
     it lacks to have ``episodes``); each row is committed as soon as its episode ends."""
-    from bertctl.optimize import robot_description
+    from bertctl.optimize.optimizer import robot_description
 
     config = json.dumps({"gait": gait.name, "robot": robot_description()})
     todo = {}
@@ -339,7 +345,7 @@ def _store_episode(
 def _run_episode(gait: GaitConfig, params: CpgParams, backend: Any, seed: int, push: PushSettings | None) -> Any:
     """One episode; a hardware fault is no result: the episode runs again (the operator re-arms)."""
     from bertctl.hardware.client import HardwareFault
-    from bertctl.trial import run_trial
+    from bertctl.robot.trial import run_trial
 
     for _ in range(MAX_FAULT_RETRIES):
         try:

@@ -130,7 +130,7 @@ _ADDED_COLUMNS = {
 def create_tables(engine: sa.Engine) -> None:
     """Create bertctl's tables if missing, bring older ones up to ``SCHEMA_VERSION`` (adding
     columns, never dropping data) and record the version."""
-    import bertctl.rl_runs  # noqa: F401 - registers bertctl_rl_runs with Base.metadata
+    import bertctl.rl.runs  # noqa: F401 - registers bertctl_rl_runs with Base.metadata
 
     Base.metadata.create_all(engine, checkfirst=True)
     present = {c["name"] for c in sa.inspect(engine).get_columns(Episode.__tablename__)}

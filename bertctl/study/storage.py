@@ -22,8 +22,8 @@ from sqlalchemy.engine import make_url
 from sqlalchemy.exc import ArgumentError, SQLAlchemyError
 from sqlalchemy.orm import Session
 
+from bertctl.core.paths import studies_dir
 from bertctl.errors import StorageError
-from bertctl.paths import studies_dir
 
 __all__ = [
     "DEFAULT_DB_NAME",
@@ -148,11 +148,11 @@ def open_storage(url: str, *, heartbeat: bool = True, create: bool = True, check
     """
     import optuna
 
-    from bertctl.episodes import create_tables
+    from bertctl.study.tables import create_tables
 
     if optuna.logging.get_verbosity() < optuna.logging.WARNING:
         optuna.logging.set_verbosity(optuna.logging.WARNING)
-    from bertctl.study import retry_trial
+    from bertctl.study.optuna_study import retry_trial
 
     try:
         if make_url(url).get_backend_name() == "sqlite" and create:

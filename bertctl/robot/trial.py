@@ -11,17 +11,17 @@ from typing import Any
 import numpy as np
 
 from bertctl import __version__
-from bertctl.backends.base import Backend
-from bertctl.config import GaitConfig
-from bertctl.controller import CpgController, motor_targets_rad
-from bertctl.cpg import CpgParams, CpgSettings
+from bertctl.core.config import GaitConfig
+from bertctl.core.controller import CpgController, motor_targets_rad
+from bertctl.core.cpg import CpgParams, CpgSettings
+from bertctl.core.gaits import LEGS
+from bertctl.core.metrics import energies_j, forward_speed_mps, max_height_gain_m, velocity_ratios
+from bertctl.core.noise import NoiseSettings, sample_noise
+from bertctl.core.push import Push, PushSettings, sample_push
+from bertctl.core.rewards import pronk_reward, trot_reward
+from bertctl.core.sensors import Sensors, TrackingSample
 from bertctl.errors import ConfigError
-from bertctl.gaits import LEGS
-from bertctl.metrics import energies_j, forward_speed_mps, max_height_gain_m, velocity_ratios
-from bertctl.noise import NoiseSettings, sample_noise
-from bertctl.push import Push, PushSettings, sample_push
-from bertctl.rewards import pronk_reward, trot_reward
-from bertctl.sensors import Sensors, TrackingSample
+from bertctl.robot.backend import Backend
 
 __all__ = [
     "TERMINATIONS",

@@ -8,7 +8,7 @@ torque is limited to ``max_motor_torque_nm`` and whose velocity is capped at
 ever exceeds it.
 
 The joint coordinates q here are the paper's (both angles against the trunk's vertical, see
-``bertctl.kinematics``); ``paper_from_urdf`` and ``urdf_torques_from_paper`` translate to the
+``bertctl.core.kinematics``); ``paper_from_urdf`` and ``urdf_torques_from_paper`` translate to the
 URDF's relative knee joint through the belt transmission.
 """
 

@@ -26,10 +26,16 @@ from pathlib import Path
 from typing import Any
 
 from bertctl import __version__
-from bertctl.atomic_file import atomic_write
-from bertctl.config import GaitConfig, load_gait
-from bertctl.cpg import CpgParams
-from bertctl.episodes import (
+from bertctl.core.atomic_file import atomic_write
+from bertctl.core.config import GaitConfig, load_gait
+from bertctl.core.cpg import CpgParams
+from bertctl.core.push import PushSettings
+from bertctl.errors import ConfigError, InterruptError, StudyError
+from bertctl.rl.presets import RlPreset, get_preset
+from bertctl.rl.runs import RlRun, get_run, reap_dead_runs, run_folder
+from bertctl.robot.trial import TrialResult, TrialSettings
+from bertctl.study.storage import close_storage, display_url, open_storage, resolve_storage_url, session_scope
+from bertctl.study.tables import (
     CONDITION_NOMINAL,
     CONDITION_PUSH,
     LABEL_CPG_RL_HAND_TUNED,
@@ -38,12 +44,6 @@ from bertctl.episodes import (
     create_tables,
     next_episode_index,
 )
-from bertctl.errors import ConfigError, InterruptError, StudyError
-from bertctl.push import PushSettings
-from bertctl.rl_presets import RlPreset, get_preset
-from bertctl.rl_runs import RlRun, get_run, reap_dead_runs, run_folder
-from bertctl.storage import close_storage, display_url, open_storage, resolve_storage_url, session_scope
-from bertctl.trial import TrialResult, TrialSettings
 
 __all__ = [
     "KINDS",
@@ -135,7 +135,7 @@ class RunEvaluation:
 
     def summary(self) -> dict[str, Any]:
         """Means over the episodes (speed, reward, R) and the falls."""
-        from bertctl.stats import bootstrap_mean
+        from bertctl.core.stats import bootstrap_mean
 
         def estimate(key: str) -> dict[str, Any]:
             values = [e[key] for e in self.episodes if e[key] is not None and e[key] == e[key]]
@@ -184,7 +184,7 @@ def _cpg_choice(study: Any, gait: GaitConfig, choice: str) -> tuple[str, CpgPara
     """(candidate, params, trial number, episode label) of the CPG named by ``--cpg``."""
     from optuna.trial import TrialState
 
-    from bertctl.evaluate import HAND_TUNED, OPTIMIZED_ATTR
+    from bertctl.optimize.evaluation import HAND_TUNED, OPTIMIZED_ATTR
 
     optimized = study.user_attrs.get(OPTIMIZED_ATTR)
     if choice == "hand-tuned":
@@ -213,7 +213,7 @@ def _cpg_choice(study: Any, gait: GaitConfig, choice: str) -> tuple[str, CpgPara
 
 def make_env(run: RlRun, *, push: bool | None = None) -> Any:
     """The run's environment, as it trained (``push`` overrides whether episodes are pushed)."""
-    from bertctl.env import ResidualCpgEnv
+    from bertctl.rl.env import ResidualCpgEnv
 
     config = run.config
     gait = load_gait(run.gait)
@@ -382,8 +382,8 @@ def _open(request_storage: str | None) -> tuple[str, Any]:
 
 
 def _study_for(storage: Any, request: TrainRequest) -> Any:
-    from bertctl.evaluate import _pick_study
-    from bertctl.study import GAIT_ATTR, load_existing_study
+    from bertctl.optimize.evaluation import _pick_study
+    from bertctl.study.optuna_study import GAIT_ATTR, load_existing_study
 
     if request.kind == "scratch":
         gait = load_gait(request.gait or "")
@@ -399,8 +399,8 @@ def _study_for(storage: Any, request: TrainRequest) -> Any:
 
 
 def _new_run(storage: Any, url: str, request: TrainRequest, study: Any) -> int:
-    from bertctl.optimize import robot_description
-    from bertctl.study import GAIT_ATTR
+    from bertctl.optimize.optimizer import robot_description
+    from bertctl.study.optuna_study import GAIT_ATTR
 
     gait = load_gait(study.user_attrs[GAIT_ATTR])
     if request.kind == "residual":
@@ -714,7 +714,7 @@ def _stored_evaluation(engine: Any, run: RlRun, candidate: str, pushes: bool) ->
     """The run's whole final evaluation as stored (a resumed run's episodes included)."""
     import sqlalchemy as sa
 
-    from bertctl.episodes import Episode
+    from bertctl.study.tables import Episode
 
     with session_scope(engine) as session:
         rows = session.scalars(
@@ -784,7 +784,7 @@ def evaluate_run(
     """
     from sb3_contrib import TQC
 
-    from bertctl.evaluate import EVAL_SEED_BASE, _Candidate, _store_episode
+    from bertctl.optimize.evaluation import EVAL_SEED_BASE, _Candidate, _store_episode
 
     if not run.model_path or not Path(run.model_path).exists():
         raise StudyError(f"run {run.id} has no saved policy (its model file is missing)")
@@ -817,7 +817,7 @@ def evaluate_run(
 
 
 def _episode_candidate(run: RlRun, pushes: bool) -> str:
-    from bertctl.evaluate import PUSH_SUFFIX
+    from bertctl.optimize.evaluation import PUSH_SUFFIX
 
     return run.name + (PUSH_SUFFIX if pushes else "")
 
@@ -866,7 +866,7 @@ def list_runs(storage_url: str | None, study: str | None = None) -> list[dict[st
     Raises:
         StorageError: missing or broken storage.
     """
-    from bertctl.rl_runs import runs_of
+    from bertctl.rl.runs import runs_of
 
     _url, storage = _open(storage_url)
     try:

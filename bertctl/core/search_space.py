@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from bertctl.cpg import PARAM_RANGES, CpgParams
+from bertctl.core.cpg import PARAM_RANGES, CpgParams
 from bertctl.errors import ConfigError
 
 __all__ = ["ParamRange", "SearchSpace", "TrialLike", "parse_search_space"]

@@ -5,12 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from bertctl.actuator import ActuatorParams
-from bertctl.config import load_gait
-from bertctl.cpg import CpgParams, CpgSettings
+from bertctl.core.actuator import ActuatorParams
+from bertctl.core.config import load_gait
+from bertctl.core.cpg import CpgParams, CpgSettings
+from bertctl.core.noise import NoiseSettings
 from bertctl.errors import ConfigError
-from bertctl.noise import NoiseSettings
-from bertctl.trial import TrialResult, TrialSettings, run_trial
+from bertctl.robot.trial import TrialResult, TrialSettings, run_trial
 
 __all__ = ["SimulationRequest", "simulate_trial"]
 
@@ -37,7 +37,7 @@ def simulate_trial(request: SimulationRequest) -> TrialResult:
         ConfigError: unknown gait or parameter, value out of range, bad duration.
         ModelError: the URDF is missing or broken.
     """
-    from bertctl.backends.pybullet_sim import PyBulletSim, SimSettings
+    from bertctl.robot.pybullet_sim import PyBulletSim, SimSettings
 
     if not 0 <= request.seed < 2**63:
         raise ConfigError(f"--seed must be a non-negative integer below 2**63, got {request.seed}")

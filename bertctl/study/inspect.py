@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from bertctl.errors import ConfigError
-from bertctl.storage import close_storage, open_storage, resolve_storage_url, session_scope
+from bertctl.study.storage import close_storage, open_storage, resolve_storage_url, session_scope
 
 __all__ = ["list_studies", "list_trials"]
 
@@ -19,7 +19,7 @@ def list_studies(storage_url: str | None) -> list[dict[str, Any]]:
     import optuna
     import sqlalchemy as sa
 
-    from bertctl.episodes import Episode
+    from bertctl.study.tables import Episode
 
     storage = open_storage(
         resolve_storage_url(storage_url, must_exist=True), heartbeat=False, create=False, check_schema=False
@@ -61,8 +61,8 @@ def list_trials(storage_url: str | None, study_name: str | None, top: int | None
     """
     from optuna.trial import TrialState
 
-    from bertctl.evaluate import _pick_study
-    from bertctl.study import load_existing_study
+    from bertctl.optimize.evaluation import _pick_study
+    from bertctl.study.optuna_study import load_existing_study
 
     if top is not None and top < 1:
         raise ConfigError(f"--top must be at least 1, got {top}")

@@ -1,6 +1,6 @@
 """``bertctl report``: the paper's tables and figures, regenerated from what a study stores.
 
-Tables come from the evaluation episodes only (``bertctl.report_tables``). Figures: the
+Tables come from the evaluation episodes only (``bertctl.report.tables``). Figures: the
 optimization history, and, from a recorded trajectory of the optimized candidate (or the
 hand-tuned gait before any evaluation), the gait pattern, joint against motor velocity of the
 front-right leg, and for pronking studies the energy over one cycle. A trajectory that is not
@@ -25,8 +25,8 @@ from sqlalchemy.exc import SQLAlchemyError
 
 from bertctl import __version__
 from bertctl.errors import ConfigError, StorageError, StudyError
-from bertctl.report_tables import FORMATS, ReportTable, build_table, render_tables
-from bertctl.storage import close_storage, display_url, open_storage, resolve_storage_url, session_scope
+from bertctl.report.tables import FORMATS, ReportTable, build_table, render_tables
+from bertctl.study.storage import close_storage, display_url, open_storage, resolve_storage_url, session_scope
 
 __all__ = ["EXTENSIONS", "ReportRequest", "ReportResult", "build_report"]
 
@@ -152,11 +152,11 @@ def _finished_trials(storage: Any, study: Any) -> list[_Finished]:
 def _load(storage: Any, name: str) -> _StudyData:
     import optuna
 
-    from bertctl.config import load_gait
-    from bertctl.episodes import CONDITION_PUSH, episodes_of
-    from bertctl.evaluate import OPTIMIZED_ATTR
-    from bertctl.rl_runs import runs_of
-    from bertctl.study import GAIT_ATTR
+    from bertctl.core.config import load_gait
+    from bertctl.optimize.evaluation import OPTIMIZED_ATTR
+    from bertctl.rl.runs import runs_of
+    from bertctl.study.optuna_study import GAIT_ATTR
+    from bertctl.study.tables import CONDITION_PUSH, episodes_of
 
     study = optuna.load_study(study_name=name, storage=storage)
     trials = _finished_trials(storage, study)
@@ -193,7 +193,7 @@ def build_report(request: ReportRequest) -> ReportResult:
     start = time.perf_counter()
     url = resolve_storage_url(request.storage, must_exist=True)
     storage = open_storage(url, heartbeat=False, create=False, check_schema=False)
-    from bertctl.episodes import create_tables
+    from bertctl.study.tables import create_tables
 
     try:
         names = _study_names(storage, request.studies)
@@ -230,7 +230,7 @@ def _hand_tuned_level(data: _StudyData) -> float | None:
 
 
 def _figures(storage: Any, data: _StudyData, out: Path, result: ReportResult) -> list[tuple[str, Path]]:
-    from bertctl import figures
+    from bertctl.report import figures
 
     made: list[tuple[str, Path]] = []
     ylabel = "mean forward speed (m/s)" if data.gait.objective == "forward_speed" else "episode reward"
@@ -278,8 +278,8 @@ def _trajectory(storage: Any, data: _StudyData, candidate: str, result: ReportRe
     """The stored trajectory of ``candidate``, recorded (and stored) first if there is none."""
     import sqlalchemy as sa
 
-    from bertctl.episodes import Trajectory
-    from bertctl.evaluate import EVAL_SEED_BASE
+    from bertctl.optimize.evaluation import EVAL_SEED_BASE
+    from bertctl.study.tables import Trajectory
 
     seed = EVAL_SEED_BASE
     with session_scope(storage.engine) as session:
@@ -308,9 +308,9 @@ def _trajectory(storage: Any, data: _StudyData, candidate: str, result: ReportRe
 
 
 def _record(data: _StudyData, candidate: str, seed: int) -> bytes:
-    from bertctl.backends.pybullet_sim import PyBulletSim
-    from bertctl.cpg import CpgParams
-    from bertctl.trial import run_trial
+    from bertctl.core.cpg import CpgParams
+    from bertctl.robot.pybullet_sim import PyBulletSim
+    from bertctl.robot.trial import run_trial
 
     params = data.gait.hand_tuned
     if candidate != "hand-tuned":

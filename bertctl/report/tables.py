@@ -18,7 +18,9 @@ from dataclasses import dataclass, field
 from html import escape
 from typing import Any
 
-from bertctl.episodes import (
+from bertctl.core.stats import Estimate, bootstrap_mean
+from bertctl.errors import UnknownNameError
+from bertctl.study.tables import (
     CONDITION_NOMINAL,
     CONDITION_PUSH,
     LABEL_CPG_RL_HAND_TUNED,
@@ -27,8 +29,6 @@ from bertctl.episodes import (
     LABEL_RL_SCRATCH,
     Episode,
 )
-from bertctl.errors import UnknownNameError
-from bertctl.stats import Estimate, bootstrap_mean
 
 __all__ = ["FORMATS", "Cell", "ReportTable", "build_table", "render_tables"]
 

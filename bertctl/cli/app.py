@@ -21,8 +21,8 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
+from bertctl.cli.render import evaluation_table, fmt, metrics_table, optimize_table, progress_bar
 from bertctl.errors import BertctlError, ConfigError, InterruptError
-from bertctl.render import evaluation_table, fmt, metrics_table, optimize_table, progress_bar
 
 __all__ = ["app", "main"]
 
@@ -104,7 +104,7 @@ def simulate(
 
     Example: bertctl simulate trot --param step_length_m=0.04 --seed 3 --json
     """
-    from bertctl.simulation import SimulationRequest, simulate_trial
+    from bertctl.robot.simulation import SimulationRequest, simulate_trial
 
     rigid_k, rigid = _parse_stiffness(stiffness)
     if save_trajectory is not None and (save_trajectory.is_dir() or not save_trajectory.parent.is_dir()):
@@ -122,7 +122,7 @@ def simulate(
     )
     result = simulate_trial(request)
     if save_trajectory is not None:
-        from bertctl.trial import save_trajectory as save
+        from bertctl.robot.trial import save_trajectory as save
 
         written = save(result, save_trajectory)
         if not as_json:
@@ -134,8 +134,8 @@ def simulate(
 
 
 def _pipeline(request: Any, as_json: bool) -> None:
-    from bertctl.pipeline import comparison, run_pipeline
-    from bertctl.render import training_progress
+    from bertctl.cli.pipeline import comparison, run_pipeline
+    from bertctl.cli.render import training_progress
 
     with (
         progress_bar(stderr, f"optimize {request.study or request.gait}", request.trials) as trial_bar,
@@ -196,7 +196,7 @@ def demo(
 
     Example: bertctl demo --trials 40
     """
-    from bertctl.pipeline import PipelineRequest
+    from bertctl.cli.pipeline import PipelineRequest
 
     _pipeline(
         PipelineRequest(
@@ -233,8 +233,8 @@ def reproduce(
 
     Example: bertctl reproduce trot
     """
-    from bertctl.config import load_gait
-    from bertctl.pipeline import PipelineRequest
+    from bertctl.cli.pipeline import PipelineRequest
+    from bertctl.core.config import load_gait
 
     config = load_gait(gait)
     _pipeline(
@@ -283,9 +283,9 @@ def optimize(
 
     Example: bertctl optimize trot --trials 250 --n-jobs 2
     """
-    from bertctl.config import load_gait
-    from bertctl.optimize import OptimizeRequest
-    from bertctl.optimize import optimize as run
+    from bertctl.core.config import load_gait
+    from bertctl.optimize.optimizer import OptimizeRequest
+    from bertctl.optimize.optimizer import optimize as run
 
     budget = trials if trials is not None else load_gait(gait).paper_trials
     request = OptimizeRequest(
@@ -339,12 +339,12 @@ def evaluate(
 
     Example: bertctl evaluate --study trot --top 5 --episodes 5
     """
-    from bertctl.evaluate import EvaluateRequest
-    from bertctl.evaluate import evaluate as run
+    from bertctl.optimize.evaluation import EvaluateRequest
+    from bertctl.optimize.evaluation import evaluate as run
 
     if run_id is not None:
-        from bertctl.render import run_evaluation_table
-        from bertctl.training import evaluate_stored_run
+        from bertctl.cli.render import run_evaluation_table
+        from bertctl.rl.training import evaluate_stored_run
 
         with progress_bar(stderr, f"evaluate run-{run_id}", episodes) as update:
             result = evaluate_stored_run(storage, run_id, episodes, pushes, lambda d, t: update(d))
@@ -382,8 +382,8 @@ DeviceOpt = Annotated[str, typer.Option(help="torch device: auto, cpu or cuda.")
 
 
 def _train(request: Any, as_json: bool) -> None:
-    from bertctl.render import training_progress, training_table
-    from bertctl.training import train
+    from bertctl.cli.render import training_progress, training_table
+    from bertctl.rl.training import train
 
     label = f"resume run-{request.resume}" if request.resume is not None else f"train {request.kind}"
     with training_progress(stderr, label) as update, progress_bar(stderr, "evaluate", request.eval_episodes) as ep:
@@ -425,7 +425,7 @@ def train_residual(
 
     Example: bertctl train-residual --study trot --steps 100000
     """
-    from bertctl.training import TrainRequest
+    from bertctl.rl.training import TrainRequest
 
     _train(
         TrainRequest(
@@ -472,7 +472,7 @@ def train_scratch(
 
     Example: bertctl train-scratch trot --steps 100000
     """
-    from bertctl.training import TrainRequest
+    from bertctl.rl.training import TrainRequest
 
     _train(
         TrainRequest(
@@ -507,8 +507,8 @@ def runs(
 
     Example: bertctl runs --study trot
     """
-    from bertctl.render import runs_table
-    from bertctl.training import list_runs
+    from bertctl.cli.render import runs_table
+    from bertctl.rl.training import list_runs
 
     found = list_runs(storage, study)
     if as_json:
@@ -523,7 +523,7 @@ def presets() -> None:
 
     Example: bertctl presets
     """
-    from bertctl.rl_presets import PRESETS
+    from bertctl.rl.presets import PRESETS
 
     table = Table(title="TQC presets")
     for column in ("preset", "net", "grad steps / env step", "learning starts", "batch", "buffer", "about"):
@@ -567,8 +567,8 @@ def report(
 
     Example: bertctl report --study trot --format md --format html --out report
     """
-    from bertctl.report import ReportRequest, build_report
-    from bertctl.report_tables import FORMATS, render_tables
+    from bertctl.report.build import ReportRequest, build_report
+    from bertctl.report.tables import FORMATS, render_tables
 
     request = ReportRequest(
         studies=tuple(study or ()), storage=storage, formats=tuple(fmt or FORMATS), out=out, figures=not no_figures
@@ -593,7 +593,7 @@ def studies(
 
     Example: bertctl studies --storage studies/bertctl.db
     """
-    from bertctl.inspect import list_studies
+    from bertctl.study.inspect import list_studies
 
     rows = list_studies(storage)
     if as_json:
@@ -627,7 +627,7 @@ def trials(
 
     Example: bertctl trials --study trot --top 10
     """
-    from bertctl.inspect import list_trials
+    from bertctl.study.inspect import list_trials
 
     rows = list_trials(storage, study, top)
     if as_json:
@@ -670,7 +670,7 @@ def driver_stub(
 
     Example: bertctl driver-stub --port 7770 --inject tracking_loss@2000
     """
-    from bertctl.hardware.stub import DriverStub, StubSettings, parse_injection
+    from bertctl.testing.driver_stub import DriverStub, StubSettings, parse_injection
 
     settings = StubSettings(
         host=host,
@@ -693,7 +693,7 @@ def gaits(
 
     Example: bertctl gaits
     """
-    from bertctl.config import gait_names, load_gait
+    from bertctl.core.config import gait_names, load_gait
 
     configs = [load_gait(name) for name in gait_names()]
     if as_json:

@@ -6,9 +6,9 @@ from typing import Protocol
 
 import numpy as np
 
-from bertctl.kinematics import LegGeometry
-from bertctl.noise import TrialNoise
-from bertctl.sensors import Sensors, TrackingSample
+from bertctl.core.kinematics import LegGeometry
+from bertctl.core.noise import TrialNoise
+from bertctl.core.sensors import Sensors, TrackingSample
 
 __all__ = ["Backend"]
 

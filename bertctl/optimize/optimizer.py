@@ -25,12 +25,11 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from bertctl.config import GaitConfig, load_gait
+from bertctl.core.config import GaitConfig, load_gait
 from bertctl.errors import ConfigError, InterruptError, SimulationError, UnknownNameError
 from bertctl.hardware.client import HardwareFault
 from bertctl.hardware.protocol import DriverLostError
-from bertctl.storage import close_storage, display_url, open_storage, resolve_storage_url
-from bertctl.study import (
+from bertctl.study.optuna_study import (
     BASELINE_ATTR,
     FAULT_ATTR,
     WORKER_ATTR,
@@ -41,6 +40,7 @@ from bertctl.study import (
     retry_faulted_trials,
     worker_id,
 )
+from bertctl.study.storage import close_storage, display_url, open_storage, resolve_storage_url
 
 __all__ = ["BACKENDS", "SAMPLERS", "OptimizeRequest", "OptimizeSummary", "Progress", "optimize", "trial_seed"]
 
@@ -159,12 +159,12 @@ def make_sampler(name: str, seed: int, gait: GaitConfig) -> Any:
 
 def robot_description() -> dict[str, Any]:
     """The robot model and trial rules a study runs with (stored for provenance)."""
-    from bertctl.actuator import ActuatorParams
-    from bertctl.backends.pybullet_sim import SimSettings
-    from bertctl.cpg import CpgSettings
-    from bertctl.kinematics import LegGeometry
-    from bertctl.noise import NoiseSettings
-    from bertctl.trial import TrialSettings
+    from bertctl.core.actuator import ActuatorParams
+    from bertctl.core.cpg import CpgSettings
+    from bertctl.core.kinematics import LegGeometry
+    from bertctl.core.noise import NoiseSettings
+    from bertctl.robot.pybullet_sim import SimSettings
+    from bertctl.robot.trial import TrialSettings
 
     sim = asdict(SimSettings())
     sim["urdf_path"] = str(sim["urdf_path"])
@@ -185,7 +185,7 @@ class Objective:
         self.gait, self.backend, self.study_seed = gait, backend, study_seed
 
     def __call__(self, trial: Any) -> float:
-        from bertctl.trial import run_trial
+        from bertctl.robot.trial import run_trial
 
         trial.set_user_attr(WORKER_ATTR, worker_id())
         trial.set_user_attr("backend", self.backend.name)
@@ -239,7 +239,7 @@ def make_backend(kind: str, robot: str | None, token: str | None) -> Any:
         from bertctl.hardware.client import HardwareBackend
 
         return HardwareBackend(robot or "", token=token)
-    from bertctl.backends.pybullet_sim import PyBulletSim
+    from bertctl.robot.pybullet_sim import PyBulletSim
 
     return PyBulletSim()
 
@@ -258,7 +258,7 @@ def _run_worker(spec: _WorkerSpec, on_trial: Callable[[Any], None] | None = None
     import optuna
     from optuna.trial import TrialState
 
-    from bertctl.study import retry_faulted_trials
+    from bertctl.study.optuna_study import retry_faulted_trials
 
     optuna.logging.set_verbosity(optuna.logging.ERROR)  # failed trials are counted in the summary
     gait = load_gait(spec.gait)

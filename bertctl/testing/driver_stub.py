@@ -80,7 +80,7 @@ class DriverStub:
     """Serve one client at a time on ``settings.host:settings.port``."""
 
     def __init__(self, settings: StubSettings) -> None:
-        from bertctl.backends.pybullet_sim import PyBulletSim
+        from bertctl.robot.pybullet_sim import PyBulletSim
 
         self.settings = settings
         self.sim = PyBulletSim()
@@ -205,8 +205,8 @@ class DriverStub:
 
     def _reset(self, message: dict[str, Any]) -> dict[str, Any]:
         """The operator's reset, done by the simulation: the robot back at the start."""
-        from bertctl.controller import CpgController
-        from bertctl.noise import NoiseSettings, sample_noise
+        from bertctl.core.controller import CpgController
+        from bertctl.core.noise import NoiseSettings, sample_noise
 
         with self._lock:
             self.armed = False
@@ -291,13 +291,13 @@ class DriverStub:
 
 
 def _joint_names() -> tuple[str, ...]:
-    from bertctl.backends.pybullet_sim import JOINT_NAMES
+    from bertctl.robot.pybullet_sim import JOINT_NAMES
 
     return JOINT_NAMES
 
 
 def _standing_params() -> Any:
-    from bertctl.cpg import CpgParams
+    from bertctl.core.cpg import CpgParams
 
     return CpgParams(0.0, 0.0, 0.0, 10.0, 10.0)
 

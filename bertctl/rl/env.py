@@ -12,7 +12,7 @@ from the tracking samples of the step, with the terms in ``info``. Episodes end 
 With ``cpg=False`` (the RL-from-scratch baseline) there is no CPG: the action is the whole foot
 target in the CPG's own workspace, x = nominal ± ``SCRATCH_SCALE_M[0]`` and z from
 ``SCRATCH_Z_RANGE_M`` about the nominal point; the CPG slots of the observation then hold the
-last foot targets and a zero phase. ``push`` adds one lateral push per episode (``bertctl.push``).
+last foot targets and a zero phase. ``push`` adds one lateral push per episode (``bertctl.core.push``).
 At the end of an episode ``episode_result()`` measures it as a trial is measured.
 """
 
@@ -25,14 +25,14 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from bertctl.config import GaitConfig, load_gait
-from bertctl.controller import CpgController, FootTargets, motor_targets_rad
-from bertctl.cpg import CpgParams
+from bertctl.core.config import GaitConfig, load_gait
+from bertctl.core.controller import CpgController, FootTargets, motor_targets_rad
+from bertctl.core.cpg import CpgParams
+from bertctl.core.noise import NoiseSettings, sample_noise
+from bertctl.core.push import PushSettings, sample_push
+from bertctl.core.rewards import pronk_reward
 from bertctl.errors import ConfigError
-from bertctl.noise import NoiseSettings, sample_noise
-from bertctl.push import PushSettings, sample_push
-from bertctl.rewards import pronk_reward
-from bertctl.trial import TrialResult, TrialSettings, apply_push, measure_trial, termination_reason
+from bertctl.robot.trial import TrialResult, TrialSettings, apply_push, measure_trial, termination_reason
 
 __all__ = ["OBSERVATION_SIZE", "SCRATCH_SCALE_M", "SCRATCH_Z_RANGE_M", "ResidualCpgEnv", "register_envs"]
 
@@ -90,7 +90,7 @@ class ResidualCpgEnv(gym.Env):
     def _make_backend(self) -> Any:
         if self._backend_factory is not None:
             return self._backend_factory()
-        from bertctl.backends.pybullet_sim import PyBulletSim
+        from bertctl.robot.pybullet_sim import PyBulletSim
 
         return PyBulletSim()
 
@@ -228,4 +228,4 @@ def register_envs() -> None:
         for prefix, cpg in (("Residual", True), ("Scratch", False)):
             env_id = f"bertctl/{prefix}{name}-v0"
             if env_id not in gym.registry:
-                gym.register(id=env_id, entry_point="bertctl.env:ResidualCpgEnv", kwargs={"gait": gait, "cpg": cpg})
+                gym.register(id=env_id, entry_point="bertctl.rl.env:ResidualCpgEnv", kwargs={"gait": gait, "cpg": cpg})

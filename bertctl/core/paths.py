@@ -11,7 +11,7 @@ __all__ = ["default_urdf_path", "project_root", "studies_dir"]
 def project_root() -> Path:
     """The checkout bertctl runs from (``BERTCTL_HOME`` overrides it)."""
     env = os.environ.get("BERTCTL_HOME")
-    return Path(env) if env else Path(__file__).resolve().parents[1]
+    return Path(env) if env else Path(__file__).resolve().parents[2]
 
 
 def default_urdf_path() -> Path:

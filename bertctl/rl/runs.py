@@ -19,9 +19,9 @@ from typing import Any
 import sqlalchemy as sa
 from sqlalchemy.orm import Mapped, Session, mapped_column
 
-from bertctl.episodes import Base
 from bertctl.errors import StudyError
-from bertctl.study import pid_alive
+from bertctl.study.optuna_study import pid_alive
+from bertctl.study.tables import Base
 
 __all__ = [
     "RUN_STATUSES",
@@ -113,7 +113,7 @@ def run_folder(storage_url: str, run_id: int) -> Path:
     if url.get_backend_name() == "sqlite" and url.database not in (None, "", ":memory:"):
         db = Path(url.database)
         return db.with_name(db.stem + ".runs") / f"run-{run_id}"
-    from bertctl.paths import studies_dir
+    from bertctl.core.paths import studies_dir
 
     return studies_dir() / "runs" / (url.database or "default") / f"run-{run_id}"
 

@@ -11,12 +11,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from bertctl.cpg import CpgParams
+from bertctl.core.cpg import CpgParams
+from bertctl.core.gaits import pattern_names
+from bertctl.core.paths import studies_dir
+from bertctl.core.rewards import PronkWeights
+from bertctl.core.search_space import SearchSpace, parse_search_space
 from bertctl.errors import ConfigError, UnknownNameError
-from bertctl.gaits import pattern_names
-from bertctl.paths import studies_dir
-from bertctl.rewards import PronkWeights
-from bertctl.search_space import SearchSpace, parse_search_space
 
 __all__ = ["OBJECTIVES", "GaitConfig", "gait_names", "load_gait", "parse_gait"]
 
@@ -30,7 +30,7 @@ class GaitConfig:
 
     Attributes:
         name: the gait's name (the file's stem), e.g. ``trot``.
-        pattern: the phase pattern (a key of ``bertctl.gaits.PHASE_OFFSETS_RAD``).
+        pattern: the phase pattern (a key of ``bertctl.core.gaits.PHASE_OFFSETS_RAD``).
         description: what the gait is for.
         hand_tuned: the hand-tuned baseline parameters.
         objective: ``forward_speed`` (mean forward speed, m/s) or ``pronk_reward``.

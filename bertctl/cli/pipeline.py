@@ -14,10 +14,10 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from bertctl.evaluate import EvaluateRequest, EvaluationSummary, evaluate
-from bertctl.optimize import OptimizeRequest, OptimizeSummary, Progress, optimize
-from bertctl.report import ReportRequest, ReportResult, build_report
-from bertctl.training import TrainResult
+from bertctl.optimize.evaluation import EvaluateRequest, EvaluationSummary, evaluate
+from bertctl.optimize.optimizer import OptimizeRequest, OptimizeSummary, Progress, optimize
+from bertctl.report.build import ReportRequest, ReportResult, build_report
+from bertctl.rl.training import TrainResult
 
 __all__ = ["PipelineRequest", "PipelineResult", "run_pipeline"]
 
@@ -41,7 +41,7 @@ class PipelineRequest:
 
     def __post_init__(self) -> None:
         from bertctl.errors import ConfigError
-        from bertctl.rl_presets import get_preset
+        from bertctl.rl.presets import get_preset
 
         if self.rl_steps < 0:
             raise ConfigError(f"--rl-steps must be 0 (no RL stage) or more, got {self.rl_steps}")
@@ -105,7 +105,7 @@ def _train_residual(
 ) -> TrainResult | None:
     """The RL stage: reuse a finished run with these settings, resume an interrupted one, or
     start one."""
-    from bertctl.training import TrainRequest, find_run, train
+    from bertctl.rl.training import TrainRequest, find_run, train
 
     wanted = TrainRequest(
         kind="residual",
@@ -131,7 +131,7 @@ def _distinct_candidates(storage: str | None, study_name: str) -> int:
     import optuna
     from optuna.trial import TrialState
 
-    from bertctl.storage import close_storage, open_storage, resolve_storage_url
+    from bertctl.study.storage import close_storage, open_storage, resolve_storage_url
 
     opened = open_storage(resolve_storage_url(storage), heartbeat=False, create=False, check_schema=False)
     study = optuna.load_study(study_name=study_name, storage=opened)

@@ -10,10 +10,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bertctl import cpg
-from bertctl.actuator import HIP, KNEE
-from bertctl.gaits import phase_bias_matrix_rad, phase_offsets_rad
-from bertctl.kinematics import LegGeometry, inverse_kinematics
+from bertctl.core import cpg
+from bertctl.core.actuator import HIP, KNEE
+from bertctl.core.gaits import phase_bias_matrix_rad, phase_offsets_rad
+from bertctl.core.kinematics import LegGeometry, inverse_kinematics
 
 __all__ = ["CpgController", "FootTargets", "motor_targets_rad"]
 
@@ -42,7 +42,7 @@ def motor_targets_rad(
 
 
 class CpgController:
-    """Stateful shell around ``bertctl.cpg``: integrates the oscillators and yields foot targets."""
+    """Stateful shell around ``bertctl.core.cpg``: integrates the oscillators and yields foot targets."""
 
     def __init__(
         self,

@@ -1,6 +1,6 @@
 """The PyBullet backend: bert's URDF driven through the series-elastic actuator model.
 
-The actuators live outside PyBullet (``bertctl.actuator``): every physics step reads the joints
+The actuators live outside PyBullet (``bertctl.core.actuator``): every physics step reads the joints
 with one batched call, integrates the motors, and writes the spring torques with one batched
 ``TORQUE_CONTROL`` call (a torque lasts one ``stepSimulation``). PyBullet's default velocity
 motors are disabled first, or they would fight the springs.
@@ -15,20 +15,20 @@ from pathlib import Path
 
 import numpy as np
 
-from bertctl.actuator import (
+from bertctl.core.actuator import (
     ActuatorParams,
     motor_step_lists,
     paper_torques_from_urdf,
     sea_step,
     urdf_from_paper,
 )
-from bertctl.backends._quiet import quiet_stdout
+from bertctl.core.gaits import LEGS
+from bertctl.core.kinematics import LegGeometry
+from bertctl.core.noise import TrialNoise
+from bertctl.core.paths import default_urdf_path
+from bertctl.core.sensors import Sensors, TrackingSample
 from bertctl.errors import ConfigError, ModelError, SimulationError
-from bertctl.gaits import LEGS
-from bertctl.kinematics import LegGeometry
-from bertctl.noise import TrialNoise
-from bertctl.paths import default_urdf_path
-from bertctl.sensors import Sensors, TrackingSample
+from bertctl.robot._quiet import quiet_stdout
 
 __all__ = ["JOINT_NAMES", "PyBulletSim", "SimSettings"]
 
@@ -80,7 +80,7 @@ class SimSettings:
 
 
 class PyBulletSim:
-    """A PyBullet simulation of bert in DIRECT mode; implements ``bertctl.backends.Backend``.
+    """A PyBullet simulation of bert in DIRECT mode; implements ``bertctl.robot.Backend``.
 
     One instance owns one ``BulletClient``: create it inside the process that uses it.
     """
@@ -188,7 +188,7 @@ class PyBulletSim:
             )
 
     def _standing_paper_angles(self) -> np.ndarray:
-        from bertctl.kinematics import inverse_kinematics
+        from bertctl.core.kinematics import inverse_kinematics
 
         g = self.geometry
         q1, q2 = inverse_kinematics(np.array([g.nominal_foot_x_m]), np.array([g.nominal_foot_z_m]), g)

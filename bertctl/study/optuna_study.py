@@ -16,7 +16,7 @@ from dataclasses import asdict
 from typing import Any
 
 from bertctl import __version__
-from bertctl.config import GaitConfig
+from bertctl.core.config import GaitConfig
 from bertctl.errors import StudyError
 
 __all__ = [
