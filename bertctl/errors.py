@@ -5,10 +5,12 @@ from __future__ import annotations
 __all__ = [
     "BertctlError",
     "ConfigError",
+    "DuplicateKeyError",
     "InterruptError",
     "ModelError",
     "SimulationError",
     "StorageError",
+    "StorageFault",
     "StudyError",
     "UnknownNameError",
 ]
@@ -41,8 +43,21 @@ class SimulationError(BertctlError):
     exit_code = 1
 
 
-class StorageError(ConfigError):
-    """The study storage cannot be opened: unreachable server, a file that is not a database."""
+class StorageError(BertctlError):
+    """The storage cannot be used as given: a bad URL, a missing folder, a corrupt, foreign or
+    read-only file, an unreachable server. Bad input: nothing was written."""
+
+
+class StorageFault(BertctlError):  # noqa: N818 - a fault, as HardwareFault
+    """The storage failed while a command was running: a lock held past the timeout, a full
+    disk, a connection lost. What was committed before stays."""
+
+    exit_code = 1
+
+
+class DuplicateKeyError(StorageFault):
+    """A row's key was taken by another process meanwhile (``session_scope`` raises it so that
+    the caller can pick another key)."""
 
 
 class StudyError(ConfigError):

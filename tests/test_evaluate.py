@@ -17,8 +17,9 @@ from sqlalchemy.orm import Session
 
 from bertctl.core.stats import bootstrap_mean
 from bertctl.errors import StorageError, StudyError
-from bertctl.optimize.evaluation import EVAL_SEED_BASE, OPTIMIZED_ATTR, EvaluateRequest, evaluate
+from bertctl.optimize.evaluation import EvaluateRequest, evaluate
 from bertctl.optimize.optimizer import OptimizeRequest, optimize
+from bertctl.study.episodes import EVAL_SEED_BASE, OPTIMIZED_ATTR
 from bertctl.study.tables import Episode, episodes_of
 from tests.conftest import bertctl_command
 

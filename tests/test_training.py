@@ -20,9 +20,10 @@ import pytest
 import sqlalchemy as sa
 from sqlalchemy.orm import Session
 
-from bertctl.optimize.evaluation import EVAL_SEED_BASE, EvaluateRequest, evaluate
+from bertctl.optimize.evaluation import EvaluateRequest, evaluate
 from bertctl.optimize.optimizer import OptimizeRequest, optimize
 from bertctl.rl.runs import RlRun
+from bertctl.study.episodes import EVAL_SEED_BASE
 from bertctl.study.tables import (
     CONDITION_PUSH,
     LABEL_CPG_RL_HAND_TUNED,

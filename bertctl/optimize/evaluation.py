@@ -9,59 +9,46 @@ as "the optimized CPG" (``bertctl_optimized_cpg``), which later commands build o
 
 from __future__ import annotations
 
-import datetime as dt
 import json
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
-from sqlalchemy.orm import Session
-
-from bertctl import __version__
 from bertctl.core.config import GaitConfig, load_gait
 from bertctl.core.cpg import CpgParams
 from bertctl.core.push import PushSettings
-from bertctl.core.stats import Estimate, bootstrap_mean
 from bertctl.errors import ConfigError, StudyError
+from bertctl.robot.factory import check_backend, make_backend, robot_description
+from bertctl.study.episodes import (
+    EVAL_SEED_BASE,
+    HAND_TUNED,
+    OPTIMIZED_ATTR,
+    Candidate,
+    CandidateStats,
+    candidate_stats,
+    pushed,
+    store_episode,
+)
 from bertctl.study.optuna_study import (
     BASELINE_ATTR,
     GAIT_ATTR,
     load_existing_study,
+    pick_study,
     reap_dead_trials,
     record_invocation,
 )
-from bertctl.study.storage import close_storage, display_url, open_storage, resolve_storage_url, session_scope
-from bertctl.study.tables import (
-    CONDITION_NOMINAL,
-    CONDITION_PUSH,
-    LABEL_HAND_TUNED,
-    LABEL_OPTIMIZED_CANDIDATE,
-    Episode,
-    create_tables,
-    episodes_of,
-    finite_or_none,
-    next_episode_index,
-)
+from bertctl.study.storage import display_url, opened_storage, resolve_storage_url, session_scope
+from bertctl.study.tables import create_tables, next_episode_index
 
 __all__ = [
-    "EVAL_SEED_BASE",
-    "HAND_TUNED",
-    "OPTIMIZED_ATTR",
-    "CandidateStats",
     "EvaluateRequest",
     "EvaluationSummary",
-    "candidate_stats",
     "evaluate",
 ]
 
-EVAL_SEED_BASE = 10**12  # far above every trial seed (study_seed * 1_000_003 + trial number)
-HAND_TUNED = "hand-tuned"
-OPTIMIZED_ATTR = "bertctl_optimized_cpg"
-LABELS = {HAND_TUNED: LABEL_HAND_TUNED}
 MAX_FAULT_RETRIES = 3
-PUSH_SUFFIX = "@push"
 log = logging.getLogger(__name__)
 
 
@@ -85,32 +72,9 @@ class EvaluateRequest:
             raise ConfigError(f"--top must be at least 1, got {self.top}")
         if self.episodes < 1:
             raise ConfigError(f"--episodes must be at least 1, got {self.episodes}")
-        from bertctl.optimize.optimizer import check_backend
-
         check_backend(self.backend, self.robot)
         if self.pushes and self.backend != "sim":
             raise ConfigError("--pushes needs the sim backend (nobody pushes the real robot from here)")
-
-
-@dataclass
-class CandidateStats:
-    """A candidate's stored episodes, summarized."""
-
-    candidate: str
-    trial_number: int | None
-    params: dict[str, float]
-    trial_value: float | None
-    objective: Estimate
-    speed_mps: Estimate
-    mean_ratio: Estimate
-    falls: int
-
-    def as_dict(self) -> dict[str, Any]:
-        """Plain JSON-able data."""
-        data = asdict(self)
-        for key in ("objective", "speed_mps", "mean_ratio"):
-            data[key] = getattr(self, key).as_dict()
-        return data
 
 
 @dataclass
@@ -144,33 +108,7 @@ class EvaluationSummary:
         }
 
 
-@dataclass(frozen=True)
-class _Candidate:
-    """What an episode evaluates; ``label`` None means the label of ``name`` (LABELS)."""
-
-    name: str
-    trial_number: int | None
-    params: CpgParams | None
-    trial_value: float | None
-    label: str | None = None
-    condition: str = CONDITION_NOMINAL
-    run_id: int | None = None
-
-
-def _pick_study(storage: Any, requested: str | None) -> str:
-    import optuna
-
-    if requested:
-        return requested
-    names = sorted(optuna.get_all_study_names(storage))
-    if len(names) == 1:
-        return names[0]
-    if not names:
-        raise StudyError("the storage holds no study; run bertctl optimize first")
-    raise StudyError(f"the storage holds several studies ({', '.join(names)}); choose one with --study")
-
-
-def _candidates(study: Any, gait: GaitConfig, top: int) -> list[_Candidate]:
+def _candidates(study: Any, gait: GaitConfig, top: int) -> list[Candidate]:
     from optuna.trial import TrialState
 
     finished = [
@@ -179,7 +117,7 @@ def _candidates(study: Any, gait: GaitConfig, top: int) -> list[_Candidate]:
         if not t.user_attrs.get(BASELINE_ATTR)
     ]
     finished.sort(key=lambda t: t.value, reverse=True)
-    chosen: list[_Candidate] = []
+    chosen: list[Candidate] = []
     seen: set[tuple[float, ...]] = set()
     for trial in finished:
         params = CpgParams.from_mapping(
@@ -189,7 +127,7 @@ def _candidates(study: Any, gait: GaitConfig, top: int) -> list[_Candidate]:
         if key in seen:  # a retried trial runs the same parameters again
             continue
         seen.add(key)
-        chosen.append(_Candidate(f"trial-{trial.number}", trial.number, params, trial.value))
+        chosen.append(Candidate(f"trial-{trial.number}", trial.number, params, trial.value))
         if len(chosen) == top:
             return chosen
     raise StudyError(
@@ -208,15 +146,20 @@ def evaluate(request: EvaluateRequest, on_episode: Callable[[int, int], None] | 
     Raises:
         StorageError, StudyError, ConfigError: bad input; nothing is written.
     """
-    import optuna
-
-    from bertctl.optimize.optimizer import make_backend
-
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
     start = time.perf_counter()
     url = resolve_storage_url(request.storage, must_exist=True)
-    storage = open_storage(url, heartbeat=True, create=False)
-    study = load_existing_study(storage, _pick_study(storage, request.study))
+    with opened_storage(url, heartbeat=True, create=False) as storage:
+        return _evaluate(request, storage, url, on_episode, start)
+
+
+def _evaluate(
+    request: EvaluateRequest,
+    storage: Any,
+    url: str,
+    on_episode: Callable[[int, int], None] | None,
+    start: float,
+) -> EvaluationSummary:
+    study = load_existing_study(storage, pick_study(storage, request.study))
     gait_name = study.user_attrs.get(GAIT_ATTR)
     if gait_name is None:
         raise StudyError(f"study {study.study_name!r} was not made by bertctl optimize")
@@ -230,7 +173,7 @@ def evaluate(request: EvaluateRequest, on_episode: Callable[[int, int], None] | 
         study.user_attrs.get("bertctl_config", {}),
         {"command": "evaluate", "top": request.top, "episodes": request.episodes},
     )
-    everyone = [_Candidate(HAND_TUNED, None, gait.hand_tuned, None), *candidates]
+    everyone = [Candidate(HAND_TUNED, None, gait.hand_tuned, None), *candidates]
     if request.pushes:
         everyone = [pushed(c) for c in everyone]
     push = PushSettings() if request.pushes else None
@@ -268,7 +211,6 @@ def evaluate(request: EvaluateRequest, on_episode: Callable[[int, int], None] | 
                 "episodes": best.objective.n,
             },
         )
-    close_storage(storage)
     return EvaluationSummary(
         study=study.study_name,
         storage=display_url(url),
@@ -283,17 +225,11 @@ def evaluate(request: EvaluateRequest, on_episode: Callable[[int, int], None] | 
     )
 
 
-def pushed(candidate: _Candidate) -> _Candidate:
-    """The same candidate, evaluated with lateral pushes: its episodes are kept apart."""
-    label = candidate.label or LABELS.get(candidate.name, LABEL_OPTIMIZED_CANDIDATE)
-    return replace(candidate, name=f"{candidate.name}{PUSH_SUFFIX}", label=label, condition=CONDITION_PUSH)
-
-
 def _run_episodes(
     engine: Any,
     study_name: str,
     gait: GaitConfig,
-    candidates: list[_Candidate],
+    candidates: list[Candidate],
     episodes: int,
     top_up: bool,
     backend: Any,
@@ -302,8 +238,6 @@ def _run_episodes(
 ) -> int:
     """Run and store ``episodes`` new episodes per candidate (with ``top_up``, only as many as
     it lacks to have ``episodes``); each row is committed as soon as its episode ends."""
-    from bertctl.optimize.optimizer import robot_description
-
     config = json.dumps({"gait": gait.name, "robot": robot_description()})
     todo = {}
     for candidate in candidates:
@@ -317,29 +251,11 @@ def _run_episodes(
                 index = next_episode_index(session, study_name, candidate.name)
             seed = EVAL_SEED_BASE + index
             result = _run_episode(gait, candidate.params, backend, seed, push)
-            _store_episode(engine, study_name, candidate, index, seed, result, config)
+            store_episode(engine, study_name, candidate, index, seed, result, config)
             done += 1
             if on_episode is not None:
                 on_episode(done, total)
     return done
-
-
-def _store_episode(
-    engine: Any, study_name: str, candidate: _Candidate, index: int, seed: int, result: Any, config: str
-) -> None:
-    """Insert the episode; if another evaluate took its index meanwhile, the next free index
-    (and its seed) is what this episode becomes known as: an episode is never lost."""
-    from sqlalchemy.exc import IntegrityError
-
-    for _ in range(10):
-        try:
-            with Session(engine) as session, session.begin():
-                session.add(_episode_row(study_name, candidate, index, seed, result, config))
-            return
-        except IntegrityError:
-            with session_scope(engine) as session:
-                index = next_episode_index(session, study_name, candidate.name)
-    raise StudyError(f"could not store an episode of {candidate.name}: its index kept being taken")
 
 
 def _run_episode(gait: GaitConfig, params: CpgParams, backend: Any, seed: int, push: PushSettings | None) -> Any:
@@ -353,53 +269,3 @@ def _run_episode(gait: GaitConfig, params: CpgParams, backend: Any, seed: int, p
         except HardwareFault as fault:
             log.warning("episode with seed %d hit a %s fault; running it again", seed, fault.kind)
     raise StudyError(f"the episode with seed {seed} hit {MAX_FAULT_RETRIES} hardware faults in a row; stopping")
-
-
-def _episode_row(study_name: str, candidate: _Candidate, index: int, seed: int, result: Any, config: str) -> Episode:
-    return Episode(
-        study_name=study_name,
-        candidate=candidate.name,
-        label=candidate.label or LABELS.get(candidate.name, LABEL_OPTIMIZED_CANDIDATE),
-        condition=candidate.condition,
-        run_id=candidate.run_id,
-        trial_number=candidate.trial_number,
-        episode_index=index,
-        seed=seed,
-        params_json=json.dumps(result.params),
-        objective=result.objective,
-        speed_mps=result.speed_mps,
-        mean_ratio=finite_or_none(result.mean_ratio),
-        reward=result.reward,
-        max_height_gain_m=result.max_height_gain_m,
-        termination=result.termination,
-        fell=result.fell,
-        duration_s=result.duration_s,
-        metrics_json=json.dumps(result.as_dict(), allow_nan=True),
-        config_json=config,
-        backend=result.backend,
-        bertctl_version=__version__,
-        created_at=dt.datetime.now(dt.UTC),
-    )
-
-
-def candidate_stats(
-    session: Any,
-    study_name: str,
-    candidate: str,
-    trial_number: int | None,
-    params: dict[str, float],
-    trial_value: float | None,
-    condition: str = CONDITION_NOMINAL,
-) -> CandidateStats:
-    """Statistics over every stored episode of one candidate (under one condition)."""
-    rows = episodes_of(session, study_name, candidate, condition)
-    return CandidateStats(
-        candidate=candidate,
-        trial_number=trial_number,
-        params=params,
-        trial_value=trial_value,
-        objective=bootstrap_mean([r.objective for r in rows]),
-        speed_mps=bootstrap_mean([r.speed_mps for r in rows]),
-        mean_ratio=bootstrap_mean([r.mean_ratio for r in rows if r.mean_ratio is not None]),
-        falls=sum(r.fell for r in rows),
-    )

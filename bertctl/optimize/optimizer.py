@@ -29,6 +29,7 @@ from bertctl.core.config import GaitConfig, load_gait
 from bertctl.errors import ConfigError, InterruptError, SimulationError, UnknownNameError
 from bertctl.hardware.client import HardwareFault
 from bertctl.hardware.protocol import DriverLostError
+from bertctl.robot.factory import BACKENDS, check_backend, make_backend, robot_description
 from bertctl.study.optuna_study import (
     BASELINE_ATTR,
     FAULT_ATTR,
@@ -46,7 +47,6 @@ __all__ = ["BACKENDS", "SAMPLERS", "OptimizeRequest", "OptimizeSummary", "Progre
 
 log = logging.getLogger(__name__)
 SAMPLERS: tuple[str, ...] = ("tpe", "cmaes", "random")
-BACKENDS: tuple[str, ...] = ("sim", "hardware")
 _POLL_S = 0.5
 # Trial seeds are seed * 1_000_003 + trial number: below evaluate's 10**12 for any seed up to this.
 MAX_SEED = 100_000
@@ -157,27 +157,6 @@ def make_sampler(name: str, seed: int, gait: GaitConfig) -> Any:
     return optuna.samplers.RandomSampler(seed=seed)
 
 
-def robot_description() -> dict[str, Any]:
-    """The robot model and trial rules a study runs with (stored for provenance)."""
-    from bertctl.core.actuator import ActuatorParams
-    from bertctl.core.cpg import CpgSettings
-    from bertctl.core.kinematics import LegGeometry
-    from bertctl.core.noise import NoiseSettings
-    from bertctl.robot.pybullet_sim import SimSettings
-    from bertctl.robot.trial import TrialSettings
-
-    sim = asdict(SimSettings())
-    sim["urdf_path"] = str(sim["urdf_path"])
-    return {
-        "actuator": asdict(ActuatorParams()),
-        "geometry": asdict(LegGeometry()),
-        "cpg": asdict(CpgSettings()),
-        "simulation": sim,
-        "noise": asdict(NoiseSettings()),
-        "trial": asdict(TrialSettings()),
-    }
-
-
 class Objective:
     """One trial: sample parameters, run them on the backend, store every metric on the trial."""
 
@@ -219,29 +198,6 @@ class _WorkerSpec:
     backend: str = "sim"
     robot: str | None = None
     token: str | None = None
-
-
-def check_backend(kind: str, robot: str | None) -> None:
-    """A known backend, with the robot's address where it needs one.
-
-    Raises:
-        UnknownNameError, ConfigError: otherwise.
-    """
-    if kind not in BACKENDS:
-        raise UnknownNameError(f"unknown backend {kind!r}; known: {', '.join(BACKENDS)}")
-    if kind == "hardware" and not robot:
-        raise ConfigError("--backend hardware needs --robot HOST:PORT")
-
-
-def make_backend(kind: str, robot: str | None, token: str | None) -> Any:
-    """The backend trials run on: the PyBullet model, or a robot driver at ``robot``."""
-    if kind == "hardware":
-        from bertctl.hardware.client import HardwareBackend
-
-        return HardwareBackend(robot or "", token=token)
-    from bertctl.robot.pybullet_sim import PyBulletSim
-
-    return PyBulletSim()
 
 
 def _counts(study: Any) -> dict[Any, int]:

@@ -153,8 +153,8 @@ def _load(storage: Any, name: str) -> _StudyData:
     import optuna
 
     from bertctl.core.config import load_gait
-    from bertctl.optimize.evaluation import OPTIMIZED_ATTR
     from bertctl.rl.runs import runs_of
+    from bertctl.study.episodes import OPTIMIZED_ATTR
     from bertctl.study.optuna_study import GAIT_ATTR
     from bertctl.study.tables import CONDITION_PUSH, episodes_of
 
@@ -278,7 +278,7 @@ def _trajectory(storage: Any, data: _StudyData, candidate: str, result: ReportRe
     """The stored trajectory of ``candidate``, recorded (and stored) first if there is none."""
     import sqlalchemy as sa
 
-    from bertctl.optimize.evaluation import EVAL_SEED_BASE
+    from bertctl.study.episodes import EVAL_SEED_BASE
     from bertctl.study.tables import Trajectory
 
     seed = EVAL_SEED_BASE

@@ -184,7 +184,7 @@ def _cpg_choice(study: Any, gait: GaitConfig, choice: str) -> tuple[str, CpgPara
     """(candidate, params, trial number, episode label) of the CPG named by ``--cpg``."""
     from optuna.trial import TrialState
 
-    from bertctl.optimize.evaluation import HAND_TUNED, OPTIMIZED_ATTR
+    from bertctl.study.episodes import HAND_TUNED, OPTIMIZED_ATTR
 
     optimized = study.user_attrs.get(OPTIMIZED_ATTR)
     if choice == "hand-tuned":
@@ -382,8 +382,7 @@ def _open(request_storage: str | None) -> tuple[str, Any]:
 
 
 def _study_for(storage: Any, request: TrainRequest) -> Any:
-    from bertctl.optimize.evaluation import _pick_study
-    from bertctl.study.optuna_study import GAIT_ATTR, load_existing_study
+    from bertctl.study.optuna_study import GAIT_ATTR, load_existing_study, pick_study
 
     if request.kind == "scratch":
         gait = load_gait(request.gait or "")
@@ -392,14 +391,14 @@ def _study_for(storage: Any, request: TrainRequest) -> Any:
         if study.user_attrs.get(GAIT_ATTR) != gait.name:
             raise StudyError(f"study {name!r} is not a {gait.name} study")
         return study
-    study = load_existing_study(storage, _pick_study(storage, request.study))
+    study = load_existing_study(storage, pick_study(storage, request.study))
     if study.user_attrs.get(GAIT_ATTR) is None:
         raise StudyError(f"study {study.study_name!r} was not made by bertctl optimize")
     return study
 
 
 def _new_run(storage: Any, url: str, request: TrainRequest, study: Any) -> int:
-    from bertctl.optimize.optimizer import robot_description
+    from bertctl.robot.factory import robot_description
     from bertctl.study.optuna_study import GAIT_ATTR
 
     gait = load_gait(study.user_attrs[GAIT_ATTR])
@@ -784,7 +783,7 @@ def evaluate_run(
     """
     from sb3_contrib import TQC
 
-    from bertctl.optimize.evaluation import EVAL_SEED_BASE, _Candidate, _store_episode
+    from bertctl.study.episodes import EVAL_SEED_BASE, Candidate, store_episode
 
     if not run.model_path or not Path(run.model_path).exists():
         raise StudyError(f"run {run.id} has no saved policy (its model file is missing)")
@@ -798,7 +797,7 @@ def evaluate_run(
         label = f"{run.label}@checkpoint"
     params = CpgParams.from_mapping(json.loads(run.cpg_params_json)) if run.cpg_params_json else None
     trial_number = run.config.get("cpg_trial_number")
-    candidate = _Candidate(name, trial_number, params, None, label=label, condition=condition, run_id=run.id)
+    candidate = Candidate(name, trial_number, params, None, label=label, condition=condition, run_id=run.id)
     config = json.dumps({"gait": run.gait, "run": run.id, "run_config": run.config})
     rows = []
     try:
@@ -807,7 +806,7 @@ def evaluate_run(
                 index = next_episode_index(session, run.study_name, name)
             seed = EVAL_SEED_BASE + index
             result = _policy_episode(model, env, seed)
-            _store_episode(engine, run.study_name, candidate, index, seed, result, config)
+            store_episode(engine, run.study_name, candidate, index, seed, result, config)
             rows.append(_episode_summary(result))
             if on_episode is not None:
                 on_episode(done, episodes)
@@ -817,7 +816,7 @@ def evaluate_run(
 
 
 def _episode_candidate(run: RlRun, pushes: bool) -> str:
-    from bertctl.optimize.evaluation import PUSH_SUFFIX
+    from bertctl.study.episodes import PUSH_SUFFIX
 
     return run.name + (PUSH_SUFFIX if pushes else "")
 

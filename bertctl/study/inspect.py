@@ -61,13 +61,12 @@ def list_trials(storage_url: str | None, study_name: str | None, top: int | None
     """
     from optuna.trial import TrialState
 
-    from bertctl.optimize.evaluation import _pick_study
-    from bertctl.study.optuna_study import load_existing_study
+    from bertctl.study.optuna_study import load_existing_study, pick_study
 
     if top is not None and top < 1:
         raise ConfigError(f"--top must be at least 1, got {top}")
     storage = open_storage(resolve_storage_url(storage_url, must_exist=True), heartbeat=False, create=False)
-    study = load_existing_study(storage, _pick_study(storage, study_name))
+    study = load_existing_study(storage, pick_study(storage, study_name))
     trials = study.get_trials(deepcopy=False)
     if top is not None:
         trials = sorted((t for t in trials if t.state == TrialState.COMPLETE), key=lambda t: t.value, reverse=True)

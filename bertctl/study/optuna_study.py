@@ -26,6 +26,7 @@ __all__ = [
     "WORKER_ATTR",
     "create_or_load_study",
     "load_existing_study",
+    "pick_study",
     "provenance",
     "reap_dead_trials",
     "record_invocation",
@@ -192,3 +193,21 @@ def retry_faulted_trials(study: Any) -> list[int]:
         if faulted and trial.number not in retried and retry_trial(study, trial):
             queued.append(trial.number)
     return queued
+
+
+def pick_study(storage: Any, requested: str | None) -> str:
+    """The study a command works on: ``requested``, or the storage's only study.
+
+    Raises:
+        StudyError: no study, or several and none requested.
+    """
+    import optuna
+
+    if requested:
+        return requested
+    names = sorted(optuna.get_all_study_names(storage))
+    if len(names) == 1:
+        return names[0]
+    if not names:
+        raise StudyError("the storage holds no study; run bertctl optimize first")
+    raise StudyError(f"the storage holds several studies ({', '.join(names)}); choose one with --study")

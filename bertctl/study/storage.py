@@ -19,11 +19,11 @@ from typing import Any
 
 import sqlalchemy as sa
 from sqlalchemy.engine import make_url
-from sqlalchemy.exc import ArgumentError, SQLAlchemyError
+from sqlalchemy.exc import ArgumentError, IntegrityError, OperationalError, SQLAlchemyError
 from sqlalchemy.orm import Session
 
 from bertctl.core.paths import studies_dir
-from bertctl.errors import StorageError
+from bertctl.errors import DuplicateKeyError, StorageError, StorageFault
 
 __all__ = [
     "DEFAULT_DB_NAME",
@@ -33,8 +33,10 @@ __all__ = [
     "default_storage_url",
     "display_url",
     "open_storage",
+    "opened_storage",
     "resolve_storage_url",
     "session_scope",
+    "translate_errors",
 ]
 
 DEFAULT_DB_NAME = "bertctl.db"
@@ -186,22 +188,79 @@ def _reason(exc: BaseException) -> str:
     return text[0] if text else type(exc).__name__
 
 
+def storage_fault(exc: BaseException) -> StorageFault:
+    """The ``StorageFault`` (or ``DuplicateKeyError``) a database error met while running becomes."""
+    if isinstance(exc, IntegrityError):
+        return DuplicateKeyError(f"a row's key was taken meanwhile: {_reason(exc)}")
+    return StorageFault(f"the storage failed while running: {_reason(exc)}")
+
+
+@contextlib.contextmanager
+def translate_errors() -> Iterator[None]:
+    """Turn database errors raised inside the block (by SQLAlchemy or Optuna's storage) into
+    ``StorageFault`` (exit 1), ``DuplicateKeyError`` for a key taken meanwhile."""
+    import optuna
+
+    try:
+        yield
+    except (SQLAlchemyError, sqlite3.Error, optuna.exceptions.StorageInternalError) as exc:
+        cause = exc.__cause__ if isinstance(exc.__cause__, SQLAlchemyError) else exc
+        raise storage_fault(cause) from None
+
+
 @contextlib.contextmanager
 def session_scope(engine: sa.Engine) -> Iterator[Session]:
-    """One database session that commits on success, rolls back on error, and turns database
-    errors into ``StorageError``."""
+    """One database session that commits on success and rolls back on error.
+
+    Raises:
+        DuplicateKeyError: an insert met a key another process took meanwhile (the caller may
+            pick another key and try again).
+        StorageFault: any other database error (locked past the timeout, disk full, connection
+            lost): a fault while running, not bad input.
+    """
     session = Session(engine)
     try:
         yield session
         session.commit()
-    except SQLAlchemyError as exc:
+    except (IntegrityError, OperationalError, SQLAlchemyError) as exc:
         session.rollback()
-        raise StorageError(f"database error: {_reason(exc)}") from None
+        raise storage_fault(exc) from None
     except BaseException:
         session.rollback()
         raise
     finally:
         session.close()
+
+
+@contextlib.contextmanager
+def opened_storage(
+    url: str | None,
+    *,
+    must_exist: bool = False,
+    heartbeat: bool = True,
+    create: bool = True,
+    check_schema: bool = True,
+) -> Iterator[Any]:
+    """Optuna's RDB storage at ``url`` (resolved with ``resolve_storage_url``), closed on every
+    path out of the block; database errors inside it become ``StorageFault``.
+
+    ``with opened_storage(request.storage, must_exist=True, create=False) as storage: ...``
+
+    Raises:
+        StorageError: the storage cannot be used as given (bad input; nothing written).
+        StorageFault: it failed while the block ran.
+    """
+    storage = open_storage(
+        resolve_storage_url(url, must_exist=must_exist),
+        heartbeat=heartbeat,
+        create=create,
+        check_schema=check_schema,
+    )
+    try:
+        with translate_errors():
+            yield storage
+    finally:
+        close_storage(storage)
 
 
 def close_storage(storage: Any) -> None:

@@ -1,4 +1,4 @@
-"""bertctl's own table beside Optuna's: one row per evaluation episode.
+"""bertctl's own tables beside Optuna's: evaluation episodes, RL runs, stored trajectories.
 
 Optuna keeps the optimization trials; re-evaluations of candidates (and, later, of RL
 policies) are episodes that belong to no trial, so they live here. The schema is versioned in
@@ -23,14 +23,17 @@ __all__ = [
     "LABEL_HAND_TUNED",
     "LABEL_OPTIMIZED_CANDIDATE",
     "LABEL_RL_SCRATCH",
+    "RUN_STATUSES",
     "SCHEMA_VERSION",
     "Base",
     "Episode",
     "Meta",
+    "RlRun",
     "Trajectory",
     "create_tables",
     "episodes_of",
     "next_episode_index",
+    "utc_now",
 ]
 
 SCHEMA_VERSION = 2  # 2: episodes gained ``condition`` and ``run_id``; table bertctl_rl_runs
@@ -120,6 +123,71 @@ class Trajectory(Base):
     created_at: Mapped[dt.datetime] = mapped_column(sa.DateTime(timezone=True))
 
 
+RUN_STATUSES = ("running", "finished", "interrupted", "failed")
+
+
+def utc_now() -> dt.datetime:
+    return dt.datetime.now(dt.UTC)
+
+
+class RlRun(Base):
+    """One RL run. ``curve_json`` is a list of ``[step, mean_return, mean_length, wall_s]``
+    points (means over the last 10 training episodes); ``segments_json`` lists each start or
+    resume as ``{"start_step", "buffer_size", "pid", "started_at"}``."""
+
+    __tablename__ = "bertctl_rl_runs"
+
+    id: Mapped[int] = mapped_column(primary_key=True, autoincrement=True)
+    study_name: Mapped[str] = mapped_column(sa.String(512), index=True)
+    kind: Mapped[str] = mapped_column(sa.String(16))  # residual | scratch
+    gait: Mapped[str] = mapped_column(sa.String(64))
+    label: Mapped[str] = mapped_column(sa.String(64))
+    cpg_candidate: Mapped[str | None] = mapped_column(sa.String(64))
+    cpg_params_json: Mapped[str | None] = mapped_column(sa.Text)
+    preset: Mapped[str] = mapped_column(sa.String(64))
+    config_json: Mapped[str] = mapped_column(sa.Text)
+    seed: Mapped[int] = mapped_column(sa.BigInteger)
+    status: Mapped[str] = mapped_column(sa.String(16))
+    steps_target: Mapped[int]
+    steps_done: Mapped[int] = mapped_column(default=0)
+    checkpoint_step: Mapped[int] = mapped_column(default=0)
+    wall_s: Mapped[float] = mapped_column(default=0.0)
+    curve_json: Mapped[str] = mapped_column(sa.Text, default="[]")
+    segments_json: Mapped[str] = mapped_column(sa.Text, default="[]")
+    run_dir: Mapped[str] = mapped_column(sa.Text)
+    model_path: Mapped[str | None] = mapped_column(sa.Text)
+    replay_buffer_path: Mapped[str | None] = mapped_column(sa.Text)
+    tensorboard_dir: Mapped[str | None] = mapped_column(sa.Text)
+    evaluated: Mapped[bool] = mapped_column(default=False)
+    host: Mapped[str] = mapped_column(sa.String(255))
+    pid: Mapped[int]
+    heartbeat_at: Mapped[dt.datetime] = mapped_column(sa.DateTime(timezone=True))
+    error: Mapped[str | None] = mapped_column(sa.Text)
+    bertctl_version: Mapped[str] = mapped_column(sa.String(64))
+    created_at: Mapped[dt.datetime] = mapped_column(sa.DateTime(timezone=True))
+    finished_at: Mapped[dt.datetime | None] = mapped_column(sa.DateTime(timezone=True))
+
+    @property
+    def name(self) -> str:
+        """How commands and the report call the run: ``run-<id>``."""
+        return f"run-{self.id}"
+
+    @property
+    def config(self) -> dict[str, Any]:
+        """The run's full configuration."""
+        return json.loads(self.config_json)
+
+    @property
+    def curve(self) -> list[list[float]]:
+        """The learning curve, ``[step, mean_return, mean_length, wall_s]`` per point."""
+        return json.loads(self.curve_json)
+
+    @property
+    def segments(self) -> list[dict[str, Any]]:
+        """Each start and resume of the run."""
+        return json.loads(self.segments_json)
+
+
 # Columns added after schema version 1, with their DDL (SQLite and PostgreSQL alike).
 _ADDED_COLUMNS = {
     "condition": f"VARCHAR(32) NOT NULL DEFAULT '{CONDITION_NOMINAL}'",
@@ -130,8 +198,6 @@ _ADDED_COLUMNS = {
 def create_tables(engine: sa.Engine) -> None:
     """Create bertctl's tables if missing, bring older ones up to ``SCHEMA_VERSION`` (adding
     columns, never dropping data) and record the version."""
-    import bertctl.rl.runs  # noqa: F401 - registers bertctl_rl_runs with Base.metadata
-
     Base.metadata.create_all(engine, checkfirst=True)
     present = {c["name"] for c in sa.inspect(engine).get_columns(Episode.__tablename__)}
     with engine.begin() as connection:

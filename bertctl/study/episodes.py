@@ -1,0 +1,172 @@
+"""Evaluation episodes: what an episode evaluates (a ``Candidate``), its seed, and its row.
+
+Every command that stores episodes (``evaluate``, the RL stage's final evaluation, ``evaluate
+--run``) goes through ``store_episode``; the report and ``evaluate`` read them back with
+``candidate_stats``. Seeds of evaluation episodes are ``EVAL_SEED_BASE + index``: far above
+every trial seed, and the same for every candidate, so two candidates meet the same noise.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+from dataclasses import asdict, dataclass, replace
+from typing import Any
+
+from bertctl import __version__
+from bertctl.core.cpg import CpgParams
+from bertctl.core.stats import Estimate, bootstrap_mean
+from bertctl.errors import DuplicateKeyError, StudyError
+from bertctl.study.tables import (
+    CONDITION_NOMINAL,
+    CONDITION_PUSH,
+    LABEL_HAND_TUNED,
+    LABEL_OPTIMIZED_CANDIDATE,
+    Episode,
+    episodes_of,
+    finite_or_none,
+)
+
+__all__ = [
+    "EVAL_SEED_BASE",
+    "HAND_TUNED",
+    "LABELS",
+    "OPTIMIZED_ATTR",
+    "PUSH_SUFFIX",
+    "Candidate",
+    "CandidateStats",
+    "candidate_stats",
+    "episode_row",
+    "pushed",
+    "store_episode",
+]
+
+EVAL_SEED_BASE = 10**12  # far above every trial seed (study_seed * 1_000_003 + trial number)
+HAND_TUNED = "hand-tuned"
+OPTIMIZED_ATTR = "bertctl_optimized_cpg"
+LABELS = {HAND_TUNED: LABEL_HAND_TUNED}
+PUSH_SUFFIX = "@push"
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """What an episode evaluates; ``label`` None means the label of ``name`` (``LABELS``, else
+    an optimized-CPG candidate)."""
+
+    name: str
+    trial_number: int | None
+    params: CpgParams | None
+    trial_value: float | None
+    label: str | None = None
+    condition: str = CONDITION_NOMINAL
+    run_id: int | None = None
+
+    @property
+    def resolved_label(self) -> str:
+        """The label its episodes are stored under."""
+        return self.label or LABELS.get(self.name, LABEL_OPTIMIZED_CANDIDATE)
+
+
+def pushed(candidate: Candidate) -> Candidate:
+    """The same candidate, evaluated with lateral pushes: its episodes are kept apart."""
+    return replace(
+        candidate, name=f"{candidate.name}{PUSH_SUFFIX}", label=candidate.resolved_label, condition=CONDITION_PUSH
+    )
+
+
+@dataclass
+class CandidateStats:
+    """A candidate's stored episodes, summarized."""
+
+    candidate: str
+    trial_number: int | None
+    params: dict[str, float]
+    trial_value: float | None
+    objective: Estimate
+    speed_mps: Estimate
+    mean_ratio: Estimate
+    falls: int
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain JSON-able data."""
+        data = asdict(self)
+        for key in ("objective", "speed_mps", "mean_ratio"):
+            data[key] = getattr(self, key).as_dict()
+        return data
+
+
+def store_episode(
+    engine: Any, study_name: str, candidate: Candidate, index: int, seed: int, result: Any, config: str
+) -> None:
+    """Insert one episode's row, committed at once.
+
+    If another process took its index meanwhile, the next free index (and its seed) is what
+    this episode becomes known as: an episode is never lost.
+
+    Raises:
+        StudyError: the index kept being taken (ten times).
+        StorageError, StorageFault: the database refused the write.
+    """
+    from bertctl.study.storage import session_scope
+    from bertctl.study.tables import next_episode_index
+
+    for _ in range(10):
+        try:
+            with session_scope(engine) as session:
+                session.add(episode_row(study_name, candidate, index, seed, result, config))
+            return
+        except DuplicateKeyError:
+            with session_scope(engine) as session:
+                index = next_episode_index(session, study_name, candidate.name)
+    raise StudyError(f"could not store an episode of {candidate.name}: its index kept being taken")
+
+
+def episode_row(study_name: str, candidate: Candidate, index: int, seed: int, result: Any, config: str) -> Episode:
+    """The ``bertctl_episodes`` row of one measured episode (a ``TrialResult``)."""
+    return Episode(
+        study_name=study_name,
+        candidate=candidate.name,
+        label=candidate.resolved_label,
+        condition=candidate.condition,
+        run_id=candidate.run_id,
+        trial_number=candidate.trial_number,
+        episode_index=index,
+        seed=seed,
+        params_json=json.dumps(result.params),
+        objective=result.objective,
+        speed_mps=result.speed_mps,
+        mean_ratio=finite_or_none(result.mean_ratio),
+        reward=result.reward,
+        max_height_gain_m=result.max_height_gain_m,
+        termination=result.termination,
+        fell=result.fell,
+        duration_s=result.duration_s,
+        metrics_json=json.dumps(result.as_dict(), allow_nan=True),
+        config_json=config,
+        backend=result.backend,
+        bertctl_version=__version__,
+        created_at=dt.datetime.now(dt.UTC),
+    )
+
+
+def candidate_stats(
+    session: Any,
+    study_name: str,
+    candidate: str,
+    trial_number: int | None,
+    params: dict[str, float],
+    trial_value: float | None,
+    condition: str = CONDITION_NOMINAL,
+) -> CandidateStats:
+    """Statistics over every stored episode of one candidate (under one condition)."""
+    rows = episodes_of(session, study_name, candidate, condition)
+    return CandidateStats(
+        candidate=candidate,
+        trial_number=trial_number,
+        params=params,
+        trial_value=trial_value,
+        objective=bootstrap_mean([r.objective for r in rows]),
+        speed_mps=bootstrap_mean([r.speed_mps for r in rows]),
+        mean_ratio=bootstrap_mean([r.mean_ratio for r in rows if r.mean_ratio is not None]),
+        falls=sum(r.fell for r in rows),
+    )
