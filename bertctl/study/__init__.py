@@ -1,1 +1,66 @@
-"""The study database: storage, Optuna study helpers, bertctl's own tables, evaluation episodes."""
+"""The study database: storage, Optuna study helpers, bertctl's own tables, evaluation episodes.
+
+Imports ``bertctl.core`` and ``bertctl.robot`` only.
+"""
+
+from bertctl._lazy import lazy_exports
+
+_EXPORTS = {
+    "BASELINE_ATTR": "optuna_study",
+    "Base": "tables",
+    "CONDITION_NOMINAL": "tables",
+    "CONDITION_PUSH": "tables",
+    "Candidate": "episodes",
+    "CandidateStats": "episodes",
+    "DEFAULT_DB_NAME": "storage",
+    "EVAL_SEED_BASE": "episodes",
+    "Episode": "tables",
+    "FAULT_ATTR": "optuna_study",
+    "GAIT_ATTR": "optuna_study",
+    "GRACE_PERIOD_S": "storage",
+    "HAND_TUNED": "episodes",
+    "HEARTBEAT_INTERVAL_S": "storage",
+    "LABELS": "episodes",
+    "LABEL_CPG_RL_HAND_TUNED": "tables",
+    "LABEL_CPG_RL_OPTIMIZED": "tables",
+    "LABEL_HAND_TUNED": "tables",
+    "LABEL_OPTIMIZED_CANDIDATE": "tables",
+    "LABEL_RL_SCRATCH": "tables",
+    "Meta": "tables",
+    "OPTIMIZED_ATTR": "episodes",
+    "PUSH_SUFFIX": "episodes",
+    "RUN_STATUSES": "tables",
+    "RlRun": "tables",
+    "SCHEMA_VERSION": "tables",
+    "Trajectory": "tables",
+    "WORKER_ATTR": "optuna_study",
+    "candidate_stats": "episodes",
+    "close_storage": "storage",
+    "create_or_load_study": "optuna_study",
+    "create_tables": "tables",
+    "default_storage_url": "storage",
+    "display_url": "storage",
+    "episode_row": "episodes",
+    "episodes_of": "tables",
+    "list_studies": "inspect",
+    "list_trials": "inspect",
+    "load_existing_study": "optuna_study",
+    "next_episode_index": "tables",
+    "open_storage": "storage",
+    "opened_storage": "storage",
+    "pick_study": "optuna_study",
+    "provenance": "optuna_study",
+    "pushed": "episodes",
+    "reap_dead_trials": "optuna_study",
+    "record_invocation": "optuna_study",
+    "resolve_storage_url": "storage",
+    "retry_faulted_trials": "optuna_study",
+    "retry_trial": "optuna_study",
+    "session_scope": "storage",
+    "store_episode": "episodes",
+    "translate_errors": "storage",
+    "utc_now": "tables",
+    "worker_id": "optuna_study",
+}
+__all__ = sorted(_EXPORTS)
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
