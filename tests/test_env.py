@@ -108,7 +108,7 @@ def test_the_action_offsets_the_cpg_foot_targets_by_its_documented_scale() -> No
 
     def spy(targets: np.ndarray) -> None:
         commanded.append(np.array(targets))
-        cpg_feet.append(env.controller.foot_targets())
+        cpg_feet.append(env.rollout.generator.foot_targets())
         send(targets)
 
     env.backend.command = spy
@@ -131,14 +131,16 @@ def _geometry():
 
 
 def test_scratch_actions_span_the_cpg_workspace() -> None:
+    from bertctl.core.gait_generator import ScratchGenerator
     from bertctl.rl.env import SCRATCH_SCALE_M, SCRATCH_Z_RANGE_M
 
     env = ResidualCpgEnv("trot", cpg=False, settings=TrialSettings(duration_s=0.5))
     env.reset(seed=0)
     g = env.backend.geometry
-    low, _ = env._foot_targets(-np.ones(8))
-    high, _ = env._foot_targets(np.ones(8))
+    generator = env.rollout.generator
     env.close()
+    assert isinstance(generator, ScratchGenerator)
+    low, high = generator.step(-np.ones(8)), generator.step(np.ones(8))
     np.testing.assert_allclose(low.x_m - g.nominal_foot_x_m, -SCRATCH_SCALE_M)
     np.testing.assert_allclose(high.z_m - g.nominal_foot_z_m, SCRATCH_Z_RANGE_M[1])
     np.testing.assert_allclose(low.z_m - g.nominal_foot_z_m, SCRATCH_Z_RANGE_M[0])
@@ -168,5 +170,71 @@ def test_a_push_moves_the_robot_sideways_and_is_the_same_in_env_and_trial(trot) 
     assert np.sign(shift) == np.sign(push["force_n"][1]) and abs(shift) > 0.005
     env = ResidualCpgEnv(trot, push=PushSettings())
     env.reset(seed=11)
+    drawn = env.rollout.drawn_push
     env.close()
-    assert env._push_drawn.start_s == push["start_s"] and env._push_drawn.force_n == tuple(push["force_n"])
+    assert drawn.start_s == push["start_s"] and drawn.force_n == tuple(push["force_n"])
+
+
+def test_a_zero_residual_episode_is_the_trial_it_sits_on(trot) -> None:
+    """One episode loop: without noise, the env with zero actions runs exactly ``run_trial``."""
+    from bertctl.core.noise import NoiseSettings
+    from bertctl.robot.pybullet_sim import PyBulletSim
+    from bertctl.robot.trial import run_trial
+
+    settings, noise = TrialSettings(duration_s=1.0), NoiseSettings.off()
+    env = ResidualCpgEnv(trot, settings=settings, noise=noise)
+    env.reset(seed=4)
+    done = False
+    while not done:
+        *_, terminated, truncated, _ = env.step(np.zeros(8, dtype=np.float32))
+        done = terminated or truncated
+    episode = env.episode_result(4)
+    env.close()
+    backend = PyBulletSim()
+    try:
+        trial = run_trial(trot, trot.hand_tuned, backend, seed=4, settings=settings, noise=noise)
+    finally:
+        backend.close()
+    assert episode.speed_mps == trial.speed_mps and episode.duration_s == trial.duration_s == 1.0
+    assert episode.termination == trial.termination == "timeout" and episode.params == trial.params
+
+
+def test_the_cpg_generator_adds_the_scaled_action_to_the_cpg() -> None:
+    """Eq. cpg_rl in the generator: foot target = CPG step + residual_scale_m * action."""
+    from bertctl.core.controller import CpgController
+    from bertctl.core.gait_generator import CpgGenerator, ScratchGenerator
+
+    geometry, params = _geometry(), _trot_params()
+    plain = CpgController("trot", params, geometry)
+    generator = CpgGenerator(CpgController("trot", params, geometry), residual_scale_m=(0.02, 0.01))
+    action = np.linspace(-1.0, 1.0, 8)
+    for _ in range(3):
+        feet, cpg = generator.step(action), plain.step()
+    np.testing.assert_allclose(feet.x_m - cpg.x_m, 0.02 * action[:4], atol=1e-12)
+    np.testing.assert_allclose(feet.z_m - cpg.z_m, 0.01 * action[4:], atol=1e-12)
+    np.testing.assert_array_equal(generator.foot_targets().x_m, cpg.x_m)  # the observation shows the CPG's own
+    assert generator.params is params and generator.dt_s == plain.dt_s
+    assert set(generator.signals()) == {"cpg_rho", "cpg_phi_rad"}
+    generator.reset()
+    np.testing.assert_array_equal(generator.step().x_m, CpgController("trot", params, geometry).step().x_m)
+    scratch = ScratchGenerator(geometry)
+    assert scratch.params is None and scratch.signals() == {} and scratch.dt_s == plain.dt_s
+    np.testing.assert_allclose(np.sin(scratch.phase_rad()), -1.0)
+    held = scratch.step(action)
+    assert scratch.step() is held  # without an action the feet hold still
+
+
+def _trot_params():
+    from bertctl.core.config import load_gait
+
+    return load_gait("trot").hand_tuned
+
+
+def test_the_trot_step_reward_is_the_forward_velocity_over_the_step() -> None:
+    from bertctl.core.rewards import trot_step_reward
+
+    time_s = np.array([0.0, 1 / 60, 2 / 60])
+    position_m = np.array([[0.0, 0.0, 0.2], [0.004, 0.1, 0.2], [0.01, -0.1, 0.2]])
+    total, terms = trot_step_reward(time_s, position_m)
+    assert total == pytest.approx(0.3) and terms == {"forward_velocity": total}
+    assert trot_step_reward(time_s[:1], position_m[:1]) == (0.0, {"forward_velocity": 0.0})

@@ -270,3 +270,20 @@ def test_a_missing_or_broken_urdf_is_a_model_error(tmp_path) -> None:
     broken.write_text("<robot><link name='x'>")
     with pytest.raises(ModelError):
         PyBulletSim(SimSettings(urdf_path=broken))
+
+
+def test_pushes_are_a_capability_a_backend_declares(trot: GaitConfig) -> None:
+    """The PyBullet model declares pushes; a backend that does not is refused one up front."""
+    from bertctl.core.kinematics import LegGeometry
+    from bertctl.core.push import PushSettings
+    from bertctl.robot.backend import supports_push
+
+    class NoPushes:
+        name, geometry = "stub", LegGeometry()
+
+        def push(self, force_n: object, duration_s: float) -> None:  # a method alone declares nothing
+            raise AssertionError("never called")
+
+    assert PyBulletSim.supports_push is True and not supports_push(NoPushes())
+    with pytest.raises(ConfigError, match="the stub backend cannot apply pushes"):
+        run_trial(trot, trot.hand_tuned, NoPushes(), seed=0, push=PushSettings())  # type: ignore[arg-type]

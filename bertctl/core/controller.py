@@ -1,7 +1,7 @@
 """The open-loop gait controller: CPG -> foot targets (+ residual) -> inverse kinematics -> motor targets.
 
-This is the chain of the paper's Fig. "cpg_rl_combined". The residual of eq. cpg_rl is added
-in one visible line of ``motor_targets_rad``.
+This is the chain of the paper's Fig. "cpg_rl_combined". The policy's residual of eq. cpg_rl is
+added by ``bertctl.core.gait_generator.CpgGenerator``; ``motor_targets_rad`` also takes one.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from bertctl.core.actuator import HIP, KNEE
 from bertctl.core.gaits import phase_bias_matrix_rad, phase_offsets_rad
 from bertctl.core.kinematics import LegGeometry, inverse_kinematics
 
-__all__ = ["CpgController", "FootTargets", "motor_targets_rad"]
+__all__ = ["CpgController", "FootTargets", "motor_targets_rad", "standing_motor_targets_rad"]
 
 
 @dataclass(frozen=True)
@@ -39,6 +39,12 @@ def motor_targets_rad(
     targets = np.empty(8)
     targets[HIP], targets[KNEE] = q1, q2
     return targets
+
+
+def standing_motor_targets_rad(geometry: LegGeometry) -> np.ndarray:
+    """Motor targets (8,) of the nominal standing pose (every foot at the nominal point)."""
+    g = geometry
+    return motor_targets_rad(FootTargets(x_m=np.full(4, g.nominal_foot_x_m), z_m=np.full(4, g.nominal_foot_z_m)), g)
 
 
 class CpgController:
@@ -81,5 +87,4 @@ class CpgController:
 
     def standing_targets_rad(self) -> np.ndarray:
         """Motor targets of the nominal standing pose."""
-        g = self.geometry
-        return motor_targets_rad(FootTargets(x_m=np.full(4, g.nominal_foot_x_m), z_m=np.full(4, g.nominal_foot_z_m)), g)
+        return standing_motor_targets_rad(self.geometry)

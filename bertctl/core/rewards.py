@@ -12,7 +12,7 @@ import numpy as np
 
 from bertctl.errors import ConfigError
 
-__all__ = ["PronkWeights", "pronk_reward", "trot_reward", "wrap_angle_rad"]
+__all__ = ["PronkWeights", "pronk_reward", "trot_reward", "trot_step_reward", "wrap_angle_rad"]
 
 
 @dataclass(frozen=True)
@@ -73,3 +73,15 @@ def trot_reward(time_s: np.ndarray, position_m: np.ndarray) -> tuple[float, dict
     x_dot = np.diff(position_m[:, 0]) / np.diff(time_s)
     total = float(x_dot.sum())
     return total, {"forward_velocity": total}
+
+
+def trot_step_reward(time_s: np.ndarray, position_m: np.ndarray) -> tuple[float, dict[str, float]]:
+    """Reward of one RL step of the trot: the mean forward velocity x_dot over the step, from
+    the last tracking sample before it (first row) to the step's last sample.
+
+    Term: ``forward_velocity``; 0 when the step holds no new sample.
+    """
+    if len(time_s) < 2 or time_s[-1] <= time_s[0]:
+        return 0.0, {"forward_velocity": 0.0}
+    velocity = float((position_m[-1, 0] - position_m[0, 0]) / (time_s[-1] - time_s[0]))
+    return velocity, {"forward_velocity": velocity}

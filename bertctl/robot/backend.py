@@ -1,8 +1,8 @@
-"""The contract every backend fulfils, simulated or real."""
+"""The contract every backend fulfils, simulated or real, and the capabilities some add."""
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import ClassVar, Protocol, TypeGuard
 
 import numpy as np
 
@@ -10,7 +10,7 @@ from bertctl.core.kinematics import LegGeometry
 from bertctl.core.noise import TrialNoise
 from bertctl.core.sensors import Sensors, TrackingSample
 
-__all__ = ["Backend"]
+__all__ = ["Backend", "PushableBackend", "supports_push"]
 
 
 class Backend(Protocol):
@@ -73,3 +73,23 @@ class Backend(Protocol):
     def close(self) -> None:
         """Release the backend's resources."""
         ...
+
+
+class PushableBackend(Backend, Protocol):
+    """A backend that can also push the trunk (the lateral-push robustness tests).
+
+    A backend declares the capability with ``supports_push = True`` (the PyBullet model does;
+    a robot does not).
+    """
+
+    supports_push: ClassVar[bool]
+
+    def push(self, force_n: tuple[float, float, float], duration_s: float) -> None:
+        """Apply a constant world-frame force (N) at the trunk for ``duration_s``, from the
+        next physics step on."""
+        ...
+
+
+def supports_push(backend: Backend) -> TypeGuard[PushableBackend]:
+    """Whether ``backend`` declared the push capability (``PushableBackend``)."""
+    return getattr(backend, "supports_push", False) is True

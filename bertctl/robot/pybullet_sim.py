@@ -86,6 +86,7 @@ class PyBulletSim:
     """
 
     name = "sim"
+    supports_push = True  # a PushableBackend: ``push`` applies the lateral-push tests' force
 
     def __init__(
         self,

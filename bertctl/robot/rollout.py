@@ -1,0 +1,215 @@
+"""The episode loop, written once: a foot-target generator driving a backend, one CPG period at a time.
+
+``run_trial`` drives a ``Rollout`` to the timeout with no policy; the RL environment drives the
+same ``Rollout`` one policy step at a time, handing it each action. Either way an episode is
+stepped, pushed, judged and recorded alike.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from bertctl.core.controller import motor_targets_rad, standing_motor_targets_rad
+from bertctl.core.gait_generator import FootTargetGenerator
+from bertctl.core.noise import NoiseSettings, sample_noise
+from bertctl.core.push import Push, PushSettings, sample_push
+from bertctl.core.sensors import Sensors, TrackingSample
+from bertctl.errors import ConfigError
+from bertctl.robot.backend import Backend, PushableBackend, supports_push
+
+__all__ = ["Rollout", "TrialSettings", "apply_push", "termination_reason"]
+
+# Slack on the clock's comparisons: a step due "at" a time is due a hair before it.
+_CLOCK_SLACK_S = 1e-9
+
+
+@dataclass(frozen=True)
+class TrialSettings:
+    """The rules of a trial (paper, Setup).
+
+    Attributes:
+        duration_s: timeout (paper: 5 s).
+        max_tilt_rad: a trunk roll or pitch beyond this is a fall (as is the trunk touching the ground).
+        treadmill_length_m, treadmill_width_m: the tracked area, centred on the world origin,
+            its length along x.
+    """
+
+    duration_s: float = 5.0
+    max_tilt_rad: float = 0.7
+    treadmill_length_m: float = 3.0
+    treadmill_width_m: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not math.isfinite(self.duration_s) or not 0 < self.duration_s <= 3600:
+            raise ConfigError(f"trial duration must be in (0, 3600] s, got {self.duration_s!r}")
+        if not 0 < self.max_tilt_rad < math.pi:
+            raise ConfigError("max_tilt_rad must be in (0, pi)")
+
+
+def termination_reason(sample: TrackingSample, trunk_contact: bool | None, settings: TrialSettings) -> str | None:
+    """Why a trial ends at this tracking sample: ``fell``, ``left_area``, or None."""
+    roll, pitch = sample.rpy_rad[0], sample.rpy_rad[1]
+    if abs(roll) > settings.max_tilt_rad or abs(pitch) > settings.max_tilt_rad or trunk_contact:
+        return "fell"
+    x, y = sample.position_m[0], sample.position_m[1]
+    if abs(x) > settings.treadmill_length_m / 2 or abs(y) > settings.treadmill_width_m / 2:
+        return "left_area"
+    return None
+
+
+def apply_push(backend: PushableBackend, push: Push | None, time_s: float) -> Push | None:
+    """Start ``push`` on the backend once ``time_s`` reaches its start; returns the push still
+    waiting (None once applied)."""
+    if push is not None and time_s >= push.start_s - _CLOCK_SLACK_S:
+        backend.push(push.force_n, push.duration_s)
+        return None
+    return push
+
+
+class _Recorder:
+    """Collects the per-control-step time series of an episode."""
+
+    def __init__(self) -> None:
+        self.rows: dict[str, list[np.ndarray]] = {}
+
+    def add(self, sensors: Sensors, generator: FootTargetGenerator, targets: np.ndarray) -> None:
+        feet = generator.foot_targets()
+        values = {
+            "time_s": np.array(sensors.time_s),
+            "joint_position_rad": sensors.joint_position_rad,
+            "joint_velocity_radps": sensors.joint_velocity_radps,
+            "motor_position_rad": sensors.motor_position_rad,
+            "motor_velocity_radps": sensors.motor_velocity_radps,
+            "motor_target_rad": targets,
+            "spring_torque_nm": sensors.spring_torque_nm,
+            "imu_acceleration_mps2": sensors.imu_acceleration_mps2,
+            "imu_angular_velocity_radps": sensors.imu_angular_velocity_radps,
+            "base_position_m": sensors.tracking.position_m,
+            "base_rpy_rad": sensors.tracking.rpy_rad,
+            "foot_contacts": sensors.foot_contacts if sensors.foot_contacts is not None else np.zeros(4, bool),
+            **generator.signals(),
+            "foot_target_x_m": feet.x_m,
+            "foot_target_z_m": feet.z_m,
+        }
+        for key, value in values.items():
+            self.rows.setdefault(key, []).append(np.asarray(value))
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.stack(v) for k, v in self.rows.items()}
+
+
+class Rollout:
+    """One episode of a foot-target generator on a backend, stepped one generator period at a time.
+
+    ``start`` draws the episode's noise and then its push from one generator and resets the
+    robot; ``advance_until`` steps it: a due push, foot targets, inverse kinematics, command,
+    advance, and the fall and area rules judged at every tracking sample, as on the robot.
+    The clock is the step count times the period (the backend's clock, with no drift).
+
+    Args:
+        backend: where the episode runs.
+        generator: the foot targets (the CPG, or the RL-from-scratch baseline's action map).
+        noise: trial noise settings (default: ``NoiseSettings()``).
+        settings: trial rules (fall, area; the timeout is the driver's to apply).
+        push: draw one lateral push per episode; the backend must support pushes.
+        record: keep every step's sensors, targets and generator signals (``trajectory``).
+
+    Attributes (after ``start``):
+        tracking: every tracking sample of the episode, the start's first.
+        drawn_push: the push this episode drew, or None.
+        steps: generator periods run so far.
+        wall_start: ``time.perf_counter()`` when the episode started.
+    """
+
+    def __init__(
+        self,
+        backend: Backend,
+        generator: FootTargetGenerator,
+        *,
+        noise: NoiseSettings | None = None,
+        settings: TrialSettings | None = None,
+        push: PushSettings | None = None,
+        record: bool = False,
+    ) -> None:
+        self.backend = backend
+        self.generator = generator
+        self.noise = noise if noise is not None else NoiseSettings()
+        self.settings = settings or TrialSettings()
+        self.push_settings = push
+        self.record = record
+        self.tracking: list[TrackingSample] = []
+        self.drawn_push: Push | None = None
+        self._pending: Push | None = None
+        self.steps = 0
+        self.wall_start = time.perf_counter()
+        self._recorder: _Recorder | None = None
+
+    @property
+    def time_s(self) -> float:
+        """The episode clock: periods run so far times the generator's period."""
+        return self.steps * self.generator.dt_s
+
+    def reached(self, time_s: float) -> bool:
+        """Whether the episode clock has reached ``time_s`` (with the clock's slack)."""
+        return self.time_s >= time_s - _CLOCK_SLACK_S
+
+    def start(self, rng: np.random.Generator) -> Sensors:
+        """Draw the noise (then the push) from ``rng``, reset generator and robot.
+
+        Returns:
+            The sensors at time 0.
+
+        Raises:
+            ConfigError: a push was asked of a backend that cannot push.
+        """
+        self.wall_start = time.perf_counter()
+        noise = sample_noise(self.noise, rng)
+        pushes = self.push_settings
+        self.drawn_push = self._pending = sample_push(pushes, rng) if pushes is not None else None
+        if self.drawn_push is not None and not supports_push(self.backend):
+            raise ConfigError(f"the {self.backend.name} backend cannot apply pushes")
+        self.generator.reset()
+        sensors = self.backend.reset(noise, standing_motor_targets_rad(self.backend.geometry))
+        self.tracking = [sensors.tracking]
+        self.steps = 0
+        self._recorder = _Recorder() if self.record else None
+        return sensors
+
+    def advance_until(self, end_s: float, action: np.ndarray | None = None) -> tuple[list[TrackingSample], str | None]:
+        """Run generator periods until the clock reaches ``end_s`` or the episode ends.
+
+        Args:
+            end_s: when to stop on the episode clock.
+            action: the policy's action for these periods (None: the generator alone).
+
+        Returns:
+            The new tracking samples, and ``fell`` or ``left_area`` if the episode ended.
+
+        Raises:
+            SimulationError: the backend diverged.
+        """
+        backend, dt_s = self.backend, self.generator.dt_s
+        samples: list[TrackingSample] = []
+        reason = None
+        while not self.reached(end_s) and reason is None:
+            if self._pending is not None and supports_push(backend):
+                self._pending = apply_push(backend, self._pending, self.time_s)
+            targets = motor_targets_rad(self.generator.step(action), backend.geometry)
+            backend.command(targets)
+            new = backend.advance(dt_s)
+            self.steps += 1
+            if self._recorder is not None:
+                self._recorder.add(backend.sensors(), self.generator, targets)
+            if new:  # falls and the area are judged at the tracking rate, as on the robot
+                samples.extend(new)
+                self.tracking.extend(new)
+                reason = termination_reason(new[-1], backend.trunk_on_ground(), self.settings)
+        return samples, reason
+
+    def trajectory(self) -> dict[str, np.ndarray] | None:
+        """The recorded time series so far (see ``_Recorder``), or None without ``record``."""
+        return self._recorder.arrays() if self._recorder is not None else None
