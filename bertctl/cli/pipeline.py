@@ -14,12 +14,22 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from bertctl.optimize.evaluation import EvaluateRequest, EvaluationSummary, evaluate
-from bertctl.optimize.optimizer import OptimizeRequest, OptimizeSummary, Progress, optimize
-from bertctl.report.build import ReportRequest, ReportResult, build_report
-from bertctl.rl.training import TrainResult
+from bertctl.cli.options import default_of
+from bertctl.core import load_gait
+from bertctl.errors import ConfigError
+from bertctl.optimize import (
+    EvaluateRequest,
+    EvaluationSummary,
+    OptimizeRequest,
+    OptimizeSummary,
+    Progress,
+    evaluate,
+    optimize,
+)
+from bertctl.report import ReportRequest, ReportResult, build_report
+from bertctl.rl import TrainRequest, TrainResult, find_run, get_preset, train
 
-__all__ = ["PipelineRequest", "PipelineResult", "run_pipeline"]
+__all__ = ["DEMO", "PipelineRequest", "PipelineResult", "paper_request", "run_pipeline"]
 
 
 @dataclass(frozen=True)
@@ -40,12 +50,31 @@ class PipelineRequest:
     rl_preset: str = "zoo"
 
     def __post_init__(self) -> None:
-        from bertctl.errors import ConfigError
-        from bertctl.rl.presets import get_preset
-
         if self.rl_steps < 0:
             raise ConfigError(f"--rl-steps must be 0 (no RL stage) or more, got {self.rl_steps}")
         get_preset(self.rl_preset)  # an unknown preset fails before any stage runs
+
+
+DEMO = PipelineRequest(
+    gait="trot", trials=40, top=5, episodes=3, study="demo-trot", rl_steps=8_000, rl_preset="cpu-light"
+)
+"""``bertctl demo``: the trot on a small budget, in study demo-trot, with a short residual run on the
+CPU-light preset (a demonstration of the pipeline; the paper's RL budget is 100k steps)."""
+
+
+def paper_request(gait: str, **options: Any) -> PipelineRequest:
+    """``bertctl reproduce GAIT``: the paper's budgets, in the study named after the gait.
+
+    The study file's trial budget (250 for trot, 160 for pronk); the top candidates re-evaluated
+    as ``evaluate`` does by default (the paper's 5 for 5 episodes each); ``options`` set the
+    other fields (``rl_steps``, ``rl_preset``, ``n_jobs``, ``seed``, ...).
+
+    Raises:
+        ConfigError: unknown gait, or a bad option (see ``PipelineRequest``).
+    """
+    trials = load_gait(gait).paper_trials
+    top, episodes = default_of(EvaluateRequest, "top"), default_of(EvaluateRequest, "episodes")
+    return PipelineRequest(gait=gait, trials=trials, top=top, episodes=episodes, study=gait, **options)
 
 
 @dataclass
@@ -105,8 +134,6 @@ def _train_residual(
 ) -> TrainResult | None:
     """The RL stage: reuse a finished run with these settings, resume an interrupted one, or
     start one."""
-    from bertctl.rl.training import TrainRequest, find_run, train
-
     wanted = TrainRequest(
         kind="residual",
         study=study,
@@ -124,37 +151,3 @@ def _train_residual(
     if found is not None and found["checkpoint_step"] > 0:
         return train(replace(wanted, resume=found["id"]), on_step)
     return train(wanted, on_step)
-
-
-def _distinct_candidates(storage: str | None, study_name: str) -> int:
-    """How many distinct parameter sets besides the hand-tuned one the study's finished trials hold."""
-    import optuna
-    from optuna.trial import TrialState
-
-    from bertctl.study.storage import close_storage, open_storage, resolve_storage_url
-
-    opened = open_storage(resolve_storage_url(storage), heartbeat=False, create=False, check_schema=False)
-    study = optuna.load_study(study_name=study_name, storage=opened)
-    seen = {
-        tuple(sorted(t.params.items()))
-        for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
-        if not t.user_attrs.get("baseline")
-    }
-    close_storage(opened)
-    return max(1, len(seen))
-
-
-def comparison(evaluation: dict[str, Any]) -> str:
-    """One line: the optimized CPG against the hand-tuned gait (speed, ratio R, objective)."""
-    best = next(c for c in evaluation["candidates"] if c["candidate"] == evaluation["most_reliable"])
-    hand = evaluation["hand_tuned"]
-
-    def mean(c: dict[str, Any], key: str) -> float:
-        return c[key]["mean"]
-
-    gain = mean(best, "objective") / mean(hand, "objective") if mean(hand, "objective") else float("nan")
-    return (
-        f"optimized CPG ({best['candidate']}): {mean(best, 'speed_mps'):.3f} m/s, R {mean(best, 'mean_ratio'):.2f}, "
-        f"objective {mean(best, 'objective'):.4g}  vs  hand-tuned: {mean(hand, 'speed_mps'):.3f} m/s, "
-        f"R {mean(hand, 'mean_ratio'):.2f}, objective {mean(hand, 'objective'):.4g}  ->  {gain:.2f}x"
-    )

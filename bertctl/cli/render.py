@@ -1,17 +1,33 @@
-"""Rich rendering for the CLI: tables and progress bars. The library returns data; this shows it."""
+"""Rich rendering for the CLI: every table and summary line. The library returns data; this shows it."""
 
 from __future__ import annotations
 
-import contextlib
 import math
-from collections.abc import Callable, Iterator
-from typing import Any
+from collections.abc import Iterable
+from typing import TYPE_CHECKING, Any
 
-from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
-__all__ = ["evaluation_table", "fmt", "metrics_table", "optimize_table", "progress_bar"]
+if TYPE_CHECKING:
+    from bertctl.cli.pipeline import PipelineResult
+    from bertctl.core import GaitConfig
+    from bertctl.rl import RlPreset
+
+__all__ = [
+    "evaluation_table",
+    "fmt",
+    "gait_rows",
+    "gaits_table",
+    "metrics_table",
+    "optimize_table",
+    "pipeline_lines",
+    "presets_table",
+    "run_evaluation_table",
+    "runs_table",
+    "studies_table",
+    "training_table",
+    "trials_table",
+]
 
 
 def fmt(value: Any, digits: int = 4) -> str:
@@ -111,104 +127,6 @@ def evaluation_table(summary: dict[str, Any]) -> Table:
     return table
 
 
-@contextlib.contextmanager
-def progress_bars(console: Console, tasks: list[tuple[str, int]]) -> Iterator[list[Callable[..., None]]]:
-    """Progress bars with ETAs, one per ``(description, total)``, in one live display; yields
-    one ``update(completed, best=None, baseline=None)`` per bar.
-
-    The display appears with the first update, so that input errors found before any work
-    starts stay the only line on stderr.
-    """
-    columns = (
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[status]}"),
-        TimeElapsedColumn(),
-        TextColumn("ETA"),
-        TimeRemainingColumn(),
-    )
-    progress = Progress(*columns, console=console, transient=False)
-    started = False
-
-    def updater(description: str, total: int) -> Callable[..., None]:
-        task = None
-
-        def update(completed: int, best: float | None = None, baseline: float | None = None) -> None:
-            nonlocal started, task
-            if not started:
-                progress.start()
-                started = True
-            if task is None:
-                task = progress.add_task(description, total=total, status="")
-            status = ""
-            if best is not None:
-                status = f"best {fmt(best)}" + (f" (hand-tuned {fmt(baseline)})" if baseline is not None else "")
-            progress.update(task, completed=min(completed, total), status=status)
-
-        return update
-
-    try:
-        yield [updater(description, total) for description, total in tasks]
-    finally:
-        if started:
-            progress.stop()
-
-
-@contextlib.contextmanager
-def progress_bar(console: Console, description: str, total: int) -> Iterator[Callable[..., None]]:
-    """One bar of ``progress_bars``."""
-    with progress_bars(console, [(description, total)]) as (update,):
-        yield update
-
-
-@contextlib.contextmanager
-def training_progress(console: Console, description: str) -> Iterator[Callable[[int, int, float | None], None]]:
-    """A bar for RL training: steps done of the target, steps/s, the recent episode return and
-    the ETA; yields ``update(steps_done, steps_target, recent_return)``. Appears with the first
-    update, like ``progress_bars``."""
-    from rich.progress import TaskProgressColumn
-
-    progress = Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TaskProgressColumn(),
-        TextColumn("{task.fields[rate]} steps/s"),
-        TextColumn("return {task.fields[ret]}"),
-        TimeElapsedColumn(),
-        TextColumn("ETA"),
-        TimeRemainingColumn(),
-        console=console,
-    )
-    state: dict[str, Any] = {"task": None, "first": None}
-
-    def update(steps: int, total: int, recent_return: float | None) -> None:
-        import time
-
-        now = time.perf_counter()
-        if state["task"] == "stopped":
-            return
-        if state["task"] is None:
-            progress.start()
-            state["task"] = progress.add_task(description, total=total, completed=steps, rate="—", ret="—")
-            state["first"] = (now, steps)
-        t0, s0 = state["first"]
-        rate = (steps - s0) / (now - t0) if now > t0 and steps > s0 else None
-        progress.update(state["task"], completed=steps, rate=fmt(rate, 3), ret=fmt(recent_return, 3))
-
-    def stop() -> None:
-        if state["task"] is not None:
-            progress.stop()
-            state["task"] = "stopped"
-
-    update.stop = stop  # type: ignore[attr-defined]
-    try:
-        yield update
-    finally:
-        stop()
-
-
 def training_table(result: dict[str, Any]) -> Table:
     """How an RL run ended, and its evaluation (``TrainResult.as_dict``)."""
     table = Table(title=f"RL {result['run']} ({result['status']})")
@@ -266,3 +184,109 @@ def runs_table(runs: list[dict[str, Any]]) -> Table:
             fmt(r["last_return"], 4),
         )
     return table
+
+
+def presets_table(presets: Iterable[RlPreset]) -> Table:
+    """One row per TQC preset."""
+    table = Table(title="TQC presets")
+    for column in ("preset", "net", "grad steps / env step", "learning starts", "batch", "buffer", "about"):
+        table.add_column(column)
+    for p in presets:
+        table.add_row(
+            p.name,
+            str(list(p.net_arch)),
+            f"{p.updates_per_step:g}",
+            str(p.learning_starts),
+            str(p.batch_size),
+            str(p.buffer_size),
+            p.description,
+        )
+    return table
+
+
+def studies_table(rows: list[dict[str, Any]]) -> Table:
+    """One row per study (``list_studies``)."""
+    table = Table(title="Studies")
+    for column in ("study", "gait", "finished", "failed", "running", "best value", "episodes", "optimized CPG"):
+        table.add_column(column)
+    for row in rows:
+        table.add_row(
+            row["study"],
+            str(row["gait"]),
+            str(row["complete"]),
+            str(row["failed"]),
+            str(row["running"]),
+            fmt(row["best_value"]),
+            str(row["episodes"]),
+            str(row["optimized"] or "—"),
+        )
+    return table
+
+
+def trials_table(rows: list[dict[str, Any]]) -> Table:
+    """One row per trial (``list_trials``), its parameters in the last columns."""
+    columns = [
+        "number",
+        "state",
+        "value",
+        "speed_mps",
+        "mean_ratio",
+        "termination",
+        *(rows[0]["params"] if rows else []),
+    ]
+    table = Table(title="Trials")
+    for column in columns:
+        table.add_column(column, justify="right")
+    for row in rows:
+        table.add_row(*(fmt(row.get(c, row["params"].get(c))) for c in columns))
+    return table
+
+
+def gait_rows(configs: list[GaitConfig]) -> list[dict[str, Any]]:
+    """What ``gaits --json`` prints: each gait's pattern, objective and hand-tuned parameters."""
+    return [
+        {"gait": c.name, "pattern": c.pattern, "objective": c.objective, "hand_tuned": c.hand_tuned.as_dict()}
+        for c in configs
+    ]
+
+
+def gaits_table(configs: list[GaitConfig]) -> Table:
+    """One row per gait with its hand-tuned parameters."""
+    table = Table(title="Gaits (studies/*.toml)")
+    for column in ("gait", "pattern", "objective", *configs[0].hand_tuned.names()) if configs else ():
+        table.add_column(column)
+    for c in configs:
+        table.add_row(c.name, c.pattern, c.objective, *(f"{v:.4g}" for v in c.hand_tuned.as_dict().values()))
+    return table
+
+
+def pipeline_lines(result: PipelineResult) -> list[str]:
+    """The lines under demo's and reproduce's evaluation table: the optimized CPG against the
+    hand-tuned gait, the RL policy's main cell per table, and where the study and report are."""
+    lines = [_comparison(result.evaluation.as_dict())]
+    for table in result.report.tables:
+        rl = table.cells.get((table.rows[0], "CPG+RL optimized"))
+        if rl is not None and rl.episodes and "push" not in table.title:
+            source = table.sources.get("CPG+RL optimized", "")
+            lines.append(f"CPG+RL optimized ({source}): {table.rows[0]} {rl.text()}")
+    lines.append(
+        f"study {result.optimization.study} in {result.optimization.storage}; "
+        f"report: {result.report.out / 'report.html'}"
+    )
+    return lines
+
+
+def _comparison(evaluation: dict[str, Any]) -> str:
+    """One line: the optimized CPG against the hand-tuned gait (speed, ratio R, objective)."""
+    best = next(c for c in evaluation["candidates"] if c["candidate"] == evaluation["most_reliable"])
+    hand = evaluation["hand_tuned"]
+
+    def mean(c: dict[str, Any], key: str) -> float:
+        return c[key]["mean"]
+
+    gain = mean(best, "objective") / mean(hand, "objective") if mean(hand, "objective") else float("nan")
+    return (
+        f"optimized CPG ({best['candidate']}): {mean(best, 'speed_mps'):.3f} m/s, R {mean(best, 'mean_ratio'):.2f}, "
+        f"objective {mean(best, 'objective'):.4g}  vs  hand-tuned: {mean(hand, 'speed_mps'):.3f} m/s, "
+        f"R {mean(hand, 'mean_ratio'):.2f}, objective {mean(hand, 'objective'):.4g}  ->  {gain:.2f}x"
+    )

@@ -1,0 +1,51 @@
+"""The ``driver-stub`` command: a stand-in for bert's robot driver, for tests and dry runs."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+
+from bertctl.cli.options import TokenOpt, default_of
+from bertctl.cli.output import stderr
+from bertctl.testing import DriverStub, StubSettings, parse_injection
+
+__all__ = ["driver_stub"]
+
+HostOpt = Annotated[str, typer.Option(help="Address to listen on (loopback unless --allow-remote).")]
+PortOpt = Annotated[int, typer.Option(help="Port to listen on (0: any free port, printed at start).")]
+AllowRemoteOpt = Annotated[bool, typer.Option("--allow-remote", help="Listen on a non-loopback address.")]
+RealtimeOpt = Annotated[bool, typer.Option("--realtime", help="Run the simulation in real time.")]
+InjectOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        help="Inject a fault after N commands: FAULT@N (drop_frames, late_frames, "
+        "tracking_loss, joint_limit, die); repeatable."
+    ),
+]
+
+
+def driver_stub(
+    host: HostOpt = default_of(StubSettings, "host"),
+    port: PortOpt = default_of(StubSettings, "port"),
+    token: TokenOpt = None,
+    allow_remote: AllowRemoteOpt = default_of(StubSettings, "allow_remote"),
+    realtime: RealtimeOpt = default_of(StubSettings, "realtime"),
+    inject: InjectOpt = None,
+) -> None:
+    """A stand-in for bert's driver: protocol v1 over TCP, backed by the PyBullet model,
+    enforcing the velocity cap, joint limits, a 100 ms watchdog and a latched e-stop.
+
+    Example: bertctl driver-stub --port 7770 --inject tracking_loss@2000
+    """
+    settings = StubSettings(
+        host=host,
+        port=port,
+        token=token,
+        allow_remote=allow_remote,
+        realtime=realtime,
+        injections=tuple(parse_injection(i) for i in inject or ()),
+    )
+    stub = DriverStub(settings)
+    stderr.print(f"driver stub listening on {stub.address[0]}:{stub.address[1]}", highlight=False)
+    stub.serve_forever()

@@ -1,0 +1,91 @@
+"""The options several commands share, declared once as ``Annotated`` types, and ``default_of``.
+
+A command writes ``storage: StorageOpt = None`` and gets the same flag and help text as every
+other command. Defaults that the library has an opinion on are read from its request
+dataclasses with ``default_of(TrainRequest, "steps")``, never restated here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import shlex
+import sys
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+__all__ = [
+    "BackendOpt",
+    "CheckpointOpt",
+    "ControlOpt",
+    "DeviceOpt",
+    "EvalEpisodesOpt",
+    "GaitArg",
+    "JobsOpt",
+    "JsonOpt",
+    "PresetOpt",
+    "ReportDirOpt",
+    "ResumeOpt",
+    "RobotOpt",
+    "SeedOpt",
+    "StepsOpt",
+    "StorageOpt",
+    "StudyOpt",
+    "ThreadsOpt",
+    "TokenOpt",
+    "TrainPushOpt",
+    "command_line",
+    "default_of",
+]
+
+# Where and what.
+GaitArg = Annotated[str, typer.Argument(help="Gait name: a study file studies/<GAIT>.toml (trot, pronk, ...).")]
+StorageOpt = Annotated[str | None, typer.Option(help="Storage URL or SQLite file (default: studies/bertctl.db).")]
+StudyOpt = Annotated[str | None, typer.Option(help="Study name (default: the storage's only study).")]
+SeedOpt = Annotated[int, typer.Option(help="Seed of the sampler and of the trial noise.")]
+JobsOpt = Annotated[int, typer.Option("--n-jobs", help="Simulation processes on this machine.")]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print the result as JSON on stdout.")]
+ReportDirOpt = Annotated[Path, typer.Option(help="Folder for the tables, figures and report.html.")]
+
+# The robot trials run on.
+BackendOpt = Annotated[str, typer.Option(help="Where trials run: sim (PyBullet) or hardware (a robot driver).")]
+RobotOpt = Annotated[str | None, typer.Option(help="The robot driver's HOST:PORT (with --backend hardware).")]
+TokenOpt = Annotated[str | None, typer.Option(help="Shared token of the robot driver.", envvar="BERTCTL_ROBOT_TOKEN")]
+
+# RL training: train-residual and train-scratch.
+PresetOpt = Annotated[
+    str | None, typer.Option(help="TQC settings: zoo, cpu-light, scratch or smoke (bertctl presets lists them).")
+]
+StepsOpt = Annotated[int, typer.Option(help="Environment steps in total.")]
+ResumeOpt = Annotated[
+    int | None, typer.Option("--resume", help="Continue this interrupted run from its last checkpoint.")
+]
+EvalEpisodesOpt = Annotated[int, typer.Option(help="Episodes of the final evaluation (deterministic policy).")]
+CheckpointOpt = Annotated[int, typer.Option(help="Steps between checkpoints (model and replay buffer).")]
+ThreadsOpt = Annotated[int | None, typer.Option(help="torch CPU threads (default: torch's choice).")]
+ControlOpt = Annotated[float, typer.Option(help="The policy's rate (Hz), in training and evaluation.")]
+TrainPushOpt = Annotated[bool, typer.Option("--pushes", help="Random lateral pushes in training and evaluation.")]
+DeviceOpt = Annotated[str, typer.Option(help="torch device: auto, cpu or cuda.")]
+
+
+def default_of(request: type, name: str) -> Any:
+    """The default of field ``name`` of the dataclass ``request``: the library's, shown by ``--help``.
+
+    Raises:
+        TypeError: the field does not exist or has no default (a bug in the CLI, found at import).
+    """
+    for field in dataclasses.fields(request):
+        if field.name != name:
+            continue
+        if field.default is not dataclasses.MISSING:
+            return field.default
+        if field.default_factory is not dataclasses.MISSING:
+            return field.default_factory()
+        break
+    raise TypeError(f"{request.__name__} has no field {name!r} with a default")
+
+
+def command_line() -> str:
+    """The command as typed, stored with what it wrote (provenance)."""
+    return shlex.join(["bertctl", *sys.argv[1:]])

@@ -1,0 +1,103 @@
+"""The pipeline commands: ``demo`` (a small budget) and ``reproduce`` (the paper's), each
+optimize, evaluate, train a residual and report in one go (``bertctl.cli.pipeline``)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Annotated
+
+import typer
+
+from bertctl.cli.options import JobsOpt, JsonOpt, ReportDirOpt, SeedOpt, StorageOpt, command_line, default_of
+from bertctl.cli.output import print_json, stderr, stdout
+from bertctl.cli.pipeline import DEMO, PipelineRequest, PipelineResult, paper_request, run_pipeline
+from bertctl.cli.progress import progress_bar, training_progress
+from bertctl.cli.render import evaluation_table, pipeline_lines
+from bertctl.rl import TrainRequest
+
+__all__ = ["demo", "reproduce"]
+
+TrialsOpt = Annotated[int, typer.Option(help="Optimization budget (the paper's: 250).")]
+EpisodesOpt = Annotated[int, typer.Option(help="Evaluation episodes per candidate.")]
+RlStepsOpt = Annotated[int, typer.Option(help="Residual RL steps on the optimized CPG (0: no RL stage).")]
+RlPresetOpt = Annotated[str, typer.Option(help="TQC preset of the RL stage.")]
+PaperGaitArg = Annotated[str, typer.Argument(help="trot or pronk (any gait with a study file).")]
+
+
+def demo(
+    trials: TrialsOpt = DEMO.trials,
+    episodes: EpisodesOpt = DEMO.episodes,
+    rl_steps: RlStepsOpt = DEMO.rl_steps,
+    rl_preset: RlPresetOpt = DEMO.rl_preset,
+    seed: SeedOpt = DEMO.seed,
+    storage: StorageOpt = None,
+    out: ReportDirOpt = DEMO.out,
+    as_json: JsonOpt = False,
+) -> None:
+    """The main job: optimize the trot on a small budget (study demo-trot, 2 processes),
+    re-evaluate the 5 best trials and the hand-tuned gait, train a short residual policy on the
+    optimized CPG, compare them, and write the report. The RL stage is a demonstration of the
+    pipeline at 8000 steps; the paper's budget is train-residual --steps 100000.
+
+    Example: bertctl demo --trials 40
+    """
+    request = replace(
+        DEMO, trials=trials, episodes=episodes, rl_steps=rl_steps, rl_preset=rl_preset, seed=seed, storage=storage,
+        out=out, command_line=command_line(),
+    )  # fmt: skip
+    _show(_run(request), as_json)
+
+
+def reproduce(
+    gait: PaperGaitArg,
+    storage: StorageOpt = None,
+    n_jobs: JobsOpt = default_of(PipelineRequest, "n_jobs"),
+    seed: SeedOpt = default_of(PipelineRequest, "seed"),
+    rl_steps: RlStepsOpt = default_of(TrainRequest, "steps"),  # the paper's residual budget
+    rl_preset: RlPresetOpt = default_of(PipelineRequest, "rl_preset"),
+    out: ReportDirOpt = default_of(PipelineRequest, "out"),
+    as_json: JsonOpt = False,
+) -> None:
+    """The paper's experiment for GAIT with its budgets: optimize (250 trials for trot, 160 for
+    pronk), evaluate the top 5 for 5 episodes each, train a residual policy on the optimized CPG
+    (TQC + gSDE, 100k steps: about an hour on a laptop CPU), report. Re-running resumes every stage.
+
+    Example: bertctl reproduce trot
+    """
+    request = paper_request(
+        gait, n_jobs=n_jobs, rl_steps=rl_steps, rl_preset=rl_preset, seed=seed, storage=storage, out=out,
+        command_line=command_line(),
+    )  # fmt: skip
+    _show(_run(request), as_json)
+
+
+def _run(request: PipelineRequest) -> PipelineResult:
+    """``run_pipeline`` with a bar per stage on stderr."""
+    with (
+        progress_bar(stderr, f"optimize {request.study or request.gait}", request.trials) as trial_bar,
+        progress_bar(stderr, "evaluate", (request.top + 1) * request.episodes) as episode_bar,
+        training_progress(stderr, "train residual") as step_bar,
+    ):
+        return run_pipeline(
+            request,
+            lambda p: trial_bar(p.complete, p.best_value, p.baseline_value),
+            lambda done, total: episode_bar(done),
+            step_bar,
+        )
+
+
+def _show(result: PipelineResult, as_json: bool) -> None:
+    """Every stage's result as one JSON object, or the evaluation table and the summary lines."""
+    if as_json:
+        print_json(
+            {
+                "optimization": result.optimization.as_dict(),
+                "evaluation": result.evaluation.as_dict(),
+                "report": result.report.as_dict(),
+                "training": result.training.as_dict() if result.training else None,
+            }
+        )
+        return
+    stdout.print(evaluation_table(result.evaluation.as_dict()))
+    for line in pipeline_lines(result):
+        stdout.print(line, highlight=False, soft_wrap=True)

@@ -1,0 +1,162 @@
+"""The study commands: ``optimize`` and ``evaluate`` fill a study; ``studies`` and ``trials`` show it."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+
+from bertctl.cli.options import (
+    BackendOpt,
+    GaitArg,
+    JobsOpt,
+    JsonOpt,
+    RobotOpt,
+    StorageOpt,
+    StudyOpt,
+    TokenOpt,
+    command_line,
+    default_of,
+)
+from bertctl.cli.output import show, stderr
+from bertctl.cli.progress import progress_bar
+from bertctl.cli.render import evaluation_table, optimize_table, run_evaluation_table, studies_table, trials_table
+from bertctl.core import load_gait
+from bertctl.errors import InterruptError
+from bertctl.optimize import EvaluateRequest, OptimizeRequest
+from bertctl.optimize import evaluate as run_evaluation
+from bertctl.optimize import optimize as run_optimization
+from bertctl.rl import evaluate_stored_run
+from bertctl.study import list_studies, list_trials
+
+__all__ = ["evaluate", "optimize", "studies", "trials"]
+
+TrialsOpt = Annotated[
+    int | None, typer.Option(help="Finished trials the study should hold in total (default: the paper's budget).")
+]
+SamplerOpt = Annotated[str, typer.Option(help="tpe (multivariate), cmaes or random.")]
+SamplerSeedOpt = Annotated[int, typer.Option(help="Seed of the sampler and of the trials' noise.")]
+TopOpt = Annotated[int, typer.Option(help="How many of the best finished trials to re-evaluate.")]
+EpisodesOpt = Annotated[int, typer.Option(help="New episodes per candidate (and for the hand-tuned gait).")]
+RunOpt = Annotated[
+    int | None, typer.Option("--run", help="Re-evaluate this RL run's policy instead (see bertctl runs).")
+]
+PushesOpt = Annotated[
+    bool | None,
+    typer.Option(
+        "--pushes/--no-pushes",
+        help="One random lateral push per episode, stored apart (@push). Default: none; with --run, as it trained.",
+    ),
+]
+
+
+def optimize(
+    gait: GaitArg,
+    trials: TrialsOpt = None,
+    storage: StorageOpt = None,
+    study: Annotated[str | None, typer.Option(help="Study name (default: the gait's name).")] = None,
+    sampler: SamplerOpt = default_of(OptimizeRequest, "sampler"),
+    seed: SamplerSeedOpt = default_of(OptimizeRequest, "seed"),
+    n_jobs: JobsOpt = default_of(OptimizeRequest, "n_jobs"),
+    backend: BackendOpt = default_of(OptimizeRequest, "backend"),
+    robot: RobotOpt = None,
+    token: TokenOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Optimize GAIT's five CPG parameters with Optuna, every trial kept in the study.
+
+    Re-running the command resumes the study until it holds --trials finished trials.
+    Ctrl-C or SIGTERM stops it with a summary (exit 130); finished trials are never lost.
+
+    Example: bertctl optimize trot --trials 250 --n-jobs 2
+    """
+    request = OptimizeRequest(
+        gait=gait,
+        trials=trials if trials is not None else load_gait(gait).paper_trials,
+        storage=storage,
+        study=study,
+        sampler=sampler,
+        seed=seed,
+        n_jobs=n_jobs,
+        backend=backend,
+        robot=robot,
+        token=token,
+        command_line=command_line(),
+    )
+    try:
+        with progress_bar(stderr, f"optimize {request.study_name}", request.trials) as update:
+            summary = run_optimization(request, lambda p: update(p.complete, p.best_value, p.baseline_value))
+    except InterruptError as exc:  # the summary of what finished, then exit 130
+        show(exc.summary.as_dict(), optimize_table, as_json, to_stderr=not as_json)  # type: ignore[attr-defined]
+        raise
+    show(summary.as_dict(), optimize_table, as_json)
+
+
+def evaluate(
+    study: StudyOpt = None,
+    top: TopOpt = default_of(EvaluateRequest, "top"),
+    episodes: EpisodesOpt = default_of(EvaluateRequest, "episodes"),
+    storage: StorageOpt = None,
+    backend: BackendOpt = default_of(EvaluateRequest, "backend"),
+    robot: RobotOpt = None,
+    token: TokenOpt = None,
+    run_id: RunOpt = None,
+    pushes: PushesOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Re-evaluate the best trials of a study and the hand-tuned gait for more episodes.
+
+    Prints each candidate's mean and 95% bootstrap interval and names the most reliable
+    one, which later commands use as the optimized CPG. Running it again adds episodes.
+    With --run RUN it evaluates a stored RL policy instead (deterministic actions).
+
+    Example: bertctl evaluate --study trot --top 5 --episodes 5
+    """
+    if run_id is not None:
+        _evaluate_policy(storage, run_id, episodes, pushes, as_json)
+        return
+    request = EvaluateRequest(
+        study=study,
+        storage=storage,
+        top=top,
+        episodes=episodes,
+        backend=backend,
+        robot=robot,
+        token=token,
+        pushes=bool(pushes),
+        command_line=command_line(),
+    )
+    with progress_bar(stderr, "evaluate", (top + 1) * episodes) as update:
+        summary = run_evaluation(request, lambda done, total: update(done))
+    show(summary.as_dict(), evaluation_table, as_json)
+
+
+def _evaluate_policy(storage: str | None, run_id: int, episodes: int, pushes: bool | None, as_json: bool) -> None:
+    """``evaluate --run``: the stored RL policy's deterministic episodes."""
+    with progress_bar(stderr, f"evaluate run-{run_id}", episodes) as update:
+        result = evaluate_stored_run(storage, run_id, episodes, pushes, lambda done, total: update(done))
+    show(result.summary(), run_evaluation_table, as_json)
+
+
+def studies(
+    storage: StorageOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """List the studies in a storage with their gait, trial and episode counts.
+
+    Example: bertctl studies --storage studies/bertctl.db
+    """
+    show(list_studies(storage), studies_table, as_json)
+
+
+def trials(
+    study: StudyOpt = None,
+    top: Annotated[int | None, typer.Option(help="Only the K best finished trials.")] = None,
+    storage: StorageOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """List a study's trials with their parameters and metrics, best first with --top.
+
+    Example: bertctl trials --study trot --top 10
+    """
+    show(list_trials(storage, study, top), trials_table, as_json)
