@@ -10,7 +10,7 @@ import pytest
 
 from bertctl.cli.pipeline import PipelineRequest, run_pipeline
 from bertctl.errors import ConfigError, UnknownNameError
-from bertctl.rl.training import list_runs
+from bertctl.rl import list_runs
 from tests.conftest import bertctl_command
 
 pytestmark = pytest.mark.sim

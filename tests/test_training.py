@@ -297,8 +297,8 @@ def test_zoo_residual_starts_at_the_cpg_alone() -> None:
     from sb3_contrib import TQC
 
     from bertctl.rl.env import ResidualCpgEnv
+    from bertctl.rl.learner import _zero_policy_output
     from bertctl.rl.presets import get_preset
-    from bertctl.rl.training import _zero_policy_output
 
     env = ResidualCpgEnv("trot")
     obs, _ = env.reset(seed=0)

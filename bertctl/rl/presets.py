@@ -39,7 +39,7 @@ class RlPreset:
     log_std_init: float = -3.0
     net_arch: tuple[int, ...] = (400, 300)
     use_sde_at_warmup: bool = False
-    zero_init_policy: bool = False  # applied by training._learner to a new model
+    zero_init_policy: bool = False  # applied by learner.make_learner to a new model
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property

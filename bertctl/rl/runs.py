@@ -1,33 +1,55 @@
-"""RL runs (rows of ``bertctl_rl_runs``, defined in ``bertctl.study.tables``): queries and liveness.
+"""RL runs (rows of ``bertctl_rl_runs``, defined in ``bertctl.study.tables``): queries, writes, liveness.
 
 One row per ``train-residual`` / ``train-scratch`` run: what it was asked (configuration, seed,
 the CPG it sits on), where it stands (status, steps done, wall time, learning curve) and where
 its artefacts are (a run folder beside the database). A row says ``running`` only while its
 process lives: ``reap_dead_runs`` turns the rows of dead processes into ``interrupted``, and
 every RL command calls it before it looks at the table.
+
+The writes follow a run's life: ``create_run`` inserts it, ``claim_for_resume`` takes over an
+interrupted one, ``add_segment`` records each start, ``record_progress`` its progress and
+checkpoints (called by ``bertctl.rl.tracker``), ``finish_run`` how it ended.
 """
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
+import json
 import os
 import socket
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import sqlalchemy as sa
 from sqlalchemy.orm import Session
 
-from bertctl.errors import StudyError
+from bertctl import __version__
+from bertctl.core.atomic_file import atomic_write
+from bertctl.errors import ConfigError, StudyError
+from bertctl.rl.request import TrainRequest
 from bertctl.study.optuna_study import pid_alive
-from bertctl.study.tables import RUN_STATUSES, RlRun, utc_now
+from bertctl.study.storage import opened_storage, session_scope
+from bertctl.study.tables import RUN_STATUSES, RlRun, create_tables, utc_now
 
 __all__ = [
     "RUN_STATUSES",
     "STALE_HEARTBEAT_S",
     "RlRun",
+    "add_segment",
+    "claim_for_resume",
+    "create_run",
+    "find_run",
+    "finish_run",
     "get_run",
     "is_dead",
+    "list_runs",
+    "load_run",
+    "opened_run_storage",
     "reap_dead_runs",
+    "record_progress",
+    "run_dict",
     "run_folder",
     "runs_of",
 ]
@@ -51,6 +73,23 @@ def run_folder(storage_url: str, run_id: int) -> Path:
     from bertctl.core.paths import studies_dir
 
     return studies_dir() / "runs" / (url.database or "default") / f"run-{run_id}"
+
+
+@contextlib.contextmanager
+def opened_run_storage(storage_url: str | None) -> Iterator[Any]:
+    """The study storage an RL command works on: it must exist; bertctl's tables are created
+    if missing. Closed on every path out of the block.
+
+    Raises:
+        StorageError: missing or broken storage.
+        StorageFault: the storage failed while the block ran.
+    """
+    with opened_storage(storage_url, must_exist=True, heartbeat=False, create=False) as storage:
+        create_tables(storage.engine)
+        yield storage
+
+
+# -- queries ------------------------------------------------------------------------------
 
 
 def is_dead(run: RlRun, now: dt.datetime | None = None) -> bool:
@@ -93,9 +132,205 @@ def get_run(session: Session, run_id: int) -> RlRun:
     return run
 
 
+def load_run(engine: sa.Engine, run_id: int) -> RlRun:
+    """The run's row as it stands now, detached from any session (its id must exist)."""
+    with session_scope(engine) as session:
+        run = session.get(RlRun, run_id)
+        session.expunge(run)
+        return run
+
+
 def runs_of(session: Session, study_name: str | None = None) -> list[RlRun]:
     """The RL runs (of one study), oldest first."""
     query = sa.select(RlRun)
     if study_name is not None:
         query = query.where(RlRun.study_name == study_name)
     return list(session.scalars(query.order_by(RlRun.id)))
+
+
+def list_runs(storage_url: str | None, study: str | None = None) -> list[dict[str, Any]]:
+    """Every RL run (of one study) as plain data (``run_dict``), after marking dead runs interrupted.
+
+    Raises:
+        StorageError: missing or broken storage.
+    """
+    with opened_run_storage(storage_url) as storage:
+        with session_scope(storage.engine) as session:
+            reap_dead_runs(session)
+        with session_scope(storage.engine) as session:
+            return [run_dict(run) for run in runs_of(session, study)]
+
+
+def find_run(request: TrainRequest) -> dict[str, Any] | None:
+    """The newest run of the request's study that was started with the same kind, CPG choice,
+    preset, steps and seed (and did not fail), or None."""
+    for run in reversed(list_runs(request.storage, request.study)):
+        if (
+            run["kind"] == request.kind
+            and run["preset"] == request.preset_name
+            and run["steps_target"] == request.steps
+            and run["seed"] == request.seed
+            and run["config"].get("cpg_choice") == request.cpg
+            and run["status"] != "failed"
+        ):
+            return run
+    return None
+
+
+def run_dict(run: RlRun) -> dict[str, Any]:
+    """The run as plain JSON-able data (``bertctl runs --json``)."""
+    curve = run.curve
+    return {
+        "run": run.name,
+        "id": run.id,
+        "study": run.study_name,
+        "kind": run.kind,
+        "gait": run.gait,
+        "label": run.label,
+        "cpg": run.cpg_candidate,
+        "preset": run.preset,
+        "seed": run.seed,
+        "status": run.status,
+        "steps_done": run.steps_done,
+        "steps_target": run.steps_target,
+        "checkpoint_step": run.checkpoint_step,
+        "wall_s": run.wall_s,
+        "last_return": curve[-1][1] if curve else None,
+        "curve": curve,
+        "config": run.config,
+        "segments": run.segments,
+        "run_dir": run.run_dir,
+        "model_path": run.model_path,
+        "replay_buffer_path": run.replay_buffer_path,
+        "tensorboard_dir": run.tensorboard_dir,
+        "error": run.error,
+        "bertctl_version": run.bertctl_version,
+    }
+
+
+# -- writes, in the order of a run's life -------------------------------------------------
+
+
+def create_run(engine: sa.Engine, storage_url: str, run: RlRun, config: dict[str, Any]) -> int:
+    """Insert a new run, ``running`` in this process, give it its run folder and write the
+    folder's ``config.json``; returns its id.
+
+    Args:
+        run: a new row with what the run was asked (study, kind, gait, label, CPG, preset,
+            seed, steps_target); the rest is filled in here.
+        config: the run's full configuration (``config_json`` and ``config.json``).
+
+    Raises:
+        ConfigError: the run folder cannot be created (the row is then ``failed``).
+    """
+    now = utc_now()
+    run.config_json = json.dumps(config)
+    run.status, run.run_dir = "running", ""
+    run.host, run.pid, run.heartbeat_at = socket.gethostname(), os.getpid(), now
+    run.bertctl_version, run.created_at = __version__, now
+    with session_scope(engine) as session:
+        session.add(run)
+        session.flush()
+        folder = run_folder(storage_url, run.id)
+        run.run_dir = str(folder)
+        run.tensorboard_dir = str(folder / "tb")
+        run_id = run.id
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        atomic_write(folder / "config.json", lambda h: h.write(json.dumps(config, indent=2).encode()))
+    except OSError as exc:
+        with session_scope(engine) as session:
+            row = session.get(RlRun, run_id)
+            row.status, row.error = "failed", f"cannot create the run folder: {exc}"
+        raise ConfigError(f"cannot create the run folder {folder}: {exc.strerror or exc}") from None
+    return run_id
+
+
+def claim_for_resume(engine: sa.Engine, run_id: int) -> RlRun:
+    """Take over an interrupted run: it must exist, be interrupted and have a checkpoint. The
+    claim is one conditional UPDATE, so two resumes of one run cannot both win.
+
+    Returns:
+        The claimed row, detached, ``running`` in this process at its checkpoint's step.
+
+    Raises:
+        StudyError: no such run, one running, finished or without a checkpoint, or one that
+            another process claimed meanwhile.
+    """
+    status, curve = _resumable(engine, run_id)
+    with session_scope(engine) as session:
+        claimed = session.execute(
+            sa.update(RlRun)
+            .where(RlRun.id == run_id, RlRun.status == status)
+            .values(
+                status="running",
+                error=None,
+                host=socket.gethostname(),
+                pid=os.getpid(),
+                heartbeat_at=dt.datetime.now(dt.UTC),
+                steps_done=RlRun.checkpoint_step,
+                curve_json=json.dumps(curve),
+            )
+        ).rowcount
+    if claimed != 1:
+        raise StudyError(f"run {run_id} was just taken over by another process")
+    with session_scope(engine) as session:
+        run = get_run(session, run_id)
+        session.expunge(run)
+        return run
+
+
+def _resumable(engine: sa.Engine, run_id: int) -> tuple[str, list[list[float]]]:
+    """The status and the learning curve up to its checkpoint of a run that can be resumed."""
+    with session_scope(engine) as session:
+        run = get_run(session, run_id)
+        if run.status == "running":
+            raise StudyError(f"run {run_id} is running (pid {run.pid} on {run.host}); it cannot be resumed twice")
+        if run.status == "finished":
+            raise StudyError(f"run {run_id} has finished; nothing to resume (bertctl evaluate --run {run_id})")
+        if not run.model_path or run.checkpoint_step == 0:
+            raise StudyError(f"run {run_id} has no checkpoint to resume from; start a new run")
+        # what the dead process logged after its last checkpoint is replayed by the resume
+        return run.status, [p for p in run.curve if p[0] <= run.checkpoint_step]
+
+
+def add_segment(engine: sa.Engine, run_id: int, start_step: int, buffer_size: int, resume: bool) -> None:
+    """Record one start (or resume) of the run in ``segments_json``."""
+    with session_scope(engine) as session:
+        run = session.get(RlRun, run_id)
+        segments = json.loads(run.segments_json)
+        segments.append(
+            {
+                "start_step": start_step,
+                "buffer_size": buffer_size,
+                "resumed": resume,
+                "pid": os.getpid(),
+                "started_at": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+            }
+        )
+        run.segments_json = json.dumps(segments)
+
+
+def record_progress(engine: sa.Engine, run_id: int, curve: list[list[float]], wall_s: float, **values: Any) -> None:
+    """Append ``curve`` points to the run's learning curve, set its wall time and the columns
+    in ``values`` (``steps`` sets ``steps_done``), and refresh its heartbeat."""
+    with session_scope(engine) as session:
+        run = session.get(RlRun, run_id)
+        if "steps" in values:
+            run.steps_done = values.pop("steps")
+        for key, value in values.items():
+            setattr(run, key, value)
+        run.curve_json = json.dumps([*json.loads(run.curve_json), *curve])
+        run.wall_s = wall_s
+        run.heartbeat_at = dt.datetime.now(dt.UTC)
+
+
+def finish_run(engine: sa.Engine, run_id: int, status: str, error: str | None) -> None:
+    """Set how the run ended (``finished``, ``interrupted`` or ``failed``, with its error)."""
+    with session_scope(engine) as session:
+        run = session.get(RlRun, run_id)
+        run.status, run.error = status, error
+        run.heartbeat_at = dt.datetime.now(dt.UTC)
+        if status == "finished":
+            run.finished_at = dt.datetime.now(dt.UTC)
+            run.evaluated = True

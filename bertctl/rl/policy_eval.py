@@ -1,0 +1,212 @@
+"""Evaluating a run's policy: episodes of its deterministic policy, stored beside the CPG's.
+
+Each episode becomes a row of ``bertctl_episodes`` (``bertctl.study.episodes.store_episode``):
+candidate ``run-<id>`` (``run-<id>@push`` with pushes), on the evaluation seeds of
+``bertctl evaluate``, so that the report compares a policy with the CPG it sits on. A finished
+run is evaluated at its end (``top_up_evaluation``); ``evaluate_stored_run`` adds episodes
+later, and evaluates an unfinished run's checkpoint apart from any final evaluation.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import sqlalchemy as sa
+
+from bertctl.core.cpg import CpgParams
+from bertctl.errors import ConfigError, StudyError
+from bertctl.rl.learner import make_env
+from bertctl.rl.runs import RlRun, get_run, opened_run_storage, reap_dead_runs
+from bertctl.robot.trial import TrialResult
+from bertctl.study.episodes import EVAL_SEED_BASE, PUSH_SUFFIX, Candidate, store_episode
+from bertctl.study.storage import session_scope
+from bertctl.study.tables import CONDITION_NOMINAL, CONDITION_PUSH, Episode, next_episode_index
+
+__all__ = ["RunEvaluation", "episode_candidate", "evaluate_run", "evaluate_stored_run", "top_up_evaluation"]
+
+EpisodeCallback = Callable[[int, int], None]
+
+
+@dataclass
+class RunEvaluation:
+    """The deterministic policy's episodes of one evaluation."""
+
+    run: str
+    condition: str
+    episodes: list[dict[str, Any]]
+
+    def summary(self) -> dict[str, Any]:
+        """Means over the episodes (speed, reward, R) and the falls."""
+        from bertctl.core.stats import bootstrap_mean
+
+        def estimate(key: str) -> dict[str, Any]:
+            values = [e[key] for e in self.episodes if e[key] is not None and e[key] == e[key]]
+            return bootstrap_mean(values).as_dict()
+
+        return {
+            "run": self.run,
+            "condition": self.condition,
+            "episodes": len(self.episodes),
+            "speed_mps": estimate("speed_mps"),
+            "reward": estimate("reward"),
+            "mean_ratio": estimate("mean_ratio"),
+            "angular_velocity_cost": estimate("angular_velocity_cost"),
+            "falls": sum(e["fell"] for e in self.episodes),
+        }
+
+
+def episode_candidate(run: RlRun, pushes: bool) -> str:
+    """The candidate name of the run's final-evaluation episodes (``run-<id>``, ``...@push``)."""
+    return run.name + (PUSH_SUFFIX if pushes else "")
+
+
+def evaluate_run(
+    engine: sa.Engine,
+    run: RlRun,
+    episodes: int,
+    pushes: bool,
+    on_episode: EpisodeCallback | None = None,
+    checkpoint: bool = False,
+) -> RunEvaluation:
+    """Run ``episodes`` episodes of the run's deterministic policy and store each one in
+    ``bertctl_episodes`` (candidate ``run-<id>``, ``@push`` with pushes) as soon as it ends.
+
+    Seeds are the evaluation seeds of ``bertctl evaluate`` (EVAL_SEED_BASE + index), so a
+    policy and the CPG it sits on meet the same noise and the same pushes.
+
+    Raises:
+        StudyError: the run's model file is missing.
+    """
+    from sb3_contrib import TQC
+
+    if not run.model_path or not Path(run.model_path).exists():
+        raise StudyError(f"run {run.id} has no saved policy (its model file is missing)")
+    model = TQC.load(run.model_path, device="cpu")
+    env = make_env(run, push=pushes)
+    candidate = _candidate(run, pushes, checkpoint)
+    config = json.dumps({"gait": run.gait, "run": run.id, "run_config": run.config})
+    rows = []
+    try:
+        for done in range(1, episodes + 1):
+            with session_scope(engine) as session:
+                index = next_episode_index(session, run.study_name, candidate.name)
+            seed = EVAL_SEED_BASE + index
+            result = _policy_episode(model, env, seed)
+            store_episode(engine, run.study_name, candidate, index, seed, result, config)
+            rows.append(_episode_summary(result))
+            if on_episode is not None:
+                on_episode(done, episodes)
+    finally:
+        env.close()
+    return RunEvaluation(run=run.name, condition=candidate.condition, episodes=rows)
+
+
+def _candidate(run: RlRun, pushes: bool, checkpoint: bool) -> Candidate:
+    """What the run's episodes evaluate; an unfinished run's ``checkpoint`` is kept apart from
+    the run's final evaluation (``run-<id>@step<k>``, label ``...@checkpoint``)."""
+    name = episode_candidate(run, pushes)
+    label = run.label
+    if checkpoint:
+        name = f"{run.name}@step{run.checkpoint_step}" + name[len(run.name) :]
+        label = f"{run.label}@checkpoint"
+    params = CpgParams.from_mapping(json.loads(run.cpg_params_json)) if run.cpg_params_json else None
+    trial_number = run.config.get("cpg_trial_number")
+    condition = CONDITION_PUSH if pushes else CONDITION_NOMINAL
+    return Candidate(name, trial_number, params, None, label=label, condition=condition, run_id=run.id)
+
+
+def _policy_episode(model: Any, env: Any, seed: int) -> TrialResult:
+    obs, _ = env.reset(seed=seed)
+    done = False
+    while not done:
+        action, _ = model.predict(obs, deterministic=True)
+        obs, _, terminated, truncated, _ = env.step(action)
+        done = terminated or truncated
+    return env.episode_result(seed)
+
+
+def _episode_summary(result: TrialResult) -> dict[str, Any]:
+    return {
+        "seed": result.seed,
+        "speed_mps": result.speed_mps,
+        "reward": result.reward,
+        "mean_ratio": result.mean_ratio,
+        "fell": result.fell,
+        "termination": result.termination,
+        "angular_velocity_cost": result.reward_terms.get("angular_velocity_cost"),
+    }
+
+
+def top_up_evaluation(
+    engine: sa.Engine, run: RlRun, episodes: int, pushes: bool, on_episode: EpisodeCallback | None
+) -> RunEvaluation | None:
+    """A run's final evaluation: ``episodes`` in all, minus those a resumed run already stored;
+    returns the whole evaluation as stored (None with ``episodes`` 0)."""
+    candidate = episode_candidate(run, pushes)
+    with session_scope(engine) as session:
+        have = next_episode_index(session, run.study_name, candidate)
+    if episodes <= 0:
+        return None
+    evaluate_run(engine, run, max(0, episodes - have), pushes, on_episode)
+    return _stored_evaluation(engine, run, candidate, pushes)
+
+
+def _stored_evaluation(engine: sa.Engine, run: RlRun, candidate: str, pushes: bool) -> RunEvaluation:
+    """The run's whole final evaluation as stored (a resumed run's episodes included)."""
+    with session_scope(engine) as session:
+        rows = session.scalars(
+            sa.select(Episode)
+            .where(Episode.study_name == run.study_name, Episode.candidate == candidate)
+            .order_by(Episode.episode_index)
+        )
+        episodes = [_episode_summary_row(e) for e in rows]
+    return RunEvaluation(run=run.name, condition=CONDITION_PUSH if pushes else CONDITION_NOMINAL, episodes=episodes)
+
+
+def _episode_summary_row(episode: Episode) -> dict[str, Any]:
+    terms = episode.metrics.get("reward_terms", {})
+    return {
+        "seed": episode.seed,
+        "speed_mps": episode.speed_mps,
+        "reward": episode.reward,
+        "mean_ratio": episode.mean_ratio,
+        "fell": episode.fell,
+        "termination": episode.termination,
+        "angular_velocity_cost": terms.get("angular_velocity_cost"),
+    }
+
+
+def evaluate_stored_run(
+    storage_url: str | None,
+    run_id: int,
+    episodes: int,
+    pushes: bool | None = None,
+    on_episode: EpisodeCallback | None = None,
+) -> RunEvaluation:
+    """``bertctl evaluate --run RUN``: more episodes of a stored policy (with or without pushes;
+    default: as it trained). An unfinished run's last checkpoint is evaluated as candidate
+    ``run-<id>@step<k>`` (label ``...@checkpoint``): never mixed with a final evaluation, and
+    not in the report's columns.
+
+    Raises:
+        StorageError, StudyError: unknown run, or one without a saved policy.
+    """
+    if episodes < 1:
+        raise ConfigError(f"--episodes must be at least 1, got {episodes}")
+    with opened_run_storage(storage_url) as storage:
+        with session_scope(storage.engine) as session:
+            reap_dead_runs(session)
+        with session_scope(storage.engine) as session:
+            run = get_run(session, run_id)
+            if run.status == "running":
+                raise StudyError(f"run {run_id} is still training (pid {run.pid} on {run.host})")
+            session.expunge(run)
+        if not run.model_path:
+            raise StudyError(f"run {run_id} has no saved policy yet")
+        use_pushes = run.config["pushes"] if pushes is None else pushes
+        unfinished = run.status != "finished"
+        return evaluate_run(storage.engine, run, episodes, use_pushes, on_episode, checkpoint=unfinished)

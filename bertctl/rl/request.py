@@ -1,0 +1,79 @@
+"""What ``train-residual`` and ``train-scratch`` are asked: ``TrainRequest``, validated at construction.
+
+Its field defaults are the training defaults, stated once: the CLI's options read them from here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from bertctl.errors import ConfigError
+from bertctl.rl.presets import get_preset
+
+__all__ = ["KINDS", "MAX_STEPS", "TrainRequest"]
+
+KINDS = ("residual", "scratch")
+MAX_STEPS = 100_000_000
+
+
+@dataclass(frozen=True)
+class TrainRequest:
+    """What ``train-residual`` (kind ``residual``) or ``train-scratch`` (``scratch``) was asked.
+
+    Its field defaults are the training defaults (the CLI's options read them from here).
+
+    Attributes:
+        cpg: residual runs: ``best`` (the most reliable candidate of evaluate), ``hand-tuned``,
+            or a trial number.
+        gait: scratch runs: the gait (its study is the gait's name unless ``study`` is given).
+        steps: environment steps in total (a resumed run keeps its own target).
+        checkpoint_every: steps between checkpoints (model and replay buffer).
+        control_hz: the policy's rate in training and evaluation.
+        pushes: lateral pushes in training and in the final evaluation.
+        resume: continue this interrupted run instead of starting one.
+        torch_threads: torch's CPU threads (default: torch's choice).
+    """
+
+    kind: str = "residual"
+    study: str | None = None
+    storage: str | None = None
+    cpg: str = "best"
+    gait: str | None = None
+    steps: int = 100_000
+    seed: int = 0
+    preset: str | None = None
+    eval_episodes: int = 5
+    checkpoint_every: int = 10_000
+    control_hz: float = 30.0
+    residual_scale_m: float = 0.02
+    pushes: bool = False
+    resume: int | None = None
+    torch_threads: int | None = None
+    device: str = "auto"
+    command_line: str = ""
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ConfigError(f"unknown run kind {self.kind!r}; known: {', '.join(KINDS)}")
+        if not 1 <= self.steps <= MAX_STEPS:
+            raise ConfigError(f"--steps must be in [1, {MAX_STEPS}], got {self.steps}")
+        if not 0 <= self.seed <= 2**31 - 1:
+            raise ConfigError(f"--seed must be in [0, 2^31 - 1], got {self.seed}")
+        if not 0 <= self.eval_episodes <= 1000:
+            raise ConfigError(f"--eval-episodes must be in [0, 1000], got {self.eval_episodes}")
+        if self.checkpoint_every < 1:
+            raise ConfigError(f"--checkpoint-every must be at least 1, got {self.checkpoint_every}")
+        if not 1.0 <= self.control_hz <= 200.0:
+            raise ConfigError(f"--control-hz must be in [1, 200], got {self.control_hz}")
+        if not 0 < self.residual_scale_m <= 0.05:
+            raise ConfigError(f"--residual-scale must be in (0, 0.05] m, got {self.residual_scale_m}")
+        if self.torch_threads is not None and self.torch_threads < 1:
+            raise ConfigError(f"--torch-threads must be at least 1, got {self.torch_threads}")
+        if self.cpg not in ("best", "hand-tuned") and not self.cpg.isdigit():
+            raise ConfigError(f"--cpg must be best, hand-tuned or a trial number, got {self.cpg!r}")
+        get_preset(self.preset_name)
+
+    @property
+    def preset_name(self) -> str:
+        """The preset: as given, else ``zoo`` for residual runs and ``scratch`` for scratch runs."""
+        return self.preset or ("zoo" if self.kind == "residual" else "scratch")

@@ -1,0 +1,138 @@
+"""A new RL run's configuration: the study it trains in, the CPG it sits on, what it stores.
+
+``new_run`` makes the row (``bertctl.rl.runs.create_run``) from them: the CPG chosen by ``--cpg``
+(``cpg_choice``), and the full configuration kept in ``config_json`` and the run folder's
+``config.json`` (``run_config``: the request, the preset, the robot, the package versions).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict
+from typing import Any
+
+import sqlalchemy as sa
+
+from bertctl import __version__
+from bertctl.core.config import GaitConfig, load_gait
+from bertctl.core.cpg import CpgParams
+from bertctl.core.push import PushSettings
+from bertctl.errors import StudyError
+from bertctl.rl.presets import RlPreset, get_preset
+from bertctl.rl.request import TrainRequest
+from bertctl.rl.runs import RlRun, create_run
+from bertctl.study.tables import LABEL_CPG_RL_HAND_TUNED, LABEL_CPG_RL_OPTIMIZED, LABEL_RL_SCRATCH
+
+__all__ = ["cpg_choice", "new_run", "run_config", "study_for", "versions"]
+
+
+def study_for(storage: Any, request: TrainRequest) -> Any:
+    """The Optuna study a new run trains in: a scratch run's gait study, else the study of
+    ``bertctl optimize`` that ``request.study`` names (or the storage's only one).
+
+    Raises:
+        StudyError: no such study, or one of another gait or not made by bertctl optimize.
+    """
+    from bertctl.study.optuna_study import GAIT_ATTR, load_existing_study, pick_study
+
+    if request.kind == "scratch":
+        gait = load_gait(request.gait or "")
+        name = request.study or gait.name
+        study = load_existing_study(storage, name)
+        if study.user_attrs.get(GAIT_ATTR) != gait.name:
+            raise StudyError(f"study {name!r} is not a {gait.name} study")
+        return study
+    study = load_existing_study(storage, pick_study(storage, request.study))
+    if study.user_attrs.get(GAIT_ATTR) is None:
+        raise StudyError(f"study {study.study_name!r} was not made by bertctl optimize")
+    return study
+
+
+def cpg_choice(study: Any, gait: GaitConfig, choice: str) -> tuple[str, CpgParams, int | None, str]:
+    """(candidate, params, trial number, episode label) of the CPG named by ``--cpg``."""
+    from optuna.trial import TrialState
+
+    from bertctl.study.episodes import HAND_TUNED, OPTIMIZED_ATTR
+
+    optimized = study.user_attrs.get(OPTIMIZED_ATTR)
+    if choice == "hand-tuned":
+        return HAND_TUNED, gait.hand_tuned, None, LABEL_CPG_RL_HAND_TUNED
+    if choice == "best":
+        if not optimized:
+            raise StudyError(
+                f"study {study.study_name!r} has no evaluated candidates; run bertctl evaluate first "
+                "(or choose --cpg hand-tuned or --cpg TRIAL)"
+            )
+        params = CpgParams.from_mapping({**gait.hand_tuned.as_dict(), **optimized["params"]})
+        return optimized["candidate"], params, optimized.get("trial_number"), LABEL_CPG_RL_OPTIMIZED
+    number = int(choice)
+    trials = {t.number: t for t in study.get_trials(deepcopy=False)}
+    trial = trials.get(number)
+    if trial is None or trial.state != TrialState.COMPLETE:
+        raise StudyError(f"study {study.study_name!r} has no finished trial {number}")
+    params = CpgParams.from_mapping({**gait.hand_tuned.as_dict(), **trial.user_attrs.get("all_params", trial.params)})
+    name = f"trial-{number}"
+    is_optimized = optimized is not None and optimized.get("candidate") == name
+    return name, params, number, LABEL_CPG_RL_OPTIMIZED if is_optimized else f"cpg+rl-{name}"
+
+
+def new_run(engine: sa.Engine, url: str, request: TrainRequest, study: Any) -> int:
+    """Start a new run of ``request`` in ``study``; returns its id."""
+    from bertctl.study.optuna_study import GAIT_ATTR
+
+    gait = load_gait(study.user_attrs[GAIT_ATTR])
+    if request.kind == "residual":
+        candidate, params, trial_number, label = cpg_choice(study, gait, request.cpg)
+        params_json: str | None = json.dumps(params.as_dict())
+    else:
+        candidate, params_json, trial_number, label = None, None, None, LABEL_RL_SCRATCH
+    preset = get_preset(request.preset_name)
+    row = RlRun(
+        study_name=study.study_name,
+        kind=request.kind,
+        gait=gait.name,
+        label=label,
+        cpg_candidate=candidate,
+        cpg_params_json=params_json,
+        preset=preset.name,
+        seed=request.seed,
+        steps_target=request.steps,
+    )
+    return create_run(engine, url, row, run_config(request, preset, trial_number))
+
+
+def run_config(request: TrainRequest, preset: RlPreset, trial_number: int | None) -> dict[str, Any]:
+    """The run's full configuration, stored with it (``config_json`` and ``config.json``)."""
+    from bertctl.robot.factory import robot_description
+
+    return {
+        "kind": request.kind,
+        "preset": preset.as_dict(),
+        "steps": request.steps,
+        "seed": request.seed,
+        "control_hz": request.control_hz,
+        "residual_scale_m": request.residual_scale_m,
+        "pushes": request.pushes,
+        "push": asdict(PushSettings()) if request.pushes else None,
+        "eval_episodes": request.eval_episodes,
+        "checkpoint_every": request.checkpoint_every,
+        "cpg_trial_number": trial_number,
+        "cpg_choice": request.cpg,
+        "robot": robot_description(),
+        "command_line": request.command_line,
+        "device": request.device,
+        "versions": versions(),
+    }
+
+
+def versions() -> dict[str, str]:
+    """The versions of bertctl and of the packages that shape a run (``missing`` if absent)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    found = {"bertctl": __version__}
+    for package in ("torch", "stable-baselines3", "sb3-contrib", "gymnasium", "pybullet", "optuna"):
+        try:
+            found[package] = version(package)
+        except PackageNotFoundError:
+            found[package] = "missing"
+    return found
