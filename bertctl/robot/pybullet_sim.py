@@ -3,25 +3,21 @@
 The actuators live outside PyBullet (``bertctl.core.actuator``): every physics step reads the joints
 with one batched call, integrates the motors, and writes the spring torques with one batched
 ``TORQUE_CONTROL`` call (a torque lasts one ``stepSimulation``). PyBullet's default velocity
-motors are disabled first, or they would fight the springs.
+motors are disabled first, or they would fight the springs. Frames and PyBullet's window, only
+when asked: ``render_rgb`` and ``SimSettings.gui`` (``bertctl.robot.viewer``).
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from bertctl.core.actuator import (
-    ActuatorParams,
-    motor_step_lists,
-    paper_torques_from_urdf,
-    sea_step,
-    urdf_from_paper,
-)
+from bertctl.core.actuator import ActuatorParams, motor_step_lists, paper_torques_from_urdf, sea_step, urdf_from_paper
 from bertctl.core.gaits import LEGS
 from bertctl.core.kinematics import LegGeometry
 from bertctl.core.noise import TrialNoise
@@ -29,6 +25,7 @@ from bertctl.core.paths import default_urdf_path
 from bertctl.core.sensors import Sensors, TrackingSample
 from bertctl.errors import ConfigError, ModelError, SimulationError
 from bertctl.robot._quiet import quiet_stdout
+from bertctl.robot.viewer import CameraSettings, connect, follow_in_window, render_frame, texture_floor
 
 __all__ = ["JOINT_NAMES", "PyBulletSim", "SimSettings"]
 
@@ -61,6 +58,7 @@ class SimSettings:
         settle_s: time the robot stands on its springs before the trial clock starts.
         ground_friction: the treadmill belt's friction coefficient (PyBullet multiplies it
             with the feet's).
+        gui: show the trial in PyBullet's window (one per process; needs a display), in real time.
     """
 
     urdf_path: Path = field(default_factory=default_urdf_path)
@@ -69,6 +67,7 @@ class SimSettings:
     start_x_m: float = -1.3
     settle_s: float = 0.5
     ground_friction: float = 1.0
+    gui: bool = False
 
     def __post_init__(self) -> None:
         if not self.physics_hz > 0 or not self.tracking_hz > 0:
@@ -80,7 +79,7 @@ class SimSettings:
 
 
 class PyBulletSim:
-    """A PyBullet simulation of bert in DIRECT mode; implements ``bertctl.robot.Backend``.
+    """A PyBullet simulation of bert (headless, or in a window); implements ``bertctl.robot.Backend``.
 
     One instance owns one ``BulletClient``: create it inside the process that uses it.
     """
@@ -120,12 +119,7 @@ class PyBulletSim:
 
     # -- set-up -------------------------------------------------------------------------
     def _connect(self):
-        with quiet_stdout():
-            import pybullet
-            from pybullet_utils import bullet_client
-
-            client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
-        self._pb = pybullet
+        client, self._pb = connect(gui=self.settings.gui)
         client.setGravity(0, 0, -_GRAVITY_MPS2)
         client.setPhysicsEngineParameter(fixedTimeStep=self.dt_s, numSubSteps=0, deterministicOverlappingPairs=1)
         return client
@@ -138,6 +132,7 @@ class PyBulletSim:
         plane_shape = c.createCollisionShape(self._pb.GEOM_PLANE)
         plane = c.createMultiBody(baseMass=0, baseCollisionShapeIndex=plane_shape)
         c.changeDynamics(plane, -1, lateralFriction=self.settings.ground_friction)
+        texture_floor(c, plane)  # for the renderers alone
         flags = self._pb.URDF_USE_INERTIA_FROM_FILE | self._pb.URDF_MERGE_FIXED_LINKS
         try:
             with quiet_stdout():
@@ -247,7 +242,14 @@ class PyBulletSim:
         self._period_s = steps * self.dt_s
         self._new_tracking = []
         self._run_physics(steps, track=True)
+        if self.settings.gui:
+            follow_in_window(self._client, self._robot, self._step * self.dt_s, self._wall_start)
         return tuple(self._new_tracking)
+
+    def render_rgb(self, camera: CameraSettings | None = None) -> np.ndarray:
+        """The tracking camera's view now, ``(height_px, width_px, 3)`` uint8 RGB; headless, and it
+        changes nothing in the simulation."""
+        return render_frame(self._client, self._robot, camera or CameraSettings())
 
     def sensors(self) -> Sensors:
         c, s, rng = self._client, self._noise.settings, self._rng
@@ -304,6 +306,7 @@ class PyBulletSim:
 
     def _start_clock(self) -> Sensors:
         self._step = 0
+        self._wall_start = time.perf_counter()
         self._peak_joint = np.zeros(8)
         self._peak_motor = np.zeros(8)
         self._track_period = self.settings.physics_hz / self.settings.tracking_hz

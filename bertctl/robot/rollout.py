@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -117,6 +118,8 @@ class Rollout:
         settings: trial rules (fall, area; the timeout is the driver's to apply).
         push: draw one lateral push per episode; the backend must support pushes.
         record: keep every step's sensors, targets and generator signals (``trajectory``).
+        on_step: called with the rollout after ``start`` and after every generator period (a
+            video samples its frames so); it may read the backend but must not change it.
 
     Attributes (after ``start``):
         tracking: every tracking sample of the episode, the start's first.
@@ -134,6 +137,7 @@ class Rollout:
         settings: TrialSettings | None = None,
         push: PushSettings | None = None,
         record: bool = False,
+        on_step: Callable[[Rollout], None] | None = None,
     ) -> None:
         self.backend = backend
         self.generator = generator
@@ -141,6 +145,7 @@ class Rollout:
         self.settings = settings or TrialSettings()
         self.push_settings = push
         self.record = record
+        self.on_step = on_step
         self.tracking: list[TrackingSample] = []
         self.drawn_push: Push | None = None
         self._pending: Push | None = None
@@ -177,6 +182,8 @@ class Rollout:
         self.tracking = [sensors.tracking]
         self.steps = 0
         self._recorder = _Recorder() if self.record else None
+        if self.on_step is not None:
+            self.on_step(self)
         return sensors
 
     def advance_until(self, end_s: float, action: np.ndarray | None = None) -> tuple[list[TrackingSample], str | None]:
@@ -208,6 +215,8 @@ class Rollout:
                 samples.extend(new)
                 self.tracking.extend(new)
                 reason = termination_reason(new[-1], backend.trunk_on_ground(), self.settings)
+            if self.on_step is not None:
+                self.on_step(self)
         return samples, reason
 
     def trajectory(self) -> dict[str, np.ndarray] | None:

@@ -17,7 +17,8 @@ __all__ = ["SimulationRequest", "simulate_trial"]
 
 @dataclass(frozen=True)
 class SimulationRequest:
-    """What to simulate. ``overrides`` replaces hand-tuned parameters by name."""
+    """What to simulate. ``overrides`` replaces hand-tuned parameters by name; ``video`` films the
+    trial into an ``.mp4`` or ``.gif`` file; ``gui`` shows it in PyBullet's window (needs a display)."""
 
     gait: str
     overrides: dict[str, float] = field(default_factory=dict)
@@ -28,13 +29,16 @@ class SimulationRequest:
     rigid: bool = False
     urdf_path: Path | None = None
     record: bool = False
+    video: Path | None = None
+    gui: bool = False
 
 
 def simulate_trial(request: SimulationRequest) -> TrialResult:
     """Validate the request, run the trial and return its result.
 
     Raises:
-        ConfigError: unknown gait or parameter, value out of range, bad duration.
+        ConfigError: unknown gait or parameter, value out of range, bad duration, a video
+            suffix other than .mp4/.gif or a video that cannot be written, no display for ``gui``.
         ModelError: the URDF is missing or broken.
     """
     from bertctl.robot.pybullet_sim import PyBulletSim, SimSettings
@@ -46,13 +50,32 @@ def simulate_trial(request: SimulationRequest) -> TrialResult:
     settings = TrialSettings(duration_s=request.seconds)
     if settings.duration_s < 1.0 / CpgSettings().rate_hz:
         raise ConfigError(f"--seconds must cover at least one control step ({1.0 / CpgSettings().rate_hz:g} s)")
+    if request.video is not None:
+        from bertctl.robot.video import video_suffix
+
+        video_suffix(request.video)  # before the robot is built
     actuator = ActuatorParams(rigid=request.rigid)
     if request.stiffness_nm_per_rad is not None:
         actuator = replace(actuator, stiffness_nm_per_rad=request.stiffness_nm_per_rad)
-    sim_settings = SimSettings() if request.urdf_path is None else SimSettings(urdf_path=request.urdf_path)
+    sim_settings = SimSettings(gui=request.gui)
+    if request.urdf_path is not None:
+        sim_settings = replace(sim_settings, urdf_path=request.urdf_path)
     backend = PyBulletSim(sim_settings, actuator)
     try:
         noise = NoiseSettings.off() if request.deterministic else NoiseSettings()
+        if request.video is not None:
+            from bertctl.robot.video import record_video
+
+            return record_video(
+                gait,
+                params,
+                request.video,
+                backend=backend,
+                seed=request.seed,
+                noise=noise,
+                settings=settings,
+                record=request.record,
+            ).trial
         return run_trial(
             gait, params, backend, seed=request.seed, noise=noise, settings=settings, record=request.record
         )
