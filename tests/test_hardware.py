@@ -245,7 +245,8 @@ def test_the_driver_enforces_the_cap_on_its_own(stub: Stub) -> None:
         for seq in range(50):
             connection.send({"type": "command", "seq": seq, "targets": [50.0 * (-1) ** seq] * 8, "duration_s": 0.005})
             assert connection.receive()["type"] == "state"
-        connection.send({"type": "command", "seq": 99, "targets": [1e309] * 8, "duration_s": 0.005})
+        # 1e309 is a JSON number that no float holds (Connection.send refuses to write one)
+        connection.sock.sendall(b'{"type":"command","seq":99,"targets":[' + b",".join([b"1e309"] * 8) + b"]}\n")
         with pytest.raises(DriverLostError):  # the driver drops a session that sends non-finite numbers
             connection.receive()
     finally:

@@ -7,13 +7,17 @@ from bertctl._lazy import lazy_exports
 
 _EXPORTS = {
     "AutoOperator": "client",
+    "CLIENT_FRAMES": "frames",
     "CONTROL_TYPES": "protocol",
     "Connection": "protocol",
     "DEFAULT_PORT": "protocol",
+    "DRIVER_FRAMES": "frames",
     "DriverLostError": "protocol",
     "FAULTS": "protocol",
+    "FrameError": "frames",
     "HardwareBackend": "client",
     "HardwareFault": "client",
+    "MAX_DURATION_S": "frames",
     "Operator": "client",
     "OperatorAbort": "client",
     "PROTOCOL_VERSION": "protocol",
@@ -21,7 +25,9 @@ _EXPORTS = {
     "ProtocolError": "protocol",
     "SafetyLimits": "safety",
     "UnsafeCommandError": "safety",
+    "check_frame": "frames",
     "clamp_targets": "safety",
+    "commanded_velocity": "safety",
     "is_loopback": "protocol",
     "parse_address": "protocol",
 }

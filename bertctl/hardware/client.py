@@ -3,9 +3,13 @@
 The client's half of the safety: every command is clamped to the motor velocity cap, the joint
 limits and the step limit the driver announced, and non-finite targets are refused before they
 are sent. Faults of the robot or its surroundings (e-stop, watchdog, a joint at its limit,
-tracking loss, a driver that stops answering) raise ``HardwareFault``: the trial is failed and
-retried after the operator re-arms, so the optimizer never learns from a fault. A fall is not
-a fault: it ends the trial with its measured value, as in simulation.
+tracking loss, a driver that stops answering or breaks the protocol) raise ``HardwareFault``:
+the trial is failed and retried after the operator re-arms, so the optimizer never learns from
+a fault. A fall is not a fault: it ends the trial with its measured value, as in simulation.
+
+Every frame the driver sends is checked against its schema (``bertctl.hardware.frames``)
+before it is used: a misbehaving driver gives a ``HardwareFault`` (``driver_protocol``), never a
+KeyError or a TypeError deep in the trial loop.
 """
 
 from __future__ import annotations
@@ -23,7 +27,15 @@ from bertctl.core.kinematics import LegGeometry
 from bertctl.core.noise import TrialNoise
 from bertctl.core.sensors import Sensors, TrackingSample
 from bertctl.errors import BertctlError
-from bertctl.hardware.protocol import PROTOCOL_VERSION, Connection, DriverLostError, ProtocolError, parse_address
+from bertctl.hardware.frames import DRIVER_FRAMES, check_frame
+from bertctl.hardware.protocol import (
+    PROTOCOL_VERSION,
+    Connection,
+    DriverLostError,
+    ProtocolError,
+    excerpt,
+    parse_address,
+)
 from bertctl.hardware.safety import SafetyLimits, clamp_targets
 
 __all__ = ["AutoOperator", "HardwareBackend", "HardwareFault", "Operator", "OperatorAbort", "PromptOperator"]
@@ -31,7 +43,7 @@ __all__ = ["AutoOperator", "HardwareBackend", "HardwareFault", "Operator", "Oper
 
 class HardwareFault(BertctlError):  # noqa: N818 - a fault, not a programming error
     """A fault that is not the gait's doing; ``kind`` says which (estop, watchdog, joint_limit,
-    tracking_loss, driver_timeout)."""
+    tracking_loss, driver_timeout, driver_protocol)."""
 
     exit_code = 1
 
@@ -83,6 +95,12 @@ def _array(values: Any) -> np.ndarray:
     return np.asarray(values, dtype=float)
 
 
+def _reason(frame: dict[str, Any]) -> str:
+    """A peer's ``reason``, cut short."""
+    reason = frame.get("reason")
+    return reason[:200] if isinstance(reason, str) else ""
+
+
 class HardwareBackend:
     """A robot behind a driver that speaks protocol v1 (``bertctl driver-stub`` stands in for it)."""
 
@@ -112,7 +130,12 @@ class HardwareBackend:
         self._broken = False
 
     def _connect(self) -> dict[str, Any]:
-        """Open the connection and shake hands; the driver's welcome."""
+        """Open the connection and shake hands; the driver's welcome.
+
+        Raises:
+            DriverLostError: the driver cannot be reached or does not answer.
+            ProtocolError: it refused us, speaks another protocol, or sent a malformed welcome.
+        """
         host, port = parse_address(self._address)
         try:
             sock = socket.create_connection((host, port), timeout=5.0)
@@ -121,19 +144,24 @@ class HardwareBackend:
         sock.settimeout(self._timeout_s)
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.connection = Connection(sock)
-        self.connection.send(
-            {"type": "hello", "protocol": self._protocol, "token": self._token, "client": f"bertctl {__version__}"}
-        )
-        welcome = self.connection.receive()
-        if welcome["type"] == "refused":
-            self.connection.close()
-            raise ProtocolError(f"the robot driver refused the connection: {welcome.get('reason')}")
-        if welcome["type"] != "welcome" or welcome.get("protocol") != PROTOCOL_VERSION:
-            self.connection.close()
-            raise ProtocolError(
-                f"the robot driver answered {welcome['type']!r} with protocol {welcome.get('protocol')}"
+        try:
+            self.connection.send(
+                {"type": "hello", "protocol": self._protocol, "token": self._token, "client": f"bertctl {__version__}"}
             )
-        return welcome
+            return self._welcome(self.connection.receive())
+        except BertctlError:
+            self.connection.close()
+            raise
+
+    @staticmethod
+    def _welcome(welcome: dict[str, Any]) -> dict[str, Any]:
+        if welcome["type"] == "refused":
+            raise ProtocolError(f"the robot driver refused the connection: {_reason(welcome)}")
+        if welcome["type"] != "welcome" or welcome.get("protocol") != PROTOCOL_VERSION:
+            raise ProtocolError(
+                f"the robot driver answered {excerpt(welcome['type'])} with protocol {excerpt(welcome.get('protocol'))}"
+            )
+        return check_frame(welcome, DRIVER_FRAMES)
 
     # -- Backend contract ---------------------------------------------------------------
     def reset(self, noise: TrialNoise, standing_targets_rad: np.ndarray) -> Sensors:
@@ -141,7 +169,7 @@ class HardwareBackend:
             self.connection.close()
             self._connect()
             self._broken = False
-        latched = self.control("disarm")["status"].get("latched")
+        latched = self.control("disarm")["status"]["latched"]
         self.operator.between_trials(self, self._fault or latched)
         self._fault = None
         reply = self._request(
@@ -169,17 +197,18 @@ class HardwareBackend:
         self._seq += 1
         self.connection.send({"type": "command", "seq": self._seq, "targets": safe.tolist(), "duration_s": duration_s})
         try:
-            reply = self.connection.receive()
+            reply = self._receive("state")
         except DriverLostError as exc:
             if "timed out" in str(exc) or "timeout" in str(exc):
                 self._fault, self._broken = "driver_timeout", True
                 raise HardwareFault("driver_timeout", "the robot driver did not answer in time") from None
             raise
-        if reply.get("type") != "state" or reply.get("seq") != self._seq:
-            raise ProtocolError(f"expected state {self._seq}, got {reply.get('type')} {reply.get('seq')}")
+        if reply["seq"] != self._seq:
+            self._broken = True
+            raise self._protocol_fault(f"expected state {self._seq}, got state {excerpt(reply['seq'])}")
         self._sent = safe
         self._last = reply
-        latched = reply["status"].get("latched")
+        latched = reply["status"]["latched"]
         if latched:
             self._fault = latched
             raise HardwareFault(latched, f"the robot stopped: {latched}")
@@ -219,10 +248,28 @@ class HardwareBackend:
 
     def _request(self, message: dict[str, Any], expected: str) -> dict[str, Any]:
         self.connection.send(message)
-        reply = self.connection.receive()
-        if reply.get("type") != expected:
-            raise ProtocolError(f"expected {expected}, got {reply.get('type')}: {reply.get('reason', '')}")
-        return reply
+        return self._receive(expected)
+
+    def _receive(self, expected: str) -> dict[str, Any]:
+        """The driver's next frame, checked: an ``expected`` frame that fits its schema.
+
+        Raises:
+            HardwareFault: (``driver_protocol``) anything else; the session is out of step and
+                is replaced at the next reset.
+            DriverLostError: the connection dropped or timed out.
+        """
+        try:
+            reply = self.connection.receive()
+            if reply["type"] != expected:
+                raise ProtocolError(f"expected {expected}, got {excerpt(reply['type'])}: {_reason(reply)}")
+            return check_frame(reply, DRIVER_FRAMES)
+        except ProtocolError as exc:
+            self._broken = True
+            raise self._protocol_fault(str(exc)) from None
+
+    def _protocol_fault(self, detail: str) -> HardwareFault:
+        self._fault = "driver_protocol"
+        return HardwareFault("driver_protocol", f"the robot driver broke the protocol: {detail}")
 
     @staticmethod
     def _tracking(sample: dict[str, Any]) -> TrackingSample:

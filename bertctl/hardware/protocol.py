@@ -10,6 +10,10 @@ number, a timestamp, and how long to hold them); the driver runs for that long a
 torques, IMU, status flags, peak velocities) and the tracking samples taken meanwhile (each with
 a staleness flag). Control messages (``arm``, ``disarm``, ``estop``, ``rearm``, ``reset``) get an
 ``ack`` with the status after them.
+
+Every frame is checked on arrival, on both sides: first that it can be read at all
+(``decode_frame``: length, JSON, depth, finite numbers), then that it fits the schema of its type
+(``bertctl.hardware.frames``). Each read has a deadline for the whole frame.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ import contextlib
 import json
 import math
 import socket
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -27,10 +32,14 @@ __all__ = [
     "CONTROL_TYPES",
     "DEFAULT_PORT",
     "FAULTS",
+    "MAX_DEPTH",
+    "MAX_LINE_BYTES",
     "PROTOCOL_VERSION",
     "Connection",
     "DriverLostError",
     "ProtocolError",
+    "decode_frame",
+    "excerpt",
     "is_loopback",
     "parse_address",
 ]
@@ -39,7 +48,9 @@ PROTOCOL_VERSION = 1
 DEFAULT_PORT = 7770
 CONTROL_TYPES = ("arm", "disarm", "estop", "rearm", "reset")
 FAULTS = ("drop_frames", "late_frames", "tracking_loss", "joint_limit", "estop", "die")
-_MAX_LINE = 1 << 20
+MAX_LINE_BYTES = 1 << 20  # the longest frame read by default (a driver's state frame is ~2 KB)
+MAX_DEPTH = 8  # containers within containers in one frame (a state frame has 4)
+_CHUNK_BYTES = 65536
 
 
 class ProtocolError(BertctlError):
@@ -78,61 +89,120 @@ def is_loopback(host: str) -> bool:
     return all(a.startswith("127.") or a == "::1" for a in addresses)
 
 
-def _finite(value: Any) -> bool:
-    if isinstance(value, float):
-        return math.isfinite(value)
-    if isinstance(value, list):
-        return all(_finite(v) for v in value)
-    if isinstance(value, dict):
-        return all(_finite(v) for v in value.values())
-    return True
+def excerpt(value: Any, limit: int = 60) -> str:
+    """``repr(value)``, cut to ``limit`` characters: safe to put a peer's value in a message."""
+    shown = repr(value)
+    return shown if len(shown) <= limit else shown[: limit - 3] + "..."
+
+
+def _shape_problem(message: dict[str, Any]) -> str | None:
+    """What makes a parsed frame unreadable (too deep, non-finite numbers); walked without recursion."""
+    stack: list[tuple[Any, int]] = [(message, 1)]
+    while stack:
+        value, depth = stack.pop()
+        if isinstance(value, float) and not math.isfinite(value):
+            return "non-finite numbers"
+        if isinstance(value, dict | list):
+            if depth > MAX_DEPTH:
+                return f"more than {MAX_DEPTH} levels of nesting"
+            children = value.values() if isinstance(value, dict) else value
+            stack.extend((child, depth + 1) for child in children)
+    return None
+
+
+def decode_frame(line: bytes) -> dict[str, Any]:
+    """One line read as a frame: a JSON object with a string ``type``, at most ``MAX_DEPTH``
+    containers deep, without NaN or infinite numbers. Its fields are checked by
+    ``bertctl.hardware.frames.check_frame``.
+
+    Raises:
+        ProtocolError: the line is not such a frame.
+    """
+    try:
+        message = json.loads(line)
+    except (ValueError, RecursionError):  # RecursionError: nested deeper than the parser goes
+        raise ProtocolError("received a frame that is not JSON") from None
+    if not isinstance(message, dict) or not isinstance(message.get("type"), str):
+        raise ProtocolError("received a frame without a type")
+    problem = _shape_problem(message)
+    if problem is not None:
+        raise ProtocolError(f"received a {excerpt(message['type'])} frame with {problem}")
+    return message
 
 
 @dataclass
 class Connection:
-    """One end of a protocol connection: send and receive whole messages."""
+    """One end of a protocol connection: send and receive whole messages.
+
+    Each ``receive`` must get its whole frame within its timeout (by default the socket's
+    timeout), however the peer trickles it in, and a frame longer than ``max_line_bytes`` is
+    refused before it is parsed.
+    """
 
     sock: socket.socket
+    max_line_bytes: int = MAX_LINE_BYTES
 
     def __post_init__(self) -> None:
-        self._reader = self.sock.makefile("rb")
+        self._buffer = bytearray()
+        self._timeout_s = self.sock.gettimeout()
 
     def send(self, message: dict[str, Any]) -> None:
         """Send one message.
 
         Raises:
             DriverLostError: the connection is gone.
+            ProtocolError: the message holds a non-finite number (never sent).
         """
         try:
-            self.sock.sendall(json.dumps(message, separators=(",", ":")).encode() + b"\n")
+            line = json.dumps(message, separators=(",", ":"), allow_nan=False).encode() + b"\n"
+        except ValueError:
+            raise ProtocolError(f"refused to send a {message.get('type')} frame with non-finite numbers") from None
+        try:
+            self.sock.sendall(line)
         except OSError as exc:
             raise DriverLostError(f"connection lost: {exc.strerror or exc}") from None
 
-    def receive(self) -> dict[str, Any]:
-        """The next message.
+    def receive(self, timeout_s: float | None = None) -> dict[str, Any]:
+        """The next message, which must arrive whole within ``timeout_s`` (default: the socket's
+        timeout; None on a blocking socket: no limit).
 
         Raises:
-            DriverLostError: closed or timed out.
-            ProtocolError: not a JSON object with a ``type``, or with non-finite numbers.
+            DriverLostError: closed, or timed out.
+            ProtocolError: too long, not JSON, not an object with a ``type``, too deep, or with
+                non-finite numbers.
         """
+        return decode_frame(self._read_line(self._timeout_s if timeout_s is None else timeout_s))
+
+    def _read_line(self, timeout_s: float | None) -> bytes:
+        deadline = None if timeout_s is None else time.monotonic() + timeout_s
+        while (end := self._buffer.find(b"\n")) < 0:
+            if len(self._buffer) > self.max_line_bytes:
+                raise ProtocolError(f"received a frame longer than {self.max_line_bytes} bytes")
+            chunk = self._recv(deadline)
+            if not chunk:
+                raise DriverLostError("connection closed by the peer")
+            self._buffer += chunk
+        if end > self.max_line_bytes:
+            raise ProtocolError(f"received a frame longer than {self.max_line_bytes} bytes")
+        line = bytes(self._buffer[:end])
+        del self._buffer[: end + 1]
+        return line
+
+    def _recv(self, deadline: float | None) -> bytes:
         try:
-            line = self._reader.readline(_MAX_LINE)
-        except (OSError, TimeoutError) as exc:
-            raise DriverLostError(f"connection lost: {getattr(exc, 'strerror', None) or exc or 'timeout'}") from None
-        if not line:
-            raise DriverLostError("connection closed by the peer")
-        try:
-            message = json.loads(line)
-        except ValueError:
-            raise ProtocolError("received a frame that is not JSON") from None
-        if not isinstance(message, dict) or not isinstance(message.get("type"), str):
-            raise ProtocolError("received a frame without a type")
-        if not _finite(message):
-            raise ProtocolError(f"received a {message['type']} frame with non-finite numbers")
-        return message
+            if deadline is not None:
+                self.sock.settimeout(max(deadline - time.monotonic(), 1e-6))
+            return self.sock.recv(_CHUNK_BYTES)
+        except TimeoutError:
+            raise DriverLostError("connection lost: timed out") from None
+        except OSError as exc:
+            raise DriverLostError(f"connection lost: {exc.strerror or exc}") from None
+        finally:
+            if deadline is not None:
+                with contextlib.suppress(OSError):
+                    self.sock.settimeout(self._timeout_s)
 
     def close(self) -> None:
         """Close both directions."""
-        for closer in (self._reader.close, self.sock.close):
-            with contextlib.suppress(OSError):
-                closer()
+        with contextlib.suppress(OSError):
+            self.sock.close()

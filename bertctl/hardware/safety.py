@@ -11,11 +11,12 @@ import numpy as np
 
 from bertctl.errors import BertctlError
 
-__all__ = ["SafetyLimits", "UnsafeCommandError", "clamp_targets"]
+__all__ = ["SafetyLimits", "UnsafeCommandError", "clamp_targets", "commanded_velocity"]
 
 
 class UnsafeCommandError(BertctlError):
-    """A command with NaN or infinite targets: refused, never clamped into something else."""
+    """A command with NaN, infinite or missing targets, or a hold that is not a positive finite
+    time: refused, never clamped into something else."""
 
     exit_code = 1
 
@@ -53,19 +54,36 @@ class SafetyLimits:
 
 def clamp_targets(targets: Any, previous: np.ndarray, limits: SafetyLimits, dt_s: float) -> np.ndarray:
     """The targets made safe: within the joint limits, and within ``cap * dt`` (and the step
-    limit) of the previous targets.
+    limit) of the previous targets. ``dt_s`` is the time the targets are held for: on a driver,
+    the time it actually runs, not the time it was asked for.
 
     Raises:
-        UnsafeCommandError: a target is not a finite number, or there are not 8.
+        UnsafeCommandError: a target is not a finite number, there are not 8, or ``dt_s`` is not
+            a positive finite time.
     """
-    values = np.asarray(targets, dtype=float)
+    try:
+        values = np.asarray(targets, dtype=float)
+    except (TypeError, ValueError, OverflowError):  # a string, a ragged list, an integer past float
+        values = np.full(1, np.nan)
     if values.shape != (8,) or not np.all(np.isfinite(values)):
         raise UnsafeCommandError("refused a motor command with non-finite or missing targets")
-    step = min(limits.max_motor_velocity_radps * max(dt_s, 0.0), limits.max_step_change_rad)
+    try:
+        held_s = float(dt_s)
+    except (TypeError, ValueError, OverflowError):
+        held_s = math.nan
+    if not (math.isfinite(held_s) and held_s > 0):
+        raise UnsafeCommandError(f"refused a motor command held for {dt_s!r} s (must be positive and finite)")
+    step = min(limits.max_motor_velocity_radps * held_s, limits.max_step_change_rad)
     values = np.clip(values, previous - step, previous + step)
     return np.clip(values, limits.position_low_rad, limits.position_high_rad)
 
 
 def commanded_velocity(targets: np.ndarray, previous: np.ndarray, dt_s: float) -> float:
-    """The largest target velocity a command asks of a motor."""
-    return float(np.max(np.abs(targets - previous)) / dt_s) if dt_s > 0 else math.inf
+    """The largest target velocity a command asks of a motor, held for ``dt_s`` > 0.
+
+    Raises:
+        UnsafeCommandError: ``dt_s`` is not positive (no velocity to speak of).
+    """
+    if not dt_s > 0:
+        raise UnsafeCommandError(f"a command held for {dt_s!r} s has no velocity")
+    return float(np.max(np.abs(targets - previous)) / dt_s)

@@ -1,15 +1,19 @@
 """``bertctl driver-stub``: a stand-in for bert's driver, speaking protocol v1, backed by PyBullet.
 
 It enforces the driver's half of the safety on its own: every command is clamped to the
-motor velocity cap, the joint limits and the step limit, whatever the client sent; a watchdog
-latches the robot into a hold when no command arrives for 100 ms while armed; an e-stop
-latches the same way. Latched faults refuse commands until an explicit ``rearm``. Faults can be
-injected (``--inject FAULT@N``: after N commands): dropped or late frames, tracking loss, a joint
-at its limit, the driver dying.
+motor velocity cap (over the time it actually simulates), the joint limits and the step limit,
+whatever the client sent; a watchdog latches the robot into a hold when no command arrives for
+100 ms while armed; an e-stop latches the same way, from any state. Latched faults refuse
+commands until an explicit ``rearm``. A robot not yet reset is disarmed and cannot be armed.
+No client can crash it or hold it: see ``stub_server`` and docs/reliability.md.
+
+Faults can be injected (``--inject FAULT@N``: after N commands): dropped or late frames,
+tracking loss, a joint at its limit, the driver dying.
 """
 
 from __future__ import annotations
 
+import hmac
 import logging
 import os
 import socket
@@ -22,8 +26,10 @@ import numpy as np
 
 from bertctl import __version__
 from bertctl.errors import ConfigError
-from bertctl.hardware.protocol import FAULTS, PROTOCOL_VERSION, Connection, DriverLostError, ProtocolError, is_loopback
+from bertctl.hardware.frames import CLIENT_FRAMES, FrameError, check_frame
+from bertctl.hardware.protocol import FAULTS, PROTOCOL_VERSION, excerpt, is_loopback
 from bertctl.hardware.safety import SafetyLimits, UnsafeCommandError, clamp_targets, commanded_velocity
+from bertctl.testing.stub_server import RefusedRequestError, SessionServer
 
 __all__ = ["DriverStub", "StubSettings", "parse_injection", "stub_limits"]
 
@@ -35,7 +41,11 @@ _TRACKING_LOSS_COMMANDS = 40  # 0.2 s at 200 Hz
 
 @dataclass(frozen=True)
 class StubSettings:
-    """How the stub listens and behaves."""
+    """How the stub listens and behaves.
+
+    ``hello_deadline_s``: how long a client has to send its whole ``hello``;
+    ``idle_timeout_s``: how long an authenticated client may take to send its next whole frame.
+    """
 
     host: str = "127.0.0.1"
     port: int = 7770
@@ -45,6 +55,8 @@ class StubSettings:
     watchdog_s: float = 0.1
     robot_id: str = "bert-stub"
     injections: tuple[tuple[str, int], ...] = field(default_factory=tuple)
+    hello_deadline_s: float = 2.0
+    idle_timeout_s: float = 30.0
 
     def __post_init__(self) -> None:
         if not is_loopback(self.host):
@@ -54,6 +66,8 @@ class StubSettings:
                 raise ConfigError("--allow-remote needs a shared --token")
         if not 0 <= self.port < 65536:
             raise ConfigError(f"--port must be in 0..65535, got {self.port}")
+        if not min(self.watchdog_s, self.hello_deadline_s, self.idle_timeout_s) > 0:
+            raise ConfigError("watchdog_s, hello_deadline_s and idle_timeout_s must be positive")
 
 
 def parse_injection(text: str) -> tuple[str, int]:
@@ -77,7 +91,7 @@ def stub_limits(sim: Any) -> SafetyLimits:
 
 
 class DriverStub:
-    """Serve one client at a time on ``settings.host:settings.port``."""
+    """Serve one client at a time on ``settings.host:settings.port``; ``close()`` stops it."""
 
     def __init__(self, settings: StubSettings) -> None:
         from bertctl.robot.pybullet_sim import PyBulletSim
@@ -85,14 +99,16 @@ class DriverStub:
         self.settings = settings
         self.sim = PyBulletSim()
         self.limits = stub_limits(self.sim)
-        self.server = socket.create_server((settings.host, settings.port))
-        self.address = self.server.getsockname()[:2]
+        server = socket.create_server((settings.host, settings.port))
+        self.address = server.getsockname()[:2]
+        self.front = SessionServer(
+            server, self, hello_deadline_s=settings.hello_deadline_s, idle_timeout_s=settings.idle_timeout_s
+        )
         self.max_commanded_velocity_radps = 0.0
         self.commands = 0
-        self._lock = threading.Lock()
-        self._reset_state()
-
-    def _reset_state(self) -> None:
+        self.watchdog: threading.Thread | None = None
+        self.ready = False  # whether the robot was reset once: before, it has no state to hold
+        self._lock = threading.Lock()  # the robot's state and the simulation
         self.armed = False
         self.latched: str | None = None
         self.last_command_at = time.monotonic()
@@ -103,96 +119,106 @@ class DriverStub:
 
     # -- serving -----------------------------------------------------------------------
     def serve_forever(self) -> None:
-        """Accept clients until the process is stopped."""
-        watchdog = threading.Thread(target=self._watch, daemon=True)
-        watchdog.start()
-        while True:
-            client, _ = self.server.accept()
-            client.settimeout(30.0)
-            connection = Connection(client)
-            try:
-                if self._handshake(connection):
-                    self._serve(connection)
-            except (DriverLostError, ProtocolError) as exc:
-                log.info("client gone: %s", exc)
-            finally:
-                with self._lock:
-                    self.armed = False  # a lost client disarms the robot
-                connection.close()
+        """Accept clients until ``close()`` (or the process is stopped); no client ends it."""
+        self.watchdog = threading.Thread(target=self._watch, name="stub-watchdog", daemon=True)
+        self.watchdog.start()
+        self.front.serve_forever()
+
+    def close(self) -> None:
+        """Stop accepting clients (``serve_forever`` returns), stop the watchdog, close the simulation."""
+        self.front.close()
+        with self._lock:
+            self.ready = self.armed = False
+            self.sim.close()
+
+    def __enter__(self) -> DriverStub:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     def _watch(self) -> None:
-        while True:
+        while not self.front.closed.is_set():
             time.sleep(self.settings.watchdog_s / 4)
-            with self._lock:
-                late = time.monotonic() - self.last_command_at > self.settings.watchdog_s
-                if self.armed and self.latched is None and late:
-                    self._latch("watchdog")
+            try:
+                with self._lock:
+                    late = time.monotonic() - self.last_command_at > self.settings.watchdog_s
+                    if self.armed and self.latched is None and late:
+                        self._latch("watchdog")
+            except Exception:  # the watchdog outlives any error: log it and keep watching
+                log.exception("the watchdog's check failed")
 
     def _latch(self, fault: str) -> None:
-        """Hold the motors where they are and refuse commands until rearmed."""
+        """Hold the motors where they are and refuse commands until rearmed (from any state)."""
         self.latched = fault
         self.armed = False
-        self.targets = self.sim._theta.copy()
-        self.sim.command(self.targets)
+        if self.ready:  # a robot never reset has no motor positions to hold: it is simply disarmed
+            self.targets = self.sim._theta.copy()
+            self.sim.command(self.targets)
 
-    def _handshake(self, connection: Connection) -> bool:
-        hello = connection.receive()
-        reason = None
-        if hello.get("type") != "hello":
-            reason = "expected hello"
-        elif hello.get("protocol") != PROTOCOL_VERSION:
-            reason = f"protocol {hello.get('protocol')!r} not supported (driver speaks {PROTOCOL_VERSION})"
-        elif self.settings.token and hello.get("token") != self.settings.token:
-            reason = "wrong token"
-        if reason:
-            connection.send({"type": "refused", "reason": reason})
-            return False
-        connection.send(
-            {
-                "type": "welcome",
-                "protocol": PROTOCOL_VERSION,
-                "robot_id": self.settings.robot_id,
-                "simulated": True,
-                "driver_version": __version__,
-                "joints": list(_joint_names()),
-                "limits": self.limits.as_dict(),
-                "total_mass_kg": self.sim.total_mass_kg,
-                "watchdog_s": self.settings.watchdog_s,
-                "tracking_hz": self.sim.settings.tracking_hz,
-            }
-        )
-        return True
+    # -- the session (``stub_server.Session``) ---------------------------------------------
+    def refusal(self, hello: dict[str, Any]) -> str | None:
+        """Why a hello is refused (None: welcome it)."""
+        if hello["type"] != "hello":
+            return "expected hello"
+        try:
+            hello = check_frame(hello, CLIENT_FRAMES)
+        except FrameError as exc:
+            return str(exc)
+        protocol = hello["protocol"]
+        if type(protocol) is not int or protocol != PROTOCOL_VERSION:
+            return f"protocol {excerpt(protocol)} not supported (driver speaks {PROTOCOL_VERSION})"
+        token = self.settings.token
+        if token and not (hello["token"] and hmac.compare_digest(_utf8(hello["token"]), _utf8(token))):
+            return "wrong token"
+        return None
 
-    def _serve(self, connection: Connection) -> None:
-        while True:
-            message = connection.receive()
-            kind = message["type"]
-            if kind == "command":
-                reply = self._command(message)
-                if reply is not None:
-                    connection.send(reply)
-            elif kind in ("arm", "disarm", "estop", "rearm"):
-                connection.send(self._control(kind))
-            elif kind == "reset":
-                connection.send(self._reset(message))
-            elif kind == "stats":
-                connection.send(
-                    {
-                        "type": "stats",
-                        "max_commanded_velocity_radps": self.max_commanded_velocity_radps,
-                        "commands": self.commands,
-                    }
-                )
-            else:
-                connection.send({"type": "error", "reason": f"unknown message type {kind!r}"})
+    def welcome(self) -> dict[str, Any]:
+        """The handshake's answer: who the robot is and its limits."""
+        return {
+            "type": "welcome",
+            "protocol": PROTOCOL_VERSION,
+            "robot_id": self.settings.robot_id,
+            "simulated": True,
+            "driver_version": __version__,
+            "joints": list(_joint_names()),
+            "limits": self.limits.as_dict(),
+            "total_mass_kg": self.sim.total_mass_kg,
+            "watchdog_s": self.settings.watchdog_s,
+            "tracking_hz": self.sim.settings.tracking_hz,
+        }
+
+    def answer(self, message: dict[str, Any]) -> dict[str, Any] | None:
+        """The reply to a checked frame (None: a dropped frame, injected)."""
+        kind = message["type"]
+        if kind == "command":
+            return self._command(message)
+        if kind == "reset":
+            return self._reset(message)
+        if kind == "stats":
+            return self._stats()
+        return self._control(kind)
+
+    def end(self) -> None:
+        """A lost client disarms the robot."""
+        with self._lock:
+            self.armed = False
 
     # -- messages ----------------------------------------------------------------------
     def _status(self) -> dict[str, Any]:
         return {"armed": self.armed, "latched": self.latched}
 
+    def _stats(self) -> dict[str, Any]:
+        with self._lock:
+            return {
+                "type": "stats",
+                "max_commanded_velocity_radps": self.max_commanded_velocity_radps,
+                "commands": self.commands,
+            }
+
     def _control(self, kind: str) -> dict[str, Any]:
         with self._lock:
-            if kind == "arm" and self.latched is None:
+            if kind == "arm" and self.latched is None and self.ready:
                 self.armed = True
                 self.last_command_at = time.monotonic()
             elif kind == "disarm":
@@ -210,18 +236,20 @@ class DriverStub:
 
         with self._lock:
             self.armed = False
-            noise_off = bool(message.get("deterministic", False))
-            settings = NoiseSettings.off() if noise_off else NoiseSettings()
-            noise = sample_noise(settings, np.random.default_rng(int(message.get("seed", 0))))
+            settings = NoiseSettings.off() if message["deterministic"] else NoiseSettings()
+            noise = sample_noise(settings, np.random.default_rng(message["seed"]))
             standing = CpgController("pronk", _standing_params(), self.sim.geometry).standing_targets_rad()
             sensors = self.sim.reset(noise, standing)
+            self.ready = True
             self.targets = standing.copy()
             self.tracking_lost_left = 0  # the operator put the robot back in view
             self.drop_left = self.late_left = 0
-        return {"type": "reset_done", "status": self._status(), "state": _state_dict(sensors, self.sim)}
+            return {"type": "reset_done", "status": self._status(), "state": _state_dict(sensors, self.sim)}
 
     def _command(self, message: dict[str, Any]) -> dict[str, Any] | None:
         with self._lock:
+            if not self.ready:
+                raise RefusedRequestError("command before the first reset: reset the robot first")
             self.commands += 1
             self._inject()
             now = time.monotonic()
@@ -231,37 +259,47 @@ class DriverStub:
             if self.drop_left > 0:
                 self.drop_left -= 1
                 return None
-            duration = float(message.get("duration_s", 0.005))
-            refused = None
-            if self.latched is not None:
-                refused = f"latched: {self.latched}"
-            elif not self.armed:
-                refused = "not armed"
-            else:
-                try:
-                    safe = clamp_targets(message.get("targets"), self.targets, self.limits, duration)
-                except UnsafeCommandError as exc:
-                    refused = str(exc)
-                else:
-                    self.max_commanded_velocity_radps = max(
-                        self.max_commanded_velocity_radps, commanded_velocity(safe, self.targets, duration)
-                    )
-                    self.targets = safe
-                    self.sim.command(safe)
+            held_s = self._simulated_s(message["duration_s"])
+            refused = self._apply(message["targets"], held_s)
             start = time.perf_counter()
-            samples = self.sim.advance(duration)
-            sensors = self.sim.sensors()
-            peak_joint, peak_motor = self.sim.peak_velocities()
-            stale = self.tracking_lost_left > 0
-            self.tracking_lost_left = max(0, self.tracking_lost_left - 1)
+            samples = self.sim.advance(held_s)
+            reply = self._state_reply(message["seq"], refused, samples)
         if self.late_left > 0:
             self.late_left -= 1
             time.sleep(_LATE_S)
         if self.settings.realtime:
-            time.sleep(max(0.0, duration - (time.perf_counter() - start)))
+            time.sleep(max(0.0, held_s - (time.perf_counter() - start)))
+        return reply
+
+    def _simulated_s(self, duration_s: float) -> float:
+        """The time the simulation will run for ``duration_s``: whole physics steps, at least one
+        (as ``PyBulletSim.advance`` rounds it)."""
+        return max(1, round(duration_s / self.sim.dt_s)) * self.sim.dt_s
+
+    def _apply(self, targets: list[float], held_s: float) -> str | None:
+        """Send the targets, clamped for a hold of ``held_s``, to the motors; why not (None: sent)."""
+        if self.latched is not None:
+            return f"latched: {self.latched}"
+        if not self.armed:
+            return "not armed"
+        try:
+            safe = clamp_targets(targets, self.targets, self.limits, held_s)
+        except UnsafeCommandError as exc:
+            return str(exc)
+        velocity = commanded_velocity(safe, self.targets, held_s)
+        self.max_commanded_velocity_radps = max(self.max_commanded_velocity_radps, velocity)
+        self.targets = safe
+        self.sim.command(safe)
+        return None
+
+    def _state_reply(self, seq: int | None, refused: str | None, samples: tuple[Any, ...]) -> dict[str, Any]:
+        sensors = self.sim.sensors()
+        peak_joint, peak_motor = self.sim.peak_velocities()
+        stale = self.tracking_lost_left > 0
+        self.tracking_lost_left = max(0, self.tracking_lost_left - 1)
         return {
             "type": "state",
-            "seq": message.get("seq"),
+            "seq": seq,
             "status": self._status(),
             "refused": refused,
             "state": _state_dict(sensors, self.sim),
@@ -319,3 +357,7 @@ def _state_dict(sensors: Any, sim: Any) -> dict[str, Any]:
             "stale": False,
         },
     }
+
+
+def _utf8(text: str) -> bytes:
+    return text.encode("utf-8", "surrogatepass")  # JSON may carry a lone surrogate
