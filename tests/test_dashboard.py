@@ -12,7 +12,7 @@ import pytest
 from bertctl.optimize.evaluation import EvaluateRequest, evaluate
 from bertctl.optimize.optimizer import OptimizeRequest, optimize
 
-pytestmark = pytest.mark.sim
+# A study made on the fake robot: what matters is the database, not the robot.
 
 
 def _get(app: object, path: str) -> tuple[str, dict]:
@@ -34,8 +34,8 @@ def _get(app: object, path: str) -> tuple[str, dict]:
 def test_dashboard_lists_the_study_and_its_trials(tmp_path: Path) -> None:
     dashboard = pytest.importorskip("optuna_dashboard")
     db = tmp_path / "bertctl.db"
-    optimize(OptimizeRequest(gait="pronk", trials=3, storage=str(db)))
-    evaluate(EvaluateRequest(storage=str(db), top=1, episodes=1))  # adds bertctl_episodes to the file
+    optimize(OptimizeRequest(gait="pronk", trials=3, storage=str(db), backend="fake"))
+    evaluate(EvaluateRequest(storage=str(db), top=1, episodes=1, backend="fake"))  # adds bertctl_episodes to the file
     app = dashboard.wsgi(f"sqlite:///{db}")
     status, studies = _get(app, "/api/studies")
     assert status.startswith("200")

@@ -23,14 +23,14 @@ from bertctl.study.episodes import EVAL_SEED_BASE, OPTIMIZED_ATTR
 from bertctl.study.tables import Episode, episodes_of
 from tests.conftest import bertctl_command
 
-pytestmark = pytest.mark.sim
+# Storing, resuming and summarizing episodes on the fake robot: no PyBullet.
 
 
 @pytest.fixture(scope="module")
 def optimized_db(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A trot study with 6 finished trials (read-only: tests copy it)."""
     db = tmp_path_factory.mktemp("study") / "base.db"
-    optimize(OptimizeRequest(gait="trot", trials=6, storage=str(db), seed=3))
+    optimize(OptimizeRequest(gait="trot", trials=6, storage=str(db), seed=3, backend="fake"))
     return db
 
 
@@ -51,7 +51,7 @@ def _rows(db: Path) -> list[Episode]:
 
 
 def test_evaluate_runs_the_top_candidates_and_the_baseline(db: Path) -> None:
-    summary = evaluate(EvaluateRequest(storage=str(db), top=2, episodes=2))
+    summary = evaluate(EvaluateRequest(storage=str(db), top=2, episodes=2, backend="fake"))
     study = optuna.load_study(study_name="trot", storage=f"sqlite:///{db}")
     ranked = sorted(
         (t for t in study.get_trials(states=(TrialState.COMPLETE,)) if not t.user_attrs.get("baseline")),
@@ -71,7 +71,7 @@ def test_evaluate_runs_the_top_candidates_and_the_baseline(db: Path) -> None:
 
 
 def test_the_reported_mean_is_the_mean_of_the_stored_rows(db: Path) -> None:
-    summary = evaluate(EvaluateRequest(storage=str(db), top=2, episodes=3))
+    summary = evaluate(EvaluateRequest(storage=str(db), top=2, episodes=3, backend="fake"))
     rows = _rows(db)
     for candidate in (summary.hand_tuned, *summary.candidates):
         mine = [r for r in rows if r.candidate == candidate.candidate]
@@ -82,9 +82,9 @@ def test_the_reported_mean_is_the_mean_of_the_stored_rows(db: Path) -> None:
 
 
 def test_evaluating_again_adds_episodes_without_duplicates(db: Path) -> None:
-    evaluate(EvaluateRequest(storage=str(db), top=2, episodes=2))
+    evaluate(EvaluateRequest(storage=str(db), top=2, episodes=2, backend="fake"))
     first = {(r.candidate, r.episode_index): (r.seed, r.objective) for r in _rows(db)}
-    summary = evaluate(EvaluateRequest(storage=str(db), top=2, episodes=1))
+    summary = evaluate(EvaluateRequest(storage=str(db), top=2, episodes=1, backend="fake"))
     rows = _rows(db)
     assert len(rows) == 9
     assert {(r.candidate, r.episode_index): (r.seed, r.objective) for r in rows if r.episode_index < 2} == first
@@ -93,7 +93,7 @@ def test_evaluating_again_adds_episodes_without_duplicates(db: Path) -> None:
 
 
 def test_the_database_refuses_a_duplicate_episode(db: Path) -> None:
-    evaluate(EvaluateRequest(storage=str(db), top=1, episodes=1))
+    evaluate(EvaluateRequest(storage=str(db), top=1, episodes=1, backend="fake"))
     engine = sa.create_engine(f"sqlite:///{db}")
     with Session(engine) as session:
         row = session.scalars(sa.select(Episode)).first()
@@ -134,7 +134,9 @@ def test_bootstrap_interval_is_seeded_and_brackets_the_mean() -> None:
 
 def test_cli_evaluate_json_and_bad_input(db: Path, tmp_path: Path) -> None:
     proc = subprocess.run(
-        bertctl_command("evaluate", "--storage", str(db), "--top", "1", "--episodes", "1", "--json"),
+        bertctl_command(
+            "evaluate", "--storage", str(db), "--top", "1", "--episodes", "1", "--json", "--backend", "fake"
+        ),
         capture_output=True,
         text=True,
         timeout=120,

@@ -18,7 +18,7 @@ from bertctl.errors import ConfigError, StorageError, UnknownNameError
 from bertctl.optimize.optimizer import OptimizeRequest, optimize, trial_seed
 from tests.conftest import bertctl_command
 
-pytestmark = pytest.mark.sim
+# The tooling (storage, resuming, interrupts, parallel writers) on the fake robot: no PyBullet.
 
 
 def _study(db: Path | str, name: str = "trot") -> optuna.Study:
@@ -55,7 +55,9 @@ def test_hand_tuned_parameters_lie_in_the_search_space() -> None:
 # -- a study ---------------------------------------------------------------------------------
 def test_first_trial_is_the_hand_tuned_baseline_and_metrics_are_stored(tmp_path: Path) -> None:
     db = tmp_path / "s.db"
-    summary = optimize(OptimizeRequest(gait="trot", trials=4, storage=str(db), command_line="bertctl optimize trot"))
+    summary = optimize(
+        OptimizeRequest(gait="trot", trials=4, storage=str(db), backend="fake", command_line="bertctl optimize trot")
+    )
     assert summary.complete == 4 and summary.running == 0
     study = _study(db)
     trials = study.get_trials()
@@ -91,36 +93,37 @@ def test_first_trial_is_the_hand_tuned_baseline_and_metrics_are_stored(tmp_path:
 
 def test_trials_counts_finished_trials_and_rerunning_resumes(tmp_path: Path) -> None:
     db = tmp_path / "s.db"
-    optimize(OptimizeRequest(gait="trot", trials=3, storage=str(db)))
+    optimize(OptimizeRequest(gait="trot", trials=3, storage=str(db), backend="fake"))
     first = [(t.number, t.value, t.params) for t in _study(db).get_trials()]
-    summary = optimize(OptimizeRequest(gait="trot", trials=5, storage=str(db)))
+    summary = optimize(OptimizeRequest(gait="trot", trials=5, storage=str(db), backend="fake"))
     assert summary.complete == 5 and summary.run_now == 2
     trials = _study(db).get_trials()
     assert [(t.number, t.value, t.params) for t in trials[:3]] == first
     assert sum(bool(t.user_attrs.get("baseline")) for t in trials) == 1  # not enqueued again
-    assert optimize(OptimizeRequest(gait="trot", trials=5, storage=str(db))).run_now == 0
+    assert optimize(OptimizeRequest(gait="trot", trials=5, storage=str(db), backend="fake")).run_now == 0
 
 
 def test_same_seed_same_study(tmp_path: Path) -> None:
     runs = []
     for name in ("a.db", "b.db"):
-        optimize(OptimizeRequest(gait="pronk", trials=4, storage=str(tmp_path / name), seed=7))
+        optimize(OptimizeRequest(gait="pronk", trials=4, storage=str(tmp_path / name), seed=7, backend="fake"))
         runs.append([(t.params, t.value) for t in _study(tmp_path / name, "pronk").get_trials()])
     assert runs[0] == runs[1]
 
 
 def test_a_study_keeps_its_gait(tmp_path: Path) -> None:
     db = tmp_path / "s.db"
-    optimize(OptimizeRequest(gait="trot", trials=1, storage=str(db), study="shared"))
+    optimize(OptimizeRequest(gait="trot", trials=1, storage=str(db), study="shared", backend="fake"))
     with pytest.raises(ConfigError, match="optimizes 'trot'"):
-        optimize(OptimizeRequest(gait="pronk", trials=1, storage=str(db), study="shared"))
+        optimize(OptimizeRequest(gait="pronk", trials=1, storage=str(db), study="shared", backend="fake"))
 
 
 def test_parallel_jobs_share_the_study(tmp_path: Path) -> None:
     db = tmp_path / "s.db"
-    summary = optimize(OptimizeRequest(gait="trot", trials=8, storage=str(db), n_jobs=2))
+    # spawned workers build their fake robots by name; enough trials that both get some
+    summary = optimize(OptimizeRequest(gait="trot", trials=12, storage=str(db), n_jobs=2, backend="fake"))
     states = _states(_study(db))
-    assert 8 <= states[TrialState.COMPLETE] <= 9  # a worker's last trial may finish after the 8th
+    assert 12 <= states[TrialState.COMPLETE] <= 13  # a worker's last trial may finish after the 12th
     assert states[TrialState.RUNNING] == 0
     assert summary.complete == states[TrialState.COMPLETE]
     workers = {t.user_attrs["worker"] for t in _study(db).get_trials()}
@@ -199,12 +202,37 @@ def _running_after(db: Path, finished: int) -> bool:
     return states[TrialState.COMPLETE] >= finished and states[TrialState.RUNNING] == 1
 
 
+def _episodes(db: Path) -> int:
+    """How many evaluation episodes the study holds (0 before the table exists)."""
+    import contextlib
+    import sqlite3
+
+    try:
+        with contextlib.closing(sqlite3.connect(db, timeout=5)) as connection:
+            return connection.execute("SELECT count(*) FROM bertctl_episodes").fetchone()[0]
+    except sqlite3.Error:
+        return 0
+
+
+def _stop_mid_trial(proc: subprocess.Popen, db: Path, finished: int) -> None:
+    """SIGSTOP ``proc`` while it runs a trial (after ``finished`` finished ones). A stopped
+    process writes nothing, so what the study shows now is what a kill leaves behind; a fake
+    trial lasts milliseconds, so a plain wait-then-kill could fall between two trials."""
+    while True:
+        _wait_for(lambda: proc.poll() is not None or _running_after(db, finished))
+        assert proc.poll() is None, f"optimize ended (exit {proc.returncode}) before its trial {finished + 1}"
+        proc.send_signal(signal.SIGSTOP)
+        running = [t for t in _study(db).get_trials() if t.state == TrialState.RUNNING]
+        if len(running) == 1 and "worker" in running[0].user_attrs:
+            return
+        proc.send_signal(signal.SIGCONT)
+
+
 def test_kill_9_mid_trial_loses_nothing_and_the_rerun_completes(tmp_path: Path) -> None:
     db = tmp_path / "s.db"
-    args = ("optimize", "trot", "--trials", "7", "--storage", str(db))
+    args = ("optimize", "trot", "--trials", "7", "--storage", str(db), "--backend", "fake")
     proc = subprocess.Popen(bertctl_command(*args), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    _wait_for(lambda: _running_after(db, 3))
-    time.sleep(0.2)  # into the trial
+    _stop_mid_trial(proc, db, 3)
     proc.kill()
     proc.wait()
     before = {t.number: (t.value, t.params) for t in _study(db).get_trials() if t.state == TrialState.COMPLETE}
@@ -228,7 +256,7 @@ def test_kill_9_mid_trial_loses_nothing_and_the_rerun_completes(tmp_path: Path) 
 def test_interrupt_exits_130_with_a_consistent_study(tmp_path: Path, sig: signal.Signals) -> None:
     db = tmp_path / "s.db"
     proc = subprocess.Popen(
-        bertctl_command("optimize", "trot", "--trials", "50", "--storage", str(db)),
+        bertctl_command("optimize", "trot", "--trials", "50", "--storage", str(db), "--backend", "fake"),
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -250,13 +278,12 @@ def test_interrupt_exits_130_with_a_consistent_study(tmp_path: Path, sig: signal
 
 # -- several processes on one study -------------------------------------------------------------
 def _concurrent(url: str, processes: int, trials: int, tmp_path: Path) -> None:
-    first = _run("optimize", "trot", "--trials", "1", "--storage", url, "--study", "shared")  # schema + study
+    shared = ("--storage", url, "--study", "shared", "--backend", "fake")
+    first = _run("optimize", "trot", "--trials", "1", *shared)  # schema + study
     assert first.returncode == 0, first.stderr
     procs = [
         subprocess.Popen(
-            bertctl_command(
-                "optimize", "trot", "--trials", str(trials), "--storage", url, "--study", "shared", "--seed", str(seed)
-            ),
+            bertctl_command("optimize", "trot", "--trials", str(trials), *shared, "--seed", str(seed)),
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
             text=True,
@@ -275,17 +302,17 @@ def _concurrent(url: str, processes: int, trials: int, tmp_path: Path) -> None:
 
 
 def test_two_processes_share_one_sqlite_study(tmp_path: Path) -> None:
-    _concurrent(f"sqlite:///{tmp_path / 's.db'}", 2, 10, tmp_path)
+    _concurrent(f"sqlite:///{tmp_path / 's.db'}", 2, 8, tmp_path)
 
 
 def test_three_processes_share_one_postgresql_study(postgres_url: str, tmp_path: Path) -> None:
-    _concurrent(postgres_url, 3, 12, tmp_path)
+    _concurrent(postgres_url, 3, 9, tmp_path)
 
 
 def test_a_resumed_study_does_not_repeat_its_random_draws(tmp_path: Path) -> None:
     db = tmp_path / "s.db"
-    optimize(OptimizeRequest(gait="trot", trials=3, storage=str(db), sampler="random"))
-    optimize(OptimizeRequest(gait="trot", trials=5, storage=str(db), sampler="random"))
+    optimize(OptimizeRequest(gait="trot", trials=3, storage=str(db), sampler="random", backend="fake"))
+    optimize(OptimizeRequest(gait="trot", trials=5, storage=str(db), sampler="random", backend="fake"))
     params = [tuple(sorted(t.params.items())) for t in _study(db).get_trials()]
     assert len(set(params)) == len(params) == 5
 
@@ -315,14 +342,14 @@ def test_a_bare_postgresql_url_uses_the_shipped_driver() -> None:
 
 def test_sigterm_stops_evaluate_with_130(tmp_path: Path) -> None:
     db = tmp_path / "s.db"
-    optimize(OptimizeRequest(gait="trot", trials=3, storage=str(db)))
+    optimize(OptimizeRequest(gait="trot", trials=3, storage=str(db), backend="fake"))
     proc = subprocess.Popen(
-        bertctl_command("evaluate", "--storage", str(db), "--top", "2", "--episodes", "20"),
+        bertctl_command("evaluate", "--storage", str(db), "--top", "2", "--episodes", "200", "--backend", "fake"),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
     )
-    time.sleep(6)
+    _wait_for(lambda: _episodes(db) >= 1)  # inside the episode loop
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err

@@ -23,17 +23,18 @@ from bertctl.report.build import ReportRequest, build_report
 from bertctl.study.tables import Episode
 from tests.conftest import bertctl_command
 
-pytestmark = pytest.mark.sim
+# Tables, formats and bad input from studies made on the fake robot; a test whose report draws
+# figures needs PyBullet (the figures show a trajectory recorded in simulation) and is marked.
 
 
 @pytest.fixture(scope="module")
 def study_db(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A storage with an evaluated trot study and an evaluated pronk study."""
     db = tmp_path_factory.mktemp("report") / "bertctl.db"
-    optimize(OptimizeRequest(gait="trot", trials=4, storage=str(db), seed=1))
-    evaluate(EvaluateRequest(storage=str(db), study="trot", top=2, episodes=2))
-    optimize(OptimizeRequest(gait="pronk", trials=3, storage=str(db), seed=1))
-    evaluate(EvaluateRequest(storage=str(db), study="pronk", top=1, episodes=2))
+    optimize(OptimizeRequest(gait="trot", trials=4, storage=str(db), seed=1, backend="fake"))
+    evaluate(EvaluateRequest(storage=str(db), study="trot", top=2, episodes=2, backend="fake"))
+    optimize(OptimizeRequest(gait="pronk", trials=3, storage=str(db), seed=1, backend="fake"))
+    evaluate(EvaluateRequest(storage=str(db), study="pronk", top=1, episodes=2, backend="fake"))
     return db
 
 
@@ -98,6 +99,7 @@ def test_layouts_follow_the_paper_and_empty_columns_say_why(db: Path, tmp_path: 
     assert by_study["trot"].cells["Speed (m/s)", "RL"].text() == "—"
 
 
+@pytest.mark.sim
 def test_every_format_is_written(db: Path, tmp_path: Path) -> None:
     out = tmp_path / "r"
     result = build_report(ReportRequest(storage=str(db), out=out))
@@ -117,6 +119,7 @@ def test_every_format_is_written(db: Path, tmp_path: Path) -> None:
     assert "<code>bertctl optimize" in html or "<code></code>" in html  # provenance: the command lines
 
 
+@pytest.mark.sim
 def test_a_missing_trajectory_is_recorded_once(db: Path, tmp_path: Path) -> None:
     first = build_report(ReportRequest(storage=str(db), out=tmp_path / "a", formats=("md",)))
     assert sorted(first.recorded_trajectories) == [f"pronk/{_optimized(db, 'pronk')}", f"trot/{_optimized(db, 'trot')}"]
@@ -130,6 +133,7 @@ def _optimized(db: Path, study: str) -> str:
     ]
 
 
+@pytest.mark.sim
 def test_the_html_report_renders_in_headless_chromium(db: Path, tmp_path: Path) -> None:
     browser = shutil.which("chromium") or shutil.which("chromium-browser")
     if browser is None:

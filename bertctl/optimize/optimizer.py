@@ -7,51 +7,48 @@ finished trials in the study, so running the command again resumes it.
 
 Several processes share one study: ``n_jobs`` spawns local workers (the parent creates the
 schema and the study first; concurrent creation races on SQLite), and several ``bertctl
-optimize`` commands on several machines can share a PostgreSQL URL.
+optimize`` commands on several machines can share a PostgreSQL URL. One trial (seeds, sampler,
+objective) is ``bertctl.optimize.objective``; the processes that run trials are
+``bertctl.optimize.workers``.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import logging
-import multiprocessing
-import os
 import re
 import signal
-import sys
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from bertctl.core.config import GaitConfig, load_gait
-from bertctl.errors import ConfigError, InterruptError, SimulationError, UnknownNameError
-from bertctl.hardware.client import HardwareFault
+from bertctl.errors import ConfigError, InterruptError, UnknownNameError
 from bertctl.hardware.protocol import DriverLostError
-from bertctl.robot.factory import BACKENDS, check_backend, make_backend, robot_description
+from bertctl.optimize.objective import MAX_SEED, SAMPLERS, sampler_seed, trial_seed
+from bertctl.optimize.workers import (
+    WorkerSpec,
+    catch_sigterm,
+    drain_waiting,
+    run_parallel,
+    run_worker,
+    state_counts,
+)
+from bertctl.robot.factory import BACKENDS, check_backend, robot_description
 from bertctl.study.optuna_study import (
     BASELINE_ATTR,
-    FAULT_ATTR,
-    WORKER_ATTR,
     create_or_load_study,
     provenance,
     reap_dead_trials,
     record_invocation,
     retry_faulted_trials,
-    worker_id,
 )
-from bertctl.study.storage import close_storage, display_url, open_storage, resolve_storage_url
+from bertctl.study.storage import display_url, opened_storage, resolve_storage_url
 
 __all__ = ["BACKENDS", "SAMPLERS", "OptimizeRequest", "OptimizeSummary", "Progress", "optimize", "trial_seed"]
 
 log = logging.getLogger(__name__)
-SAMPLERS: tuple[str, ...] = ("tpe", "cmaes", "random")
-_POLL_S = 0.5
-# Trial seeds are seed * 1_000_003 + trial number: below evaluate's 10**12 for any seed up to this.
-MAX_SEED = 100_000
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
-MAX_CONSECUTIVE_FAULTS = 3
 
 
 @dataclass(frozen=True)
@@ -128,158 +125,6 @@ class OptimizeSummary:
         return asdict(self)
 
 
-def trial_seed(study_seed: int, trial_number: int) -> int:
-    """The simulation seed of trial ``trial_number``: reproducible, distinct per trial."""
-    return study_seed * 1_000_003 + trial_number
-
-
-def sampler_seed(seed: int, trials_stored: int, worker: int = 0) -> int:
-    """The sampler's seed for a run that starts with ``trials_stored`` trials in the study.
-
-    A resumed study must not restart the sampler's random stream, or its random draws (all of
-    random search, TPE's first trials) would repeat the earlier ones; the same history still
-    gives the same seed, so a resumed run stays reproducible.
-    """
-    import numpy as np
-
-    return int(np.random.SeedSequence([seed, trials_stored, worker]).generate_state(1)[0])
-
-
-def make_sampler(name: str, seed: int, gait: GaitConfig) -> Any:
-    """The Optuna sampler called ``name``, seeded."""
-    import optuna
-
-    if name == "tpe":
-        return optuna.samplers.TPESampler(seed=seed, multivariate=True)
-    if name == "cmaes":
-        x0 = gait.search_space.searched_values(gait.hand_tuned)
-        return optuna.samplers.CmaEsSampler(seed=seed, x0=x0, warn_independent_sampling=False)
-    return optuna.samplers.RandomSampler(seed=seed)
-
-
-class Objective:
-    """One trial: sample parameters, run them on the backend, store every metric on the trial."""
-
-    def __init__(self, gait: GaitConfig, backend: Any, study_seed: int) -> None:
-        self.gait, self.backend, self.study_seed = gait, backend, study_seed
-
-    def __call__(self, trial: Any) -> float:
-        from bertctl.robot.trial import run_trial
-
-        trial.set_user_attr(WORKER_ATTR, worker_id())
-        trial.set_user_attr("backend", self.backend.name)
-        params = self.gait.search_space.sample(trial)
-        seed = trial_seed(self.study_seed, trial.number)
-        try:
-            result = run_trial(self.gait, params, self.backend, seed=seed)
-        except (HardwareFault, DriverLostError) as fault:
-            # not the gait's doing: the trial fails and its parameters are tried again
-            trial.set_user_attr(FAULT_ATTR, getattr(fault, "kind", "driver_lost"))
-            raise
-        metrics = result.as_dict()
-        for key in ("gait", "params", "seed", "deterministic"):
-            metrics.pop(key)
-        metrics["sim_seed"] = seed
-        metrics["all_params"] = params.as_dict()  # fixed parameters included
-        for key, value in metrics.items():
-            trial.set_user_attr(key, value)
-        return result.objective
-
-
-@dataclass(frozen=True)
-class _WorkerSpec:
-    url: str
-    study: str
-    gait: str
-    target: int
-    sampler: str
-    sampler_seed: int
-    study_seed: int
-    backend: str = "sim"
-    robot: str | None = None
-    token: str | None = None
-
-
-def _counts(study: Any) -> dict[Any, int]:
-    from optuna.trial import TrialState
-
-    counts = dict.fromkeys(TrialState, 0)
-    for trial in study.get_trials(deepcopy=False):
-        counts[trial.state] += 1
-    return counts
-
-
-def _run_worker(spec: _WorkerSpec, on_trial: Callable[[Any], None] | None = None) -> int:
-    """Run trials until the study holds ``spec.target`` finished ones; returns how many it ran."""
-    import optuna
-    from optuna.trial import TrialState
-
-    from bertctl.study.optuna_study import retry_faulted_trials
-
-    optuna.logging.set_verbosity(optuna.logging.ERROR)  # failed trials are counted in the summary
-    gait = load_gait(spec.gait)
-    storage = open_storage(spec.url, heartbeat=True, create=False)
-    study = optuna.load_study(
-        study_name=spec.study, storage=storage, sampler=make_sampler(spec.sampler, spec.sampler_seed, gait)
-    )
-    backend = make_backend(spec.backend, spec.robot, spec.token)
-    objective = Objective(gait, backend, spec.study_seed)
-    ran = 0
-    # A trial failed by a hardware fault is queued again at once (it runs before any new one);
-    # a robot that faults trial after trial stops the run instead of burning the budget.
-    faults: list[str] = []
-
-    def after_trial(study: Any, trial: Any) -> None:
-        fault = trial.user_attrs.get(FAULT_ATTR) if trial.state == TrialState.FAIL else None
-        faults[:] = [*faults, fault] if fault else []
-        retry_faulted_trials(study)
-
-    callbacks = [after_trial]
-    if on_trial:
-        callbacks.append(lambda study, trial: on_trial(study))
-    try:
-        while True:
-            counts = _counts(study)
-            complete = counts[TrialState.COMPLETE]
-            if complete >= spec.target:
-                return ran
-            if complete + counts[TrialState.RUNNING] >= spec.target:
-                time.sleep(_POLL_S)  # the last trials are running elsewhere; one may still fail
-                reap_dead_trials(study)  # ... or belong to a process that died
-                continue
-            study.optimize(objective, n_trials=1, catch=(SimulationError, HardwareFault), callbacks=callbacks)
-            ran += 1
-            if len(faults) >= MAX_CONSECUTIVE_FAULTS:
-                raise HardwareFault(
-                    "repeated",
-                    f"the robot faulted in {len(faults)} trials in a row ({', '.join(faults)}); "
-                    "their parameters are queued again: fix the robot and run the command again",
-                )
-    finally:
-        backend.close()
-        close_storage(storage)
-
-
-def _worker_main(spec: _WorkerSpec) -> None:
-    """Entry point of a spawned worker: SIGTERM stops it like Ctrl-C (Optuna fails its trial)."""
-    signal.signal(signal.SIGTERM, _raise_interrupt)
-    try:
-        _run_worker(spec)
-    except KeyboardInterrupt:
-        sys.exit(130)
-
-
-def _raise_interrupt(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt
-
-
-def _catch_sigterm() -> Any:
-    """Make SIGTERM stop the run like Ctrl-C (only the main thread may set handlers)."""
-    if threading.current_thread() is not threading.main_thread():
-        return None
-    return signal.signal(signal.SIGTERM, _raise_interrupt)
-
-
 def optimize(request: OptimizeRequest, on_progress: Callable[[Progress], None] | None = None) -> OptimizeSummary:
     """Run (or resume) the optimization of ``request.gait`` until the study holds
     ``request.trials`` finished trials.
@@ -293,14 +138,38 @@ def optimize(request: OptimizeRequest, on_progress: Callable[[Progress], None] |
 
     Raises:
         ConfigError, StorageError, StudyError: bad input; nothing is written.
+        StorageFault: the storage failed while running (locked past the timeout, disk full).
         InterruptError: Ctrl-C or SIGTERM; finished trials are stored, ``summary`` is attached.
     """
-    from optuna.trial import TrialState
-
     gait = load_gait(request.gait)
     url = resolve_storage_url(request.storage)
     start = time.perf_counter()
-    storage = open_storage(url, heartbeat=True, create=True)
+    with opened_storage(url, heartbeat=True, create=True) as storage:
+        study, before, reaped = _prepare_study(storage, request, gait)
+        spec = WorkerSpec(
+            url,
+            request.study_name,
+            gait.name,
+            request.trials,
+            request.sampler,
+            sampler_seed(request.seed, sum(before.values())),
+            request.seed,
+            request.backend,
+            request.robot,
+            request.token,
+        )
+        interrupted = _run_trials(study, spec, request.n_jobs, _reporter(study, request.trials, on_progress))
+        summary = _summary(study, request, url, gait, before, reaped, interrupted, time.perf_counter() - start)
+    if interrupted:
+        error = InterruptError(f"interrupted; {summary.complete} finished trials are stored in {summary.storage}")
+        error.summary = summary  # type: ignore[attr-defined]
+        raise error
+    return summary
+
+
+def _prepare_study(storage: Any, request: OptimizeRequest, gait: GaitConfig) -> tuple[Any, dict[Any, int], list[int]]:
+    """The study, created or loaded, with this command recorded, dead workers' trials reaped
+    and the baseline queued; returns it, its trial counts by state, and the reaped trials."""
     study = create_or_load_study(storage, request.study_name, gait, None)
     record_invocation(
         study,
@@ -317,34 +186,30 @@ def optimize(request: OptimizeRequest, on_progress: Callable[[Progress], None] |
     reaped = reap_dead_trials(study)
     retry_faulted_trials(study)
     _enqueue_baseline(study, gait)
-    before = _counts(study)
-    spec = _WorkerSpec(
-        url,
-        request.study_name,
-        gait.name,
-        request.trials,
-        request.sampler,
-        sampler_seed(request.seed, sum(before.values())),
-        request.seed,
-        request.backend,
-        request.robot,
-        request.token,
-    )
-    report = _reporter(study, request.trials, on_progress)
-    previous_term = _catch_sigterm()
-    interrupted = False
+    return study, state_counts(study), reaped
+
+
+def _run_trials(study: Any, spec: WorkerSpec, n_jobs: int, report: Callable[[Any], None]) -> bool:
+    """Run the study's trials here or in ``n_jobs`` workers; returns whether Ctrl-C or SIGTERM
+    stopped them.
+
+    Raises:
+        DriverLostError: the robot driver went away; the interrupted trial is queued again.
+    """
+    from optuna.trial import TrialState
+
+    previous_term = catch_sigterm()
     try:
-        _drain_waiting(spec, report)  # enqueued trials run here, never in two workers at once
-        if request.n_jobs == 1:
-            _run_worker(spec, report)
+        drain_waiting(spec, report)  # enqueued trials run here, never in two workers at once
+        if n_jobs == 1:
+            run_worker(spec, report)
         else:
-            _run_parallel(spec, request.n_jobs, report)
+            run_parallel(spec, n_jobs, report)
     except KeyboardInterrupt:
-        interrupted = True
+        return True
     except DriverLostError as exc:
         retry_faulted_trials(study)  # the lost trial runs again when the driver is back
-        complete = _counts(study)[TrialState.COMPLETE]
-        close_storage(storage)
+        complete = state_counts(study)[TrialState.COMPLETE]
         raise DriverLostError(
             f"lost the robot driver ({exc}); {complete} finished trials are stored and the interrupted trial "
             "runs again next time"
@@ -352,13 +217,7 @@ def optimize(request: OptimizeRequest, on_progress: Callable[[Progress], None] |
     finally:
         if previous_term is not None:
             signal.signal(signal.SIGTERM, previous_term)
-    summary = _summary(study, request, url, gait, before, reaped, interrupted, time.perf_counter() - start)
-    close_storage(storage)
-    if interrupted:
-        error = InterruptError(f"interrupted; {summary.complete} finished trials are stored in {summary.storage}")
-        error.summary = summary  # type: ignore[attr-defined]
-        raise error
-    return summary
+    return False
 
 
 def _enqueue_baseline(study: Any, gait: GaitConfig) -> None:
@@ -369,65 +228,6 @@ def _enqueue_baseline(study: Any, gait: GaitConfig) -> None:
         if trial.user_attrs.get(BASELINE_ATTR) and trial.state != TrialState.FAIL:
             return
     study.enqueue_trial(gait.search_space.searched_values(gait.hand_tuned), user_attrs={BASELINE_ATTR: True})
-
-
-def _drain_waiting(spec: _WorkerSpec, report: Callable[[Any], None]) -> None:
-    """Run the queued trials (the baseline, retries of dead workers' trials) in this process."""
-    import optuna
-    from optuna.trial import TrialState
-
-    storage = open_storage(spec.url, heartbeat=True, create=False)
-    study = optuna.load_study(study_name=spec.study, storage=storage)
-    while True:
-        counts = _counts(study)
-        if counts[TrialState.WAITING] == 0 or counts[TrialState.COMPLETE] >= spec.target:
-            break
-        _run_worker(_limited(spec, counts[TrialState.COMPLETE] + 1), report)
-    close_storage(storage)
-
-
-def _limited(spec: _WorkerSpec, target: int) -> _WorkerSpec:
-    return dataclasses.replace(spec, target=target)
-
-
-def _run_parallel(spec: _WorkerSpec, n_jobs: int, report: Callable[[Any], None]) -> None:
-    """Spawn ``n_jobs`` workers (each with its own PyBullet client) and poll the study."""
-    import optuna
-    from optuna.trial import TrialState
-
-    context = multiprocessing.get_context("spawn")
-    workers = []
-    for index in range(n_jobs):
-        worker_spec = dataclasses.replace(spec, sampler_seed=sampler_seed(spec.sampler_seed, 0, index + 1))
-        process = context.Process(target=_worker_main, args=(worker_spec,), name=f"bertctl-worker-{index}")
-        process.start()
-        workers.append(process)
-    storage = open_storage(spec.url, heartbeat=False, create=False)
-    study = optuna.load_study(study_name=spec.study, storage=storage)
-    try:
-        while any(p.is_alive() for p in workers):
-            report(study)
-            if _counts(study)[TrialState.COMPLETE] >= spec.target:
-                break
-            time.sleep(_POLL_S)
-        for process in workers:
-            process.join()
-        crashed = [p.exitcode for p in workers if p.exitcode not in (0, None)]
-        if crashed:
-            raise SimulationError(
-                f"{len(crashed)} of {n_jobs} workers stopped with exit codes {crashed}; "
-                "their finished trials are stored"
-            )
-    except KeyboardInterrupt:
-        for process in workers:
-            if process.is_alive():
-                os.kill(process.pid, signal.SIGTERM)
-        for process in workers:
-            process.join()
-        raise
-    finally:
-        report(study)
-        close_storage(storage)
 
 
 def _reporter(study: Any, target: int, on_progress: Callable[[Progress], None] | None) -> Callable[[Any], None]:
@@ -462,7 +262,7 @@ def _summary(
 ) -> OptimizeSummary:
     from optuna.trial import TrialState
 
-    counts = _counts(study)
+    counts = state_counts(study)
     complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
     best = max(complete, key=lambda t: t.value, default=None)
     baseline = [t.value for t in complete if t.user_attrs.get(BASELINE_ATTR)]

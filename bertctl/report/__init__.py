@@ -19,8 +19,10 @@ _EXPORTS = {
     "learning_curves": "figures",
     "optimization_history": "figures",
     "pronk_energy": "figures",
+    "record_trajectory": "trajectories",
     "render_tables": "tables",
     "save": "figures",
+    "trajectory_of": "trajectories",
 }
 __all__ = sorted(_EXPORTS)
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

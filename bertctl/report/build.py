@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import base64
 import datetime as dt
-import io
 import json
 import time
 from dataclasses import dataclass, field
@@ -26,7 +25,16 @@ from sqlalchemy.exc import SQLAlchemyError
 from bertctl import __version__
 from bertctl.errors import ConfigError, StorageError, StudyError
 from bertctl.report.tables import FORMATS, ReportTable, build_table, render_tables
-from bertctl.study.storage import close_storage, display_url, open_storage, resolve_storage_url, session_scope
+from bertctl.study.optuna_access import study_id_of
+from bertctl.study.storage import (
+    database_reason,
+    display_url,
+    is_fault,
+    opened_storage,
+    resolve_storage_url,
+    session_scope,
+    storage_fault,
+)
 
 __all__ = ["EXTENSIONS", "ReportRequest", "ReportResult", "build_report"]
 
@@ -140,7 +148,7 @@ def _finished_trials(storage: Any, study: Any) -> list[_Finished]:
 
     try:
         with storage.engine.connect() as connection:
-            rows = connection.execute(sa.text(_FINISHED_SQL), {"study_id": study._study_id}).all()
+            rows = connection.execute(sa.text(_FINISHED_SQL), {"study_id": study_id_of(study)}).all()
         return [_Finished(int(n), float(v), baseline == "true") for n, v, baseline in rows]
     except SQLAlchemyError:
         from optuna.trial import TrialState
@@ -192,33 +200,43 @@ def build_report(request: ReportRequest) -> ReportResult:
     """
     start = time.perf_counter()
     url = resolve_storage_url(request.storage, must_exist=True)
-    storage = open_storage(url, heartbeat=False, create=False, check_schema=False)
+    with opened_storage(url, heartbeat=False, create=False, check_schema=False) as storage:
+        studies = _load_studies(storage, url, request.studies)
+        out = _prepare_out(Path(request.out))
+        result = ReportResult(out=out, files=[], tables=[t for s in studies for t in s.tables])
+        figures: dict[str, list[tuple[str, Path]]] = {}
+        if request.figures:
+            for data in studies:
+                figures[data.name] = _figures(storage, data, out, result)
+        for fmt in request.formats:
+            path = out / f"tables.{EXTENSIONS[fmt]}"
+            if fmt == "html":
+                path = out / "report.html"
+                text = _html(studies, figures, url)
+            else:
+                text = render_tables(result.tables, fmt)
+            path.write_text(text, encoding="utf-8")
+            result.files.append(path)
+    result.wall_s = time.perf_counter() - start
+    return result
+
+
+def _load_studies(storage: Any, url: str, requested: tuple[str, ...]) -> list[_StudyData]:
+    """Every requested study's data; a schema this Optuna cannot read is bad input, a lock or
+    a full disk a fault."""
+    import optuna
+
     from bertctl.study.tables import create_tables
 
     try:
-        names = _study_names(storage, request.studies)
+        names = _study_names(storage, requested)
         create_tables(storage.engine)  # older files may lack bertctl_trajectories or newer columns
-        studies = [_load(storage, name) for name in names]
-    except SQLAlchemyError as exc:
-        raise StorageError(f"cannot read {display_url(url)} (try `optuna storage upgrade`): {exc}") from None
-    out = _prepare_out(Path(request.out))
-    result = ReportResult(out=out, files=[], tables=[t for s in studies for t in s.tables])
-    figures: dict[str, list[tuple[str, Path]]] = {}
-    if request.figures:
-        for data in studies:
-            figures[data.name] = _figures(storage, data, out, result)
-    for fmt in request.formats:
-        path = out / f"tables.{EXTENSIONS[fmt]}"
-        if fmt == "html":
-            path = out / "report.html"
-            text = _html(studies, figures, url)
-        else:
-            text = render_tables(result.tables, fmt)
-        path.write_text(text, encoding="utf-8")
-        result.files.append(path)
-    close_storage(storage)
-    result.wall_s = time.perf_counter() - start
-    return result
+        return [_load(storage, name) for name in names]
+    except (SQLAlchemyError, optuna.exceptions.StorageInternalError) as exc:
+        if is_fault(exc):
+            raise storage_fault(exc) from None
+        reason = database_reason(exc)
+        raise StorageError(f"cannot read {display_url(url)} (try `optuna storage upgrade`): {reason}") from None
 
 
 def _hand_tuned_level(data: _StudyData) -> float | None:
@@ -276,53 +294,20 @@ def _figures(storage: Any, data: _StudyData, out: Path, result: ReportResult) ->
 
 def _trajectory(storage: Any, data: _StudyData, candidate: str, result: ReportResult) -> dict[str, np.ndarray]:
     """The stored trajectory of ``candidate``, recorded (and stored) first if there is none."""
-    import sqlalchemy as sa
-
-    from bertctl.study.episodes import EVAL_SEED_BASE
-    from bertctl.study.tables import Trajectory
-
-    seed = EVAL_SEED_BASE
-    with session_scope(storage.engine) as session:
-        row = session.scalar(
-            sa.select(Trajectory).where(
-                Trajectory.study_name == data.name, Trajectory.candidate == candidate, Trajectory.seed == seed
-            )
-        )
-        blob = row.npz if row is not None else None
-    if blob is None:
-        blob = _record(data, candidate, seed)
-        with session_scope(storage.engine) as session:
-            session.add(
-                Trajectory(
-                    study_name=data.name,
-                    candidate=candidate,
-                    seed=seed,
-                    npz=blob,
-                    bertctl_version=__version__,
-                    created_at=dt.datetime.now(dt.UTC),
-                )
-            )
-        result.recorded_trajectories.append(f"{data.name}/{candidate}")
-    with np.load(io.BytesIO(blob)) as arrays:
-        return {k: arrays[k] for k in arrays.files}
-
-
-def _record(data: _StudyData, candidate: str, seed: int) -> bytes:
     from bertctl.core.cpg import CpgParams
-    from bertctl.robot.pybullet_sim import PyBulletSim
-    from bertctl.robot.trial import run_trial
+    from bertctl.report.trajectories import record_trajectory, trajectory_of
+    from bertctl.study.episodes import EVAL_SEED_BASE
 
-    params = data.gait.hand_tuned
-    if candidate != "hand-tuned":
-        params = CpgParams.from_mapping(data.study.user_attrs["bertctl_optimized_cpg"]["params"])
-    backend = PyBulletSim()
-    try:
-        result = run_trial(data.gait, params, backend, seed=seed, record=True)
-    finally:
-        backend.close()
-    buffer = io.BytesIO()
-    np.savez_compressed(buffer, metrics_json=np.array(json.dumps(result.as_dict())), **result.trajectory)
-    return buffer.getvalue()
+    def record() -> bytes:
+        params = data.gait.hand_tuned
+        if candidate != "hand-tuned":
+            params = CpgParams.from_mapping(data.study.user_attrs["bertctl_optimized_cpg"]["params"])
+        return record_trajectory(data.gait, params, EVAL_SEED_BASE)
+
+    arrays, recorded = trajectory_of(storage.engine, data.name, candidate, EVAL_SEED_BASE, record)
+    if recorded:
+        result.recorded_trajectories.append(f"{data.name}/{candidate}")
+    return arrays
 
 
 _HTML = """<!DOCTYPE html>

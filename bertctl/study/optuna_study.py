@@ -18,6 +18,7 @@ from typing import Any
 from bertctl import __version__
 from bertctl.core.config import GaitConfig
 from bertctl.errors import StudyError
+from bertctl.study.optuna_access import fail_trial
 
 __all__ = [
     "BASELINE_ATTR",
@@ -138,20 +139,16 @@ def reap_dead_trials(study: Any) -> list[int]:
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         optuna.storages.fail_stale_trials(study)
     host = socket.gethostname()
-    storage = study._storage
     reaped = []
     for trial in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
         owner = str(trial.user_attrs.get(WORKER_ATTR, ""))
         owner_host, _, pid = owner.rpartition(":")
         if owner_host != host or not pid.isdigit() or pid_alive(int(pid)):
             continue
-        try:
-            failed = storage.set_trial_state_values(trial._trial_id, state=TrialState.FAIL)
-        except optuna.exceptions.UpdateFinishedTrialError:  # another process got there first
-            continue
-        if failed:
+        failed = fail_trial(study, trial)
+        if failed is not None:  # None: another process got there first
             reaped.append(trial.number)
-            retry_trial(study, storage.get_trial(trial._trial_id))
+            retry_trial(study, failed)
     return reaped
 
 

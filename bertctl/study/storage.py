@@ -4,8 +4,15 @@ Optuna's tables hold every optimization trial, so ``optuna-dashboard sqlite:///s
 opens a bertctl study unchanged. bertctl adds only what Optuna has no place for (evaluation
 episodes; later RL runs), in tables prefixed ``bertctl_`` and versioned on their own.
 
-SQLite files are opened with a 60 s busy timeout and in WAL mode, so that several local
-processes can write one study; PostgreSQL is the storage for studies that span machines.
+SQLite files are opened with a 60 s busy timeout (``BERTCTL_SQLITE_TIMEOUT_S`` overrides it)
+and in WAL mode, so that several local processes can write one study; PostgreSQL is the storage
+for studies that span machines.
+
+Errors come in two kinds, kept apart by exit code: a storage that cannot be used as given (a
+bad URL, a missing folder, a corrupt, foreign or read-only file, an unreachable server) is a
+``StorageError`` (exit 2, nothing written); a storage that fails while a command runs (a lock
+held past the timeout, a full disk, a connection lost) is a ``StorageFault`` (exit 1). The
+sorting, and ``session_scope``, live in ``bertctl.study.sessions`` and are re-exported here.
 """
 
 from __future__ import annotations
@@ -17,25 +24,36 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import sqlalchemy as sa
 from sqlalchemy.engine import make_url
-from sqlalchemy.exc import ArgumentError, IntegrityError, OperationalError, SQLAlchemyError
-from sqlalchemy.orm import Session
+from sqlalchemy.exc import ArgumentError, SQLAlchemyError
 
 from bertctl.core.paths import studies_dir
-from bertctl.errors import DuplicateKeyError, StorageError, StorageFault
+from bertctl.errors import StorageError, StorageFault
+from bertctl.study.sessions import (
+    database_reason,
+    fault_reason,
+    is_fault,
+    session_scope,
+    sqlite_timeout_s,
+    storage_fault,
+    translate_errors,
+)
 
 __all__ = [
     "DEFAULT_DB_NAME",
     "GRACE_PERIOD_S",
     "HEARTBEAT_INTERVAL_S",
     "close_storage",
+    "database_reason",
     "default_storage_url",
     "display_url",
+    "is_fault",
     "open_storage",
     "opened_storage",
     "resolve_storage_url",
     "session_scope",
+    "sqlite_timeout_s",
+    "storage_fault",
     "translate_errors",
 ]
 
@@ -110,10 +128,13 @@ def _check_sqlite_file(path: Path) -> None:
         return
     if header != _SQLITE_MAGIC:
         raise StorageError(f"{path} is not an SQLite database")
+    uri = f"file:{path}?mode=ro"
     try:
-        with contextlib.closing(sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=60)) as connection:
+        with contextlib.closing(sqlite3.connect(uri, uri=True, timeout=sqlite_timeout_s())) as connection:
             tables = {row[0] for row in connection.execute("SELECT name FROM sqlite_master WHERE type='table'")}
     except sqlite3.Error as exc:
+        if is_fault(exc):
+            raise StorageFault(f"cannot read {path} now: {fault_reason(exc)}") from None
         raise StorageError(f"cannot read {path}: {exc}") from None
     if tables and "studies" not in tables:
         raise StorageError(f"{path} is an SQLite database of something else (no Optuna study tables); left alone")
@@ -121,14 +142,14 @@ def _check_sqlite_file(path: Path) -> None:
 
 def _engine_kwargs(url: str) -> dict[str, Any]:
     if make_url(url).get_backend_name() == "sqlite":
-        return {"connect_args": {"timeout": 60}}
+        return {"connect_args": {"timeout": sqlite_timeout_s()}}
     return {"pool_pre_ping": True, "connect_args": {"connect_timeout": 10}}
 
 
 def _enable_wal(url: str) -> None:
     """WAL lets readers and one writer work at once; the mode is stored in the file."""
     path = make_url(url).database
-    with contextlib.closing(sqlite3.connect(path, timeout=60)) as connection:
+    with contextlib.closing(sqlite3.connect(path, timeout=sqlite_timeout_s())) as connection:
         connection.execute("PRAGMA journal_mode=WAL")
 
 
@@ -146,90 +167,57 @@ def open_storage(url: str, *, heartbeat: bool = True, create: bool = True, check
             ``StorageError`` at the first query instead.
 
     Raises:
-        StorageError: the database cannot be reached or opened.
+        StorageError: the database cannot be used as given (unreachable server, corrupt,
+            foreign or read-only file, missing driver, schema of another Optuna version).
+        StorageFault: it is usable but failed while opening (locked past the timeout, disk full).
     """
     import optuna
-
-    from bertctl.study.tables import create_tables
 
     if optuna.logging.get_verbosity() < optuna.logging.WARNING:
         optuna.logging.set_verbosity(optuna.logging.WARNING)
-    from bertctl.study.optuna_study import retry_trial
-
     try:
-        if make_url(url).get_backend_name() == "sqlite" and create:
-            _enable_wal(url)
-        kwargs: dict[str, Any] = {
-            "engine_kwargs": _engine_kwargs(url),
-            "skip_table_creation": not create,
-            "skip_compatibility_check": not check_schema,
-        }
-        if heartbeat:
-            kwargs.update(
-                heartbeat_interval=HEARTBEAT_INTERVAL_S,
-                grace_period=GRACE_PERIOD_S,
-                heartbeat_stale_trial_callback=retry_trial,
-            )
-        with warnings.catch_warnings():  # heartbeats are "experimental" since Optuna 2.9; we rely on them
-            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-            storage = optuna.storages.RDBStorage(url, **kwargs)
-        if create:
-            create_tables(storage.engine)
-    except (SQLAlchemyError, sqlite3.Error, ImportError, optuna.exceptions.StorageInternalError) as exc:
-        raise StorageError(f"cannot open storage {display_url(url)}: {_reason(exc)}") from None
+        return _open_rdb(url, heartbeat=heartbeat, create=create, check_schema=check_schema)
+    except (SQLAlchemyError, sqlite3.Error, optuna.exceptions.StorageInternalError) as exc:
+        if is_fault(exc):  # usable, but busy or failing right now: nothing to fix in the command
+            raise StorageFault(f"storage {display_url(url)} failed while opening: {fault_reason(exc)}") from None
+        raise StorageError(f"cannot open storage {display_url(url)}: {database_reason(exc)}") from None
+    except ImportError as exc:  # the URL names a database driver that is not installed
+        raise StorageError(f"cannot open storage {display_url(url)}: {database_reason(exc)}") from None
     except RuntimeError as exc:  # optuna: schema of an older/newer version
         raise StorageError(f"cannot use storage {display_url(url)}: {exc}") from None
-    return storage
 
 
-def _reason(exc: BaseException) -> str:
-    cause = exc.__cause__ if isinstance(exc.__cause__, SQLAlchemyError) else exc
-    text = str(getattr(cause, "orig", None) or cause).strip().splitlines()
-    return text[0] if text else type(exc).__name__
-
-
-def storage_fault(exc: BaseException) -> StorageFault:
-    """The ``StorageFault`` (or ``DuplicateKeyError``) a database error met while running becomes."""
-    if isinstance(exc, IntegrityError):
-        return DuplicateKeyError(f"a row's key was taken meanwhile: {_reason(exc)}")
-    return StorageFault(f"the storage failed while running: {_reason(exc)}")
-
-
-@contextlib.contextmanager
-def translate_errors() -> Iterator[None]:
-    """Turn database errors raised inside the block (by SQLAlchemy or Optuna's storage) into
-    ``StorageFault`` (exit 1), ``DuplicateKeyError`` for a key taken meanwhile."""
+def _open_rdb(url: str, *, heartbeat: bool, create: bool, check_schema: bool) -> Any:
+    """``RDBStorage`` at ``url`` (and bertctl's tables, with ``create``), closed again if
+    creating the tables fails."""
     import optuna
 
-    try:
-        yield
-    except (SQLAlchemyError, sqlite3.Error, optuna.exceptions.StorageInternalError) as exc:
-        cause = exc.__cause__ if isinstance(exc.__cause__, SQLAlchemyError) else exc
-        raise storage_fault(cause) from None
+    from bertctl.study.optuna_study import retry_trial
+    from bertctl.study.tables import create_tables
 
-
-@contextlib.contextmanager
-def session_scope(engine: sa.Engine) -> Iterator[Session]:
-    """One database session that commits on success and rolls back on error.
-
-    Raises:
-        DuplicateKeyError: an insert met a key another process took meanwhile (the caller may
-            pick another key and try again).
-        StorageFault: any other database error (locked past the timeout, disk full, connection
-            lost): a fault while running, not bad input.
-    """
-    session = Session(engine)
-    try:
-        yield session
-        session.commit()
-    except (IntegrityError, OperationalError, SQLAlchemyError) as exc:
-        session.rollback()
-        raise storage_fault(exc) from None
-    except BaseException:
-        session.rollback()
-        raise
-    finally:
-        session.close()
+    if make_url(url).get_backend_name() == "sqlite" and create:
+        _enable_wal(url)
+    kwargs: dict[str, Any] = {
+        "engine_kwargs": _engine_kwargs(url),
+        "skip_table_creation": not create,
+        "skip_compatibility_check": not check_schema,
+    }
+    if heartbeat:
+        kwargs.update(
+            heartbeat_interval=HEARTBEAT_INTERVAL_S,
+            grace_period=GRACE_PERIOD_S,
+            heartbeat_stale_trial_callback=retry_trial,
+        )
+    with warnings.catch_warnings():  # heartbeats are "experimental" since Optuna 2.9; we rely on them
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        storage = optuna.storages.RDBStorage(url, **kwargs)
+    if create:
+        try:
+            create_tables(storage.engine)
+        except BaseException:
+            close_storage(storage)
+            raise
+    return storage
 
 
 @contextlib.contextmanager
@@ -242,7 +230,7 @@ def opened_storage(
     check_schema: bool = True,
 ) -> Iterator[Any]:
     """Optuna's RDB storage at ``url`` (resolved with ``resolve_storage_url``), closed on every
-    path out of the block; database errors inside it become ``StorageFault``.
+    path out of the block; database errors inside it become bertctl's (``storage_fault``).
 
     ``with opened_storage(request.storage, must_exist=True, create=False) as storage: ...``
 

@@ -15,6 +15,9 @@ from typing import Any
 import sqlalchemy as sa
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column
 
+from bertctl.errors import DuplicateKeyError
+from bertctl.study.sessions import session_scope
+
 __all__ = [
     "CONDITION_NOMINAL",
     "CONDITION_PUSH",
@@ -204,12 +207,15 @@ def create_tables(engine: sa.Engine) -> None:
         for name, ddl in _ADDED_COLUMNS.items():
             if name not in present:
                 connection.execute(sa.text(f"ALTER TABLE {Episode.__tablename__} ADD COLUMN {name} {ddl}"))
-    with Session(engine) as session, session.begin():
-        meta = session.get(Meta, "schema_version")
-        if meta is None:
-            session.add(Meta(key="schema_version", value=str(SCHEMA_VERSION)))
-        elif int(meta.value) < SCHEMA_VERSION:
-            meta.value = str(SCHEMA_VERSION)
+    try:
+        with session_scope(engine) as session:
+            meta = session.get(Meta, "schema_version")
+            if meta is None:
+                session.add(Meta(key="schema_version", value=str(SCHEMA_VERSION)))
+            elif int(meta.value) < SCHEMA_VERSION:
+                meta.value = str(SCHEMA_VERSION)
+    except DuplicateKeyError:
+        pass  # another process, creating the same tables, recorded the version first
 
 
 def finite_or_none(value: float) -> float | None:
