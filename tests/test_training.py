@@ -89,6 +89,7 @@ def _wait_for_checkpoint(db: Path, run_id: int, proc: subprocess.Popen, timeout_
     raise AssertionError("no checkpoint in time")
 
 
+@pytest.mark.slow
 def test_train_residual_stores_the_run_its_artefacts_and_its_evaluation(db: Path) -> None:
     proc = _bertctl(
         "train-residual", "--storage", str(db), "--steps", "300", "--checkpoint-every", "100",
@@ -104,9 +105,10 @@ def test_train_residual_stores_the_run_its_artefacts_and_its_evaluation(db: Path
     folder = Path(run.run_dir)
     assert folder.parent == db.with_name("study.runs")
     assert Path(run.model_path) == folder / "model-300.zip" and (folder / "config.json").is_file()
-    assert Path(run.replay_buffer_path) == folder / "replay_buffer-300.pkl"
-    # one checkpoint pair is kept: the one the row points at; no temporary file is left behind
-    assert sorted(p.name for p in folder.iterdir()) == ["config.json", "model-300.zip", "replay_buffer-300.pkl", "tb"]
+    # one checkpoint is kept: the one the row points at, its replay buffer deleted once the run
+    # finished (tests/test_run_folder.py keeps one); no temporary file is left behind
+    assert run.replay_buffer_path is None
+    assert sorted(p.name for p in folder.iterdir()) == ["config.json", "model-300.zip", "tb"]
     assert Path(run.tensorboard_dir).is_dir()
     episodes = _episodes(db, run.name)
     assert [e.seed for e in episodes] == [EVAL_SEED_BASE, EVAL_SEED_BASE + 1]
@@ -117,6 +119,7 @@ def test_train_residual_stores_the_run_its_artefacts_and_its_evaluation(db: Path
     assert episodes[0].params == json.loads(run.cpg_params_json)
 
 
+@pytest.mark.slow
 def test_train_scratch_and_hand_tuned_runs_get_their_labels(db: Path) -> None:
     scratch = _bertctl("train-scratch", "trot", "--storage", str(db), "--steps", "200", "--eval-episodes", "1", *SMOKE)
     assert scratch.returncode == 0, scratch.stderr
@@ -131,6 +134,7 @@ def test_train_scratch_and_hand_tuned_runs_get_their_labels(db: Path) -> None:
     assert _episodes(db, first.name)[0].params == {}
 
 
+@pytest.mark.slow
 def test_kill_9_then_resume_continues_from_the_checkpoint_with_its_buffer(db: Path) -> None:
     args = ["train-residual", "--storage", str(db), "--steps", "600", "--checkpoint-every", "200", *SMOKE]
     proc = subprocess.Popen(bertctl_command(*args, "--eval-episodes", "1"), stderr=subprocess.PIPE, text=True)
@@ -184,6 +188,7 @@ def test_ctrl_c_saves_a_checkpoint_and_exits_130(db: Path) -> None:
     assert f"the checkpoint at step {run.checkpoint_step} of an unfinished run" in table.sources["CPG+RL optimized"]
 
 
+@pytest.mark.slow
 def test_evaluate_run_adds_episodes_and_pushes_are_kept_apart(db: Path) -> None:
     trained = _bertctl("train-residual", "--storage", str(db), "--steps", "150", "--eval-episodes", "1", *SMOKE)
     assert trained.returncode == 0, trained.stderr
@@ -279,6 +284,7 @@ def test_the_report_shows_the_newest_run_per_column_and_a_pushed_table(db: Path,
     assert (tmp_path / "report" / "trot-learning-curves.png").is_file()
 
 
+@pytest.mark.slow
 def test_the_same_seed_gives_the_same_run(db: Path) -> None:
     for _ in range(2):
         proc = _bertctl("train-residual", "--storage", str(db), "--steps", "250", "--eval-episodes", "1", *SMOKE)

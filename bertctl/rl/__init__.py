@@ -7,6 +7,7 @@ from bertctl._lazy import lazy_exports
 
 _EXPORTS = {
     "KINDS": "request",
+    "LoadedRun": "loaded_run",
     "MAX_STEPS": "request",
     "OBSERVATION_SIZE": "env",
     "PRESETS": "presets",
@@ -27,6 +28,7 @@ _EXPORTS = {
     "get_run": "runs",
     "is_dead": "runs",
     "list_runs": "runs",
+    "load_run": "loaded_run",
     "make_env": "learner",
     "reap_dead_runs": "runs",
     "register_envs": "env",

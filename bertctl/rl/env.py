@@ -18,13 +18,14 @@ action is the whole foot target in the CPG's own workspace, x = nominal ± ``SCR
 z from ``SCRATCH_Z_RANGE_M`` about the nominal point; the generator slots of the observation then
 hold the last foot targets and a zero phase. ``push`` adds one lateral push per episode
 (``bertctl.core.push``). At the end of an episode ``episode_result()`` measures it as a trial is
-measured.
+measured. With ``render_mode="rgb_array"``, ``render()`` returns the backend's tracking-camera
+frame (``PyBulletSim.render_rgb``); with the default ``None`` nothing is rendered.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
@@ -47,6 +48,9 @@ from bertctl.core.sensors import Sensors, TrackingSample
 from bertctl.errors import ConfigError
 from bertctl.robot.rollout import Rollout
 from bertctl.robot.trial import TrialResult, TrialSettings, measure_trial
+
+if TYPE_CHECKING:
+    from bertctl.robot.viewer import CameraSettings
 
 __all__ = [
     "OBSERVATION_SIZE",
@@ -74,9 +78,12 @@ class ResidualCpgEnv(gym.Env):
         push: one lateral push per episode, drawn after the noise from the episode's generator.
         generator_factory: builds the foot-target generator from the backend's leg geometry
             (default: the CPG with the residual, or the scratch baseline's with ``cpg=False``).
+        render_mode: ``"rgb_array"`` for ``render()`` frames (its rate, ``metadata["render_fps"]``,
+            is the policy's), or None.
+        camera: the tracking camera's frame size and view (default: ``CameraSettings()``).
     """
 
-    metadata = {"render_modes": []}  # noqa: RUF012 - Gymnasium's convention
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}  # noqa: RUF012 - Gymnasium's convention
 
     def __init__(
         self,
@@ -91,10 +98,31 @@ class ResidualCpgEnv(gym.Env):
         push: PushSettings | None = None,
         *,
         generator_factory: GeneratorFactory | None = None,
+        render_mode: str | None = None,
+        camera: CameraSettings | None = None,
     ) -> None:
         if not 1.0 <= control_hz <= 200.0:
             raise ConfigError(f"control rate must be in [1, 200] Hz, got {control_hz!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ConfigError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
+            )
+        self.render_mode = render_mode
+        self.camera = camera
+        self.metadata = {**self.metadata, "render_fps": control_hz}
         self.gait = gait if isinstance(gait, GaitConfig) else load_gait(gait)
+        if params is None and cpg and generator_factory is None:
+            import warnings
+
+            warnings.warn(
+                f"no CPG parameters given: the {self.gait.name} env falls back to the gait's hand-tuned CPG "
+                f"(studies/{self.gait.name}.toml); a policy trained on another CPG (the optimized one) does "
+                "much worse on it. Pass params=CpgParams.from_mapping({...}), e.g. "
+                f"gym.make('bertctl/Residual{self.gait.name.capitalize()}-v0', params=...), or rebuild a "
+                "run's env from its folder with bertctl.rl.load_run(run_folder)",
+                UserWarning,
+                stacklevel=2,
+            )
         self.params = params or self.gait.hand_tuned
         self.push = push
         self.control_dt_s = 1.0 / control_hz
@@ -169,6 +197,21 @@ class ResidualCpgEnv(gym.Env):
         if self.backend is None:
             raise ConfigError("no episode to measure: call reset() and step() first")
         return measure_trial(self.gait, self._started(), seed=seed, termination=self._termination or "cut_short")
+
+    def render(self) -> np.ndarray | None:
+        """The tracking camera's frame, ``(height, width, 3)`` uint8, with ``render_mode="rgb_array"``;
+        None without a render mode.
+
+        Raises:
+            ConfigError: no episode was started, or the backend cannot render.
+        """
+        if self.render_mode is None:
+            return None
+        self._started()
+        render = getattr(self.backend, "render_rgb", None)
+        if not callable(render):
+            raise ConfigError(f"the {self.backend.name} backend cannot render")
+        return render(self.camera)
 
     def _started(self) -> Rollout:
         if self.rollout is None:

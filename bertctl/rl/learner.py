@@ -6,38 +6,20 @@ and only inside the functions that need them.
 
 from __future__ import annotations
 
-import json
 from typing import Any
 
-from bertctl.core.config import load_gait
-from bertctl.core.cpg import CpgParams
-from bertctl.core.push import PushSettings
 from bertctl.errors import StudyError
+from bertctl.rl.env_spec import env_spec_of, make_spec_env
 from bertctl.rl.presets import RlPreset
 from bertctl.rl.runs import RlRun
-from bertctl.robot.trial import TrialSettings
 
 __all__ = ["check_checkpoint", "make_env", "make_learner"]
 
 
 def make_env(run: RlRun, *, push: bool | None = None) -> Any:
-    """The run's environment, as it trained (``push`` overrides whether episodes are pushed)."""
-    from bertctl.rl.env import ResidualCpgEnv
-
-    config = run.config
-    gait = load_gait(run.gait)
-    params = CpgParams.from_mapping(json.loads(run.cpg_params_json)) if run.cpg_params_json else None
-    pushes = config["pushes"] if push is None else push
-    scale = config["residual_scale_m"]
-    return ResidualCpgEnv(
-        gait,
-        params=params,
-        control_hz=config["control_hz"],
-        residual_scale_m=(scale, scale),
-        cpg=run.kind == "residual",
-        push=PushSettings() if pushes else None,
-        settings=TrialSettings(),
-    )
+    """The run's environment, as it trained, from its env spec (``push`` overrides whether
+    episodes are pushed)."""
+    return make_spec_env(env_spec_of(run), push=push)
 
 
 def make_learner(run: RlRun, env: Any, preset: RlPreset, device: str, resume: bool) -> Any:

@@ -4,14 +4,17 @@ Each episode becomes a row of ``bertctl_episodes`` (``bertctl.study.episodes.sto
 candidate ``run-<id>`` (``run-<id>@push`` with pushes), on the evaluation seeds of
 ``bertctl evaluate``, so that the report compares a policy with the CPG it sits on. A finished
 run is evaluated at its end (``top_up_evaluation``); ``evaluate_stored_run`` adds episodes
-later, and evaluates an unfinished run's checkpoint apart from any final evaluation.
+later, and evaluates an unfinished run's checkpoint apart from any final evaluation. Besides the
+trial's measures, an episode's ``metrics_json`` holds its return (``episode_return``: the sum of
+the env's step rewards, what SB3 calls the return; the row's ``reward`` is the trial's reward,
+summed over the tracking samples) and its length in policy steps (``episode_steps``).
 """
 
 from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -26,9 +29,25 @@ from bertctl.study.episodes import EVAL_SEED_BASE, PUSH_SUFFIX, Candidate, store
 from bertctl.study.storage import session_scope
 from bertctl.study.tables import CONDITION_NOMINAL, CONDITION_PUSH, Episode, next_episode_index
 
-__all__ = ["RunEvaluation", "episode_candidate", "evaluate_run", "evaluate_stored_run", "top_up_evaluation"]
+__all__ = [
+    "PolicyEpisode",
+    "RunEvaluation",
+    "episode_candidate",
+    "evaluate_run",
+    "evaluate_stored_run",
+    "top_up_evaluation",
+]
 
 EpisodeCallback = Callable[[int, int], None]
+
+
+@dataclass
+class PolicyEpisode(TrialResult):
+    """A policy's episode: the trial's measures, plus its return (the sum of the env's step
+    rewards) and its length in policy steps; both land in the episode row's ``metrics_json``."""
+
+    episode_return: float = 0.0
+    episode_steps: int = 0
 
 
 @dataclass
@@ -119,21 +138,25 @@ def _candidate(run: RlRun, pushes: bool, checkpoint: bool) -> Candidate:
     return Candidate(name, trial_number, params, None, label=label, condition=condition, run_id=run.id)
 
 
-def _policy_episode(model: Any, env: Any, seed: int) -> TrialResult:
+def _policy_episode(model: Any, env: Any, seed: int) -> PolicyEpisode:
     obs, _ = env.reset(seed=seed)
-    done = False
+    episode_return, steps, done = 0.0, 0, False
     while not done:
         action, _ = model.predict(obs, deterministic=True)
-        obs, _, terminated, truncated, _ = env.step(action)
+        obs, reward, terminated, truncated, _ = env.step(action)
+        episode_return, steps = episode_return + reward, steps + 1
         done = terminated or truncated
-    return env.episode_result(seed)
+    result = env.episode_result(seed)
+    measures = {f.name: getattr(result, f.name) for f in fields(result)}
+    return PolicyEpisode(**measures, episode_return=episode_return, episode_steps=steps)
 
 
-def _episode_summary(result: TrialResult) -> dict[str, Any]:
+def _episode_summary(result: PolicyEpisode) -> dict[str, Any]:
     return {
         "seed": result.seed,
         "speed_mps": result.speed_mps,
         "reward": result.reward,
+        "episode_return": result.episode_return,
         "mean_ratio": result.mean_ratio,
         "fell": result.fell,
         "termination": result.termination,
@@ -168,11 +191,13 @@ def _stored_evaluation(engine: sa.Engine, run: RlRun, candidate: str, pushes: bo
 
 
 def _episode_summary_row(episode: Episode) -> dict[str, Any]:
-    terms = episode.metrics.get("reward_terms", {})
+    metrics = episode.metrics
+    terms = metrics.get("reward_terms", {})
     return {
         "seed": episode.seed,
         "speed_mps": episode.speed_mps,
         "reward": episode.reward,
+        "episode_return": metrics.get("episode_return"),  # None: stored before bertctl kept it
         "mean_ratio": episode.mean_ratio,
         "fell": episode.fell,
         "termination": episode.termination,

@@ -32,6 +32,9 @@ class TrainRequest:
         pushes: lateral pushes in training and in the final evaluation.
         resume: continue this interrupted run instead of starting one.
         torch_threads: torch's CPU threads (default: torch's choice).
+        keep_replay_buffer: keep the replay buffer file once the run has finished (by default it
+            is deleted after the final evaluation; an interrupted run always keeps its own, which
+            its resume needs).
     """
 
     kind: str = "residual"
@@ -50,6 +53,7 @@ class TrainRequest:
     resume: int | None = None
     torch_threads: int | None = None
     device: str = "auto"
+    keep_replay_buffer: bool = False
     command_line: str = ""
 
     def __post_init__(self) -> None:

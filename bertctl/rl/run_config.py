@@ -2,12 +2,15 @@
 
 ``new_run`` makes the row (``bertctl.rl.runs.create_run``) from them: the CPG chosen by ``--cpg``
 (``cpg_choice``), and the full configuration kept in ``config_json`` and the run folder's
-``config.json`` (``run_config``: the request, the preset, the robot, the package versions).
+``config.json`` (``run_config``: the request, the preset, the CPG's parameters, the env's id and
+constructor arguments, the robot, the package versions): enough to rebuild the run's env from
+the folder alone (``bertctl.rl.load_run``).
 """
 
 from __future__ import annotations
 
 import json
+import platform
 from dataclasses import asdict
 from typing import Any
 
@@ -18,6 +21,7 @@ from bertctl.core.config import GaitConfig, load_gait
 from bertctl.core.cpg import CpgParams
 from bertctl.core.push import PushSettings
 from bertctl.errors import StudyError
+from bertctl.rl.env_spec import env_spec
 from bertctl.rl.presets import RlPreset, get_preset
 from bertctl.rl.request import TrainRequest
 from bertctl.rl.runs import RlRun, create_run
@@ -81,11 +85,10 @@ def new_run(engine: sa.Engine, url: str, request: TrainRequest, study: Any) -> i
     from bertctl.study.optuna_study import GAIT_ATTR
 
     gait = load_gait(study.user_attrs[GAIT_ATTR])
+    cpg: CpgParams | None = None
+    candidate, trial_number, label = None, None, LABEL_RL_SCRATCH
     if request.kind == "residual":
-        candidate, params, trial_number, label = cpg_choice(study, gait, request.cpg)
-        params_json: str | None = json.dumps(params.as_dict())
-    else:
-        candidate, params_json, trial_number, label = None, None, None, LABEL_RL_SCRATCH
+        candidate, cpg, trial_number, label = cpg_choice(study, gait, request.cpg)
     preset = get_preset(request.preset_name)
     row = RlRun(
         study_name=study.study_name,
@@ -93,20 +96,48 @@ def new_run(engine: sa.Engine, url: str, request: TrainRequest, study: Any) -> i
         gait=gait.name,
         label=label,
         cpg_candidate=candidate,
-        cpg_params_json=params_json,
+        cpg_params_json=json.dumps(cpg.as_dict()) if cpg is not None else None,
         preset=preset.name,
         seed=request.seed,
         steps_target=request.steps,
     )
-    return create_run(engine, url, row, run_config(request, preset, trial_number))
+    config = run_config(request, preset, study.study_name, gait.name, (candidate, cpg, trial_number))
+    return create_run(engine, url, row, config)
 
 
-def run_config(request: TrainRequest, preset: RlPreset, trial_number: int | None) -> dict[str, Any]:
-    """The run's full configuration, stored with it (``config_json`` and ``config.json``)."""
+def run_config(
+    request: TrainRequest,
+    preset: RlPreset,
+    study: str,
+    gait: str,
+    cpg_chosen: tuple[str | None, CpgParams | None, int | None],
+) -> dict[str, Any]:
+    """The run's full configuration, stored with it (``config_json`` and ``config.json``).
+
+    Args:
+        request: what was asked.
+        preset: its TQC preset.
+        study: the study it trains in.
+        gait: the gait's name.
+        cpg_chosen: the CPG it sits on: candidate (``trial-N``, ``hand-tuned``), parameters and
+            trial number; all None for a scratch run (no CPG).
+    """
     from bertctl.robot.factory import robot_description
 
+    candidate, cpg, trial_number = cpg_chosen
+
+    env = env_spec(
+        gait=gait,
+        cpg=request.kind == "residual",
+        params=cpg,
+        control_hz=request.control_hz,
+        residual_scale_m=request.residual_scale_m,
+        pushes=request.pushes,
+    )
     return {
         "kind": request.kind,
+        "study": study,
+        "gait": gait,
         "preset": preset.as_dict(),
         "steps": request.steps,
         "seed": request.seed,
@@ -118,6 +149,10 @@ def run_config(request: TrainRequest, preset: RlPreset, trial_number: int | None
         "checkpoint_every": request.checkpoint_every,
         "cpg_trial_number": trial_number,
         "cpg_choice": request.cpg,
+        "cpg_candidate": candidate,
+        "cpg_params": cpg.as_dict() if cpg is not None else None,
+        "env": env,
+        "keep_replay_buffer": request.keep_replay_buffer,
         "robot": robot_description(),
         "command_line": request.command_line,
         "device": request.device,
@@ -129,8 +164,8 @@ def versions() -> dict[str, str]:
     """The versions of bertctl and of the packages that shape a run (``missing`` if absent)."""
     from importlib.metadata import PackageNotFoundError, version
 
-    found = {"bertctl": __version__}
-    for package in ("torch", "stable-baselines3", "sb3-contrib", "gymnasium", "pybullet", "optuna"):
+    found = {"bertctl": __version__, "python": platform.python_version()}
+    for package in ("torch", "stable-baselines3", "sb3-contrib", "gymnasium", "pybullet", "optuna", "numpy"):
         try:
             found[package] = version(package)
         except PackageNotFoundError:

@@ -26,8 +26,8 @@ import sqlalchemy as sa
 from sqlalchemy.orm import Session
 
 from bertctl import __version__
-from bertctl.core.atomic_file import atomic_write
 from bertctl.errors import ConfigError, StudyError
+from bertctl.rl.folder import write_folder_config
 from bertctl.rl.request import TrainRequest
 from bertctl.study.optuna_study import pid_alive
 from bertctl.study.storage import opened_storage, session_scope
@@ -40,12 +40,12 @@ __all__ = [
     "add_segment",
     "claim_for_resume",
     "create_run",
+    "fetch_run",
     "find_run",
     "finish_run",
     "get_run",
     "is_dead",
     "list_runs",
-    "load_run",
     "opened_run_storage",
     "reap_dead_runs",
     "record_progress",
@@ -132,7 +132,7 @@ def get_run(session: Session, run_id: int) -> RlRun:
     return run
 
 
-def load_run(engine: sa.Engine, run_id: int) -> RlRun:
+def fetch_run(engine: sa.Engine, run_id: int) -> RlRun:
     """The run's row as it stands now, detached from any session (its id must exist)."""
     with session_scope(engine) as session:
         run = session.get(RlRun, run_id)
@@ -213,7 +213,7 @@ def run_dict(run: RlRun) -> dict[str, Any]:
 
 def create_run(engine: sa.Engine, storage_url: str, run: RlRun, config: dict[str, Any]) -> int:
     """Insert a new run, ``running`` in this process, give it its run folder and write the
-    folder's ``config.json``; returns its id.
+    folder's ``config.json`` (``bertctl.rl.folder.folder_config``); returns its id.
 
     Args:
         run: a new row with what the run was asked (study, kind, gait, label, CPG, preset,
@@ -235,9 +235,11 @@ def create_run(engine: sa.Engine, storage_url: str, run: RlRun, config: dict[str
         run.run_dir = str(folder)
         run.tensorboard_dir = str(folder / "tb")
         run_id = run.id
+        session.flush()
+        session.expunge(run)
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        atomic_write(folder / "config.json", lambda h: h.write(json.dumps(config, indent=2).encode()))
+        write_folder_config(run)
     except OSError as exc:
         with session_scope(engine) as session:
             row = session.get(RlRun, run_id)
@@ -290,6 +292,8 @@ def _resumable(engine: sa.Engine, run_id: int) -> tuple[str, list[list[float]]]:
             raise StudyError(f"run {run_id} has finished; nothing to resume (bertctl evaluate --run {run_id})")
         if not run.model_path or run.checkpoint_step == 0:
             raise StudyError(f"run {run_id} has no checkpoint to resume from; start a new run")
+        if not run.replay_buffer_path:
+            raise StudyError(f"run {run_id} has no replay buffer to resume with; start a new run")
         # what the dead process logged after its last checkpoint is replayed by the resume
         return run.status, [p for p in run.curve if p[0] <= run.checkpoint_step]
 

@@ -4,7 +4,10 @@ The tracker writes the run's row (``bertctl.rl.runs.record_progress``) at every 
 least every ``HEARTBEAT_EVERY_S`` (the heartbeat that tells a live run from a dead one). A
 checkpoint is ``model-<step>.zip`` and ``replay_buffer-<step>.pkl`` in the run folder, each
 written atomically; the row pointing at them is the commit point, after which the older pair is
-deleted. Ctrl-C or SIGTERM asks for a stop at the next environment step (``stop_on_signals``).
+deleted, and the run folder's ``config.json`` names the new pair (``bertctl.rl.folder``).
+Ctrl-C or SIGTERM asks for a stop at the next environment step (``stop_on_signals``). Each
+finished training episode's ``bertctl/...`` scalars (``bertctl.rl.episode_scalars``) go to
+TensorBoard through SB3's logger.
 """
 
 from __future__ import annotations
@@ -21,7 +24,9 @@ from typing import Any
 import sqlalchemy as sa
 
 from bertctl.core.atomic_file import atomic_write
-from bertctl.rl.runs import record_progress
+from bertctl.rl.episode_scalars import episode_scalars
+from bertctl.rl.folder import write_folder_config
+from bertctl.rl.runs import fetch_run, record_progress
 
 __all__ = [
     "CURVE_EVERY_STEPS",
@@ -107,8 +112,20 @@ class Tracker:
 
         class _Callback(BaseCallback):
             def _on_step(self) -> bool:
-                tracker.on_step(self.model, self.num_timesteps, self.locals.get("infos", []))
+                infos = self.locals.get("infos", [])
+                tracker.on_step(self.model, self.num_timesteps, infos)
+                self._log_episodes(infos)
                 return not tracker.stop_requested
+
+            def _log_episodes(self, infos: list[dict[str, Any]]) -> None:
+                # one point per finished episode, in SB3's own event files (dumped at once:
+                # SB3 dumps only every few episodes, and a record is overwritten until then)
+                for info in infos:
+                    scalars = episode_scalars(info)
+                    for tag, value in scalars.items():
+                        self.logger.record(tag, value)
+                    if scalars:
+                        self.logger.dump(self.num_timesteps)
 
             def _on_rollout_start(self) -> None:
                 # Here (the start of the next rollout) every transition up to num_timesteps is
@@ -148,9 +165,11 @@ class Tracker:
             self.checkpoint(model, steps)
 
     def checkpoint(self, model: Any, steps: int) -> None:
-        """Save model and buffer at ``steps`` (== model.num_timesteps), then commit the row."""
+        """Save model and buffer at ``steps`` (== model.num_timesteps), commit the row, then
+        name the pair in ``config.json`` and delete the older one."""
         model_path, buffer_path = save_checkpoint(model, self.run_dir)
         self.update(steps=steps, checkpoint_step=steps, model_path=str(model_path), replay_buffer_path=str(buffer_path))
+        write_folder_config(fetch_run(self.engine, self.run_id))
         remove_stale_checkpoints(self.run_dir, {model_path, buffer_path})
 
     def update(self, **values: Any) -> None:

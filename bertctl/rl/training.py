@@ -6,12 +6,15 @@ beside the database (``bertctl.rl.runs.run_folder``): ``model-<step>.zip`` and
 ``replay_buffer-<step>.pkl`` (the last checkpoint, each written atomically), ``config.json``
 and ``tb/`` (TensorBoard). A checkpoint is taken every ``checkpoint_every`` steps and on
 Ctrl-C/SIGTERM; ``resume`` continues an interrupted run from its last checkpoint with its
-replay buffer. Every run ends with E episodes of the deterministic policy (``evaluate_run``).
+replay buffer. Every run ends with E episodes of the deterministic policy (``evaluate_run``);
+once they are stored the run is finished, and its replay buffer is deleted unless the request
+said ``keep_replay_buffer`` (an interrupted run always keeps its own: its resume needs it).
 
 ``train`` runs a learn phase, then a final-evaluation phase. The parts: ``bertctl.rl.runs``
 (the rows), ``bertctl.rl.run_config`` (what a new run is made of), ``bertctl.rl.learner`` (env
 and TQC model), ``bertctl.rl.tracker`` (progress and checkpoints while learning) and
-``bertctl.rl.policy_eval`` (evaluating a policy).
+``bertctl.rl.policy_eval`` (evaluating a policy); ``bertctl.rl.folder`` keeps the run folder's
+``config.json``.
 """
 
 from __future__ import annotations
@@ -24,6 +27,8 @@ from typing import Any
 import sqlalchemy as sa
 
 from bertctl.errors import ConfigError, InterruptError
+from bertctl.rl.episode_scalars import EpisodeMeasure
+from bertctl.rl.folder import drop_replay_buffer
 from bertctl.rl.learner import make_env, make_learner
 from bertctl.rl.policy_eval import RunEvaluation, evaluate_run, evaluate_stored_run, top_up_evaluation
 from bertctl.rl.presets import get_preset
@@ -33,10 +38,10 @@ from bertctl.rl.runs import (
     RlRun,
     add_segment,
     claim_for_resume,
+    fetch_run,
     find_run,
     finish_run,
     list_runs,
-    load_run,
     opened_run_storage,
     reap_dead_runs,
 )
@@ -121,7 +126,9 @@ def train(
         start_step = _learn(storage.engine, run, request.resume is not None, tracker)
         evaluation = _final_evaluation(storage.engine, run.id, tracker, on_episode)
         finish_run(storage.engine, run.id, "finished", None)
-        final = load_run(storage.engine, run.id)
+        if not (request.keep_replay_buffer or run.config.get("keep_replay_buffer", False)):
+            drop_replay_buffer(storage.engine, run.id)
+        final = fetch_run(storage.engine, run.id)
     trained_s = max(final.wall_s - run.wall_s, 1e-9)
     return TrainResult(
         run_id=run.id,
@@ -143,7 +150,7 @@ def _run_to_train(storage: Any, url: str, request: TrainRequest) -> RlRun:
     if request.resume is not None:
         return claim_for_resume(storage.engine, request.resume)
     study = study_for(storage, request)
-    return load_run(storage.engine, new_run(storage.engine, url, request, study))
+    return fetch_run(storage.engine, new_run(storage.engine, url, request, study))
 
 
 def _check_device(device: str) -> None:
@@ -179,7 +186,7 @@ def _learn(engine: sa.Engine, run: RlRun, resume: bool, tracker: Tracker) -> int
     model = None
     env = None
     try:
-        env = Monitor(make_env(run))
+        env = Monitor(EpisodeMeasure(make_env(run)))
         if run.checkpoint_step < run.steps_target:
             model = make_learner(run, env, preset, run.config.get("device", "auto"), resume)
             start_step = model.num_timesteps
@@ -227,7 +234,7 @@ def _final_evaluation(
         InterruptError: Ctrl-C or SIGTERM; the run is interrupted and its resume evaluates.
     """
     try:
-        run = load_run(engine, run_id)
+        run = fetch_run(engine, run_id)
         config = run.config
         return top_up_evaluation(engine, run, config["eval_episodes"], config["pushes"], beating(tracker, on_episode))
     except KeyboardInterrupt:

@@ -1,0 +1,114 @@
+"""A run's environment as plain data: the Gymnasium id and every constructor argument, as JSON.
+
+A run stores its ``env_spec`` in its configuration (the row's ``config_json`` and the run
+folder's ``config.json``), so that the folder alone rebuilds the env it trained on:
+``gym.make(spec["id"], **env_kwargs(spec["kwargs"]))``. The CPG parameters are in it, never
+left to the env's hand-tuned default. Training, the policy evaluation and ``load_run`` all build
+the env from the spec, so they cannot drift apart.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict
+from typing import Any
+
+from bertctl.core.cpg import CpgParams
+from bertctl.core.noise import NoiseSettings
+from bertctl.core.push import PushSettings
+from bertctl.errors import ConfigError
+from bertctl.robot.rollout import TrialSettings
+from bertctl.study.tables import RlRun
+
+__all__ = ["ENTRY_POINT", "env_id", "env_kwargs", "env_spec", "env_spec_of", "make_spec_env"]
+
+ENTRY_POINT = "bertctl.rl.env:ResidualCpgEnv"
+_KWARGS = ("gait", "cpg", "params", "control_hz", "residual_scale_m", "noise", "settings", "push")
+
+
+def env_id(gait: str, cpg: bool) -> str:
+    """The Gymnasium id of a gait's env: ``bertctl/ResidualTrot-v0``, ``bertctl/ScratchPronk-v0``, ..."""
+    return f"bertctl/{'Residual' if cpg else 'Scratch'}{gait.capitalize()}-v0"
+
+
+def env_spec(
+    *,
+    gait: str,
+    cpg: bool,
+    params: CpgParams | None,
+    control_hz: float,
+    residual_scale_m: float,
+    pushes: bool,
+) -> dict[str, Any]:
+    """``{"id": ..., "kwargs": ...}`` of a run's env, the noise and trial rules included (today's
+    defaults, written out so that a later change of a default does not change an old run)."""
+    kwargs = {
+        "gait": gait,
+        "cpg": cpg,
+        "params": params.as_dict() if params is not None else None,
+        "control_hz": control_hz,
+        "residual_scale_m": [residual_scale_m, residual_scale_m],
+        "noise": asdict(NoiseSettings()),
+        "settings": asdict(TrialSettings()),
+        "push": asdict(PushSettings()) if pushes else None,
+    }
+    return {"id": env_id(gait, cpg), "kwargs": json.loads(json.dumps(kwargs))}
+
+
+def env_spec_of(run: RlRun) -> dict[str, Any]:
+    """The run's env spec: stored in its configuration, or (a run made before bertctl stored
+    it) rebuilt from the row as that bertctl built the env."""
+    config = run.config
+    if "env" in config:
+        return config["env"]
+    params = CpgParams.from_mapping(json.loads(run.cpg_params_json)) if run.cpg_params_json else None
+    return env_spec(
+        gait=run.gait,
+        cpg=run.kind == "residual",
+        params=params,
+        control_hz=config["control_hz"],
+        residual_scale_m=config["residual_scale_m"],
+        pushes=config["pushes"],
+    )
+
+
+def env_kwargs(data: dict[str, Any], *, push: bool | None = None) -> dict[str, Any]:
+    """The env's constructor arguments from a spec's JSON ``kwargs``; ``push`` overrides
+    whether episodes are pushed (with the stored push settings, else the default ones).
+
+    Raises:
+        ConfigError: an unknown or missing argument, or a value out of range.
+    """
+    unknown = sorted(set(data) - set(_KWARGS))
+    missing = [k for k in _KWARGS if k not in data]
+    if unknown or missing:
+        raise ConfigError(f"env kwargs: unknown {unknown}, missing {missing}")
+    pushed = data["push"]
+    if push is not None:
+        pushed = (pushed or asdict(PushSettings())) if push else None
+    return {
+        "gait": data["gait"],
+        "cpg": bool(data["cpg"]),
+        "params": CpgParams.from_mapping(data["params"]) if data["params"] is not None else None,
+        "control_hz": float(data["control_hz"]),
+        "residual_scale_m": tuple(float(v) for v in data["residual_scale_m"]),
+        "noise": _settings(NoiseSettings, data["noise"]),
+        "settings": _settings(TrialSettings, data["settings"]),
+        "push": _settings(PushSettings, pushed) if pushed is not None else None,
+    }
+
+
+def make_spec_env(spec: dict[str, Any], *, push: bool | None = None) -> Any:
+    """The env of ``spec`` itself (``ResidualCpgEnv``, no Gymnasium wrappers), as training and
+    the policy evaluation step it."""
+    from bertctl.rl.env import ResidualCpgEnv
+
+    return ResidualCpgEnv(**env_kwargs(spec["kwargs"], push=push))
+
+
+def _settings(cls: type, data: dict[str, Any]) -> Any:
+    """A settings dataclass from its JSON form (lists back to tuples)."""
+    try:
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
+    except TypeError as exc:
+        raise ConfigError(f"env kwargs: bad {cls.__name__}: {exc}") from None
