@@ -1,12 +1,82 @@
-"""Shared fixtures: one PyBullet backend per test module (creating a client costs ~50 ms)."""
+"""Shared fixtures (one PyBullet backend per test module: creating a client costs ~50 ms) and
+the test tiers.
+
+Tiers (docs/architecture.md, "Tests in tiers"): a test that needs PyBullet is marked ``sim``,
+one that takes over 20 s ``slow``; ``pytest -m "not sim"`` runs the rest, without a simulator.
+``sim`` is set here for every test that uses the ``sim`` fixture, lives in a
+module that imports ``pybullet`` or ``bertctl.robot.pybullet_sim``, or imports them (or names
+``PyBulletSim``) in its own body; tests that need PyBullet in another way (a ``bertctl``
+subprocess on the default backend, a report that records a trajectory) are marked by hand.
+"""
 
 from __future__ import annotations
 
+import ast
+import functools
+import inspect
+import textwrap
 from collections.abc import Iterator
+from types import ModuleType
 
 import pytest
 
 from bertctl.core.config import GaitConfig, load_gait
+
+_PYBULLET_MODULES = ("pybullet", "pybullet_utils", "pybullet_data", "bertctl.robot.pybullet_sim")
+
+
+def _names_pybullet(tree: ast.AST) -> bool:
+    """Whether the code imports PyBullet or the PyBullet backend, or names ``PyBulletSim``."""
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names = [node.module, *(f"{node.module}.{alias.name}" for alias in node.names)]
+        elif isinstance(node, ast.Name | ast.Attribute):
+            names, name = [], node.id if isinstance(node, ast.Name) else node.attr
+            if name == "PyBulletSim":
+                return True
+        else:
+            continue
+        if any(n == m or n.startswith(f"{m}.") for n in names for m in _PYBULLET_MODULES):
+            return True
+    return False
+
+
+@functools.cache
+def _module_needs_pybullet(module: ModuleType) -> bool:
+    """Whether a test module imports PyBullet at its top level."""
+    try:
+        tree = ast.parse(inspect.getsource(module))
+    except (OSError, TypeError, SyntaxError):
+        return False
+    top_level = [n for n in tree.body if isinstance(n, ast.Import | ast.ImportFrom)]
+    return any(_names_pybullet(node) for node in top_level)
+
+
+def _function_needs_pybullet(function: object) -> bool:
+    try:
+        return _names_pybullet(ast.parse(textwrap.dedent(inspect.getsource(function))))  # type: ignore[arg-type]
+    except (OSError, TypeError, SyntaxError):
+        return False
+
+
+def needs_pybullet(item: pytest.Item) -> bool:
+    """Whether a collected test needs PyBullet by the rules of this module's docstring."""
+    if "sim" in getattr(item, "fixturenames", ()):
+        return True
+    module = getattr(item, "module", None)
+    if module is not None and _module_needs_pybullet(module):
+        return True
+    function = getattr(item, "function", None)
+    return function is not None and _function_needs_pybullet(function)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark ``sim`` every test that needs PyBullet (see the module's docstring)."""
+    for item in items:
+        if item.get_closest_marker("sim") is None and needs_pybullet(item):
+            item.add_marker(pytest.mark.sim)
 
 
 @pytest.fixture(scope="module")

@@ -5,21 +5,18 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+# Every module of the core (found on disk, so a new one is checked too), the foundation, and
+# the fake backend, which must run where no simulator is installed.
 CORE_MODULES = (
-    "bertctl.core.actuator",
-    "bertctl.core.config",
-    "bertctl.core.controller",
-    "bertctl.core.cpg",
     "bertctl.errors",
-    "bertctl.core.gaits",
-    "bertctl.core.kinematics",
-    "bertctl.core.metrics",
-    "bertctl.core.noise",
-    "bertctl.core.paths",
-    "bertctl.core.rewards",
-    "bertctl.core.sensors",
+    "bertctl.core",
+    *sorted(f"bertctl.core.{p.stem}" for p in (ROOT / "bertctl" / "core").glob("*.py") if p.stem != "__init__"),
+    "bertctl.robot.fake_backend",
+    "bertctl.testing",
 )
 HEAVY = ("pybullet", "torch")
+# What the core may never load (tests/test_architecture.py checks its import statements too).
+CORE_FORBIDDEN = (*HEAVY, "stable_baselines3", "sb3_contrib", "optuna", "sqlalchemy", "gymnasium", "matplotlib")
 
 
 def loaded_after_import(modules: tuple[str, ...], watch: tuple[str, ...] = HEAVY) -> list[str]:
@@ -43,8 +40,10 @@ def test_probe_detects_loaded_modules() -> None:
 
 
 def test_core_modules_do_not_import_pybullet_or_torch() -> None:
-    """Importing every core module loads neither pybullet nor torch."""
-    assert loaded_after_import(CORE_MODULES) == []
+    """Importing every core module (and the fake backend) loads no simulator, learning,
+    database or plotting library."""
+    assert len(CORE_MODULES) > 10
+    assert loaded_after_import(CORE_MODULES, watch=CORE_FORBIDDEN) == []
 
 
 def test_cli_does_not_import_pybullet_or_torch() -> None:

@@ -46,6 +46,7 @@ def test_bad_pipeline_settings_fail_before_any_stage(tmp_path: Path) -> None:
     assert not db.exists()
 
 
+@pytest.mark.slow
 def test_demo_json_reports_every_stage(tmp_path: Path) -> None:
     db = tmp_path / "demo.db"
     proc = subprocess.run(

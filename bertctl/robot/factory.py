@@ -1,8 +1,9 @@
-"""Which backend a command runs on: the PyBullet model or a robot driver, and what it describes.
+"""Which backend a command runs on: the PyBullet model, a robot driver or the fake robot, and what it describes.
 
 Every command that runs trials (``optimize``, ``evaluate``, ``train-*``, ``report``'s trajectory)
 builds its backend here, so a new backend is one entry of ``BACKENDS`` and one branch of
-``make_backend``.
+``make_backend``. ``fake`` is ``bertctl.robot.fake_backend.FakeBackend``: a numpy stand-in for
+testing the tooling without PyBullet, not a model of bert.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from bertctl.errors import ConfigError, UnknownNameError
 
 __all__ = ["BACKENDS", "check_backend", "make_backend", "robot_description"]
 
-BACKENDS: tuple[str, ...] = ("sim", "hardware")
+BACKENDS: tuple[str, ...] = ("sim", "hardware", "fake")
 
 
 def check_backend(kind: str, robot: str | None) -> None:
@@ -30,7 +31,8 @@ def check_backend(kind: str, robot: str | None) -> None:
 
 
 def make_backend(kind: str = "sim", robot: str | None = None, token: str | None = None) -> Any:
-    """The backend trials run on: the PyBullet model, or a robot driver at ``robot``.
+    """The backend trials run on: the PyBullet model, a robot driver at ``robot``, or the fake
+    robot (a worker process builds its own from the same ``kind``).
 
     Raises:
         UnknownNameError, ConfigError: see ``check_backend``.
@@ -40,6 +42,10 @@ def make_backend(kind: str = "sim", robot: str | None = None, token: str | None 
         from bertctl.hardware.client import HardwareBackend
 
         return HardwareBackend(robot or "", token=token)
+    if kind == "fake":
+        from bertctl.robot.fake_backend import FakeBackend
+
+        return FakeBackend()
     from bertctl.robot.pybullet_sim import PyBulletSim
 
     return PyBulletSim()
