@@ -49,6 +49,31 @@ def test_every_command_has_help_with_an_example() -> None:
         assert "Example: bertctl " + name in sub.help, name
 
 
+def test_help_reads_as_sentences_and_shows_no_bool_type(capfd: pytest.CaptureFixture[str]) -> None:
+    command = typer.main.get_command(app)
+    for name, sub in command.commands.items():  # type: ignore[attr-defined]
+        paragraphs = sub.help.split("\n\n")
+        assert all("\n" not in p for p in paragraphs), name  # no line break inside a sentence
+    for args in ([], *([name] for name in command.commands)):  # type: ignore[attr-defined]
+        code, out, _ = run_cli(capfd, *args, "--help")
+        assert code == 0 and "Usage: bertctl" in out, args
+        assert "<bool>" not in out, args
+
+
+def test_version(capfd: pytest.CaptureFixture[str]) -> None:
+    from bertctl import __version__
+
+    code, out, _ = run_cli(capfd, "--version")
+    assert code == 0
+    assert out == f"bertctl {__version__}\n"
+
+
+def test_train_residual_seed_help_names_what_it_seeds(capfd: pytest.CaptureFixture[str]) -> None:
+    command = typer.main.get_command(app)
+    seed = next(p for p in command.commands["train-residual"].params if p.name == "seed")  # type: ignore[attr-defined]
+    assert "sampler" not in seed.help and "learner" in seed.help
+
+
 @pytest.mark.sim
 def test_simulate_json_is_one_object_with_the_metrics(capfd: pytest.CaptureFixture[str]) -> None:
     code, out, err = run_cli(capfd, "simulate", "pronk", "--seconds", "1", "--seed", "3", "--json")
@@ -97,7 +122,9 @@ def test_simulate_renders_a_table(capfd: pytest.CaptureFixture[str]) -> None:
         (["simulate", "trot", "--param", "step_length_m"], "NAME=VALUE"),
         (["simulate", "trot", "--param", "step_length_m=fast"], "not a number"),
         (["simulate", "trot", "--seconds", "-1"], "trial duration"),
-        (["simulate", "trot", "--urdf", "/nonexistent/bert.urdf"], "robot model not found"),
+        pytest.param(
+            ["simulate", "trot", "--urdf", "/nonexistent/bert.urdf"], "robot model not found", marks=pytest.mark.sim
+        ),  # the PyBullet backend finds the model missing
         (["simulate", "trot", "--stiffness", "soft"], "--stiffness"),
         (["simulate", "trot", "--stiffness", "-2"], "stiffness_nm_per_rad"),
         (["simulate", "trot", "--no-such-option"], "No such option"),
@@ -116,6 +143,7 @@ def test_bad_input_is_one_line_and_exit_code_2(
     assert "Traceback" not in err
 
 
+@pytest.mark.sim  # the missing model is found missing by the PyBullet backend
 def test_bad_input_from_a_real_process_has_no_traceback(tmp_path: Path) -> None:
     proc = subprocess.run(
         [sys.executable, "-m", "bertctl", "simulate", "trot", "--urdf", str(tmp_path / "missing.urdf")],

@@ -5,17 +5,25 @@ parses, calls one library function, renders. Library errors (``BertctlError``) b
 line on stderr and the error's exit code (2 for bad input); usage errors exit 2 the same way;
 Ctrl-C and SIGTERM exit 130. No command module imports torch or pybullet before it runs, so
 ``bertctl --help`` stays light.
+
+Help reads as sentences: each docstring paragraph is joined into one line before typer's rich
+help wraps it to the terminal, and flags show no ``<bool>`` type (``_Command``).
 """
 
 from __future__ import annotations
 
+import inspect
 import signal
 import sys
 import threading
+from collections.abc import Callable
+from typing import Annotated, Any
 
 import typer
 from rich.markup import escape
+from typer.core import TyperCommand, TyperGroup
 
+from bertctl import __version__
 from bertctl.cli import (
     gait_commands,
     hardware_commands,
@@ -29,12 +37,59 @@ from bertctl.errors import BertctlError
 
 __all__ = ["app", "main"]
 
+
+def _plain_flags(params: list[Any]) -> list[Any]:
+    """Flags take no value: show no type for them (typer's rich help shows ``<bool>``)."""
+    for param in params:
+        if getattr(param, "is_flag", False) and param.metavar is None:
+            param.metavar = ""
+    return params
+
+
+class _Command(TyperCommand):
+    """A command whose help shows flags without a type."""
+
+    def get_params(self, ctx: Any) -> list[Any]:
+        return _plain_flags(super().get_params(ctx))
+
+
+class _Group(TyperGroup):
+    """The ``bertctl`` group, its flags shown without a type."""
+
+    def get_params(self, ctx: Any) -> list[Any]:
+        return _plain_flags(super().get_params(ctx))
+
+
+def _sentences(function: Callable[..., Any]) -> str:
+    """The docstring's paragraphs, each on one line: the help wraps them to the terminal."""
+    doc = inspect.getdoc(function) or ""
+    return "\n\n".join(" ".join(paragraph.split()) for paragraph in doc.split("\n\n"))
+
+
 app = typer.Typer(
+    cls=_Group,
     help="Learn legged locomotion on DLR's elastic quadruped bert (simulated or real).",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
 )
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        print(f"bertctl {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[
+        bool,
+        typer.Option("--version", help="Print bertctl's version and exit.", is_eager=True, callback=_print_version),
+    ] = False,
+) -> None:
+    """Learn legged locomotion on DLR's elastic quadruped bert (simulated or real)."""
+
 
 # In the order ``bertctl --help`` lists them: the main jobs first, then each stage, then the rest.
 COMMANDS = {
@@ -54,7 +109,7 @@ COMMANDS = {
     "gaits": gait_commands.gaits,
 }
 for _name, _command in COMMANDS.items():
-    app.command(_name)(_command)
+    app.command(_name, cls=_Command, help=_sentences(_command))(_command)
 
 
 def main(argv: list[str] | None = None) -> None:

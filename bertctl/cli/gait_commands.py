@@ -7,9 +7,10 @@ from typing import Annotated
 
 import typer
 
+from bertctl.cli.listings import gait_rows, gaits_table
 from bertctl.cli.options import GaitArg, JsonOpt, default_of
 from bertctl.cli.output import print_json, stderr, stdout
-from bertctl.cli.render import gait_rows, gaits_table, metrics_table
+from bertctl.cli.summaries import metrics_table
 from bertctl.core import gait_names, load_gait
 from bertctl.errors import ConfigError
 from bertctl.robot import SimulationRequest, save_trajectory, simulate_trial

@@ -33,8 +33,10 @@ def driver_stub(
     realtime: RealtimeOpt = default_of(StubSettings, "realtime"),
     inject: InjectOpt = None,
 ) -> None:
-    """A stand-in for bert's driver: protocol v1 over TCP, backed by the PyBullet model,
-    enforcing the velocity cap, joint limits, a 100 ms watchdog and a latched e-stop.
+    """Serve a stand-in for bert's robot driver, backed by the PyBullet model.
+
+    It speaks protocol v1 over TCP and enforces the velocity cap, the joint limits, a 100 ms
+    watchdog and a latched e-stop.
 
     Example: bertctl driver-stub --port 7770 --inject tracking_loss@2000
     """

@@ -18,6 +18,7 @@ import typer
 __all__ = [
     "BackendOpt",
     "CheckpointOpt",
+    "ColumnsOpt",
     "ControlOpt",
     "DeviceOpt",
     "EvalEpisodesOpt",
@@ -28,13 +29,14 @@ __all__ = [
     "ReportDirOpt",
     "ResumeOpt",
     "RobotOpt",
-    "SeedOpt",
     "StepsOpt",
     "StorageOpt",
     "StudyOpt",
     "ThreadsOpt",
     "TokenOpt",
     "TrainPushOpt",
+    "TrainSeedOpt",
+    "WideOpt",
     "command_line",
     "default_of",
 ]
@@ -43,10 +45,24 @@ __all__ = [
 GaitArg = Annotated[str, typer.Argument(help="Gait name: a study file studies/<GAIT>.toml (trot, pronk, ...).")]
 StorageOpt = Annotated[str | None, typer.Option(help="Storage URL or SQLite file (default: studies/bertctl.db).")]
 StudyOpt = Annotated[str | None, typer.Option(help="Study name (default: the storage's only study).")]
-SeedOpt = Annotated[int, typer.Option(help="Seed of the sampler and of the trial noise.")]
+TrainSeedOpt = Annotated[
+    int,
+    typer.Option(
+        "--seed",
+        help="Seed of the learner (network, exploration, replay sampling) and of its training environment; "
+        "the final evaluation runs on the fixed evaluation seeds, as bertctl evaluate does.",
+    ),
+]
 JobsOpt = Annotated[int, typer.Option("--n-jobs", help="Simulation processes on this machine.")]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print the result as JSON on stdout.")]
 ReportDirOpt = Annotated[Path, typer.Option(help="Folder for the tables, figures and report.html.")]
+
+# How a listing is shown.
+WideOpt = Annotated[bool, typer.Option("--wide", help="Show every column; the default ones fit 80 characters.")]
+ColumnsOpt = Annotated[
+    str | None,
+    typer.Option("--columns", metavar="A,B,C", help="Show these columns, in this order: the field names of --json."),
+]
 
 # The robot trials run on.
 BackendOpt = Annotated[str, typer.Option(help="Where trials run: sim (PyBullet) or hardware (a robot driver).")]

@@ -92,8 +92,14 @@ def run_pipeline(
     on_trial: Callable[[Progress], None] | None = None,
     on_episode: Callable[[int, int], None] | None = None,
     on_step: Callable[[int, int, float | None], None] | None = None,
+    on_policy_episode: Callable[[int, int], None] | None = None,
+    on_report: Callable[[Path], None] | None = None,
 ) -> PipelineResult:
     """Optimize, evaluate (top-up), train a residual on the optimized CPG (if ``rl_steps``), report.
+
+    ``on_trial``, ``on_episode``, ``on_step`` and ``on_policy_episode`` report the progress of
+    the optimization, the evaluation, the training and the policy's evaluation; ``on_report(out)``
+    is called as the report starts.
 
     Raises:
         BertctlError: whatever a stage raises; stages already done stay stored.
@@ -124,13 +130,18 @@ def run_pipeline(
     )
     training = None
     if request.rl_steps > 0:
-        training = _train_residual(request, optimization.study, on_step)
+        training = _train_residual(request, optimization.study, on_step, on_policy_episode)
+    if on_report is not None:
+        on_report(request.out)
     report = build_report(ReportRequest(studies=(optimization.study,), storage=request.storage, out=request.out))
     return PipelineResult(optimization, evaluation, report, training)
 
 
 def _train_residual(
-    request: PipelineRequest, study: str, on_step: Callable[[int, int, float | None], None] | None
+    request: PipelineRequest,
+    study: str,
+    on_step: Callable[[int, int, float | None], None] | None,
+    on_episode: Callable[[int, int], None] | None,
 ) -> TrainResult | None:
     """The RL stage: reuse a finished run with these settings, resume an interrupted one, or
     start one."""
@@ -149,5 +160,5 @@ def _train_residual(
     if found is not None and found["status"] == "finished":
         return None
     if found is not None and found["checkpoint_step"] > 0:
-        return train(replace(wanted, resume=found["id"]), on_step)
-    return train(wanted, on_step)
+        return train(replace(wanted, resume=found["id"]), on_step, on_episode)
+    return train(wanted, on_step, on_episode)

@@ -8,11 +8,12 @@ from typing import Annotated
 
 import typer
 
-from bertctl.cli.options import JobsOpt, JsonOpt, ReportDirOpt, SeedOpt, StorageOpt, command_line, default_of
+from bertctl.cli.options import JobsOpt, JsonOpt, ReportDirOpt, StorageOpt, command_line, default_of
 from bertctl.cli.output import print_json, stderr, stdout
 from bertctl.cli.pipeline import DEMO, PipelineRequest, PipelineResult, paper_request, run_pipeline
-from bertctl.cli.progress import progress_bar, training_progress
-from bertctl.cli.render import evaluation_table, pipeline_lines
+from bertctl.cli.progress import progress_display
+from bertctl.cli.render import short_path
+from bertctl.cli.summaries import evaluation_table, pipeline_lines
 from bertctl.rl import TrainRequest
 
 __all__ = ["demo", "reproduce"]
@@ -22,6 +23,7 @@ EpisodesOpt = Annotated[int, typer.Option(help="Evaluation episodes per candidat
 RlStepsOpt = Annotated[int, typer.Option(help="Residual RL steps on the optimized CPG (0: no RL stage).")]
 RlPresetOpt = Annotated[str, typer.Option(help="TQC preset of the RL stage.")]
 PaperGaitArg = Annotated[str, typer.Argument(help="trot or pronk (any gait with a study file).")]
+PipelineSeedOpt = Annotated[int, typer.Option(help="Seed of the sampler, of the trial noise and of the RL learner.")]
 
 
 def demo(
@@ -29,15 +31,17 @@ def demo(
     episodes: EpisodesOpt = DEMO.episodes,
     rl_steps: RlStepsOpt = DEMO.rl_steps,
     rl_preset: RlPresetOpt = DEMO.rl_preset,
-    seed: SeedOpt = DEMO.seed,
+    seed: PipelineSeedOpt = DEMO.seed,
     storage: StorageOpt = None,
     out: ReportDirOpt = DEMO.out,
     as_json: JsonOpt = False,
 ) -> None:
-    """The main job: optimize the trot on a small budget (study demo-trot, 2 processes),
-    re-evaluate the 5 best trials and the hand-tuned gait, train a short residual policy on the
-    optimized CPG, compare them, and write the report. The RL stage is a demonstration of the
-    pipeline at 8000 steps; the paper's budget is train-residual --steps 100000.
+    """The main job: the whole pipeline on the trot, on a small budget.
+
+    It optimizes the trot (study demo-trot, 2 processes), re-evaluates the 5 best trials and the
+    hand-tuned gait, trains a short residual policy on the optimized CPG, compares them and
+    writes the report. The RL stage demonstrates the pipeline at 8000 steps; the paper's budget
+    is train-residual --steps 100000.
 
     Example: bertctl demo --trials 40
     """
@@ -52,15 +56,17 @@ def reproduce(
     gait: PaperGaitArg,
     storage: StorageOpt = None,
     n_jobs: JobsOpt = default_of(PipelineRequest, "n_jobs"),
-    seed: SeedOpt = default_of(PipelineRequest, "seed"),
+    seed: PipelineSeedOpt = default_of(PipelineRequest, "seed"),
     rl_steps: RlStepsOpt = default_of(TrainRequest, "steps"),  # the paper's residual budget
     rl_preset: RlPresetOpt = default_of(PipelineRequest, "rl_preset"),
     out: ReportDirOpt = default_of(PipelineRequest, "out"),
     as_json: JsonOpt = False,
 ) -> None:
-    """The paper's experiment for GAIT with its budgets: optimize (250 trials for trot, 160 for
-    pronk), evaluate the top 5 for 5 episodes each, train a residual policy on the optimized CPG
-    (TQC + gSDE, 100k steps: about an hour on a laptop CPU), report. Re-running resumes every stage.
+    """The paper's experiment for GAIT, with the paper's budgets.
+
+    It optimizes (250 trials for trot, 160 for pronk), evaluates the top 5 for 5 episodes each,
+    trains a residual policy on the optimized CPG (TQC + gSDE, 100k steps: about an hour on a
+    laptop CPU) and writes the report. Re-running it resumes every stage.
 
     Example: bertctl reproduce trot
     """
@@ -72,17 +78,15 @@ def reproduce(
 
 
 def _run(request: PipelineRequest) -> PipelineResult:
-    """``run_pipeline`` with a bar per stage on stderr."""
-    with (
-        progress_bar(stderr, f"optimize {request.study or request.gait}", request.trials) as trial_bar,
-        progress_bar(stderr, "evaluate", (request.top + 1) * request.episodes) as episode_bar,
-        training_progress(stderr, "train residual") as step_bar,
-    ):
+    """``run_pipeline`` with each stage's progress on stderr."""
+    with progress_display(stderr) as display:
         return run_pipeline(
             request,
-            lambda p: trial_bar(p.complete, p.best_value, p.baseline_value),
-            lambda done, total: episode_bar(done),
-            step_bar,
+            on_trial=display.trials(f"optimize {request.study or request.gait}"),
+            on_episode=display.episodes("evaluate"),
+            on_step=display.steps("train residual"),
+            on_policy_episode=display.episodes("evaluate policy"),
+            on_report=lambda out: display.note(f"report: writing the tables and figures to {short_path(out)}/"),
         )
 
 

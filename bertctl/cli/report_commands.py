@@ -8,6 +8,7 @@ import typer
 
 from bertctl.cli.options import JsonOpt, ReportDirOpt, StorageOpt, default_of
 from bertctl.cli.output import print_json, stderr
+from bertctl.cli.render import fmt, short_path
 from bertctl.report import FORMATS, ReportRequest, build_report, render_tables
 
 __all__ = ["report"]
@@ -21,7 +22,7 @@ NoFiguresOpt = Annotated[bool, typer.Option("--no-figures", help="Tables only.")
 
 def report(
     study: StudiesOpt = None,
-    fmt: FormatsOpt = None,
+    formats: FormatsOpt = None,
     out: ReportDirOpt = default_of(ReportRequest, "out"),
     storage: StorageOpt = None,
     no_figures: NoFiguresOpt = False,
@@ -34,7 +35,7 @@ def report(
     Example: bertctl report --study trot --format md --format html --out report
     """
     request = ReportRequest(
-        studies=tuple(study or ()), storage=storage, formats=tuple(fmt or FORMATS), out=out, figures=not no_figures
+        studies=tuple(study or ()), storage=storage, formats=tuple(formats or FORMATS), out=out, figures=not no_figures
     )
     result = build_report(request)
     if as_json:
@@ -42,6 +43,8 @@ def report(
         return
     print(render_tables(result.tables, "md"))
     stderr.print(
-        f"report written to {result.out}/ ({len(result.files)} files, {result.wall_s:.1f} s)"
-        + (f"; open {result.out / 'report.html'}" if "html" in request.formats else "")
+        f"report written to {short_path(result.out)}/ ({len(result.files)} files, {fmt(result.wall_s)} s)"
+        + (f"; open {short_path(result.out / 'report.html')}" if "html" in request.formats else ""),
+        highlight=False,
+        soft_wrap=True,
     )

@@ -12,8 +12,10 @@ from typing import Annotated, Any
 
 import typer
 
+from bertctl.cli.listings import presets_table, runs_table
 from bertctl.cli.options import (
     CheckpointOpt,
+    ColumnsOpt,
     ControlOpt,
     DeviceOpt,
     EvalEpisodesOpt,
@@ -21,23 +23,29 @@ from bertctl.cli.options import (
     JsonOpt,
     PresetOpt,
     ResumeOpt,
-    SeedOpt,
     StepsOpt,
     StorageOpt,
     StudyOpt,
     ThreadsOpt,
     TrainPushOpt,
+    TrainSeedOpt,
+    WideOpt,
     command_line,
     default_of,
 )
 from bertctl.cli.output import show, stderr, stdout
-from bertctl.cli.progress import progress_bar, training_progress
-from bertctl.cli.render import presets_table, runs_table, training_table
+from bertctl.cli.progress import progress_display
+from bertctl.cli.summaries import training_table
 from bertctl.rl import PRESETS, TrainRequest, list_runs, train
 
 __all__ = ["presets", "runs", "train_residual", "train_scratch"]
 
-CpgOpt = Annotated[str, typer.Option(help="best (evaluate's most reliable candidate), hand-tuned, or a trial number.")]
+CpgOpt = Annotated[
+    str,
+    typer.Option(
+        help="The CPG under the policy: best (evaluate's most reliable candidate), hand-tuned, or a trial number."
+    ),
+]
 ResidualScaleOpt = Annotated[
     float, typer.Option("--residual-scale", help="Largest foot offset per axis (m) an action of 1 means.")
 ]
@@ -49,7 +57,7 @@ def train_residual(
     storage: StorageOpt = None,
     cpg: CpgOpt = default_of(TrainRequest, "cpg"),
     steps: StepsOpt = default_of(TrainRequest, "steps"),
-    seed: SeedOpt = default_of(TrainRequest, "seed"),
+    seed: TrainSeedOpt = default_of(TrainRequest, "seed"),
     preset: PresetOpt = None,
     resume: ResumeOpt = None,
     eval_episodes: EvalEpisodesOpt = default_of(TrainRequest, "eval_episodes"),
@@ -76,7 +84,7 @@ def train_scratch(
     study: ScratchStudyOpt = None,
     storage: StorageOpt = None,
     steps: StepsOpt = default_of(TrainRequest, "steps"),
-    seed: SeedOpt = default_of(TrainRequest, "seed"),
+    seed: TrainSeedOpt = default_of(TrainRequest, "seed"),
     preset: PresetOpt = None,
     resume: ResumeOpt = None,
     eval_episodes: EvalEpisodesOpt = default_of(TrainRequest, "eval_episodes"),
@@ -87,8 +95,10 @@ def train_scratch(
     device: DeviceOpt = default_of(TrainRequest, "device"),
     as_json: JsonOpt = False,
 ) -> None:
-    """The RL baseline without a CPG: TQC at 10 gradient steps per env step (preset scratch),
-    its actions foot targets in the CPG's workspace.
+    """Train the RL baseline without a CPG: TQC whose actions are foot targets.
+
+    The foot targets lie in the CPG's workspace; the default preset, scratch, takes 10 gradient
+    steps per environment step.
 
     Example: bertctl train-scratch trot --steps 100000
     """
@@ -98,34 +108,36 @@ def train_scratch(
 def runs(
     study: Annotated[str | None, typer.Option(help="Only this study's runs.")] = None,
     storage: StorageOpt = None,
+    wide: WideOpt = False,
+    columns: ColumnsOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
-    """List the RL runs: status, steps, wall time, last training return (dead runs are marked
-    interrupted on the way).
+    """List the RL runs with their status, steps and last training return.
+
+    --wide adds the CPG, preset, seed, wall time and folder. Runs whose process died are marked
+    interrupted on the way.
 
     Example: bertctl runs --study trot
     """
-    show(list_runs(storage, study), runs_table, as_json)
+    show(list_runs(storage, study), lambda rows: runs_table(rows, wide, columns), as_json)
 
 
-def presets() -> None:
-    """The TQC presets of train-residual and train-scratch (see docs/rl.md).
+def presets(
+    wide: WideOpt = False,
+    columns: ColumnsOpt = None,
+) -> None:
+    """List the TQC presets of train-residual and train-scratch (see docs/rl.md).
 
-    Example: bertctl presets
+    Example: bertctl presets --wide
     """
-    stdout.print(presets_table(PRESETS.values()))
+    stdout.print(presets_table(PRESETS.values(), wide, columns))
 
 
 def _train(kind: str, as_json: bool, **fields: Any) -> None:
     """Train a run of ``kind`` from the command's options (every one but ``as_json`` a
-    ``TrainRequest`` field of the same name), with a training bar, then an evaluation bar."""
+    ``TrainRequest`` field of the same name), showing the training, then the evaluation."""
     request = TrainRequest(kind=kind, **fields, command_line=command_line())
     label = f"resume run-{request.resume}" if request.resume is not None else f"train {request.kind}"
-    with training_progress(stderr, label) as update, progress_bar(stderr, "evaluate", request.eval_episodes) as ep:
-
-        def on_episode(done: int, total: int) -> None:
-            update.stop()  # one live display at a time: the training bar ends where evaluation starts
-            ep(done)
-
-        result = train(request, update, on_episode)
+    with progress_display(stderr) as display:
+        result = train(request, display.steps(label), display.episodes("evaluate policy"))
     show(result.as_dict(), training_table, as_json)

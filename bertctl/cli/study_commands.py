@@ -6,8 +6,10 @@ from typing import Annotated
 
 import typer
 
+from bertctl.cli.listings import studies_table, trials_table
 from bertctl.cli.options import (
     BackendOpt,
+    ColumnsOpt,
     GaitArg,
     JobsOpt,
     JsonOpt,
@@ -15,12 +17,13 @@ from bertctl.cli.options import (
     StorageOpt,
     StudyOpt,
     TokenOpt,
+    WideOpt,
     command_line,
     default_of,
 )
 from bertctl.cli.output import show, stderr
-from bertctl.cli.progress import progress_bar
-from bertctl.cli.render import evaluation_table, optimize_table, run_evaluation_table, studies_table, trials_table
+from bertctl.cli.progress import progress_display
+from bertctl.cli.summaries import evaluation_table, optimize_table, run_evaluation_table
 from bertctl.core import load_gait
 from bertctl.errors import InterruptError
 from bertctl.optimize import EvaluateRequest, OptimizeRequest
@@ -34,7 +37,7 @@ __all__ = ["evaluate", "optimize", "studies", "trials"]
 TrialsOpt = Annotated[
     int | None, typer.Option(help="Finished trials the study should hold in total (default: the paper's budget).")
 ]
-SamplerOpt = Annotated[str, typer.Option(help="tpe (multivariate), cmaes or random.")]
+SamplerOpt = Annotated[str, typer.Option(help="Optuna's sampler: tpe (multivariate), cmaes or random.")]
 SamplerSeedOpt = Annotated[int, typer.Option(help="Seed of the sampler and of the trials' noise.")]
 TopOpt = Annotated[int, typer.Option(help="How many of the best finished trials to re-evaluate.")]
 EpisodesOpt = Annotated[int, typer.Option(help="New episodes per candidate (and for the hand-tuned gait).")]
@@ -84,8 +87,8 @@ def optimize(
         command_line=command_line(),
     )
     try:
-        with progress_bar(stderr, f"optimize {request.study_name}", request.trials) as update:
-            summary = run_optimization(request, lambda p: update(p.complete, p.best_value, p.baseline_value))
+        with progress_display(stderr) as display:
+            summary = run_optimization(request, display.trials(f"optimize {request.study_name}"))
     except InterruptError as exc:  # the summary of what finished, then exit 130
         show(exc.summary.as_dict(), optimize_table, as_json, to_stderr=not as_json)  # type: ignore[attr-defined]
         raise
@@ -126,37 +129,44 @@ def evaluate(
         pushes=bool(pushes),
         command_line=command_line(),
     )
-    with progress_bar(stderr, "evaluate", (top + 1) * episodes) as update:
-        summary = run_evaluation(request, lambda done, total: update(done))
+    with progress_display(stderr) as display:
+        summary = run_evaluation(request, display.episodes(f"evaluate {study}" if study else "evaluate"))
     show(summary.as_dict(), evaluation_table, as_json)
 
 
 def _evaluate_policy(storage: str | None, run_id: int, episodes: int, pushes: bool | None, as_json: bool) -> None:
     """``evaluate --run``: the stored RL policy's deterministic episodes."""
-    with progress_bar(stderr, f"evaluate run-{run_id}", episodes) as update:
-        result = evaluate_stored_run(storage, run_id, episodes, pushes, lambda done, total: update(done))
+    with progress_display(stderr) as display:
+        result = evaluate_stored_run(storage, run_id, episodes, pushes, display.episodes(f"evaluate run-{run_id}"))
     show(result.summary(), run_evaluation_table, as_json)
 
 
 def studies(
     storage: StorageOpt = None,
+    wide: WideOpt = False,
+    columns: ColumnsOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """List the studies in a storage with their gait, trial and episode counts.
 
     Example: bertctl studies --storage studies/bertctl.db
     """
-    show(list_studies(storage), studies_table, as_json)
+    show(list_studies(storage), lambda rows: studies_table(rows, wide, columns), as_json)
 
 
 def trials(
     study: StudyOpt = None,
     top: Annotated[int | None, typer.Option(help="Only the K best finished trials.")] = None,
     storage: StorageOpt = None,
+    wide: WideOpt = False,
+    columns: ColumnsOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
-    """List a study's trials with their parameters and metrics, best first with --top.
+    """List a study's trials with their metrics, best first with --top.
 
-    Example: bertctl trials --study trot --top 10
+    --wide adds the CPG parameters; --columns picks any field of --json, such as
+    --columns number,value,step_length_m.
+
+    Example: bertctl trials --study trot --top 10 --wide
     """
-    show(list_trials(storage, study, top), trials_table, as_json)
+    show(list_trials(storage, study, top), lambda rows: trials_table(rows, wide, columns), as_json)

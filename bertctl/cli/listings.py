@@ -1,0 +1,131 @@
+"""The listing tables: ``trials``, ``studies``, ``runs``, ``presets`` and ``gaits``.
+
+Each listing names its columns once (``Column``: the ``--json`` field, its header, whether it
+shows by default). The default columns fit 80 characters; ``--wide`` shows all of them and
+``--columns a,b,c`` the ones asked for, in that order.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import TYPE_CHECKING, Any
+
+from rich.table import Table
+
+from bertctl.cli.render import Column, add_column, fmt, label, listing_table, new_table, pick_columns, short_path
+
+if TYPE_CHECKING:
+    from bertctl.core import GaitConfig
+    from bertctl.rl import RlPreset
+
+__all__ = ["gait_rows", "gaits_table", "presets_table", "runs_table", "studies_table", "trials_table"]
+
+
+def _field(key: str) -> Any:
+    return lambda row: row.get(key)
+
+
+TRIAL_COLUMNS = (
+    Column("number", "#", _field("number")),
+    Column("state", "state", _field("state"), justify="left"),
+    Column("value", "value", _field("value")),
+    Column("speed_mps", "speed (m/s)", _field("speed_mps")),
+    Column("mean_ratio", "R", _field("mean_ratio")),
+    Column("termination", "end", _field("termination"), justify="left"),
+    Column("max_motor_velocity_radps", "max motor (rad/s)", _field("max_motor_velocity_radps"), default=False),
+    Column("wall_s", "wall (s)", _field("wall_s"), default=False),
+)
+
+
+def trials_table(rows: list[dict[str, Any]], wide: bool = False, columns: str | None = None) -> Table:
+    """One row per trial (``list_trials``): its number, state, value, speed, ratio R and how it
+    ended; ``wide`` adds the CPG parameters, ``columns`` may name any metric or parameter."""
+    params = list(rows[0]["params"]) if rows else []
+    everything = [*TRIAL_COLUMNS, *(_param_column(name) for name in params)]
+
+    def extra(name: str) -> Column | None:
+        known = not rows or any(name in row or name in row["params"] for row in rows)
+        return _param_column(name) if known else None
+
+    return listing_table("Trials", pick_columns(everything, wide, columns, extra), rows)
+
+
+def _param_column(name: str) -> Column:
+    """A trial's parameter (or any other field of ``trials --json``), shown with ``--wide``."""
+    return Column(name, label(name), lambda row: row["params"].get(name, row.get(name)), default=False)
+
+
+STUDY_COLUMNS = (
+    Column("study", "study", _field("study"), justify="left"),
+    Column("gait", "gait", _field("gait"), justify="left"),
+    Column("complete", "finished", _field("complete")),
+    Column("failed", "failed", _field("failed")),
+    Column("running", "running", _field("running"), default=False),
+    Column("best_value", "best value", _field("best_value")),
+    Column("episodes", "episodes", _field("episodes")),
+    Column("optimized", "optimized CPG", _field("optimized"), justify="left"),
+)
+
+
+def studies_table(rows: list[dict[str, Any]], wide: bool = False, columns: str | None = None) -> Table:
+    """One row per study (``list_studies``)."""
+    return listing_table("Studies", pick_columns(STUDY_COLUMNS, wide, columns), rows)
+
+
+RUN_COLUMNS = (
+    Column("run", "run", _field("run"), justify="left"),
+    Column("study", "study", _field("study"), justify="left"),
+    Column("kind", "kind", _field("kind"), justify="left"),
+    Column("cpg", "CPG", _field("cpg"), default=False, justify="left"),
+    Column("preset", "preset", _field("preset"), default=False, justify="left"),
+    Column("seed", "seed", _field("seed"), default=False),
+    Column("status", "status", _field("status"), justify="left"),
+    Column("steps", "steps", lambda r: f"{r['steps_done']}/{r['steps_target']}"),
+    Column("wall_s", "wall (s)", _field("wall_s"), default=False),
+    Column("last_return", "last return", _field("last_return")),
+    Column("run_dir", "folder", lambda r: short_path(r["run_dir"]), default=False, justify="left"),
+)
+
+
+def runs_table(rows: list[dict[str, Any]], wide: bool = False, columns: str | None = None) -> Table:
+    """One row per RL run (``list_runs``)."""
+    return listing_table("RL runs", pick_columns(RUN_COLUMNS, wide, columns), rows)
+
+
+PRESET_COLUMNS = (
+    Column("preset", "preset", lambda p: p.name, justify="left"),
+    Column("net", "net", lambda p: str(list(p.net_arch)), justify="left"),
+    Column("updates_per_step", "updates\nper step", lambda p: p.updates_per_step),
+    Column("learning_starts", "learning starts", lambda p: p.learning_starts, default=False),
+    Column("batch", "batch", lambda p: p.batch_size, default=False),
+    Column("buffer", "buffer", lambda p: p.buffer_size, default=False),
+    Column("about", "about", lambda p: p.description, justify="left", ratio=1),
+)
+
+
+def presets_table(presets: Iterable[RlPreset], wide: bool = False, columns: str | None = None) -> Table:
+    """One row per TQC preset (gradient steps per environment step, when learning starts, ...)."""
+    return listing_table("TQC presets", pick_columns(PRESET_COLUMNS, wide, columns), presets)  # type: ignore[arg-type]
+
+
+def gait_rows(configs: list[GaitConfig]) -> list[dict[str, Any]]:
+    """What ``gaits --json`` prints: each gait's pattern, objective and hand-tuned parameters."""
+    return [
+        {"gait": c.name, "pattern": c.pattern, "objective": c.objective, "hand_tuned": c.hand_tuned.as_dict()}
+        for c in configs
+    ]
+
+
+def gaits_table(configs: list[GaitConfig]) -> Table:
+    """One column per gait, one row per fact: its pattern, objective, trial budget and each
+    hand-tuned parameter (so that it fits 80 characters however long the names are)."""
+    table = new_table("Gaits (studies/*.toml), hand-tuned")
+    add_column(table, "")
+    for c in configs:
+        add_column(table, c.name, "right")
+    table.add_row("pattern", *(c.pattern for c in configs))
+    table.add_row("objective", *(c.objective for c in configs))
+    table.add_row("trials (paper)", *(fmt(c.paper_trials) for c in configs))
+    for name in configs[0].hand_tuned.names() if configs else ():
+        table.add_row(label(name), *(fmt(c.hand_tuned.as_dict()[name]) for c in configs))
+    return table
