@@ -47,12 +47,13 @@ def bench(preset_name: str, warmup: int, steps: int, threads: int) -> dict[str, 
     from sb3_contrib import TQC
     from stable_baselines3.common.callbacks import BaseCallback
 
+    from bertctl.core.config import load_gait
     from bertctl.rl.env import ResidualCpgEnv
     from bertctl.rl.presets import get_preset
 
     torch.set_num_threads(threads)
     preset = replace(get_preset(preset_name), learning_starts=warmup)
-    env = ResidualCpgEnv("trot")
+    env = ResidualCpgEnv("trot", load_gait("trot").hand_tuned)
     env.reset(seed=0)
     step_clock, physics_clock = _Clock(), _Clock()
     env.step = step_clock.wrap(env.step)

@@ -6,6 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from bertctl.core.config import load_gait
 from bertctl.rl.env import OBSERVATION_SIZE, ResidualCpgEnv, register_envs
 from bertctl.robot.trial import TrialSettings
 
@@ -14,7 +15,8 @@ pytestmark = pytest.mark.sim
 
 @pytest.fixture(params=["trot", "pronk"])
 def env(request: pytest.FixtureRequest):
-    environment = ResidualCpgEnv(request.param, settings=TrialSettings(duration_s=1.0))
+    gait = load_gait(request.param)
+    environment = ResidualCpgEnv(gait, params=gait.hand_tuned, settings=TrialSettings(duration_s=1.0))
     yield environment
     environment.close()
 
@@ -44,7 +46,7 @@ def test_the_residual_changes_what_the_robot_does() -> None:
     """A public PMTG implementation shipped with its residual unused: here it must act."""
     runs = []
     for action in (np.zeros(8), np.full(8, 1.0)):
-        env = ResidualCpgEnv("trot", settings=TrialSettings(duration_s=0.5), noise=None)
+        env = ResidualCpgEnv("trot", load_gait("trot").hand_tuned, settings=TrialSettings(duration_s=0.5), noise=None)
         env.reset(seed=3)
         for _ in range(10):
             obs, *_ = env.step(action.astype(np.float32))
@@ -56,7 +58,7 @@ def test_the_residual_changes_what_the_robot_does() -> None:
 def test_the_same_seed_gives_the_same_episode() -> None:
     rewards = []
     for _ in range(2):
-        env = ResidualCpgEnv("pronk", settings=TrialSettings(duration_s=0.3))
+        env = ResidualCpgEnv("pronk", load_gait("pronk").hand_tuned, settings=TrialSettings(duration_s=0.3))
         env.reset(seed=5)
         rewards.append([env.step(np.full(8, 0.3, dtype=np.float32))[1] for _ in range(5)])
         env.close()
@@ -65,7 +67,7 @@ def test_the_same_seed_gives_the_same_episode() -> None:
 
 def test_the_envs_are_registered() -> None:
     register_envs()
-    env = gym.make("bertctl/ResidualTrot-v0")
+    env = gym.make("bertctl/ResidualTrot-v0", params=load_gait("trot").hand_tuned)
     try:
         assert env.reset(seed=0)[0].shape == (OBSERVATION_SIZE,)
     finally:
@@ -76,7 +78,7 @@ def test_tqc_with_gsde_trains_on_the_env_for_64_steps() -> None:
     """The paper's learner runs on the env (tiny nets, 64 steps: a smoke test, not a result)."""
     from sb3_contrib import TQC
 
-    env = ResidualCpgEnv("trot", settings=TrialSettings(duration_s=0.5))
+    env = ResidualCpgEnv("trot", load_gait("trot").hand_tuned, settings=TrialSettings(duration_s=0.5))
     try:
         model = TQC(
             "MlpPolicy",
@@ -101,7 +103,8 @@ def test_the_action_offsets_the_cpg_foot_targets_by_its_documented_scale() -> No
     """Eq. cpg_rl: the commanded motor targets put each foot at CPG target + action x scale."""
     from bertctl.core.kinematics import forward_kinematics
 
-    env = ResidualCpgEnv("trot", settings=TrialSettings(duration_s=0.5), residual_scale_m=(0.02, 0.015))
+    trot = load_gait("trot")
+    env = ResidualCpgEnv(trot, trot.hand_tuned, settings=TrialSettings(duration_s=0.5), residual_scale_m=(0.02, 0.015))
     env.reset(seed=2)
     commanded, cpg_feet = [], []
     send = env.backend.command
@@ -168,7 +171,7 @@ def test_a_push_moves_the_robot_sideways_and_is_the_same_in_env_and_trial(trot) 
     end = np.searchsorted(plain.trajectory["time_s"], push["start_s"] + push["duration_s"])
     shift = y_pushed[end] - y_plain[end]
     assert np.sign(shift) == np.sign(push["force_n"][1]) and abs(shift) > 0.005
-    env = ResidualCpgEnv(trot, push=PushSettings())
+    env = ResidualCpgEnv(trot, trot.hand_tuned, push=PushSettings())
     env.reset(seed=11)
     drawn = env.rollout.drawn_push
     env.close()
@@ -182,7 +185,7 @@ def test_a_zero_residual_episode_is_the_trial_it_sits_on(trot) -> None:
     from bertctl.robot.trial import run_trial
 
     settings, noise = TrialSettings(duration_s=1.0), NoiseSettings.off()
-    env = ResidualCpgEnv(trot, settings=settings, noise=noise)
+    env = ResidualCpgEnv(trot, trot.hand_tuned, settings=settings, noise=noise)
     env.reset(seed=4)
     done = False
     while not done:

@@ -302,11 +302,12 @@ def test_zoo_residual_starts_at_the_cpg_alone() -> None:
     import numpy as np
     from sb3_contrib import TQC
 
+    from bertctl.core.config import load_gait
     from bertctl.rl.env import ResidualCpgEnv
     from bertctl.rl.learner import _zero_policy_output
     from bertctl.rl.presets import get_preset
 
-    env = ResidualCpgEnv("trot")
+    env = ResidualCpgEnv("trot", load_gait("trot").hand_tuned)
     obs, _ = env.reset(seed=0)
     actions = {}
     for name in ("zoo", "zoo-residual"):

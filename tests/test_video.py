@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from bertctl.core.config import GaitConfig
+from bertctl.core.config import GaitConfig, load_gait
 from bertctl.errors import ConfigError
 from bertctl.rl.env import ResidualCpgEnv, register_envs
 from bertctl.robot.fake_backend import FakeBackend
@@ -124,7 +124,12 @@ def test_the_env_renders_rgb_array_frames_of_the_episode() -> None:
     from gymnasium.utils.env_checker import check_env
 
     register_envs()
-    env = gym.make("bertctl/ResidualTrot-v0", render_mode="rgb_array", settings=TrialSettings(duration_s=0.5))
+    env = gym.make(
+        "bertctl/ResidualTrot-v0",
+        params=load_gait("trot").hand_tuned,
+        render_mode="rgb_array",
+        settings=TrialSettings(duration_s=0.5),
+    )
     try:
         assert env.metadata["render_modes"] == ["rgb_array"] and env.metadata["render_fps"] == 30.0
         env.reset(seed=0)
@@ -140,11 +145,11 @@ def test_the_env_renders_rgb_array_frames_of_the_episode() -> None:
 
 
 def test_the_env_renders_nothing_by_default_and_refuses_unknown_modes() -> None:
-    env = ResidualCpgEnv("trot", settings=TrialSettings(duration_s=0.2))
+    env = ResidualCpgEnv("trot", load_gait("trot").hand_tuned, settings=TrialSettings(duration_s=0.2))
     try:
         env.reset(seed=0)
         assert env.render() is None
     finally:
         env.close()
     with pytest.raises(ConfigError, match="render_mode"):
-        ResidualCpgEnv("trot", render_mode="human")
+        ResidualCpgEnv("trot", load_gait("trot").hand_tuned, render_mode="human")

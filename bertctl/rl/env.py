@@ -19,11 +19,13 @@ z from ``SCRATCH_Z_RANGE_M`` about the nominal point; the generator slots of the
 hold the last foot targets and a zero phase. ``push`` adds one lateral push per episode
 (``bertctl.core.push``). At the end of an episode ``episode_result()`` measures it as a trial is
 measured. With ``render_mode="rgb_array"``, ``render()`` returns the backend's tracking-camera
-frame (``PyBulletSim.render_rgb``); with the default ``None`` nothing is rendered.
+frame (a ``RenderableBackend``'s ``render_rgb``, as ``PyBulletSim``'s); with the default ``None``
+nothing is rendered.
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
@@ -46,6 +48,8 @@ from bertctl.core.push import PushSettings
 from bertctl.core.rewards import pronk_reward, trot_step_reward
 from bertctl.core.sensors import Sensors, TrackingSample
 from bertctl.errors import ConfigError
+from bertctl.rl.request import CONTROL_HZ, CONTROL_HZ_RANGE, RESIDUAL_SCALE_M
+from bertctl.robot.backend import supports_render
 from bertctl.robot.rollout import Rollout
 from bertctl.robot.trial import TrialResult, TrialSettings, measure_trial
 
@@ -69,8 +73,9 @@ class ResidualCpgEnv(gym.Env):
     Args:
         gait: the gait's study file name, or its config.
         params: the CPG parameters (default: the gait's hand-tuned ones).
-        control_hz: the policy's rate.
-        residual_scale_m: the largest offset an action of 1 means, per axis (x, z).
+        control_hz: the policy's rate (default: training's, ``bertctl.rl.request.CONTROL_HZ``).
+        residual_scale_m: the largest offset an action of 1 means, per axis (x, z) (default:
+            training's, ``RESIDUAL_SCALE_M`` on both).
         backend_factory: builds the backend (default: the PyBullet model, made on first reset).
         noise: trial noise settings.
         settings: trial rules (timeout, fall, area).
@@ -83,14 +88,14 @@ class ResidualCpgEnv(gym.Env):
         camera: the tracking camera's frame size and view (default: ``CameraSettings()``).
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}  # noqa: RUF012 - Gymnasium's convention
+    metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}  # noqa: RUF012 - Gymnasium's convention
 
     def __init__(
         self,
         gait: str | GaitConfig = "trot",
         params: CpgParams | None = None,
-        control_hz: float = 30.0,
-        residual_scale_m: tuple[float, float] = (0.02, 0.02),
+        control_hz: float = CONTROL_HZ,
+        residual_scale_m: tuple[float, float] = (RESIDUAL_SCALE_M, RESIDUAL_SCALE_M),
         backend_factory: Callable[[], Any] | None = None,
         noise: NoiseSettings | None = None,
         settings: TrialSettings | None = None,
@@ -101,8 +106,9 @@ class ResidualCpgEnv(gym.Env):
         render_mode: str | None = None,
         camera: CameraSettings | None = None,
     ) -> None:
-        if not 1.0 <= control_hz <= 200.0:
-            raise ConfigError(f"control rate must be in [1, 200] Hz, got {control_hz!r}")
+        low_hz, high_hz = CONTROL_HZ_RANGE
+        if not low_hz <= control_hz <= high_hz:
+            raise ConfigError(f"control rate must be in [{low_hz:g}, {high_hz:g}] Hz, got {control_hz!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(
                 f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}"
@@ -112,8 +118,6 @@ class ResidualCpgEnv(gym.Env):
         self.metadata = {**self.metadata, "render_fps": control_hz}
         self.gait = gait if isinstance(gait, GaitConfig) else load_gait(gait)
         if params is None and cpg and generator_factory is None:
-            import warnings
-
             warnings.warn(
                 f"no CPG parameters given: the {self.gait.name} env falls back to the gait's hand-tuned CPG "
                 f"(studies/{self.gait.name}.toml); a policy trained on another CPG (the optimized one) does "
@@ -208,10 +212,9 @@ class ResidualCpgEnv(gym.Env):
         if self.render_mode is None:
             return None
         self._started()
-        render = getattr(self.backend, "render_rgb", None)
-        if not callable(render):
+        if not supports_render(self.backend):
             raise ConfigError(f"the {self.backend.name} backend cannot render")
-        return render(self.camera)
+        return self.backend.render_rgb(self.camera)
 
     def _started(self) -> Rollout:
         if self.rollout is None:

@@ -6,14 +6,19 @@ and only inside the functions that need them.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 from bertctl.errors import StudyError
+from bertctl.rl.checkpoint import load_model, load_replay_buffer
 from bertctl.rl.env_spec import env_spec_of, make_spec_env
 from bertctl.rl.presets import RlPreset
 from bertctl.rl.runs import RlRun
 
-__all__ = ["check_checkpoint", "make_env", "make_learner"]
+__all__ = ["RESUME_ADVICE", "check_checkpoint", "make_env", "make_learner"]
+
+# what to do about a resumed run's broken checkpoint file (the run stays interrupted)
+RESUME_ADVICE = "restore the run folder's checkpoint, or start a new run (this one stays interrupted)"
 
 
 def make_env(run: RlRun, *, push: bool | None = None) -> Any:
@@ -27,14 +32,18 @@ def make_learner(run: RlRun, env: Any, preset: RlPreset, device: str, resume: bo
     (checked to belong together), else a new model of the preset, seeded with the run's seed.
 
     Raises:
-        StudyError: a resumed checkpoint whose buffer does not match its model.
+        StudyError: a resumed checkpoint's file is missing or broken, or its buffer does not
+            match its model (the message names the file).
     """
     from sb3_contrib import TQC
 
     tb = run.tensorboard_dir
     if resume:
-        model = TQC.load(run.model_path, env=env, device=device, tensorboard_log=tb)
-        model.load_replay_buffer(run.replay_buffer_path)
+        model = load_model(
+            Path(run.model_path), f"run {run.id}'s model", RESUME_ADVICE, env=env, device=device, tensorboard_log=tb
+        )
+        buffer_path = Path(run.replay_buffer_path)
+        load_replay_buffer(model, buffer_path, f"run {run.id}'s replay buffer", RESUME_ADVICE)
         check_checkpoint(model, run)
         return model
     model = TQC("MlpPolicy", env, seed=run.seed, device=device, tensorboard_log=tb, verbose=0, **preset.tqc_kwargs())
@@ -55,15 +64,19 @@ def _zero_policy_output(model: Any) -> None:
 
 
 def check_checkpoint(model: Any, run: RlRun) -> None:
-    """A resumed checkpoint must pair its model with its own replay buffer.
+    """A resumed checkpoint must pair its model with its own replay buffer: the row's step, as
+    many transitions as the model's steps (up to the buffer's size), the env's spaces.
 
     Raises:
-        StudyError: the buffer holds another number of transitions than the model's steps.
+        StudyError: the model or the buffer is another checkpoint's (the message names both files).
     """
     buffer = model.replay_buffer
     expected = min(model.num_timesteps, buffer.buffer_size)
-    if model.num_timesteps != run.checkpoint_step or buffer.size() != expected:
+    spaces = (buffer.obs_shape, buffer.action_dim) == (model.observation_space.shape, model.action_space.shape[0])
+    if model.num_timesteps != run.checkpoint_step or buffer.size() != expected or not spaces:
         raise StudyError(
-            f"run {run.id}'s checkpoint is inconsistent (model at step {model.num_timesteps}, row at "
-            f"{run.checkpoint_step}, buffer of {buffer.size()} transitions); start a new run"
+            f"run {run.id}'s checkpoint is inconsistent: its model {run.model_path} is at step "
+            f"{model.num_timesteps} (the row at {run.checkpoint_step}), its replay buffer "
+            f"{run.replay_buffer_path} holds {buffer.size()} transitions of observations {buffer.obs_shape}; "
+            f"{RESUME_ADVICE}"
         )

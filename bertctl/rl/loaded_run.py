@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from bertctl.errors import ConfigError
+from bertctl.rl.checkpoint import load_model
 from bertctl.rl.env_spec import ENTRY_POINT, env_kwargs
 from bertctl.rl.folder import CONFIG_FILE
 from bertctl.rl.run_config import versions
@@ -31,6 +32,8 @@ logger = logging.getLogger(__name__)
 
 # what config.json must hold to stand alone (written by every run since bertctl stored the env)
 REQUIRED_FIELDS = ("env", "model", "cpg_params", "preset", "seed", "versions")
+# what to do about a broken model file in a run folder
+LOAD_ADVICE = "copy the run folder again from where it trained (its config.json names the file)"
 
 
 @dataclass
@@ -80,13 +83,18 @@ def load_run(path: str | Path, *, push: bool | None = None, device: str = "cpu")
 
     Raises:
         ConfigError: not a run folder, a folder written before run folders stood alone (the
-            message names the missing fields), or a run without a checkpoint yet.
+            message names the missing fields), a run without a checkpoint yet, or a model file
+            that is missing or broken (the message names it).
     """
     folder = Path(path)
     folder = folder.parent if folder.is_file() else folder
     config = _folder_config(folder)
-    model = _load_model(folder, config, device)
     env = _make_env(config["env"], push)
+    try:
+        model = _load_model(folder, config, env, device)
+    except BaseException:
+        env.close()
+        raise
     changes = _version_changes(config["versions"])
     if changes:
         logger.warning("run trained with other package versions (run's, now): %s", changes)
@@ -100,8 +108,10 @@ def _folder_config(folder: Path) -> dict[str, Any]:
         raise ConfigError(f"{folder} is not a run folder (it has no {CONFIG_FILE})")
     try:
         config = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ConfigError(f"cannot read {path}: {exc}") from None
+    if not isinstance(config, dict):
+        raise ConfigError(f"{path} is not a run folder's configuration (not a JSON object)")
     missing = [name for name in REQUIRED_FIELDS if name not in config]
     if missing:
         run = config.get("run_id") or folder.name.removeprefix("run-")
@@ -113,15 +123,18 @@ def _folder_config(folder: Path) -> dict[str, Any]:
     return config
 
 
-def _load_model(folder: Path, config: dict[str, Any], device: str) -> Any:
-    from sb3_contrib import TQC
+def _load_model(folder: Path, config: dict[str, Any], env: Any, device: str) -> Any:
+    """The TQC model of the file ``config.json`` names, checked to fit ``env``.
 
-    if config["model"] is None:
+    Raises:
+        ConfigError: no checkpoint yet, or a model file that is missing, broken or another env's.
+    """
+    name = config["model"]
+    if name is None:
         raise ConfigError(f"run folder {folder} has no checkpoint yet (no model file)")
-    model_path = folder / config["model"]
-    if not model_path.is_file():
-        raise ConfigError(f"run folder {folder} lacks its model file {config['model']}")
-    return TQC.load(model_path, device=device)
+    if not isinstance(name, str) or not name or Path(name).name != name:
+        raise ConfigError(f'{folder / CONFIG_FILE}: "model" must name a file in the run folder, got {name!r}')
+    return load_model(folder / name, "the run's model", LOAD_ADVICE, error=ConfigError, fits=env, device=device)
 
 
 def _make_env(spec: dict[str, Any], push: bool | None) -> Any:

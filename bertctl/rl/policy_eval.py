@@ -22,6 +22,7 @@ import sqlalchemy as sa
 
 from bertctl.core.cpg import CpgParams
 from bertctl.errors import ConfigError, StudyError
+from bertctl.rl.checkpoint import load_model
 from bertctl.rl.learner import make_env
 from bertctl.rl.runs import RlRun, get_run, opened_run_storage, reap_dead_runs
 from bertctl.robot.trial import TrialResult
@@ -39,6 +40,8 @@ __all__ = [
 ]
 
 EpisodeCallback = Callable[[int, int], None]
+# what to do about a stored run's broken model file
+EVALUATE_ADVICE = "restore the run folder's checkpoint, or train a new run"
 
 
 @dataclass
@@ -98,18 +101,16 @@ def evaluate_run(
     policy and the CPG it sits on meet the same noise and the same pushes.
 
     Raises:
-        StudyError: the run's model file is missing.
+        StudyError: the run has no model file, or it is missing or broken (the message names it).
     """
-    from sb3_contrib import TQC
-
-    if not run.model_path or not Path(run.model_path).exists():
-        raise StudyError(f"run {run.id} has no saved policy (its model file is missing)")
-    model = TQC.load(run.model_path, device="cpu")
+    if not run.model_path:
+        raise StudyError(f"run {run.id} has no saved policy yet")
     env = make_env(run, push=pushes)
     candidate = _candidate(run, pushes, checkpoint)
     config = json.dumps({"gait": run.gait, "run": run.id, "run_config": run.config})
     rows = []
     try:
+        model = load_model(Path(run.model_path), f"run {run.id}'s model", EVALUATE_ADVICE, fits=env, device="cpu")
         for done in range(1, episodes + 1):
             with session_scope(engine) as session:
                 index = next_episode_index(session, run.study_name, candidate.name)
@@ -218,7 +219,8 @@ def evaluate_stored_run(
     not in the report's columns.
 
     Raises:
-        StorageError, StudyError: unknown run, or one without a saved policy.
+        StorageError, StudyError: unknown run, one without a saved policy, or one whose model
+            file is missing or broken.
     """
     if episodes < 1:
         raise ConfigError(f"--episodes must be at least 1, got {episodes}")

@@ -10,10 +10,30 @@ from dataclasses import dataclass
 from bertctl.errors import ConfigError
 from bertctl.rl.presets import get_preset
 
-__all__ = ["KINDS", "MAX_STEPS", "TrainRequest"]
+__all__ = [
+    "CONTROL_HZ",
+    "CONTROL_HZ_RANGE",
+    "KINDS",
+    "MAX_STEPS",
+    "RESIDUAL_SCALE_M",
+    "TrainRequest",
+    "is_trial_number",
+]
 
 KINDS = ("residual", "scratch")
 MAX_STEPS = 100_000_000
+# The policy's rate and the residual's scale (paper: 30 Hz, 2 cm per axis), the defaults of
+# training and of ``bertctl.rl.env.ResidualCpgEnv`` alike; the rate's bounds are the env's too.
+CONTROL_HZ = 30.0
+CONTROL_HZ_RANGE = (1.0, 200.0)
+RESIDUAL_SCALE_M = 0.02
+_MAX_TRIAL_DIGITS = 9
+
+
+def is_trial_number(text: str) -> bool:
+    """Whether ``text`` is a trial number: ASCII digits only (``str.isdigit`` also takes ``²``
+    and other digits ``int`` refuses), at most 9 of them."""
+    return 0 < len(text) <= _MAX_TRIAL_DIGITS and text.isascii() and text.isdigit()
 
 
 @dataclass(frozen=True)
@@ -47,8 +67,8 @@ class TrainRequest:
     preset: str | None = None
     eval_episodes: int = 5
     checkpoint_every: int = 10_000
-    control_hz: float = 30.0
-    residual_scale_m: float = 0.02
+    control_hz: float = CONTROL_HZ
+    residual_scale_m: float = RESIDUAL_SCALE_M
     pushes: bool = False
     resume: int | None = None
     torch_threads: int | None = None
@@ -67,13 +87,14 @@ class TrainRequest:
             raise ConfigError(f"--eval-episodes must be in [0, 1000], got {self.eval_episodes}")
         if self.checkpoint_every < 1:
             raise ConfigError(f"--checkpoint-every must be at least 1, got {self.checkpoint_every}")
-        if not 1.0 <= self.control_hz <= 200.0:
-            raise ConfigError(f"--control-hz must be in [1, 200], got {self.control_hz}")
+        low_hz, high_hz = CONTROL_HZ_RANGE
+        if not low_hz <= self.control_hz <= high_hz:
+            raise ConfigError(f"--control-hz must be in [{low_hz:g}, {high_hz:g}], got {self.control_hz}")
         if not 0 < self.residual_scale_m <= 0.05:
             raise ConfigError(f"--residual-scale must be in (0, 0.05] m, got {self.residual_scale_m}")
         if self.torch_threads is not None and self.torch_threads < 1:
             raise ConfigError(f"--torch-threads must be at least 1, got {self.torch_threads}")
-        if self.cpg not in ("best", "hand-tuned") and not self.cpg.isdigit():
+        if self.cpg not in ("best", "hand-tuned") and not is_trial_number(self.cpg):
             raise ConfigError(f"--cpg must be best, hand-tuned or a trial number, got {self.cpg!r}")
         get_preset(self.preset_name)
 

@@ -126,7 +126,8 @@ def get_run(session: Session, run_id: int) -> RlRun:
     Raises:
         StudyError: no such run.
     """
-    run = session.get(RlRun, run_id)
+    # an id past SQL's 64-bit integers names no run (the database would refuse to look it up)
+    run = session.get(RlRun, run_id) if -(2**63) <= run_id < 2**63 else None
     if run is None:
         raise StudyError(f"no RL run {run_id} in this storage (bertctl runs lists them)")
     return run

@@ -3,8 +3,9 @@
 The tracker writes the run's row (``bertctl.rl.runs.record_progress``) at every checkpoint and at
 least every ``HEARTBEAT_EVERY_S`` (the heartbeat that tells a live run from a dead one). A
 checkpoint is ``model-<step>.zip`` and ``replay_buffer-<step>.pkl`` in the run folder, each
-written atomically; the row pointing at them is the commit point, after which the older pair is
-deleted, and the run folder's ``config.json`` names the new pair (``bertctl.rl.folder``).
+written atomically (``bertctl.rl.checkpoint``); the row pointing at them is the commit point,
+after which the older pair is deleted, and the run folder's ``config.json`` names the new pair
+(``bertctl.rl.folder``).
 Ctrl-C or SIGTERM asks for a stop at the next environment step (``stop_on_signals``). Each
 finished training episode's ``bertctl/...`` scalars (``bertctl.rl.episode_scalars``) go to
 TensorBoard through SB3's logger.
@@ -23,7 +24,7 @@ from typing import Any
 
 import sqlalchemy as sa
 
-from bertctl.core.atomic_file import atomic_write
+from bertctl.rl.checkpoint import remove_stale_checkpoints, save_checkpoint
 from bertctl.rl.episode_scalars import episode_scalars
 from bertctl.rl.folder import write_folder_config
 from bertctl.rl.runs import fetch_run, record_progress
@@ -33,33 +34,12 @@ __all__ = [
     "HEARTBEAT_EVERY_S",
     "Tracker",
     "beating",
-    "remove_stale_checkpoints",
-    "save_checkpoint",
     "stop_on_signals",
 ]
 
 CURVE_EVERY_STEPS = 1_000  # at most; short runs take a point every 1/50 of their steps
 HEARTBEAT_EVERY_S = 30.0
 ProgressCallback = Callable[[int, int, float | None], None]
-
-
-def save_checkpoint(model: Any, run_dir: Path) -> tuple[Path, Path]:
-    """Write ``model-<step>.zip`` and ``replay_buffer-<step>.pkl`` (each atomically). The row
-    pointing at them is the commit point: until it is updated, the previous pair stays the
-    checkpoint, so a crash in between never pairs a model with another step's buffer."""
-    step = model.num_timesteps
-    model_path = atomic_write(run_dir / f"model-{step}.zip", model.save)
-    buffer_path = atomic_write(run_dir / f"replay_buffer-{step}.pkl", model.save_replay_buffer)
-    return model_path, buffer_path
-
-
-def remove_stale_checkpoints(run_dir: Path, keep: set[Path]) -> None:
-    """Delete the checkpoint files the row no longer points at."""
-    for pattern in ("model-*.zip", "replay_buffer-*.pkl"):
-        for path in run_dir.glob(pattern):
-            if path not in keep:
-                with contextlib.suppress(FileNotFoundError):
-                    path.unlink()
 
 
 class Tracker:

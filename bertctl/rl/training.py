@@ -26,7 +26,7 @@ from typing import Any
 
 import sqlalchemy as sa
 
-from bertctl.errors import ConfigError, InterruptError
+from bertctl.errors import ConfigError, InterruptError, StudyError
 from bertctl.rl.episode_scalars import EpisodeMeasure
 from bertctl.rl.folder import drop_replay_buffer
 from bertctl.rl.learner import make_env, make_learner
@@ -106,7 +106,8 @@ def train(
         on_episode: called as ``on_episode(done, total)`` after each evaluation episode.
 
     Raises:
-        StorageError, StudyError, ConfigError: bad input; nothing is written.
+        StorageError, StudyError, ConfigError: bad input; nothing is written (a resumed run
+            whose checkpoint is missing or broken stays interrupted, its error noted).
         InterruptError: Ctrl-C or SIGTERM; a checkpoint was saved and the run is interrupted.
     """
     _check_device(request.device)
@@ -178,6 +179,7 @@ def _learn(engine: sa.Engine, run: RlRun, resume: bool, tracker: Tracker) -> int
 
     Raises:
         InterruptError: Ctrl-C or SIGTERM; a checkpoint was saved and the run is interrupted.
+        StudyError: a resumed run's checkpoint is missing or broken; the run stays interrupted.
     """
     from stable_baselines3.common.monitor import Monitor
 
@@ -205,6 +207,11 @@ def _learn(engine: sa.Engine, run: RlRun, resume: bool, tracker: Tracker) -> int
         steps = _checkpoint_on_stop(model, start_step, tracker)
         finish_run(engine, run.id, "interrupted", f"interrupted at step {steps}")
         raise InterruptError(f"training interrupted at step {steps}; resume with --resume {run.id}") from None
+    except StudyError as exc:
+        # the resumed checkpoint cannot be loaded (make_learner): nothing ran, the files are
+        # as they were, and once they are restored the run resumes
+        finish_run(engine, run.id, "interrupted", str(exc))
+        raise
     except Exception as exc:
         finish_run(engine, run.id, "failed", f"{type(exc).__name__}: {exc}")
         raise

@@ -6,6 +6,8 @@ Imports ``bertctl.core`` and ``bertctl.hardware`` only.
 from bertctl._lazy import lazy_exports
 
 _EXPORTS = {
+    "supports_render": "backend",
+    "RenderableBackend": "backend",
     "BACKENDS": "factory",
     "Backend": "backend",
     "CameraSettings": "viewer",

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import ClassVar, Protocol, TypeGuard
+from typing import TYPE_CHECKING, ClassVar, Protocol, TypeGuard
 
 import numpy as np
 
@@ -10,7 +10,10 @@ from bertctl.core.kinematics import LegGeometry
 from bertctl.core.noise import TrialNoise
 from bertctl.core.sensors import Sensors, TrackingSample
 
-__all__ = ["Backend", "PushableBackend", "supports_push"]
+if TYPE_CHECKING:
+    from bertctl.robot.viewer import CameraSettings
+
+__all__ = ["Backend", "PushableBackend", "RenderableBackend", "supports_push", "supports_render"]
 
 
 class Backend(Protocol):
@@ -93,3 +96,23 @@ class PushableBackend(Backend, Protocol):
 def supports_push(backend: Backend) -> TypeGuard[PushableBackend]:
     """Whether ``backend`` declared the push capability (``PushableBackend``)."""
     return getattr(backend, "supports_push", False) is True
+
+
+class RenderableBackend(Backend, Protocol):
+    """A backend that can also show itself: the tracking camera's frame, for videos
+    (``bertctl.robot.video``) and the RL env's ``rgb_array`` frames.
+
+    Rendering reads the scene and changes nothing in it, so a trial runs the same filmed or
+    not. A backend has the capability by having ``render_rgb`` (the PyBullet model does; a robot
+    and the fake robot do not).
+    """
+
+    def render_rgb(self, camera: CameraSettings | None = None) -> np.ndarray:
+        """The camera's view now, ``(height_px, width_px, 3)`` uint8 RGB (default camera:
+        ``CameraSettings()``)."""
+        ...
+
+
+def supports_render(backend: Backend) -> TypeGuard[RenderableBackend]:
+    """Whether ``backend`` can render (``RenderableBackend``: it has ``render_rgb``)."""
+    return callable(getattr(backend, "render_rgb", None))

@@ -7,6 +7,7 @@ runs the CPG alone to the timeout, and ``measure_trial`` measures any episode of
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -86,6 +87,7 @@ def run_trial(
     cpg_settings: CpgSettings | None = None,
     record: bool = False,
     push: PushSettings | None = None,
+    on_step: Callable[[Rollout], None] | None = None,
 ) -> TrialResult:
     """Run one trial of ``gait`` with ``params`` on ``backend`` and measure it.
 
@@ -99,6 +101,8 @@ def run_trial(
         cpg_settings: oscillator constants.
         record: keep the time series in ``TrialResult.trajectory``.
         push: draw one lateral push (after the noise, from the same seed) and apply it.
+        on_step: the ``Rollout``'s hook, called after the start and after every generator
+            period (``bertctl.robot.video`` films from it); it must not change the backend.
 
     Raises:
         SimulationError: the backend diverged.
@@ -106,7 +110,7 @@ def run_trial(
     """
     settings = settings or TrialSettings()
     generator = CpgGenerator(CpgController(gait.pattern, params, backend.geometry, cpg_settings))
-    rollout = Rollout(backend, generator, noise=noise, settings=settings, push=push, record=record)
+    rollout = Rollout(backend, generator, noise=noise, settings=settings, push=push, record=record, on_step=on_step)
     rollout.start(np.random.default_rng(seed))
     try:
         _, reason = rollout.advance_until(round(settings.duration_s / generator.dt_s) * generator.dt_s)

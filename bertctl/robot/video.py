@@ -1,9 +1,10 @@
 """Videos of a trial: the tracking camera's frames at a fixed rate of simulated time, each with the
 time and the forward speed written on it, as ``.mp4`` (H.264) or ``.gif``.
 
-In this field a gait is judged by watching it. The frames are sampled from the episode loop's
-``on_step`` hook, and rendering reads the simulation without changing it: a seed gives the same
-trial with a video as without one (``tests/test_video.py`` checks it).
+In this field a gait is judged by watching it. The trial is ``run_trial``'s, its frames sampled
+from the episode loop's ``on_step`` hook; rendering (a ``RenderableBackend``'s ``render_rgb``)
+reads the simulation without changing it: a seed gives the same trial with a video as without
+one (``tests/test_video.py`` checks it).
 """
 
 from __future__ import annotations
@@ -21,17 +22,15 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from bertctl.core.config import GaitConfig
-from bertctl.core.controller import CpgController
 from bertctl.core.cpg import CpgParams, CpgSettings
-from bertctl.core.gait_generator import CpgGenerator
 from bertctl.core.metrics import forward_speed_mps
 from bertctl.core.noise import NoiseSettings
 from bertctl.core.push import PushSettings
 from bertctl.core.sensors import TrackingSample
 from bertctl.errors import ConfigError
-from bertctl.robot.backend import Backend
+from bertctl.robot.backend import Backend, supports_render
 from bertctl.robot.rollout import Rollout, TrialSettings
-from bertctl.robot.trial import TrialResult, measure_trial
+from bertctl.robot.trial import TrialResult, run_trial
 from bertctl.robot.viewer import CameraSettings
 
 __all__ = ["VIDEO_SUFFIXES", "VideoResult", "VideoSettings", "record_video", "video_suffix"]
@@ -113,8 +112,8 @@ def record_video(
     Args:
         gait, params, seed, noise, settings, cpg_settings, record, push: as for ``run_trial``.
         path: the video file; its suffix picks the format.
-        backend: where the trial runs; it must render (``render_rgb``). Default: a headless
-            ``PyBulletSim``, closed afterwards (a backend handed in stays open).
+        backend: where the trial runs; it must render (a ``RenderableBackend``). Default: a
+            headless ``PyBulletSim``, closed afterwards (a backend handed in stays open).
         video: frame rate, camera, overlay.
 
     Raises:
@@ -131,28 +130,26 @@ def record_video(
 
         backend = PyBulletSim()
     try:
-        render = _renderer(backend)
+        if not supports_render(backend):
+            raise ConfigError(f"the {backend.name} backend cannot render a video")
         with _replaced_atomically(Path(path)) as tmp, _opened_writer(suffix, tmp, video.fps) as writer:
-            film = _Film(render, writer, video, gait.name, settings.duration_s)
-            generator = CpgGenerator(CpgController(gait.pattern, params, backend.geometry, cpg_settings))
-            rollout = Rollout(
-                backend, generator, noise=noise, settings=settings, push=push, record=record, on_step=film
+            film = _Film(backend.render_rgb, writer, video, gait.name, settings.duration_s)
+            trial = run_trial(
+                gait,
+                params,
+                backend,
+                seed=seed,
+                noise=noise,
+                settings=settings,
+                cpg_settings=cpg_settings,
+                record=record,
+                push=push,
+                on_step=film,
             )
-            trial = _run(gait, rollout, seed, settings)
     finally:
         if owned:
             backend.close()
     return VideoResult(Path(path), film.frames, video.fps, time.perf_counter() - wall_start, trial)
-
-
-def _run(gait: GaitConfig, rollout: Rollout, seed: int, settings: TrialSettings) -> TrialResult:
-    """``run_trial``'s loop: the generator alone to the timeout, then the trial's measures."""
-    rollout.start(np.random.default_rng(seed))
-    try:
-        _, reason = rollout.advance_until(round(settings.duration_s / rollout.generator.dt_s) * rollout.generator.dt_s)
-    finally:
-        rollout.backend.end_trial()
-    return measure_trial(gait, rollout, seed=seed, termination=reason or "timeout")
 
 
 class _Film:
@@ -181,13 +178,6 @@ class _Film:
         while self._due(rollout):  # a generator period longer than a frame repeats the frame
             self._writer.append(image)
             self.frames += 1
-
-
-def _renderer(backend: Backend) -> Callable[[CameraSettings], np.ndarray]:
-    render = getattr(backend, "render_rgb", None)
-    if not callable(render):
-        raise ConfigError(f"the {backend.name} backend cannot render a video")
-    return render
 
 
 def _recent_speed_mps(tracking: Sequence[TrackingSample], window_s: float) -> float:
