@@ -46,3 +46,5 @@ def test_dashboard_lists_the_study_and_its_trials(tmp_path: Path) -> None:
     assert len(study["trials"]) == 3
     attrs = {a["key"] for a in study["trials"][0]["user_attrs"]}
     assert {"reward", "reward_terms", "mean_ratio", "baseline"} <= attrs
+    assert study["objective_names"] == ["pronk_reward"]  # the study's metric name labels the value
+    assert [a["key"] for a in summary["user_attrs"]] == ["bertctl_gait"]  # no study file in the list

@@ -20,6 +20,7 @@ from bertctl.errors import StorageError, StudyError
 from bertctl.optimize.evaluation import EvaluateRequest, evaluate
 from bertctl.optimize.optimizer import OptimizeRequest, optimize
 from bertctl.study.episodes import EVAL_SEED_BASE, OPTIMIZED_ATTR
+from bertctl.study.metadata import optimized_cpg
 from bertctl.study.tables import Episode, episodes_of
 from tests.conftest import bertctl_command
 
@@ -66,8 +67,9 @@ def test_evaluate_runs_the_top_candidates_and_the_baseline(db: Path) -> None:
     assert all(r.seed >= EVAL_SEED_BASE and r.seed not in trial_seeds for r in rows)  # new seeds
     best = max(summary.candidates, key=lambda c: c.objective.mean)
     assert summary.most_reliable == best.candidate
-    assert study.user_attrs[OPTIMIZED_ATTR]["candidate"] == best.candidate
-    assert study.user_attrs[OPTIMIZED_ATTR]["params"] == best.params
+    assert optimized_cpg(study)["candidate"] == best.candidate
+    assert optimized_cpg(study)["params"] == best.params
+    assert OPTIMIZED_ATTR not in study.user_attrs  # kept in bertctl's tables
 
 
 def test_the_reported_mean_is_the_mean_of_the_stored_rows(db: Path) -> None:
@@ -109,7 +111,7 @@ def test_top_larger_than_the_finished_trials_writes_nothing(db: Path) -> None:
     with pytest.raises(StudyError, match="--top 9"):
         evaluate(EvaluateRequest(storage=str(db), top=9, episodes=1))
     assert _rows(db) == []
-    assert optuna.load_study(study_name="trot", storage=f"sqlite:///{db}").user_attrs.get(OPTIMIZED_ATTR) is None
+    assert optimized_cpg(optuna.load_study(study_name="trot", storage=f"sqlite:///{db}")) is None
     assert len(db.read_bytes()) == len(before)
 
 

@@ -16,6 +16,7 @@ from optuna.trial import FixedTrial, TrialState
 from bertctl.core.config import load_gait
 from bertctl.errors import ConfigError, StorageError, UnknownNameError
 from bertctl.optimize.optimizer import OptimizeRequest, optimize, trial_seed
+from bertctl.study.metadata import study_config, study_invocations
 from tests.conftest import bertctl_command
 
 # The tooling (storage, resuming, interrupts, parallel writers) on the fake robot: no PyBullet.
@@ -83,12 +84,12 @@ def test_first_trial_is_the_hand_tuned_baseline_and_metrics_are_stored(tmp_path:
         assert key in first.user_attrs, key
     assert first.value == first.user_attrs["speed_mps"]  # the trot's objective: mean forward speed
     assert [t.user_attrs["sim_seed"] for t in trials] == [trial_seed(0, t.number) for t in trials]
-    attrs = study.user_attrs
-    assert attrs["bertctl_gait"] == "trot"
-    assert attrs["bertctl_invocations"][-1]["command_line"] == "bertctl optimize trot"
-    assert attrs["bertctl_config"]["robot"]["actuator"]["stiffness_nm_per_rad"] == 2.75
-    assert "[search_space]" in attrs["bertctl_config"]["study_file"]
-    assert attrs["bertctl_version"]
+    assert study.user_attrs == {"bertctl_gait": "trot"}  # the rest lives in bertctl's tables
+    assert study.metric_names == ["speed_mps"]
+    history, config = study_invocations(study), study_config(study)
+    assert history[-1]["command_line"] == "bertctl optimize trot" and history[-1]["bertctl_version"]
+    assert config["robot"]["actuator"]["stiffness_nm_per_rad"] == 2.75
+    assert "[search_space]" in config["study_file"]
 
 
 def test_trials_counts_finished_trials_and_rerunning_resumes(tmp_path: Path) -> None:

@@ -20,6 +20,7 @@ from bertctl.errors import ConfigError, StorageError, StudyError, UnknownNameErr
 from bertctl.optimize.evaluation import EvaluateRequest, evaluate
 from bertctl.optimize.optimizer import OptimizeRequest, optimize
 from bertctl.report.build import ReportRequest, build_report
+from bertctl.study.metadata import optimized_cpg
 from bertctl.study.tables import Episode
 from tests.conftest import bertctl_command
 
@@ -57,7 +58,7 @@ def _rows(db: Path, study: str) -> list[Episode]:
 def test_a_table_cell_is_recomputed_from_the_database_rows(db: Path, tmp_path: Path) -> None:
     build_report(ReportRequest(storage=str(db), out=tmp_path / "r", formats=("json",), figures=False))
     tables = {t["study"]: t for t in json.loads((tmp_path / "r" / "tables.json").read_text())}
-    optimized = optuna.load_study(study_name="trot", storage=f"sqlite:///{db}").user_attrs["bertctl_optimized_cpg"]
+    optimized = optimized_cpg(optuna.load_study(study_name="trot", storage=f"sqlite:///{db}"))
     rows = _rows(db, "trot")
     speeds = [r.speed_mps for r in rows if r.candidate == optimized["candidate"]]
     expected = bootstrap_mean(speeds)
@@ -128,9 +129,7 @@ def test_a_missing_trajectory_is_recorded_once(db: Path, tmp_path: Path) -> None
 
 
 def _optimized(db: Path, study: str) -> str:
-    return optuna.load_study(study_name=study, storage=f"sqlite:///{db}").user_attrs["bertctl_optimized_cpg"][
-        "candidate"
-    ]
+    return optimized_cpg(optuna.load_study(study_name=study, storage=f"sqlite:///{db}"))["candidate"]
 
 
 @pytest.mark.sim

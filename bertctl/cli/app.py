@@ -105,6 +105,7 @@ COMMANDS = {
     "report": report_commands.report,
     "studies": study_commands.studies,
     "trials": study_commands.trials,
+    "export": study_commands.export,
     "driver-stub": hardware_commands.driver_stub,
     "gaits": gait_commands.gaits,
 }

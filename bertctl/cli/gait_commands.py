@@ -1,27 +1,93 @@
-"""The gait commands: ``simulate`` (one trial) and ``gaits`` (the study files)."""
+"""The gait commands: ``simulate`` (one trial, or a stored trial, candidate or policy run again)
+and ``gaits`` (the study files)."""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
+from rich.markup import escape
 
 from bertctl.cli.listings import gait_rows, gaits_table
-from bertctl.cli.options import GaitArg, JsonOpt, default_of
+from bertctl.cli.options import JsonOpt, StorageOpt, default_of
 from bertctl.cli.output import print_json, stderr, stdout
+from bertctl.cli.replays import (
+    check_run_options,
+    replay_lines,
+    replay_seed,
+    replay_warnings,
+    replayed_gait,
+    stored_replay,
+)
 from bertctl.cli.summaries import metrics_table
 from bertctl.core import gait_names, load_gait
 from bertctl.errors import ConfigError
 from bertctl.robot import SimulationRequest, save_trajectory, simulate_trial
 
+if TYPE_CHECKING:
+    from bertctl.study.replay import TrialReplay
+
 __all__ = ["gaits", "simulate"]
 
+OptionalGaitArg = Annotated[
+    str | None,
+    typer.Argument(
+        help="Gait name: a study file studies/<GAIT>.toml (trot, pronk, ...). May be left out with --trial, "
+        "--candidate, --run or --params FILE.toml, which name their own.",
+        metavar="GAIT",
+        show_default=False,
+    ),
+]
 ParamOpt = Annotated[
-    list[str] | None, typer.Option("--param", "-p", help="Override a CPG parameter, NAME=VALUE (SI units).")
+    list[str] | None,
+    typer.Option("--param", "-p", help="Override a CPG parameter, NAME=VALUE (SI units), on top of the rest."),
+]
+ParamsOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--params",
+        metavar="NAME|FILE.toml",
+        help="Start from a parameter set: one of the gait's study file (hand-tuned, the default; paper-optimized) "
+        "or a file bertctl export wrote.",
+    ),
+]
+ReplayStudyOpt = Annotated[
+    str | None, typer.Option("--study", help="The study of --trial or --candidate (default: the storage's only one).")
+]
+TrialOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--trial",
+        metavar="N",
+        help="Replay this trial of the study: all its parameters, on its own seed (it measures its value again).",
+    ),
+]
+CandidateOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--candidate",
+        metavar="best",
+        help="Replay evaluate's most reliable candidate on the seed of its first evaluation episode.",
+    ),
+]
+RunOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--run",
+        metavar="RUN",
+        help="Run one episode of this RL run's deterministic policy instead, as it trained (bertctl runs lists them).",
+    ),
 ]
 SecondsOpt = Annotated[float, typer.Option(help="Trial timeout in seconds (the paper's: 5).")]
-NoiseSeedOpt = Annotated[int, typer.Option(help="Seed of the trial noise.")]
+NoiseSeedOpt = Annotated[
+    int | None,
+    typer.Option(
+        help="Seed of the trial noise (default: 0; the trial's own with --trial; the first evaluation seed, "
+        "10^12, with --candidate and --run).",
+        show_default=False,
+    ),
+]
 DeterministicOpt = Annotated[bool, typer.Option("--deterministic", help="Turn all trial noise off.")]
 StiffnessOpt = Annotated[
     str | None, typer.Option(help="Spring stiffness in Nm/rad, or 'rigid' for the no-spring ablation.")
@@ -30,45 +96,126 @@ UrdfOpt = Annotated[Path | None, typer.Option(help="Robot model (default: urdf/b
 TrajectoryOpt = Annotated[
     Path | None, typer.Option("--save-trajectory", help="Write the time series to this .npz file.")
 ]
+VideoOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--video",
+        help="Film the trial (or --run's episode) into this .mp4 or .gif file: the tracking camera at 30 fps "
+        "of simulated time, with the time and speed written on it; the same trial as without.",
+    ),
+]
+GuiOpt = Annotated[bool, typer.Option("--gui", help="Show the trial in PyBullet's window (needs a display).")]
 
 
 def simulate(
-    gait: GaitArg,
+    gait: OptionalGaitArg = None,
     param: ParamOpt = None,
+    params: ParamsOpt = None,
+    study: ReplayStudyOpt = None,
+    trial: TrialOpt = None,
+    candidate: CandidateOpt = None,
+    run_id: RunOpt = None,
+    storage: StorageOpt = None,
     seconds: SecondsOpt = default_of(SimulationRequest, "seconds"),
-    seed: NoiseSeedOpt = default_of(SimulationRequest, "seed"),
+    seed: NoiseSeedOpt = None,
     deterministic: DeterministicOpt = default_of(SimulationRequest, "deterministic"),
     stiffness: StiffnessOpt = None,
     urdf: UrdfOpt = None,
     trajectory_path: TrajectoryOpt = None,
+    video: VideoOpt = None,
+    gui: GuiOpt = False,
     as_json: JsonOpt = False,
 ) -> None:
     """Run one trial of GAIT in simulation and print its metrics.
 
+    --params starts from a named parameter set or a file of bertctl export; --param overrides
+    apply on top. --trial N replays a stored trial (its parameters and seed) and says whether it
+    measured the stored value again; --candidate best replays evaluate's most reliable
+    candidate; --run RUN runs one episode of a stored RL policy instead.
+
     Example: bertctl simulate trot --param step_length_m=0.04 --seed 3 --json
     """
+    if run_id is not None:
+        check_run_options(locals(), default_seconds=default_of(SimulationRequest, "seconds"))
+        _simulate_policy(run_id, gait, storage, seed, video, gui, as_json)
+        return
+    _check_output_path(trajectory_path, "--save-trajectory")
+    _check_output_path(video, "--video")
     stiffness_nm_per_rad, rigid = _parse_stiffness(stiffness)
-    _check_trajectory_path(trajectory_path)
+    overrides = _parse_params(param or [])
+    replay = stored_replay(storage, study, trial, candidate, params)
     request = SimulationRequest(
-        gait=gait,
-        overrides=_parse_params(param or []),
+        gait=replayed_gait(gait, replay, params),
+        overrides={**(replay.params if replay is not None else {}), **overrides},
+        param_set=params,
         seconds=seconds,
-        seed=seed,
+        seed=replay_seed(seed, replay, default_of(SimulationRequest, "seed")),
         deterministic=deterministic,
         stiffness_nm_per_rad=stiffness_nm_per_rad,
         rigid=rigid,
         urdf_path=urdf,
         record=trajectory_path is not None,
+        video=video,
+        gui=gui,
     )
     result = simulate_trial(request)
     if trajectory_path is not None:
-        written = save_trajectory(result, trajectory_path)
-        if not as_json:
-            stderr.print(f"trajectory written to {written}")
+        _written(save_trajectory(result, trajectory_path), "trajectory", as_json)
+    _written(video, "video", as_json)
+    _show_trial(result.as_dict(), replay, result.objective, as_json)
+
+
+def _show_trial(data: dict[str, Any], replay: TrialReplay | None, objective: float, as_json: bool) -> None:
+    """The trial's metrics; a replay's JSON holds what it replayed (``replay``), its table is
+    followed by whether it measured the stored value again."""
+    if replay is not None:
+        data["replay"] = {**replay.as_dict(), "same_value": objective == replay.value}
+    for warning in replay_warnings(replay) if replay is not None else []:
+        note = f"[yellow]note:[/yellow] {escape(warning)}: the replay may not measure the stored value"
+        stderr.print(note, soft_wrap=True)
     if as_json:
-        print_json(result.as_dict())
-    else:
-        stdout.print(metrics_table([result.as_dict()]))
+        print_json(data)
+        return
+    stdout.print(metrics_table([data]))
+    for line in replay_lines(replay, data) if replay is not None else []:
+        stderr.print(escape(line), highlight=False, soft_wrap=True)
+
+
+def _simulate_policy(
+    run_id: int, gait: str | None, storage: str | None, seed: int | None, video: Path | None, gui: bool, as_json: bool
+) -> None:
+    """``simulate --run``: one episode of the stored policy, its metrics as simulate prints them."""
+    from bertctl.rl.policy_replay import PolicyReplayRequest, replay_policy
+
+    _check_output_path(video, "--video")
+    if seed is None:
+        seed = default_of(PolicyReplayRequest, "seed")
+    replayed = replay_policy(PolicyReplayRequest(run_id, gait, storage, seed=seed, video=video, gui=gui))
+    data = replayed.episode.as_dict()
+    data["replay"] = {
+        "run": replayed.run,
+        "status": replayed.status,
+        "checkpoint_step": replayed.checkpoint_step,
+        "pushes": replayed.pushes,
+    }
+    _written(video, "video", as_json)
+    if as_json:
+        print_json(data)
+        return
+    stdout.print(metrics_table([data]))
+    state = "" if replayed.status == "finished" else f", {replayed.status}: its last checkpoint"
+    stderr.print(
+        f"one episode of {replayed.run}'s deterministic policy (step {replayed.checkpoint_step}{state}) "
+        f"on seed {data['seed']}, {'with' if replayed.pushes else 'without'} pushes; return "
+        f"{data['episode_return']:.4g} over {data['episode_steps']} steps",
+        highlight=False,
+        soft_wrap=True,
+    )
+
+
+def _written(path: Path | None, what: str, as_json: bool) -> None:
+    if path and not as_json:
+        stderr.print(f"{what} written to {escape(str(path))}", highlight=False, soft_wrap=True)
 
 
 def gaits(
@@ -112,7 +259,7 @@ def _parse_stiffness(raw: str | None) -> tuple[float | None, bool]:
     return value, False
 
 
-def _check_trajectory_path(path: Path | None) -> None:
+def _check_output_path(path: Path | None, flag: str) -> None:
     """Refuse a folder, or a file in a missing folder, before the trial runs."""
     if path is not None and (path.is_dir() or not path.parent.is_dir()):
-        raise ConfigError(f"--save-trajectory {path}: give a file in an existing folder")
+        raise ConfigError(f"{flag} {path}: give a file in an existing folder")

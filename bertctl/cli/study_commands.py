@@ -1,7 +1,9 @@
-"""The study commands: ``optimize`` and ``evaluate`` fill a study; ``studies`` and ``trials`` show it."""
+"""The study commands: ``optimize`` and ``evaluate`` fill a study; ``studies`` and ``trials`` show
+it; ``export`` writes a trial's parameters to a parameter set file."""
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -23,16 +25,18 @@ from bertctl.cli.options import (
 )
 from bertctl.cli.output import show, stderr
 from bertctl.cli.progress import progress_display
-from bertctl.cli.summaries import evaluation_table, optimize_table, run_evaluation_table
+from bertctl.cli.summaries import evaluation_table, optimize_table, param_set_table, run_evaluation_table
 from bertctl.core import load_gait
-from bertctl.errors import InterruptError
+from bertctl.core.param_set import default_param_path, write_param_set
+from bertctl.errors import ConfigError, InterruptError
 from bertctl.optimize import EvaluateRequest, OptimizeRequest
 from bertctl.optimize import evaluate as run_evaluation
 from bertctl.optimize import optimize as run_optimization
 from bertctl.rl import evaluate_stored_run
+from bertctl.rl.request import is_trial_number
 from bertctl.study import list_studies, list_trials
 
-__all__ = ["evaluate", "optimize", "studies", "trials"]
+__all__ = ["evaluate", "export", "optimize", "studies", "trials"]
 
 TrialsOpt = Annotated[
     int | None, typer.Option(help="Finished trials the study should hold in total (default: the paper's budget).")
@@ -170,3 +174,48 @@ def trials(
     Example: bertctl trials --study trot --top 10 --wide
     """
     show(list_trials(storage, study, top), lambda rows: trials_table(rows, wide, columns), as_json)
+
+
+ExportTrialOpt = Annotated[
+    str,
+    typer.Option(
+        "--trial",
+        metavar="N|best",
+        help="The trial: its number, or best (evaluate's most reliable candidate; before any evaluation, "
+        "Optuna's best trial).",
+    ),
+]
+SetNameOpt = Annotated[str | None, typer.Option(help="The set's name (default: <gait>-<study>-trial<N>).")]
+OutOpt = Annotated[Path | None, typer.Option("--out", help="The file to write (default: studies/params/<NAME>.toml).")]
+
+
+def export(
+    study: StudyOpt = None,
+    trial: ExportTrialOpt = "best",
+    name: SetNameOpt = None,
+    out: OutOpt = None,
+    storage: StorageOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Write a trial's five CPG parameters to a parameter set file (TOML), with where they came from.
+
+    The file names the gait and records the study, the storage, the trial, its value and its
+    evaluate statistics. bertctl simulate --params FILE.toml runs it; bertctl train-residual
+    --cpg FILE.toml puts a policy on it.
+
+    Example: bertctl export --study trot --trial best
+    """
+    from bertctl.study.replay import BEST, export_param_set
+
+    if trial != BEST and not is_trial_number(trial):
+        raise ConfigError(f"--trial takes a trial number or {BEST}, got {trial!r}")
+    param_set = export_param_set(storage, study, int(trial) if trial != BEST else BEST, name)
+    path = write_param_set(param_set, out or default_param_path(param_set.name))
+    written = {
+        "path": str(path),
+        "gait": param_set.gait,
+        "name": param_set.name,
+        "params": param_set.params.as_dict(),
+        "provenance": param_set.provenance,
+    }
+    show(written, param_set_table, as_json)

@@ -18,6 +18,7 @@ __all__ = [
     "evaluation_table",
     "metrics_table",
     "optimize_table",
+    "param_set_table",
     "pipeline_lines",
     "run_evaluation_table",
     "training_table",
@@ -79,6 +80,22 @@ def optimize_table(summary: dict[str, Any]) -> Table:
         rows.append(("trials of dead workers failed and retried", ", ".join(map(str, summary["reaped_trials"]))))
     for key, value in rows:
         table.add_row(key, value)
+    return table
+
+
+def param_set_table(written: dict[str, Any]) -> Table:
+    """What ``export`` wrote: the file, the five parameters and where they came from."""
+    provenance = written["provenance"]
+    table = _key_value(f"Parameter set {written['name']} ({written['gait']})")
+    table.add_row("file", short_path(written["path"]))
+    table.add_row("from", f"study {provenance['study']}, trial {provenance['trial']} ({provenance['chosen_by']})")
+    table.add_row(f"trial value ({provenance['metric']})", fmt(provenance["value"]))
+    evaluation = provenance.get("evaluation")
+    if evaluation:
+        estimate = {k: evaluation[f"objective_{k}"] for k in ("mean", "low", "high")}
+        table.add_row(f"evaluated: {evaluation['episodes']} episodes", _interval(estimate))
+    for name, value in written["params"].items():
+        table.add_row(f"  {label(name)}", fmt(value))
     return table
 
 

@@ -6,6 +6,13 @@ numpy and the standard library only (``tests/test_architecture.py`` checks it).
 from bertctl._lazy import lazy_exports
 
 _EXPORTS = {
+    "GAIT_NAME_MAX": "config",
+    "METRIC_NAMES": "config",
+    "HAND_TUNED_SET": "config",
+    "resolve_params": "param_set",
+    "write_param_set": "param_set",
+    "load_param_set": "param_set",
+    "ParamSet": "param_set",
     "ScratchGenerator": "gait_generator",
     "SCRATCH_Z_RANGE_M": "gait_generator",
     "SCRATCH_SCALE_M": "gait_generator",

@@ -6,8 +6,9 @@ explicit tables.
 
 from __future__ import annotations
 
+import re
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -18,10 +19,26 @@ from bertctl.core.rewards import PronkWeights
 from bertctl.core.search_space import SearchSpace, parse_search_space
 from bertctl.errors import ConfigError, UnknownNameError
 
-__all__ = ["OBJECTIVES", "GaitConfig", "gait_names", "load_gait", "parse_gait"]
+__all__ = [
+    "GAIT_NAME_MAX",
+    "HAND_TUNED_SET",
+    "METRIC_NAMES",
+    "OBJECTIVES",
+    "GaitConfig",
+    "gait_names",
+    "load_gait",
+    "parse_gait",
+]
 
 OBJECTIVES: tuple[str, ...] = ("forward_speed", "pronk_reward")
-_TOP_KEYS = {"gait", "hand_tuned", "objective", "search_space"}
+# What each objective measures, by the name of the trial attribute that holds it: the study's
+# metric name in Optuna (optuna-dashboard labels its axes with it).
+METRIC_NAMES: dict[str, str] = {"forward_speed": "speed_mps", "pronk_reward": "pronk_reward"}
+GAIT_NAME_MAX = 64
+_GAIT_NAME = re.compile(rf"[A-Za-z0-9][A-Za-z0-9._-]{{0,{GAIT_NAME_MAX - 1}}}")
+_TOP_KEYS = {"gait", "hand_tuned", "objective", "search_space", "param_sets"}
+# The named parameter set every gait has: its [hand_tuned] table (``GaitConfig.named_params``).
+HAND_TUNED_SET = "hand-tuned"
 
 
 @dataclass(frozen=True)
@@ -38,6 +55,8 @@ class GaitConfig:
         search_space: what ``bertctl optimize`` searches; holds the hand-tuned parameters.
         paper_trials: the paper's optimization budget for the gait (the default ``--trials``).
         source: the file it came from.
+        param_sets: the file's named parameter sets (``[param_sets.NAME]``, each all five
+            parameters), besides ``hand-tuned``; ``named_params`` looks one up.
     """
 
     name: str
@@ -49,6 +68,31 @@ class GaitConfig:
     search_space: SearchSpace
     paper_trials: int
     source: Path
+    param_sets: dict[str, CpgParams] = field(default_factory=dict, hash=False)
+
+    @property
+    def metric_name(self) -> str:
+        """The objective's name as a metric (``speed_mps``, ``pronk_reward``)."""
+        return METRIC_NAMES[self.objective]
+
+    @property
+    def param_set_names(self) -> list[str]:
+        """The names ``named_params`` knows: ``hand-tuned``, then the file's sets."""
+        return [HAND_TUNED_SET, *sorted(self.param_sets)]
+
+    def named_params(self, name: str) -> CpgParams:
+        """The parameter set ``name``: ``hand-tuned`` (the ``[hand_tuned]`` table) or one of the
+        file's ``[param_sets.NAME]``.
+
+        Raises:
+            UnknownNameError: the gait has no set of that name (the message lists those it has).
+        """
+        if name == HAND_TUNED_SET:
+            return self.hand_tuned
+        if name not in self.param_sets:
+            known = ", ".join(self.param_set_names)
+            raise UnknownNameError(f"gait {self.name!r} has no parameter set {_shown(name)}; known: {known}")
+        return self.param_sets[name]
 
 
 def gait_names(directory: Path | None = None) -> list[str]:
@@ -59,20 +103,28 @@ def gait_names(directory: Path | None = None) -> list[str]:
 def load_gait(name: str, directory: Path | None = None) -> GaitConfig:
     """Load ``studies/<name>.toml``.
 
+    A name is letters, digits, ``.``, ``_`` and ``-`` (at most ``GAIT_NAME_MAX``): it names a file,
+    and a study after it.
+
     Raises:
-        UnknownNameError: no study file for ``name``.
+        UnknownNameError: no study file for ``name`` (or a name no file can have).
         ConfigError: the file is broken or holds an invalid value.
     """
     directory = directory or studies_dir()
     path = directory / f"{name}.toml"
-    if not name or "/" in name or not path.is_file():
+    if not _GAIT_NAME.fullmatch(name) or not path.is_file():
         known = ", ".join(gait_names(directory)) or "none"
-        raise UnknownNameError(f"unknown gait {name!r}; known: {known}")
+        raise UnknownNameError(f"unknown gait {_shown(name)}; known: {known}")
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
     return parse_gait(name, data, path)
+
+
+def _shown(name: str, limit: int = 40) -> str:
+    """``repr(name)``, cut to ``limit`` characters: a message stays one short line."""
+    return repr(name) if len(name) <= limit else f"{name[:limit]!r}... ({len(name)} characters)"
 
 
 def _table(data: dict[str, Any], key: str, allowed: set[str], where: Path) -> dict[str, Any]:
@@ -124,4 +176,25 @@ def parse_gait(name: str, data: dict[str, Any], source: Path) -> GaitConfig:
         search_space=space,
         paper_trials=trials,
         source=source,
+        param_sets=_param_sets(data.get("param_sets", {}), source),
     )
+
+
+def _param_sets(tables: Any, source: Path) -> dict[str, CpgParams]:
+    """The ``[param_sets.NAME]`` tables: each all five parameters, under a name like a gait's."""
+    if not isinstance(tables, dict):
+        raise ConfigError(f"{source}: param_sets must be tables [param_sets.NAME]")
+    sets = {}
+    for name, table in tables.items():
+        if not _GAIT_NAME.fullmatch(name) or name == HAND_TUNED_SET:
+            raise ConfigError(
+                f"{source}: [param_sets] {_shown(name)}: a set is named with letters, digits, '.', '_' and '-', "
+                f"and {HAND_TUNED_SET!r} is the [hand_tuned] table"
+            )
+        if not isinstance(table, dict):
+            raise ConfigError(f"{source}: param_sets.{name} must be a table [param_sets.{name}]")
+        try:
+            sets[name] = CpgParams.from_mapping(table)
+        except ConfigError as exc:
+            raise type(exc)(f"{source}: [param_sets.{name}] {exc}") from None
+    return sets

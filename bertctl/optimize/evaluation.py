@@ -4,7 +4,7 @@ The K best finished trials and the hand-tuned baseline run E more episodes each,
 trial used. Every episode becomes a row of ``bertctl_episodes`` as soon as it ends; statistics
 use all of a candidate's stored episodes, so running evaluate again adds episodes and never
 duplicates or drops one. The candidate with the best mean objective is recorded on the study
-as "the optimized CPG" (``bertctl_optimized_cpg``), which later commands build on.
+as "the optimized CPG" (``bertctl.study.metadata.optimized_cpg``), which later commands build on.
 """
 
 from __future__ import annotations
@@ -20,27 +20,30 @@ from bertctl.core.config import GaitConfig, load_gait
 from bertctl.core.cpg import CpgParams
 from bertctl.core.push import PushSettings
 from bertctl.errors import ConfigError, StudyError
+from bertctl.hardware.protocol import parse_address
 from bertctl.robot.factory import check_backend, make_backend, robot_description
 from bertctl.study.episodes import (
-    EVAL_SEED_BASE,
     HAND_TUNED,
-    OPTIMIZED_ATTR,
     Candidate,
     CandidateStats,
     candidate_stats,
+    claim_episode,
     pushed,
+    release_claim,
     store_episode,
+    stored_episodes,
 )
+from bertctl.study.metadata import record_invocation, set_optimized_cpg
 from bertctl.study.optuna_study import (
     BASELINE_ATTR,
     GAIT_ATTR,
+    check_study_name,
     load_existing_study,
     pick_study,
     reap_dead_trials,
-    record_invocation,
 )
 from bertctl.study.storage import display_url, opened_storage, resolve_storage_url, session_scope
-from bertctl.study.tables import create_tables, next_episode_index
+from bertctl.study.tables import create_tables
 
 __all__ = [
     "EvaluateRequest",
@@ -73,6 +76,9 @@ class EvaluateRequest:
         if self.episodes < 1:
             raise ConfigError(f"--episodes must be at least 1, got {self.episodes}")
         check_backend(self.backend, self.robot)
+        if self.robot is not None:
+            parse_address(self.robot)  # before anything is written
+        check_study_name(self.study)
         if self.pushes and self.backend != "sim":
             raise ConfigError("--pushes needs the sim backend (nobody pushes the real robot from here)")
 
@@ -168,10 +174,7 @@ def _evaluate(
     create_tables(storage.engine)
     reaped = reap_dead_trials(study)
     record_invocation(
-        study,
-        request.command_line,
-        study.user_attrs.get("bertctl_config", {}),
-        {"command": "evaluate", "top": request.top, "episodes": request.episodes},
+        study, request.command_line, None, {"command": "evaluate", "top": request.top, "episodes": request.episodes}
     )
     everyone = [Candidate(HAND_TUNED, None, gait.hand_tuned, None), *candidates]
     if request.pushes:
@@ -201,8 +204,8 @@ def _evaluate(
         ]
     best = max(stats[1:], key=lambda s: s.objective.mean)
     if not request.pushes:  # the optimized CPG is chosen on nominal episodes only
-        study.set_user_attr(
-            OPTIMIZED_ATTR,
+        set_optimized_cpg(
+            study,
             {
                 "candidate": best.candidate,
                 "trial_number": best.trial_number,
@@ -242,15 +245,19 @@ def _run_episodes(
     todo = {}
     for candidate in candidates:
         with session_scope(engine) as session:
-            have = next_episode_index(session, study_name, candidate.name)
+            have = stored_episodes(session, study_name, candidate.name)
         todo[candidate.name] = max(0, episodes - have) if top_up else episodes
     total, done = sum(todo.values()), 0
     for candidate in candidates:
         for _ in range(todo[candidate.name]):
-            with session_scope(engine) as session:
-                index = next_episode_index(session, study_name, candidate.name)
-            seed = EVAL_SEED_BASE + index
-            result = _run_episode(gait, candidate.params, backend, seed, push)
+            # the index (and so the seed) is claimed first: another evaluate of the same
+            # study running at once takes the next one, never the same seed
+            index, seed = claim_episode(engine, study_name, candidate.name)
+            try:
+                result = _run_episode(gait, candidate.params, backend, seed, push)
+            except BaseException:
+                release_claim(engine, study_name, candidate.name, index)
+                raise
             store_episode(engine, study_name, candidate, index, seed, result, config)
             done += 1
             if on_episode is not None:

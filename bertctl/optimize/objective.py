@@ -55,9 +55,11 @@ class Objective:
     def __call__(self, trial: Any) -> float:
         from bertctl.robot.trial import run_trial
 
+        params = self.gait.search_space.sample(trial)
+        # ``worker`` marks a trial whose parameters are all chosen: if its process dies, they
+        # run again as they were (a trial killed before has a heartbeat, and Optuna retries it)
         trial.set_user_attr(WORKER_ATTR, worker_id())
         trial.set_user_attr("backend", self.backend.name)
-        params = self.gait.search_space.sample(trial)
         seed = trial_seed(self.study_seed, trial.number)
         try:
             result = run_trial(self.gait, params, self.backend, seed=seed)

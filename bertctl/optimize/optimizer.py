@@ -24,7 +24,7 @@ from typing import Any
 
 from bertctl.core.config import GaitConfig, load_gait
 from bertctl.errors import ConfigError, InterruptError, UnknownNameError
-from bertctl.hardware.protocol import DriverLostError
+from bertctl.hardware.protocol import DriverLostError, parse_address
 from bertctl.optimize.objective import MAX_SEED, SAMPLERS, sampler_seed, trial_seed
 from bertctl.optimize.workers import (
     WorkerSpec,
@@ -35,12 +35,12 @@ from bertctl.optimize.workers import (
     state_counts,
 )
 from bertctl.robot.factory import BACKENDS, check_backend, robot_description
+from bertctl.study.metadata import provenance, record_invocation
 from bertctl.study.optuna_study import (
     BASELINE_ATTR,
+    check_study_name,
     create_or_load_study,
-    provenance,
     reap_dead_trials,
-    record_invocation,
     retry_faulted_trials,
 )
 from bertctl.study.storage import display_url, opened_storage, resolve_storage_url
@@ -75,17 +75,21 @@ class OptimizeRequest:
         if not 1 <= self.n_jobs <= 64:
             raise ConfigError(f"--n-jobs must be between 1 and 64, got {self.n_jobs}")
         check_backend(self.backend, self.robot)
+        if self.robot is not None:
+            parse_address(self.robot)  # before anything is written
         if not 0 <= self.seed <= MAX_SEED:
             raise ConfigError(f"--seed must be in 0..{MAX_SEED}, got {self.seed}")
+        check_study_name(self.study)
         if not _NAME.fullmatch(self.study_name):
-            raise ConfigError(f"--study {self.study_name!r}: use letters, digits, '.', '_' and '-' (at most 100)")
+            shown = repr(self.study_name) if len(self.study_name) <= 40 else f"{self.study_name[:40]!r}..."
+            raise ConfigError(f"--study {shown}: use letters, digits, '.', '_' and '-' (at most 100)")
         if self.backend == "hardware" and self.n_jobs != 1:
             raise ConfigError("--backend hardware runs one trial at a time: there is one robot (--n-jobs 1)")
 
     @property
     def study_name(self) -> str:
-        """The study's name: ``--study`` or the gait's."""
-        return self.study or self.gait
+        """The study's name: ``--study`` or, without one, the gait's (an empty one is refused)."""
+        return self.gait if self.study is None else self.study
 
 
 @dataclass(frozen=True)

@@ -4,6 +4,8 @@ Each worker loads the study from the storage and runs trials until the study hol
 number of finished ones, so several workers (and several ``bertctl optimize`` commands) share
 one study without knowing of each other. Spawned workers start from ``worker_main`` (imported
 by module path, so it must stay a module-level function here) and stop on SIGTERM like on Ctrl-C.
+Workers skip the file's integrity check (``check_file``): the command that started them has
+just made it.
 """
 
 from __future__ import annotations
@@ -74,7 +76,7 @@ def run_worker(spec: WorkerSpec, on_trial: Callable[[Any], None] | None = None) 
 
     optuna.logging.set_verbosity(optuna.logging.ERROR)  # failed trials are counted in the summary
     gait = load_gait(spec.gait)
-    with opened_storage(spec.url, heartbeat=True, create=False) as storage:
+    with opened_storage(spec.url, heartbeat=True, create=False, check_file=False) as storage:
         sampler = make_sampler(spec.sampler, spec.sampler_seed, gait)
         study = optuna.load_study(study_name=spec.study, storage=storage, sampler=sampler)
         backend = make_backend(spec.backend, spec.robot, spec.token)
@@ -145,7 +147,7 @@ def drain_waiting(spec: WorkerSpec, report: Callable[[Any], None]) -> None:
     import optuna
     from optuna.trial import TrialState
 
-    with opened_storage(spec.url, heartbeat=True, create=False) as storage:
+    with opened_storage(spec.url, heartbeat=True, create=False, check_file=False) as storage:
         study = optuna.load_study(study_name=spec.study, storage=storage)
         while True:
             counts = state_counts(study)
@@ -169,7 +171,7 @@ def run_parallel(spec: WorkerSpec, n_jobs: int, report: Callable[[Any], None]) -
         process = context.Process(target=worker_main, args=(worker_spec,), name=f"bertctl-worker-{index}")
         process.start()
         workers.append(process)
-    with opened_storage(spec.url, heartbeat=False, create=False) as storage:
+    with opened_storage(spec.url, heartbeat=False, create=False, check_file=False) as storage:
         study = optuna.load_study(study_name=spec.study, storage=storage)
         try:
             _await_workers(study, workers, spec.target, report)

@@ -53,10 +53,13 @@ class ReportRequest:
 
     def __post_init__(self) -> None:
         from bertctl.errors import UnknownNameError
+        from bertctl.study.optuna_study import check_study_name
 
         unknown = [f for f in self.formats if f not in FORMATS]
         if unknown:
             raise UnknownNameError(f"unknown format {unknown[0]!r}; known: {', '.join(FORMATS)}")
+        for name in self.studies:
+            check_study_name(name)
 
 
 @dataclass
@@ -114,6 +117,7 @@ class _StudyData:
     table: ReportTable
     runs: list[Any] = field(default_factory=list)
     push_table: ReportTable | None = None
+    chosen: dict[str, Any] = field(default_factory=dict)  # the optimized CPG (``optimized_cpg``)
 
     @property
     def tables(self) -> list[ReportTable]:
@@ -162,7 +166,7 @@ def _load(storage: Any, name: str) -> _StudyData:
 
     from bertctl.core.config import load_gait
     from bertctl.rl.runs import runs_of
-    from bertctl.study.episodes import OPTIMIZED_ATTR
+    from bertctl.study.metadata import optimized_cpg
     from bertctl.study.optuna_study import GAIT_ATTR
     from bertctl.study.tables import CONDITION_PUSH, episodes_of
 
@@ -177,18 +181,20 @@ def _load(storage: Any, name: str) -> _StudyData:
         episodes = episodes_of(session, name, condition=None)
         runs = runs_of(session, name)
         session.expunge_all()
-    optimized = study.user_attrs.get(OPTIMIZED_ATTR, {}).get("candidate")
+    chosen = optimized_cpg(study) or {}
+    optimized = chosen.get("candidate")
     gait = load_gait(gait_name)
     # a finished run's final evaluation fills an RL column; an unfinished run's evaluated
     # checkpoint only where no run of that column finished, and its source says so
     notes = {r.id: f"preset {r.preset}, {r.steps_done} of {r.steps_target} env steps, seed {r.seed}" for r in runs}
     finished = {r.id for r in runs if r.status == "finished"}
-    table = build_table(name, gait.name, episodes, optimized, run_notes=notes, finished_runs=finished)
+    best = max(trials, key=lambda t: t.value).number
+    table = build_table(name, gait.name, episodes, optimized, run_notes=notes, finished_runs=finished, best_trial=best)
     push_table = None
     if any(e.condition == CONDITION_PUSH for e in episodes):
-        push_table = build_table(name, gait.name, episodes, optimized, CONDITION_PUSH, notes, finished)
+        push_table = build_table(name, gait.name, episodes, optimized, CONDITION_PUSH, notes, finished, best)
     nominal = [e for e in episodes if e.condition != CONDITION_PUSH]
-    return _StudyData(name, gait, study, trials, nominal, optimized, table, runs, push_table)
+    return _StudyData(name, gait, study, trials, nominal, optimized, table, runs, push_table, chosen)
 
 
 def build_report(request: ReportRequest) -> ReportResult:
@@ -278,7 +284,7 @@ def _figures(storage: Any, data: _StudyData, out: Path, result: ReportResult) ->
     if data.gait.pattern == "pronk":
         params = data.gait.hand_tuned.as_dict()
         if candidate != "hand-tuned":
-            params = data.study.user_attrs.get("bertctl_optimized_cpg", {}).get("params", params)
+            params = data.chosen.get("params", params)
         cycle_s = np.pi / params["omega_swing_radps"] + np.pi / params["omega_stance_radps"]
         keep = (t >= t[-1] - cycle_s) if t[-1] > cycle_s else np.ones_like(t, dtype=bool)
         energies = {k: traj[k][keep] for k in ("spring_potential_j", "gravitational_j", "kinetic_j")}
@@ -301,7 +307,7 @@ def _trajectory(storage: Any, data: _StudyData, candidate: str, result: ReportRe
     def record() -> bytes:
         params = data.gait.hand_tuned
         if candidate != "hand-tuned":
-            params = CpgParams.from_mapping(data.study.user_attrs["bertctl_optimized_cpg"]["params"])
+            params = CpgParams.from_mapping(data.chosen["params"])
         return record_trajectory(data.gait, params, EVAL_SEED_BASE)
 
     arrays, recorded = trajectory_of(storage.engine, data.name, candidate, EVAL_SEED_BASE, record)
@@ -341,6 +347,8 @@ Each cell: mean [95% bootstrap interval] (number of evaluation episodes), from s
 def _html(studies: list[_StudyData], figures: dict[str, list[tuple[str, Path]]], url: str) -> str:
     import jinja2
 
+    from bertctl.study.metadata import study_config, study_invocations
+
     template = jinja2.Environment(autoescape=True).from_string(_HTML)
     return template.render(
         generated=dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
@@ -352,8 +360,8 @@ def _html(studies: list[_StudyData], figures: dict[str, list[tuple[str, Path]]],
                 "gait": s.gait.name,
                 "table_html": render_tables(s.tables, "html"),
                 "figures": [(c, base64.b64encode(p.read_bytes()).decode()) for c, p in figures.get(s.name, [])],
-                "invocations": s.study.user_attrs.get("bertctl_invocations", []),
-                "config": json.dumps(s.study.user_attrs.get("bertctl_config", {}), indent=1),
+                "invocations": study_invocations(s.study),
+                "config": json.dumps(study_config(s.study), indent=1),
             }
             for s in studies
         ],

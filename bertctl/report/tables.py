@@ -30,7 +30,7 @@ from bertctl.study.tables import (
     Episode,
 )
 
-__all__ = ["FORMATS", "Cell", "ReportTable", "build_table", "render_tables"]
+__all__ = ["FORMATS", "Cell", "ReportTable", "build_table", "most_reliable_note", "render_tables"]
 
 FORMATS: tuple[str, ...] = ("md", "csv", "latex", "html", "json")
 _NO_RL = "no RL run stored yet (bertctl train-residual / train-scratch)"
@@ -65,7 +65,7 @@ class ReportTable:
     rows: list[str]
     cells: dict[tuple[str, str], Cell]
     missing: dict[str, str] = field(default_factory=dict)  # column -> why it is empty
-    sources: dict[str, str] = field(default_factory=dict)  # column -> which RL run filled it
+    sources: dict[str, str] = field(default_factory=dict)  # column -> which run or candidate filled it
 
     def as_dict(self) -> dict[str, Any]:
         """Plain data: every cell's mean, interval and count."""
@@ -169,6 +169,7 @@ def build_table(
     condition: str = CONDITION_NOMINAL,
     run_notes: dict[int, str] | None = None,
     finished_runs: set[int] | None = None,
+    best_trial: int | None = None,
 ) -> ReportTable:
     """Table I (trot) or Table II (pronk and other gaits scored by the pronk reward).
 
@@ -182,6 +183,8 @@ def build_table(
         finished_runs: the finished runs; where given, an RL column shows the newest finished
             run's final evaluation, and only if there is none, the newest evaluated checkpoint
             of an unfinished run (labelled so in its source).
+        best_trial: Optuna's best trial; the optimized column's source then says why the
+            table shows the most reliable candidate instead.
     """
     rows = TROT_ROWS if gait == "trot" else PRONK_ROWS
     title = (
@@ -207,6 +210,8 @@ def build_table(
                     f"; the checkpoint at step {checkpoint} of an unfinished run" if checkpoint else ""
                 )
         table.columns.append(name)
+        if name == "CPG optimized" and chosen:
+            table.sources[name] = most_reliable_note(optimized_candidate or "", best_trial)
         if not chosen:
             table.missing[name] = why
         for row, metric in rows.items():
@@ -218,6 +223,16 @@ def build_table(
             values = [v for v in (metric(e) for e in chosen) if v is not None and math.isfinite(v)]
             table.cells[row, name] = Cell(estimate=bootstrap_mean(values), episodes=len(chosen))
     return table
+
+
+def most_reliable_note(candidate: str, best_trial: int | None) -> str:
+    """Why the optimized column is ``candidate`` and not, perhaps, Optuna's best trial."""
+    note = f"{candidate}, the most reliable candidate: best mean over its re-evaluation episodes (bertctl evaluate)"
+    if best_trial is None:
+        return note
+    if candidate == f"trial-{best_trial}":
+        return note + "; it is also Optuna's best trial"
+    return note + f"; Optuna's best trial, trial-{best_trial}, was ranked on one noisy episode"
 
 
 def _grid(table: ReportTable) -> tuple[list[str], list[list[str]]]:

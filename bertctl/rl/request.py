@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from bertctl.core.param_set import is_param_file
 from bertctl.errors import ConfigError
 from bertctl.rl.presets import get_preset
 
@@ -44,7 +45,7 @@ class TrainRequest:
 
     Attributes:
         cpg: residual runs: ``best`` (the most reliable candidate of evaluate), ``hand-tuned``,
-            or a trial number.
+            a trial number, or a parameter set file (``FILE.toml``, ``bertctl export``'s).
         gait: scratch runs: the gait (its study is the gait's name unless ``study`` is given).
         steps: environment steps in total (a resumed run keeps its own target).
         checkpoint_every: steps between checkpoints (model and replay buffer).
@@ -94,8 +95,10 @@ class TrainRequest:
             raise ConfigError(f"--residual-scale must be in (0, 0.05] m, got {self.residual_scale_m}")
         if self.torch_threads is not None and self.torch_threads < 1:
             raise ConfigError(f"--torch-threads must be at least 1, got {self.torch_threads}")
-        if self.cpg not in ("best", "hand-tuned") and not is_trial_number(self.cpg):
-            raise ConfigError(f"--cpg must be best, hand-tuned or a trial number, got {self.cpg!r}")
+        if self.cpg not in ("best", "hand-tuned") and not is_trial_number(self.cpg) and not is_param_file(self.cpg):
+            raise ConfigError(
+                f"--cpg must be best, hand-tuned or a trial number (or a parameter file FILE.toml), got {self.cpg!r}"
+            )
         get_preset(self.preset_name)
 
     @property

@@ -19,8 +19,9 @@ import sqlalchemy as sa
 from bertctl import __version__
 from bertctl.core.config import GaitConfig, load_gait
 from bertctl.core.cpg import CpgParams
+from bertctl.core.param_set import is_param_file, load_param_set
 from bertctl.core.push import PushSettings
-from bertctl.errors import StudyError
+from bertctl.errors import ConfigError, StudyError
 from bertctl.rl.env_spec import env_spec
 from bertctl.rl.presets import RlPreset, get_preset
 from bertctl.rl.request import TrainRequest
@@ -28,6 +29,9 @@ from bertctl.rl.runs import RlRun, create_run
 from bertctl.study.tables import LABEL_CPG_RL_HAND_TUNED, LABEL_CPG_RL_OPTIMIZED, LABEL_RL_SCRATCH
 
 __all__ = ["cpg_choice", "new_run", "run_config", "study_for", "versions"]
+
+# A label is "cpg+rl-<candidate>" in a 64-character column.
+_CANDIDATE_MAX = 64 - len("cpg+rl-")
 
 
 def study_for(storage: Any, request: TrainRequest) -> Any:
@@ -53,12 +57,20 @@ def study_for(storage: Any, request: TrainRequest) -> Any:
 
 
 def cpg_choice(study: Any, gait: GaitConfig, choice: str) -> tuple[str, CpgParams, int | None, str]:
-    """(candidate, params, trial number, episode label) of the CPG named by ``--cpg``."""
+    """(candidate, params, trial number, episode label) of the CPG named by ``--cpg``.
+
+    Raises:
+        StudyError: no evaluated candidate (``best``), no finished trial of that number.
+        ConfigError: a parameter set file that is missing, broken or another gait's.
+    """
     from optuna.trial import TrialState
 
-    from bertctl.study.episodes import HAND_TUNED, OPTIMIZED_ATTR
+    from bertctl.study.episodes import HAND_TUNED
+    from bertctl.study.metadata import optimized_cpg
 
-    optimized = study.user_attrs.get(OPTIMIZED_ATTR)
+    optimized = optimized_cpg(study)
+    if is_param_file(choice):
+        return _file_choice(study, gait, choice)
     if choice == "hand-tuned":
         return HAND_TUNED, gait.hand_tuned, None, LABEL_CPG_RL_HAND_TUNED
     if choice == "best":
@@ -78,6 +90,18 @@ def cpg_choice(study: Any, gait: GaitConfig, choice: str) -> tuple[str, CpgParam
     name = f"trial-{number}"
     is_optimized = optimized is not None and optimized.get("candidate") == name
     return name, params, number, LABEL_CPG_RL_OPTIMIZED if is_optimized else f"cpg+rl-{name}"
+
+
+def _file_choice(study: Any, gait: GaitConfig, path: str) -> tuple[str, CpgParams, int | None, str]:
+    """``--cpg FILE.toml``: candidate ``params-<name>`` (cut to fit the label's 64 characters),
+    and the trial it was exported from where that is a trial of this study."""
+    param_set = load_param_set(path)
+    if param_set.gait != gait.name:
+        raise ConfigError(f"{path} holds parameters of the {param_set.gait} gait, not of {gait.name}")
+    provenance = param_set.provenance
+    trial = provenance.get("trial") if provenance.get("study") == study.study_name else None
+    candidate = f"params-{param_set.name}"[:_CANDIDATE_MAX]
+    return candidate, param_set.params, trial if isinstance(trial, int) else None, f"cpg+rl-{candidate}"
 
 
 def new_run(engine: sa.Engine, url: str, request: TrainRequest, study: Any) -> int:

@@ -1,27 +1,38 @@
-"""``bertctl simulate``: one trial of a gait on the PyBullet backend, from plain request data."""
+"""``bertctl simulate``: one trial of a gait on the PyBullet backend, from plain request data;
+and ``filming``, the video of an episode another loop steps (a policy's, ``simulate --run``)."""
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 from bertctl.core.actuator import ActuatorParams
 from bertctl.core.config import load_gait
 from bertctl.core.cpg import CpgParams, CpgSettings
 from bertctl.core.noise import NoiseSettings
+from bertctl.core.param_set import resolve_params
 from bertctl.errors import ConfigError
+from bertctl.robot.backend import supports_render
+from bertctl.robot.rollout import Rollout
 from bertctl.robot.trial import TrialResult, TrialSettings, run_trial
 
-__all__ = ["SimulationRequest", "simulate_trial"]
+__all__ = ["SimulationRequest", "filming", "simulate_trial"]
 
 
 @dataclass(frozen=True)
 class SimulationRequest:
-    """What to simulate. ``overrides`` replaces hand-tuned parameters by name; ``video`` films the
-    trial into an ``.mp4`` or ``.gif`` file; ``gui`` shows it in PyBullet's window (needs a display)."""
+    """What to simulate. ``param_set`` names the parameters to start from: a named set of the
+    gait's study file (``hand-tuned``, the default, or ``paper-optimized``...) or a parameter set
+    file (``.toml``, ``bertctl export``'s); ``overrides`` replaces some of them by name; ``video``
+    films the trial into an ``.mp4`` or ``.gif`` file; ``gui`` shows it in PyBullet's window
+    (needs a display)."""
 
     gait: str
     overrides: dict[str, float] = field(default_factory=dict)
+    param_set: str | None = None
     seconds: float = 5.0
     seed: int = 0
     deterministic: bool = False
@@ -37,7 +48,8 @@ def simulate_trial(request: SimulationRequest) -> TrialResult:
     """Validate the request, run the trial and return its result.
 
     Raises:
-        ConfigError: unknown gait or parameter, value out of range, bad duration, a video
+        ConfigError: unknown gait, parameter or parameter set, a parameter set file that is
+            missing, broken or another gait's, value out of range, bad duration, a video
             suffix other than .mp4/.gif or a video that cannot be written, no display for ``gui``.
         ModelError: the URDF is missing or broken.
     """
@@ -46,7 +58,7 @@ def simulate_trial(request: SimulationRequest) -> TrialResult:
     if not 0 <= request.seed < 2**63:
         raise ConfigError(f"--seed must be a non-negative integer below 2**63, got {request.seed}")
     gait = load_gait(request.gait)
-    params = CpgParams.from_mapping({**gait.hand_tuned.as_dict(), **request.overrides})
+    params = CpgParams.from_mapping({**resolve_params(gait, request.param_set).as_dict(), **request.overrides})
     settings = TrialSettings(duration_s=request.seconds)
     if settings.duration_s < 1.0 / CpgSettings().rate_hz:
         raise ConfigError(f"--seconds must cover at least one control step ({1.0 / CpgSettings().rate_hz:g} s)")
@@ -81,3 +93,24 @@ def simulate_trial(request: SimulationRequest) -> TrialResult:
         )
     finally:
         backend.close()
+
+
+@contextlib.contextmanager
+def filming(path: Path, backend: Any, label: str, end_s: float) -> Iterator[Callable[[Rollout], Any]]:
+    """A hook that films an episode into ``path`` (``.mp4`` or ``.gif``) as ``record_video`` films
+    a trial (same frame rate, camera and overlay), for a loop that is not ``run_trial``'s: call
+    it with the episode's ``Rollout`` after the start and after every step. The file replaces
+    ``path`` when the block ends without an error; the hook's ``frames`` counts what it holds.
+
+    Raises:
+        ConfigError: a suffix other than .mp4/.gif, a backend that cannot render, the file
+            cannot be written.
+    """
+    # bertctl.robot.video's own pieces (record_video's inside), until it offers this itself
+    from bertctl.robot.video import VideoSettings, _Film, _opened_writer, _replaced_atomically, video_suffix
+
+    suffix, video = video_suffix(path), VideoSettings()
+    if not supports_render(backend):
+        raise ConfigError(f"the {backend.name} backend cannot render a video")
+    with _replaced_atomically(Path(path)) as tmp, _opened_writer(suffix, tmp, video.fps) as writer:
+        yield _Film(backend.render_rgb, writer, video, label, end_s)

@@ -4,14 +4,23 @@ Every command that stores episodes (``evaluate``, the RL stage's final evaluatio
 --run``) goes through ``store_episode``; the report and ``evaluate`` read them back with
 ``candidate_stats``. Seeds of evaluation episodes are ``EVAL_SEED_BASE + index``: far above
 every trial seed, and the same for every candidate, so two candidates meet the same noise.
+
+An episode's index, and so its seed, is claimed before the episode runs (``claim_episode``: a
+row of ``bertctl_episode_claims``, taken in one statement), so that two processes evaluating
+the same candidate at once run different seeds; storing the episode drops its claim in the
+same transaction. A process that dies mid-episode leaves only its claim: the index is skipped,
+and nothing half-written is ever counted.
 """
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import json
 from dataclasses import asdict, dataclass, replace
-from typing import Any
+from typing import Any, NamedTuple
+
+import sqlalchemy as sa
 
 from bertctl import __version__
 from bertctl.core.cpg import CpgParams
@@ -23,6 +32,7 @@ from bertctl.study.tables import (
     LABEL_HAND_TUNED,
     LABEL_OPTIMIZED_CANDIDATE,
     Episode,
+    EpisodeClaim,
     episodes_of,
     finite_or_none,
 )
@@ -35,15 +45,19 @@ __all__ = [
     "PUSH_SUFFIX",
     "Candidate",
     "CandidateStats",
+    "ClaimedEpisode",
     "candidate_stats",
+    "claim_episode",
     "episode_row",
     "pushed",
+    "release_claim",
     "store_episode",
+    "stored_episodes",
 ]
 
 EVAL_SEED_BASE = 10**12  # far above every trial seed (study_seed * 1_000_003 + trial number)
 HAND_TUNED = "hand-tuned"
-OPTIMIZED_ATTR = "bertctl_optimized_cpg"
+OPTIMIZED_ATTR = "bertctl_optimized_cpg"  # the study attribute of schema 2; now bertctl.study.metadata.optimized_cpg
 LABELS = {HAND_TUNED: LABEL_HAND_TUNED}
 PUSH_SUFFIX = "@push"
 
@@ -95,30 +109,99 @@ class CandidateStats:
         return data
 
 
-def store_episode(
-    engine: Any, study_name: str, candidate: Candidate, index: int, seed: int, result: Any, config: str
-) -> None:
-    """Insert one episode's row, committed at once.
+class ClaimedEpisode(NamedTuple):
+    """An episode index this process claimed, and the seed that goes with it."""
 
-    If another process took its index meanwhile, the next free index (and its seed) is what
-    this episode becomes known as: an episode is never lost.
+    index: int
+    seed: int
+
+
+def claim_episode(engine: Any, study_name: str, candidate: str) -> ClaimedEpisode:
+    """Claim the candidate's next episode index (one past every stored or claimed one) before
+    running the episode; its seed is ``EVAL_SEED_BASE + index``.
 
     Raises:
         StudyError: the index kept being taken (ten times).
         StorageError, StorageFault: the database refused the write.
     """
-    from bertctl.study.storage import session_scope
+    from bertctl.study.optuna_study import worker_id
+    from bertctl.study.sessions import session_scope
+
+    taken = sa.union_all(
+        sa.select(Episode.episode_index).where(Episode.study_name == study_name, Episode.candidate == candidate),
+        sa.select(EpisodeClaim.episode_index).where(
+            EpisodeClaim.study_name == study_name, EpisodeClaim.candidate == candidate
+        ),
+    ).subquery()
+    following = sa.select(
+        sa.literal(study_name),
+        sa.literal(candidate),
+        sa.func.coalesce(sa.func.max(taken.c.episode_index), -1) + 1,
+        sa.literal(worker_id()),
+        sa.literal(dt.datetime.now(dt.UTC), sa.DateTime(timezone=True)),
+    )
+    columns = ["study_name", "candidate", "episode_index", "worker", "claimed_at"]
+    claim = sa.insert(EpisodeClaim).from_select(columns, following).returning(EpisodeClaim.episode_index)
+    for _ in range(10):
+        try:
+            with session_scope(engine) as session:  # one statement: reads and writes under one lock
+                index = int(session.execute(claim).scalar_one())
+            return ClaimedEpisode(index, EVAL_SEED_BASE + index)
+        except DuplicateKeyError:  # PostgreSQL: another process claimed the same index at once
+            continue
+    raise StudyError(f"could not claim an episode of {candidate}: its index kept being taken")
+
+
+def release_claim(engine: Any, study_name: str, candidate: str, index: int) -> None:
+    """Give back a claimed index whose episode did not run (interrupted, failed); best effort."""
+    from bertctl.errors import BertctlError
+    from bertctl.study.sessions import session_scope
+
+    with contextlib.suppress(BertctlError), session_scope(engine) as session:
+        session.execute(_unclaim(study_name, candidate, index))
+
+
+def _unclaim(study_name: str, candidate: str, index: int) -> sa.Delete:
+    return sa.delete(EpisodeClaim).where(
+        EpisodeClaim.study_name == study_name,
+        EpisodeClaim.candidate == candidate,
+        EpisodeClaim.episode_index == index,
+    )
+
+
+def store_episode(
+    engine: Any, study_name: str, candidate: Candidate, index: int, seed: int, result: Any, config: str
+) -> None:
+    """Insert one episode's row, and drop the claim on its index, committed at once.
+
+    ``index`` is the one claimed for the episode (``claim_episode``). A writer that did not
+    claim it may find the index taken meanwhile: the next free index is then what this
+    episode becomes known as (with the seed it ran with): an episode is never lost.
+
+    Raises:
+        StudyError: the index kept being taken (ten times).
+        StorageError, StorageFault: the database refused the write.
+    """
+    from bertctl.study.sessions import session_scope
     from bertctl.study.tables import next_episode_index
 
+    claimed = index
     for _ in range(10):
         try:
             with session_scope(engine) as session:
                 session.add(episode_row(study_name, candidate, index, seed, result, config))
+                session.execute(_unclaim(study_name, candidate.name, claimed))
             return
         except DuplicateKeyError:
             with session_scope(engine) as session:
                 index = next_episode_index(session, study_name, candidate.name)
     raise StudyError(f"could not store an episode of {candidate.name}: its index kept being taken")
+
+
+def stored_episodes(session: Any, study_name: str, candidate: str) -> int:
+    """How many episodes of the candidate are stored (claims of running ones not counted)."""
+    query = sa.select(sa.func.count()).where(Episode.study_name == study_name, Episode.candidate == candidate)
+    return int(session.scalar(query))
 
 
 def episode_row(study_name: str, candidate: Candidate, index: int, seed: int, result: Any, config: str) -> Episode:

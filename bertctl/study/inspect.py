@@ -5,9 +5,17 @@ from __future__ import annotations
 from typing import Any
 
 from bertctl.errors import ConfigError
+from bertctl.study.metadata import optimized_cpg
 from bertctl.study.storage import opened_storage, session_scope
 
-__all__ = ["list_studies", "list_trials"]
+__all__ = ["BEST_VS_RELIABLE", "list_studies", "list_trials"]
+
+# Why the trial Optuna ranks best is not the one bertctl builds on; ``list_trials`` marks both.
+BEST_VS_RELIABLE = (
+    "best trial: Optuna's best, ranked on its single episode, which is noisy; most reliable: the "
+    "candidate bertctl evaluate re-ran over several episodes and found best on average (the optimized "
+    "CPG the report and the RL stage use)"
+)
 
 
 def list_studies(storage_url: str | None) -> list[dict[str, Any]]:
@@ -48,26 +56,31 @@ def _study_row(study: Any, episodes: dict[str, int]) -> dict[str, Any]:
         "running": states.count("RUNNING"),
         "best_value": max(values) if values else None,
         "episodes": episodes.get(study.study_name, 0),
-        "optimized": study.user_attrs.get("bertctl_optimized_cpg", {}).get("candidate"),
+        "optimized": (optimized_cpg(study) or {}).get("candidate"),
     }
 
 
 def list_trials(storage_url: str | None, study_name: str | None, top: int | None) -> list[dict[str, Any]]:
     """The study's trials (all, by number; or the ``top`` best finished ones, best first).
 
+    Each row's ``note`` marks Optuna's best trial and the most reliable one (what
+    ``BEST_VS_RELIABLE`` explains), None on every other row.
+
     Raises:
         StorageError, StudyError: missing storage or study.
-        ConfigError: ``top`` below 1.
+        ConfigError: ``top`` below 1, an empty study name.
     """
     from optuna.trial import TrialState
 
-    from bertctl.study.optuna_study import load_existing_study, pick_study
+    from bertctl.study.optuna_study import check_study_name, load_existing_study, pick_study
 
+    check_study_name(study_name)
     if top is not None and top < 1:
         raise ConfigError(f"--top must be at least 1, got {top}")
     with opened_storage(storage_url, must_exist=True, heartbeat=False, create=False) as storage:
         study = load_existing_study(storage, pick_study(storage, study_name))
         trials = study.get_trials(deepcopy=False)
+        notes = _notes(study, trials)
         if top is not None:
             finished = (t for t in trials if t.state == TrialState.COMPLETE)
             trials = sorted(finished, key=lambda t: t.value, reverse=True)[:top]
@@ -78,6 +91,23 @@ def list_trials(storage_url: str | None, study_name: str | None, top: int | None
                 "value": t.value,
                 "params": dict(t.user_attrs.get("all_params", t.params)),
                 **{k: v for k, v in t.user_attrs.items() if k != "all_params"},
+                "note": notes.get(t.number),
             }
             for t in trials
         ]
+
+
+def _notes(study: Any, trials: list[Any]) -> dict[int, str]:
+    """``best trial`` on Optuna's best trial, ``most reliable (mean of N episodes)`` on the
+    candidate ``evaluate`` chose; by trial number."""
+    from optuna.trial import TrialState
+
+    notes: dict[int, list[str]] = {}
+    finished = [t for t in trials if t.state == TrialState.COMPLETE]
+    if finished:
+        notes[max(finished, key=lambda t: t.value).number] = ["best trial (one episode)"]
+    optimized = optimized_cpg(study) or {}
+    if optimized.get("trial_number") is not None:
+        text = f"most reliable (mean of {optimized.get('episodes', '?')} episodes)"
+        notes.setdefault(int(optimized["trial_number"]), []).append(text)
+    return {number: ", ".join(texts) for number, texts in notes.items()}

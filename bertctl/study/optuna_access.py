@@ -1,10 +1,13 @@
 """The few Optuna internals bertctl relies on, in one place.
 
 Optuna's public API has no way to fail a RUNNING trial from outside the process that runs it,
-nor to name a study or trial by its database id; bertctl needs both (to reap the trials of dead
-workers, and to read finished trials with one SQL query). Each function below says why it is
-needed. What they touch: ``Study._storage``, ``Study._study_id``, ``FrozenTrial._trial_id``,
-and the storage's ``set_trial_state_values`` and ``get_trial``.
+to name a study or trial by its database id, to tell whether a trial ever sent a heartbeat, nor
+to delete a study attribute; bertctl needs all four (to reap the trials of dead workers, to read
+finished trials with one SQL query, and to move its old study attributes into its own tables).
+Each function below says why it is needed. What they touch: ``Study._storage``,
+``Study._study_id``, ``FrozenTrial._trial_id``, the storage's ``set_trial_state_values``,
+``get_trial`` and ``engine``, and the tables ``trial_heartbeats``, ``study_user_attributes``
+and ``studies`` (Optuna's RDB schema v12 and later).
 
 Checked against Optuna 5.1.0 (the version installed; ``pyproject.toml`` asks for
 ``optuna>=4.0``). Optuna's own ``optuna.storages.fail_stale_trials`` reaches for the same
@@ -14,9 +17,25 @@ If an Optuna upgrade changes them, only this module changes.
 
 from __future__ import annotations
 
+import json
+from collections.abc import Iterable
 from typing import Any
 
-__all__ = ["fail_trial", "storage_of", "study_id_of", "trial_id_of"]
+import sqlalchemy as sa
+
+__all__ = [
+    "engine_of",
+    "fail_trial",
+    "heartbeat_trial_ids",
+    "storage_of",
+    "study_id_of",
+    "take_study_user_attrs",
+    "trial_id_of",
+]
+
+_HEARTBEATS = sa.table("trial_heartbeats", sa.column("trial_id"))
+_STUDY_USER_ATTRS = sa.table("study_user_attributes", sa.column("study_id"), sa.column("key"), sa.column("value_json"))
+_STUDIES = sa.table("studies", sa.column("study_id"), sa.column("study_name"))
 
 
 def storage_of(study: Any) -> Any:
@@ -60,3 +79,53 @@ def fail_trial(study: Any, trial: Any) -> Any | None:
     except optuna.exceptions.UpdateFinishedTrialError:
         return None
     return storage.get_trial(trial_id) if failed else None
+
+
+def engine_of(study: Any) -> sa.Engine:
+    """The SQLAlchemy engine of the RDB storage a study was loaded from (``_CachedStorage``
+    wraps the ``RDBStorage``, whose ``engine`` is public).
+
+    Needed to write bertctl's own tables through the study a function was handed.
+    """
+    storage = storage_of(study)
+    return getattr(storage, "_backend", storage).engine
+
+
+def heartbeat_trial_ids(study: Any, trial_ids: Iterable[int]) -> set[int]:
+    """Which of these trials have a heartbeat row (``trial_heartbeats``).
+
+    Needed to tell a trial whose process died between Optuna creating it and its first
+    heartbeat (no row, ever) from one that is running: Optuna's stale-trial check skips
+    trials without a row.
+    """
+    ids = list(trial_ids)
+    if not ids:
+        return set()
+    with engine_of(study).connect() as connection:
+        rows = connection.execute(sa.select(_HEARTBEATS.c.trial_id).where(_HEARTBEATS.c.trial_id.in_(ids)))
+        return {int(r[0]) for r in rows}
+
+
+def take_study_user_attrs(connection: sa.Connection, keys: Iterable[str]) -> list[tuple[str, str, Any]]:
+    """Delete the study attributes called ``keys`` from every study and return them as
+    ``(study name, key, value)``; inside the caller's transaction, so that of two processes
+    doing this at once, one gets each attribute.
+
+    Needed to move the attributes older bertctl versions kept on studies into bertctl's own
+    tables: Optuna can set a study attribute but never delete one.
+    """
+    keys = list(keys)
+    if not sa.inspect(connection).has_table("study_user_attributes"):
+        return []
+    present = connection.execute(
+        sa.select(sa.func.count()).select_from(_STUDY_USER_ATTRS).where(_STUDY_USER_ATTRS.c.key.in_(keys))
+    ).scalar_one()
+    if not present:  # a read: no write lock taken when there is nothing to move
+        return []
+    taken = connection.execute(
+        sa.delete(_STUDY_USER_ATTRS)
+        .where(_STUDY_USER_ATTRS.c.key.in_(keys))
+        .returning(_STUDY_USER_ATTRS.c.study_id, _STUDY_USER_ATTRS.c.key, _STUDY_USER_ATTRS.c.value_json)
+    ).all()
+    names = dict(connection.execute(sa.select(_STUDIES.c.study_id, _STUDIES.c.study_name)).all())
+    return [(names[study_id], key, json.loads(value)) for study_id, key, value in taken]

@@ -1,9 +1,14 @@
-"""Studies in Optuna's storage: creation, provenance, and keeping them consistent after crashes.
+"""Studies in Optuna's storage: creation, choosing one, and keeping them consistent after crashes.
 
-A bertctl study is an Optuna study whose user attributes say which gait it optimizes and how
-it was run (``bertctl_*`` keys). Trials whose process died stay RUNNING in Optuna; TPE's
-constant liar steers away from their parameters, so ``reap_dead_trials`` fails them and
-enqueues their parameters again, exactly as Optuna's heartbeat callback does for stale ones.
+A bertctl study is an Optuna study whose one user attribute, ``bertctl_gait``, says which gait
+it optimizes; its metric name is the objective's (``speed_mps``, ``pronk_reward``), which
+optuna-dashboard shows. How it was run lives in bertctl's tables (``bertctl.study.metadata``).
+
+Trials whose process died stay RUNNING in Optuna; TPE's constant liar steers away from their
+parameters, so ``reap_dead_trials`` fails them and enqueues their parameters again, exactly as
+Optuna's heartbeat callback does for stale ones. That includes the orphans of a process killed
+between Optuna creating its trial and the trial's first heartbeat: no worker attribute, no
+heartbeat row, so Optuna's check never sees them.
 """
 
 from __future__ import annotations
@@ -11,31 +16,35 @@ from __future__ import annotations
 import datetime as dt
 import os
 import socket
+import time
 import warnings
-from dataclasses import asdict
 from typing import Any
 
-from bertctl import __version__
 from bertctl.core.config import GaitConfig
-from bertctl.errors import StudyError
-from bertctl.study.optuna_access import fail_trial
+from bertctl.errors import ConfigError, StudyError
+from bertctl.study.optuna_access import engine_of, fail_trial, heartbeat_trial_ids, trial_id_of
 
 __all__ = [
     "BASELINE_ATTR",
     "FAULT_ATTR",
     "GAIT_ATTR",
+    "GRACE_PERIOD_S",
+    "HEARTBEAT_INTERVAL_S",
     "WORKER_ATTR",
+    "check_study_name",
     "create_or_load_study",
     "load_existing_study",
     "pick_study",
-    "provenance",
     "reap_dead_trials",
-    "record_invocation",
     "retry_faulted_trials",
     "retry_trial",
     "worker_id",
 ]
 
+# Every writer sends a heartbeat this often; a RUNNING trial without one for the grace period
+# is stale (its process died) and gets failed and retried (``bertctl.study.storage`` sets them).
+HEARTBEAT_INTERVAL_S = 2
+GRACE_PERIOD_S = 10
 WORKER_ATTR = "worker"
 BASELINE_ATTR = "baseline"
 GAIT_ATTR = "bertctl_gait"
@@ -46,20 +55,6 @@ MAX_RETRIES = 3
 def worker_id() -> str:
     """``host:pid`` of this process, stored on each trial it runs."""
     return f"{socket.gethostname()}:{os.getpid()}"
-
-
-def provenance(gait: GaitConfig, robot: dict[str, Any]) -> dict[str, Any]:
-    """What a study records about its configuration: the gait file and the robot model."""
-    return {
-        "gait": gait.name,
-        "pattern": gait.pattern,
-        "objective": gait.objective,
-        "hand_tuned": gait.hand_tuned.as_dict(),
-        "pronk_weights": asdict(gait.pronk_weights),
-        "search_space": gait.search_space.as_dict(),
-        "study_file": gait.source.read_text(encoding="utf-8"),
-        "robot": robot,
-    }
 
 
 def create_or_load_study(storage: Any, name: str, gait: GaitConfig, sampler: Any) -> Any:
@@ -78,6 +73,10 @@ def create_or_load_study(storage: Any, name: str, gait: GaitConfig, sampler: Any
         study.set_user_attr(GAIT_ATTR, gait.name)
     elif existing != gait.name:
         raise StudyError(f"study {name!r} optimizes {existing!r}, not {gait.name!r}; choose another --study")
+    if study.metric_names != [gait.metric_name]:
+        with warnings.catch_warnings():  # "experimental" since Optuna 3.2
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            study.set_metric_names([gait.metric_name])
     return study
 
 
@@ -96,22 +95,6 @@ def load_existing_study(storage: Any, name: str, sampler: Any = None) -> Any:
     return optuna.load_study(study_name=name, storage=storage, sampler=sampler)
 
 
-def record_invocation(study: Any, command_line: str, config: dict[str, Any], extra: dict[str, Any]) -> None:
-    """Append this command to the study's history, with the configuration and version it ran with."""
-    history = list(study.user_attrs.get("bertctl_invocations", []))
-    history.append(
-        {
-            "command_line": command_line,
-            "bertctl_version": __version__,
-            "started_at": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-            **extra,
-        }
-    )
-    study.set_user_attr("bertctl_invocations", history)
-    study.set_user_attr("bertctl_config", config)
-    study.set_user_attr("bertctl_version", __version__)
-
-
 def pid_alive(pid: int) -> bool:
     """Whether a process with this pid exists on this machine."""
     try:
@@ -124,7 +107,8 @@ def pid_alive(pid: int) -> bool:
 
 
 def reap_dead_trials(study: Any) -> list[int]:
-    """Fail the RUNNING trials whose worker process on this host is gone, and retry them.
+    """Fail the RUNNING trials nobody runs any more, and retry them: those whose worker process
+    on this host is gone, and orphans (``orphaned_trials``).
 
     Trials of workers on other hosts are left to Optuna's heartbeat (``fail_stale_trials``,
     called here too), which fails them once their grace period has passed.
@@ -139,17 +123,53 @@ def reap_dead_trials(study: Any) -> list[int]:
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         optuna.storages.fail_stale_trials(study)
     host = socket.gethostname()
-    reaped = []
-    for trial in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+    running = study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))
+    dead = []
+    for trial in running:
         owner = str(trial.user_attrs.get(WORKER_ATTR, ""))
         owner_host, _, pid = owner.rpartition(":")
-        if owner_host != host or not pid.isdigit() or pid_alive(int(pid)):
-            continue
+        if owner_host == host and pid.isdigit() and not pid_alive(int(pid)):
+            dead.append(trial)
+    reaped = []
+    for trial in [*dead, *orphaned_trials(study, running)]:
         failed = fail_trial(study, trial)
         if failed is not None:  # None: another process got there first
             reaped.append(trial.number)
-            retry_trial(study, failed)
-    return reaped
+            if failed.params or "fixed_params" in failed.system_attrs:  # else nothing was chosen yet
+                retry_trial(study, failed)
+    return sorted(reaped)
+
+
+# When this process first saw each orphan candidate: (storage URL, trial id) -> time.monotonic().
+_orphans_seen: dict[tuple[str, int], float] = {}
+
+
+def orphaned_trials(study: Any, running: list[Any]) -> list[Any]:
+    """The RUNNING trials no process owns: no ``worker`` attribute and no heartbeat row, for
+    longer than the grace period.
+
+    A live trial cannot look like that: Optuna starts its heartbeat as soon as it has created
+    the trial, and bertctl's objective sets ``worker`` first thing. Its age is measured on a
+    clock its creator shares: by its start time for an SQLite storage (one host), and for
+    other storages by how long this process has seen it so (hosts' clocks may differ).
+    """
+    engine = engine_of(study)
+    url = str(engine.url)
+    candidates = {trial_id_of(t): t for t in running if WORKER_ATTR not in t.user_attrs}
+    beating = heartbeat_trial_ids(study, candidates)
+    for key in [k for k in _orphans_seen if k[0] == url and (k[1] not in candidates or k[1] in beating)]:
+        del _orphans_seen[key]
+    one_host = engine.dialect.name == "sqlite"
+    now, wall = time.monotonic(), dt.datetime.now()  # naive local time, as Optuna's datetime_start
+    orphans = []
+    for trial_id, trial in candidates.items():
+        if trial_id in beating:
+            continue
+        seen_s = now - _orphans_seen.setdefault((url, trial_id), now)
+        age_s = (wall - trial.datetime_start).total_seconds() if one_host and trial.datetime_start else 0.0
+        if max(seen_s, age_s) > GRACE_PERIOD_S:
+            orphans.append(trial)
+    return orphans
 
 
 def retry_trial(study: Any, trial: Any) -> bool:
@@ -192,15 +212,27 @@ def retry_faulted_trials(study: Any) -> list[int]:
     return queued
 
 
+def check_study_name(name: str | None) -> None:
+    """A study a command was asked for by name (None: not asked) must have one.
+
+    Raises:
+        ConfigError: an empty name (``--study ''``), which would otherwise mean "the default".
+    """
+    if name is not None and not name.strip():
+        raise ConfigError("--study is empty: give a study's name, or leave it out for the default")
+
+
 def pick_study(storage: Any, requested: str | None) -> str:
     """The study a command works on: ``requested``, or the storage's only study.
 
     Raises:
+        ConfigError: an empty name.
         StudyError: no study, or several and none requested.
     """
     import optuna
 
-    if requested:
+    check_study_name(requested)
+    if requested is not None:
         return requested
     names = sorted(optuna.get_all_study_names(storage))
     if len(names) == 1:

@@ -12,13 +12,15 @@ Errors come in two kinds, kept apart by exit code: a storage that cannot be used
 bad URL, a missing folder, a corrupt, foreign or read-only file, an unreachable server) is a
 ``StorageError`` (exit 2, nothing written); a storage that fails while a command runs (a lock
 held past the timeout, a full disk, a connection lost) is a ``StorageFault`` (exit 1). The
-sorting, and ``session_scope``, live in ``bertctl.study.sessions`` and are re-exported here.
+sorting, and ``session_scope``, live in ``bertctl.study.sessions`` and are re-exported here;
+what an SQLite file must be before bertctl writes to it, in ``bertctl.study.sqlite_file``.
 """
 
 from __future__ import annotations
 
 import contextlib
 import sqlite3
+import time
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
@@ -29,6 +31,7 @@ from sqlalchemy.exc import ArgumentError, SQLAlchemyError
 
 from bertctl.core.paths import studies_dir
 from bertctl.errors import StorageError, StorageFault
+from bertctl.study.optuna_study import GRACE_PERIOD_S, HEARTBEAT_INTERVAL_S, retry_trial
 from bertctl.study.sessions import (
     database_reason,
     fault_reason,
@@ -38,6 +41,7 @@ from bertctl.study.sessions import (
     storage_fault,
     translate_errors,
 )
+from bertctl.study.sqlite_file import check_integrity, check_sqlite_file, create_sqlite_file, prepare_for_writes
 
 __all__ = [
     "DEFAULT_DB_NAME",
@@ -58,11 +62,9 @@ __all__ = [
 ]
 
 DEFAULT_DB_NAME = "bertctl.db"
-# Every writer sends a heartbeat this often; a RUNNING trial without one for the grace period
-# is stale (its process died) and gets failed and retried.
-HEARTBEAT_INTERVAL_S = 2
-GRACE_PERIOD_S = 10
-_SQLITE_MAGIC = b"SQLite format 3\x00"
+# Processes creating the schema of a new file at once collide on a table or alembic's version
+# row; the loser tries again (the schema is then there, or almost).
+_CREATE_TRIES = 5
 
 
 def default_storage_url() -> str:
@@ -81,13 +83,19 @@ def display_url(url: str) -> str:
 def resolve_storage_url(url: str | None, *, must_exist: bool = False) -> str:
     """Check a storage URL before anything touches it.
 
-    A bare path is taken as an SQLite file. For SQLite, the folder must exist, and an existing
-    file must be an SQLite database; with ``must_exist`` the file must exist too.
+    None means the project's ``studies/bertctl.db``; an empty string is a mistake, not a
+    request for the default. A bare path is taken as an SQLite file. For SQLite, the folder
+    must exist, and an existing file must be a bertctl/Optuna database
+    (``bertctl.study.sqlite_file``); with ``must_exist`` the file must exist too.
 
     Raises:
-        StorageError: malformed URL, missing folder or file, or a file that is not a database.
+        StorageError: empty or malformed URL, missing folder or file, or a file that is not a
+            study database (zero bytes, not SQLite, another program's).
     """
-    url = url or default_storage_url()
+    if url is None:
+        url = default_storage_url()
+    if not url.strip():
+        raise StorageError("--storage is empty: give a URL or an SQLite file, or leave it out for studies/bertctl.db")
     if "://" not in url:
         url = f"sqlite:///{Path(url).resolve()}"
     try:
@@ -111,33 +119,10 @@ def resolve_storage_url(url: str | None, *, must_exist: bool = False) -> str:
     if path.is_dir():
         raise StorageError(f"{path} is a folder, not an SQLite database")
     if path.exists():
-        _check_sqlite_file(path)
+        check_sqlite_file(path)
     elif must_exist:
         raise StorageError(f"no study database at {path}")
     return url
-
-
-def _check_sqlite_file(path: Path) -> None:
-    """An existing file must be an SQLite database that is empty or already holds a study."""
-    try:
-        with open(path, "rb") as handle:
-            header = handle.read(len(_SQLITE_MAGIC))
-    except OSError as exc:
-        raise StorageError(f"cannot read storage file {path}: {exc.strerror}") from None
-    if not header:
-        return
-    if header != _SQLITE_MAGIC:
-        raise StorageError(f"{path} is not an SQLite database")
-    uri = f"file:{path}?mode=ro"
-    try:
-        with contextlib.closing(sqlite3.connect(uri, uri=True, timeout=sqlite_timeout_s())) as connection:
-            tables = {row[0] for row in connection.execute("SELECT name FROM sqlite_master WHERE type='table'")}
-    except sqlite3.Error as exc:
-        if is_fault(exc):
-            raise StorageFault(f"cannot read {path} now: {fault_reason(exc)}") from None
-        raise StorageError(f"cannot read {path}: {exc}") from None
-    if tables and "studies" not in tables:
-        raise StorageError(f"{path} is an SQLite database of something else (no Optuna study tables); left alone")
 
 
 def _engine_kwargs(url: str) -> dict[str, Any]:
@@ -146,25 +131,28 @@ def _engine_kwargs(url: str) -> dict[str, Any]:
     return {"pool_pre_ping": True, "connect_args": {"connect_timeout": 10}}
 
 
-def _enable_wal(url: str) -> None:
-    """WAL lets readers and one writer work at once; the mode is stored in the file."""
-    path = make_url(url).database
-    with contextlib.closing(sqlite3.connect(path, timeout=sqlite_timeout_s())) as connection:
-        connection.execute("PRAGMA journal_mode=WAL")
-
-
-def open_storage(url: str, *, heartbeat: bool = True, create: bool = True, check_schema: bool = True) -> Any:
+def open_storage(
+    url: str,
+    *,
+    heartbeat: bool = True,
+    create: bool = True,
+    check_schema: bool = True,
+    check_file: bool = True,
+) -> Any:
     """Open Optuna's RDB storage (and bertctl's tables) at a checked URL.
 
     Args:
         url: from ``resolve_storage_url``.
         heartbeat: send heartbeats for the trials this process runs, and fail and retry the
             trials of writers that died (``RetryFailedTrialCallback``).
-        create: create the schema if the database is new. Pass False in workers, which must
-            find it created by their parent (concurrent creation races on SQLite).
+        create: create the schema if the database is new (a new SQLite file is created whole,
+            in WAL mode); processes creating it at once take turns. Pass False in workers,
+            which find it created by their parent.
         check_schema: compare the schema's version with Optuna's (0.5 s: alembic loads its
             scripts). Read-only commands skip it; a schema they cannot read then fails with a
             ``StorageError`` at the first query instead.
+        check_file: run SQLite's ``quick_check`` on an existing file before anything writes
+            to it (0.1 s for 50 MB). Workers skip it: their parent has just checked.
 
     Raises:
         StorageError: the database cannot be used as given (unreachable server, corrupt,
@@ -175,8 +163,16 @@ def open_storage(url: str, *, heartbeat: bool = True, create: bool = True, check
 
     if optuna.logging.get_verbosity() < optuna.logging.WARNING:
         optuna.logging.set_verbosity(optuna.logging.WARNING)
+    options = {"heartbeat": heartbeat, "create": create, "check_schema": check_schema, "check_file": check_file}
     try:
-        return _open_rdb(url, heartbeat=heartbeat, create=create, check_schema=check_schema)
+        for attempt in range(_CREATE_TRIES - 1 if create else 0):
+            try:
+                return _open_rdb(url, **options)
+            except (SQLAlchemyError, optuna.exceptions.StorageInternalError) as exc:
+                if not _lost_creation_race(exc):
+                    raise
+                time.sleep(0.1 * (attempt + 1))  # another process is creating the schema
+        return _open_rdb(url, **options)
     except (SQLAlchemyError, sqlite3.Error, optuna.exceptions.StorageInternalError) as exc:
         if is_fault(exc):  # usable, but busy or failing right now: nothing to fix in the command
             raise StorageFault(f"storage {display_url(url)} failed while opening: {fault_reason(exc)}") from None
@@ -187,16 +183,36 @@ def open_storage(url: str, *, heartbeat: bool = True, create: bool = True, check
         raise StorageError(f"cannot use storage {display_url(url)}: {exc}") from None
 
 
-def _open_rdb(url: str, *, heartbeat: bool, create: bool, check_schema: bool) -> Any:
+def _lost_creation_race(exc: BaseException) -> bool:
+    """Whether creating the schema failed because another process was creating it too."""
+    reason = database_reason(exc).lower()
+    return any(m in reason for m in ("unique constraint", "duplicate key", "already exists", "duplicate column"))
+
+
+def _prepare_file(url: str, *, create: bool, check_file: bool) -> None:
+    """For SQLite: a damaged file is refused before anything writes to it; a writer waits for
+    other writers' locks and switches the file to WAL; a new file is created whole."""
+    parsed = make_url(url)
+    if parsed.get_backend_name() != "sqlite":
+        return
+    path = Path(parsed.database or "")
+    if path.exists():
+        if check_file:
+            check_integrity(path)
+        if create:
+            prepare_for_writes(path)
+    elif create:
+        create_sqlite_file(path)
+
+
+def _open_rdb(url: str, *, heartbeat: bool, create: bool, check_schema: bool, check_file: bool) -> Any:
     """``RDBStorage`` at ``url`` (and bertctl's tables, with ``create``), closed again if
     creating the tables fails."""
     import optuna
 
-    from bertctl.study.optuna_study import retry_trial
     from bertctl.study.tables import create_tables
 
-    if make_url(url).get_backend_name() == "sqlite" and create:
-        _enable_wal(url)
+    _prepare_file(url, create=create, check_file=check_file)
     kwargs: dict[str, Any] = {
         "engine_kwargs": _engine_kwargs(url),
         "skip_table_creation": not create,
@@ -228,6 +244,7 @@ def opened_storage(
     heartbeat: bool = True,
     create: bool = True,
     check_schema: bool = True,
+    check_file: bool = True,
 ) -> Iterator[Any]:
     """Optuna's RDB storage at ``url`` (resolved with ``resolve_storage_url``), closed on every
     path out of the block; database errors inside it become bertctl's (``storage_fault``).
@@ -243,6 +260,7 @@ def opened_storage(
         heartbeat=heartbeat,
         create=create,
         check_schema=check_schema,
+        check_file=check_file,
     )
     try:
         with translate_errors():

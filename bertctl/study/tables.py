@@ -1,8 +1,11 @@
-"""bertctl's own tables beside Optuna's: evaluation episodes, RL runs, stored trajectories.
+"""bertctl's own tables beside Optuna's: evaluation episodes, RL runs, stored trajectories,
+and what bertctl knows about a study (its configuration, its command history).
 
-Optuna keeps the optimization trials; re-evaluations of candidates (and, later, of RL
-policies) are episodes that belong to no trial, so they live here. The schema is versioned in
-``bertctl_meta`` independently of Optuna's own (``optuna storage upgrade`` leaves it alone).
+Optuna keeps the optimization trials; re-evaluations of candidates (and of RL policies) are
+episodes that belong to no trial, so they live here. So do a study's study file, robot model
+and command history, which would otherwise flood Optuna's study attributes (``optuna studies``
+prints them all). The schema is versioned in ``bertctl_meta`` independently of Optuna's own
+(``optuna storage upgrade`` leaves it alone).
 """
 
 from __future__ import annotations
@@ -15,31 +18,43 @@ from typing import Any
 import sqlalchemy as sa
 from sqlalchemy.orm import DeclarativeBase, Mapped, Session, mapped_column
 
+from bertctl import __version__
 from bertctl.errors import DuplicateKeyError
+from bertctl.study.optuna_access import take_study_user_attrs
 from bertctl.study.sessions import session_scope
 
 __all__ = [
     "CONDITION_NOMINAL",
     "CONDITION_PUSH",
+    "CONFIG_KEY",
     "LABEL_CPG_RL_HAND_TUNED",
     "LABEL_CPG_RL_OPTIMIZED",
     "LABEL_HAND_TUNED",
     "LABEL_OPTIMIZED_CANDIDATE",
     "LABEL_RL_SCRATCH",
+    "LEGACY_ATTRS",
+    "OPTIMIZED_KEY",
     "RUN_STATUSES",
     "SCHEMA_VERSION",
     "Base",
     "Episode",
+    "EpisodeClaim",
+    "Invocation",
     "Meta",
     "RlRun",
+    "StudyMeta",
     "Trajectory",
     "create_tables",
     "episodes_of",
     "next_episode_index",
+    "replace_study_fact",
     "utc_now",
 ]
 
-SCHEMA_VERSION = 2  # 2: episodes gained ``condition`` and ``run_id``; table bertctl_rl_runs
+# 2: episodes gained ``condition`` and ``run_id``; table bertctl_rl_runs. 3: tables
+# bertctl_study_meta, bertctl_invocations and bertctl_episode_claims; the study attributes
+# bertctl_config, bertctl_invocations, bertctl_version and bertctl_optimized_cpg moved into them.
+SCHEMA_VERSION = 3
 # What an episode evaluated; the report's columns select episodes by these labels.
 LABEL_HAND_TUNED = "cpg-hand-tuned"
 LABEL_OPTIMIZED_CANDIDATE = "cpg-optimized-candidate"
@@ -108,6 +123,73 @@ class Episode(Base):
     def metrics(self) -> dict[str, Any]:
         """Every metric of the episode (``TrialResult.as_dict``)."""
         return json.loads(self.metrics_json)
+
+
+class EpisodeClaim(Base):
+    """An episode index a process took before running the episode (``claim_episode``), so that
+    two processes evaluating one candidate never run the same index, and so the same seed.
+
+    The claim is deleted when its episode's row is stored; one left behind marks an episode
+    whose process died while running it (its index is skipped; no report counts it).
+    """
+
+    __tablename__ = "bertctl_episode_claims"
+    __table_args__ = (sa.UniqueConstraint("study_name", "candidate", "episode_index"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True, autoincrement=True)
+    study_name: Mapped[str] = mapped_column(sa.String(512), index=True)
+    candidate: Mapped[str] = mapped_column(sa.String(64))
+    episode_index: Mapped[int]
+    worker: Mapped[str] = mapped_column(sa.String(300))  # host:pid
+    claimed_at: Mapped[dt.datetime] = mapped_column(sa.DateTime(timezone=True))
+
+
+class StudyMeta(Base):
+    """One fact bertctl keeps about a study, as JSON: ``config`` (the study file, the robot
+    model), ``optimized_cpg`` (the candidate ``evaluate`` found most reliable)."""
+
+    __tablename__ = "bertctl_study_meta"
+
+    study_name: Mapped[str] = mapped_column(sa.String(512), primary_key=True)
+    key: Mapped[str] = mapped_column(sa.String(64), primary_key=True)
+    value_json: Mapped[str] = mapped_column(sa.Text)
+    bertctl_version: Mapped[str] = mapped_column(sa.String(64))
+    updated_at: Mapped[dt.datetime] = mapped_column(sa.DateTime(timezone=True))
+
+
+class Invocation(Base):
+    """One command that wrote to a study (``optimize``, ``evaluate``): a row each, so that
+    commands running at once never overwrite each other's entry."""
+
+    __tablename__ = "bertctl_invocations"
+
+    id: Mapped[int] = mapped_column(primary_key=True, autoincrement=True)
+    study_name: Mapped[str] = mapped_column(sa.String(512), index=True)
+    command_line: Mapped[str] = mapped_column(sa.Text)
+    bertctl_version: Mapped[str] = mapped_column(sa.String(64))
+    started_at: Mapped[str] = mapped_column(sa.String(40))  # ISO 8601, UTC, as the history always had it
+    details_json: Mapped[str] = mapped_column(sa.Text, default="{}")
+
+    def as_dict(self) -> dict[str, Any]:
+        """The entry as the study attribute ``bertctl_invocations`` held it."""
+        return {
+            "command_line": self.command_line,
+            "bertctl_version": self.bertctl_version,
+            "started_at": self.started_at,
+            **json.loads(self.details_json),
+        }
+
+    @classmethod
+    def from_entry(cls, study_name: str, entry: dict[str, Any]) -> Invocation:
+        """The row of one entry of that attribute (``as_dict``'s inverse)."""
+        details = {k: v for k, v in entry.items() if k not in ("command_line", "bertctl_version", "started_at")}
+        return cls(
+            study_name=study_name,
+            command_line=str(entry.get("command_line", "")),
+            bertctl_version=str(entry.get("bertctl_version", "")),
+            started_at=str(entry.get("started_at", "")),
+            details_json=json.dumps(details),
+        )
 
 
 class Trajectory(Base):
@@ -191,6 +273,40 @@ class RlRun(Base):
         return json.loads(self.segments_json)
 
 
+# The keys of ``bertctl_study_meta``, and the study attributes of schema 2 and earlier they
+# replace; ``bertctl_invocations`` became a table, ``bertctl_version`` a column of every row.
+CONFIG_KEY = "config"
+OPTIMIZED_KEY = "optimized_cpg"
+LEGACY_ATTRS = {"bertctl_config": CONFIG_KEY, "bertctl_optimized_cpg": OPTIMIZED_KEY}
+_HISTORY_ATTR = "bertctl_invocations"
+_MOVED_ATTRS = (*LEGACY_ATTRS, _HISTORY_ATTR, "bertctl_version")
+
+
+def replace_study_fact(session: Session, study_name: str, key: str, value: Any) -> None:
+    """Replace one row of ``bertctl_study_meta`` inside the caller's transaction."""
+    session.execute(sa.delete(StudyMeta).where(StudyMeta.study_name == study_name, StudyMeta.key == key))
+    session.execute(
+        sa.insert(StudyMeta).values(
+            study_name=study_name,
+            key=key,
+            value_json=json.dumps(value),
+            bertctl_version=__version__,
+            updated_at=utc_now(),
+        )
+    )
+
+
+def _migrate_study_attrs(engine: sa.Engine) -> None:
+    """Move the study attributes of schema 2 and earlier into these tables, in one transaction
+    (of two processes migrating at once, one moves each attribute)."""
+    with session_scope(engine) as session:
+        for study_name, attr, value in take_study_user_attrs(session.connection(), _MOVED_ATTRS):
+            if attr in LEGACY_ATTRS:
+                replace_study_fact(session, study_name, LEGACY_ATTRS[attr], value)
+            elif attr == _HISTORY_ATTR:
+                session.add_all(Invocation.from_entry(study_name, entry) for entry in value)
+
+
 # Columns added after schema version 1, with their DDL (SQLite and PostgreSQL alike).
 _ADDED_COLUMNS = {
     "condition": f"VARCHAR(32) NOT NULL DEFAULT '{CONDITION_NOMINAL}'",
@@ -200,13 +316,15 @@ _ADDED_COLUMNS = {
 
 def create_tables(engine: sa.Engine) -> None:
     """Create bertctl's tables if missing, bring older ones up to ``SCHEMA_VERSION`` (adding
-    columns, never dropping data) and record the version."""
+    columns, moving the study attributes of older versions into them, never dropping data)
+    and record the version."""
     Base.metadata.create_all(engine, checkfirst=True)
     present = {c["name"] for c in sa.inspect(engine).get_columns(Episode.__tablename__)}
     with engine.begin() as connection:
         for name, ddl in _ADDED_COLUMNS.items():
             if name not in present:
                 connection.execute(sa.text(f"ALTER TABLE {Episode.__tablename__} ADD COLUMN {name} {ddl}"))
+    _migrate_study_attrs(engine)
     try:
         with session_scope(engine) as session:
             meta = session.get(Meta, "schema_version")

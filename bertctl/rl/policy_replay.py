@@ -1,0 +1,132 @@
+"""One episode of a stored RL policy, run again (``bertctl simulate --run RUN``); nothing is stored.
+
+The run's env is rebuilt from its stored spec (``bertctl.rl.env_spec``: gait, CPG, control rate,
+noise, trial rules and pushes as it trained), its policy loaded from its last checkpoint, and
+one episode of the deterministic policy runs on a seed: by default ``EVAL_SEED_BASE``, the seed
+of the first episode ``bertctl evaluate --run`` and the run's final evaluation store, so the
+replay shows that episode. It can be filmed (``.mp4``/``.gif``, as ``simulate --video`` films a
+trial) or watched in PyBullet's window.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+from bertctl.errors import ConfigError, StudyError
+from bertctl.rl.checkpoint import load_model
+from bertctl.rl.env_spec import env_kwargs, env_spec_of
+from bertctl.rl.policy_eval import PolicyEpisode
+from bertctl.rl.runs import get_run, opened_run_storage
+from bertctl.study.episodes import EVAL_SEED_BASE
+from bertctl.study.sessions import session_scope
+from bertctl.study.tables import RlRun
+
+__all__ = ["PolicyReplay", "PolicyReplayRequest", "replay_policy"]
+
+# what to do about a stored run's broken model file
+REPLAY_ADVICE = "restore the run folder's checkpoint, or train a new run"
+
+
+@dataclass(frozen=True)
+class PolicyReplayRequest:
+    """Which policy to run again, on which seed, filmed into ``video`` or shown in a window
+    (``gui``); ``gait``, where given, must be the run's."""
+
+    run_id: int
+    gait: str | None = None
+    storage: str | None = None
+    seed: int = EVAL_SEED_BASE
+    video: Path | None = None
+    gui: bool = False
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.seed < 2**63:
+            raise ConfigError(f"--seed must be a non-negative integer below 2**63, got {self.seed}")
+        if self.video is not None:
+            from bertctl.robot.video import video_suffix
+
+            video_suffix(self.video)  # before anything is loaded
+
+
+@dataclass(frozen=True)
+class PolicyReplay:
+    """The episode, and what ran it.
+
+    Attributes:
+        run: ``run-<id>``.
+        status: the run's status (an unfinished run's policy is its last checkpoint's).
+        checkpoint_step: the environment steps of the checkpoint that ran.
+        pushes: whether the episode was pushed (as the run trained).
+        episode: the episode's measures, return and length.
+        video_frames: frames written to the video (None without one).
+    """
+
+    run: str
+    status: str
+    checkpoint_step: int
+    pushes: bool
+    episode: PolicyEpisode
+    video_frames: int | None = None
+
+
+def replay_policy(request: PolicyReplayRequest) -> PolicyReplay:
+    """Run one episode of the stored run's deterministic policy.
+
+    Raises:
+        StorageError: missing or broken storage.
+        StudyError: no such run, one without a saved policy, a model file missing or broken.
+        ConfigError: a bad seed or video file, a run of another gait than ``gait``, no display
+            for ``gui``.
+    """
+    with opened_run_storage(request.storage) as storage, session_scope(storage.engine) as session:
+        run = get_run(session, request.run_id)
+        session.expunge(run)
+    if request.gait is not None and request.gait != run.gait:
+        raise ConfigError(f"run {run.id} is a {run.gait} policy, not {request.gait}")
+    if not run.model_path:
+        raise StudyError(f"run {run.id} has no saved policy yet")
+    env = _env(run, request)
+    try:
+        model = load_model(Path(run.model_path), f"run {run.id}'s model", REPLAY_ADVICE, fits=env, device="cpu")
+        episode, frames = _episode(model, env, request.seed, request.video, f"{run.name} {run.gait}")
+    finally:
+        env.close()
+    return PolicyReplay(run.name, run.status, run.checkpoint_step, env.push is not None, episode, frames)
+
+
+def _env(run: RlRun, request: PolicyReplayRequest) -> Any:
+    """The run's env as it trained, on a PyBullet model with a window for ``gui``, rendering for a video."""
+    from bertctl.rl.env import ResidualCpgEnv
+    from bertctl.robot.pybullet_sim import PyBulletSim, SimSettings
+
+    def backend() -> Any:
+        return PyBulletSim(SimSettings(gui=request.gui))
+
+    render_mode = "rgb_array" if request.video is not None else None
+    return ResidualCpgEnv(**env_kwargs(env_spec_of(run)["kwargs"]), backend_factory=backend, render_mode=render_mode)
+
+
+def _episode(model: Any, env: Any, seed: int, video: Path | None, label: str) -> tuple[PolicyEpisode, int | None]:
+    """One deterministic episode (as the policy evaluation runs it), filmed into ``video``."""
+    from bertctl.robot.simulation import filming
+
+    obs, _ = env.reset(seed=seed)
+    with contextlib.ExitStack() as stack:
+        film = None
+        if video is not None:
+            film = stack.enter_context(filming(video, env.backend, label, env.settings.duration_s))
+            film(env.rollout)
+        episode_return, steps, done = 0.0, 0, False
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, reward, terminated, truncated, _ = env.step(action)
+            episode_return, steps, done = episode_return + float(reward), steps + 1, terminated or truncated
+            if film is not None:
+                film(env.rollout)
+    result = env.episode_result(seed)
+    measures = {f.name: getattr(result, f.name) for f in fields(result)}
+    episode = PolicyEpisode(**measures, episode_return=episode_return, episode_steps=steps)
+    return episode, film.frames if film is not None else None

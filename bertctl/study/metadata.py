@@ -1,0 +1,133 @@
+"""What bertctl knows about a study besides its trials: the configuration it ran with (the
+study file, the robot model), its command history, and the candidate ``evaluate`` found most
+reliable.
+
+They live in bertctl's tables, keyed by the study's name: ``bertctl_study_meta`` (one JSON
+value per key) and ``bertctl_invocations`` (one row per command, so that commands running at
+once never lose each other's entry). The study itself carries one short attribute,
+``bertctl_gait``, so ``optuna studies`` and optuna-dashboard show a line, not a study file.
+
+Files written before schema 3 kept these as study attributes (``bertctl_config``,
+``bertctl_invocations``, ``bertctl_version``, ``bertctl_optimized_cpg``). The first write of
+this version moves them into the tables (``create_tables``); every reader here falls back to
+them in a file this version never wrote to.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+from dataclasses import asdict
+from typing import Any
+
+import sqlalchemy as sa
+
+from bertctl import __version__
+from bertctl.core.config import GaitConfig
+from bertctl.errors import DuplicateKeyError
+from bertctl.study.optuna_access import engine_of
+from bertctl.study.sessions import session_scope
+from bertctl.study.tables import CONFIG_KEY, LEGACY_ATTRS, OPTIMIZED_KEY, Invocation, StudyMeta, replace_study_fact
+
+__all__ = [
+    "CONFIG_KEY",
+    "LEGACY_ATTRS",
+    "OPTIMIZED_KEY",
+    "optimized_cpg",
+    "provenance",
+    "record_invocation",
+    "set_optimized_cpg",
+    "study_config",
+    "study_invocations",
+]
+
+_HISTORY_ATTR = "bertctl_invocations"
+
+
+def provenance(gait: GaitConfig, robot: dict[str, Any]) -> dict[str, Any]:
+    """What a study records about its configuration: the gait file and the robot model."""
+    return {
+        "gait": gait.name,
+        "pattern": gait.pattern,
+        "objective": gait.objective,
+        "hand_tuned": gait.hand_tuned.as_dict(),
+        "pronk_weights": asdict(gait.pronk_weights),
+        "search_space": gait.search_space.as_dict(),
+        "study_file": gait.source.read_text(encoding="utf-8"),
+        "robot": robot,
+    }
+
+
+def record_invocation(study: Any, command_line: str, config: dict[str, Any] | None, extra: dict[str, Any]) -> None:
+    """Add this command to the study's history (a row of its own), with the version it ran
+    with; ``config``, where given, becomes the study's configuration.
+
+    Raises:
+        StorageError, StorageFault: the database refused the write.
+    """
+    engine = engine_of(study)
+    with session_scope(engine) as session:
+        session.add(
+            Invocation(
+                study_name=study.study_name,
+                command_line=command_line,
+                bertctl_version=__version__,
+                started_at=dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+                details_json=json.dumps(extra),
+            )
+        )
+    if config is not None:
+        _put(engine, study.study_name, CONFIG_KEY, config)
+
+
+def set_optimized_cpg(study: Any, optimized: dict[str, Any]) -> None:
+    """Record the candidate ``evaluate`` found most reliable (``optimized_cpg`` reads it)."""
+    _put(engine_of(study), study.study_name, OPTIMIZED_KEY, optimized)
+
+
+def optimized_cpg(study: Any) -> dict[str, Any] | None:
+    """The candidate ``evaluate`` found most reliable, as the study attribute
+    ``bertctl_optimized_cpg`` held it (``candidate``, ``trial_number``, ``params``,
+    ``mean_objective``, ``episodes``), or None before any evaluation."""
+    return _fact(study, OPTIMIZED_KEY)
+
+
+def study_config(study: Any) -> dict[str, Any]:
+    """The configuration the study was last optimized with (``provenance``); {} if none."""
+    return _fact(study, CONFIG_KEY) or {}
+
+
+def study_invocations(study: Any) -> list[dict[str, Any]]:
+    """Every command that wrote to the study, oldest first, as the study attribute
+    ``bertctl_invocations`` held them (``command_line``, ``bertctl_version``, ``started_at``
+    and the command's options)."""
+    history = list(study.user_attrs.get(_HISTORY_ATTR, []))  # not moved yet: older than any row
+    engine = engine_of(study)
+    if sa.inspect(engine).has_table(Invocation.__tablename__):
+        with session_scope(engine) as session:
+            query = sa.select(Invocation).where(Invocation.study_name == study.study_name).order_by(Invocation.id)
+            history += [row.as_dict() for row in session.scalars(query)]
+    return history
+
+
+def _fact(study: Any, key: str) -> Any | None:
+    engine = engine_of(study)
+    if sa.inspect(engine).has_table(StudyMeta.__tablename__):
+        with session_scope(engine) as session:
+            row = session.get(StudyMeta, (study.study_name, key))
+            if row is not None:
+                return json.loads(row.value_json)
+    legacy = {moved: attr for attr, moved in LEGACY_ATTRS.items()}[key]
+    return study.user_attrs.get(legacy)
+
+
+def _put(engine: sa.Engine, study_name: str, key: str, value: Any) -> None:
+    """Replace one fact; of two processes writing it at once, the later one wins."""
+    for attempt in range(3):
+        try:
+            with session_scope(engine) as session:
+                replace_study_fact(session, study_name, key, value)
+            return
+        except DuplicateKeyError:  # PostgreSQL: the other process inserted it meanwhile
+            if attempt == 2:
+                raise

@@ -1,0 +1,218 @@
+"""The SQLite file behind a storage URL: what bertctl checks before it writes a byte, and how
+it creates a new one.
+
+A file is used only if it is a bertctl/Optuna database: empty of tables (new), holding only
+Optuna's and bertctl's tables (perhaps half created by another process right now), or a whole
+Optuna schema (a ``version_info`` and an ``alembic_version`` row) beside tables of its own.
+Anything else (a zero-byte file, text, another program's database, even one with a table
+called ``studies``) is refused before anything is written, and so is a damaged file (SQLite's
+``quick_check``). A new file is created whole, in WAL mode, under a temporary name and linked
+into place, so that another process never meets it empty.
+
+A lock held by another process is waited for up to the SQLite timeout; a wait longer than
+``LOCK_NOTICE_S`` is announced once (a warning on bertctl's log, which the CLI shows on stderr).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import sqlite3
+from collections.abc import Callable
+from pathlib import Path
+from typing import TypeVar
+
+from bertctl.errors import StorageError, StorageFault
+from bertctl.study.sessions import SQLITE_TIMEOUT_ENV, fault_reason, is_fault, sqlite_timeout_s
+
+__all__ = [
+    "LOCK_NOTICE_S",
+    "OPTUNA_TABLES",
+    "check_integrity",
+    "check_sqlite_file",
+    "create_sqlite_file",
+    "prepare_for_writes",
+]
+
+log = logging.getLogger(__name__)
+_T = TypeVar("_T")
+
+SQLITE_MAGIC = b"SQLite format 3\x00"
+LOCK_NOTICE_S = 3.0
+# Optuna's tables (its RDB schema, 4.x and 5.x), alembic's version table among them.
+OPTUNA_TABLES = frozenset(
+    {
+        "alembic_version",
+        "studies",
+        "study_directions",
+        "study_system_attributes",
+        "study_user_attributes",
+        "trial_heartbeats",
+        "trial_intermediate_values",
+        "trial_params",
+        "trial_system_attributes",
+        "trial_user_attributes",
+        "trial_values",
+        "trials",
+        "version_info",
+    }
+)
+# Columns that only Optuna's tables of these names have (a table called ``studies`` is common).
+_KEY_COLUMNS = {
+    "studies": {"study_id", "study_name"},
+    "trials": {"trial_id", "number", "study_id", "state"},
+    "version_info": {"version_info_id", "schema_version", "library_version"},
+    "alembic_version": {"version_num"},
+}
+_REPAIR = "Restore it from a backup, or try `sqlite3 {path} .recover`"
+_told_waiting = False
+
+
+def _bertctl_tables() -> frozenset[str]:
+    from bertctl.study.tables import Base
+
+    return frozenset(Base.metadata.tables)
+
+
+def check_sqlite_file(path: Path) -> None:
+    """Refuse an existing file that is not a bertctl/Optuna SQLite database; read only.
+
+    Raises:
+        StorageError: a zero-byte file, not SQLite, another program's database, unreadable.
+        StorageFault: locked by another process past the timeout.
+    """
+    try:
+        with open(path, "rb") as handle:
+            header = handle.read(len(SQLITE_MAGIC))
+    except OSError as exc:
+        raise StorageError(f"cannot read storage file {path}: {exc.strerror}") from None
+    if not header:
+        raise StorageError(
+            f"{path} is an empty file (0 bytes), not a study database: delete it to start a new study there, "
+            "or give another --storage"
+        )
+    if header != SQLITE_MAGIC:
+        raise StorageError(f"{path} is not an SQLite database")
+    reason = _read_only(path, _foreign_reason)
+    if reason:
+        raise StorageError(f"{path} is an SQLite database of something else ({reason}); left alone")
+
+
+def check_integrity(path: Path) -> None:
+    """SQLite's ``quick_check`` of an existing file (0.1 s for 50 MB), before anything writes to it.
+
+    Raises:
+        StorageError: the file is damaged.
+        StorageFault: locked by another process past the timeout.
+    """
+    rows = _read_only(path, lambda connection: [r[0] for r in connection.execute("PRAGMA quick_check")])
+    if rows != ["ok"]:
+        first = " ".join(str(rows[0]).replace("*** in database main ***", "").split()) if rows else "no answer"
+        raise StorageError(
+            f"{path} is damaged (SQLite's quick_check: {first}); nothing was written. {_REPAIR.format(path=path)}"
+        )
+
+
+def _read_only(path: Path, read: Callable[[sqlite3.Connection], _T]) -> _T:
+    """``read`` on a read-only connection, waiting for another process's lock (announced once)."""
+
+    def attempt(timeout_s: float) -> _T:
+        uri = f"file:{path}?mode=ro"
+        with contextlib.closing(sqlite3.connect(uri, uri=True, timeout=timeout_s)) as connection:
+            return read(connection)
+
+    try:
+        return _waiting(path, attempt)
+    except sqlite3.Error as exc:
+        if is_fault(exc):
+            raise StorageFault(f"cannot read {path} now: {fault_reason(exc)}") from None
+        if "malformed" in str(exc):
+            raise StorageError(f"{path} is damaged ({exc}); nothing was written. {_REPAIR.format(path=path)}") from None
+        raise StorageError(f"cannot read {path}: {exc}") from None
+
+
+def _foreign_reason(connection: sqlite3.Connection) -> str | None:
+    """Why the database is not bertctl's or Optuna's, or None if it is (or is new)."""
+    names = connection.execute("SELECT name FROM sqlite_master WHERE type='table'").fetchall()
+    tables = {n for (n,) in names if not n.startswith("sqlite_")}
+    for table, needed in _KEY_COLUMNS.items():
+        if table in tables:
+            columns = {row[1] for row in connection.execute(f'PRAGMA table_info("{table}")')}
+            if not needed <= columns:
+                return f"its table {table!r} is not Optuna's"
+    unknown = sorted(tables - OPTUNA_TABLES - _bertctl_tables())
+    if not unknown:
+        return None  # new, ours, or being created by another process
+    if {"version_info", "alembic_version", "studies", "trials"} <= tables and all(
+        connection.execute(f"SELECT count(*) FROM {t}").fetchone()[0] for t in ("version_info", "alembic_version")
+    ):
+        return None  # a whole Optuna schema, with tables of someone's own beside it
+    shown = ", ".join(unknown[:3]) + (", ..." if len(unknown) > 3 else "")
+    return f"no Optuna schema; tables {shown}"
+
+
+def create_sqlite_file(path: Path) -> None:
+    """A new, empty database in WAL mode at ``path``, unless another process made one first.
+
+    Raises:
+        StorageError: the folder cannot be written.
+    """
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.new")
+    try:
+        _new_wal_database(temporary)
+        try:
+            os.link(temporary, path)
+        except FileExistsError:
+            pass  # another process created it meanwhile: the same kind of file
+        except OSError:  # a filesystem without hard links: create it in place
+            _new_wal_database(path)
+    except sqlite3.Error as exc:
+        raise StorageError(f"cannot create {path}: {exc}") from None
+    finally:
+        with contextlib.suppress(OSError):
+            temporary.unlink()
+
+
+def _new_wal_database(path: Path) -> None:
+    with contextlib.closing(sqlite3.connect(path, timeout=sqlite_timeout_s())) as connection:
+        connection.execute("PRAGMA journal_mode=WAL")  # writes the header: the file is never empty
+
+
+def prepare_for_writes(path: Path) -> None:
+    """Wait for another process's write lock (announced once), then switch the file to WAL,
+    which lets readers and one writer work at once; the mode is stored in the file.
+
+    Raises:
+        sqlite3.Error: a lock held past the timeout, a read-only file (the caller sorts them).
+    """
+
+    def attempt(timeout_s: float) -> None:
+        with contextlib.closing(sqlite3.connect(path, timeout=timeout_s, isolation_level=None)) as connection:
+            connection.execute("BEGIN IMMEDIATE")  # waits for any other writer; writes nothing
+            connection.execute("ROLLBACK")
+            connection.execute("PRAGMA journal_mode=WAL")
+
+    _waiting(path, attempt)
+
+
+def _waiting(path: Path, attempt: Callable[[float], _T]) -> _T:
+    """``attempt(timeout_s)`` within the SQLite timeout; the first ``LOCK_NOTICE_S`` seconds
+    quietly, then, if another process still holds its lock, once more after saying so."""
+    global _told_waiting
+    total_s = sqlite_timeout_s()
+    first_s = min(total_s, LOCK_NOTICE_S)
+    try:
+        return attempt(first_s)
+    except sqlite3.OperationalError as exc:
+        if "locked" not in str(exc).lower() or total_s <= first_s:
+            raise
+    if not _told_waiting:
+        _told_waiting = True
+        log.warning(
+            "waiting for %s: another process holds a lock on it (up to %g s more; %s sets the timeout)",
+            path,
+            total_s - first_s,
+            SQLITE_TIMEOUT_ENV,
+        )
+    return attempt(total_s - first_s)
