@@ -74,6 +74,47 @@ def test_train_residual_seed_help_names_what_it_seeds(capfd: pytest.CaptureFixtu
     assert "sampler" not in seed.help and "learner" in seed.help
 
 
+def test_both_training_commands_keep_the_replay_buffer_on_request(
+    capfd: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from bertctl.cli import rl_commands
+
+    requests = []
+
+    def stopped(request: object, *_: object) -> None:
+        requests.append(request)
+        raise typer.Exit(0)
+
+    monkeypatch.setattr(rl_commands, "train", stopped)
+    for args in (["train-residual"], ["train-scratch", "trot"]):
+        assert run_cli(capfd, *args, "--keep-replay-buffer")[0] == 0
+        assert run_cli(capfd, *args)[0] == 0
+    assert [r.keep_replay_buffer for r in requests] == [True, False, True, False]  # type: ignore[attr-defined]
+
+
+def test_report_no_clips_reaches_the_request(
+    capfd: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from bertctl.cli import report_commands
+
+    requests = []
+
+    def stopped(request: object) -> None:
+        requests.append(request)
+        raise typer.Exit(0)
+
+    monkeypatch.setattr(report_commands, "build_report", stopped)
+    assert run_cli(capfd, "report", "--no-clips")[0] == 0 and run_cli(capfd, "report")[0] == 0
+    assert [(r.figures, r.clips) for r in requests] == [(True, False), (True, True)]  # type: ignore[attr-defined]
+
+
+def test_the_backend_help_names_the_fake_robot() -> None:
+    command = typer.main.get_command(app)
+    for name in ("optimize", "evaluate"):
+        backend = next(p for p in command.commands[name].params if p.name == "backend")  # type: ignore[attr-defined]
+        assert "fake (a numpy stand-in for testing the tooling)" in backend.help, name
+
+
 @pytest.mark.sim
 def test_simulate_json_is_one_object_with_the_metrics(capfd: pytest.CaptureFixture[str]) -> None:
     code, out, err = run_cli(capfd, "simulate", "pronk", "--seconds", "1", "--seed", "3", "--json")
@@ -158,8 +199,11 @@ def test_bad_input_from_a_real_process_has_no_traceback(tmp_path: Path) -> None:
 def test_gaits_lists_the_study_files(capfd: pytest.CaptureFixture[str]) -> None:
     code, out, _ = run_cli(capfd, "gaits", "--json")
     assert code == 0
-    names = {g["gait"] for g in json.loads(out)}
-    assert {"trot", "pronk"} <= names
+    gaits = {g["gait"]: g for g in json.loads(out)}
+    assert {"trot", "pronk"} <= set(gaits)
+    assert gaits["trot"]["param_sets"][:1] == ["hand-tuned"] and "paper-optimized" in gaits["trot"]["param_sets"]
+    code, out, _ = run_cli(capfd, "gaits")
+    assert code == 0 and "parameter sets" in out and "paper-optimized" in out
 
 
 def test_bare_command_prints_help(capfd: pytest.CaptureFixture[str]) -> None:

@@ -103,17 +103,20 @@ def test_layouts_follow_the_paper_and_empty_columns_say_why(db: Path, tmp_path: 
 @pytest.mark.sim
 def test_every_format_is_written(db: Path, tmp_path: Path) -> None:
     out = tmp_path / "r"
-    result = build_report(ReportRequest(storage=str(db), out=out))
+    result = build_report(ReportRequest(storage=str(db), out=out, clips=False))
     names = {p.name for p in result.files}
-    assert {"tables.md", "tables.csv", "tables.tex", "tables.json", "report.html"} <= names
+    assert {"tables.md", "tables.csv", "tables.tex", "tables.json", "summary.json", "report.html"} <= names
     assert {"trot-optimization-history.png", "trot-gait-pattern.svg", "pronk-pronk-energy.png"} <= names
     assert all(p.stat().st_size > 0 for p in result.files)
     latex = (out / "tables.tex").read_text()
     assert r"\toprule" in latex and r"\bottomrule" in latex
     markdown = (out / "tables.md").read_text()
     assert "| Speed (m/s)" in markdown and "because no RL run" in markdown
+    assert "| Swing duration (s)" in markdown and "(most reliable)" in markdown
+    assert "paper optimized" in markdown and "optimized / hand-tuned mean speed:" in markdown
     records = list(csv.DictReader(io.StringIO((out / "tables.csv").read_text())))
     assert len(records) == 2 * 5 + 6 * 4  # Table I cells + Table II cells
+    assert all(r["count"] != "" for r in records)
     html = (out / "report.html").read_text()
     sources = re.findall(r'src="([^"]+)"', html)
     assert sources and all(s.startswith("data:image/png;base64,") for s in sources)  # self-contained
@@ -124,8 +127,9 @@ def test_every_format_is_written(db: Path, tmp_path: Path) -> None:
 def test_a_missing_trajectory_is_recorded_once(db: Path, tmp_path: Path) -> None:
     first = build_report(ReportRequest(storage=str(db), out=tmp_path / "a", formats=("md",)))
     assert sorted(first.recorded_trajectories) == [f"pronk/{_optimized(db, 'pronk')}", f"trot/{_optimized(db, 'trot')}"]
+    assert len(first.rendered_clips) == 4  # hand-tuned and optimized of each study; no RL run
     second = build_report(ReportRequest(storage=str(db), out=tmp_path / "b", formats=("md",)))
-    assert second.recorded_trajectories == []
+    assert second.recorded_trajectories == [] and second.rendered_clips == []
 
 
 def _optimized(db: Path, study: str) -> str:
@@ -160,7 +164,10 @@ def test_the_html_report_renders_in_headless_chromium(db: Path, tmp_path: Path) 
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "Table I: trot" in proc.stdout and "Table II: pronk" in proc.stdout
-    assert proc.stdout.count("<img") == 7  # 3 trot figures + 4 pronk figures
+    assert proc.stdout.count("CPG parameters: hand-tuned against optimized") == 2
+    assert proc.stdout.count("Evaluated candidates: the 5 best") == 2 and "Swing duration (s)" in proc.stdout
+    assert proc.stdout.count("<img") == 7 + 4  # 3 trot + 4 pronk figures, 2 clips per study
+    assert proc.stdout.count('src="data:image/gif;base64,') == 4
     assert "Uncaught" not in proc.stderr and "Failed to load resource" not in proc.stderr
 
 
@@ -220,3 +227,23 @@ def test_studies_and_trials_list_what_is_stored(db: Path) -> None:
         "omega_swing_radps",
         "omega_stance_radps",
     }
+
+
+def test_numbers_are_shown_with_three_significant_digits_and_ratios_have_intervals() -> None:
+    from bertctl.core.stats import bootstrap_ratio, significant
+
+    shown = [significant(v) for v in (0.0273, 29.14, 1234.5, 1.234e-5, 0.14, float("nan"), None, 3)]
+    assert shown == ["0.0273", "29.1", "1234", "1.23e-05", "0.140", "—", "—", "3"]
+    ratio = bootstrap_ratio([2.0, 2.2, 2.1], [1.0, 1.1, 0.9])
+    assert ratio.mean == pytest.approx(2.1) and ratio.low < ratio.mean < ratio.high and ratio.n == 3
+    assert bootstrap_ratio([], [1.0]).n == 0
+
+
+def test_contact_chatter_is_debounced() -> None:
+    import numpy as np
+
+    from bertctl.report.figures import debounced
+
+    mask = np.array([1, 1, 1, 0, 1, 1, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 1], dtype=bool)
+    out = debounced(mask, min_samples=2)
+    assert out.tolist() == [1, 1, 1, 1, 1, 1, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 1]

@@ -153,3 +153,18 @@ def test_the_env_renders_nothing_by_default_and_refuses_unknown_modes() -> None:
         env.close()
     with pytest.raises(ConfigError, match="render_mode"):
         ResidualCpgEnv("trot", load_gait("trot").hand_tuned, render_mode="human")
+
+
+def test_a_backend_renders_only_if_it_declares_so(sim: PyBulletSim, tmp_path: Path) -> None:
+    from bertctl.robot.backend import supports_render
+    from bertctl.robot.video import film
+
+    class Undeclared(FakeBackend):
+        def render_rgb(self, camera: CameraSettings | None = None) -> np.ndarray:
+            return np.zeros((2, 2, 3), np.uint8)
+
+    assert PyBulletSim.supports_render is True and supports_render(sim)
+    assert not supports_render(Undeclared()) and not supports_render(FakeBackend())
+    with pytest.raises(ConfigError, match="cannot render"), film(tmp_path / "a.gif", Undeclared(), "trot", 1.0):
+        pass
+    assert list(tmp_path.iterdir()) == []

@@ -32,14 +32,18 @@ TRIAL_COLUMNS = (
     Column("speed_mps", "speed (m/s)", _field("speed_mps")),
     Column("mean_ratio", "R", _field("mean_ratio")),
     Column("termination", "end", _field("termination"), justify="left"),
+    Column("note", "note", lambda row: row.get("note") or "", justify="left"),
     Column("max_motor_velocity_radps", "max motor (rad/s)", _field("max_motor_velocity_radps"), default=False),
     Column("wall_s", "wall (s)", _field("wall_s"), default=False),
 )
 
 
 def trials_table(rows: list[dict[str, Any]], wide: bool = False, columns: str | None = None) -> Table:
-    """One row per trial (``list_trials``): its number, state, value, speed, ratio R and how it
-    ended; ``wide`` adds the CPG parameters, ``columns`` may name any metric or parameter."""
+    """One row per trial (``list_trials``): its number, state, value, speed, ratio R, how it
+    ended and its note (the best and the most reliable trial, explained in the caption);
+    ``wide`` adds the CPG parameters, ``columns`` may name any metric or parameter."""
+    from bertctl.study import BEST_VS_RELIABLE
+
     params = list(rows[0]["params"]) if rows else []
     everything = [*TRIAL_COLUMNS, *(_param_column(name) for name in params)]
 
@@ -47,7 +51,11 @@ def trials_table(rows: list[dict[str, Any]], wide: bool = False, columns: str | 
         known = not rows or any(name in row or name in row["params"] for row in rows)
         return _param_column(name) if known else None
 
-    return listing_table("Trials", pick_columns(everything, wide, columns, extra), rows)
+    picked = pick_columns(everything, wide, columns, extra)
+    table = listing_table("Trials", picked, rows)
+    if any(c.key == "note" for c in picked) and any(row.get("note") for row in rows):
+        table.caption, table.caption_justify = BEST_VS_RELIABLE, "left"
+    return table
 
 
 def _param_column(name: str) -> Column:
@@ -109,16 +117,24 @@ def presets_table(presets: Iterable[RlPreset], wide: bool = False, columns: str 
 
 
 def gait_rows(configs: list[GaitConfig]) -> list[dict[str, Any]]:
-    """What ``gaits --json`` prints: each gait's pattern, objective and hand-tuned parameters."""
+    """What ``gaits --json`` prints: each gait's pattern, objective, hand-tuned parameters and
+    the names of its parameter sets (``simulate --params NAME``)."""
     return [
-        {"gait": c.name, "pattern": c.pattern, "objective": c.objective, "hand_tuned": c.hand_tuned.as_dict()}
+        {
+            "gait": c.name,
+            "pattern": c.pattern,
+            "objective": c.objective,
+            "hand_tuned": c.hand_tuned.as_dict(),
+            "param_sets": c.param_set_names,
+        }
         for c in configs
     ]
 
 
 def gaits_table(configs: list[GaitConfig]) -> Table:
-    """One column per gait, one row per fact: its pattern, objective, trial budget and each
-    hand-tuned parameter (so that it fits 80 characters however long the names are)."""
+    """One column per gait, one row per fact: its pattern, objective, trial budget, its named
+    parameter sets and each hand-tuned parameter (so that it fits 80 characters however long
+    the names are)."""
     table = new_table("Gaits (studies/*.toml), hand-tuned")
     add_column(table, "")
     for c in configs:
@@ -126,6 +142,7 @@ def gaits_table(configs: list[GaitConfig]) -> Table:
     table.add_row("pattern", *(c.pattern for c in configs))
     table.add_row("objective", *(c.objective for c in configs))
     table.add_row("trials (paper)", *(fmt(c.paper_trials) for c in configs))
+    table.add_row("parameter sets", *(", ".join(c.param_set_names) for c in configs))
     for name in configs[0].hand_tuned.names() if configs else ():
         table.add_row(label(name), *(fmt(c.hand_tuned.as_dict()[name]) for c in configs))
     return table

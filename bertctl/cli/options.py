@@ -25,6 +25,7 @@ __all__ = [
     "GaitArg",
     "JobsOpt",
     "JsonOpt",
+    "KeepBufferOpt",
     "PresetOpt",
     "ReportDirOpt",
     "ResumeOpt",
@@ -65,7 +66,13 @@ ColumnsOpt = Annotated[
 ]
 
 # The robot trials run on.
-BackendOpt = Annotated[str, typer.Option(help="Where trials run: sim (PyBullet) or hardware (a robot driver).")]
+BackendOpt = Annotated[
+    str,
+    typer.Option(
+        help="Where trials run: sim (PyBullet), hardware (a robot driver) or fake (a numpy stand-in for "
+        "testing the tooling)."
+    ),
+]
 RobotOpt = Annotated[str | None, typer.Option(help="The robot driver's HOST:PORT (with --backend hardware).")]
 TokenOpt = Annotated[str | None, typer.Option(help="Shared token of the robot driver.", envvar="BERTCTL_ROBOT_TOKEN")]
 
@@ -83,6 +90,14 @@ ThreadsOpt = Annotated[int | None, typer.Option(help="torch CPU threads (default
 ControlOpt = Annotated[float, typer.Option(help="The policy's rate (Hz), in training and evaluation.")]
 TrainPushOpt = Annotated[bool, typer.Option("--pushes", help="Random lateral pushes in training and evaluation.")]
 DeviceOpt = Annotated[str, typer.Option(help="torch device: auto, cpu or cuda.")]
+KeepBufferOpt = Annotated[
+    bool,
+    typer.Option(
+        "--keep-replay-buffer",
+        help="Keep the replay buffer file once the run has finished (by default it is deleted after the "
+        "final evaluation; an interrupted run always keeps it for its resume).",
+    ),
+]
 
 
 def default_of(request: type, name: str) -> Any:

@@ -18,6 +18,7 @@ FormatsOpt = Annotated[
     list[str] | None, typer.Option("--format", help="md, csv, latex, html or json (repeatable; default: all).")
 ]
 NoFiguresOpt = Annotated[bool, typer.Option("--no-figures", help="Tables only.")]
+NoClipsOpt = Annotated[bool, typer.Option("--no-clips", help="Figures, but no GIF clips of the gaits.")]
 
 
 def report(
@@ -26,6 +27,7 @@ def report(
     out: ReportDirOpt = default_of(ReportRequest, "out"),
     storage: StorageOpt = None,
     no_figures: NoFiguresOpt = False,
+    no_clips: NoClipsOpt = False,
     as_json: JsonOpt = False,
 ) -> None:
     """Write the paper's tables (Table I for trot, Table II for pronk) and figures for studies.
@@ -35,7 +37,12 @@ def report(
     Example: bertctl report --study trot --format md --format html --out report
     """
     request = ReportRequest(
-        studies=tuple(study or ()), storage=storage, formats=tuple(formats or FORMATS), out=out, figures=not no_figures
+        studies=tuple(study or ()),
+        storage=storage,
+        formats=tuple(formats or FORMATS),
+        out=out,
+        figures=not no_figures,
+        clips=not no_clips,
     )
     result = build_report(request)
     if as_json:

@@ -21,6 +21,7 @@ from bertctl.cli.options import (
     EvalEpisodesOpt,
     GaitArg,
     JsonOpt,
+    KeepBufferOpt,
     PresetOpt,
     ResumeOpt,
     StepsOpt,
@@ -67,6 +68,7 @@ def train_residual(
     pushes: TrainPushOpt = default_of(TrainRequest, "pushes"),
     torch_threads: ThreadsOpt = None,
     device: DeviceOpt = default_of(TrainRequest, "device"),
+    keep_replay_buffer: KeepBufferOpt = default_of(TrainRequest, "keep_replay_buffer"),
     as_json: JsonOpt = False,
 ) -> None:
     """Learn residual foot offsets on top of a CPG with TQC + gSDE (default preset: the RL Zoo's).
@@ -93,6 +95,7 @@ def train_scratch(
     pushes: TrainPushOpt = default_of(TrainRequest, "pushes"),
     torch_threads: ThreadsOpt = None,
     device: DeviceOpt = default_of(TrainRequest, "device"),
+    keep_replay_buffer: KeepBufferOpt = default_of(TrainRequest, "keep_replay_buffer"),
     as_json: JsonOpt = False,
 ) -> None:
     """Train the RL baseline without a CPG: TQC whose actions are foot targets.

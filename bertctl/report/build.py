@@ -1,29 +1,25 @@
 """``bertctl report``: the paper's tables and figures, regenerated from what a study stores.
 
-Tables come from the evaluation episodes only (``bertctl.report.tables``). Figures: the
-optimization history, and, from a recorded trajectory of the optimized candidate (or the
-hand-tuned gait before any evaluation), the gait pattern, joint against motor velocity of the
-front-right leg, and for pronking studies the energy over one cycle. A trajectory that is not
-stored yet is simulated once from the candidate's stored parameters and seed, then kept in
-``bertctl_trajectories``. Everything lands in ``--out``: the tables in each format, PNG and SVG
-figures, and one self-contained HTML file.
+Tables come from the evaluation episodes only: first the CPG parameters in human units and the
+evaluated candidates (``bertctl.report.candidates``), then the paper's Tables I/II
+(``bertctl.report.tables``). Figures and clips (``bertctl.report.figure_set``) come from
+trajectories and clips simulated once and kept in ``bertctl_trajectories``. Everything lands
+in ``--out``: the tables in each format, PNG and SVG figures, and one self-contained HTML file
+(``bertctl.report.page``) with the clips embedded.
 """
 
 from __future__ import annotations
 
-import base64
-import datetime as dt
 import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from sqlalchemy.exc import SQLAlchemyError
 
-from bertctl import __version__
 from bertctl.errors import ConfigError, StorageError, StudyError
+from bertctl.report.candidates import SummaryTable, candidate_table, evaluated_names, parameter_table, render_summaries
 from bertctl.report.tables import FORMATS, ReportTable, build_table, render_tables
 from bertctl.study.optuna_access import study_id_of
 from bertctl.study.storage import (
@@ -43,13 +39,15 @@ EXTENSIONS = {"md": "md", "csv": "csv", "latex": "tex", "html": "html", "json": 
 
 @dataclass(frozen=True)
 class ReportRequest:
-    """What ``bertctl report`` was asked for; an empty ``studies`` means every study."""
+    """What ``bertctl report`` was asked for; an empty ``studies`` means every study.
+    ``figures`` False skips figures and clips; ``clips`` False skips only the clips."""
 
     studies: tuple[str, ...] = ()
     storage: str | None = None
     formats: tuple[str, ...] = FORMATS
     out: Path = Path("report")
     figures: bool = True
+    clips: bool = True
 
     def __post_init__(self) -> None:
         from bertctl.errors import UnknownNameError
@@ -71,6 +69,7 @@ class ReportResult:
     tables: list[ReportTable]
     wall_s: float = 0.0
     recorded_trajectories: list[str] = field(default_factory=list)
+    rendered_clips: list[str] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
         """Plain JSON-able data."""
@@ -80,6 +79,7 @@ class ReportResult:
             "tables": [t.as_dict() for t in self.tables],
             "wall_s": self.wall_s,
             "recorded_trajectories": self.recorded_trajectories,
+            "rendered_clips": self.rendered_clips,
         }
 
 
@@ -118,6 +118,7 @@ class _StudyData:
     runs: list[Any] = field(default_factory=list)
     push_table: ReportTable | None = None
     chosen: dict[str, Any] = field(default_factory=dict)  # the optimized CPG (``optimized_cpg``)
+    summaries: list[SummaryTable] = field(default_factory=list)  # parameters, evaluated candidates
 
     @property
     def tables(self) -> list[ReportTable]:
@@ -177,13 +178,14 @@ def _load(storage: Any, name: str) -> _StudyData:
     gait_name = study.user_attrs.get(GAIT_ATTR)
     if gait_name is None:
         raise StudyError(f"study {name!r} was not made by bertctl optimize")
-    with session_scope(storage.engine) as session:
-        episodes = episodes_of(session, name, condition=None)
-        runs = runs_of(session, name)
-        session.expunge_all()
     chosen = optimized_cpg(study) or {}
     optimized = chosen.get("candidate")
     gait = load_gait(gait_name)
+    with session_scope(storage.engine) as session:
+        episodes = episodes_of(session, name, condition=None)
+        runs = runs_of(session, name)
+        summaries = _summaries(session, name, gait, episodes, trials, chosen)
+        session.expunge_all()
     # a finished run's final evaluation fills an RL column; an unfinished run's evaluated
     # checkpoint only where no run of that column finished, and its source says so
     notes = {r.id: f"preset {r.preset}, {r.steps_done} of {r.steps_target} env steps, seed {r.seed}" for r in runs}
@@ -194,7 +196,31 @@ def _load(storage: Any, name: str) -> _StudyData:
     if any(e.condition == CONDITION_PUSH for e in episodes):
         push_table = build_table(name, gait.name, episodes, optimized, CONDITION_PUSH, notes, finished, best)
     nominal = [e for e in episodes if e.condition != CONDITION_PUSH]
-    return _StudyData(name, gait, study, trials, nominal, optimized, table, runs, push_table, chosen)
+    return _StudyData(name, gait, study, trials, nominal, optimized, table, runs, push_table, chosen, summaries)
+
+
+def _summaries(
+    session: Any, name: str, gait: Any, episodes: list[Any], trials: list[_Finished], chosen: dict[str, Any]
+) -> list[SummaryTable]:
+    """The parameter table and ``evaluate``'s candidate table, from the nominal episodes."""
+    from bertctl.study.episodes import HAND_TUNED, candidate_stats
+    from bertctl.study.tables import CONDITION_NOMINAL
+
+    nominal = [e for e in episodes if e.condition == CONDITION_NOMINAL]
+    values = {f"trial-{t.number}": t.value for t in trials}
+    stats = [
+        candidate_stats(session, name, c, int(c.split("-")[1]) if c in values else None, {}, values.get(c))
+        for c in evaluated_names(nominal)
+    ]
+    hand = (
+        candidate_stats(session, name, HAND_TUNED, None, {}, None)
+        if any(e.candidate == HAND_TUNED for e in nominal)
+        else None
+    )
+    return [
+        parameter_table(name, gait, chosen or None, nominal),
+        candidate_table(name, gait, stats, hand, chosen.get("candidate")),
+    ]
 
 
 def build_report(request: ReportRequest) -> ReportResult:
@@ -210,21 +236,51 @@ def build_report(request: ReportRequest) -> ReportResult:
         studies = _load_studies(storage, url, request.studies)
         out = _prepare_out(Path(request.out))
         result = ReportResult(out=out, files=[], tables=[t for s in studies for t in s.tables])
-        figures: dict[str, list[tuple[str, Path]]] = {}
-        if request.figures:
-            for data in studies:
-                figures[data.name] = _figures(storage, data, out, result)
+        media = _media(storage, url, studies, request, result)
         for fmt in request.formats:
-            path = out / f"tables.{EXTENSIONS[fmt]}"
-            if fmt == "html":
-                path = out / "report.html"
-                text = _html(studies, figures, url)
-            else:
-                text = render_tables(result.tables, fmt)
-            path.write_text(text, encoding="utf-8")
-            result.files.append(path)
+            _write(out, fmt, studies, media, url, result)
     result.wall_s = time.perf_counter() - start
     return result
+
+
+def _media(
+    storage: Any, url: str, studies: list[_StudyData], request: ReportRequest, result: ReportResult
+) -> dict[str, list[Any]]:
+    """Each study's figures (written into ``out``) and clips."""
+    from bertctl.report.figure_set import Media, study_clips, study_figures
+
+    made, media = Media(), {}
+    if request.figures:
+        for data in studies:
+            media[data.name] = study_figures(storage, data, result.out, made)
+            result.files += [m.path for m in media[data.name]] + [m.path.with_suffix(".svg") for m in media[data.name]]
+            if request.clips:
+                media[data.name] += study_clips(storage, url, data, made)
+    result.recorded_trajectories, result.rendered_clips = made.recorded_trajectories, made.rendered_clips
+    return media
+
+
+def _write(
+    out: Path, fmt: str, studies: list[_StudyData], media: dict[str, list[Any]], url: str, result: ReportResult
+) -> None:
+    """One format's file(s): ``tables.<ext>`` (and ``summary.json``), or ``report.html``."""
+    from bertctl.report.page import html_page
+
+    summaries = [t for s in studies for t in s.summaries]
+    path = out / f"tables.{EXTENSIONS[fmt]}"
+    if fmt == "html":
+        path = out / "report.html"
+        text = html_page(studies, media, display_url(url))
+    elif fmt in ("md", "latex"):
+        text = render_summaries(summaries, fmt) + "\n" + render_tables(result.tables, fmt)
+    else:
+        text = render_tables(result.tables, fmt)
+    if fmt == "json":
+        extra = out / "summary.json"
+        extra.write_text(json.dumps([t.as_dict() for t in summaries], indent=1, allow_nan=False), encoding="utf-8")
+        result.files.append(extra)
+    path.write_text(text, encoding="utf-8")
+    result.files.append(path)
 
 
 def _load_studies(storage: Any, url: str, requested: tuple[str, ...]) -> list[_StudyData]:
@@ -243,126 +299,3 @@ def _load_studies(storage: Any, url: str, requested: tuple[str, ...]) -> list[_S
             raise storage_fault(exc) from None
         reason = database_reason(exc)
         raise StorageError(f"cannot read {display_url(url)} (try `optuna storage upgrade`): {reason}") from None
-
-
-def _hand_tuned_level(data: _StudyData) -> float | None:
-    hand = [e.objective for e in data.episodes if e.candidate == "hand-tuned"]
-    if hand:
-        return float(np.mean(hand))
-    baseline = [t.value for t in data.trials if t.baseline]
-    return baseline[0] if baseline else None
-
-
-def _figures(storage: Any, data: _StudyData, out: Path, result: ReportResult) -> list[tuple[str, Path]]:
-    from bertctl.report import figures
-
-    made: list[tuple[str, Path]] = []
-    ylabel = "mean forward speed (m/s)" if data.gait.objective == "forward_speed" else "episode reward"
-    fig = figures.optimization_history(
-        [t.number for t in data.trials],
-        [t.value for t in data.trials],
-        _hand_tuned_level(data),
-        f"Optimization history: study {data.name}",
-        ylabel,
-    )
-    made.append(("Optimization history", figures.save(fig, out, f"{data.name}-optimization-history")[0]))
-    candidate = data.optimized or "hand-tuned"
-    traj = _trajectory(storage, data, candidate, result)
-    label = f"{data.name}, {candidate}"
-    t, contacts = traj["time_s"], traj["foot_contacts"]
-    fig = figures.gait_pattern(t, contacts, f"Gait pattern ({label}): stance dark, swing light")
-    made.append(("Gait pattern", figures.save(fig, out, f"{data.name}-gait-pattern")[0]))
-    window = (t >= t[-1] - 2.0) if t[-1] > 2.5 else np.ones_like(t, dtype=bool)
-    fig = figures.joint_vs_motor_velocity(
-        t[window],
-        traj["joint_velocity_radps"][window][:, :2],
-        traj["motor_velocity_radps"][window][:, :2],
-        contacts[window][:, 0],
-        f"Front-right leg, joint vs motor velocity ({label})",
-    )
-    made.append(("Joint vs motor velocity", figures.save(fig, out, f"{data.name}-joint-vs-motor-velocity")[0]))
-    if data.gait.pattern == "pronk":
-        params = data.gait.hand_tuned.as_dict()
-        if candidate != "hand-tuned":
-            params = data.chosen.get("params", params)
-        cycle_s = np.pi / params["omega_swing_radps"] + np.pi / params["omega_stance_radps"]
-        keep = (t >= t[-1] - cycle_s) if t[-1] > cycle_s else np.ones_like(t, dtype=bool)
-        energies = {k: traj[k][keep] for k in ("spring_potential_j", "gravitational_j", "kinetic_j")}
-        fig = figures.pronk_energy(t[keep], energies, f"Energy over one pronking cycle ({label})")
-        made.append(("Energy over a pronking cycle", figures.save(fig, out, f"{data.name}-pronk-energy")[0]))
-    curves = [(f"{r.name} {r.label} ({r.preset})", r.curve) for r in data.runs if r.curve]
-    if curves:
-        fig = figures.learning_curves(curves, f"RL learning curves: study {data.name}", "training episode return")
-        made.append(("RL learning curves", figures.save(fig, out, f"{data.name}-learning-curves")[0]))
-    result.files += [p for _, p in made] + [p.with_suffix(".svg") for _, p in made]
-    return made
-
-
-def _trajectory(storage: Any, data: _StudyData, candidate: str, result: ReportResult) -> dict[str, np.ndarray]:
-    """The stored trajectory of ``candidate``, recorded (and stored) first if there is none."""
-    from bertctl.core.cpg import CpgParams
-    from bertctl.report.trajectories import record_trajectory, trajectory_of
-    from bertctl.study.episodes import EVAL_SEED_BASE
-
-    def record() -> bytes:
-        params = data.gait.hand_tuned
-        if candidate != "hand-tuned":
-            params = CpgParams.from_mapping(data.chosen["params"])
-        return record_trajectory(data.gait, params, EVAL_SEED_BASE)
-
-    arrays, recorded = trajectory_of(storage.engine, data.name, candidate, EVAL_SEED_BASE, record)
-    if recorded:
-        result.recorded_trajectories.append(f"{data.name}/{candidate}")
-    return arrays
-
-
-_HTML = """<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8"><title>bertctl report</title>
-<style>
-body { font-family: sans-serif; margin: 2em auto; max-width: 1100px; color: #222; }
-table.results { border-collapse: collapse; margin: 1em 0; font-size: 0.9em; }
-table.results th, table.results td { border: 1px solid #bbb; padding: 0.3em 0.6em; text-align: right; }
-.note { color: #666; font-size: 0.9em; margin: 0.2em 0; }
-img { max-width: 100%; border: 1px solid #ddd; margin: 0.5em 0; }
-pre { background: #f6f6f6; padding: 0.8em; overflow-x: auto; font-size: 0.8em; }
-</style></head><body>
-<h1>bertctl report</h1>
-<p>Generated {{ generated }} by bertctl {{ version }} from <code>{{ storage }}</code>.
-Each cell: mean [95% bootstrap interval] (number of evaluation episodes), from stored episodes only.</p>
-{% for study in studies %}
-<h2>Study {{ study.name }} ({{ study.gait }})</h2>
-{{ study.table_html | safe }}
-{% for caption, image in study.figures %}
-<figure><img alt="{{ caption }}" src="data:image/png;base64,{{ image }}"><figcaption>{{ caption }}</figcaption></figure>
-{% endfor %}
-<h3>Provenance</h3>
-<ul>{% for run in study.invocations %}<li><code>{{ run.command_line }}</code> (bertctl {{ run.bertctl_version }},
-{{ run.started_at }})</li>{% endfor %}</ul>
-<details><summary>Configuration</summary><pre>{{ study.config }}</pre></details>
-{% endfor %}
-</body></html>
-"""
-
-
-def _html(studies: list[_StudyData], figures: dict[str, list[tuple[str, Path]]], url: str) -> str:
-    import jinja2
-
-    from bertctl.study.metadata import study_config, study_invocations
-
-    template = jinja2.Environment(autoescape=True).from_string(_HTML)
-    return template.render(
-        generated=dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-        version=__version__,
-        storage=display_url(url),
-        studies=[
-            {
-                "name": s.name,
-                "gait": s.gait.name,
-                "table_html": render_tables(s.tables, "html"),
-                "figures": [(c, base64.b64encode(p.read_bytes()).decode()) for c, p in figures.get(s.name, [])],
-                "invocations": study_invocations(s.study),
-                "config": json.dumps(study_config(s.study), indent=1),
-            }
-            for s in studies
-        ],
-    )

@@ -4,12 +4,22 @@ Figure; ``save`` writes it as PNG and SVG."""
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["gait_pattern", "joint_vs_motor_velocity", "learning_curves", "optimization_history", "pronk_energy", "save"]
+__all__ = [
+    "Curve",
+    "debounced",
+    "gait_pattern",
+    "joint_vs_motor_velocity",
+    "learning_curves",
+    "optimization_history",
+    "pronk_energy",
+    "save",
+]
 
 LEG_NAMES = ("FR", "FL", "HR", "HL")
 
@@ -44,12 +54,18 @@ def optimization_history(
     if hand_tuned is not None:
         ax.axhline(hand_tuned, color="k", linestyle="--", label="hand-tuned")
     ax.set(xlabel="trial", ylabel=ylabel, title=title)
-    ax.legend(loc="lower right")
+    ax.legend(loc="best", framealpha=0.85, fontsize="small")
     return fig
 
 
-def gait_pattern(time_s: np.ndarray, contacts: np.ndarray, title: str, window_s: float = 2.0) -> Any:
-    """Stance (dark) and swing (light) of each leg over ``window_s`` (cf. pattern_trot_optimized)."""
+def gait_pattern(
+    time_s: np.ndarray, contacts: np.ndarray, title: str, window_s: float = 2.0, min_phase_s: float = 0.02
+) -> Any:
+    """Stance (dark) and swing (light) of each leg over ``window_s`` (cf. pattern_trot_optimized).
+
+    Contact chatter is debounced (``debounced``): a gap in a contact shorter than
+    ``min_phase_s`` is bridged, then a contact shorter than it is dropped.
+    """
     plt = _pyplot()
     start = (
         time_s[0] + max(0.0, (time_s[-1] - time_s[0]) - window_s) / 2
@@ -59,6 +75,7 @@ def gait_pattern(time_s: np.ndarray, contacts: np.ndarray, title: str, window_s:
     keep = (time_s >= start) & (time_s <= start + window_s)
     t, c = time_s[keep], contacts[keep].astype(bool)
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.005
+    c = np.stack([debounced(c[:, leg], max(1, round(min_phase_s / dt))) for leg in range(4)], axis=1)
     fig, ax = plt.subplots(figsize=(7, 2.6))
     fig.subplots_adjust(left=0.07, right=0.98, bottom=0.19, top=0.87)
     for leg in range(4):
@@ -69,6 +86,18 @@ def gait_pattern(time_s: np.ndarray, contacts: np.ndarray, title: str, window_s:
     ax.invert_yaxis()
     ax.set(xlabel="time (s)", title=title)
     return fig
+
+
+def debounced(mask: np.ndarray, min_samples: int) -> np.ndarray:
+    """``mask`` with its False runs shorter than ``min_samples`` filled (a foot that bounces
+    off for a sample is still in stance), then its True runs shorter than it cleared (a touch
+    of a few samples is no stance)."""
+    out = np.asarray(mask, dtype=bool).copy()
+    for value in (False, True):
+        for a, b in _runs(out == value):
+            if b - a < min_samples and a > 0 and b < len(out):  # a run cut by the window stays
+                out[a:b] = not value
+    return out
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -90,7 +119,7 @@ def joint_vs_motor_velocity(
     (cf. Motor_vel_vs_joint_vel_trotting_optimized)."""
     plt = _pyplot()
     fig, axes = plt.subplots(len(labels), 1, figsize=(7, 2.4 * len(labels)), sharex=True)
-    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.1, top=0.88, hspace=0.35)
+    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.17, top=0.88, hspace=0.35)
     for i, ax in enumerate(np.atleast_1d(axes)):
         # one shaded collection per axis (not one span per stance phase: hundreds of artists)
         ax.fill_between(
@@ -98,14 +127,16 @@ def joint_vs_motor_velocity(
         )
         ax.plot(time_s, joint_radps[:, i], color="C0", label="joint velocity q̇")
         ax.plot(time_s, motor_radps[:, i], color="C1", label="motor velocity θ̇")
-        for series, color in ((joint_radps[:, i], "C0"), (motor_radps[:, i], "C1")):
-            ax.axvline(time_s[int(np.argmax(np.abs(series)))], color=color, linestyle="--", lw=1)
+        for series, color, name in ((joint_radps[:, i], "C0", "q̇"), (motor_radps[:, i], "C1", "θ̇")):
+            peak = time_s[int(np.argmax(np.abs(series)))]
+            ax.axvline(peak, color=color, linestyle="--", lw=1, label=f"time of peak |{name}|")
         ratio = np.max(np.abs(joint_radps[:, i])) / max(np.max(np.abs(motor_radps[:, i])), 1e-9)
         ax.set(
             ylabel=f"{labels[i]} (rad/s)",
             title=f"{labels[i]}: R = {ratio:.2f}" if i else f"{title}\n{labels[i]}: R = {ratio:.2f}",
         )
-    np.atleast_1d(axes)[0].legend(loc="upper right", fontsize=8)
+    handles, names = np.atleast_1d(axes)[0].get_legend_handles_labels()
+    fig.legend(handles, names, loc="lower center", ncol=4, fontsize=8, frameon=False)  # below the axes
     np.atleast_1d(axes)[-1].set_xlabel("time (s), stance shaded")
     return fig
 
@@ -124,7 +155,7 @@ def pronk_energy(time_s: np.ndarray, energies: dict[str, np.ndarray], title: str
     for key, label in names.items():
         ax.plot(time_s, energies[key], label=label)
     ax.set(xlabel="time (s)", ylabel="energy (J)", title=title)
-    ax.legend(fontsize=8)
+    ax.legend(loc="best", fontsize=8, framealpha=0.85)
     return fig
 
 
@@ -138,15 +169,50 @@ def save(fig: Any, folder: Path, stem: str) -> list[Path]:
     return paths
 
 
-def learning_curves(curves: Sequence[tuple[str, Sequence[Sequence[float]]]], title: str, ylabel: str) -> Any:
-    """Mean training-episode return against environment steps, one line per RL run
-    (points ``[step, mean_return, mean_length, wall_s]`` as ``RlRun.curve`` stores them)."""
+@dataclass(frozen=True)
+class Curve:
+    """One RL run's learning curve: ``[step, mean_return, mean_length, wall_s]`` points as
+    ``RlRun.curve`` stores them, and the step where learning starts (the preset's
+    ``learning_starts``; None if unknown)."""
+
+    name: str
+    points: Sequence[Sequence[float]]
+    learning_starts: int | None = None
+
+
+def learning_curves(
+    curves: Sequence[Curve],
+    title: str,
+    ylabel: str,
+    per_step: bool = False,
+    references: Sequence[tuple[str, float]] = (),
+) -> Any:
+    """Mean training-episode return against environment steps, one line per RL run, a dotted
+    line where each run's learning starts and a dashed line per reference level.
+
+    Args:
+        curves: the runs' curves.
+        title, ylabel: the axes' title and y label.
+        per_step: plot the mean return per policy step (return / length) instead of the return.
+        references: (label, level) of horizontal reference lines, e.g. the CPG alone.
+    """
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4))
-    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.12, top=0.91)
-    for name, points in curves:
-        data = np.asarray(points, dtype=float)
-        ax.plot(data[:, 0], data[:, 1], label=name)
+    fig, ax = plt.subplots(figsize=(7, 4.4))
+    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.26, top=0.92)
+    for i, curve in enumerate(curves):
+        data = np.asarray(curve.points, dtype=float)
+        y = data[:, 1] / np.maximum(data[:, 2], 1.0) if per_step else data[:, 1]
+        ax.plot(data[:, 0], y, color=f"C{i}", marker="." if len(data) < 20 else None, label=curve.name)
+        if curve.learning_starts is not None:
+            ax.axvline(
+                curve.learning_starts,
+                color=f"C{i}",
+                linestyle=":",
+                lw=1.2,
+                label=f"learning starts ({curve.name.split()[0]})",
+            )
+    for j, (label, level) in enumerate(references):
+        ax.axhline(level, color="k", linestyle=("--", "-.", ":")[j % 3], lw=1, label=label)
     ax.set(xlabel="environment steps", ylabel=ylabel, title=title)
-    ax.legend(loc="lower right", fontsize="small")
+    fig.legend(*ax.get_legend_handles_labels(), loc="lower center", ncol=2, fontsize="small", frameon=False)
     return fig

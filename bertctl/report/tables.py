@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from html import escape
 from typing import Any
 
-from bertctl.core.stats import Estimate, bootstrap_mean
+from bertctl.core.stats import Estimate, bootstrap_mean, significant
 from bertctl.errors import UnknownNameError
 from bertctl.study.tables import (
     CONDITION_NOMINAL,
@@ -30,7 +30,7 @@ from bertctl.study.tables import (
     Episode,
 )
 
-__all__ = ["FORMATS", "Cell", "ReportTable", "build_table", "most_reliable_note", "render_tables"]
+__all__ = ["FORMATS", "Cell", "ReportTable", "build_table", "latex_escape", "most_reliable_note", "render_tables"]
 
 FORMATS: tuple[str, ...] = ("md", "csv", "latex", "html", "json")
 _NO_RL = "no RL run stored yet (bertctl train-residual / train-scratch)"
@@ -45,13 +45,15 @@ class Cell:
     episodes: int = 0
 
     def text(self, digits: int = 3) -> str:
-        """``mean [low, high] (n=N)``, ``K of N`` for counts, ``—`` when empty."""
+        """``mean [low, high] (n=N)`` with ``digits`` significant digits (``significant``), ``K of
+        N`` for counts, ``—`` when empty."""
         if self.count is not None:
             return f"{self.count} of {self.episodes}"
         if self.estimate is None or self.estimate.n == 0:
             return "—"
         e = self.estimate
-        return f"{e.mean:.{digits}g} [{e.low:.{digits}g}, {e.high:.{digits}g}] (n={e.n})"
+        low, high = significant(e.low, digits), significant(e.high, digits)
+        return f"{significant(e.mean, digits)} [{low}, {high}] (n={e.n})"
 
 
 @dataclass
@@ -261,7 +263,7 @@ def _long_rows(table: ReportTable) -> list[dict[str, Any]]:
                     "mean": e.mean if e and e.n else None,
                     "low": e.low if e and e.n else None,
                     "high": e.high if e and e.n else None,
-                    "count": cell.count,
+                    "count": cell.count if cell.count is not None else (e.n if e else 0),
                     "episodes": cell.episodes,
                     "note": table.missing.get(col, ""),
                 }
@@ -298,7 +300,7 @@ def render_tables(tables: Sequence[ReportTable], fmt: str) -> str:
             parts += [f"- {n}" for n in notes]
         elif fmt == "latex":
             body = tabulate(rows, headers=headers, tablefmt="latex_booktabs")
-            parts.append(f"\\begin{{table}}\n\\caption{{{_latex_escape(caption)}}}\n{body}\n\\end{{table}}")
+            parts.append(f"\\begin{{table}}\n\\caption{{{latex_escape(caption)}}}\n{body}\n\\end{{table}}")
             parts += [f"% {n}" for n in notes]
         else:
             html = tabulate(rows, headers=headers, tablefmt="html").replace("<table>", '<table class="results">', 1)
@@ -308,7 +310,8 @@ def render_tables(tables: Sequence[ReportTable], fmt: str) -> str:
     return "\n".join(parts)
 
 
-def _latex_escape(text: str) -> str:
+def latex_escape(text: str) -> str:
+    """``text`` with LaTeX's special characters escaped."""
     for char in ("\\", "&", "%", "$", "#", "_", "{", "}"):
         text = text.replace(char, "\\" + char)
     return text

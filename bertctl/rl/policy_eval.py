@@ -18,6 +18,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import sqlalchemy as sa
 
 from bertctl.core.cpg import CpgParams
@@ -25,10 +26,18 @@ from bertctl.errors import ConfigError, StudyError
 from bertctl.rl.checkpoint import load_model
 from bertctl.rl.learner import make_env
 from bertctl.rl.runs import RlRun, get_run, opened_run_storage, reap_dead_runs
+from bertctl.robot.rollout import Rollout
 from bertctl.robot.trial import TrialResult
-from bertctl.study.episodes import EVAL_SEED_BASE, PUSH_SUFFIX, Candidate, store_episode
+from bertctl.study.episodes import (
+    PUSH_SUFFIX,
+    Candidate,
+    claim_episode,
+    release_claim,
+    store_episode,
+    stored_episodes,
+)
 from bertctl.study.storage import session_scope
-from bertctl.study.tables import CONDITION_NOMINAL, CONDITION_PUSH, Episode, next_episode_index
+from bertctl.study.tables import CONDITION_NOMINAL, CONDITION_PUSH, Episode
 
 __all__ = [
     "PolicyEpisode",
@@ -36,6 +45,7 @@ __all__ = [
     "episode_candidate",
     "evaluate_run",
     "evaluate_stored_run",
+    "run_policy_episode",
     "top_up_evaluation",
 ]
 
@@ -98,7 +108,9 @@ def evaluate_run(
     ``bertctl_episodes`` (candidate ``run-<id>``, ``@push`` with pushes) as soon as it ends.
 
     Seeds are the evaluation seeds of ``bertctl evaluate`` (EVAL_SEED_BASE + index), so a
-    policy and the CPG it sits on meet the same noise and the same pushes.
+    policy and the CPG it sits on meet the same noise and the same pushes. Each index is
+    claimed before its episode runs (``claim_episode``), as ``evaluate`` does: two evaluations
+    of one run at once never run the same seed.
 
     Raises:
         StudyError: the run has no model file, or it is missing or broken (the message names it).
@@ -112,10 +124,13 @@ def evaluate_run(
     try:
         model = load_model(Path(run.model_path), f"run {run.id}'s model", EVALUATE_ADVICE, fits=env, device="cpu")
         for done in range(1, episodes + 1):
-            with session_scope(engine) as session:
-                index = next_episode_index(session, run.study_name, candidate.name)
-            seed = EVAL_SEED_BASE + index
-            result = _policy_episode(model, env, seed)
+            index, seed = claim_episode(engine, run.study_name, candidate.name)
+            try:
+                obs, _ = env.reset(seed=seed)
+                result = run_policy_episode(model, env, obs, seed)
+            except BaseException:  # Ctrl-C, a diverged simulation: the index is free again
+                release_claim(engine, run.study_name, candidate.name, index)
+                raise
             store_episode(engine, run.study_name, candidate, index, seed, result, config)
             rows.append(_episode_summary(result))
             if on_episode is not None:
@@ -139,14 +154,19 @@ def _candidate(run: RlRun, pushes: bool, checkpoint: bool) -> Candidate:
     return Candidate(name, trial_number, params, None, label=label, condition=condition, run_id=run.id)
 
 
-def _policy_episode(model: Any, env: Any, seed: int) -> PolicyEpisode:
-    obs, _ = env.reset(seed=seed)
+def run_policy_episode(
+    model: Any, env: Any, obs: np.ndarray, seed: int, on_step: Callable[[Rollout], Any] | None = None
+) -> PolicyEpisode:
+    """Run the model's deterministic policy in ``env`` (a ``ResidualCpgEnv`` just reset on
+    ``seed``, whose first observation is ``obs``) to the episode's end, measured as a trial;
+    ``on_step`` (a video's hook) sees the env's rollout after every step."""
     episode_return, steps, done = 0.0, 0, False
     while not done:
         action, _ = model.predict(obs, deterministic=True)
         obs, reward, terminated, truncated, _ = env.step(action)
-        episode_return, steps = episode_return + reward, steps + 1
-        done = terminated or truncated
+        episode_return, steps, done = episode_return + float(reward), steps + 1, terminated or truncated
+        if on_step is not None:
+            on_step(env.rollout)
     result = env.episode_result(seed)
     measures = {f.name: getattr(result, f.name) for f in fields(result)}
     return PolicyEpisode(**measures, episode_return=episode_return, episode_steps=steps)
@@ -172,7 +192,7 @@ def top_up_evaluation(
     returns the whole evaluation as stored (None with ``episodes`` 0)."""
     candidate = episode_candidate(run, pushes)
     with session_scope(engine) as session:
-        have = next_episode_index(session, run.study_name, candidate)
+        have = stored_episodes(session, run.study_name, candidate)  # a killed episode's index is skipped
     if episodes <= 0:
         return None
     evaluate_run(engine, run, max(0, episodes - have), pushes, on_episode)

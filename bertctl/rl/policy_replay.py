@@ -10,15 +10,14 @@ trial) or watched in PyBullet's window.
 
 from __future__ import annotations
 
-import contextlib
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from bertctl.errors import ConfigError, StudyError
 from bertctl.rl.checkpoint import load_model
 from bertctl.rl.env_spec import env_kwargs, env_spec_of
-from bertctl.rl.policy_eval import PolicyEpisode
+from bertctl.rl.policy_eval import PolicyEpisode, run_policy_episode
 from bertctl.rl.runs import get_run, opened_run_storage
 from bertctl.study.episodes import EVAL_SEED_BASE
 from bertctl.study.sessions import session_scope
@@ -113,20 +112,10 @@ def _episode(model: Any, env: Any, seed: int, video: Path | None, label: str) ->
     """One deterministic episode (as the policy evaluation runs it), filmed into ``video``."""
     from bertctl.robot.simulation import filming
 
-    obs, _ = env.reset(seed=seed)
-    with contextlib.ExitStack() as stack:
-        film = None
-        if video is not None:
-            film = stack.enter_context(filming(video, env.backend, label, env.settings.duration_s))
-            film(env.rollout)
-        episode_return, steps, done = 0.0, 0, False
-        while not done:
-            action, _ = model.predict(obs, deterministic=True)
-            obs, reward, terminated, truncated, _ = env.step(action)
-            episode_return, steps, done = episode_return + float(reward), steps + 1, terminated or truncated
-            if film is not None:
-                film(env.rollout)
-    result = env.episode_result(seed)
-    measures = {f.name: getattr(result, f.name) for f in fields(result)}
-    episode = PolicyEpisode(**measures, episode_return=episode_return, episode_steps=steps)
-    return episode, film.frames if film is not None else None
+    obs, _ = env.reset(seed=seed)  # the env builds its backend here
+    if video is None:
+        return run_policy_episode(model, env, obs, seed), None
+    with filming(video, env.backend, label, env.settings.duration_s) as film:
+        film(env.rollout)
+        episode = run_policy_episode(model, env, obs, seed, on_step=film)
+    return episode, film.frames

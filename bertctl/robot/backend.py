@@ -103,9 +103,11 @@ class RenderableBackend(Backend, Protocol):
     (``bertctl.robot.video``) and the RL env's ``rgb_array`` frames.
 
     Rendering reads the scene and changes nothing in it, so a trial runs the same filmed or
-    not. A backend has the capability by having ``render_rgb`` (the PyBullet model does; a robot
-    and the fake robot do not).
+    not. A backend declares the capability with ``supports_render = True`` and ``render_rgb``
+    (the PyBullet model does; a robot and the fake robot do not).
     """
+
+    supports_render: ClassVar[bool]
 
     def render_rgb(self, camera: CameraSettings | None = None) -> np.ndarray:
         """The camera's view now, ``(height_px, width_px, 3)`` uint8 RGB (default camera:
@@ -114,5 +116,5 @@ class RenderableBackend(Backend, Protocol):
 
 
 def supports_render(backend: Backend) -> TypeGuard[RenderableBackend]:
-    """Whether ``backend`` can render (``RenderableBackend``: it has ``render_rgb``)."""
-    return callable(getattr(backend, "render_rgb", None))
+    """Whether ``backend`` declared the render capability (``RenderableBackend``)."""
+    return getattr(backend, "supports_render", False) is True

@@ -86,6 +86,7 @@ class PyBulletSim:
 
     name = "sim"
     supports_push = True  # a PushableBackend: ``push`` applies the lateral-push tests' force
+    supports_render = True  # a RenderableBackend: ``render_rgb`` films the tracking camera
 
     def __init__(
         self,

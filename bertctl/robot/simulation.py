@@ -15,7 +15,6 @@ from bertctl.core.cpg import CpgParams, CpgSettings
 from bertctl.core.noise import NoiseSettings
 from bertctl.core.param_set import resolve_params
 from bertctl.errors import ConfigError
-from bertctl.robot.backend import supports_render
 from bertctl.robot.rollout import Rollout
 from bertctl.robot.trial import TrialResult, TrialSettings, run_trial
 
@@ -106,11 +105,7 @@ def filming(path: Path, backend: Any, label: str, end_s: float) -> Iterator[Call
         ConfigError: a suffix other than .mp4/.gif, a backend that cannot render, the file
             cannot be written.
     """
-    # bertctl.robot.video's own pieces (record_video's inside), until it offers this itself
-    from bertctl.robot.video import VideoSettings, _Film, _opened_writer, _replaced_atomically, video_suffix
+    from bertctl.robot.video import film  # PIL and the encoder load only to film
 
-    suffix, video = video_suffix(path), VideoSettings()
-    if not supports_render(backend):
-        raise ConfigError(f"the {backend.name} backend cannot render a video")
-    with _replaced_atomically(Path(path)) as tmp, _opened_writer(suffix, tmp, video.fps) as writer:
-        yield _Film(backend.render_rgb, writer, video, label, end_s)
+    with film(path, backend, label, end_s) as hook:
+        yield hook

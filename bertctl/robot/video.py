@@ -33,7 +33,16 @@ from bertctl.robot.rollout import Rollout, TrialSettings
 from bertctl.robot.trial import TrialResult, run_trial
 from bertctl.robot.viewer import CameraSettings
 
-__all__ = ["VIDEO_SUFFIXES", "VideoResult", "VideoSettings", "record_video", "video_suffix"]
+__all__ = [
+    "VIDEO_SUFFIXES",
+    "Film",
+    "VideoResult",
+    "VideoSettings",
+    "VideoWriter",
+    "film",
+    "record_video",
+    "video_suffix",
+]
 
 VIDEO_SUFFIXES: tuple[str, ...] = (".mp4", ".gif")
 # A frame due "at" a time is due a hair before it (the episode clock's slack).
@@ -73,7 +82,9 @@ class VideoResult:
     trial: TrialResult
 
 
-class _Writer(Protocol):
+class VideoWriter(Protocol):
+    """Where a ``Film`` puts its frames: ``close`` finishes the file, ``abort`` gives it up."""
+
     def append(self, image: Image.Image) -> None: ...
     def close(self) -> None: ...
     def abort(self) -> None: ...
@@ -121,8 +132,8 @@ def record_video(
             cannot be written.
         SimulationError: the backend diverged.
     """
-    suffix, video = video_suffix(path), video or VideoSettings()
-    settings = settings or TrialSettings()
+    video_suffix(path)  # before a simulator starts
+    video, settings = video or VideoSettings(), settings or TrialSettings()
     wall_start = time.perf_counter()
     owned = backend is None
     if backend is None:
@@ -130,10 +141,7 @@ def record_video(
 
         backend = PyBulletSim()
     try:
-        if not supports_render(backend):
-            raise ConfigError(f"the {backend.name} backend cannot render a video")
-        with _replaced_atomically(Path(path)) as tmp, _opened_writer(suffix, tmp, video.fps) as writer:
-            film = _Film(backend.render_rgb, writer, video, gait.name, settings.duration_s)
+        with film(path, backend, gait.name, settings.duration_s, video) as hook:
             trial = run_trial(
                 gait,
                 params,
@@ -144,21 +152,40 @@ def record_video(
                 cpg_settings=cpg_settings,
                 record=record,
                 push=push,
-                on_step=film,
+                on_step=hook,
             )
     finally:
         if owned:
             backend.close()
-    return VideoResult(Path(path), film.frames, video.fps, time.perf_counter() - wall_start, trial)
+    return VideoResult(Path(path), hook.frames, video.fps, time.perf_counter() - wall_start, trial)
 
 
-class _Film:
-    """The rollout's ``on_step`` hook: a frame each time the clock reaches the next frame's time."""
+@contextlib.contextmanager
+def film(path: Path, backend: Backend, label: str, end_s: float, video: VideoSettings | None = None) -> Iterator[Film]:
+    """The hook that films an episode into ``path`` (``.mp4`` or ``.gif``): call it with the
+    episode's ``Rollout`` after the start and after every step (``run_trial``'s ``on_step``
+    does). Frames stop at ``end_s`` of simulated time; ``label`` is written on each. The file
+    replaces ``path`` when the block ends without an error, and is not written otherwise.
+
+    Raises:
+        ConfigError: a suffix other than .mp4/.gif, a backend that cannot render, the file
+            cannot be written.
+    """
+    suffix, video = video_suffix(path), video or VideoSettings()
+    if not supports_render(backend):
+        raise ConfigError(f"the {backend.name} backend cannot render a video")
+    with _replaced_atomically(Path(path)) as tmp, _opened_writer(suffix, tmp, video.fps) as writer:
+        yield Film(backend.render_rgb, writer, video, label, end_s)
+
+
+class Film:
+    """The rollout's ``on_step`` hook: a frame each time the clock reaches the next frame's
+    time; ``frames`` counts the frames written (``film`` makes one)."""
 
     def __init__(
         self,
         render: Callable[[CameraSettings], np.ndarray],
-        writer: _Writer,
+        writer: VideoWriter,
         video: VideoSettings,
         label: str,
         end_s: float,
@@ -259,8 +286,8 @@ class _GifWriter:
 
 
 @contextlib.contextmanager
-def _opened_writer(suffix: str, path: Path, fps: float) -> Iterator[_Writer]:
-    writer: _Writer = _Mp4Writer(path, fps) if suffix == ".mp4" else _GifWriter(path, fps)
+def _opened_writer(suffix: str, path: Path, fps: float) -> Iterator[VideoWriter]:
+    writer: VideoWriter = _Mp4Writer(path, fps) if suffix == ".mp4" else _GifWriter(path, fps)
     try:
         yield writer
     except BaseException:

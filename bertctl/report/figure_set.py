@@ -1,0 +1,168 @@
+"""A study's figures and clips, drawn from what it stores (the report's media).
+
+Figures: the optimization history; from a recorded trajectory of the optimized candidate (of
+the hand-tuned gait before any evaluation) the gait pattern, joint against motor velocity of the
+front-right leg, and for pronking studies the energy over one cycle; the RL runs' learning
+curves. Clips: the hand-tuned gait, the optimized gait and the newest finished RL run's policy.
+Trajectories and clips not stored yet are simulated once and kept in ``bertctl_trajectories``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bertctl.core.cpg import CpgParams
+from bertctl.report import figures
+from bertctl.study.episodes import EVAL_SEED_BASE, HAND_TUNED
+
+__all__ = ["Media", "Medium", "study_clips", "study_figures"]
+
+DEBOUNCE_S = 0.02  # contacts and gaps shorter than this are chatter, not a phase
+
+
+@dataclass(frozen=True)
+class Medium:
+    """One figure (a PNG, its SVG beside it) or clip (GIF bytes) with its caption."""
+
+    caption: str
+    path: Path | None = None
+    gif: bytes | None = None
+
+
+@dataclass
+class Media:
+    """What the report's media cost: the trajectories and clips this report simulated."""
+
+    recorded_trajectories: list[str] = field(default_factory=list)
+    rendered_clips: list[str] = field(default_factory=list)
+
+
+def _hand_tuned_level(data: Any) -> float | None:
+    hand = [e.objective for e in data.episodes if e.candidate == HAND_TUNED]
+    if hand:
+        return float(np.mean(hand))
+    baseline = [t.value for t in data.trials if t.baseline]
+    return baseline[0] if baseline else None
+
+
+def _params_of(data: Any, candidate: str) -> CpgParams:
+    if candidate == HAND_TUNED:
+        return data.gait.hand_tuned
+    return CpgParams.from_mapping(data.chosen["params"])
+
+
+def study_figures(storage: Any, data: Any, out: Path, media: Media) -> list[Medium]:
+    """Draw the study's figures into ``out`` (PNG and SVG); simulate its trajectory if needed."""
+    made: list[Medium] = []
+
+    def save(fig: Any, stem: str, caption: str) -> None:
+        made.append(Medium(caption, figures.save(fig, out, f"{data.name}-{stem}")[0]))
+
+    speed = data.gait.objective == "forward_speed"
+    fig = figures.optimization_history(
+        [t.number for t in data.trials],
+        [t.value for t in data.trials],
+        _hand_tuned_level(data),
+        f"Optimization history: study {data.name}",
+        "mean forward speed (m/s)" if speed else "episode reward",
+    )
+    level = "its evaluated mean" if any(e.candidate == HAND_TUNED for e in data.episodes) else "its baseline trial"
+    save(fig, "optimization-history", f"Each dot is one finished trial; the dashed line the hand-tuned gait ({level}).")
+    candidate = data.optimized or HAND_TUNED
+    traj = _trajectory(storage, data, candidate, media)
+    label = f"{data.name}, {candidate}"
+    t, contacts = traj["time_s"], traj["foot_contacts"]
+    fig = figures.gait_pattern(t, contacts, f"Gait pattern ({label}): stance dark", min_phase_s=DEBOUNCE_S)
+    save(
+        fig,
+        "gait-pattern",
+        f"Simulated foot contacts over 2 s of the first evaluation episode; contacts and gaps shorter "
+        f"than {DEBOUNCE_S * 1000:.0f} ms are treated as contact chatter (gaps bridged, touches dropped).",
+    )
+    window = (t >= t[-1] - 2.0) if t[-1] > 2.5 else np.ones_like(t, dtype=bool)
+    fig = figures.joint_vs_motor_velocity(
+        t[window],
+        traj["joint_velocity_radps"][window][:, :2],
+        traj["motor_velocity_radps"][window][:, :2],
+        contacts[window][:, 0],
+        f"Front-right leg, joint vs motor velocity ({label})",
+    )
+    save(fig, "joint-vs-motor-velocity", "The last 2 s of the episode; R is the ratio of the two peak speeds.")
+    if data.gait.pattern == "pronk":
+        params = _params_of(data, candidate)
+        cycle_s = np.pi / params.omega_swing_radps + np.pi / params.omega_stance_radps
+        keep = (t >= t[-1] - cycle_s) if t[-1] > cycle_s else np.ones_like(t, dtype=bool)
+        energies = {k: traj[k][keep] for k in ("spring_potential_j", "gravitational_j", "kinetic_j")}
+        fig = figures.pronk_energy(t[keep], energies, f"Energy over one pronking cycle ({label})")
+        save(fig, "pronk-energy", "The episode's last cycle (one swing and one stance).")
+    made += _learning_curves(data, out)
+    return made
+
+
+def _learning_curves(data: Any, out: Path) -> list[Medium]:
+    """The runs' curves; for the trot with the CPG alone's evaluated speed as reference."""
+    runs = [r for r in data.runs if r.curve]
+    if not runs:
+        return []
+    curves = [
+        figures.Curve(f"{r.name} {r.label} ({r.preset})", r.curve, r.config.get("preset", {}).get("learning_starts"))
+        for r in runs
+    ]
+    if data.gait.objective == "forward_speed":
+        references = []
+        for cpg in dict.fromkeys(r.cpg_candidate for r in runs if r.cpg_candidate):
+            speeds = [e.speed_mps for e in data.episodes if e.candidate == cpg]
+            if speeds:
+                references.append((f"CPG alone ({cpg}): evaluated speed, n={len(speeds)}", float(np.mean(speeds))))
+        ylabel, per_step = "mean forward velocity per step (m/s)", True
+        caption = (
+            "Each run's mean training-episode return divided by its length: the mean forward velocity "
+            "(the trot's step reward), comparable with the CPG alone's mean evaluated speed (dashed). "
+            "Dotted: the step where learning starts (the preset's learning_starts)."
+        )
+    else:
+        references, ylabel, per_step = [], "training episode return", False
+        caption = (
+            "Mean return of the last 10 training episodes; no CPG-alone line, since the per-step "
+            "reward summed over an episode is not the trial's reward. Dotted: where learning starts."
+        )
+    fig = figures.learning_curves(curves, f"RL learning curves: study {data.name}", ylabel, per_step, references)
+    return [Medium(caption, figures.save(fig, out, f"{data.name}-learning-curves")[0])]
+
+
+def _trajectory(storage: Any, data: Any, candidate: str, media: Media) -> dict[str, np.ndarray]:
+    """The stored trajectory of ``candidate``, recorded (and stored) first if there is none."""
+    from bertctl.report.trajectories import record_trajectory, trajectory_of
+
+    def record() -> bytes:
+        return record_trajectory(data.gait, _params_of(data, candidate), EVAL_SEED_BASE)
+
+    arrays, recorded = trajectory_of(storage.engine, data.name, candidate, EVAL_SEED_BASE, record)
+    if recorded:
+        media.recorded_trajectories.append(f"{data.name}/{candidate}")
+    return arrays
+
+
+def study_clips(storage: Any, url: str, data: Any, media: Media) -> list[Medium]:
+    """GIF clips of the hand-tuned gait, the optimized gait and the newest finished RL policy."""
+    from bertctl.report.clips import clip_of, cpg_clip, policy_clip
+
+    wanted = [(HAND_TUNED, "CPG hand-tuned", cpg_clip(data.gait, data.gait.hand_tuned, EVAL_SEED_BASE))]
+    if data.optimized:
+        render = cpg_clip(data.gait, _params_of(data, data.optimized), EVAL_SEED_BASE)
+        wanted.append((data.optimized, f"CPG optimized ({data.optimized})", render))
+    finished = [r for r in data.runs if r.status == "finished" and r.model_path and Path(r.model_path).exists()]
+    if finished:
+        run = max(finished, key=lambda r: r.id)
+        wanted.append((run.name, f"{run.label} ({run.name}, {run.preset})", policy_clip(url, run.id, EVAL_SEED_BASE)))
+    clips = []
+    for candidate, title, render in wanted:
+        gif, rendered = clip_of(storage.engine, data.name, candidate, EVAL_SEED_BASE, render)
+        if rendered:
+            media.rendered_clips.append(f"{data.name}/{candidate}")
+        clips.append(Medium(f"{title}: the first evaluation episode, simulated, in real time", gif=gif))
+    return clips
