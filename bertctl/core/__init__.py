@@ -6,6 +6,9 @@ numpy and the standard library only (``tests/test_architecture.py`` checks it).
 from bertctl._lazy import lazy_exports
 
 _EXPORTS = {
+    "stop_requested": "interrupt",
+    "raise_if_stop_requested": "interrupt",
+    "deferred_interrupts": "interrupt",
     "GAIT_NAME_MAX": "config",
     "METRIC_NAMES": "config",
     "HAND_TUNED_SET": "config",

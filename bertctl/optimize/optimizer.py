@@ -16,19 +16,18 @@ from __future__ import annotations
 
 import logging
 import re
-import signal
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from bertctl.core.config import GaitConfig, load_gait
+from bertctl.core.interrupt import deferred_interrupts
 from bertctl.errors import ConfigError, InterruptError, UnknownNameError
 from bertctl.hardware.protocol import DriverLostError, parse_address
 from bertctl.optimize.objective import MAX_SEED, SAMPLERS, sampler_seed, trial_seed
 from bertctl.optimize.workers import (
     WorkerSpec,
-    catch_sigterm,
     drain_waiting,
     run_parallel,
     run_worker,
@@ -202,13 +201,13 @@ def _run_trials(study: Any, spec: WorkerSpec, n_jobs: int, report: Callable[[Any
     """
     from optuna.trial import TrialState
 
-    previous_term = catch_sigterm()
     try:
-        drain_waiting(spec, report)  # enqueued trials run here, never in two workers at once
-        if n_jobs == 1:
-            run_worker(spec, report)
-        else:
-            run_parallel(spec, n_jobs, report)
+        with deferred_interrupts():  # Ctrl-C and SIGTERM stop at a safe point (core.interrupt)
+            drain_waiting(spec, report)  # enqueued trials run here, never in two workers at once
+            if n_jobs == 1:
+                run_worker(spec, report)
+            else:
+                run_parallel(spec, n_jobs, report)
     except KeyboardInterrupt:
         return True
     except DriverLostError as exc:
@@ -218,9 +217,6 @@ def _run_trials(study: Any, spec: WorkerSpec, n_jobs: int, report: Callable[[Any
             f"lost the robot driver ({exc}); {complete} finished trials are stored and the interrupted trial "
             "runs again next time"
         ) from None
-    finally:
-        if previous_term is not None:
-            signal.signal(signal.SIGTERM, previous_term)
     return False
 
 

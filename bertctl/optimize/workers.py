@@ -15,13 +15,13 @@ import multiprocessing
 import os
 import signal
 import sys
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 from bertctl.core.config import load_gait
+from bertctl.core.interrupt import deferred_interrupts, raise_if_stop_requested
 from bertctl.errors import SimulationError
 from bertctl.hardware.client import HardwareFault
 from bertctl.optimize.objective import Objective, make_sampler, sampler_seed
@@ -32,7 +32,6 @@ from bertctl.study.storage import opened_storage
 __all__ = [
     "MAX_CONSECUTIVE_FAULTS",
     "WorkerSpec",
-    "catch_sigterm",
     "drain_waiting",
     "run_parallel",
     "run_worker",
@@ -107,6 +106,7 @@ def _run_until(study: Any, objective: Objective, target: int, on_trial: Callable
         complete = counts[TrialState.COMPLETE]
         if complete >= target:
             return ran
+        raise_if_stop_requested()  # between trials: a safe point for Ctrl-C (core.interrupt)
         if complete + counts[TrialState.RUNNING] >= target:
             time.sleep(POLL_S)  # the last trials are running elsewhere; one may still fail
             reap_dead_trials(study)  # ... or belong to a process that died
@@ -122,24 +122,13 @@ def _run_until(study: Any, objective: Objective, target: int, on_trial: Callable
 
 
 def worker_main(spec: WorkerSpec) -> None:
-    """Entry point of a spawned worker: SIGTERM stops it like Ctrl-C (Optuna fails its trial)."""
-    signal.signal(signal.SIGTERM, _raise_interrupt)
+    """Entry point of a spawned worker: SIGTERM stops it like Ctrl-C, at the next safe point
+    (Optuna fails the trial it interrupts)."""
     try:
-        run_worker(spec)
+        with deferred_interrupts():
+            run_worker(spec)
     except KeyboardInterrupt:
         sys.exit(130)
-
-
-def _raise_interrupt(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt
-
-
-def catch_sigterm() -> Any:
-    """Make SIGTERM stop the run like Ctrl-C (only the main thread may set handlers); returns
-    the previous handler, None where none was set."""
-    if threading.current_thread() is not threading.main_thread():
-        return None
-    return signal.signal(signal.SIGTERM, _raise_interrupt)
 
 
 def drain_waiting(spec: WorkerSpec, report: Callable[[Any], None]) -> None:
@@ -190,6 +179,7 @@ def _await_workers(study: Any, workers: list[Any], target: int, report: Callable
     from optuna.trial import TrialState
 
     while any(p.is_alive() for p in workers):
+        raise_if_stop_requested()
         report(study)
         if state_counts(study)[TrialState.COMPLETE] >= target:
             break

@@ -16,6 +16,7 @@ import numpy as np
 
 from bertctl.core.controller import motor_targets_rad, standing_motor_targets_rad
 from bertctl.core.gait_generator import FootTargetGenerator
+from bertctl.core.interrupt import raise_if_stop_requested
 from bertctl.core.noise import NoiseSettings, sample_noise
 from bertctl.core.push import Push, PushSettings, sample_push
 from bertctl.core.sensors import Sensors, TrackingSample
@@ -203,6 +204,7 @@ class Rollout:
         samples: list[TrackingSample] = []
         reason = None
         while not self.reached(end_s) and reason is None:
+            raise_if_stop_requested()  # a safe point for Ctrl-C (core.interrupt)
             if self._pending is not None and supports_push(backend):
                 self._pending = apply_push(backend, self._pending, self.time_s)
             targets = motor_targets_rad(self.generator.step(action), backend.geometry)
