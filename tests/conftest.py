@@ -101,6 +101,43 @@ def pronk() -> GaitConfig:
     return load_gait("pronk")
 
 
+class StubProcess:
+    """A ``bertctl driver-stub`` on a free loopback port, in its own process (ARGS: its options)."""
+
+    def __init__(self, *args: str) -> None:
+        import re
+        import subprocess
+
+        self.process = subprocess.Popen(
+            bertctl_command("driver-stub", "--port", "0", *args),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        line = self.process.stderr.readline()
+        match = re.search(r"listening on ([\d.]+):(\d+)", line)
+        assert match, line
+        self.address = f"{match[1]}:{match[2]}"
+
+    def stop(self) -> None:
+        if self.process.poll() is None:
+            self.process.terminate()
+        self.process.wait(timeout=10)
+
+
+def run_cli(capfd: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
+    """Run ``bertctl ARGS`` in-process; return (exit code, stdout, stderr) at the fd level."""
+    from bertctl.cli import main
+
+    code = 0
+    try:
+        main(list(args))
+    except SystemExit as exc:
+        code = int(exc.code or 0)
+    out, err = capfd.readouterr()
+    return code, out, err
+
+
 def bertctl_command(*args: str) -> list[str]:
     """argv of ``python -m bertctl ARGS`` with this interpreter."""
     import sys

@@ -5,8 +5,6 @@ loopback. A new backend joins ``KINDS``; passing this suite is what "it works" m
 
 from __future__ import annotations
 
-import re
-import subprocess
 import time
 from collections.abc import Iterator
 
@@ -20,7 +18,7 @@ from bertctl.core.sensors import Sensors
 from bertctl.robot.backend import Backend
 from bertctl.robot.factory import make_backend
 from bertctl.testing import FakeBackend
-from tests.conftest import bertctl_command
+from tests.conftest import StubProcess
 
 KINDS = [
     pytest.param("fake", id="fake"),
@@ -29,27 +27,6 @@ KINDS = [
 ]
 CAP_RADPS = 4.0  # the motors' velocity cap (paper: 4 rad/s)
 CONTROL_S = 0.005  # the CPG's control period (200 Hz)
-
-
-class StubProcess:
-    """A ``bertctl driver-stub`` process on a free loopback port (as in tests/test_hardware.py)."""
-
-    def __init__(self) -> None:
-        self.process = subprocess.Popen(
-            bertctl_command("driver-stub", "--port", "0"),
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        line = self.process.stderr.readline()
-        match = re.search(r"listening on ([\d.]+):(\d+)", line)
-        assert match, line
-        self.address = f"{match[1]}:{match[2]}"
-
-    def stop(self) -> None:
-        if self.process.poll() is None:
-            self.process.terminate()
-        self.process.wait(timeout=10)
 
 
 @pytest.fixture(scope="module")

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 import typer
 
-from bertctl.cli.app import app, main
+from bertctl.cli.app import app
+from tests.conftest import run_cli
 
 REQUIRED_JSON_KEYS = {
     "gait",
@@ -29,17 +30,6 @@ REQUIRED_JSON_KEYS = {
     "reward_terms",
     "wall_s",
 }
-
-
-def run_cli(capfd: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
-    """Run ``bertctl ARGS`` in-process; return (exit code, stdout, stderr) at the fd level."""
-    code = 0
-    try:
-        main(list(args))
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    out, err = capfd.readouterr()
-    return code, out, err
 
 
 def test_every_command_has_help_with_an_example() -> None:

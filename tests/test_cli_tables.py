@@ -10,21 +10,10 @@ from pathlib import Path
 import pytest
 
 from bertctl.cli import output
-from bertctl.cli.app import main
 from bertctl.cli.render import fmt, label, short_path
-from tests.conftest import bertctl_command
+from tests.conftest import bertctl_command, run_cli
 
 WIDTH = 80
-
-
-def run_cli(capfd: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
-    code = 0
-    try:
-        main(list(args))
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    out, err = capfd.readouterr()
-    return code, out, err
 
 
 @pytest.fixture

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import re
 import socket
 import subprocess
 import time
@@ -22,35 +21,14 @@ from bertctl.hardware.client import HardwareBackend, HardwareFault
 from bertctl.hardware.protocol import Connection, DriverLostError, ProtocolError
 from bertctl.hardware.safety import UnsafeCommandError
 from bertctl.testing.driver_stub import StubSettings
-from tests.conftest import bertctl_command
+from tests.conftest import StubProcess, bertctl_command
 
 pytestmark = pytest.mark.sim
 
 
-class Stub:
-    """A ``bertctl driver-stub`` process on a free loopback port."""
-
-    def __init__(self, *args: str) -> None:
-        self.process = subprocess.Popen(
-            bertctl_command("driver-stub", "--port", "0", *args),
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        line = self.process.stderr.readline()
-        match = re.search(r"listening on ([\d.]+):(\d+)", line)
-        assert match, line
-        self.address = f"{match[1]}:{match[2]}"
-
-    def stop(self) -> None:
-        if self.process.poll() is None:
-            self.process.terminate()
-        self.process.wait(timeout=10)
-
-
 @pytest.fixture
-def stub() -> Iterator[Stub]:
-    running = Stub()
+def stub() -> Iterator[StubProcess]:
+    running = StubProcess()
     yield running
     running.stop()
 
@@ -70,7 +48,7 @@ def _study(db: Path) -> optuna.Study:
     return optuna.load_study(study_name="trot", storage=f"sqlite:///{db}")
 
 
-def _optimize(stub: Stub, db: Path, trials: int, timeout: float = 240) -> subprocess.CompletedProcess[str]:
+def _optimize(stub: StubProcess, db: Path, trials: int, timeout: float = 240) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         bertctl_command(
             "optimize",
@@ -91,7 +69,7 @@ def _optimize(stub: Stub, db: Path, trials: int, timeout: float = 240) -> subpro
     )
 
 
-def test_optimize_and_evaluate_over_the_driver_stub(stub: Stub, tmp_path: Path) -> None:
+def test_optimize_and_evaluate_over_the_driver_stub(stub: StubProcess, tmp_path: Path) -> None:
     db = tmp_path / "hw.db"
     proc = _optimize(stub, db, 10)
     assert proc.returncode == 0, proc.stderr
@@ -136,7 +114,7 @@ def test_optimize_and_evaluate_over_the_driver_stub(stub: Stub, tmp_path: Path) 
     assert len(data["candidates"]) == 3 and data["hand_tuned"]["objective"]["n"] == 1
 
 
-def test_the_watchdog_trips_and_latches(stub: Stub) -> None:
+def test_the_watchdog_trips_and_latches(stub: StubProcess) -> None:
     backend = HardwareBackend(stub.address)
     try:
         standing = _standing(backend)
@@ -155,7 +133,7 @@ def test_the_watchdog_trips_and_latches(stub: Stub) -> None:
         backend.close()
 
 
-def test_an_estop_latches_until_rearmed(stub: Stub) -> None:
+def test_an_estop_latches_until_rearmed(stub: StubProcess) -> None:
     backend = HardwareBackend(stub.address)
     try:
         standing = _standing(backend)
@@ -170,7 +148,7 @@ def test_an_estop_latches_until_rearmed(stub: Stub) -> None:
 
 @pytest.mark.parametrize("fault", ["tracking_loss", "estop", "joint_limit", "drop_frames"])
 def test_a_fault_mid_trial_fails_the_trial_and_its_parameters_run_again(tmp_path: Path, fault: str) -> None:
-    stub = Stub("--inject", f"{fault}@1500")  # in the middle of the second trial
+    stub = StubProcess("--inject", f"{fault}@1500")  # in the middle of the second trial
     try:
         db = tmp_path / "hw.db"
         proc = _optimize(stub, db, 4)
@@ -189,7 +167,7 @@ def test_a_fault_mid_trial_fails_the_trial_and_its_parameters_run_again(tmp_path
 
 def test_a_dying_driver_gives_one_error_and_a_consistent_study(tmp_path: Path) -> None:
     db = tmp_path / "hw.db"
-    dying = Stub("--inject", "die@1500")
+    dying = StubProcess("--inject", "die@1500")
     try:
         proc = _optimize(dying, db, 4)
     finally:
@@ -203,7 +181,7 @@ def test_a_dying_driver_gives_one_error_and_a_consistent_study(tmp_path: Path) -
     finished = {t.number: t.value for t in trials if t.state == TrialState.COMPLETE}
     lost = [t for t in trials if t.state == TrialState.FAIL]
     assert len(finished) == 1 and len(lost) == 1 and lost[0].user_attrs["fault"] == "driver_lost"
-    fresh = Stub()
+    fresh = StubProcess()
     try:
         assert _optimize(fresh, db, 4).returncode == 0
     finally:
@@ -213,7 +191,7 @@ def test_a_dying_driver_gives_one_error_and_a_consistent_study(tmp_path: Path) -
     assert any(t.system_attrs.get("failed_trial") == lost[0].number and t.state == TrialState.COMPLETE for t in trials)
 
 
-def test_no_command_above_the_velocity_cap_reaches_the_motors(stub: Stub) -> None:
+def test_no_command_above_the_velocity_cap_reaches_the_motors(stub: StubProcess) -> None:
     backend = HardwareBackend(stub.address)
     rng = np.random.default_rng(0)
     try:
@@ -231,7 +209,7 @@ def test_no_command_above_the_velocity_cap_reaches_the_motors(stub: Stub) -> Non
     assert stats["max_commanded_velocity_radps"] <= 4.0 + 1e-9
 
 
-def test_the_driver_enforces_the_cap_on_its_own(stub: Stub) -> None:
+def test_the_driver_enforces_the_cap_on_its_own(stub: StubProcess) -> None:
     """A client that skips its own clamping still cannot drive a motor past the cap."""
     host, port = stub.address.split(":")
     connection = Connection(socket.create_connection((host, int(port)), timeout=5))
@@ -259,7 +237,7 @@ def test_the_driver_enforces_the_cap_on_its_own(stub: Stub) -> None:
 
 
 def test_wrong_token_or_protocol_is_refused() -> None:
-    guarded = Stub("--token", "s3cret")
+    guarded = StubProcess("--token", "s3cret")
     try:
         with pytest.raises(ProtocolError, match="wrong token"):
             HardwareBackend(guarded.address, token="guess")
@@ -281,7 +259,7 @@ def test_a_non_loopback_address_needs_the_flag_and_a_token() -> None:
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
 
 
-def test_the_operator_resets_pauses_and_aborts(stub: Stub) -> None:
+def test_the_operator_resets_pauses_and_aborts(stub: StubProcess) -> None:
     from bertctl.hardware.client import OperatorAbort, PromptOperator
 
     answers = iter(["p", "c", "a"])

@@ -15,7 +15,6 @@ import optuna
 import pytest
 from optuna.trial import TrialState
 
-from bertctl.cli.app import main
 from bertctl.core.config import HAND_TUNED_SET, load_gait, parse_gait
 from bertctl.core.cpg import CpgParams
 from bertctl.core.param_set import (
@@ -30,17 +29,7 @@ from bertctl.core.paths import studies_dir
 from bertctl.errors import ConfigError, StudyError, UnknownNameError
 from bertctl.optimize import EvaluateRequest, OptimizeRequest, evaluate, optimize
 from bertctl.rl.request import TrainRequest
-
-
-def run_cli(capfd: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
-    """Run ``bertctl ARGS`` in-process; return (exit code, stdout, stderr)."""
-    code = 0
-    try:
-        main(list(args))
-    except SystemExit as exc:
-        code = int(exc.code or 0)
-    out, err = capfd.readouterr()
-    return code, out, err
+from tests.conftest import run_cli
 
 
 def _stored_trials(db: Path, study: str = "trot") -> dict[int, optuna.trial.FrozenTrial]:

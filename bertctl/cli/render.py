@@ -9,7 +9,6 @@ instead of being cut with an ellipsis (``new_table``, ``add_column``).
 
 from __future__ import annotations
 
-import math
 import re
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
@@ -18,6 +17,7 @@ from typing import Any, Literal
 
 from rich.table import Table
 
+from bertctl.core.stats import SIGNIFICANT_DIGITS, significant
 from bertctl.errors import ConfigError
 
 __all__ = [
@@ -32,7 +32,6 @@ __all__ = [
     "short_path",
 ]
 
-SIGNIFICANT_DIGITS = 3
 """Every number the CLI shows has this many significant digits (more where its integer part
 needs them); ``--json`` gives full precision."""
 
@@ -40,24 +39,9 @@ _UNITS = {"_mps": "m/s", "_radps": "rad/s", "_nm_per_rad": "Nm/rad", "_hz": "Hz"
 
 
 def fmt(value: Any) -> str:
-    """A number with ``SIGNIFICANT_DIGITS`` significant digits: ``0.0273``, ``29.1``, ``1234``
-    (never fewer digits than the integer part), ``1.23e-05`` below 0.001; integers as they are;
-    missing or NaN values as an em dash; anything else as ``str``."""
-    if value is None:
-        return "—"
-    if isinstance(value, bool) or not isinstance(value, float):
-        return str(value)
-    if not math.isfinite(value):
-        return "—"
-    if value == 0:
-        return "0"
-    if abs(value) >= 10 ** (SIGNIFICANT_DIGITS - 1):
-        return f"{value:.0f}"
-    rounded = float(f"{value:.{SIGNIFICANT_DIGITS}g}")
-    magnitude = math.floor(math.log10(abs(rounded)))
-    if magnitude < -3:
-        return f"{value:.{SIGNIFICANT_DIGITS - 1}e}"
-    return f"{rounded:.{SIGNIFICANT_DIGITS - 1 - magnitude}f}"
+    """A number as every bertctl table shows it (``bertctl.core.stats.significant``: 3 significant
+    digits, an em dash for a missing value); anything else as ``str``."""
+    return significant(value)
 
 
 def short_path(path: str | Path | None) -> str:
