@@ -26,6 +26,7 @@ from bertctl.errors import SimulationError
 from bertctl.hardware.client import HardwareFault
 from bertctl.optimize.objective import Objective, make_sampler, sampler_seed
 from bertctl.robot.factory import make_backend
+from bertctl.study.optuna_access import lost_queued_trial_race
 from bertctl.study.optuna_study import FAULT_ATTR, reap_dead_trials, retry_faulted_trials
 from bertctl.study.storage import opened_storage
 
@@ -111,7 +112,12 @@ def _run_until(study: Any, objective: Objective, target: int, on_trial: Callable
             time.sleep(POLL_S)  # the last trials are running elsewhere; one may still fail
             reap_dead_trials(study)  # ... or belong to a process that died
             continue
-        study.optimize(objective, n_trials=1, catch=(SimulationError, HardwareFault), callbacks=callbacks)
+        try:
+            study.optimize(objective, n_trials=1, catch=(SimulationError, HardwareFault), callbacks=callbacks)
+        except ValueError as exc:
+            if not lost_queued_trial_race(exc):
+                raise
+            continue  # another process ran the same queued trial and told it first: its result stands
         ran += 1
         if len(faults) >= MAX_CONSECUTIVE_FAULTS:
             raise HardwareFault(

@@ -27,6 +27,7 @@ __all__ = [
     "engine_of",
     "fail_trial",
     "heartbeat_trial_ids",
+    "lost_queued_trial_race",
     "storage_of",
     "study_id_of",
     "take_study_user_attrs",
@@ -129,3 +130,11 @@ def take_study_user_attrs(connection: sa.Connection, keys: Iterable[str]) -> lis
     ).all()
     names = dict(connection.execute(sa.select(_STUDIES.c.study_id, _STUDIES.c.study_name)).all())
     return [(names[study_id], key, json.loads(value)) for study_id, key, value in taken]
+
+
+def lost_queued_trial_race(exc: BaseException) -> bool:
+    """Whether ``study.optimize`` failed because another process ran the same queued (WAITING)
+    trial and told its result first: Optuna pops queued trials without a lock on SQLite, so two
+    workers can take one (its FAQ's known issue), and the second ``tell`` raises
+    ``ValueError("Cannot tell a COMPLETE trial.")``. Checked against Optuna 5.1.0's message."""
+    return isinstance(exc, ValueError) and str(exc).startswith("Cannot tell a ") and str(exc).endswith(" trial.")

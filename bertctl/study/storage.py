@@ -207,7 +207,37 @@ def _prepare_file(url: str, *, create: bool, check_file: bool) -> None:
 
 def _open_rdb(url: str, *, heartbeat: bool, create: bool, check_schema: bool, check_file: bool) -> Any:
     """``RDBStorage`` at ``url`` (and bertctl's tables, with ``create``), closed again if
-    creating the tables fails."""
+    creating the tables fails. A writer to an SQLite file holds the file's start-up lock meanwhile."""
+    with _startup_lock(url, create=create):
+        return _open_rdb_unlocked(
+            url, heartbeat=heartbeat, create=create, check_schema=check_schema, check_file=check_file
+        )
+
+
+@contextlib.contextmanager
+def _startup_lock(url: str, *, create: bool) -> Iterator[None]:
+    """Processes that open one SQLite file for writing at the same moment check, create and
+    migrate it one at a time (several optimize runs starting together on a new file otherwise
+    raced on the schema). An ``flock`` on the file's folder (the file may not exist yet), held for
+    the second or so of opening: nothing is written, no lock file is left, and SQLite's own
+    ``fcntl`` locks are not involved."""
+    parsed = make_url(url)
+    path = Path(parsed.database or "")
+    if not create or parsed.get_backend_name() != "sqlite" or not path.parent.is_dir():
+        yield
+        return
+    import fcntl
+    import os
+
+    fd = os.open(path.parent, os.O_RDONLY)  # the folder: the file itself may not exist yet
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _open_rdb_unlocked(url: str, *, heartbeat: bool, create: bool, check_schema: bool, check_file: bool) -> Any:
     import optuna
 
     from bertctl.study.tables import create_tables
