@@ -22,8 +22,8 @@ from bertctl.core.noise import NoiseSettings, sample_noise
 from bertctl.hardware.client import HardwareBackend, HardwareFault
 from bertctl.hardware.protocol import ProtocolError
 from bertctl.testing.driver_stub import DriverStub, StubSettings
+from tests.conftest import StubProcess as Stub
 from tests.conftest import bertctl_command
-from tests.test_hardware import Stub
 
 pytestmark = pytest.mark.sim
 
