@@ -18,7 +18,8 @@ from bertctl.core.actuator import ActuatorParams, urdf_torques_from_paper
 from bertctl.core.config import GaitConfig
 from bertctl.core.noise import NoiseSettings
 from bertctl.errors import ConfigError, ModelError
-from bertctl.robot.pybullet_sim import _TO_PAPER, PyBulletSim, SimSettings
+from bertctl.robot.pybullet_model import TO_PAPER as _TO_PAPER
+from bertctl.robot.pybullet_sim import PyBulletSim, SimSettings
 from bertctl.robot.trial import TrialResult, TrialSettings, run_trial, save_trajectory
 
 pytestmark = pytest.mark.sim
@@ -114,7 +115,9 @@ def test_spring_torque_is_applied_every_physics_step(sim: PyBulletSim, trot: Gai
     finally:
         del client.getJointStates, client.setJointMotorControlArray
     assert len(reads) == len(writes) == 50
-    k, friction = sim.actuator.stiffness_nm_per_rad, sim.actuator.joint_damping_nms_per_rad
+    # each joint's own spring: the trial's per-leg variation scales the model's k
+    k, friction = np.asarray(sim._stiffness), sim.actuator.joint_damping_nms_per_rad
+    assert sim.actuator.spring_damping_nms_per_rad == 0.0  # nominal: tau = k (theta - q) alone
     for (q_urdf, qd_urdf, theta), forces in zip(reads, writes, strict=True):
         expected = urdf_torques_from_paper(k * (theta - _TO_PAPER @ q_urdf)) - friction * qd_urdf
         np.testing.assert_allclose(forces, expected, rtol=0, atol=1e-12)
@@ -134,15 +137,18 @@ def test_rigid_actuators_give_a_ratio_near_one(pronk: GaitConfig) -> None:
 
 
 @pytest.mark.xfail(
-    strict=True, reason="rigid trot measures R = 1.16-1.24: foot impacts leak through the joint constraint"
+    strict=True,
+    reason="rigid trot measures R = 1.11-1.22 with signed peaks (1.16-1.24 with max |.|): the joint "
+    "constraint's position correction lets the joints outrun the motors after foot impacts",
 )
 def test_rigid_trot_ratio_near_one(trot: GaitConfig) -> None:
+    """Issue 11: the rigid ablation's trot should score R <= 1.1 under eq. ratio's signed peaks."""
     rigid = PyBulletSim(actuator=ActuatorParams(rigid=True))
     try:
         ratios = [_trial(trot, rigid, seed).mean_ratio for seed in range(3)]
     finally:
         rigid.close()
-    assert all(abs(r - 1.0) <= 0.15 for r in ratios), ratios
+    assert all(0.9 <= r <= 1.1 for r in ratios), ratios
 
 
 def test_soft_springs_let_the_pronk_joints_outrun_the_motors(sim: PyBulletSim, pronk: GaitConfig) -> None:

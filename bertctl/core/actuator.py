@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bertctl.core.model import RobotModel
 from bertctl.errors import ConfigError
 
 __all__ = [
@@ -51,8 +52,11 @@ class ActuatorParams:
         max_motor_velocity_radps: safety cap on the motor velocity (paper: 4 rad/s).
         max_motor_torque_nm: the motor's peak output torque (paper: about 4 Nm).
         rotor_inertia_kgm2: rotor inertia reflected through the gearbox (estimate).
-        servo_kp_nm_per_rad, servo_kd_nms_per_rad: gains of the motor's position servo.
+        servo_kp_nm_per_rad, servo_kd_nms_per_rad, servo_ki_nm_per_rad_s: gains of the motor's
+            PID position servo (the integral term is clamped to the torque limit, so it cannot wind up).
         joint_damping_nms_per_rad: viscous friction of bearings and belts on each joint.
+        spring_damping_nms_per_rad: a damper in parallel with each spring:
+            tau = k (theta - q) + c (theta_dot - q_dot).
     """
 
     stiffness_nm_per_rad: float = 2.75
@@ -63,6 +67,24 @@ class ActuatorParams:
     servo_kp_nm_per_rad: float = 150.0
     servo_kd_nms_per_rad: float = 1.7
     joint_damping_nms_per_rad: float = 0.01
+    servo_ki_nm_per_rad_s: float = 0.0
+    spring_damping_nms_per_rad: float = 0.0
+
+    @classmethod
+    def from_model(cls, model: RobotModel, *, rigid: bool = False) -> ActuatorParams:
+        """The actuator part of a robot model (``bertctl.core.model``)."""
+        return cls(
+            stiffness_nm_per_rad=model.stiffness_nm_per_rad,
+            rigid=rigid,
+            max_motor_velocity_radps=model.max_motor_velocity_radps,
+            max_motor_torque_nm=model.max_motor_torque_nm,
+            rotor_inertia_kgm2=model.rotor_inertia_kgm2,
+            servo_kp_nm_per_rad=model.servo_kp_nm_per_rad,
+            servo_kd_nms_per_rad=model.servo_kd_nms_per_rad,
+            joint_damping_nms_per_rad=model.joint_damping_nms_per_rad,
+            servo_ki_nm_per_rad_s=model.servo_ki_nm_per_rad_s,
+            spring_damping_nms_per_rad=model.spring_damping_nms_per_rad,
+        )
 
     def __post_init__(self) -> None:
         positive = (
@@ -76,7 +98,12 @@ class ActuatorParams:
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
                 raise ConfigError(f"actuator {name} must be a positive number, got {value!r}")
-        for name in ("servo_kd_nms_per_rad", "joint_damping_nms_per_rad"):
+        for name in (
+            "servo_kd_nms_per_rad",
+            "joint_damping_nms_per_rad",
+            "servo_ki_nm_per_rad_s",
+            "spring_damping_nms_per_rad",
+        ):
             value = getattr(self, name)
             if not math.isfinite(value) or value < 0:
                 raise ConfigError(f"actuator {name} must be >= 0, got {value!r}")
@@ -92,7 +119,10 @@ class ActuatorParams:
                 mass matrix).
         """
         omega_servo = math.sqrt((self.servo_kp_nm_per_rad + self.stiffness_nm_per_rad) / self.rotor_inertia_kgm2)
-        return 0.5 / max(spring_frequency_radps, omega_servo)
+        limit_s = 0.5 / max(spring_frequency_radps, omega_servo)
+        if self.servo_kd_nms_per_rad > 0:  # the servo's damping, explicit too: dt * kd / J < 1
+            limit_s = min(limit_s, self.rotor_inertia_kgm2 / self.servo_kd_nms_per_rad)
+        return limit_s
 
 
 def spring_torque_nm(theta_rad: np.ndarray, q_rad: np.ndarray, stiffness_nm_per_rad: float) -> np.ndarray:
@@ -107,6 +137,7 @@ def motor_step_lists(
     load_torque_nm: list[float],
     params: ActuatorParams,
     dt_s: float,
+    integral: list[float] | None = None,
 ) -> tuple[list[float], list[float], list[float]]:
     """Advance every motor by one semi-implicit Euler step, on Python floats.
 
@@ -120,16 +151,26 @@ def motor_step_lists(
         load_torque_nm: torque the springs exert back on the motors, i.e. tau_spring.
         params: actuator parameters.
         dt_s: step length.
+        integral: the servo's integral terms in Nm (8,), updated in place; needed when
+            ``servo_ki_nm_per_rad_s`` > 0 (None: no integral action).
 
     Returns:
         (theta, theta_dot, motor_torque): the new state and the torque each motor produced.
     """
-    kp, kd = params.servo_kp_nm_per_rad, params.servo_kd_nms_per_rad
+    kp, kd, ki = params.servo_kp_nm_per_rad, params.servo_kd_nms_per_rad, params.servo_ki_nm_per_rad_s
     limit, cap = params.max_motor_torque_nm, params.max_motor_velocity_radps
     gain = dt_s / params.rotor_inertia_kgm2
+    use_integral = integral is not None and ki > 0.0
     thetas, velocities, torques = [], [], []
-    for theta, velocity, target, load in zip(theta_rad, theta_dot_radps, target_rad, load_torque_nm, strict=True):
+    for i, (theta, velocity, target, load) in enumerate(
+        zip(theta_rad, theta_dot_radps, target_rad, load_torque_nm, strict=True)
+    ):
         torque = kp * (target - theta) - kd * velocity
+        if use_integral:
+            held = integral[i] + ki * dt_s * (target - theta)  # type: ignore[index]
+            held = -limit if held < -limit else limit if held > limit else held
+            integral[i] = held  # type: ignore[index]
+            torque += held
         torque = -limit if torque < -limit else limit if torque > limit else torque
         velocity += gain * (torque - load)
         velocity = -cap if velocity < -cap else cap if velocity > cap else velocity
@@ -147,23 +188,36 @@ def sea_step(
     qd_urdf_radps: list[float],
     params: ActuatorParams,
     dt_s: float,
+    stiffness_nm_per_rad: list[float] | None = None,
+    integral: list[float] | None = None,
 ) -> tuple[list[float], list[float], list[float]]:
     """One physics step of the eight SEAs, from the URDF joint readings to the URDF joint torques.
 
     Per leg: the paper's joint angles (knee against the trunk), the spring torques
-    tau = k (theta - q) (eq. torque), the motors' step under that load, and the generalized
-    torques Q = T^T tau minus the joints' viscous friction (the knee spring loads the hip
-    joint too). Python floats, one pass: see ``motor_step_lists``.
+    tau = k (theta - q) + c (theta_dot - q_dot) (eq. torque, plus the spring's damping c), the
+    motors' step under that load, and the generalized torques Q = T^T tau minus the joints'
+    viscous friction (the knee spring loads the hip joint too). Python floats, one pass: see
+    ``motor_step_lists``.
+
+    Args:
+        stiffness_nm_per_rad: each joint's own k (8,), e.g. with per-leg variation (None: the
+            params' k for all).
+        integral: the servos' integral state, see ``motor_step_lists``.
 
     Returns:
         (theta, theta_dot, urdf_torques): the motors' new state and the torques to apply.
     """
-    k, friction = params.stiffness_nm_per_rad, params.joint_damping_nms_per_rad
+    friction, c = params.joint_damping_nms_per_rad, params.spring_damping_nms_per_rad
+    ks = stiffness_nm_per_rad or [params.stiffness_nm_per_rad] * 8
     load = [0.0] * 8
     for i in range(0, 8, 2):
         q_hip, q_knee = q_urdf_rad[i], q_urdf_rad[i] + q_urdf_rad[i + 1]
-        load[i], load[i + 1] = k * (theta_rad[i] - q_hip), k * (theta_rad[i + 1] - q_knee)
-    theta, theta_dot, _ = motor_step_lists(theta_rad, theta_dot_radps, target_rad, load, params, dt_s)
+        load[i], load[i + 1] = ks[i] * (theta_rad[i] - q_hip), ks[i + 1] * (theta_rad[i + 1] - q_knee)
+        if c:
+            qd_hip, qd_knee = qd_urdf_radps[i], qd_urdf_radps[i] + qd_urdf_radps[i + 1]
+            load[i] += c * (theta_dot_radps[i] - qd_hip)
+            load[i + 1] += c * (theta_dot_radps[i + 1] - qd_knee)
+    theta, theta_dot, _ = motor_step_lists(theta_rad, theta_dot_radps, target_rad, load, params, dt_s, integral)
     torques = [0.0] * 8
     for i in range(0, 8, 2):
         torques[i] = load[i] + load[i + 1] - friction * qd_urdf_radps[i]

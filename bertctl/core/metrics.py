@@ -15,7 +15,9 @@ _GRAVITY_MPS2 = 9.81
 
 
 def velocity_ratios(peak_joint_radps: np.ndarray, peak_motor_radps: np.ndarray) -> np.ndarray:
-    """Eq. ratio per joint: R_i = max_t |q_dot_i| / max_t |theta_dot_i|; NaN where a motor never moved."""
+    """Eq. ratio per joint: R_i = max_t q_dot_i / max_t theta_dot_i, from the signed peaks (the
+    paper's equation has no absolute value and its figure marks the positive peak); NaN where a
+    motor never moved forward."""
     joint = np.asarray(peak_joint_radps, dtype=float)
     motor = np.asarray(peak_motor_radps, dtype=float)
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -64,8 +64,10 @@ class Backend(Protocol):
         ...
 
     def peak_velocities(self) -> tuple[np.ndarray, np.ndarray]:
-        """Largest |q_dot| and |theta_dot| (8,) of every joint and motor since ``reset``,
-        sampled at the backend's own rate (every physics step in simulation)."""
+        """The signed peaks max_t q_dot and max_t theta_dot (8,) of every joint and motor since the
+        trial clock started, as eq. ratio takes them (no absolute value: the paper's figure marks
+        the positive peak), sampled at the rate the robot logs its springs (1 kHz; every physics
+        step in simulation)."""
         ...
 
     def end_trial(self) -> None:

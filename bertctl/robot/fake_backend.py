@@ -127,7 +127,8 @@ class FakeBackend:
         self._q, self._q_dot = (targets + noise.joint_offsets_rad).tolist(), [0.0] * 8
         self._target, self._pending = targets.tolist(), []
         self._peak_joint, self._peak_motor = [0.0] * 8, [0.0] * 8
-        self._grip = noise.foot_friction / (noise.foot_friction + 0.3)
+        friction = 0.9 * float(np.mean(noise.foot_friction_scale))
+        self._grip = friction / (friction + 0.3)
         self._time_s, self._next_sample = 0.0, 0
         self._xy = [self.settings.start_x_m + noise.start_xy_m[0], noise.start_xy_m[1]]
         self._yaw = noise.start_yaw_rad
@@ -211,8 +212,8 @@ class FakeBackend:
             theta_dot[i] = move / dt
             q_dot[i] += stiff * (theta[i] - q[i]) - damp * q_dot[i]  # the joint on its spring
             q[i] += q_dot[i] * dt
-            peak_q[i] = max(peak_q[i], abs(q_dot[i]))
-            peak_m[i] = max(peak_m[i], abs(theta_dot[i]))
+            peak_q[i] = max(peak_q[i], q_dot[i])  # eq. ratio's signed peaks
+            peak_m[i] = max(peak_m[i], theta_dot[i])
             lag_rad += abs(error - move)
         self._move_trunk(dt)
         self._roll_over(lag_rad / 8.0, dt)

@@ -18,31 +18,24 @@ from pathlib import Path
 import numpy as np
 
 from bertctl.core.actuator import ActuatorParams, motor_step_lists, paper_torques_from_urdf, sea_step, urdf_from_paper
+from bertctl.core.command_path import CommandPath
+from bertctl.core.controller import standing_motor_targets_rad
 from bertctl.core.gaits import LEGS
 from bertctl.core.kinematics import LegGeometry
+from bertctl.core.model import RobotModel, resolve_model
 from bertctl.core.noise import TrialNoise
 from bertctl.core.paths import default_urdf_path
 from bertctl.core.sensors import Sensors, TrackingSample
 from bertctl.errors import ConfigError, ModelError, SimulationError
 from bertctl.robot._quiet import quiet_stdout
+from bertctl.robot.pybullet_model import TO_PAPER, apply_model, command_rigid, natural_rates
 from bertctl.robot.viewer import CameraSettings, connect, follow_in_window, render_frame, texture_floor
 
 __all__ = ["JOINT_NAMES", "PyBulletSim", "SimSettings"]
 
 JOINT_NAMES: tuple[str, ...] = tuple(f"{leg}_{j}" for leg in LEGS for j in ("hip", "knee"))
 _GRAVITY_MPS2 = 9.81
-# q_paper = _TO_PAPER @ q_urdf (knee angle against the trunk = hip + relative knee); its
-# transpose maps torques on the paper's coordinates to URDF joint torques (virtual work).
-# A stiff gear train transmits whatever torque an impact needs; this bound only keeps the
-# rigid ablation's constraint finite.
-_RIGID_TORQUE_LIMIT_NM = 50.0
 _NO_LOAD = [0.0] * 8
-# PyBullet's position motor asks for velocity = velocityGain * target_velocity + positionGain *
-# position_error / dt. The motor's velocity is fed forward, so the position term only removes
-# drift; at 0.05 it does so over 20 physics steps (20 ms) instead of one, whose dead-beat
-# corrections would show up as joint velocity that no rigid joint has.
-_RIGID_POSITION_GAIN = 0.05
-_TO_PAPER = np.eye(8) + np.kron(np.eye(4), np.array([[0.0, 0.0], [1.0, 0.0]]))
 
 
 @dataclass(frozen=True)
@@ -93,16 +86,22 @@ class PyBulletSim:
         settings: SimSettings | None = None,
         actuator: ActuatorParams | None = None,
         geometry: LegGeometry | None = None,
+        model: RobotModel | str | None = None,
     ) -> None:
         self.settings = settings or SimSettings()
-        self.actuator = actuator or ActuatorParams()
+        self.model = resolve_model(model)
+        self.actuator = actuator or ActuatorParams.from_model(self.model)
         self.geometry = geometry or LegGeometry()
         self.dt_s = 1.0 / self.settings.physics_hz
         self._client = self._connect()
         self._robot, self._plane = self._load_world()
         self._joint_ids, self._foot_links = self._index_joints()
         self._disable_default_motors()
-        self.spring_frequency_radps = self._spring_frequency_radps()
+        apply_model(self._client, self._robot, self.model, self._foot_links)
+        q_standing = urdf_from_paper(standing_motor_targets_rad(self.geometry))
+        self.spring_frequency_radps, self.damping_rate_per_s = natural_rates(
+            self._client, self._robot, self._joint_ids, self.actuator, q_standing
+        )
         self._check_step_stability()
         self._nominal_mass = self._client.getDynamicsInfo(self._robot, -1)[0]
         self._nominal_inertia = self._client.getDynamicsInfo(self._robot, -1)[2]
@@ -114,7 +113,9 @@ class PyBulletSim:
         self._theta = np.zeros(8)
         self._theta_dot = np.zeros(8)
         self._target = np.zeros(8)
-        self._pending: list[tuple[int, np.ndarray]] = []
+        self._integral = [0.0] * 8
+        self._path = CommandPath(self.settings.physics_hz / self.model.command_hz, [0] * 4, [0.0] * 8)
+        self._offsets = np.zeros(8)
         self._push_force: list[float] = [0.0, 0.0, 0.0]
         self._push_steps_left = 0
 
@@ -162,34 +163,19 @@ class PyBulletSim:
             self._robot, self._joint_ids, self._pb.VELOCITY_CONTROL, forces=[0.0] * 8
         )
 
-    def _spring_frequency_radps(self) -> float:
-        """Highest natural frequency of the springs on the legs: sqrt of the largest eigenvalue
-        of M^-1 K, M the joints' mass matrix at the standing pose, K = T^T k T the springs'
-        stiffness in URDF coordinates."""
-        q_urdf = urdf_from_paper(self._standing_paper_angles())
-        for jid, q in zip(self._joint_ids, q_urdf, strict=False):
-            self._client.resetJointState(self._robot, jid, q)
-        full = np.array(self._client.calculateMassMatrix(self._robot, list(q_urdf)))
-        mass = full[-8:, -8:]  # floating base: the last 8 DoF are the joints
-        stiffness = self.actuator.stiffness_nm_per_rad * _TO_PAPER.T @ _TO_PAPER
-        return float(math.sqrt(max(np.linalg.eigvals(np.linalg.solve(mass, stiffness)).real)))
-
     def _check_step_stability(self) -> None:
         if self.actuator.rigid:
             return
         limit_s = self.actuator.stable_physics_step_s(self.spring_frequency_radps)
+        if self.damping_rate_per_s > 0:  # explicit damping is stable while dt * rate < 2: keep < 1
+            limit_s = min(limit_s, 1.0 / self.damping_rate_per_s)
         if self.dt_s > limit_s:
+            act = self.actuator
             raise ConfigError(
-                f"physics step {self.dt_s * 1e3:.3g} ms is too coarse for k="
-                f"{self.actuator.stiffness_nm_per_rad:g} Nm/rad (stable below {limit_s * 1e3:.3g} ms)"
+                f"physics step {self.dt_s * 1e3:.3g} ms is too coarse for k={act.stiffness_nm_per_rad:g} Nm/rad, "
+                f"spring damping {act.spring_damping_nms_per_rad:g} Nm s/rad and the servo's gains "
+                f"(stable below {limit_s * 1e3:.3g} ms)"
             )
-
-    def _standing_paper_angles(self) -> np.ndarray:
-        from bertctl.core.kinematics import inverse_kinematics
-
-        g = self.geometry
-        q1, q2 = inverse_kinematics(np.array([g.nominal_foot_x_m]), np.array([g.nominal_foot_z_m]), g)
-        return np.tile([q1[0], q2[0]], 4)
 
     # -- Backend contract ---------------------------------------------------------------
     def reset(self, noise: TrialNoise, standing_targets_rad: np.ndarray) -> Sensors:
@@ -201,7 +187,10 @@ class PyBulletSim:
         c.resetBasePositionAndOrientation(self._robot, [0.0, 0.0, 10.0], [0.0, 0.0, 0.0, 1.0])
         c.performCollisionDetection()
         self._noise = noise
-        self._rng = np.random.default_rng(noise.sensor_seed)
+        # Two streams from the trial's seed: the sensors' noise and the tracking system's, so that
+        # reading the sensors more often (recording, a policy) leaves the tracking samples alone.
+        sensor_seq, tracking_seq = np.random.SeedSequence(noise.sensor_seed).spawn(2)
+        self._rng, self._tracking_rng = np.random.default_rng(sensor_seq), np.random.default_rng(tracking_seq)
         self._apply_dynamics_noise(noise)
         foot_clearance_m = 0.012 + 0.001  # foot radius plus 1 mm so the robot starts in the air
         x0 = self.settings.start_x_m + noise.start_xy_m[0]
@@ -215,21 +204,24 @@ class PyBulletSim:
             c.resetJointState(self._robot, jid, float(q), 0.0)
         self._theta = targets.copy()
         self._theta_dot = np.zeros(8)
-        self._target = targets.copy()
-        self._pending = []
+        self._integral = [0.0] * 8
         self._push_steps_left = 0
         self._peak_joint, self._peak_motor = np.zeros(8), np.zeros(8)
-        self._latency_steps = round(noise.latency_s * self.settings.physics_hz)
+        self._offsets = np.asarray(noise.motor_offsets_rad, dtype=float)
+        self._stiffness = (self.actuator.stiffness_nm_per_rad * np.asarray(noise.stiffness_scale, dtype=float)).tolist()
+        hz = self.settings.physics_hz
+        delays = [round((self.model.latency_s + lat) * hz) for lat in noise.leg_latency_s]
+        self._path = CommandPath(hz / self.model.command_hz, delays, (targets + self._offsets).tolist())
+        self._target = targets + self._offsets  # the motors settle on their own zeros
         self._step = 0
         self._run_physics(round(self.settings.settle_s * self.settings.physics_hz), track=False)
         return self._start_clock()
 
     def command(self, motor_targets_rad: np.ndarray) -> None:
-        targets = np.array(motor_targets_rad, dtype=float)
-        if self._latency_steps == 0:
-            self._target = targets
-        else:
-            self._pending.append((self._step + self._latency_steps, targets))
+        """The newest motor targets: the driver takes the latest at each of its command ticks
+        (``RobotModel.command_hz``) and each leg's motors receive it after that leg's latency;
+        each motor's zero is off by the trial's ``motor_offsets_rad``."""
+        self._path.command((np.asarray(motor_targets_rad, dtype=float) + self._offsets).tolist())
 
     def push(self, force_n: tuple[float, float, float], duration_s: float) -> None:
         """Apply a constant world-frame force at the trunk's centre of mass for ``duration_s``,
@@ -255,8 +247,8 @@ class PyBulletSim:
     def sensors(self) -> Sensors:
         c, s, rng = self._client, self._noise.settings, self._rng
         states = c.getJointStates(self._robot, self._joint_ids)
-        q = _TO_PAPER @ [st[0] for st in states]
-        qd = _TO_PAPER @ [st[1] for st in states]
+        q = TO_PAPER @ [st[0] for st in states]
+        qd = TO_PAPER @ [st[1] for st in states]
         _, orientation = c.getBasePositionAndOrientation(self._robot)
         rotation = np.array(c.getMatrixFromQuaternion(orientation)).reshape(3, 3)
         lin, ang = (np.array(v) for v in c.getBaseVelocity(self._robot))
@@ -302,11 +294,14 @@ class PyBulletSim:
             mass=self._nominal_mass * scale,
             localInertiaDiagonal=[v * scale for v in self._nominal_inertia],
         )
-        for link in self._foot_links:
-            c.changeDynamics(self._robot, link, lateralFriction=noise.foot_friction)
+        for link, friction, scale in zip(
+            self._foot_links, self.model.foot_friction, noise.foot_friction_scale, strict=True
+        ):
+            c.changeDynamics(self._robot, link, lateralFriction=friction * scale)
 
     def _start_clock(self) -> Sensors:
         self._step = 0
+        self._path.restart_clock()
         self._wall_start = time.perf_counter()
         self._peak_joint = np.zeros(8)
         self._peak_motor = np.zeros(8)
@@ -329,30 +324,34 @@ class PyBulletSim:
         torque_mode = self._pb.TORQUE_CONTROL
         theta, theta_dot, target = self._theta.tolist(), self._theta_dot.tolist(), self._target.tolist()
         peak_q, peak_m = self._peak_joint.tolist(), self._peak_motor.tolist()
+        stiffness, integral, deliver = self._stiffness, self._integral, self._path.deliver
         for _ in range(steps):
-            while self._pending and self._pending[0][0] <= self._step:
-                target = self._pending.pop(0)[1].tolist()
+            deliver(self._step, target)
             states = get_states(robot, ids)
             q_urdf = [s[0] for s in states]
             qd_urdf = [s[1] for s in states]
             if act.rigid:
-                theta, theta_dot, _ = motor_step_lists(theta, theta_dot, target, _NO_LOAD, act, dt)
-                self._step_rigid(theta, theta_dot)
+                theta, theta_dot, _ = motor_step_lists(theta, theta_dot, target, _NO_LOAD, act, dt, integral)
+                command_rigid(self._client, self._pb, self._robot, self._joint_ids, theta, theta_dot)
             else:
-                theta, theta_dot, torques = sea_step(theta, theta_dot, target, q_urdf, qd_urdf, act, dt)
+                theta, theta_dot, torques = sea_step(
+                    theta, theta_dot, target, q_urdf, qd_urdf, act, dt, stiffness, integral
+                )
                 set_array(robot, ids, torque_mode, forces=torques)
             if self._push_steps_left:
                 self._apply_push()
             step_sim()
             self._step += 1
             if track:
-                for i in range(0, 8, 2):  # peaks of the paper's joint velocities (knee: hip + relative)
-                    hip, knee = abs(qd_urdf[i]), abs(qd_urdf[i] + qd_urdf[i + 1])
+                # Eq. ratio's signed peaks, max_t q_dot and max_t theta_dot, on the 1 kHz signals the
+                # robot's spring logs hold (the paper's joint velocities: knee = hip + relative).
+                for i in range(0, 8, 2):
+                    hip, knee = qd_urdf[i], qd_urdf[i] + qd_urdf[i + 1]
                     if hip > peak_q[i]:
                         peak_q[i] = hip
                     if knee > peak_q[i + 1]:
                         peak_q[i + 1] = knee
-                peak_m = [max(p, abs(v)) for p, v in zip(peak_m, theta_dot, strict=True)]
+                peak_m = [p if p > v else v for p, v in zip(peak_m, theta_dot, strict=True)]
                 if self._step >= self._next_track_index * self._track_period:
                     self._sample_tracking()
         self._theta, self._theta_dot, self._target = np.array(theta), np.array(theta_dot), np.array(target)
@@ -363,21 +362,6 @@ class PyBulletSim:
         self._client.applyExternalForce(self._robot, -1, self._push_force, position, self._pb.WORLD_FRAME)
         self._push_steps_left -= 1
 
-    def _step_rigid(self, theta: list[float], theta_dot: list[float]) -> None:
-        """Rigid ablation: an ideal stiff transmission. The motor is a velocity-capped position
-        source (its servo feels no spring) and PyBullet's implicit joint constraint locks the
-        joint to it; the torque that constraint needs is the actuator's torque."""
-        self._client.setJointMotorControlArray(
-            self._robot,
-            self._joint_ids,
-            self._pb.POSITION_CONTROL,
-            targetPositions=urdf_from_paper(theta).tolist(),
-            targetVelocities=urdf_from_paper(theta_dot).tolist(),
-            forces=[_RIGID_TORQUE_LIMIT_NM] * 8,
-            positionGains=[_RIGID_POSITION_GAIN] * 8,
-            velocityGains=[1.0] * 8,
-        )
-
     def _sample_tracking(self) -> None:
         c, s = self._client, self._noise.settings
         position, orientation = c.getBasePositionAndOrientation(self._robot)
@@ -386,8 +370,8 @@ class PyBulletSim:
         rpy = np.array(c.getEulerFromQuaternion(orientation))
         sample = TrackingSample(
             time_s=self._step * self.dt_s,
-            position_m=np.array(position) + self._rng.normal(0.0, s.tracking_position_sigma_m, 3),
-            rpy_rad=rpy + self._rng.normal(0.0, s.tracking_angle_sigma_rad, 3),
+            position_m=np.array(position) + self._tracking_rng.normal(0.0, s.tracking_position_sigma_m, 3),
+            rpy_rad=rpy + self._tracking_rng.normal(0.0, s.tracking_angle_sigma_rad, 3),
         )
         self._tracking = sample
         self._new_tracking.append(sample)
@@ -396,4 +380,7 @@ class PyBulletSim:
     def _spring_torque_nm(self, q: np.ndarray, qd: np.ndarray, states: list) -> np.ndarray:
         if self.actuator.rigid:
             return paper_torques_from_urdf([st[3] for st in states])
-        return self.actuator.stiffness_nm_per_rad * (self._theta - q)
+        spring = np.asarray(self._stiffness) * (self._theta - q)
+        if self.actuator.spring_damping_nms_per_rad:
+            spring += self.actuator.spring_damping_nms_per_rad * (self._theta_dot - qd)
+        return spring

@@ -1,0 +1,293 @@
+"""The robot model: every physical parameter of the simulated bert that is not its geometry, as data.
+
+A model file is TOML under ``models/`` (``models/NAME.toml``), grouped in sections for the
+reader and flat in code: every parameter has one unique name (``spring_damping_nms_per_rad``),
+which is also its name in a calibration's search space. ``bertctl calibrate`` writes model files;
+every command that runs trials takes ``--model NAME`` (or a path to a ``.toml`` file) and stores
+the model's parameters in the study's provenance.
+
+Pure: the standard library only. ``actuator_params`` turns a model into the actuator model's
+``ActuatorParams``; the PyBullet backend applies the rest (contacts, masses, command path).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+from bertctl.core.paths import project_root
+from bertctl.errors import ConfigError, UnknownNameError
+
+__all__ = [
+    "DEFAULT_MODEL",
+    "MODEL_PARAMETERS",
+    "MODEL_SECTIONS",
+    "RobotModel",
+    "load_model",
+    "model_from_dict",
+    "model_names",
+    "models_dir",
+    "parse_model",
+    "resolve_model",
+    "write_model",
+]
+
+# The model every command runs on unless told otherwise (``--model``).
+DEFAULT_MODEL = "nominal"
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
+TOTAL_MASS_KG = 3.1  # paper: "about 3.1 kg"; the trunk takes what the legs leave
+
+
+@dataclass(frozen=True)
+class RobotModel:
+    """The simulated robot's physical parameters (units in the names).
+
+    Actuators (``[actuator]``): the series-elastic actuator of every joint, see
+    ``bertctl.core.actuator``; ``spring_damping_nms_per_rad`` is a damper in parallel with the
+    spring (tau = k (theta - q) + c (theta_dot - q_dot)); the servo is a PID position loop on the
+    motor with integral gain ``servo_ki_nm_per_rad_s``.
+
+    Command path (``[command]``): ``command_hz`` is the rate at which the robot's driver takes a
+    new motor target (the authors' loop sends one per 60 Hz control step); the motors hold the
+    last target in between. ``latency_s`` delays every target (the trial noise adds its own).
+
+    Contacts (``[contact]``): ``contact_stiffness_n_per_m`` 0 keeps PyBullet's rigid contacts;
+    otherwise the feet are compliant with that stiffness and ``contact_damping_ns_per_m``.
+    ``friction_*`` are the four feet's lateral friction coefficients (the trial noise scales them).
+
+    Masses (``[mass]``): ``leg_mass_kg`` per leg (thigh, shank and foot scaled alike from the
+    URDF's split); the trunk carries the rest of the robot's 3.1 kg.
+    """
+
+    stiffness_nm_per_rad: float = 2.75
+    spring_damping_nms_per_rad: float = 0.0
+    joint_damping_nms_per_rad: float = 0.01
+    rotor_inertia_kgm2: float = 5e-3
+    servo_kp_nm_per_rad: float = 150.0
+    servo_kd_nms_per_rad: float = 1.7
+    servo_ki_nm_per_rad_s: float = 0.0
+    max_motor_torque_nm: float = 4.0
+    max_motor_velocity_radps: float = 4.0
+    command_hz: float = 200.0
+    latency_s: float = 0.0
+    contact_stiffness_n_per_m: float = 0.0
+    contact_damping_ns_per_m: float = 0.0
+    friction_fr: float = 0.9
+    friction_fl: float = 0.9
+    friction_hr: float = 0.9
+    friction_hl: float = 0.9
+    leg_mass_kg: float = 0.1
+    name: str = field(default="nominal", compare=False)
+    description: str = field(default="", compare=False)
+    source: str = field(default="", compare=False)
+
+    def __post_init__(self) -> None:
+        for name, (low, high) in MODEL_PARAMETERS.items():
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ConfigError(f"model parameter {name} must be a finite number, got {value!r}")
+            if not low <= value <= high:
+                raise ConfigError(f"model parameter {name}={value:g} is outside [{low:g}, {high:g}]")
+            object.__setattr__(self, name, float(value))
+        if self.contact_stiffness_n_per_m == 0.0 and self.contact_damping_ns_per_m != 0.0:
+            raise ConfigError("contact_damping_ns_per_m needs a contact_stiffness_n_per_m above 0")
+
+    @property
+    def foot_friction(self) -> tuple[float, float, float, float]:
+        """The feet's friction coefficients, in leg order (FR, FL, HR, HL)."""
+        return (self.friction_fr, self.friction_fl, self.friction_hr, self.friction_hl)
+
+    @property
+    def trunk_mass_kg(self) -> float:
+        """What the legs leave of the robot's total mass."""
+        return TOTAL_MASS_KG - 4 * self.leg_mass_kg
+
+    def parameters(self) -> dict[str, float]:
+        """The physical parameters by name (no name, description or source)."""
+        return {name: getattr(self, name) for name in MODEL_PARAMETERS}
+
+    def with_parameters(self, values: dict[str, float], **labels: str) -> RobotModel:
+        """A copy with some parameters replaced (``UnknownNameError`` for a name not in
+        ``MODEL_PARAMETERS``) and, optionally, a new ``name``/``description``/``source``."""
+        unknown = sorted(set(values) - set(MODEL_PARAMETERS))
+        if unknown:
+            raise UnknownNameError(f"unknown model parameter {unknown[0]!r}; known: {', '.join(MODEL_PARAMETERS)}")
+        return replace(self, **values, **labels)
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-able form: the name and every parameter (stored in each study's provenance)."""
+        data = asdict(self)
+        data.pop("source")
+        return data
+
+
+# Every parameter's validity range: physical bounds, not a search space.
+MODEL_PARAMETERS: dict[str, tuple[float, float]] = {
+    "stiffness_nm_per_rad": (0.1, 1000.0),
+    "spring_damping_nms_per_rad": (0.0, 1.0),
+    "joint_damping_nms_per_rad": (0.0, 1.0),
+    "rotor_inertia_kgm2": (1e-5, 1.0),
+    "servo_kp_nm_per_rad": (0.1, 1e4),
+    "servo_kd_nms_per_rad": (0.0, 100.0),
+    "servo_ki_nm_per_rad_s": (0.0, 1e5),
+    "max_motor_torque_nm": (0.01, 100.0),
+    "max_motor_velocity_radps": (0.01, 100.0),
+    "command_hz": (1.0, 1000.0),
+    "latency_s": (0.0, 0.1),
+    "contact_stiffness_n_per_m": (0.0, 1e8),
+    "contact_damping_ns_per_m": (0.0, 1e5),
+    "friction_fr": (0.05, 3.0),
+    "friction_fl": (0.05, 3.0),
+    "friction_hr": (0.05, 3.0),
+    "friction_hl": (0.05, 3.0),
+    "leg_mass_kg": (0.02, 0.5),
+}
+# How a model file groups the parameters (``write_model``'s layout; ``parse_model`` takes each
+# name in its own section only).
+MODEL_SECTIONS: dict[str, tuple[str, ...]] = {
+    "actuator": (
+        "stiffness_nm_per_rad",
+        "spring_damping_nms_per_rad",
+        "joint_damping_nms_per_rad",
+        "rotor_inertia_kgm2",
+        "servo_kp_nm_per_rad",
+        "servo_kd_nms_per_rad",
+        "servo_ki_nm_per_rad_s",
+        "max_motor_torque_nm",
+        "max_motor_velocity_radps",
+    ),
+    "command": ("command_hz", "latency_s"),
+    "contact": (
+        "contact_stiffness_n_per_m",
+        "contact_damping_ns_per_m",
+        "friction_fr",
+        "friction_fl",
+        "friction_hr",
+        "friction_hl",
+    ),
+    "mass": ("leg_mass_kg",),
+}
+assert sorted(n for names in MODEL_SECTIONS.values() for n in names) == sorted(MODEL_PARAMETERS)
+assert set(MODEL_PARAMETERS) == {f.name for f in fields(RobotModel)} - {"name", "description", "source"}
+
+
+def models_dir() -> Path:
+    """``models/`` of the project: one TOML file per robot model."""
+    return project_root() / "models"
+
+
+def model_names() -> list[str]:
+    """The models ``models/`` holds, sorted."""
+    folder = models_dir()
+    return sorted(p.stem for p in folder.glob("*.toml")) if folder.is_dir() else []
+
+
+def parse_model(data: dict[str, Any], name: str, source: str = "") -> RobotModel:
+    """Validate a model file's TOML tables into a ``RobotModel``.
+
+    Raises:
+        ConfigError: an unknown section or key, a parameter in the wrong section, a value that is
+            not a finite number in its range.
+    """
+    where = source or name
+    unknown_sections = sorted(set(data) - set(MODEL_SECTIONS) - {"model"})
+    if unknown_sections:
+        raise ConfigError(
+            f"{where}: unknown section [{unknown_sections[0]}]; known: [model], "
+            + ", ".join(f"[{s}]" for s in MODEL_SECTIONS)
+        )
+    header = data.get("model", {})
+    if not isinstance(header, dict) or set(header) - {"description"}:
+        raise ConfigError(f"{where}: [model] holds only 'description'")
+    values: dict[str, Any] = {}
+    for section, names in MODEL_SECTIONS.items():
+        table = data.get(section, {})
+        if not isinstance(table, dict):
+            raise ConfigError(f"{where}: [{section}] must be a table")
+        for key, value in table.items():
+            if key not in names:
+                home = next((s for s, ns in MODEL_SECTIONS.items() if key in ns), None)
+                hint = f" (it belongs in [{home}])" if home else f"; known in [{section}]: {', '.join(names)}"
+                raise UnknownNameError(f"{where}: unknown model parameter {key!r} in [{section}]{hint}")
+            values[key] = value
+    description = header.get("description", "")
+    if not isinstance(description, str):
+        raise ConfigError(f"{where}: [model] description must be a string")
+    try:
+        return RobotModel(**values, name=name, description=description, source=source)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+def load_model(name_or_path: str | Path | None = None) -> RobotModel:
+    """A model by name (``models/NAME.toml``) or from a ``.toml`` file's path; None: the default.
+
+    Raises:
+        UnknownNameError: no such model.
+        ConfigError: the file is broken (see ``parse_model``).
+    """
+    spec = str(name_or_path) if name_or_path is not None else DEFAULT_MODEL
+    if not spec.strip():
+        raise ConfigError("--model must name a model")
+    if spec.endswith(".toml") or "/" in spec:
+        path = Path(spec)
+        if not path.is_file():
+            raise ConfigError(f"model file not found: {path}")
+        name = path.stem
+    else:
+        if not _NAME.fullmatch(spec):
+            raise UnknownNameError(f"unknown model {spec!r}; known: {', '.join(model_names()) or 'none'}")
+        path = models_dir() / f"{spec}.toml"
+        if not path.is_file():
+            raise UnknownNameError(f"unknown model {spec!r}; known: {', '.join(model_names()) or 'none'}")
+        name = spec
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(f"cannot read model file {path}: {exc}") from None
+    return parse_model(data, name, str(path))
+
+
+def resolve_model(model: RobotModel | str | Path | None) -> RobotModel:
+    """A model as given (a ``RobotModel``), or loaded by name or path (None: the default)."""
+    return model if isinstance(model, RobotModel) else load_model(model)
+
+
+def model_from_dict(data: dict[str, Any]) -> RobotModel:
+    """The model a study's provenance stored (``RobotModel.as_dict``); unknown keys are refused."""
+    values = {k: v for k, v in data.items() if k not in ("name", "description")}
+    return RobotModel().with_parameters(
+        values, name=str(data.get("name", "stored")), description=str(data.get("description", ""))
+    )
+
+
+def write_model(model: RobotModel, path: Path, comments: dict[str, str] | None = None) -> Path:
+    """Write ``model`` as a model file (sections as ``MODEL_SECTIONS``), atomically.
+
+    Args:
+        model: the model.
+        path: the file to write (its stem becomes the model's name when loaded).
+        comments: a note per parameter name, written after its value (e.g. its source).
+    """
+    from bertctl.core.atomic_file import atomic_write
+
+    comments = comments or {}
+    lines = [f"# Robot model {path.stem}: physical parameters of the simulated bert (see docs/model.md).", ""]
+    lines += ["[model]", f"description = {_toml_string(model.description)}", ""]
+    for section, names in MODEL_SECTIONS.items():
+        lines.append(f"[{section}]")
+        for name in names:
+            note = comments.get(name)
+            lines.append(f"{name} = {getattr(model, name)!r}" + (f"  # {note}" if note else ""))
+        lines.append("")
+    text = "\n".join(lines).encode("utf-8")
+    return atomic_write(Path(path), lambda handle: handle.write(text))
+
+
+def _toml_string(text: str) -> str:
+    escaped = text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
+    return f'"{escaped}"'

@@ -1,0 +1,92 @@
+"""The robot model (``bertctl.core.model``) applied to a loaded PyBullet bert: masses, foot
+contacts, and the natural rates that bound the physics step."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from bertctl.core.actuator import ActuatorParams, urdf_from_paper
+from bertctl.core.model import RobotModel
+
+__all__ = ["TO_PAPER", "apply_model", "command_rigid", "natural_rates"]
+
+# q_paper = TO_PAPER @ q_urdf (knee angle against the trunk = hip + relative knee); its
+# transpose maps torques on the paper's coordinates to URDF joint torques (virtual work).
+TO_PAPER = np.eye(8) + np.kron(np.eye(4), np.array([[0.0, 0.0], [1.0, 0.0]]))
+
+
+def apply_model(client: Any, robot: int, model: RobotModel, foot_links: list[int]) -> None:
+    """Set the model's masses (every leg link scaled from the URDF's split to ``leg_mass_kg`` per
+    leg, the trunk the rest of the total, inertias scaled with their masses) and the feet's
+    contact compliance. Friction is the trial's (it carries the noise): see ``PyBulletSim.reset``."""
+    leg_links = list(range(client.getNumJoints(robot)))
+    urdf_leg_mass = sum(client.getDynamicsInfo(robot, link)[0] for link in leg_links) / 4
+    scale = model.leg_mass_kg / urdf_leg_mass
+    for link in leg_links:
+        mass, _, inertia = client.getDynamicsInfo(robot, link)[:3]
+        client.changeDynamics(robot, link, mass=mass * scale, localInertiaDiagonal=[v * scale for v in inertia])
+    trunk_mass, _, trunk_inertia = client.getDynamicsInfo(robot, -1)[:3]
+    trunk_scale = model.trunk_mass_kg / trunk_mass
+    client.changeDynamics(
+        robot, -1, mass=model.trunk_mass_kg, localInertiaDiagonal=[v * trunk_scale for v in trunk_inertia]
+    )
+    if model.contact_stiffness_n_per_m > 0:
+        for link in foot_links:
+            client.changeDynamics(
+                robot,
+                link,
+                contactStiffness=model.contact_stiffness_n_per_m,
+                contactDamping=model.contact_damping_ns_per_m,
+            )
+
+
+def natural_rates(
+    client: Any, robot: int, joint_ids: list[int], actuator: ActuatorParams, q_urdf: np.ndarray
+) -> tuple[float, float]:
+    """The legs' fastest spring frequency and fastest damping rate at pose ``q_urdf``.
+
+    The frequency is the square root of the largest eigenvalue of M^-1 K (M the joints' mass
+    matrix, K = T^T k T the springs' stiffness in URDF coordinates); the rate the largest
+    eigenvalue of M^-1 C (C = T^T c T for the spring dampers plus the joints' friction). The
+    robot is left in that pose.
+    """
+    for jid, q in zip(joint_ids, q_urdf, strict=False):
+        client.resetJointState(robot, jid, q)
+    full = np.array(client.calculateMassMatrix(robot, list(q_urdf)))
+    mass = full[-8:, -8:]  # floating base: the last 8 DoF are the joints
+    coupling = TO_PAPER.T @ TO_PAPER
+    stiffness = actuator.stiffness_nm_per_rad * coupling
+    damping = actuator.spring_damping_nms_per_rad * coupling + actuator.joint_damping_nms_per_rad * np.eye(8)
+    omega = float(math.sqrt(max(np.linalg.eigvals(np.linalg.solve(mass, stiffness)).real)))
+    return omega, float(max(np.linalg.eigvals(np.linalg.solve(mass, damping)).real))
+
+
+# A stiff gear train transmits whatever torque an impact needs; this bound only keeps the
+# rigid ablation's constraint finite.
+_RIGID_TORQUE_LIMIT_NM = 50.0
+# PyBullet's position motor asks for velocity = velocityGain * target_velocity + positionGain *
+# position_error / dt. The motor's velocity is fed forward, so the position term only removes
+# drift; at 0.05 it does so over 20 physics steps (20 ms) instead of one, whose dead-beat
+# corrections would show up as joint velocity that no rigid joint has.
+_RIGID_POSITION_GAIN = 0.05
+
+
+def command_rigid(
+    client: Any, pb: Any, robot: int, joint_ids: list[int], theta: list[float], theta_dot: list[float]
+) -> None:
+    """Rigid ablation: an ideal stiff transmission. The motor is a velocity-capped position
+    source (its servo feels no spring) and PyBullet's implicit joint constraint locks the
+    joint to it; the torque that constraint needs is the actuator's torque."""
+    client.setJointMotorControlArray(
+        robot,
+        joint_ids,
+        pb.POSITION_CONTROL,
+        targetPositions=urdf_from_paper(theta).tolist(),
+        targetVelocities=urdf_from_paper(theta_dot).tolist(),
+        forces=[_RIGID_TORQUE_LIMIT_NM] * 8,
+        positionGains=[_RIGID_POSITION_GAIN] * 8,
+        velocityGains=[1.0] * 8,
+    )
