@@ -88,14 +88,14 @@ def test_motor_targets_do_not_modify_inputs() -> None:
 
 @pytest.mark.parametrize("pattern", ["trot", "pronk"])
 def test_standing_targets_are_ik_of_nominal_point(pattern: str) -> None:
-    """Every leg stands at IK(nominal point), which is q1 = +30 deg, q2 = -30 deg by default."""
+    """Every leg stands at IK(nominal point), which is q1 = -30 deg, q2 = +30 deg by default (knees forward)."""
     controller = CpgController(pattern, TROT, GEOMETRY)
     targets = controller.standing_targets_rad()
     q1, q2 = inverse_kinematics(GEOMETRY.nominal_foot_x_m, GEOMETRY.nominal_foot_z_m, GEOMETRY)
     np.testing.assert_allclose(targets[HIP], float(q1), atol=1e-12)
     np.testing.assert_allclose(targets[KNEE], float(q2), atol=1e-12)
-    np.testing.assert_allclose(targets[HIP], math.radians(30.0), atol=1e-9)
-    np.testing.assert_allclose(targets[KNEE], math.radians(-30.0), atol=1e-9)
+    np.testing.assert_allclose(targets[HIP], math.radians(-30.0), atol=1e-9)
+    np.testing.assert_allclose(targets[KNEE], math.radians(30.0), atol=1e-9)
 
 
 def test_standing_targets_follow_a_custom_nominal_point() -> None:
@@ -146,3 +146,26 @@ def test_unknown_pattern_raises() -> None:
     """A controller for an unknown pattern is an UnknownNameError."""
     with pytest.raises(UnknownNameError):
         CpgController("gallop", TROT, GEOMETRY)
+
+
+def test_the_clock_scale_slows_the_cpg_like_the_authors_loop() -> None:
+    """clock_scale 0.9 (3 CPG steps of 5 ms per 16.7 ms control step) runs 0.9x as many cycles
+    in the same number of steps."""
+    from bertctl.core.cpg import CpgSettings
+
+    real = CpgController("trot", TROT, GEOMETRY)
+    slow = CpgController("trot", TROT, GEOMETRY, CpgSettings(clock_scale=0.9))
+    assert _cycles(slow) / _cycles(real) == pytest.approx(0.9, abs=0.01)
+
+
+def _cycles(controller: CpgController) -> float:
+    """Full cycles of leg 0 in 2,000 steps (10 s) from the controller's reset."""
+    controller.reset()
+    previous = controller.state.phi_rad[0]
+    total = 0.0
+    for _ in range(2000):
+        controller.step()
+        now = controller.state.phi_rad[0]
+        total += (now - previous) % (2 * math.pi)
+        previous = now
+    return total / (2 * math.pi)

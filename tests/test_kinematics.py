@@ -43,11 +43,16 @@ def test_ik_fk_round_trip_unequal_segments() -> None:
     np.testing.assert_allclose(z_back, z, atol=1e-9)
 
 
-def test_standing_pose_is_thirty_degrees() -> None:
-    """The nominal foot point gives q1 = +30 deg and q2 = -30 deg (the paper's standing pose)."""
-    q1, q2 = inverse_kinematics(np.array([GEOMETRY.nominal_foot_x_m]), np.array([GEOMETRY.nominal_foot_z_m]), GEOMETRY)
-    assert q1[0] == pytest.approx(math.radians(30.0), abs=1e-9)
-    assert q2[0] == pytest.approx(math.radians(-30.0), abs=1e-9)
+@pytest.mark.parametrize("knee_forward", [True, False])
+def test_standing_pose_is_thirty_degrees(knee_forward: bool) -> None:
+    """The nominal foot point gives both joints at 30 deg (the paper's standing pose): q1 = -30 deg,
+    q2 = +30 deg with the knees forward (the authors' reset pose: hip -, knee +), mirrored with
+    them to the rear."""
+    geometry = LegGeometry(knee_forward=knee_forward)
+    q1, q2 = inverse_kinematics(np.array([geometry.nominal_foot_x_m]), np.array([geometry.nominal_foot_z_m]), geometry)
+    sign = -1.0 if knee_forward else 1.0
+    assert q1[0] == pytest.approx(sign * math.radians(30.0), abs=1e-9)
+    assert q2[0] == pytest.approx(-sign * math.radians(30.0), abs=1e-9)
 
 
 def test_nominal_point_is_below_hip_at_leg_height() -> None:
@@ -63,14 +68,20 @@ def test_positive_angles_swing_segments_to_the_rear() -> None:
     assert x[0] < 0 < x[1]
 
 
-def test_knee_points_to_the_rear() -> None:
-    """The knee lies behind the hip-foot line (smaller x than the line at the knee's height)."""
-    x, z = workspace_grid(GEOMETRY)
-    q1, _ = inverse_kinematics(x, z, GEOMETRY)
-    knee_x = -GEOMETRY.thigh_length_m * np.sin(q1)
-    knee_z = -GEOMETRY.thigh_length_m * np.cos(q1)
+@pytest.mark.parametrize("knee_forward", [True, False])
+def test_knee_points_to_its_side(knee_forward: bool) -> None:
+    """The knee lies in front of the hip-foot line (larger x than the line at the knee's height)
+    with ``knee_forward``, behind it otherwise; FK of the IK still reaches the target."""
+    geometry = LegGeometry(knee_forward=knee_forward)
+    x, z = workspace_grid(geometry)
+    q1, q2 = inverse_kinematics(x, z, geometry)
+    knee_x = -geometry.thigh_length_m * np.sin(q1)
+    knee_z = -geometry.thigh_length_m * np.cos(q1)
     line_x_at_knee = x * knee_z / z
-    assert np.all(knee_x < line_x_at_knee)
+    assert np.all(knee_x > line_x_at_knee) if knee_forward else np.all(knee_x < line_x_at_knee)
+    fx, fz = forward_kinematics(q1, q2, geometry)
+    np.testing.assert_allclose(fx, x, atol=1e-9)
+    np.testing.assert_allclose(fz, z, atol=1e-9)
 
 
 def test_knee_is_one_thigh_length_from_hip_and_one_shank_length_from_foot() -> None:

@@ -37,11 +37,19 @@ def test_every_shipped_model_file_is_valid() -> None:
 
 
 def test_write_then_load_gives_the_same_model(tmp_path: Path) -> None:
-    model = RobotModel(spring_damping_nms_per_rad=0.031, command_hz=60.0, friction_hl=0.7, description='say "hi"')
+    model = RobotModel(
+        spring_damping_nms_per_rad=0.031, command_hz=60.0, friction_hl=0.7, knee_forward=False, description='say "hi"'
+    )
     path = write_model(model, tmp_path / "mine.toml", comments={"command_hz": "the authors' loop"})
     loaded = load_model(str(path))
     assert loaded == model and loaded.name == "mine" and loaded.description == 'say "hi"'
     assert "# the authors' loop" in path.read_text()
+
+
+def test_the_nominal_model_is_the_first_guess_with_knees_to_the_rear() -> None:
+    nominal = load_model("nominal")
+    assert not nominal.knee_forward and not nominal.geometry().knee_forward
+    assert nominal.command_hz == 200.0 and nominal.cpg_clock_scale == 1.0
 
 
 def test_the_stored_form_rebuilds_the_model() -> None:
@@ -71,7 +79,7 @@ def test_a_broken_model_file_is_refused_with_its_reason(tmp_path: Path, text: st
 
 
 def test_an_unknown_model_name_lists_the_known_ones() -> None:
-    with pytest.raises(UnknownNameError, match="unknown model 'no-such'.*nominal"):
+    with pytest.raises(UnknownNameError, match=r"unknown model 'no-such'.*nominal"):
         load_model("no-such")
     with pytest.raises(UnknownNameError, match="unknown model parameter 'mass'"):
         RobotModel().with_parameters({"mass": 1.0})

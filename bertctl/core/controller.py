@@ -76,7 +76,8 @@ class CpgController:
 
     def step(self) -> FootTargets:
         """Advance the oscillators by one period and return the new foot targets."""
-        self.state = cpg.rk4_step(self.state, self.params, self.settings, self._bias, self.dt_s)
+        dt_s = self.dt_s * self.settings.clock_scale  # CPG time: see CpgSettings.clock_scale
+        self.state = cpg.rk4_step(self.state, self.params, self.settings, self._bias, dt_s)
         return self.foot_targets()
 
     def foot_targets(self) -> FootTargets:

@@ -102,6 +102,9 @@ class CpgSettings:
         coupling_weight: w_ij for every pair i != j.
         rate_hz: integration rate of the RK4 step.
         initial_amplitude: rho at the start of a trial (the feet start near the nominal point).
+        clock_scale: CPG time per second of the robot's time. 1 integrates in real time; the
+            authors' robot loop advances the CPG by int((1/60 s) / (1/200 s)) = 3 steps of 5 ms
+            per 60 Hz control step, 0.9 (``RobotModel.cpg_clock_scale``).
     """
 
     convergence_gain: float = 50.0
@@ -109,9 +112,10 @@ class CpgSettings:
     coupling_weight: float = 1.0
     rate_hz: float = 200.0
     initial_amplitude: float = 0.1
+    clock_scale: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("convergence_gain", "mu", "rate_hz", "initial_amplitude"):
+        for name in ("convergence_gain", "mu", "rate_hz", "initial_amplitude", "clock_scale"):
             value = getattr(self, name)
             if not math.isfinite(value) or value <= 0:
                 raise ConfigError(f"CPG {name} must be positive, got {value!r}")

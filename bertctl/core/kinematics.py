@@ -26,6 +26,12 @@ class LegGeometry:
 
     The default nominal point puts both joints at 30 degrees (the paper's standing pose):
     z = -(l1 + l2) cos(30 deg) = -0.1386 m directly below the hip.
+
+    ``knee_forward``: which way the knee bends. bert's knees point forward (docs/model.md,
+    "Knee direction": the paper's leg drawing labels the thigh -q1 and the shank +q2, and the
+    authors' reset pose, 0.3 * (-1, +1) per leg, is commented "all legs bended forward"), so
+    standing is q1 = -30 deg, q2 = +30 deg. False gives the knee-to-the-rear branch that the
+    first, uncalibrated model used (``models/nominal.toml``).
     """
 
     thigh_length_m: float = 0.08
@@ -33,6 +39,7 @@ class LegGeometry:
     nominal_foot_x_m: float = 0.0
     nominal_foot_z_m: float = -0.16 * math.cos(math.radians(30.0))
     min_reach_m: float = 0.03
+    knee_forward: bool = True
 
     def __post_init__(self) -> None:
         values = (
@@ -66,7 +73,7 @@ def forward_kinematics(q1_rad: np.ndarray, q2_rad: np.ndarray, geometry: LegGeom
 
 
 def inverse_kinematics(x_m: np.ndarray, z_m: np.ndarray, geometry: LegGeometry) -> tuple[np.ndarray, np.ndarray]:
-    """Absolute angles (q1, q2) that put the foot at (x, z), with the knee pointing to the rear.
+    """Absolute angles (q1, q2) that put the foot at (x, z), the knee on ``geometry.knee_forward``'s side.
 
     Targets out of reach are pulled radially back into [min_reach_m, max_reach_m]; this keeps
     a CPG or residual that overshoots the workspace from producing NaN motor targets.
@@ -81,4 +88,6 @@ def inverse_kinematics(x_m: np.ndarray, z_m: np.ndarray, geometry: LegGeometry) 
     d2 = distance * distance
     thigh_to_line = np.arccos((l1 * l1 - l2 * l2 + d2) / (2 * l1 * distance))
     shank_to_line = np.arccos((l2 * l2 - l1 * l1 + d2) / (2 * l2 * distance))
+    if geometry.knee_forward:
+        return line_rad - thigh_to_line, line_rad + shank_to_line
     return line_rad + thigh_to_line, line_rad - shank_to_line

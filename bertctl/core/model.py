@@ -19,6 +19,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+from bertctl.core.kinematics import LegGeometry
 from bertctl.core.paths import project_root
 from bertctl.errors import ConfigError, UnknownNameError
 
@@ -54,6 +55,8 @@ class RobotModel:
     Command path (``[command]``): ``command_hz`` is the rate at which the robot's driver takes a
     new motor target (the authors' loop sends one per 60 Hz control step); the motors hold the
     last target in between. ``latency_s`` delays every target (the trial noise adds its own).
+    ``cpg_clock_scale`` is the CPG's time per second of the robot's (``CpgSettings.clock_scale``:
+    the authors' loop runs it at 0.9).
 
     Contacts (``[contact]``): ``contact_stiffness_n_per_m`` 0 keeps PyBullet's rigid contacts;
     otherwise the feet are compliant with that stiffness and ``contact_damping_ns_per_m``.
@@ -61,6 +64,9 @@ class RobotModel:
 
     Masses (``[mass]``): ``leg_mass_kg`` per leg (thigh, shank and foot scaled alike from the
     URDF's split); the trunk carries the rest of the robot's 3.1 kg.
+
+    Geometry (``[geometry]``): ``knee_forward``, the side the knees bend to (a choice, not a
+    number, so not in ``MODEL_PARAMETERS``; see ``bertctl.core.kinematics.LegGeometry``).
     """
 
     stiffness_nm_per_rad: float = 2.75
@@ -74,6 +80,7 @@ class RobotModel:
     max_motor_velocity_radps: float = 4.0
     command_hz: float = 200.0
     latency_s: float = 0.0
+    cpg_clock_scale: float = 1.0
     contact_stiffness_n_per_m: float = 0.0
     contact_damping_ns_per_m: float = 0.0
     friction_fr: float = 0.9
@@ -81,6 +88,7 @@ class RobotModel:
     friction_hr: float = 0.9
     friction_hl: float = 0.9
     leg_mass_kg: float = 0.1
+    knee_forward: bool = True
     name: str = field(default="nominal", compare=False)
     description: str = field(default="", compare=False)
     source: str = field(default="", compare=False)
@@ -93,6 +101,8 @@ class RobotModel:
             if not low <= value <= high:
                 raise ConfigError(f"model parameter {name}={value:g} is outside [{low:g}, {high:g}]")
             object.__setattr__(self, name, float(value))
+        if not isinstance(self.knee_forward, bool):
+            raise ConfigError(f"model knee_forward must be true or false, got {self.knee_forward!r}")
         if self.contact_stiffness_n_per_m == 0.0 and self.contact_damping_ns_per_m != 0.0:
             raise ConfigError("contact_damping_ns_per_m needs a contact_stiffness_n_per_m above 0")
 
@@ -105,6 +115,10 @@ class RobotModel:
     def trunk_mass_kg(self) -> float:
         """What the legs leave of the robot's total mass."""
         return TOTAL_MASS_KG - 4 * self.leg_mass_kg
+
+    def geometry(self) -> LegGeometry:
+        """The legs' geometry on this model (the default dimensions, the model's knee side)."""
+        return LegGeometry(knee_forward=self.knee_forward)
 
     def parameters(self) -> dict[str, float]:
         """The physical parameters by name (no name, description or source)."""
@@ -138,6 +152,7 @@ MODEL_PARAMETERS: dict[str, tuple[float, float]] = {
     "max_motor_velocity_radps": (0.01, 100.0),
     "command_hz": (1.0, 1000.0),
     "latency_s": (0.0, 0.1),
+    "cpg_clock_scale": (0.1, 1.0),
     "contact_stiffness_n_per_m": (0.0, 1e8),
     "contact_damping_ns_per_m": (0.0, 1e5),
     "friction_fr": (0.05, 3.0),
@@ -160,7 +175,7 @@ MODEL_SECTIONS: dict[str, tuple[str, ...]] = {
         "max_motor_torque_nm",
         "max_motor_velocity_radps",
     ),
-    "command": ("command_hz", "latency_s"),
+    "command": ("command_hz", "latency_s", "cpg_clock_scale"),
     "contact": (
         "contact_stiffness_n_per_m",
         "contact_damping_ns_per_m",
@@ -171,8 +186,10 @@ MODEL_SECTIONS: dict[str, tuple[str, ...]] = {
     ),
     "mass": ("leg_mass_kg",),
 }
+# Settings that are not numbers (not searchable), by section.
+MODEL_CHOICES: dict[str, tuple[str, ...]] = {"geometry": ("knee_forward",)}
 assert sorted(n for names in MODEL_SECTIONS.values() for n in names) == sorted(MODEL_PARAMETERS)
-assert set(MODEL_PARAMETERS) == {f.name for f in fields(RobotModel)} - {"name", "description", "source"}
+assert set(MODEL_PARAMETERS) == {f.name for f in fields(RobotModel)} - {"name", "description", "source", "knee_forward"}
 
 
 def models_dir() -> Path:
@@ -194,23 +211,24 @@ def parse_model(data: dict[str, Any], name: str, source: str = "") -> RobotModel
             not a finite number in its range.
     """
     where = source or name
-    unknown_sections = sorted(set(data) - set(MODEL_SECTIONS) - {"model"})
+    sections = {**MODEL_SECTIONS, **MODEL_CHOICES}
+    unknown_sections = sorted(set(data) - set(sections) - {"model"})
     if unknown_sections:
         raise ConfigError(
             f"{where}: unknown section [{unknown_sections[0]}]; known: [model], "
-            + ", ".join(f"[{s}]" for s in MODEL_SECTIONS)
+            + ", ".join(f"[{s}]" for s in sections)
         )
     header = data.get("model", {})
     if not isinstance(header, dict) or set(header) - {"description"}:
         raise ConfigError(f"{where}: [model] holds only 'description'")
     values: dict[str, Any] = {}
-    for section, names in MODEL_SECTIONS.items():
+    for section, names in sections.items():
         table = data.get(section, {})
         if not isinstance(table, dict):
             raise ConfigError(f"{where}: [{section}] must be a table")
         for key, value in table.items():
             if key not in names:
-                home = next((s for s, ns in MODEL_SECTIONS.items() if key in ns), None)
+                home = next((s for s, ns in sections.items() if key in ns), None)
                 hint = f" (it belongs in [{home}])" if home else f"; known in [{section}]: {', '.join(names)}"
                 raise UnknownNameError(f"{where}: unknown model parameter {key!r} in [{section}]{hint}")
             values[key] = value
@@ -259,10 +277,11 @@ def resolve_model(model: RobotModel | str | Path | None) -> RobotModel:
 
 def model_from_dict(data: dict[str, Any]) -> RobotModel:
     """The model a study's provenance stored (``RobotModel.as_dict``); unknown keys are refused."""
-    values = {k: v for k, v in data.items() if k not in ("name", "description")}
-    return RobotModel().with_parameters(
-        values, name=str(data.get("name", "stored")), description=str(data.get("description", ""))
-    )
+    values = {k: v for k, v in data.items() if k not in ("name", "description", "knee_forward")}
+    labels = {"name": str(data.get("name", "stored")), "description": str(data.get("description", ""))}
+    # a model stored before the knee was a choice is the nominal one, whose knees bent to the rear
+    model = RobotModel().with_parameters(values, **labels)
+    return replace(model, knee_forward=bool(data.get("knee_forward", False)))
 
 
 def write_model(model: RobotModel, path: Path, comments: dict[str, str] | None = None) -> Path:
@@ -278,11 +297,13 @@ def write_model(model: RobotModel, path: Path, comments: dict[str, str] | None =
     comments = comments or {}
     lines = [f"# Robot model {path.stem}: physical parameters of the simulated bert (see docs/model.md).", ""]
     lines += ["[model]", f"description = {_toml_string(model.description)}", ""]
-    for section, names in MODEL_SECTIONS.items():
+    for section, names in {**MODEL_SECTIONS, **MODEL_CHOICES}.items():
         lines.append(f"[{section}]")
         for name in names:
             note = comments.get(name)
-            lines.append(f"{name} = {getattr(model, name)!r}" + (f"  # {note}" if note else ""))
+            value = getattr(model, name)
+            text = ("true" if value else "false") if isinstance(value, bool) else repr(value)
+            lines.append(f"{name} = {text}" + (f"  # {note}" if note else ""))
         lines.append("")
     text = "\n".join(lines).encode("utf-8")
     return atomic_write(Path(path), lambda handle: handle.write(text))

@@ -18,11 +18,16 @@ __all__ = ["TO_PAPER", "apply_model", "command_rigid", "natural_rates"]
 TO_PAPER = np.eye(8) + np.kron(np.eye(4), np.array([[0.0, 0.0], [1.0, 0.0]]))
 
 
+# urdf/bert.urdf's joint limits (relative knee), for knees bending to the rear.
+_HIP_LIMIT_RAD = (-1.0, 1.6)
+_KNEE_LIMIT_RAD = (-2.6, 0.0)
+
+
 def apply_model(client: Any, robot: int, model: RobotModel, foot_links: list[int]) -> None:
     """Set the model's masses (every leg link scaled from the URDF's split to ``leg_mass_kg`` per
     leg, the trunk the rest of the total, inertias scaled with their masses) and the feet's
     contact compliance. Friction is the trial's (it carries the noise): see ``PyBulletSim.reset``."""
-    leg_links = list(range(client.getNumJoints(robot)))
+    leg_links = list(range(client.getNumJoints(robot)))  # thigh, shank per leg (feet merged)
     urdf_leg_mass = sum(client.getDynamicsInfo(robot, link)[0] for link in leg_links) / 4
     scale = model.leg_mass_kg / urdf_leg_mass
     for link in leg_links:
@@ -33,6 +38,10 @@ def apply_model(client: Any, robot: int, model: RobotModel, foot_links: list[int
     client.changeDynamics(
         robot, -1, mass=model.trunk_mass_kg, localInertiaDiagonal=[v * trunk_scale for v in trunk_inertia]
     )
+    if model.knee_forward:  # the URDF's limits are the knee-to-the-rear robot's, mirrored here
+        for hip, knee in zip(leg_links[0::2], leg_links[1::2], strict=True):
+            client.changeDynamics(robot, hip, jointLowerLimit=-_HIP_LIMIT_RAD[1], jointUpperLimit=-_HIP_LIMIT_RAD[0])
+            client.changeDynamics(robot, knee, jointLowerLimit=-_KNEE_LIMIT_RAD[1], jointUpperLimit=-_KNEE_LIMIT_RAD[0])
     if model.contact_stiffness_n_per_m > 0:
         for link in foot_links:
             client.changeDynamics(

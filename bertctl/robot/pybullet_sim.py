@@ -91,7 +91,8 @@ class PyBulletSim:
         self.settings = settings or SimSettings()
         self.model = resolve_model(model)
         self.actuator = actuator or ActuatorParams.from_model(self.model)
-        self.geometry = geometry or LegGeometry()
+        self.geometry = geometry or self.model.geometry()
+        self.cpg_clock_scale = self.model.cpg_clock_scale  # how the robot's loop clocks the CPG
         self.dt_s = 1.0 / self.settings.physics_hz
         self._client = self._connect()
         self._robot, self._plane = self._load_world()

@@ -109,6 +109,7 @@ def run_trial(
         ConfigError: a push was asked of a backend that cannot push.
     """
     settings = settings or TrialSettings()
+    cpg_settings = cpg_settings or CpgSettings(clock_scale=getattr(backend, "cpg_clock_scale", 1.0))
     generator = CpgGenerator(CpgController(gait.pattern, params, backend.geometry, cpg_settings))
     rollout = Rollout(backend, generator, noise=noise, settings=settings, push=push, record=record, on_step=on_step)
     rollout.start(np.random.default_rng(seed))
