@@ -293,3 +293,17 @@ def test_pushes_are_a_capability_a_backend_declares(trot: GaitConfig) -> None:
     assert PyBulletSim.supports_push is True and not supports_push(NoPushes())
     with pytest.raises(ConfigError, match="the stub backend cannot apply pushes"):
         run_trial(trot, trot.hand_tuned, NoPushes(), seed=0, push=PushSettings())  # type: ignore[arg-type]
+
+
+def test_a_rough_floor_changes_the_trial_and_a_flat_one_comes_back(sim: PyBulletSim, trot: GaitConfig) -> None:
+    """Bumps (NoiseSettings.floor_roughness_m) are redrawn per trial from its seed: the same seed
+    gives the same rough trial, and a flat trial after rough ones is the flat trial of before."""
+    from bertctl.core.noise import NoiseSettings
+
+    short = TrialSettings(duration_s=1.0)
+    flat = _metrics(_trial(trot, sim, 2, settings=short))
+    rough = NoiseSettings(floor_roughness_m=0.003)
+    first = _metrics(_trial(trot, sim, 2, settings=short, noise=rough))
+    again = _metrics(_trial(trot, sim, 2, settings=short, noise=rough))
+    assert first == again and first != flat
+    assert _metrics(_trial(trot, sim, 2, settings=short)) == flat

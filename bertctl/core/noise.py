@@ -25,6 +25,8 @@ class NoiseSettings:
     up to ``stiffness_halfwidth``, each foot's friction scaled within ``friction_scale_range``
     (of the model's), each motor's zero off by up to ``motor_offset_rad`` for the whole trial,
     and each leg's command latency drawn from ``latency_range_s`` (added to the model's).
+    ``floor_roughness_m``: the standard deviation of the floor's bumps (2 cm apart), redrawn for
+    every trial (0: a flat floor).
     """
 
     start_xy_m: float = 0.01
@@ -35,6 +37,7 @@ class NoiseSettings:
     latency_range_s: tuple[float, float] = (0.0, 0.004)
     stiffness_halfwidth: float = 0.1
     motor_offset_rad: float = 0.02
+    floor_roughness_m: float = 0.0
     joint_position_sigma_rad: float = 1e-3
     joint_velocity_sigma_radps: float = 0.02
     imu_acceleration_sigma_mps2: float = 0.05
@@ -80,6 +83,7 @@ class TrialNoise:
     settings: NoiseSettings
     stiffness_scale: np.ndarray
     motor_offsets_rad: np.ndarray
+    floor_seed: int = 0
 
     @property
     def latency_s(self) -> float:
@@ -101,4 +105,5 @@ def sample_noise(settings: NoiseSettings, rng: np.random.Generator) -> TrialNois
         settings=s,
         stiffness_scale=1.0 + rng.uniform(-1, 1, size=8) * s.stiffness_halfwidth,
         motor_offsets_rad=rng.uniform(-1, 1, size=8) * s.motor_offset_rad,
+        floor_seed=int(rng.integers(2**31)),
     )

@@ -28,6 +28,7 @@ from bertctl.core.paths import default_urdf_path
 from bertctl.core.sensors import Sensors, TrackingSample
 from bertctl.errors import ConfigError, ModelError, SimulationError
 from bertctl.robot._quiet import quiet_stdout
+from bertctl.robot.floor import Floor
 from bertctl.robot.pybullet_model import TO_PAPER, apply_model, command_rigid, natural_rates
 from bertctl.robot.viewer import CameraSettings, connect, follow_in_window, render_frame, texture_floor
 
@@ -95,7 +96,9 @@ class PyBulletSim:
         self.cpg_clock_scale = self.model.cpg_clock_scale  # how the robot's loop clocks the CPG
         self.dt_s = 1.0 / self.settings.physics_hz
         self._client = self._connect()
-        self._robot, self._plane = self._load_world()
+        self._robot, plane = self._load_world()
+        self._floor = Floor(self._client, self._pb, plane, self.settings.ground_friction)
+        self._plane = plane
         self._joint_ids, self._foot_links = self._index_joints()
         self._disable_default_motors()
         apply_model(self._client, self._robot, self.model, self._foot_links)
@@ -187,6 +190,7 @@ class PyBulletSim:
         # starts from the same solver state and a seed gives the same episode.
         c.resetBasePositionAndOrientation(self._robot, [0.0, 0.0, 10.0], [0.0, 0.0, 0.0, 1.0])
         c.performCollisionDetection()
+        self._plane = self._floor.place(noise.settings.floor_roughness_m, noise.floor_seed)
         self._noise = noise
         # Two streams from the trial's seed: the sensors' noise and the tracking system's, so that
         # reading the sensors more often (recording, a policy) leaves the tracking samples alone.
