@@ -61,7 +61,8 @@ def test_the_paper_optimized_sets_hold_the_papers_durations_and_step() -> None:
     optimized = trot.named_params("paper-optimized")
     assert optimized.swing_duration_s == pytest.approx(0.29, abs=1e-6)
     assert optimized.step_length_m == 0.05
-    unchanged = ("ground_clearance_m", "ground_penetration_m", "omega_stance_radps")
+    assert optimized.stance_duration_s == pytest.approx(0.26, abs=1e-5)  # read off the paper's figures
+    unchanged = ("ground_clearance_m", "ground_penetration_m")
     assert all(getattr(optimized, n) == getattr(trot.hand_tuned, n) for n in unchanged)
     jump = pronk.named_params("paper-optimized")
     assert jump.swing_duration_s == pytest.approx(0.10, abs=1e-6)
