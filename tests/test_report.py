@@ -121,6 +121,7 @@ def test_every_format_is_written(db: Path, tmp_path: Path) -> None:
     sources = re.findall(r'src="([^"]+)"', html)
     assert sources and all(s.startswith("data:image/png;base64,") for s in sources)  # self-contained
     assert "<code>bertctl optimize" in html or "<code></code>" in html  # provenance: the command lines
+    assert "Simulation against the paper&#x27;s Table I," in html and "sim / paper" in html
 
 
 @pytest.mark.sim
@@ -166,6 +167,7 @@ def test_the_html_report_renders_in_headless_chromium(db: Path, tmp_path: Path) 
     assert "Table I: trot" in proc.stdout and "Table II: pronk" in proc.stdout
     assert proc.stdout.count("CPG parameters: hand-tuned against optimized") == 2
     assert proc.stdout.count("Evaluated candidates: the 5 best") == 2 and "Swing duration (s)" in proc.stdout
+    assert proc.stdout.count("Speed (m/s): paper") == 1 and proc.stdout.count("Mean R: sim / paper") == 2
     assert proc.stdout.count("<img") == 7 + 4  # 3 trot + 4 pronk figures, 2 clips per study
     assert proc.stdout.count('src="data:image/gif;base64,') == 4
     assert "Uncaught" not in proc.stderr and "Failed to load resource" not in proc.stderr

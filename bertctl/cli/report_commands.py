@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -9,7 +10,17 @@ import typer
 from bertctl.cli.options import JsonOpt, ReportDirOpt, StorageOpt, default_of
 from bertctl.cli.output import print_json, stderr
 from bertctl.cli.render import fmt, short_path
-from bertctl.report import FORMATS, ReportRequest, build_report, render_tables
+from bertctl.errors import ConfigError
+from bertctl.report import (
+    FORMATS,
+    ReportRequest,
+    SweepRequest,
+    build_report,
+    build_sweep,
+    render_summaries,
+    render_sweep,
+    render_tables,
+)
 
 __all__ = ["report"]
 
@@ -19,6 +30,17 @@ FormatsOpt = Annotated[
 ]
 NoFiguresOpt = Annotated[bool, typer.Option("--no-figures", help="Tables only.")]
 NoClipsOpt = Annotated[bool, typer.Option("--no-clips", help="Figures, but no GIF clips of the gaits.")]
+SweepOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--sweep",
+        help="Studies of one gait optimized with other spring stiffnesses, comma-separated: write only "
+        "the stiffness sweep (sweep.png, sweep.svg, sweep.json).",
+    ),
+]
+SweepPrefixOpt = Annotated[
+    str | None, typer.Option("--sweep-prefix", help="As --sweep, with every study whose name starts with this.")
+]
 
 
 def report(
@@ -28,14 +50,22 @@ def report(
     storage: StorageOpt = None,
     no_figures: NoFiguresOpt = False,
     no_clips: NoClipsOpt = False,
+    sweep: SweepOpt = None,
+    sweep_prefix: SweepPrefixOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Write the paper's tables (Table I for trot, Table II for pronk) and figures for studies.
 
-    Every cell is a mean with its 95% bootstrap interval over stored evaluation episodes.
+    Every cell is a mean with its 95% bootstrap interval over stored evaluation episodes, and
+    beside it the paper's value and the ratio simulation / paper.
 
     Example: bertctl report --study trot --format md --format html --out report
+
+    Example: bertctl report --sweep-prefix trot-k --out report
     """
+    if sweep is not None or sweep_prefix is not None:
+        _sweep(sweep, sweep_prefix, storage, out, as_json, bool(study or formats or no_figures or no_clips))
+        return
     request = ReportRequest(
         studies=tuple(study or ()),
         storage=storage,
@@ -49,9 +79,24 @@ def report(
         print_json(result.as_dict())
         return
     print(render_tables(result.tables, "md"))
+    if result.comparisons:
+        print(render_summaries(result.comparisons, "md"))
     stderr.print(
         f"report written to {short_path(result.out)}/ ({len(result.files)} files, {fmt(result.wall_s)} s)"
         + (f"; open {short_path(result.out / 'report.html')}" if "html" in request.formats else ""),
         highlight=False,
         soft_wrap=True,
     )
+
+
+def _sweep(sweep: str | None, prefix: str | None, storage: str | None, out: Path, as_json: bool, other: bool) -> None:
+    """``--sweep`` / ``--sweep-prefix``: the stiffness sweep alone."""
+    if other:
+        raise ConfigError("--sweep writes only the sweep: leave out --study, --format, --no-figures and --no-clips")
+    names = tuple(name.strip() for name in sweep.split(",")) if sweep is not None else ()  # "" is refused
+    result = build_sweep(SweepRequest(studies=names, prefix=prefix, storage=storage, out=out))
+    if as_json:
+        print_json(result.as_dict())
+        return
+    print(render_sweep(result))
+    stderr.print(f"sweep written to {short_path(result.out)}/ ({len(result.files)} files)", highlight=False)

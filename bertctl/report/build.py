@@ -2,16 +2,19 @@
 
 Tables come from the evaluation episodes only: first the CPG parameters in human units and the
 evaluated candidates (``bertctl.report.candidates``), then the paper's Tables I/II
-(``bertctl.report.tables``). Figures and clips (``bertctl.report.figure_set``) come from
-trajectories and clips simulated once and kept in ``bertctl_trajectories``. Everything lands
-in ``--out``: the tables in each format, PNG and SVG figures, and one self-contained HTML file
-(``bertctl.report.page``) with the clips embedded.
+(``bertctl.report.tables``), then each beside the paper's own numbers (``bertctl.report.paper``).
+Figures and clips (``bertctl.report.figure_set``) come from trajectories and clips simulated
+once and kept in ``bertctl_trajectories``. Everything lands in ``--out``: the tables in each
+format, PNG and SVG figures, and one self-contained HTML file (``bertctl.report.page``) with the
+clips embedded. ``bertctl.report.sweep`` draws the stiffness sweep across several studies.
 """
 
 from __future__ import annotations
 
 import json
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,8 +23,9 @@ from sqlalchemy.exc import SQLAlchemyError
 
 from bertctl.errors import ConfigError, StorageError, StudyError
 from bertctl.report.candidates import SummaryTable, candidate_table, evaluated_names, parameter_table, render_summaries
+from bertctl.report.history import Finished, finished_trials, hand_tuned_level, trials_to_match
+from bertctl.report.paper import PaperResults, attach_paper, comparison_table, load_paper_results
 from bertctl.report.tables import FORMATS, ReportTable, build_table, render_tables
-from bertctl.study.optuna_access import study_id_of
 from bertctl.study.storage import (
     database_reason,
     display_url,
@@ -32,7 +36,7 @@ from bertctl.study.storage import (
     storage_fault,
 )
 
-__all__ = ["EXTENSIONS", "ReportRequest", "ReportResult", "build_report"]
+__all__ = ["EXTENSIONS", "ReportRequest", "ReportResult", "build_report", "prepare_out", "read_errors"]
 
 EXTENSIONS = {"md": "md", "csv": "csv", "latex": "tex", "html": "html", "json": "json"}
 
@@ -69,6 +73,7 @@ class ReportResult:
     tables: list[ReportTable]
     wall_s: float = 0.0
     recorded_trajectories: list[str] = field(default_factory=list)
+    comparisons: list[SummaryTable] = field(default_factory=list)  # Tables I/II beside the paper's
     rendered_clips: list[str] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
@@ -80,10 +85,16 @@ class ReportResult:
             "wall_s": self.wall_s,
             "recorded_trajectories": self.recorded_trajectories,
             "rendered_clips": self.rendered_clips,
+            "comparisons": [c.as_dict() for c in self.comparisons],
         }
 
 
-def _prepare_out(out: Path) -> Path:
+def prepare_out(out: Path) -> Path:
+    """``out``, created, once it is known to be writable.
+
+    Raises:
+        ConfigError: it cannot be written.
+    """
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / ".bertctl-write-test"
@@ -119,6 +130,7 @@ class _StudyData:
     push_table: ReportTable | None = None
     chosen: dict[str, Any] = field(default_factory=dict)  # the optimized CPG (``optimized_cpg``)
     summaries: list[SummaryTable] = field(default_factory=list)  # parameters, evaluated candidates
+    comparison: SummaryTable | None = None  # the main table beside the paper's (``bertctl.report.paper``)
 
     @property
     def tables(self) -> list[ReportTable]:
@@ -126,43 +138,7 @@ class _StudyData:
         return [self.table] if self.push_table is None else [self.table, self.push_table]
 
 
-@dataclass(frozen=True)
-class _Finished:
-    number: int
-    value: float
-    baseline: bool
-
-
-_FINISHED_SQL = """
-SELECT t.number, v.value, a.value_json FROM trials t
-JOIN trial_values v ON v.trial_id = t.trial_id AND v.objective = 0
-LEFT JOIN trial_user_attributes a ON a.trial_id = t.trial_id AND a.key = 'baseline'
-WHERE t.study_id = :study_id AND t.state = 'COMPLETE' AND v.value_type = 'FINITE'
-ORDER BY t.number
-"""
-
-
-def _finished_trials(storage: Any, study: Any) -> list[_Finished]:
-    """Number, value and baseline flag of every finished trial.
-
-    Read straight from Optuna's tables (schema v12 and later): Optuna's API loads every
-    attribute of every trial, 1 s for 1,000 trials here against 20 ms for this query. Any
-    other schema falls back to the API.
-    """
-    import sqlalchemy as sa
-
-    try:
-        with storage.engine.connect() as connection:
-            rows = connection.execute(sa.text(_FINISHED_SQL), {"study_id": study_id_of(study)}).all()
-        return [_Finished(int(n), float(v), baseline == "true") for n, v, baseline in rows]
-    except SQLAlchemyError:
-        from optuna.trial import TrialState
-
-        trials = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
-        return [_Finished(t.number, t.value, bool(t.user_attrs.get("baseline"))) for t in trials]
-
-
-def _load(storage: Any, name: str) -> _StudyData:
+def _load(storage: Any, name: str, paper: PaperResults) -> _StudyData:
     import optuna
 
     from bertctl.core.config import load_gait
@@ -172,7 +148,7 @@ def _load(storage: Any, name: str) -> _StudyData:
     from bertctl.study.tables import CONDITION_PUSH, episodes_of
 
     study = optuna.load_study(study_name=name, storage=storage)
-    trials = _finished_trials(storage, study)
+    trials = finished_trials(storage, study)
     if not trials:
         raise StudyError(f"study {name!r} has no finished trial yet; nothing to report")
     gait_name = study.user_attrs.get(GAIT_ATTR)
@@ -196,11 +172,16 @@ def _load(storage: Any, name: str) -> _StudyData:
     if any(e.condition == CONDITION_PUSH for e in episodes):
         push_table = build_table(name, gait.name, episodes, optimized, CONDITION_PUSH, notes, finished, best)
     nominal = [e for e in episodes if e.condition != CONDITION_PUSH]
-    return _StudyData(name, gait, study, trials, nominal, optimized, table, runs, push_table, chosen, summaries)
+    attach_paper(table, paper)  # the paper ran no pushes: the pushed table has no counterpart
+    match = trials_to_match(trials, *hand_tuned_level(nominal, trials))
+    comparison = comparison_table(table, paper, match)
+    return _StudyData(
+        name, gait, study, trials, nominal, optimized, table, runs, push_table, chosen, summaries, comparison
+    )
 
 
 def _summaries(
-    session: Any, name: str, gait: Any, episodes: list[Any], trials: list[_Finished], chosen: dict[str, Any]
+    session: Any, name: str, gait: Any, episodes: list[Any], trials: list[Finished], chosen: dict[str, Any]
 ) -> list[SummaryTable]:
     """The parameter table and ``evaluate``'s candidate table, from the nominal episodes."""
     from bertctl.study.episodes import HAND_TUNED, candidate_stats
@@ -234,8 +215,9 @@ def build_report(request: ReportRequest) -> ReportResult:
     url = resolve_storage_url(request.storage, must_exist=True)
     with opened_storage(url, heartbeat=False, create=False, check_schema=False) as storage:
         studies = _load_studies(storage, url, request.studies)
-        out = _prepare_out(Path(request.out))
+        out = prepare_out(Path(request.out))
         result = ReportResult(out=out, files=[], tables=[t for s in studies for t in s.tables])
+        result.comparisons = [s.comparison for s in studies if s.comparison is not None]
         media = _media(storage, url, studies, request, result)
         for fmt in request.formats:
             _write(out, fmt, studies, media, url, result)
@@ -266,34 +248,44 @@ def _write(
     """One format's file(s): ``tables.<ext>`` (and ``summary.json``), or ``report.html``."""
     from bertctl.report.page import html_page
 
-    summaries = [t for s in studies for t in s.summaries]
+    summaries, comparisons = [t for s in studies for t in s.summaries], result.comparisons
     path = out / f"tables.{EXTENSIONS[fmt]}"
     if fmt == "html":
         path = out / "report.html"
         text = html_page(studies, media, display_url(url))
     elif fmt in ("md", "latex"):
         text = render_summaries(summaries, fmt) + "\n" + render_tables(result.tables, fmt)
+        text += "\n" + render_summaries(comparisons, fmt) if comparisons else ""
     else:
         text = render_tables(result.tables, fmt)
     if fmt == "json":
         extra = out / "summary.json"
-        extra.write_text(json.dumps([t.as_dict() for t in summaries], indent=1, allow_nan=False), encoding="utf-8")
+        data = [t.as_dict() for t in [*summaries, *comparisons]]
+        extra.write_text(json.dumps(data, indent=1, allow_nan=False), encoding="utf-8")
         result.files.append(extra)
     path.write_text(text, encoding="utf-8")
     result.files.append(path)
 
 
 def _load_studies(storage: Any, url: str, requested: tuple[str, ...]) -> list[_StudyData]:
-    """Every requested study's data; a schema this Optuna cannot read is bad input, a lock or
-    a full disk a fault."""
-    import optuna
-
+    """Every requested study's data."""
     from bertctl.study.tables import create_tables
 
-    try:
+    with read_errors(url):
         names = _study_names(storage, requested)
         create_tables(storage.engine)  # older files may lack bertctl_trajectories or newer columns
-        return [_load(storage, name) for name in names]
+        paper = load_paper_results()
+        return [_load(storage, name, paper) for name in names]
+
+
+@contextmanager
+def read_errors(url: str) -> Iterator[None]:
+    """Database errors while reading studies, translated: a schema this Optuna cannot read is
+    bad input (``StorageError``), a lock or a full disk a fault (``StorageFault``)."""
+    import optuna
+
+    try:
+        yield
     except (SQLAlchemyError, optuna.exceptions.StorageInternalError) as exc:
         if is_fault(exc):
             raise storage_fault(exc) from None

@@ -17,6 +17,7 @@ import numpy as np
 
 from bertctl.core.cpg import CpgParams
 from bertctl.report import figures
+from bertctl.report.history import hand_tuned_level, trials_to_match
 from bertctl.study.episodes import EVAL_SEED_BASE, HAND_TUNED
 
 __all__ = ["Media", "Medium", "study_clips", "study_figures"]
@@ -41,14 +42,6 @@ class Media:
     rendered_clips: list[str] = field(default_factory=list)
 
 
-def _hand_tuned_level(data: Any) -> float | None:
-    hand = [e.objective for e in data.episodes if e.candidate == HAND_TUNED]
-    if hand:
-        return float(np.mean(hand))
-    baseline = [t.value for t in data.trials if t.baseline]
-    return baseline[0] if baseline else None
-
-
 def _params_of(data: Any, candidate: str) -> CpgParams:
     if candidate == HAND_TUNED:
         return data.gait.hand_tuned
@@ -63,15 +56,23 @@ def study_figures(storage: Any, data: Any, out: Path, media: Media) -> list[Medi
         made.append(Medium(caption, figures.save(fig, out, f"{data.name}-{stem}")[0]))
 
     speed = data.gait.objective == "forward_speed"
+    level, source = hand_tuned_level(data.episodes, data.trials)
+    match = trials_to_match(data.trials, level, source)
     fig = figures.optimization_history(
         [t.number for t in data.trials],
         [t.value for t in data.trials],
-        _hand_tuned_level(data),
+        level,
         f"Optimization history: study {data.name}",
         "mean forward speed (m/s)" if speed else "episode reward",
+        matched=(match.trial_number, match.trials) if match.trials is not None else None,
     )
-    level = "its evaluated mean" if any(e.candidate == HAND_TUNED for e in data.episodes) else "its baseline trial"
-    save(fig, "optimization-history", f"Each dot is one finished trial; the dashed line the hand-tuned gait ({level}).")
+    what = "its evaluated mean" if source == "evaluated" else "its baseline trial"
+    caption = f"Each dot is one finished trial; the dashed line the hand-tuned gait ({what})"
+    if match.trials is not None:
+        caption += f"; dotted: trial-{match.trial_number}, the first to reach it, after {match.trials} trials"
+    elif match.level is not None:
+        caption += f"; no trial reached it in {match.finished}"
+    save(fig, "optimization-history", caption + " (the baseline not counted).")
     candidate = data.optimized or HAND_TUNED
     traj = _trajectory(storage, data, candidate, media)
     label = f"{data.name}, {candidate}"
@@ -91,7 +92,12 @@ def study_figures(storage: Any, data: Any, out: Path, media: Media) -> list[Medi
         contacts[window][:, 0],
         f"Front-right leg, joint vs motor velocity ({label})",
     )
-    save(fig, "joint-vs-motor-velocity", "The last 2 s of the episode; R is the ratio of the two peak speeds.")
+    save(
+        fig,
+        "joint-vs-motor-velocity",
+        "The last 2 s of the episode; dashed: the time of each curve's positive peak; R is the ratio of the two "
+        "positive peaks over this window (eq. ratio, R = max q̇ / max θ̇, signed as in the paper).",
+    )
     if data.gait.pattern == "pronk":
         params = _params_of(data, candidate)
         cycle_s = np.pi / params.omega_swing_radps + np.pi / params.omega_stance_radps

@@ -10,6 +10,8 @@ from typing import Any
 
 import numpy as np
 
+from bertctl.core.metrics import velocity_ratios
+
 __all__ = [
     "Curve",
     "debounced",
@@ -19,6 +21,7 @@ __all__ = [
     "optimization_history",
     "pronk_energy",
     "save",
+    "stiffness_sweep",
 ]
 
 LEG_NAMES = ("FR", "FL", "HR", "HL")
@@ -41,9 +44,16 @@ def _pyplot() -> _Figures:
 
 
 def optimization_history(
-    numbers: Sequence[int], values: Sequence[float], hand_tuned: float | None, title: str, ylabel: str
+    numbers: Sequence[int],
+    values: Sequence[float],
+    hand_tuned: float | None,
+    title: str,
+    ylabel: str,
+    matched: tuple[int, int] | None = None,
 ) -> Any:
-    """Every finished trial, the best so far, and the hand-tuned level (cf. paper, optim_history)."""
+    """Every finished trial, the best so far, and the hand-tuned level (cf. paper, optim_history);
+    ``matched`` (trial number, trials it took) draws a dotted line at the first trial that
+    reached the hand-tuned level."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     fig.subplots_adjust(left=0.1, right=0.97, bottom=0.12, top=0.91)
@@ -53,6 +63,8 @@ def optimization_history(
     ax.step(n, np.maximum.accumulate(v), where="post", color="C3", label="best so far")
     if hand_tuned is not None:
         ax.axhline(hand_tuned, color="k", linestyle="--", label="hand-tuned")
+    if matched is not None:
+        ax.axvline(matched[0], color="0.4", linestyle=":", label=f"hand-tuned reached after {matched[1]} trials")
     ax.set(xlabel="trial", ylabel=ylabel, title=title)
     ax.legend(loc="best", framealpha=0.85, fontsize="small")
     return fig
@@ -115,11 +127,12 @@ def joint_vs_motor_velocity(
     title: str,
     labels: Sequence[str] = ("hip", "knee"),
 ) -> Any:
-    """Joint (blue) against motor (orange) velocity of one leg, stance shaded, peaks dashed
-    (cf. Motor_vel_vs_joint_vel_trotting_optimized)."""
+    """Joint (blue) against motor (orange) velocity of one leg, stance shaded, the time of each
+    curve's positive peak dashed, and R = max q̇ / max θ̇ from the signed peaks, as eq. ratio
+    and the paper's figure (cf. Motor_vel_vs_joint_vel_trotting_optimized)."""
     plt = _pyplot()
     fig, axes = plt.subplots(len(labels), 1, figsize=(7, 2.4 * len(labels)), sharex=True)
-    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.17, top=0.88, hspace=0.35)
+    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.2, top=0.88, hspace=0.35)
     for i, ax in enumerate(np.atleast_1d(axes)):
         # one shaded collection per axis (not one span per stance phase: hundreds of artists)
         ax.fill_between(
@@ -128,15 +141,13 @@ def joint_vs_motor_velocity(
         ax.plot(time_s, joint_radps[:, i], color="C0", label="joint velocity q̇")
         ax.plot(time_s, motor_radps[:, i], color="C1", label="motor velocity θ̇")
         for series, color, name in ((joint_radps[:, i], "C0", "q̇"), (motor_radps[:, i], "C1", "θ̇")):
-            peak = time_s[int(np.argmax(np.abs(series)))]
-            ax.axvline(peak, color=color, linestyle="--", lw=1, label=f"time of peak |{name}|")
-        ratio = np.max(np.abs(joint_radps[:, i])) / max(np.max(np.abs(motor_radps[:, i])), 1e-9)
-        ax.set(
-            ylabel=f"{labels[i]} (rad/s)",
-            title=f"{labels[i]}: R = {ratio:.2f}" if i else f"{title}\n{labels[i]}: R = {ratio:.2f}",
-        )
+            peak = time_s[int(np.argmax(series))]  # the positive peak: eq. ratio has no absolute value
+            ax.axvline(peak, color=color, linestyle="--", lw=1, label=f"time of max {name} (positive peak)")
+        ratio = float(velocity_ratios(np.max(joint_radps[:, i]), np.max(motor_radps[:, i])))
+        shown = f"R = {ratio:.2f}" if np.isfinite(ratio) else "R = — (the motor never turned forward)"
+        ax.set(ylabel=f"{labels[i]} (rad/s)", title=f"{labels[i]}: {shown}" if i else f"{title}\n{labels[i]}: {shown}")
     handles, names = np.atleast_1d(axes)[0].get_legend_handles_labels()
-    fig.legend(handles, names, loc="lower center", ncol=4, fontsize=8, frameon=False)  # below the axes
+    fig.legend(handles, names, loc="lower center", ncol=2, fontsize=8, frameon=False)  # below the axes
     np.atleast_1d(axes)[-1].set_xlabel("time (s), stance shaded")
     return fig
 
@@ -215,4 +226,56 @@ def learning_curves(
         ax.axhline(level, color="k", linestyle=("--", "-.", ":")[j % 3], lw=1, label=label)
     ax.set(xlabel="environment steps", ylabel=ylabel, title=title)
     fig.legend(*ax.get_legend_handles_labels(), loc="lower center", ncol=2, fontsize="small", frameon=False)
+    return fig
+
+
+def stiffness_sweep(
+    stiffness_nm_per_rad: Sequence[float | None],
+    panels: Sequence[tuple[str, Sequence[float | None], bool]],
+    title: str,
+    reference_nm_per_rad: float | None = None,
+) -> Any:
+    """Panels of values against the spring stiffness k (log axis), one point per study; a rigid
+    study (k None) is drawn at the right end, apart, and labelled ``rigid``.
+
+    Args:
+        stiffness_nm_per_rad: each study's k, None for a rigid one.
+        panels: (y label, one value per study (None: none), whether to draw the natural-period
+            guide ``∝ 1/√k`` through the spring studies' values).
+        title: the figure's title.
+        reference_nm_per_rad: a k to mark (the paper's springs), dotted.
+    """
+    ks = [k for k in stiffness_nm_per_rad if k is not None]
+    rigid_x = 3.0 * max(ks) if ks else 1.0
+    xs = np.array([rigid_x if k is None else k for k in stiffness_nm_per_rad], dtype=float)
+    spring = np.array([k is not None for k in stiffness_nm_per_rad])
+    plt = _pyplot()
+    fig, axes = plt.subplots(len(panels), 1, figsize=(6.5, 2.2 * len(panels) + 0.6), sharex=True)
+    fig.subplots_adjust(left=0.13, right=0.97, bottom=0.1, top=0.93, hspace=0.15)
+    for ax, (label, values, guide) in zip(np.atleast_1d(axes), panels, strict=True):
+        y = np.array([np.nan if v is None else v for v in values], dtype=float)
+        order = np.argsort(xs[spring])
+        ax.plot(xs[spring][order], y[spring][order], "o-", color="C0", label="spring studies")
+        if (~spring).any():
+            ax.plot(xs[~spring], y[~spring], "s", color="C3", label="rigid")
+        ok = spring & np.isfinite(y) & (y > 0)
+        if guide and len(set(xs[ok])) >= 2:
+            scale = float(np.exp(np.mean(np.log(y[ok]) + 0.5 * np.log(xs[ok]))))
+            grid = np.geomspace(xs[ok].min(), xs[ok].max(), 50)
+            ax.plot(grid, scale / np.sqrt(grid), ":", color="0.4", label="∝ 1/√k (natural period)")
+        if reference_nm_per_rad is not None:
+            ax.axvline(
+                reference_nm_per_rad, color="C2", linestyle="--", lw=1, label=f"paper k = {reference_nm_per_rad:g}"
+            )
+        if ks and (~spring).any():
+            ax.axvline(np.sqrt(max(ks) * rigid_x), color="0.85", lw=0.8)  # springs | rigid
+        ax.set_xscale("log")
+        ax.set_ylabel(label)
+    ticks = sorted(set(ks)) + ([rigid_x] if (~spring).any() else [])
+    last = np.atleast_1d(axes)[-1]
+    last.set_xticks(ticks, [f"{t:g}" for t in sorted(set(ks))] + (["rigid"] if (~spring).any() else []))
+    last.minorticks_off()  # shared: every panel's
+    last.set_xlabel("spring stiffness k (Nm/rad, log scale)")
+    np.atleast_1d(axes)[0].set_title(title)
+    np.atleast_1d(axes)[0].legend(loc="best", fontsize=7, framealpha=0.85)
     return fig

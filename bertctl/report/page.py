@@ -1,5 +1,6 @@
 """``report.html``: one self-contained page (no script, no external resource) with every study's
-tables, its figures as base64 PNGs, its clips as base64 GIFs and its provenance."""
+tables (Tables I/II, and each beside the paper's values), its figures as base64 PNGs, its clips as
+base64 GIFs and its provenance."""
 
 from __future__ import annotations
 
@@ -42,6 +43,7 @@ three significant digits.</p>
 <figure><img alt="{{ caption }}" src="data:image/gif;base64,{{ clip }}"><figcaption>{{ caption }}</figcaption></figure>
 {% endfor %}</div>{% endif %}
 {{ study.table_html | safe }}
+{{ study.comparison_html | safe }}
 {% for caption, image in study.figures %}
 <figure><img alt="{{ caption }}" src="data:image/png;base64,{{ image }}"><figcaption>{{ caption }}</figcaption></figure>
 {% endfor %}
@@ -77,6 +79,7 @@ def html_page(studies: Sequence[Any], media: dict[str, list[Any]], storage: str)
                 "gait": s.gait.name,
                 "summary_html": render_summaries(s.summaries, "html"),
                 "table_html": render_tables(s.tables, "html"),
+                "comparison_html": render_summaries([s.comparison], "html") if s.comparison else "",
                 "figures": [(m.caption, encoded(m.path.read_bytes())) for m in media.get(s.name, []) if m.path],
                 "clips": [(m.caption, encoded(m.gif)) for m in media.get(s.name, []) if m.gif],
                 "invocations": study_invocations(s.study),

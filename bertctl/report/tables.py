@@ -30,7 +30,16 @@ from bertctl.study.tables import (
     Episode,
 )
 
-__all__ = ["FORMATS", "Cell", "ReportTable", "build_table", "latex_escape", "most_reliable_note", "render_tables"]
+__all__ = [
+    "FORMATS",
+    "Cell",
+    "ReportTable",
+    "build_table",
+    "column_names",
+    "latex_escape",
+    "most_reliable_note",
+    "render_tables",
+]
 
 FORMATS: tuple[str, ...] = ("md", "csv", "latex", "html", "json")
 _NO_RL = "no RL run stored yet (bertctl train-residual / train-scratch)"
@@ -68,9 +77,13 @@ class ReportTable:
     cells: dict[tuple[str, str], Cell]
     missing: dict[str, str] = field(default_factory=dict)  # column -> why it is empty
     sources: dict[str, str] = field(default_factory=dict)  # column -> which run or candidate filled it
+    # (row, column) -> the paper's value beside the cell and the ratio (``bertctl.report.paper``);
+    # a cell the paper has no counterpart of has no entry
+    paper: dict[tuple[str, str], dict[str, Any]] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
-        """Plain data: every cell's mean, interval and count."""
+        """Plain data: every cell's mean, interval and count, and the paper's values (None
+        where the paper has no counterpart)."""
 
         def cell(c: Cell) -> dict[str, Any]:
             if c.count is not None:
@@ -86,6 +99,7 @@ class ReportTable:
             "cells": {row: {col: cell(self.cells[row, col]) for col in self.columns} for row in self.rows},
             "missing": self.missing,
             "sources": self.sources,
+            "paper": {row: {col: self.paper.get((row, col)) for col in self.columns} for row in self.rows},
         }
 
 
@@ -161,6 +175,11 @@ def _newest_run(chosen: list[Episode]) -> list[Episode]:
         return chosen
     newest = max(runs)
     return [e for e in chosen if e.run_id == newest]
+
+
+def column_names(gait: str) -> list[str]:
+    """The columns of ``gait``'s table, in the paper's order (Table I for trot, else Table II)."""
+    return [name for name, _, _ in _columns(gait, None, "")]
 
 
 def build_table(
@@ -254,6 +273,8 @@ def _long_rows(table: ReportTable) -> list[dict[str, Any]]:
         for col in table.columns:
             cell = table.cells[row, col]
             e = cell.estimate
+            paper = table.paper.get((row, col)) or {}
+            ratio = paper.get("sim_over_paper") or {}
             rows.append(
                 {
                     "study": table.study,
@@ -266,6 +287,12 @@ def _long_rows(table: ReportTable) -> list[dict[str, Any]]:
                     "count": cell.count if cell.count is not None else (e.n if e else 0),
                     "episodes": cell.episodes,
                     "note": table.missing.get(col, ""),
+                    "paper": paper.get("value"),
+                    "paper_plus_minus": paper.get("plus_minus"),
+                    "paper_source": paper.get("source"),
+                    "sim_over_paper": ratio.get("mean"),
+                    "sim_over_paper_low": ratio.get("low"),
+                    "sim_over_paper_high": ratio.get("high"),
                 }
             )
     return rows
