@@ -18,10 +18,11 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = "bertctl"
 # Anyone may import these: BertctlError and its exit codes, the lazy exports, ``__version__``.
 FOUNDATION = frozenset({"bertctl", "bertctl.errors", "bertctl._lazy"})
-WINGS = ("core", "hardware", "robot", "study", "optimize", "rl", "report", "testing", "cli")
+WINGS = ("core", "hardware", "robot", "study", "optimize", "calibrate", "rl", "report", "testing", "cli")
 # What each wing may import besides itself and the foundation: the wings below it
-# (core < hardware < robot < study < optimize | rl < report < cli; testing sits beside study,
-# above robot). optimize and rl are siblings: neither imports the other.
+# (core < hardware < robot < study < optimize < calibrate, optimize | rl < report < cli; testing
+# sits beside study, above robot). optimize and rl are siblings: neither imports the other;
+# calibrate reuses optimize's trial workers.
 ALLOWED: dict[str, frozenset[str]] = {
     "core": frozenset(),
     "hardware": frozenset({"core"}),
@@ -29,8 +30,9 @@ ALLOWED: dict[str, frozenset[str]] = {
     "testing": frozenset({"core", "hardware", "robot"}),
     "study": frozenset({"core", "hardware", "robot"}),
     "optimize": frozenset({"core", "hardware", "robot", "study"}),
+    "calibrate": frozenset({"core", "hardware", "robot", "study", "optimize"}),
     "rl": frozenset({"core", "hardware", "robot", "study"}),
-    "report": frozenset({"core", "hardware", "robot", "study", "rl"}),
+    "report": frozenset({"core", "hardware", "robot", "study", "rl", "calibrate"}),
     "cli": frozenset(WINGS),
 }
 HEAVY = ("pybullet", "torch", "stable_baselines3", "sb3_contrib", "optuna", "sqlalchemy", "gymnasium", "matplotlib")

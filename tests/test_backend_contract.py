@@ -110,11 +110,11 @@ def test_commands_move_the_motors_within_the_velocity_cap(backend: Backend) -> N
     standing = _standing(backend)
     backend.reset(_noise(settings=NoiseSettings.off()), standing)
     target = standing.copy()
-    target[0] += 0.3  # FR hip, 0.3 rad forward: at 4 rad/s at least 75 ms away
+    target[0] += 0.6  # FR hip, 0.6 rad: at 4 rad/s at least 150 ms away
     start = backend.sensors().motor_position_rad[0]
-    _run(backend, target, 0.05)
+    _run(backend, target, 0.1)  # covers the model's latency and command hold (calibrated: ~40 ms)
     moved = backend.sensors().motor_position_rad[0] - start
-    assert 0.05 < moved <= CAP_RADPS * 0.05 + 0.01  # towards the target, no faster than the cap
+    assert 0.05 < moved <= CAP_RADPS * 0.1 + 0.01  # towards the target, no faster than the cap
     _run(backend, target, 0.5)
     assert backend.sensors().motor_position_rad[0] == pytest.approx(target[0], abs=0.03)  # and it gets there
     _, peak_motor = backend.peak_velocities()

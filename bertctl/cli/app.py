@@ -25,6 +25,7 @@ from typer.core import TyperCommand, TyperGroup
 
 from bertctl import __version__
 from bertctl.cli import (
+    calibrate_commands,
     gait_commands,
     hardware_commands,
     pipeline_commands,
@@ -98,6 +99,7 @@ COMMANDS = {
     "reproduce": pipeline_commands.reproduce,
     "optimize": study_commands.optimize,
     "evaluate": study_commands.evaluate,
+    "calibrate": calibrate_commands.calibrate,
     "train-residual": rl_commands.train_residual,
     "train-scratch": rl_commands.train_scratch,
     "runs": rl_commands.runs,
@@ -108,6 +110,7 @@ COMMANDS = {
     "export": study_commands.export,
     "driver-stub": hardware_commands.driver_stub,
     "gaits": gait_commands.gaits,
+    "models": gait_commands.models,
 }
 for _name, _command in COMMANDS.items():
     app.command(_name, cls=_Command, help=_sentences(_command))(_command)

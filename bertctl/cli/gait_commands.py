@@ -1,5 +1,5 @@
-"""The gait commands: ``simulate`` (one trial, or a stored trial, candidate or policy run again)
-and ``gaits`` (the study files)."""
+"""The gait commands: ``simulate`` (one trial, or a stored trial, candidate or policy run again),
+``gaits`` (the study files) and ``models`` (the robot models)."""
 
 from __future__ import annotations
 
@@ -9,12 +9,22 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 from rich.markup import escape
 
-from bertctl.cli.listings import gait_rows, gaits_table
-from bertctl.cli.options import JsonOpt, StorageOpt, default_of
-from bertctl.cli.output import print_json, stderr, stdout
+from bertctl.cli.listings import gait_rows, gaits_table, model_rows, models_table
+from bertctl.cli.options import (
+    ColumnsOpt,
+    JsonOpt,
+    ModelOpt,
+    StiffnessOpt,
+    StorageOpt,
+    WideOpt,
+    default_of,
+    parse_stiffness,
+)
+from bertctl.cli.output import print_json, show, stderr, stdout
 from bertctl.cli.replays import (
     check_run_options,
     replay_lines,
+    replay_model,
     replay_seed,
     replay_warnings,
     replayed_gait,
@@ -22,13 +32,14 @@ from bertctl.cli.replays import (
 )
 from bertctl.cli.summaries import metrics_table
 from bertctl.core import gait_names, load_gait
+from bertctl.core.model import load_model, model_names
 from bertctl.errors import ConfigError
 from bertctl.robot import SimulationRequest, save_trajectory, simulate_trial
 
 if TYPE_CHECKING:
     from bertctl.study.replay import TrialReplay
 
-__all__ = ["gaits", "simulate"]
+__all__ = ["gaits", "models", "simulate"]
 
 OptionalGaitArg = Annotated[
     str | None,
@@ -89,9 +100,6 @@ NoiseSeedOpt = Annotated[
     ),
 ]
 DeterministicOpt = Annotated[bool, typer.Option("--deterministic", help="Turn all trial noise off.")]
-StiffnessOpt = Annotated[
-    str | None, typer.Option(help="Spring stiffness in Nm/rad, or 'rigid' for the no-spring ablation.")
-]
 UrdfOpt = Annotated[Path | None, typer.Option(help="Robot model (default: urdf/bert.urdf).")]
 TrajectoryOpt = Annotated[
     Path | None, typer.Option("--save-trajectory", help="Write the time series to this .npz file.")
@@ -119,6 +127,7 @@ def simulate(
     seconds: SecondsOpt = default_of(SimulationRequest, "seconds"),
     seed: NoiseSeedOpt = None,
     deterministic: DeterministicOpt = default_of(SimulationRequest, "deterministic"),
+    model: ModelOpt = None,
     stiffness: StiffnessOpt = None,
     urdf: UrdfOpt = None,
     trajectory_path: TrajectoryOpt = None,
@@ -131,7 +140,8 @@ def simulate(
     --params starts from a named parameter set or a file of bertctl export; --param overrides
     apply on top. --trial N replays a stored trial (its parameters and seed) and says whether it
     measured the stored value again; --candidate best replays evaluate's most reliable
-    candidate; --run RUN runs one episode of a stored RL policy instead.
+    candidate; --run RUN runs one episode of a stored RL policy instead. A replay runs on the
+    robot model its study was optimized on unless --model names another.
 
     Example: bertctl simulate trot --param step_length_m=0.04 --seed 3 --json
     """
@@ -141,9 +151,12 @@ def simulate(
         return
     _check_output_path(trajectory_path, "--save-trajectory")
     _check_output_path(video, "--video")
-    stiffness_nm_per_rad, rigid = _parse_stiffness(stiffness)
+    stiffness_nm_per_rad, rigid = parse_stiffness(stiffness)
     overrides = _parse_params(param or [])
     replay = stored_replay(storage, study, trial, candidate, params)
+    robot_model, rigid = replay_model(model, stiffness_nm_per_rad, rigid, replay)
+    if replay is not None:
+        replay = replay.on(robot_model, rigid)
     request = SimulationRequest(
         gait=replayed_gait(gait, replay, params),
         overrides={**(replay.params if replay is not None else {}), **overrides},
@@ -151,8 +164,8 @@ def simulate(
         seconds=seconds,
         seed=replay_seed(seed, replay, default_of(SimulationRequest, "seed")),
         deterministic=deterministic,
-        stiffness_nm_per_rad=stiffness_nm_per_rad,
         rigid=rigid,
+        model=robot_model,
         urdf_path=urdf,
         record=trajectory_path is not None,
         video=video,
@@ -162,7 +175,7 @@ def simulate(
     if trajectory_path is not None:
         _written(save_trajectory(result, trajectory_path), "trajectory", as_json)
     _written(video, "video", as_json)
-    _show_trial(result.as_dict(), replay, result.objective, as_json)
+    _show_trial({**result.as_dict(), "model": robot_model.name}, replay, result.objective, as_json)
 
 
 def _show_trial(data: dict[str, Any], replay: TrialReplay | None, objective: float, as_json: bool) -> None:
@@ -232,6 +245,22 @@ def gaits(
         stdout.print(gaits_table(configs))
 
 
+def models(
+    wide: WideOpt = False,
+    columns: ColumnsOpt = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """List the robot models under models/ that --model names, with their descriptions and files.
+
+    Every command that runs trials takes --model NAME (or a model file's path) and records the
+    model in what it stores; --wide adds every physical parameter (see docs/model.md).
+
+    Example: bertctl models --columns model,stiffness_nm_per_rad,command_hz
+    """
+    rows = model_rows([load_model(name) for name in model_names()])
+    show(rows, lambda shown: models_table(shown, wide, columns), as_json)
+
+
 def _parse_params(pairs: list[str]) -> dict[str, float]:
     """``--param NAME=VALUE`` pairs into overrides."""
     values: dict[str, float] = {}
@@ -244,19 +273,6 @@ def _parse_params(pairs: list[str]) -> dict[str, float]:
         except ValueError:
             raise ConfigError(f"--param {name}: {raw!r} is not a number") from None
     return values
-
-
-def _parse_stiffness(raw: str | None) -> tuple[float | None, bool]:
-    """``--stiffness``: a number in Nm/rad, ``rigid``, or not given."""
-    if raw is None:
-        return None, False
-    if raw.lower() == "rigid":
-        return None, True
-    try:
-        value = float(raw)
-    except ValueError:
-        raise ConfigError(f"--stiffness expects a number in Nm/rad or 'rigid', got {raw!r}") from None
-    return value, False
 
 
 def _check_output_path(path: Path | None, flag: str) -> None:

@@ -6,7 +6,7 @@ from typing import Annotated
 
 import typer
 
-from bertctl.cli.options import TokenOpt, default_of
+from bertctl.cli.options import ModelOpt, TokenOpt, default_of
 from bertctl.cli.output import stderr
 from bertctl.testing import DriverStub, StubSettings, parse_injection
 
@@ -32,8 +32,9 @@ def driver_stub(
     allow_remote: AllowRemoteOpt = default_of(StubSettings, "allow_remote"),
     realtime: RealtimeOpt = default_of(StubSettings, "realtime"),
     inject: InjectOpt = None,
+    model: ModelOpt = None,
 ) -> None:
-    """Serve a stand-in for bert's robot driver, backed by the PyBullet model.
+    """Serve a stand-in for bert's robot driver, backed by the PyBullet model (--model: which one).
 
     It speaks protocol v1 over TCP and enforces the velocity cap, the joint limits, a 100 ms
     watchdog and a latched e-stop.
@@ -47,6 +48,7 @@ def driver_stub(
         allow_remote=allow_remote,
         realtime=realtime,
         injections=tuple(parse_injection(i) for i in inject or ()),
+        model=model,
     )
     stub = DriverStub(settings)
     stderr.print(f"driver stub listening on {stub.address[0]}:{stub.address[1]}", highlight=False)

@@ -1,4 +1,4 @@
-"""The listing tables: ``trials``, ``studies``, ``runs``, ``presets`` and ``gaits``.
+"""The listing tables: ``trials``, ``studies``, ``runs``, ``presets``, ``gaits`` and ``models``.
 
 Each listing names its columns once (``Column``: the ``--json`` field, its header, whether it
 shows by default). The default columns fit 80 characters; ``--wide`` shows all of them and
@@ -16,9 +16,19 @@ from bertctl.cli.render import Column, add_column, fmt, label, listing_table, ne
 
 if TYPE_CHECKING:
     from bertctl.core import GaitConfig
+    from bertctl.core.model import RobotModel
     from bertctl.rl import RlPreset
 
-__all__ = ["gait_rows", "gaits_table", "presets_table", "runs_table", "studies_table", "trials_table"]
+__all__ = [
+    "gait_rows",
+    "gaits_table",
+    "model_rows",
+    "models_table",
+    "presets_table",
+    "runs_table",
+    "studies_table",
+    "trials_table",
+]
 
 
 def _field(key: str) -> Any:
@@ -146,3 +156,33 @@ def gaits_table(configs: list[GaitConfig]) -> Table:
     for name in configs[0].hand_tuned.names() if configs else ():
         table.add_row(label(name), *(fmt(c.hand_tuned.as_dict()[name]) for c in configs))
     return table
+
+
+MODEL_COLUMNS = (
+    Column("model", "model", _field("model"), justify="left"),
+    Column("description", "description", _field("description"), justify="left", ratio=1),
+    Column("path", "file", lambda row: short_path(row["path"]), justify="left"),
+)
+
+
+def model_rows(models: list[RobotModel]) -> list[dict[str, Any]]:
+    """What ``models --json`` prints: each model's name, description, file and parameters."""
+    return [
+        {"model": m.name, "description": m.description, "path": m.source, "parameters": m.parameters()} for m in models
+    ]
+
+
+def models_table(rows: list[dict[str, Any]], wide: bool = False, columns: str | None = None) -> Table:
+    """One row per robot model (``model_rows``): its name, description and file; ``wide`` adds
+    every parameter, ``columns`` may name any of them."""
+    params = list(rows[0]["parameters"]) if rows else []
+    everything = [*MODEL_COLUMNS, *(_model_parameter(name) for name in params)]
+
+    def extra(name: str) -> Column | None:
+        return _model_parameter(name) if any(name in row["parameters"] for row in rows) else None
+
+    return listing_table("Robot models (models/*.toml)", pick_columns(everything, wide, columns, extra), rows)
+
+
+def _model_parameter(name: str) -> Column:
+    return Column(name, label(name), lambda row: row["parameters"].get(name), default=False)

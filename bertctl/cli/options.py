@@ -15,6 +15,8 @@ from typing import Annotated, Any
 
 import typer
 
+from bertctl.errors import ConfigError
+
 __all__ = [
     "BackendOpt",
     "CheckpointOpt",
@@ -26,11 +28,13 @@ __all__ = [
     "JobsOpt",
     "JsonOpt",
     "KeepBufferOpt",
+    "ModelOpt",
     "PresetOpt",
     "ReportDirOpt",
     "ResumeOpt",
     "RobotOpt",
     "StepsOpt",
+    "StiffnessOpt",
     "StorageOpt",
     "StudyOpt",
     "ThreadsOpt",
@@ -40,6 +44,7 @@ __all__ = [
     "WideOpt",
     "command_line",
     "default_of",
+    "parse_stiffness",
 ]
 
 # Where and what.
@@ -75,6 +80,23 @@ BackendOpt = Annotated[
 ]
 RobotOpt = Annotated[str | None, typer.Option(help="The robot driver's HOST:PORT (with --backend hardware).")]
 TokenOpt = Annotated[str | None, typer.Option(help="Shared token of the robot driver.", envvar="BERTCTL_ROBOT_TOKEN")]
+ModelOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--model",
+        metavar="NAME|FILE.toml",
+        help="Robot model: a model under models/ (bertctl models lists them) or a model file; recorded in the "
+        "study. Default: nominal, or the model a study was optimized on, which a command on that study must keep.",
+        show_default=False,
+    ),
+]
+StiffnessOpt = Annotated[
+    str | None,
+    typer.Option(
+        help="Spring stiffness in Nm/rad on top of the model, or 'rigid' for the no-spring ablation.",
+        show_default=False,
+    ),
+]
 
 # RL training: train-residual and train-scratch.
 PresetOpt = Annotated[
@@ -120,3 +142,20 @@ def default_of(request: type, name: str) -> Any:
 def command_line() -> str:
     """The command as typed, stored with what it wrote (provenance)."""
     return shlex.join(["bertctl", *sys.argv[1:]])
+
+
+def parse_stiffness(raw: str | None) -> tuple[float | None, bool]:
+    """``--stiffness``: (a number in Nm/rad, False), (None, True) for ``rigid``, (None, False) if not given.
+
+    Raises:
+        ConfigError: neither a number nor ``rigid``.
+    """
+    if raw is None:
+        return None, False
+    if raw.lower() == "rigid":
+        return None, True
+    try:
+        value = float(raw)
+    except ValueError:
+        raise ConfigError(f"--stiffness expects a number in Nm/rad or 'rigid', got {raw!r}") from None
+    return value, False

@@ -28,6 +28,7 @@ from bertctl.optimize import (
 )
 from bertctl.report import ReportRequest, ReportResult, build_report
 from bertctl.rl import TrainRequest, TrainResult, find_run, get_preset, train
+from bertctl.robot.factory import model_of
 
 __all__ = ["DEMO", "PipelineRequest", "PipelineResult", "paper_request", "run_pipeline"]
 
@@ -48,11 +49,14 @@ class PipelineRequest:
     command_line: str = ""
     rl_steps: int = 0  # 0: no RL stage
     rl_preset: str = "zoo"
+    model: str | None = None  # the robot model of a new study (None: the study's, else the default)
 
     def __post_init__(self) -> None:
         if self.rl_steps < 0:
             raise ConfigError(f"--rl-steps must be 0 (no RL stage) or more, got {self.rl_steps}")
         get_preset(self.rl_preset)  # an unknown preset fails before any stage runs
+        if self.model is not None:
+            model_of(self.model)  # so does a bad model
 
 
 DEMO = PipelineRequest(
@@ -113,6 +117,7 @@ def run_pipeline(
             seed=request.seed,
             n_jobs=request.n_jobs,
             command_line=request.command_line,
+            model=request.model,
         ),
         on_trial,
     )
@@ -125,6 +130,7 @@ def run_pipeline(
             episodes=request.episodes,
             top_up=True,
             command_line=request.command_line,
+            model=request.model,
         ),
         on_episode,
     )
@@ -155,6 +161,7 @@ def _train_residual(
         preset=request.rl_preset,
         eval_episodes=request.episodes,  # as many as each CPG candidate gets
         command_line=request.command_line,
+        model=request.model,
     )
     found = find_run(wanted)
     if found is not None and found["status"] == "finished":

@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from bertctl.cli.options import JobsOpt, JsonOpt, ReportDirOpt, StorageOpt, command_line, default_of
+from bertctl.cli.options import JobsOpt, JsonOpt, ModelOpt, ReportDirOpt, StorageOpt, command_line, default_of
 from bertctl.cli.output import print_json, stderr, stdout
 from bertctl.cli.pipeline import DEMO, PipelineRequest, PipelineResult, paper_request, run_pipeline
 from bertctl.cli.progress import progress_display
@@ -34,6 +34,7 @@ def demo(
     seed: PipelineSeedOpt = DEMO.seed,
     storage: StorageOpt = None,
     out: ReportDirOpt = DEMO.out,
+    model: ModelOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """The main job: the whole pipeline on the trot, on a small budget.
@@ -47,7 +48,7 @@ def demo(
     """
     request = replace(
         DEMO, trials=trials, episodes=episodes, rl_steps=rl_steps, rl_preset=rl_preset, seed=seed, storage=storage,
-        out=out, command_line=command_line(),
+        out=out, command_line=command_line(), model=model,
     )  # fmt: skip
     _show(_run(request), as_json)
 
@@ -60,6 +61,7 @@ def reproduce(
     rl_steps: RlStepsOpt = default_of(TrainRequest, "steps"),  # the paper's residual budget
     rl_preset: RlPresetOpt = default_of(PipelineRequest, "rl_preset"),
     out: ReportDirOpt = default_of(PipelineRequest, "out"),
+    model: ModelOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """The paper's experiment for GAIT, with the paper's budgets.
@@ -72,7 +74,7 @@ def reproduce(
     """
     request = paper_request(
         gait, n_jobs=n_jobs, rl_steps=rl_steps, rl_preset=rl_preset, seed=seed, storage=storage, out=out,
-        command_line=command_line(),
+        command_line=command_line(), model=model,
     )  # fmt: skip
     _show(_run(request), as_json)
 

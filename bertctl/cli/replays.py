@@ -1,5 +1,6 @@
 """What ``simulate`` adds to run a stored CPG or policy again: which stored one the options name,
-and the lines that say what ran and whether it measured the stored value again."""
+the robot model it runs on, and the lines that say what ran and whether it measured the stored
+value again."""
 
 from __future__ import annotations
 
@@ -7,11 +8,21 @@ from typing import TYPE_CHECKING, Any
 
 from bertctl.core.param_set import is_param_file, load_param_set
 from bertctl.errors import ConfigError
+from bertctl.robot.factory import model_of
 
 if TYPE_CHECKING:
+    from bertctl.core.model import RobotModel
     from bertctl.study.replay import TrialReplay
 
-__all__ = ["check_run_options", "replay_lines", "replay_seed", "replay_warnings", "replayed_gait", "stored_replay"]
+__all__ = [
+    "check_run_options",
+    "replay_lines",
+    "replay_model",
+    "replay_seed",
+    "replay_warnings",
+    "replayed_gait",
+    "stored_replay",
+]
 
 MISSING_GAIT = (
     "Missing argument 'GAIT': name a gait, or run a stored one with --trial N, --candidate best, "
@@ -68,6 +79,7 @@ _NOT_FOR_RUN = {
     "trial": "--trial",
     "candidate": "--candidate",
     "deterministic": "--deterministic",
+    "model": "--model",
     "stiffness": "--stiffness",
     "urdf": "--urdf",
     "trajectory_path": "--save-trajectory",
@@ -86,6 +98,24 @@ def check_run_options(options: dict[str, Any], *, default_seconds: float) -> Non
         given.append("--seconds")
     if given:
         raise ConfigError(f"{given[0]} does not apply to --run: the policy runs on the CPG and rules it trained with")
+
+
+def replay_model(
+    model: str | None, stiffness_nm_per_rad: float | None, rigid: bool, replay: TrialReplay | None
+) -> tuple[RobotModel, bool]:
+    """The robot model ``simulate`` runs on, and whether its joints are rigid: ``--model``'s, else
+    the replayed study's, else the default; ``--stiffness`` on top (a replay keeps its study's
+    rigid joints unless ``--stiffness`` says otherwise).
+
+    Raises:
+        UnknownNameError, ConfigError: no such model, a broken model file, a stiffness out of range.
+    """
+    chosen = model_of(model) if model is not None or replay is None else replay.model
+    if stiffness_nm_per_rad is not None:
+        chosen = chosen.with_parameters({"stiffness_nm_per_rad": stiffness_nm_per_rad})
+    elif replay is not None and not rigid:
+        rigid = replay.rigid
+    return chosen, rigid
 
 
 def replay_seed(seed: int | None, replay: TrialReplay | None, default: int) -> int:

@@ -22,6 +22,7 @@ from bertctl.cli.options import (
     GaitArg,
     JsonOpt,
     KeepBufferOpt,
+    ModelOpt,
     PresetOpt,
     ResumeOpt,
     StepsOpt,
@@ -69,12 +70,14 @@ def train_residual(
     torch_threads: ThreadsOpt = None,
     device: DeviceOpt = default_of(TrainRequest, "device"),
     keep_replay_buffer: KeepBufferOpt = default_of(TrainRequest, "keep_replay_buffer"),
+    model: ModelOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Learn residual foot offsets on top of a CPG with TQC + gSDE (default preset: the RL Zoo's).
 
     The run, its learning curve and its artefacts are kept in the study; it ends with an
-    evaluation of the deterministic policy. Ctrl-C saves a checkpoint and exits 130.
+    evaluation of the deterministic policy. Ctrl-C saves a checkpoint and exits 130. The run
+    trains on the robot model its study was optimized on (--model, if given, must name it).
 
     Example: bertctl train-residual --study trot --steps 100000
     """
@@ -96,6 +99,7 @@ def train_scratch(
     torch_threads: ThreadsOpt = None,
     device: DeviceOpt = default_of(TrainRequest, "device"),
     keep_replay_buffer: KeepBufferOpt = default_of(TrainRequest, "keep_replay_buffer"),
+    model: ModelOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Train the RL baseline without a CPG: TQC whose actions are foot targets.

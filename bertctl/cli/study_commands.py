@@ -15,13 +15,16 @@ from bertctl.cli.options import (
     GaitArg,
     JobsOpt,
     JsonOpt,
+    ModelOpt,
     RobotOpt,
+    StiffnessOpt,
     StorageOpt,
     StudyOpt,
     TokenOpt,
     WideOpt,
     command_line,
     default_of,
+    parse_stiffness,
 )
 from bertctl.cli.output import show, stderr
 from bertctl.cli.progress import progress_display
@@ -68,15 +71,22 @@ def optimize(
     backend: BackendOpt = default_of(OptimizeRequest, "backend"),
     robot: RobotOpt = None,
     token: TokenOpt = None,
+    model: ModelOpt = None,
+    stiffness: StiffnessOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Optimize GAIT's five CPG parameters with Optuna, every trial kept in the study.
 
-    Re-running the command resumes the study until it holds --trials finished trials.
-    Ctrl-C or SIGTERM stops it with a summary (exit 130); finished trials are never lost.
+    Re-running the command resumes the study until it holds --trials finished trials, on the
+    robot model it was started on. Ctrl-C or SIGTERM stops it with a summary (exit 130);
+    finished trials are never lost. --model and --stiffness set the robot a new study runs on
+    (a stiffness sweep: one study per stiffness).
 
     Example: bertctl optimize trot --trials 250 --n-jobs 2
+
+    Example: bertctl optimize trot --stiffness 5.5 --study trot-k5.5
     """
+    stiffness_nm_per_rad, rigid = parse_stiffness(stiffness)
     request = OptimizeRequest(
         gait=gait,
         trials=trials if trials is not None else load_gait(gait).paper_trials,
@@ -89,6 +99,9 @@ def optimize(
         robot=robot,
         token=token,
         command_line=command_line(),
+        model=model,
+        stiffness_nm_per_rad=stiffness_nm_per_rad,
+        rigid=rigid,
     )
     try:
         with progress_display(stderr) as display:
@@ -109,17 +122,21 @@ def evaluate(
     token: TokenOpt = None,
     run_id: RunOpt = None,
     pushes: PushesOpt = None,
+    model: ModelOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Re-evaluate the best trials of a study and the hand-tuned gait for more episodes.
 
     Prints each candidate's mean and 95% bootstrap interval and names the most reliable
     one, which later commands use as the optimized CPG. Running it again adds episodes.
-    With --run RUN it evaluates a stored RL policy instead (deterministic actions).
+    Episodes run on the robot model the study was optimized on (--model, if given, must name
+    it). With --run RUN it evaluates a stored RL policy instead (deterministic actions).
 
     Example: bertctl evaluate --study trot --top 5 --episodes 5
     """
     if run_id is not None:
+        if model is not None:
+            raise ConfigError("--model does not apply to --run: the policy runs on the model it trained on")
         _evaluate_policy(storage, run_id, episodes, pushes, as_json)
         return
     request = EvaluateRequest(
@@ -132,6 +149,7 @@ def evaluate(
         token=token,
         pushes=bool(pushes),
         command_line=command_line(),
+        model=model,
     )
     with progress_display(stderr) as display:
         summary = run_evaluation(request, display.episodes(f"evaluate {study}" if study else "evaluate"))

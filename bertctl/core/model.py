@@ -25,6 +25,7 @@ from bertctl.errors import ConfigError, UnknownNameError
 
 __all__ = [
     "DEFAULT_MODEL",
+    "LEGACY_MODEL",
     "MODEL_PARAMETERS",
     "MODEL_SECTIONS",
     "RobotModel",
@@ -38,7 +39,9 @@ __all__ = [
 ]
 
 # The model every command runs on unless told otherwise (``--model``).
-DEFAULT_MODEL = "nominal"
+DEFAULT_MODEL = "calibrated"
+# The model a study or RL run stored before bertctl recorded models ran on.
+LEGACY_MODEL = "nominal"
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
 TOTAL_MASS_KG = 3.1  # paper: "about 3.1 kg"; the trunk takes what the legs leave
 

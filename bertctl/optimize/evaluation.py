@@ -21,7 +21,7 @@ from bertctl.core.cpg import CpgParams
 from bertctl.core.push import PushSettings
 from bertctl.errors import ConfigError, StudyError
 from bertctl.hardware.protocol import parse_address
-from bertctl.robot.factory import check_backend, make_backend, robot_description
+from bertctl.robot.factory import ModelSpec, check_backend, make_backend, model_of, robot_description
 from bertctl.study.episodes import (
     HAND_TUNED,
     Candidate,
@@ -33,7 +33,7 @@ from bertctl.study.episodes import (
     store_episode,
     stored_episodes,
 )
-from bertctl.study.metadata import record_invocation, set_optimized_cpg
+from bertctl.study.metadata import model_for_study, record_invocation, set_optimized_cpg
 from bertctl.study.optuna_study import (
     BASELINE_ATTR,
     GAIT_ATTR,
@@ -69,8 +69,11 @@ class EvaluateRequest:
     token: str | None = None
     command_line: str = ""
     pushes: bool = False  # one lateral push per episode (bertctl.core.push); stored apart, as "<candidate>@push"
+    model: ModelSpec = None  # --model: must be the study's (None: the study's)
 
     def __post_init__(self) -> None:
+        if self.model is not None:
+            model_of(self.model)  # a bad model or file fails before anything is written
         if self.top < 1:
             raise ConfigError(f"--top must be at least 1, got {self.top}")
         if self.episodes < 1:
@@ -150,7 +153,8 @@ def evaluate(request: EvaluateRequest, on_episode: Callable[[int, int], None] | 
         on_episode: called as ``on_episode(done, total)`` after each stored episode.
 
     Raises:
-        StorageError, StudyError, ConfigError: bad input; nothing is written.
+        StorageError, StudyError, ConfigError: bad input (a ``model`` other than the study's
+            included); nothing is written.
     """
     start = time.perf_counter()
     url = resolve_storage_url(request.storage, must_exist=True)
@@ -171,16 +175,21 @@ def _evaluate(
         raise StudyError(f"study {study.study_name!r} was not made by bertctl optimize")
     gait = load_gait(gait_name)
     candidates = _candidates(study, gait, request.top)
+    # the study's model: the episodes must measure what its trials measured
+    model, rigid = model_for_study(study, model_of(request.model) if request.model is not None else None)
     create_tables(storage.engine)
     reaped = reap_dead_trials(study)
     record_invocation(
-        study, request.command_line, None, {"command": "evaluate", "top": request.top, "episodes": request.episodes}
+        study,
+        request.command_line,
+        None,
+        {"command": "evaluate", "top": request.top, "episodes": request.episodes, "model": model.name},
     )
     everyone = [Candidate(HAND_TUNED, None, gait.hand_tuned, None), *candidates]
     if request.pushes:
         everyone = [pushed(c) for c in everyone]
     push = PushSettings() if request.pushes else None
-    backend = make_backend(request.backend, request.robot, request.token)
+    backend = make_backend(request.backend, request.robot, request.token, model, rigid=rigid)
     try:
         added = _run_episodes(
             storage.engine,
@@ -192,6 +201,7 @@ def _evaluate(
             backend,
             on_episode,
             push,
+            robot_description(model, rigid=rigid),
         )
     finally:
         backend.close()
@@ -238,10 +248,12 @@ def _run_episodes(
     backend: Any,
     on_episode: Callable[[int, int], None] | None,
     push: PushSettings | None = None,
+    robot: dict[str, Any] | None = None,
 ) -> int:
     """Run and store ``episodes`` new episodes per candidate (with ``top_up``, only as many as
-    it lacks to have ``episodes``); each row is committed as soon as its episode ends."""
-    config = json.dumps({"gait": gait.name, "robot": robot_description()})
+    it lacks to have ``episodes``); each row is committed as soon as its episode ends, with the
+    gait's name and ``robot`` (the robot description, default: the default model's)."""
+    config = json.dumps({"gait": gait.name, "robot": robot if robot is not None else robot_description()})
     todo = {}
     for candidate in candidates:
         with session_scope(engine) as session:

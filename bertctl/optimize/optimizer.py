@@ -23,6 +23,7 @@ from typing import Any
 
 from bertctl.core.config import GaitConfig, load_gait
 from bertctl.core.interrupt import deferred_interrupts
+from bertctl.core.model import RobotModel
 from bertctl.errors import ConfigError, InterruptError, UnknownNameError
 from bertctl.hardware.protocol import DriverLostError, parse_address
 from bertctl.optimize.objective import MAX_SEED, SAMPLERS, sampler_seed, trial_seed
@@ -33,8 +34,8 @@ from bertctl.optimize.workers import (
     run_worker,
     state_counts,
 )
-from bertctl.robot.factory import BACKENDS, check_backend, robot_description
-from bertctl.study.metadata import provenance, record_invocation
+from bertctl.robot.factory import BACKENDS, ModelSpec, check_backend, model_of, robot_description
+from bertctl.study.metadata import check_model, provenance, record_invocation, study_model
 from bertctl.study.optuna_study import (
     BASELINE_ATTR,
     check_study_name,
@@ -65,8 +66,14 @@ class OptimizeRequest:
     robot: str | None = None
     token: str | None = None
     command_line: str = ""
+    model: ModelSpec = None  # --model: a name or path (None: the study's, else the default)
+    stiffness_nm_per_rad: float | None = None  # --stiffness K: the model's spring stiffness
+    rigid: bool = False  # --stiffness rigid: the no-spring ablation
 
     def __post_init__(self) -> None:
+        if self.stiffness_nm_per_rad is not None and self.rigid:
+            raise ConfigError("--stiffness takes a stiffness or rigid, not both")
+        self.requested_model()  # a bad model, file or stiffness fails before anything is written
         if self.trials < 1:
             raise ConfigError(f"--trials must be at least 1, got {self.trials}")
         if self.sampler not in SAMPLERS:
@@ -89,6 +96,27 @@ class OptimizeRequest:
     def study_name(self) -> str:
         """The study's name: ``--study`` or, without one, the gait's (an empty one is refused)."""
         return self.gait if self.study is None else self.study
+
+    def requested_model(self, base: RobotModel | None = None) -> RobotModel | None:
+        """The robot model ``--model`` and ``--stiffness K`` ask for, K set on ``--model``'s model
+        or, without one, on ``base`` (the study's, else the default); None if neither is given.
+
+        Raises:
+            UnknownNameError, ConfigError: no such model, a broken file, K out of range.
+        """
+        if self.model is None and self.stiffness_nm_per_rad is None:
+            return None
+        model = model_of(self.model) if self.model is not None else (base or model_of(None))
+        if self.stiffness_nm_per_rad is None:
+            return model
+        return model.with_parameters({"stiffness_nm_per_rad": self.stiffness_nm_per_rad})
+
+    @property
+    def requested_rigid(self) -> bool | None:
+        """Whether ``--stiffness`` asks for rigid joints (True) or springs (False); None if not given."""
+        if self.rigid:
+            return True
+        return False if self.stiffness_nm_per_rad is not None else None
 
 
 @dataclass(frozen=True)
@@ -148,7 +176,7 @@ def optimize(request: OptimizeRequest, on_progress: Callable[[Progress], None] |
     url = resolve_storage_url(request.storage)
     start = time.perf_counter()
     with opened_storage(url, heartbeat=True, create=True) as storage:
-        study, before, reaped = _prepare_study(storage, request, gait)
+        study, before, reaped, (model, rigid) = _prepare_study(storage, request, gait)
         spec = WorkerSpec(
             url,
             request.study_name,
@@ -160,6 +188,8 @@ def optimize(request: OptimizeRequest, on_progress: Callable[[Progress], None] |
             request.backend,
             request.robot,
             request.token,
+            model.as_dict(),  # workers rebuild the model from this, not from its file
+            rigid,
         )
         interrupted = _run_trials(study, spec, request.n_jobs, _reporter(study, request.trials, on_progress))
         summary = _summary(study, request, url, gait, before, reaped, interrupted, time.perf_counter() - start)
@@ -170,26 +200,51 @@ def optimize(request: OptimizeRequest, on_progress: Callable[[Progress], None] |
     return summary
 
 
-def _prepare_study(storage: Any, request: OptimizeRequest, gait: GaitConfig) -> tuple[Any, dict[Any, int], list[int]]:
+def _prepare_study(
+    storage: Any, request: OptimizeRequest, gait: GaitConfig
+) -> tuple[Any, dict[Any, int], list[int], tuple[RobotModel, bool]]:
     """The study, created or loaded, with this command recorded, dead workers' trials reaped
-    and the baseline queued; returns it, its trial counts by state, and the reaped trials."""
+    and the baseline queued; returns it, its trial counts by state, the reaped trials, and
+    the robot model (with its rigid flag) its trials run on.
+
+    Raises:
+        ConfigError: a resumed study was optimized on another model; nothing is written.
+    """
     study = create_or_load_study(storage, request.study_name, gait, None)
+    model, rigid = _study_robot(study, request)
     record_invocation(
         study,
         request.command_line,
-        provenance(gait, robot_description()),
+        provenance(gait, robot_description(model, rigid=rigid)),
         {
             "sampler": request.sampler,
             "seed": request.seed,
             "n_jobs": request.n_jobs,
             "backend": request.backend,
             "trials": request.trials,
+            "model": model.name,
+            "rigid": rigid,
         },
     )
     reaped = reap_dead_trials(study)
     retry_faulted_trials(study)
     _enqueue_baseline(study, gait)
-    return study, state_counts(study), reaped
+    return study, state_counts(study), reaped, (model, rigid)
+
+
+def _study_robot(study: Any, request: OptimizeRequest) -> tuple[RobotModel, bool]:
+    """The model a new study is optimized on (``--model``, ``--stiffness``; the default), or the
+    one a resumed study was, which ``--model`` and ``--stiffness`` must then name again.
+
+    Raises:
+        ConfigError: they name another one.
+    """
+    stored = study_model(study)
+    if stored is None:
+        return request.requested_model() or model_of(None), request.rigid
+    where = f"study {study.study_name} was optimized"
+    check_model(where, stored, request.requested_model(stored[0]), request.requested_rigid)
+    return stored
 
 
 def _run_trials(study: Any, spec: WorkerSpec, n_jobs: int, report: Callable[[Any], None]) -> bool:

@@ -58,6 +58,8 @@ class WorkerSpec:
     backend: str = "sim"
     robot: str | None = None
     token: str | None = None
+    model: dict[str, Any] | None = None  # the robot model as the study stores it (None: the default)
+    rigid: bool = False
 
 
 def state_counts(study: Any) -> dict[Any, int]:
@@ -79,7 +81,7 @@ def run_worker(spec: WorkerSpec, on_trial: Callable[[Any], None] | None = None) 
     with opened_storage(spec.url, heartbeat=True, create=False, check_file=False) as storage:
         sampler = make_sampler(spec.sampler, spec.sampler_seed, gait)
         study = optuna.load_study(study_name=spec.study, storage=storage, sampler=sampler)
-        backend = make_backend(spec.backend, spec.robot, spec.token)
+        backend = make_backend(spec.backend, spec.robot, spec.token, spec.model, rigid=spec.rigid)
         try:
             return _run_until(study, Objective(gait, backend, spec.study_seed), spec.target, on_trial)
         finally:

@@ -58,13 +58,15 @@ def clip_of(engine: Any, study_name: str, candidate: str, seed: int, render: Ren
     return arrays["gif"].tobytes(), rendered
 
 
-def cpg_clip(gait: GaitConfig, params: CpgParams, seed: int) -> Render:
-    """A ``Render`` that films one trial of ``params`` on ``seed`` (headless PyBullet)."""
+def cpg_clip(gait: GaitConfig, params: CpgParams, seed: int, model: Any = None, rigid: bool = False) -> Render:
+    """A ``Render`` that films one trial of ``params`` on ``seed`` (headless PyBullet) on the robot
+    ``model`` (a ``RobotModel``; None: the default) with springs or ``rigid``."""
 
     def render(path: Path) -> None:
         from bertctl.robot.video import VideoSettings, record_video
 
-        record_video(gait, params, path, seed=seed, video=VideoSettings(fps=CLIP_FPS, camera=CLIP_CAMERA))
+        video = VideoSettings(fps=CLIP_FPS, camera=CLIP_CAMERA)
+        record_video(gait, params, path, seed=seed, video=video, model=model, rigid=rigid)
 
     return render
 

@@ -145,7 +145,10 @@ def _trajectory(storage: Any, data: Any, candidate: str, media: Media) -> dict[s
     from bertctl.report.trajectories import record_trajectory, trajectory_of
 
     def record() -> bytes:
-        return record_trajectory(data.gait, _params_of(data, candidate), EVAL_SEED_BASE)
+        from bertctl.study.metadata import model_for_study
+
+        model, rigid = model_for_study(data.study)  # the robot the study ran on
+        return record_trajectory(data.gait, _params_of(data, candidate), EVAL_SEED_BASE, model, rigid=rigid)
 
     arrays, recorded = trajectory_of(storage.engine, data.name, candidate, EVAL_SEED_BASE, record)
     if recorded:
@@ -156,10 +159,12 @@ def _trajectory(storage: Any, data: Any, candidate: str, media: Media) -> dict[s
 def study_clips(storage: Any, url: str, data: Any, media: Media) -> list[Medium]:
     """GIF clips of the hand-tuned gait, the optimized gait and the newest finished RL policy."""
     from bertctl.report.clips import clip_of, cpg_clip, policy_clip
+    from bertctl.study.metadata import model_for_study
 
-    wanted = [(HAND_TUNED, "CPG hand-tuned", cpg_clip(data.gait, data.gait.hand_tuned, EVAL_SEED_BASE))]
+    robot = model_for_study(data.study)  # the robot the study ran on: (model, rigid)
+    wanted = [(HAND_TUNED, "CPG hand-tuned", cpg_clip(data.gait, data.gait.hand_tuned, EVAL_SEED_BASE, *robot))]
     if data.optimized:
-        render = cpg_clip(data.gait, _params_of(data, data.optimized), EVAL_SEED_BASE)
+        render = cpg_clip(data.gait, _params_of(data, data.optimized), EVAL_SEED_BASE, *robot)
         wanted.append((data.optimized, f"CPG optimized ({data.optimized})", render))
     finished = [r for r in data.runs if r.status == "finished" and r.model_path and Path(r.model_path).exists()]
     if finished:

@@ -4,7 +4,7 @@ report's figures can be redrawn without simulating again.
 A trajectory is the ``.npz`` bytes of one recorded episode (``run_trial(..., record=True)``):
 its time series plus ``metrics_json``. It is keyed by study, candidate and seed; the seed is
 ``EVAL_SEED_BASE``, the first evaluation episode's, so the figures show an episode that
-``evaluate`` also measured.
+``evaluate`` also measured, on the robot model the study was optimized on (``study_model``).
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from bertctl import __version__
 from bertctl.core.config import GaitConfig
 from bertctl.core.cpg import CpgParams
 from bertctl.errors import DuplicateKeyError
+from bertctl.robot.factory import ModelSpec
 from bertctl.study.storage import session_scope
 
 __all__ = ["record_trajectory", "trajectory_of"]
@@ -47,12 +48,21 @@ def trajectory_of(
         return {k: arrays[k] for k in arrays.files}, recorded
 
 
-def record_trajectory(gait: GaitConfig, params: CpgParams, seed: int) -> bytes:
-    """Simulate one episode of ``params`` with ``seed`` and return its recorded ``.npz`` bytes."""
-    from bertctl.robot.pybullet_sim import PyBulletSim
+def record_trajectory(
+    gait: GaitConfig, params: CpgParams, seed: int, model: ModelSpec = None, *, rigid: bool = False
+) -> bytes:
+    """Simulate one episode of ``params`` with ``seed`` on ``model`` (rigid joints with ``rigid``;
+    a study's: ``bertctl.study.metadata.model_for_study``; None: the default model) and return
+    its recorded ``.npz`` bytes.
+
+    Raises:
+        UnknownNameError, ConfigError: a bad model.
+        SimulationError: the simulation diverged.
+    """
+    from bertctl.robot.factory import sim_backend
     from bertctl.robot.trial import run_trial
 
-    backend = PyBulletSim()
+    backend = sim_backend(model, rigid=rigid)
     try:
         result = run_trial(gait, params, backend, seed=seed, record=True)
     finally:

@@ -43,6 +43,7 @@ from bertctl.core.gait_generator import (
     ScratchGenerator,
 )
 from bertctl.core.kinematics import LegGeometry
+from bertctl.core.model import RobotModel
 from bertctl.core.noise import NoiseSettings
 from bertctl.core.push import PushSettings
 from bertctl.core.rewards import pronk_reward, trot_step_reward
@@ -50,6 +51,7 @@ from bertctl.core.sensors import Sensors, TrackingSample
 from bertctl.errors import ConfigError
 from bertctl.rl.request import CONTROL_HZ, CONTROL_HZ_RANGE, RESIDUAL_SCALE_M
 from bertctl.robot.backend import supports_render
+from bertctl.robot.factory import model_of, sim_backend
 from bertctl.robot.rollout import Rollout
 from bertctl.robot.trial import TrialResult, TrialSettings, measure_trial
 
@@ -86,6 +88,9 @@ class ResidualCpgEnv(gym.Env):
         render_mode: ``"rgb_array"`` for ``render()`` frames (its rate, ``metadata["render_fps"]``,
             is the policy's), or None.
         camera: the tracking camera's frame size and view (default: ``CameraSettings()``).
+        model: the robot model of the default backend (a ``RobotModel`` or a model's name or
+            file; default: the default model, ``nominal``); a ``backend_factory`` ignores it.
+        rigid: the default backend's joints are rigid (the no-spring ablation).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}  # noqa: RUF012 - Gymnasium's convention
@@ -105,6 +110,8 @@ class ResidualCpgEnv(gym.Env):
         generator_factory: GeneratorFactory | None = None,
         render_mode: str | None = None,
         camera: CameraSettings | None = None,
+        model: RobotModel | str | None = None,
+        rigid: bool = False,
     ) -> None:
         low_hz, high_hz = CONTROL_HZ_RANGE
         if not low_hz <= control_hz <= high_hz:
@@ -134,6 +141,8 @@ class ResidualCpgEnv(gym.Env):
         self.noise = noise if noise is not None else NoiseSettings()
         self.settings = settings or TrialSettings()
         self._backend_factory = backend_factory
+        self.model = model_of(model)  # a bad model fails here, not at the first reset
+        self.rigid = rigid
         self._generator_factory = generator_factory or (self._cpg_generator if cpg else ScratchGenerator)
         self.backend: Any = None
         self.rollout: Rollout | None = None
@@ -148,9 +157,7 @@ class ResidualCpgEnv(gym.Env):
     def _make_backend(self) -> Any:
         if self._backend_factory is not None:
             return self._backend_factory()
-        from bertctl.robot.pybullet_sim import PyBulletSim
-
-        return PyBulletSim()
+        return sim_backend(self.model, rigid=self.rigid)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)

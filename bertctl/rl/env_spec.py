@@ -3,8 +3,10 @@
 A run stores its ``env_spec`` in its configuration (the row's ``config_json`` and the run
 folder's ``config.json``), so that the folder alone rebuilds the env it trained on:
 ``gym.make(spec["id"], **env_kwargs(spec["kwargs"]))``. The CPG parameters are in it, never
-left to the env's hand-tuned default. Training, the policy evaluation and ``load_run`` all build
-the env from the spec, so they cannot drift apart.
+left to the env's hand-tuned default, and so is the robot model (its parameters, never its file
+name alone: a worker or a later command rebuilds the same robot). Training, the policy
+evaluation and ``load_run`` all build the env from the spec, so they cannot drift apart. A spec
+stored before bertctl stored models has none: its env runs on the default model (``nominal``).
 """
 
 from __future__ import annotations
@@ -14,9 +16,11 @@ from dataclasses import asdict
 from typing import Any
 
 from bertctl.core.cpg import CpgParams
+from bertctl.core.model import LEGACY_MODEL, RobotModel, load_model, model_from_dict
 from bertctl.core.noise import NoiseSettings
 from bertctl.core.push import PushSettings
 from bertctl.errors import ConfigError
+from bertctl.robot.factory import model_of
 from bertctl.robot.rollout import TrialSettings
 from bertctl.study.tables import RlRun
 
@@ -24,6 +28,7 @@ __all__ = ["ENTRY_POINT", "env_id", "env_kwargs", "env_spec", "env_spec_of", "ma
 
 ENTRY_POINT = "bertctl.rl.env:ResidualCpgEnv"
 _KWARGS = ("gait", "cpg", "params", "control_hz", "residual_scale_m", "noise", "settings", "push")
+_OPTIONAL_KWARGS = ("model", "rigid")  # absent from specs stored before bertctl stored models
 
 
 def env_id(gait: str, cpg: bool) -> str:
@@ -39,9 +44,12 @@ def env_spec(
     control_hz: float,
     residual_scale_m: float,
     pushes: bool,
+    model: RobotModel | None = None,
+    rigid: bool = False,
 ) -> dict[str, Any]:
-    """``{"id": ..., "kwargs": ...}`` of a run's env, the noise and trial rules included (today's
-    defaults, written out so that a later change of a default does not change an old run)."""
+    """``{"id": ..., "kwargs": ...}`` of a run's env, the noise, trial rules and robot model
+    included (today's defaults, written out so that a later change of a default does not change
+    an old run; ``model`` None: the default model)."""
     kwargs = {
         "gait": gait,
         "cpg": cpg,
@@ -51,6 +59,8 @@ def env_spec(
         "noise": asdict(NoiseSettings()),
         "settings": asdict(TrialSettings()),
         "push": asdict(PushSettings()) if pushes else None,
+        "model": (model or model_of(None)).as_dict(),
+        "rigid": rigid,
     }
     return {"id": env_id(gait, cpg), "kwargs": json.loads(json.dumps(kwargs))}
 
@@ -77,9 +87,11 @@ def env_kwargs(data: dict[str, Any], *, push: bool | None = None) -> dict[str, A
     whether episodes are pushed (with the stored push settings, else the default ones).
 
     Raises:
-        ConfigError: an unknown or missing argument, or a value out of range.
+        ConfigError: an unknown or missing argument, or a value out of range (the robot
+            model's included).
+        UnknownNameError: an unknown model parameter.
     """
-    unknown = sorted(set(data) - set(_KWARGS))
+    unknown = sorted(set(data) - set(_KWARGS) - set(_OPTIONAL_KWARGS))
     missing = [k for k in _KWARGS if k not in data]
     if unknown or missing:
         raise ConfigError(f"env kwargs: unknown {unknown}, missing {missing}")
@@ -95,6 +107,9 @@ def env_kwargs(data: dict[str, Any], *, push: bool | None = None) -> dict[str, A
         "noise": _settings(NoiseSettings, data["noise"]),
         "settings": _settings(TrialSettings, data["settings"]),
         "push": _settings(PushSettings, pushed) if pushed is not None else None,
+        # a spec stored before bertctl stored models ran on the nominal model
+        "model": model_from_dict(data["model"]) if data.get("model") is not None else load_model(LEGACY_MODEL),
+        "rigid": bool(data.get("rigid", False)),
     }
 
 

@@ -97,15 +97,19 @@ def replay_policy(request: PolicyReplayRequest) -> PolicyReplay:
 
 
 def _env(run: RlRun, request: PolicyReplayRequest) -> Any:
-    """The run's env as it trained, on a PyBullet model with a window for ``gui``, rendering for a video."""
+    """The run's env as it trained (its robot model included), with a window for ``gui``,
+    rendering for a video."""
     from bertctl.rl.env import ResidualCpgEnv
-    from bertctl.robot.pybullet_sim import PyBulletSim, SimSettings
+    from bertctl.robot.factory import sim_backend
+    from bertctl.robot.pybullet_sim import SimSettings
+
+    kwargs = env_kwargs(env_spec_of(run)["kwargs"])
 
     def backend() -> Any:
-        return PyBulletSim(SimSettings(gui=request.gui))
+        return sim_backend(kwargs["model"], rigid=kwargs["rigid"], settings=SimSettings(gui=request.gui))
 
     render_mode = "rgb_array" if request.video is not None else None
-    return ResidualCpgEnv(**env_kwargs(env_spec_of(run)["kwargs"]), backend_factory=backend, render_mode=render_mode)
+    return ResidualCpgEnv(**kwargs, backend_factory=backend, render_mode=render_mode)
 
 
 def _episode(model: Any, env: Any, seed: int, video: Path | None, label: str) -> tuple[PolicyEpisode, int | None]:

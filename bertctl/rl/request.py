@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from bertctl.core.param_set import is_param_file
 from bertctl.errors import ConfigError
 from bertctl.rl.presets import get_preset
+from bertctl.robot.factory import ModelSpec, model_of
 
 __all__ = [
     "CONTROL_HZ",
@@ -56,6 +57,8 @@ class TrainRequest:
         keep_replay_buffer: keep the replay buffer file once the run has finished (by default it
             is deleted after the final evaluation; an interrupted run always keeps its own, which
             its resume needs).
+        model: the robot model (a name or a model file): a run trains on its study's model, so
+            this must be that one (None: the study's; a resumed run keeps its own).
     """
 
     kind: str = "residual"
@@ -76,6 +79,7 @@ class TrainRequest:
     device: str = "auto"
     keep_replay_buffer: bool = False
     command_line: str = ""
+    model: ModelSpec = None
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -100,6 +104,8 @@ class TrainRequest:
                 f"--cpg must be best, hand-tuned or a trial number (or a parameter file FILE.toml), got {self.cpg!r}"
             )
         get_preset(self.preset_name)
+        if self.model is not None:
+            model_of(self.model)  # a bad model or file fails before anything is written
 
     @property
     def preset_name(self) -> str:

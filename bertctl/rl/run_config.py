@@ -4,7 +4,8 @@
 (``cpg_choice``), and the full configuration kept in ``config_json`` and the run folder's
 ``config.json`` (``run_config``: the request, the preset, the CPG's parameters, the env's id and
 constructor arguments, the robot, the package versions): enough to rebuild the run's env from
-the folder alone (``bertctl.rl.load_run``).
+the folder alone (``bertctl.rl.load_run``). A run trains on the robot model its study was
+optimized on (``run_model``), which ``--model`` must name if given.
 """
 
 from __future__ import annotations
@@ -19,16 +20,18 @@ import sqlalchemy as sa
 from bertctl import __version__
 from bertctl.core.config import GaitConfig, load_gait
 from bertctl.core.cpg import CpgParams
+from bertctl.core.model import LEGACY_MODEL, RobotModel
 from bertctl.core.param_set import is_param_file, load_param_set
 from bertctl.core.push import PushSettings
 from bertctl.errors import ConfigError, StudyError
-from bertctl.rl.env_spec import env_spec
+from bertctl.rl.env_spec import env_kwargs, env_spec, env_spec_of
 from bertctl.rl.presets import RlPreset, get_preset
 from bertctl.rl.request import TrainRequest
 from bertctl.rl.runs import RlRun, create_run
+from bertctl.robot.factory import model_of
 from bertctl.study.tables import LABEL_CPG_RL_HAND_TUNED, LABEL_CPG_RL_OPTIMIZED, LABEL_RL_SCRATCH
 
-__all__ = ["cpg_choice", "new_run", "run_config", "study_for", "versions"]
+__all__ = ["check_run_model", "cpg_choice", "new_run", "run_config", "run_model", "study_for", "versions"]
 
 # A label is "cpg+rl-<candidate>" in a 64-character column.
 _CANDIDATE_MAX = 64 - len("cpg+rl-")
@@ -105,10 +108,17 @@ def _file_choice(study: Any, gait: GaitConfig, path: str) -> tuple[str, CpgParam
 
 
 def new_run(engine: sa.Engine, url: str, request: TrainRequest, study: Any) -> int:
-    """Start a new run of ``request`` in ``study``; returns its id."""
+    """Start a new run of ``request`` in ``study``, on the study's robot model; returns its id.
+
+    Raises:
+        ConfigError: ``request.model`` is not the study's model (nothing is written).
+        StudyError: see ``cpg_choice``.
+    """
+    from bertctl.study.metadata import model_for_study
     from bertctl.study.optuna_study import GAIT_ATTR
 
     gait = load_gait(study.user_attrs[GAIT_ATTR])
+    robot = model_for_study(study, model_of(request.model) if request.model is not None else None)
     cpg: CpgParams | None = None
     candidate, trial_number, label = None, None, LABEL_RL_SCRATCH
     if request.kind == "residual":
@@ -125,8 +135,26 @@ def new_run(engine: sa.Engine, url: str, request: TrainRequest, study: Any) -> i
         seed=request.seed,
         steps_target=request.steps,
     )
-    config = run_config(request, preset, study.study_name, gait.name, (candidate, cpg, trial_number))
+    config = run_config(request, preset, study.study_name, gait.name, (candidate, cpg, trial_number), robot)
     return create_run(engine, url, row, config)
+
+
+def run_model(run: RlRun) -> tuple[RobotModel, bool]:
+    """The robot model a run trains on, from its env spec (a run stored before bertctl stored
+    models: ``nominal``), and whether its joints are rigid."""
+    kwargs = env_kwargs(env_spec_of(run)["kwargs"])
+    return kwargs["model"] or model_of(LEGACY_MODEL), kwargs["rigid"]
+
+
+def check_run_model(run: RlRun, requested: RobotModel | None) -> None:
+    """Refuse a ``--model`` other than the one ``run`` trains on (resuming it).
+
+    Raises:
+        ConfigError: ``run N trained on model A, not B``.
+    """
+    from bertctl.study.metadata import check_model
+
+    check_model(f"run {run.id} trained", run_model(run), requested, None)
 
 
 def run_config(
@@ -135,6 +163,7 @@ def run_config(
     study: str,
     gait: str,
     cpg_chosen: tuple[str | None, CpgParams | None, int | None],
+    robot: tuple[RobotModel, bool] | None = None,
 ) -> dict[str, Any]:
     """The run's full configuration, stored with it (``config_json`` and ``config.json``).
 
@@ -145,10 +174,13 @@ def run_config(
         gait: the gait's name.
         cpg_chosen: the CPG it sits on: candidate (``trial-N``, ``hand-tuned``), parameters and
             trial number; all None for a scratch run (no CPG).
+        robot: the robot model it trains on and whether its joints are rigid (default: the
+            default model, with springs).
     """
     from bertctl.robot.factory import robot_description
 
     candidate, cpg, trial_number = cpg_chosen
+    model, rigid = robot or (model_of(None), False)
 
     env = env_spec(
         gait=gait,
@@ -157,6 +189,8 @@ def run_config(
         control_hz=request.control_hz,
         residual_scale_m=request.residual_scale_m,
         pushes=request.pushes,
+        model=model,
+        rigid=rigid,
     )
     return {
         "kind": request.kind,
@@ -177,7 +211,7 @@ def run_config(
         "cpg_params": cpg.as_dict() if cpg is not None else None,
         "env": env,
         "keep_replay_buffer": request.keep_replay_buffer,
-        "robot": robot_description(),
+        "robot": robot_description(model, rigid=rigid),
         "command_line": request.command_line,
         "device": request.device,
         "versions": versions(),

@@ -33,7 +33,7 @@ from bertctl.rl.learner import make_env, make_learner
 from bertctl.rl.policy_eval import RunEvaluation, evaluate_run, evaluate_stored_run, top_up_evaluation
 from bertctl.rl.presets import get_preset
 from bertctl.rl.request import KINDS, MAX_STEPS, TrainRequest
-from bertctl.rl.run_config import new_run, study_for
+from bertctl.rl.run_config import check_run_model, new_run, study_for
 from bertctl.rl.runs import (
     RlRun,
     add_segment,
@@ -41,11 +41,13 @@ from bertctl.rl.runs import (
     fetch_run,
     find_run,
     finish_run,
+    get_run,
     list_runs,
     opened_run_storage,
     reap_dead_runs,
 )
 from bertctl.rl.tracker import Tracker, beating, stop_on_signals
+from bertctl.robot.factory import model_of
 from bertctl.study.storage import display_url, resolve_storage_url, session_scope
 
 # KINDS, MAX_STEPS, TrainRequest (bertctl.rl.request), RunEvaluation, evaluate_run,
@@ -147,8 +149,14 @@ def train(
 
 
 def _run_to_train(storage: Any, url: str, request: TrainRequest) -> RlRun:
-    """The run ``request`` trains: the interrupted one it resumes, else a new one."""
+    """The run ``request`` trains: the interrupted one it resumes (on its own robot model, which
+    ``--model`` must name if given), else a new one."""
     if request.resume is not None:
+        if request.model is not None:
+            with session_scope(storage.engine) as session:
+                run = get_run(session, request.resume)
+                session.expunge(run)
+            check_run_model(run, model_of(request.model))
         return claim_for_resume(storage.engine, request.resume)
     study = study_for(storage, request)
     return fetch_run(storage.engine, new_run(storage.engine, url, request, study))

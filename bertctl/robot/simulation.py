@@ -9,12 +9,12 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from bertctl.core.actuator import ActuatorParams
 from bertctl.core.config import load_gait
 from bertctl.core.cpg import CpgParams, CpgSettings
 from bertctl.core.noise import NoiseSettings
 from bertctl.core.param_set import resolve_params
 from bertctl.errors import ConfigError
+from bertctl.robot.factory import ModelSpec, model_of, sim_backend
 from bertctl.robot.rollout import Rollout
 from bertctl.robot.trial import TrialResult, TrialSettings, run_trial
 
@@ -27,7 +27,9 @@ class SimulationRequest:
     gait's study file (``hand-tuned``, the default, or ``paper-optimized``...) or a parameter set
     file (``.toml``, ``bertctl export``'s); ``overrides`` replaces some of them by name; ``video``
     films the trial into an ``.mp4`` or ``.gif`` file; ``gui`` shows it in PyBullet's window
-    (needs a display)."""
+    (needs a display). ``model`` is the robot model (a name, a ``.toml`` path, a stored model's
+    ``as_dict`` or a ``RobotModel``; None: the default); ``stiffness_nm_per_rad`` replaces its
+    spring stiffness, ``rigid`` replaces the springs by rigid joints."""
 
     gait: str
     overrides: dict[str, float] = field(default_factory=dict)
@@ -37,6 +39,7 @@ class SimulationRequest:
     deterministic: bool = False
     stiffness_nm_per_rad: float | None = None
     rigid: bool = False
+    model: ModelSpec = None
     urdf_path: Path | None = None
     record: bool = False
     video: Path | None = None
@@ -49,10 +52,12 @@ def simulate_trial(request: SimulationRequest) -> TrialResult:
     Raises:
         ConfigError: unknown gait, parameter or parameter set, a parameter set file that is
             missing, broken or another gait's, value out of range, bad duration, a video
-            suffix other than .mp4/.gif or a video that cannot be written, no display for ``gui``.
+            suffix other than .mp4/.gif or a video that cannot be written, no display for
+            ``gui``, a broken model file or a model parameter out of range.
+        UnknownNameError: no such model.
         ModelError: the URDF is missing or broken.
     """
-    from bertctl.robot.pybullet_sim import PyBulletSim, SimSettings
+    from bertctl.robot.pybullet_sim import SimSettings
 
     if not 0 <= request.seed < 2**63:
         raise ConfigError(f"--seed must be a non-negative integer below 2**63, got {request.seed}")
@@ -65,13 +70,13 @@ def simulate_trial(request: SimulationRequest) -> TrialResult:
         from bertctl.robot.video import video_suffix
 
         video_suffix(request.video)  # before the robot is built
-    actuator = ActuatorParams(rigid=request.rigid)
+    model = model_of(request.model)
     if request.stiffness_nm_per_rad is not None:
-        actuator = replace(actuator, stiffness_nm_per_rad=request.stiffness_nm_per_rad)
+        model = model.with_parameters({"stiffness_nm_per_rad": request.stiffness_nm_per_rad})
     sim_settings = SimSettings(gui=request.gui)
     if request.urdf_path is not None:
         sim_settings = replace(sim_settings, urdf_path=request.urdf_path)
-    backend = PyBulletSim(sim_settings, actuator)
+    backend = sim_backend(model, rigid=request.rigid, settings=sim_settings)
     try:
         noise = NoiseSettings.off() if request.deterministic else NoiseSettings()
         if request.video is not None:

@@ -29,6 +29,7 @@ from bertctl.core.push import PushSettings
 from bertctl.core.sensors import TrackingSample
 from bertctl.errors import ConfigError
 from bertctl.robot.backend import Backend, supports_render
+from bertctl.robot.factory import ModelSpec, sim_backend
 from bertctl.robot.rollout import Rollout, TrialSettings
 from bertctl.robot.trial import TrialResult, run_trial
 from bertctl.robot.viewer import CameraSettings
@@ -115,6 +116,8 @@ def record_video(
     record: bool = False,
     push: PushSettings | None = None,
     video: VideoSettings | None = None,
+    model: ModelSpec = None,
+    rigid: bool = False,
 ) -> VideoResult:
     """Run one trial as ``run_trial`` does and film it into ``path`` (``.mp4`` or ``.gif``).
 
@@ -124,8 +127,10 @@ def record_video(
         gait, params, seed, noise, settings, cpg_settings, record, push: as for ``run_trial``.
         path: the video file; its suffix picks the format.
         backend: where the trial runs; it must render (a ``RenderableBackend``). Default: a
-            headless ``PyBulletSim``, closed afterwards (a backend handed in stays open).
+            headless ``PyBulletSim`` of ``model``, closed afterwards (a backend handed in stays open).
         video: frame rate, camera, overlay.
+        model, rigid: the robot model of the default backend (``bertctl.robot.factory.model_of``;
+            None: the default model) and whether its joints are rigid.
 
     Raises:
         ConfigError: a suffix other than .mp4/.gif, a backend that cannot render, the file
@@ -137,9 +142,7 @@ def record_video(
     wall_start = time.perf_counter()
     owned = backend is None
     if backend is None:
-        from bertctl.robot.pybullet_sim import PyBulletSim
-
-        backend = PyBulletSim()
+        backend = sim_backend(model, rigid=rigid)
     try:
         with film(path, backend, gait.name, settings.duration_s, video) as hook:
             trial = run_trial(

@@ -24,7 +24,8 @@ import sqlalchemy as sa
 
 from bertctl import __version__
 from bertctl.core.config import GaitConfig
-from bertctl.errors import DuplicateKeyError
+from bertctl.core.model import LEGACY_MODEL, RobotModel, load_model, model_from_dict
+from bertctl.errors import ConfigError, DuplicateKeyError
 from bertctl.study.optuna_access import engine_of
 from bertctl.study.sessions import session_scope
 from bertctl.study.tables import CONFIG_KEY, LEGACY_ATTRS, OPTIMIZED_KEY, Invocation, StudyMeta, replace_study_fact
@@ -33,12 +34,15 @@ __all__ = [
     "CONFIG_KEY",
     "LEGACY_ATTRS",
     "OPTIMIZED_KEY",
+    "check_model",
+    "model_for_study",
     "optimized_cpg",
     "provenance",
     "record_invocation",
     "set_optimized_cpg",
     "study_config",
     "study_invocations",
+    "study_model",
 ]
 
 _HISTORY_ATTR = "bertctl_invocations"
@@ -95,6 +99,69 @@ def optimized_cpg(study: Any) -> dict[str, Any] | None:
 def study_config(study: Any) -> dict[str, Any]:
     """The configuration the study was last optimized with (``provenance``); {} if none."""
     return _fact(study, CONFIG_KEY) or {}
+
+
+def study_model(study: Any) -> tuple[RobotModel, bool] | None:
+    """The robot model the study was last optimized on, rebuilt from its provenance (never read
+    from the model file again), and whether its joints were rigid. A study optimized before
+    bertctl stored models ran on ``nominal``; None for a study with no provenance.
+
+    Raises:
+        ConfigError, UnknownNameError: the stored model is broken (or a later bertctl's).
+    """
+    robot = study_config(study).get("robot")
+    if not isinstance(robot, dict):
+        return None
+    stored = robot.get("model")
+    model = model_from_dict(stored) if isinstance(stored, dict) else load_model(LEGACY_MODEL)
+    actuator = robot.get("actuator")
+    rigid = isinstance(actuator, dict) and bool(actuator.get("rigid", False))
+    return model, rigid
+
+
+def model_for_study(
+    study: Any, requested: RobotModel | None = None, rigid: bool | None = None
+) -> tuple[RobotModel, bool]:
+    """The robot model (and rigid flag) a command that continues ``study`` runs on: the one it
+    was optimized on (``study_model``; ``nominal`` for a study with no provenance). ``requested``
+    (``--model``) and ``rigid``, where given, must be that one.
+
+    Raises:
+        ConfigError: they are not (``study X was optimized on model A, not B``).
+    """
+    stored = study_model(study) or (load_model(LEGACY_MODEL), False)  # before models were stored
+    check_model(f"study {study.study_name} was optimized", stored, requested, rigid)
+    return stored
+
+
+def check_model(where: str, stored: tuple[RobotModel, bool], requested: RobotModel | None, rigid: bool | None) -> None:
+    """Refuse a model (or rigid flag) other than the one a study was optimized on (or a run
+    trained on): its name, then the joints, then each parameter.
+
+    Args:
+        where: what ran on ``stored``, the start of the message (``study trot was optimized``).
+        stored: that model, and whether its joints were rigid.
+        requested: the model asked for (None: any).
+        rigid: the joints asked for (None: any).
+
+    Raises:
+        ConfigError: one line naming the difference.
+    """
+    model, was_rigid = stored
+    if requested is not None and requested.name != model.name:
+        raise ConfigError(f"{where} on model {model.name}, not {requested.name}")
+    if rigid is not None and rigid != was_rigid:
+        joints = {True: "rigid joints", False: "springs"}
+        raise ConfigError(f"{where} with {joints[was_rigid]}, not {joints[rigid]}")
+    stored_values, asked_values = model.as_dict(), requested.as_dict() if requested is not None else {}
+    for name in (n for n in asked_values if n not in ("name", "description")):  # in the model's order
+        have, asked = stored_values.get(name), asked_values[name]
+        if have != asked:
+            raise ConfigError(f"{where} on model {model.name} with {name}={_shown(have)}, not {_shown(asked)}")
+
+
+def _shown(value: Any) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value).lower()
 
 
 def study_invocations(study: Any) -> list[dict[str, Any]]:

@@ -4,25 +4,35 @@ reliable candidate, and the parameter set ``bertctl export`` writes.
 A trial keeps all five parameters (``all_params``, the fixed ones included) and the seed of its
 noise (``sim_seed``) in its user attributes: with both, ``bertctl simulate --study S --trial N``
 runs the trial again and, on the same model, measures the same value. The study's provenance
-holds the robot description it was optimized with; ``robot_changes`` says what differs now.
+holds the robot description it was optimized with, its robot model included: a replay runs on
+that model unless told otherwise (``TrialReplay.on``), and ``robot_changes`` says what differs.
 """
 
 from __future__ import annotations
 
 import datetime as dt
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from bertctl import __version__
 from bertctl.core.config import GaitConfig, load_gait
 from bertctl.core.cpg import CpgParams
+from bertctl.core.model import LEGACY_MODEL, RobotModel, load_model
 from bertctl.core.param_set import ParamSet
 from bertctl.errors import ConfigError, StudyError
 from bertctl.study.sessions import session_scope
 from bertctl.study.storage import display_url, opened_storage, resolve_storage_url
 
-__all__ = ["BEST", "TrialReplay", "candidate_replay", "export_param_set", "robot_changes", "trial_replay"]
+__all__ = [
+    "BEST",
+    "TrialReplay",
+    "candidate_replay",
+    "description_changes",
+    "export_param_set",
+    "robot_changes",
+    "trial_replay",
+]
 
 BEST = "best"  # evaluate's most reliable candidate (export: else Optuna's best trial)
 
@@ -41,7 +51,12 @@ class TrialReplay:
         value_of: what ``value`` is (``trial 12``, ``episode 0 of trial-12's evaluation``).
         backend: where the trial ran (``sim``, ``hardware``, ``fake``; None if not stored).
         robot_changes: the parts of the robot description that differ from the study's
-            (``actuator.stiffness_nm_per_rad``, ...); empty if none, or if the study stored none.
+            (``actuator.stiffness_nm_per_rad``, ``model.friction_fr``, ...) on the model the
+            replay runs on; empty if none, or if the study stored none.
+        model: the robot model the study was optimized on (``nominal`` for a study optimized
+            before bertctl stored models), which the replay runs on unless told otherwise.
+        rigid: whether the study's joints were rigid (the no-spring ablation).
+        stored_robot: the robot description the study stored (None if none).
     """
 
     study: str
@@ -53,6 +68,14 @@ class TrialReplay:
     value_of: str
     backend: str | None
     robot_changes: list[str] = field(default_factory=list)
+    model: RobotModel = field(default_factory=RobotModel)
+    rigid: bool = False
+    stored_robot: dict[str, Any] | None = None
+
+    def on(self, model: RobotModel, rigid: bool) -> TrialReplay:
+        """This replay run on ``model`` (rigid joints with ``rigid``): its ``robot_changes`` say
+        what differs from the study's description there."""
+        return replace(self, robot_changes=description_changes(self.stored_robot, model, rigid))
 
     def as_dict(self) -> dict[str, Any]:
         """Plain JSON-able data."""
@@ -63,6 +86,7 @@ class TrialReplay:
             "stored_value": self.value,
             "value_of": self.value_of,
             "backend": self.backend,
+            "study_model": self.model.name,
             "robot_changes": self.robot_changes,
         }
 
@@ -87,7 +111,7 @@ def trial_replay(storage_url: str | None, study_name: str | None, trial_number: 
             value=trial.value,
             value_of=f"trial {trial.number}",
             backend=trial.user_attrs.get("backend"),
-            robot_changes=robot_changes(study),
+            **_study_robot(study),
         )
 
 
@@ -119,7 +143,7 @@ def candidate_replay(storage_url: str | None, study_name: str | None, candidate:
             value=value,
             value_of=f"episode {index} of {name}'s evaluation",
             backend=backend,
-            robot_changes=robot_changes(study),
+            **_study_robot(study),
         )
 
 
@@ -175,17 +199,45 @@ def export_param_set(
         return ParamSet(gait.name, name or default, params, provenance)
 
 
-def robot_changes(study: Any) -> list[str]:
-    """The parts of the robot description (``robot_description()``) that differ from the one the
-    study was last optimized with, as dotted names; empty if none or if the study stored none."""
-    from bertctl.robot.factory import robot_description
-    from bertctl.study.metadata import study_config
+def robot_changes(study: Any, model: RobotModel | None = None, rigid: bool | None = None) -> list[str]:
+    """The parts of the robot description (``robot_description``) of ``model`` (default: the
+    study's own, ``study_model``) that differ from the one the study was last optimized with, as
+    dotted names; empty if none or if the study stored none."""
+    from bertctl.study.metadata import study_config, study_model
 
+    own, own_rigid = study_model(study) or (load_model(LEGACY_MODEL), False)
     stored = study_config(study).get("robot")
+    return description_changes(stored, model or own, own_rigid if rigid is None else rigid)
+
+
+def description_changes(stored: Any, model: RobotModel, rigid: bool) -> list[str]:
+    """The dotted names of ``stored`` (a stored robot description) that differ from the
+    description of ``model`` now; empty if ``stored`` is None. A description stored before
+    bertctl stored models is compared as if it named ``nominal``."""
+    from bertctl.robot.factory import robot_description
+
     if not isinstance(stored, dict):
         return []
-    now = json.loads(json.dumps(robot_description()))  # tuples as lists, as stored
-    return _differences(stored, now)
+    if "model" not in stored:
+        stored = {**stored, "model": load_model(LEGACY_MODEL).as_dict()}
+    now = json.loads(json.dumps(robot_description(model, rigid=rigid)))  # tuples as lists, as stored
+    return [name for name in _differences(stored, now) if name != "model.description"]  # words, not physics
+
+
+def _study_robot(study: Any) -> dict[str, Any]:
+    """The ``TrialReplay`` fields of the study's robot: its model, joints, stored description,
+    and what differs from that description on the study's own model now."""
+    from bertctl.study.metadata import study_config, study_model
+
+    model, rigid = study_model(study) or (load_model(LEGACY_MODEL), False)
+    stored = study_config(study).get("robot")
+    stored = stored if isinstance(stored, dict) else None
+    return {
+        "model": model,
+        "rigid": rigid,
+        "stored_robot": stored,
+        "robot_changes": description_changes(stored, model, rigid),
+    }
 
 
 def _differences(stored: Any, now: Any, prefix: str = "") -> list[str]:

@@ -29,6 +29,7 @@ from bertctl.errors import ConfigError
 from bertctl.hardware.frames import CLIENT_FRAMES, FrameError, check_frame
 from bertctl.hardware.protocol import FAULTS, PROTOCOL_VERSION, excerpt, is_loopback
 from bertctl.hardware.safety import SafetyLimits, UnsafeCommandError, clamp_targets, commanded_velocity
+from bertctl.robot.factory import ModelSpec, model_of, sim_backend
 from bertctl.testing.stub_server import RefusedRequestError, SessionServer
 
 __all__ = ["DriverStub", "StubSettings", "parse_injection", "stub_limits"]
@@ -44,7 +45,9 @@ class StubSettings:
     """How the stub listens and behaves.
 
     ``hello_deadline_s``: how long a client has to send its whole ``hello``;
-    ``idle_timeout_s``: how long an authenticated client may take to send its next whole frame.
+    ``idle_timeout_s``: how long an authenticated client may take to send its next whole frame;
+    ``model``: the robot model of the simulation behind it (a name or a model file; None: the
+    default model).
     """
 
     host: str = "127.0.0.1"
@@ -57,8 +60,10 @@ class StubSettings:
     injections: tuple[tuple[str, int], ...] = field(default_factory=tuple)
     hello_deadline_s: float = 2.0
     idle_timeout_s: float = 30.0
+    model: ModelSpec = None
 
     def __post_init__(self) -> None:
+        model_of(self.model)  # a bad model fails before the port is taken
         if not is_loopback(self.host):
             if not self.allow_remote:
                 raise ConfigError(f"refusing to listen on {self.host}: not loopback (pass --allow-remote and --token)")
@@ -94,10 +99,8 @@ class DriverStub:
     """Serve one client at a time on ``settings.host:settings.port``; ``close()`` stops it."""
 
     def __init__(self, settings: StubSettings) -> None:
-        from bertctl.robot.pybullet_sim import PyBulletSim
-
         self.settings = settings
-        self.sim = PyBulletSim()
+        self.sim = sim_backend(settings.model)
         self.limits = stub_limits(self.sim)
         server = socket.create_server((settings.host, settings.port))
         self.address = server.getsockname()[:2]

@@ -1,0 +1,290 @@
+"""``bertctl calibrate``: system identification of the simulated robot as an Optuna study.
+
+A calibration searches the robot model's physical parameters (``bertctl.core.model``) so that
+simulated trials reproduce a target file's features (``bertctl.core.calibration_targets``):
+each trial builds the base model with sampled parameters, runs every target's gait on it and
+stores each feature's simulated value on the trial (``bertctl.calibrate.objective``). The study
+lives in the same storage as the optimization studies, so ``bertctl studies`` lists it and
+optuna-dashboard shows its trials; its provenance holds the target file and the base model.
+
+``--trials N`` counts finished trials (complete or pruned) in the study; a study that exists is
+continued only with ``--resume``, against the same target file, base model and seed. The best
+trial's model is written with ``out`` (``models/NAME.toml``); ``export_model`` writes it from a
+finished study without running anything.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from bertctl.calibrate.objective import FAILURE_ATTR, FEATURE_PREFIX, MODEL_ATTR, base_result, base_values
+from bertctl.calibrate.results import (
+    CALIBRATION_ATTR,
+    CalibrationSummary,
+    best_trial,
+    calibration_config,
+    summarize,
+    write_calibrated_model,
+)
+from bertctl.calibrate.workers import CalibrationSpec, finished_count, run_trials
+from bertctl.core.calibration_targets import CalibrationTargets, load_targets
+from bertctl.core.interrupt import deferred_interrupts
+from bertctl.core.model import RobotModel, load_model
+from bertctl.errors import ConfigError, InterruptError, StudyError
+from bertctl.optimize.objective import MAX_SEED, sampler_seed
+from bertctl.robot.factory import robot_description
+from bertctl.study.metadata import record_invocation
+from bertctl.study.optuna_study import BASELINE_ATTR, check_study_name, reap_dead_trials
+from bertctl.study.storage import display_url, opened_storage, resolve_storage_url
+
+__all__ = ["METRIC_NAME", "CalibrateRequest", "CalibrationProgress", "calibrate", "export_model"]
+
+log = logging.getLogger(__name__)
+METRIC_NAME = "calibration_error"
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
+
+
+@dataclass(frozen=True)
+class CalibrateRequest:
+    """What ``bertctl calibrate`` was asked to do (``seed`` None: the study's, 0 for a new one)."""
+
+    targets: str
+    trials: int = 100
+    storage: str | None = None
+    study: str | None = None
+    seed: int | None = None
+    n_jobs: int = 1
+    resume: bool = False
+    out: str | None = None
+    command_line: str = ""
+
+    def __post_init__(self) -> None:
+        if self.trials < 1:
+            raise ConfigError(f"--trials must be at least 1, got {self.trials}")
+        if not 1 <= self.n_jobs <= 64:
+            raise ConfigError(f"--n-jobs must be between 1 and 64, got {self.n_jobs}")
+        if self.seed is not None and not 0 <= self.seed <= MAX_SEED:
+            raise ConfigError(f"--seed must be in 0..{MAX_SEED}, got {self.seed}")
+        check_study_name(self.study)
+        if not _NAME.fullmatch(self.study_name):
+            raise ConfigError(f"--study {self.study_name[:40]!r}: use letters, digits, '.', '_' and '-' (at most 100)")
+        if self.out is not None:
+            check_model_path(self.out)
+
+    @property
+    def study_name(self) -> str:
+        """``--study``, or ``calibration-<target file's stem>``."""
+        return self.study if self.study is not None else f"calibration-{Path(self.targets).stem}"
+
+
+@dataclass(frozen=True)
+class CalibrationProgress:
+    """The study's state after a trial finished (for progress bars)."""
+
+    finished: int
+    target: int
+    best_value: float | None
+    base_value: float | None
+
+
+def check_model_path(path: str | Path) -> Path:
+    """A model file to write: ``NAME.toml`` in a folder that exists.
+
+    Raises:
+        ConfigError: otherwise (before anything runs).
+    """
+    path = Path(path)
+    if path.suffix != ".toml":
+        raise ConfigError(f"--out {path}: a model file ends in .toml (models/NAME.toml)")
+    if not path.parent.is_dir():
+        raise ConfigError(f"--out {path}: folder {path.parent} does not exist")
+    return path
+
+
+def calibrate(
+    request: CalibrateRequest, on_progress: Callable[[CalibrationProgress], None] | None = None
+) -> CalibrationSummary:
+    """Run (or, with ``resume``, continue) the calibration until the study holds
+    ``request.trials`` finished trials; write the best trial's model to ``request.out``.
+
+    Raises:
+        ConfigError, UnknownNameError, StorageError, StudyError: bad input; nothing is stored.
+        StorageFault: the storage failed while running.
+        InterruptError: Ctrl-C or SIGTERM; finished trials are stored, ``summary`` is attached.
+    """
+    targets = load_targets(request.targets)
+    base = load_model(targets.model)
+    url = resolve_storage_url(request.storage, must_exist=request.resume)
+    start = time.perf_counter()
+    with opened_storage(url, heartbeat=True, create=True) as storage:
+        study, seed, reaped = _prepare_study(storage, request, targets, base)
+        base_error = calibration_config(study).get("base_result", {}).get("error")
+        before = finished_count(study)
+        spec = CalibrationSpec(
+            url,
+            request.study_name,
+            targets,
+            base,
+            request.trials,
+            sampler_seed(seed, len(study.get_trials(deepcopy=False))),
+            seed,
+        )
+        interrupted = False
+        try:
+            with deferred_interrupts():  # Ctrl-C and SIGTERM stop at a safe point (core.interrupt)
+                run_trials(spec, request.n_jobs, _reporter(request.trials, base_error, on_progress))
+        except KeyboardInterrupt:
+            interrupted = True
+        model_path = None
+        if request.out is not None and not interrupted:
+            model_path = str(write_calibrated_model(study, Path(request.out)))
+        summary = summarize(
+            study,
+            display_url(url),
+            request.trials,
+            before,
+            reaped_trials=reaped,
+            interrupted=interrupted,
+            wall_s=time.perf_counter() - start,
+            model_path=model_path,
+        )
+    if interrupted:
+        error = InterruptError(f"interrupted; {summary.finished} finished trials are stored in {summary.storage}")
+        error.summary = summary  # type: ignore[attr-defined]
+        raise error
+    return summary
+
+
+def export_model(request: CalibrateRequest) -> CalibrationSummary:
+    """Write the best trial's model of a stored calibration study to ``request.out``; runs nothing.
+
+    Raises:
+        ConfigError: no ``out``.
+        StorageError, StudyError: no such storage or study, not a calibration study, no finished trial.
+    """
+    if request.out is None:
+        raise ConfigError("--export-only writes a model: give --out models/NAME.toml")
+    from bertctl.study.optuna_study import load_existing_study
+
+    url = resolve_storage_url(request.storage, must_exist=True)
+    with opened_storage(url, heartbeat=False, create=False) as storage:
+        study = load_existing_study(storage, request.study_name)
+        calibration_config(study)
+        path = write_calibrated_model(study, Path(request.out))
+        return summarize(study, display_url(url), finished_count(study), finished_count(study), model_path=str(path))
+
+
+def _prepare_study(
+    storage: Any, request: CalibrateRequest, targets: CalibrationTargets, base: RobotModel
+) -> tuple[Any, int, list[int]]:
+    """The study, created (minimising) or, with ``resume``, loaded and checked; returns it, the
+    trials' seed and the trials of dead workers reaped.
+
+    Raises:
+        StudyError: a new study's name is taken, or a resumed one is missing or was started
+            against another target file, base model or seed.
+    """
+    import optuna
+
+    name = request.study_name
+    exists = name in optuna.get_all_study_names(storage)
+    if exists and not request.resume:
+        raise StudyError(f"study {name!r} exists: continue it with --resume, or name another with --study")
+    if request.resume and not exists:
+        raise StudyError(f"no calibration study {name!r} to resume in this storage")
+    if exists:
+        study = optuna.load_study(study_name=name, storage=storage)
+        seed = _check_resumable(study, request, targets, base)
+        record_invocation(study, request.command_line, None, _details(request, seed))
+        return study, seed, reap_dead_trials(study)
+    seed = request.seed if request.seed is not None else 0
+    base_score = base_result(targets, base, seed)  # before anything is stored
+    study = optuna.create_study(study_name=name, storage=storage, direction="minimize", load_if_exists=True)
+    study.set_user_attr(CALIBRATION_ATTR, targets.name)
+    _set_metric_name(study)
+    config = {
+        "kind": "calibration",
+        "targets": targets.as_dict(),
+        "targets_file": targets.text,
+        "base_model": base.as_dict(),
+        "base_result": base_score,
+        "study_seed": seed,
+        "robot": robot_description(base),
+    }
+    record_invocation(study, request.command_line, config, _details(request, seed))
+    _add_base_trial(study, targets, base, base_score)
+    return study, seed, []
+
+
+def _check_resumable(study: Any, request: CalibrateRequest, targets: CalibrationTargets, base: RobotModel) -> int:
+    config = calibration_config(study)
+    name = study.study_name
+    if config.get("targets_file") != targets.text:
+        raise StudyError(
+            f"{targets.source} is not the target file study {name!r} was started with; "
+            "start a new study (--study) for new targets"
+        )
+    if config.get("base_model") != base.as_dict():
+        raise StudyError(f"model {base.name} changed since study {name!r} was started; start a new study (--study)")
+    seed = int(config["study_seed"])
+    if request.seed is not None and request.seed != seed:
+        raise StudyError(f"study {name!r} runs with --seed {seed}, not {request.seed}")
+    return seed
+
+
+def _details(request: CalibrateRequest, seed: int) -> dict[str, Any]:
+    return {"trials": request.trials, "n_jobs": request.n_jobs, "seed": seed, "resume": request.resume}
+
+
+def _set_metric_name(study: Any) -> None:
+    import warnings
+
+    import optuna
+
+    with warnings.catch_warnings():  # "experimental" since Optuna 3.2
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        study.set_metric_names([METRIC_NAME])
+
+
+def _add_base_trial(study: Any, targets: CalibrationTargets, base: RobotModel, result: dict[str, Any]) -> None:
+    """The base model as the study's first trial, already scored (``result``): TPE starts from
+    it and every later trial is compared with it. Left out where the base model lies outside
+    the search ranges."""
+    import optuna
+    from optuna.trial import TrialState
+
+    values = base_values(targets, base)
+    if values is None:
+        log.info("the base model lies outside the search ranges: it is not a trial")
+        return
+    distributions = {p.name: optuna.distributions.FloatDistribution(p.low, p.high, log=p.log) for p in targets.searched}
+    attrs: dict[str, Any] = {BASELINE_ATTR: True, MODEL_ATTR: targets.model_values(values)}
+    if "failure" in result:
+        state, value, attrs[FAILURE_ATTR] = TrialState.PRUNED, None, result["failure"]
+    else:
+        state, value = TrialState.COMPLETE, result["error"]
+        attrs.update({f"{FEATURE_PREFIX}{label}": v for label, v in result["values"].items()})
+        attrs.update(sim_s=result["sim_s"], sim_wall_s=result["wall_s"])
+    trial = optuna.trial.create_trial(
+        state=state, value=value, params=values, distributions=distributions, user_attrs=attrs
+    )
+    study.add_trial(trial)
+
+
+def _reporter(
+    target: int, base_error: float | None, on_progress: Callable[[CalibrationProgress], None] | None
+) -> Callable[[Any], None]:
+    def report(study: Any) -> None:
+        if on_progress is None:
+            return
+        best = best_trial(study)
+        value = best.value if best else None
+        on_progress(CalibrationProgress(finished_count(study), target, value, base_error))
+
+    return report
