@@ -72,6 +72,11 @@ def test_trajectory_features_on_known_arrays() -> None:
     trajectory = _trajectory()
     metrics: dict = {}
     assert compute_feature("airborne_share", metrics, trajectory) == pytest.approx(0.25)
+    # feet 1-3 are up only in the airborne quarter; foot 0 also every 10th step of the second half
+    assert compute_feature("min_foot_lift_share", metrics, trajectory) == pytest.approx(0.25)
+    dragging = {**trajectory, "foot_contacts": trajectory["foot_contacts"].copy()}
+    dragging["foot_contacts"][:, 2] = True  # one foot never lifts
+    assert compute_feature("min_foot_lift_share", metrics, dragging) == 0.0
     # mean over joints of each joint's peak (a sample at each crest): amplitudes 1..8
     assert compute_feature("joint_velocity_peak_radps", metrics, trajectory) == pytest.approx(4.5, rel=1e-3)
     assert compute_feature("motor_velocity_peak_radps", metrics, trajectory) == pytest.approx(2.0)

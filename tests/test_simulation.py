@@ -54,7 +54,8 @@ def test_hand_tuned_trot_alternates_diagonal_pairs(sim: PyBulletSim, trot: GaitC
     keep = traj["time_s"] > 1.0  # after the oscillators have converged
     contacts = traj["foot_contacts"][keep].astype(float)
     time_s = traj["time_s"][keep]
-    cycle_s = trot.hand_tuned.swing_duration_s + trot.hand_tuned.stance_duration_s
+    # on the robot's clock: the loop runs the CPG at cpg_clock_scale
+    cycle_s = (trot.hand_tuned.swing_duration_s + trot.hand_tuned.stance_duration_s) / sim.cpg_clock_scale
     fr, fl, hr, hl = (_phase_at(contacts[:, i], time_s, 1.0 / cycle_s) for i in range(4))
     assert min(abs(fr), abs(fl), abs(hr), abs(hl)) > 0.05 * len(time_s)  # every foot really lifts
     assert abs(np.angle(fr / hl)) < math.pi / 4
@@ -95,6 +96,7 @@ def test_spring_torque_is_applied_every_physics_step(sim: PyBulletSim, trot: Gai
     _trial(trot, sim, params=trot.hand_tuned, settings=TrialSettings(duration_s=0.5))
     client = sim._client
     reads: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    theta_dot_before: list[np.ndarray] = []
     writes: list[np.ndarray] = []
     real_read, real_write = client.getJointStates, client.setJointMotorControlArray
 
@@ -111,20 +113,24 @@ def test_spring_torque_is_applied_every_physics_step(sim: PyBulletSim, trot: Gai
     try:
         for _ in range(50):  # one step at a time: the motor state is written back after each call
             theta_before = sim._theta.copy()
+            theta_dot_before.append(sim._theta_dot.copy())
             sim._run_physics(1, track=False)
     finally:
         del client.getJointStates, client.setJointMotorControlArray
     assert len(reads) == len(writes) == 50
-    # each joint's own spring: the trial's per-leg variation scales the model's k
+    # each joint's own spring: the trial's per-leg variation scales the model's k; plus its damper
     k, friction = np.asarray(sim._stiffness), sim.actuator.joint_damping_nms_per_rad
-    assert sim.actuator.spring_damping_nms_per_rad == 0.0  # nominal: tau = k (theta - q) alone
-    for (q_urdf, qd_urdf, theta), forces in zip(reads, writes, strict=True):
-        expected = urdf_torques_from_paper(k * (theta - _TO_PAPER @ q_urdf)) - friction * qd_urdf
+    c = sim.actuator.spring_damping_nms_per_rad
+    for (q_urdf, qd_urdf, theta), theta_dot, forces in zip(reads, theta_dot_before, writes, strict=True):
+        spring = k * (theta - _TO_PAPER @ q_urdf) + c * (theta_dot - _TO_PAPER @ qd_urdf)
+        expected = urdf_torques_from_paper(spring) - friction * qd_urdf
         np.testing.assert_allclose(forces, expected, rtol=0, atol=1e-12)
     sim.advance(0.005)
     sensors = sim.sensors()
-    q_now = _TO_PAPER @ np.array([s[0] for s in client.getJointStates(sim._robot, sim._joint_ids)])
-    np.testing.assert_allclose(sensors.spring_torque_nm, k * (sensors.motor_position_rad - q_now), atol=1e-12)
+    states = client.getJointStates(sim._robot, sim._joint_ids)
+    q_now, qd_now = (_TO_PAPER @ np.array([s[i] for s in states]) for i in (0, 1))
+    spring_now = k * (sensors.motor_position_rad - q_now) + c * (sensors.motor_velocity_radps - qd_now)
+    np.testing.assert_allclose(sensors.spring_torque_nm, spring_now, atol=1e-12)
 
 
 def test_rigid_actuators_give_a_ratio_near_one(pronk: GaitConfig) -> None:

@@ -132,6 +132,11 @@ def _airborne_share(metrics: Metrics, trajectory: Trajectory | None) -> float:
     return float(np.mean(~contacts.astype(bool).any(axis=1))) if len(contacts) else 0.0
 
 
+def _min_foot_lift_share(metrics: Metrics, trajectory: Trajectory | None) -> float:
+    contacts = _series(trajectory, "foot_contacts")
+    return float(np.min(np.mean(~contacts.astype(bool), axis=0))) if len(contacts) else 0.0
+
+
 def _joint_peak(metrics: Metrics, trajectory: Trajectory | None) -> float:
     return float(np.mean(signed_peak(_series(trajectory, "joint_velocity_radps"))))
 
@@ -178,6 +183,12 @@ FEATURES: dict[str, Feature] = _features(
         objective=_PRONK_OBJECTIVE,
     ),
     Feature("airborne_share", "share of control steps with no foot on the ground", _airborne_share, True),
+    Feature(
+        "min_foot_lift_share",
+        "the least any foot is off the ground: its share of control steps without contact",
+        _min_foot_lift_share,
+        True,
+    ),
     Feature("joint_velocity_peak_radps", "mean over joints of max_t q_dot (control rate)", _joint_peak, True),
     Feature("motor_velocity_peak_radps", "mean over motors of max_t theta_dot (control rate)", _motor_peak, True),
     Feature("joint_velocity_rms_radps", "RMS of every joint's velocity", _rms("joint_velocity_radps"), True),

@@ -65,8 +65,10 @@ class RobotModel:
     otherwise the feet are compliant with that stiffness and ``contact_damping_ns_per_m``.
     ``friction_*`` are the four feet's lateral friction coefficients (the trial noise scales them).
 
-    Masses (``[mass]``): ``leg_mass_kg`` per leg (thigh, shank and foot scaled alike from the
-    URDF's split); the trunk carries the rest of the robot's 3.1 kg.
+    Masses (``[mass]``): ``leg_mass_kg`` per leg, ``shank_mass_share`` of it in the shank and foot
+    (the URDF's split: 40%), the trunk carries the rest of the robot's 3.1 kg; each link's inertia
+    scales with its mass. ``trunk_inertia_scale`` scales the trunk's inertia beyond that (a
+    uniform box is 1; bert's eight motors sit near the hips, which raises roll and pitch inertia).
 
     Geometry (``[geometry]``): ``knee_forward``, the side the knees bend to (a choice, not a
     number, so not in ``MODEL_PARAMETERS``; see ``bertctl.core.kinematics.LegGeometry``).
@@ -91,6 +93,8 @@ class RobotModel:
     friction_hr: float = 0.9
     friction_hl: float = 0.9
     leg_mass_kg: float = 0.1
+    shank_mass_share: float = 0.4
+    trunk_inertia_scale: float = 1.0
     knee_forward: bool = True
     name: str = field(default="nominal", compare=False)
     description: str = field(default="", compare=False)
@@ -163,6 +167,8 @@ MODEL_PARAMETERS: dict[str, tuple[float, float]] = {
     "friction_hr": (0.05, 3.0),
     "friction_hl": (0.05, 3.0),
     "leg_mass_kg": (0.02, 0.5),
+    "shank_mass_share": (0.1, 0.9),
+    "trunk_inertia_scale": (0.2, 5.0),
 }
 # How a model file groups the parameters (``write_model``'s layout; ``parse_model`` takes each
 # name in its own section only).
@@ -187,7 +193,7 @@ MODEL_SECTIONS: dict[str, tuple[str, ...]] = {
         "friction_hr",
         "friction_hl",
     ),
-    "mass": ("leg_mass_kg",),
+    "mass": ("leg_mass_kg", "shank_mass_share", "trunk_inertia_scale"),
 }
 # Settings that are not numbers (not searchable), by section.
 MODEL_CHOICES: dict[str, tuple[str, ...]] = {"geometry": ("knee_forward",)}

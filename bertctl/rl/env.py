@@ -34,7 +34,7 @@ import numpy as np
 
 from bertctl.core.config import GaitConfig, load_gait
 from bertctl.core.controller import CpgController
-from bertctl.core.cpg import CpgParams
+from bertctl.core.cpg import CpgParams, CpgSettings
 from bertctl.core.gait_generator import (
     SCRATCH_SCALE_M,
     SCRATCH_Z_RANGE_M,
@@ -152,7 +152,9 @@ class ResidualCpgEnv(gym.Env):
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(OBSERVATION_SIZE,), dtype=np.float32)
 
     def _cpg_generator(self, geometry: LegGeometry) -> CpgGenerator:
-        return CpgGenerator(CpgController(self.gait.pattern, self.params, geometry), self.residual_scale_m)
+        # the CPG clocked as the robot's loop clocks it (RobotModel.cpg_clock_scale), as in run_trial
+        settings = CpgSettings(clock_scale=getattr(self.backend, "cpg_clock_scale", 1.0))
+        return CpgGenerator(CpgController(self.gait.pattern, self.params, geometry, settings), self.residual_scale_m)
 
     def _make_backend(self) -> Any:
         if self._backend_factory is not None:

@@ -28,13 +28,17 @@ def apply_model(client: Any, robot: int, model: RobotModel, foot_links: list[int
     leg, the trunk the rest of the total, inertias scaled with their masses) and the feet's
     contact compliance. Friction is the trial's (it carries the noise): see ``PyBulletSim.reset``."""
     leg_links = list(range(client.getNumJoints(robot)))  # thigh, shank per leg (feet merged)
-    urdf_leg_mass = sum(client.getDynamicsInfo(robot, link)[0] for link in leg_links) / 4
-    scale = model.leg_mass_kg / urdf_leg_mass
-    for link in leg_links:
-        mass, _, inertia = client.getDynamicsInfo(robot, link)[:3]
-        client.changeDynamics(robot, link, mass=mass * scale, localInertiaDiagonal=[v * scale for v in inertia])
+    thighs, shanks = leg_links[0::2], leg_links[1::2]
+    thigh_mass = sum(client.getDynamicsInfo(robot, link)[0] for link in thighs) / 4
+    shank_mass = sum(client.getDynamicsInfo(robot, link)[0] for link in shanks) / 4
+    shank_share = model.shank_mass_share
+    for links, urdf_mass, share in ((thighs, thigh_mass, 1 - shank_share), (shanks, shank_mass, shank_share)):
+        scale = model.leg_mass_kg * share / urdf_mass
+        for link in links:
+            mass, _, inertia = client.getDynamicsInfo(robot, link)[:3]
+            client.changeDynamics(robot, link, mass=mass * scale, localInertiaDiagonal=[v * scale for v in inertia])
     trunk_mass, _, trunk_inertia = client.getDynamicsInfo(robot, -1)[:3]
-    trunk_scale = model.trunk_mass_kg / trunk_mass
+    trunk_scale = model.trunk_mass_kg / trunk_mass * model.trunk_inertia_scale
     client.changeDynamics(
         robot, -1, mass=model.trunk_mass_kg, localInertiaDiagonal=[v * trunk_scale for v in trunk_inertia]
     )
