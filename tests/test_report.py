@@ -100,12 +100,49 @@ def test_layouts_follow_the_paper_and_empty_columns_say_why(db: Path, tmp_path: 
     assert by_study["trot"].cells["Speed (m/s)", "RL"].text() == "—"
 
 
+def test_results_json_holds_each_studys_arms_from_the_same_episodes_as_the_tables(db: Path, tmp_path: Path) -> None:
+    results = tmp_path / "results"
+    proc = subprocess.run(
+        bertctl_command("report", "--storage", str(db), "--out", str(tmp_path / "r"), "--no-figures",
+                        "--format", "csv", "--results-json", str(results)),
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert sorted(p.name for p in results.iterdir()) == ["pronk-rl.json", "trot-rl.json"]
+    trot = json.loads((results / "trot-rl.json").read_text())
+    assert list(trot["arms"]) == [
+        "rl-scratch",
+        "cpg-hand-tuned",
+        "cpg-optimized",
+        "cpg+rl-hand-tuned",
+        "cpg+rl-optimized",
+    ]
+    optimized = optimized_cpg(optuna.load_study(study_name="trot", storage=f"sqlite:///{db}"))["candidate"]
+    speeds = sorted(r.speed_mps for r in _rows(db, "trot") if r.candidate == optimized)
+    arm = trot["arms"]["cpg-optimized"]
+    assert arm["over"] == "episodes" and arm["episodes"] == len(speeds) == 2 and arm["n_seeds"] is None
+    assert arm["speed_mps"]["iqm"] == pytest.approx(sum(speeds) / 2)  # with 2 values the IQM is the mean
+    assert arm["speed_mps"]["ci_low"] == pytest.approx(speeds[0]) and arm["speed_mps"]["ci_high"] <= speeds[1]
+    assert trot["arms"]["rl-scratch"]["episodes"] == 0 and "no RL run" in trot["arms"]["rl-scratch"]["missing"]
+    pronk = json.loads((results / "pronk-rl.json").read_text())
+    assert "rl-scratch" not in pronk["arms"] and "angular_cost" in pronk["arms"]["cpg-hand-tuned"]
+    assert "angular_cost" not in trot["arms"]["cpg-hand-tuned"] and "push" not in trot
+    header = (tmp_path / "r" / "seeds.csv").read_text().splitlines()
+    assert header[0].startswith("study,gait,condition,column,label,group,over,run,run_id,seed,status")
+    assert len(header) == 1  # no RL arm: no seed rows
+    refused = subprocess.run(
+        bertctl_command("report", "--storage", str(db), "--sweep", "trot", "--results-json", str(results)),
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert refused.returncode == 2 and "--results-json" in refused.stderr
+
+
 @pytest.mark.sim
 def test_every_format_is_written(db: Path, tmp_path: Path) -> None:
     out = tmp_path / "r"
     result = build_report(ReportRequest(storage=str(db), out=out, clips=False))
     names = {p.name for p in result.files}
-    assert {"tables.md", "tables.csv", "tables.tex", "tables.json", "summary.json", "report.html"} <= names
+    assert {"tables.md", "tables.csv", "seeds.csv", "tables.tex", "tables.json", "summary.json", "report.html"} <= names
     assert {"trot-optimization-history.png", "trot-gait-pattern.svg", "pronk-pronk-energy.png"} <= names
     assert all(p.stat().st_size > 0 for p in result.files)
     latex = (out / "tables.tex").read_text()

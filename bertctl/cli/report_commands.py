@@ -38,6 +38,15 @@ SweepOpt = Annotated[
         "the stiffness sweep (sweep.png, sweep.svg, sweep.json).",
     ),
 ]
+ResultsJsonOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--results-json",
+        metavar="DIR",
+        help="Also write each study's Table I/II arms as DIR/<study>-rl.json: IQM and mean with 95% intervals, "
+        "over seeds for an RL arm of several seeds, over episodes for a CPG arm, with per-seed rows.",
+    ),
+]
 SweepPrefixOpt = Annotated[
     str | None, typer.Option("--sweep-prefix", help="As --sweep, with every study whose name starts with this.")
 ]
@@ -52,19 +61,24 @@ def report(
     no_clips: NoClipsOpt = False,
     sweep: SweepOpt = None,
     sweep_prefix: SweepPrefixOpt = None,
+    results_json: ResultsJsonOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Write the paper's tables (Table I for trot, Table II for pronk) and figures for studies.
 
-    Every cell is a mean with its 95% bootstrap interval over stored evaluation episodes, and
+    Every cell is a mean with its 95% bootstrap interval over stored evaluation episodes (an RL
+    arm of several seeds: the IQM over its seeds, with a stratified-bootstrap interval), and
     beside it the paper's value and the ratio simulation / paper.
 
     Example: bertctl report --study trot --format md --format html --out report
 
+    Example: bertctl report --study trot --study pronk --no-figures --results-json docs/results
+
     Example: bertctl report --sweep-prefix trot-k --out report
     """
     if sweep is not None or sweep_prefix is not None:
-        _sweep(sweep, sweep_prefix, storage, out, as_json, bool(study or formats or no_figures or no_clips))
+        other = bool(study or formats or no_figures or no_clips or results_json)
+        _sweep(sweep, sweep_prefix, storage, out, as_json, other)
         return
     request = ReportRequest(
         studies=tuple(study or ()),
@@ -73,6 +87,7 @@ def report(
         out=out,
         figures=not no_figures,
         clips=not no_clips,
+        results_json=results_json,
     )
     result = build_report(request)
     if as_json:
@@ -92,7 +107,9 @@ def report(
 def _sweep(sweep: str | None, prefix: str | None, storage: str | None, out: Path, as_json: bool, other: bool) -> None:
     """``--sweep`` / ``--sweep-prefix``: the stiffness sweep alone."""
     if other:
-        raise ConfigError("--sweep writes only the sweep: leave out --study, --format, --no-figures and --no-clips")
+        raise ConfigError(
+            "--sweep writes only the sweep: leave out --study, --format, --no-figures, --no-clips and --results-json"
+        )
     names = tuple(name.strip() for name in sweep.split(",")) if sweep is not None else ()  # "" is refused
     result = build_sweep(SweepRequest(studies=names, prefix=prefix, storage=storage, out=out))
     if as_json:

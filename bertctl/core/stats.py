@@ -1,5 +1,14 @@
 """Summary statistics with honest uncertainty: the mean and its bootstrap confidence interval,
-the ratio of two means with its interval, and the precision every number is shown with."""
+the ratio of two means with its interval, the interquartile mean (IQM) of runs with its
+stratified-bootstrap interval, and the precision every number is shown with.
+
+The IQM and the stratified bootstrap follow Agarwal et al. 2021, "Deep RL at the Edge of the
+Statistical Precipice" (their library, rliable, computes the same: ``scipy.stats.trim_mean(x,
+0.25)`` over all runs and tasks, runs resampled with replacement within each task, percentile
+intervals). They are written here in numpy because rliable 1.2 would add arch, statsmodels,
+seaborn, formulaic, patsy and narwhals to the install for these few lines, and because this
+module, like all of ``bertctl.core``, imports nothing but numpy.
+"""
 
 from __future__ import annotations
 
@@ -10,14 +19,27 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["SIGNIFICANT_DIGITS", "Estimate", "bootstrap_mean", "bootstrap_ratio", "significant"]
+__all__ = [
+    "SIGNIFICANT_DIGITS",
+    "Estimate",
+    "bootstrap_mean",
+    "bootstrap_ratio",
+    "iqm",
+    "iqm_along",
+    "significant",
+    "stratified_bootstrap",
+]
 
 SIGNIFICANT_DIGITS = 3
 
 
 @dataclass(frozen=True)
 class Estimate:
-    """A mean over ``n`` values with its (percentile bootstrap) confidence interval."""
+    """A point estimate over ``n`` values with its (percentile bootstrap) confidence interval.
+
+    ``mean`` holds the point estimate: the mean (``bootstrap_mean``), a ratio of means
+    (``bootstrap_ratio``) or the statistic ``stratified_bootstrap`` was given (the IQM).
+    """
 
     mean: float
     low: float
@@ -79,6 +101,70 @@ def bootstrap_ratio(
     tail = (1.0 - confidence) / 2.0
     low, high = np.quantile(ratios, [tail, 1.0 - tail])
     return Estimate(float(top.mean() / bottom.mean()), float(low), float(high), int(min(top.size, bottom.size)))
+
+
+def iqm(values: Sequence[float]) -> float:
+    """The interquartile mean of the finite ``values``: the mean of what is left once the lowest
+    and the highest quarter are cut (``int(0.25 n)`` values each side, as ``scipy.stats.trim_mean``
+    cuts: with fewer than 4 values nothing is cut and the IQM is the mean). NaN without values."""
+    data = np.asarray([v for v in values if v is not None and math.isfinite(v)], dtype=float)
+    return float(iqm_along(data)) if data.size else math.nan
+
+
+def iqm_along(data: np.ndarray, axis: int = -1) -> np.ndarray:
+    """``iqm`` along one axis of a finite array (the resamples of a bootstrap at once)."""
+    ordered = np.sort(np.asarray(data, dtype=float), axis=axis)
+    n = ordered.shape[axis]
+    cut = int(0.25 * n)
+    return np.take(ordered, np.arange(cut, n - cut), axis=axis).mean(axis=axis)
+
+
+def stratified_bootstrap(
+    scores: Sequence[float] | Sequence[Sequence[float]] | np.ndarray,
+    statistic: str = "iqm",
+    *,
+    confidence: float = 0.95,
+    resamples: int = 10_000,
+    seed: int = 0,
+) -> Estimate:
+    """A statistic of runs' scores with its stratified-bootstrap percentile interval.
+
+    Args:
+        scores: one score per run (a 1-D sequence: one task), or a runs x tasks matrix; each
+            run's score is its own summary (e.g. the mean over its evaluation episodes).
+        statistic: ``iqm`` (over every run and task at once) or ``mean``.
+        confidence: the interval's coverage.
+        resamples: bootstrap resamples (seeded, so the same scores give the same interval).
+        seed: the resampling's seed.
+
+    Returns:
+        The statistic in ``mean``, its interval, and ``n`` the number of runs. Runs are resampled
+        with replacement within each task (the strata), as rliable's ``StratifiedBootstrap``
+        does. With one run the interval is its score; without runs (or with a non-finite score)
+        everything is NaN, ``n`` the finite runs (0).
+
+    Raises:
+        ValueError: an unknown statistic, or scores that are neither 1-D nor 2-D.
+    """
+    if statistic not in ("iqm", "mean"):
+        raise ValueError(f"unknown statistic {statistic!r}; known: iqm, mean")
+    data = np.asarray(scores, dtype=float)
+    data = data[:, None] if data.ndim == 1 else data
+    if data.ndim != 2:
+        raise ValueError(f"scores must be runs or runs x tasks, got shape {data.shape}")
+    if data.shape[0] == 0 or not np.isfinite(data).all():
+        return Estimate(math.nan, math.nan, math.nan, int(np.isfinite(data).all(axis=1).sum()))
+    point = float(iqm_along(data.ravel())) if statistic == "iqm" else float(data.mean())
+    runs, tasks = data.shape
+    if runs == 1:
+        return Estimate(point, point, point, 1)
+    rng = np.random.default_rng(seed)
+    picks = rng.integers(0, runs, size=(resamples, runs, tasks))  # within each task's column
+    flat = data[picks, np.arange(tasks)].reshape(resamples, runs * tasks)
+    values = iqm_along(flat) if statistic == "iqm" else flat.mean(axis=1)
+    tail = (1.0 - confidence) / 2.0
+    low, high = np.quantile(values, [tail, 1.0 - tail])
+    return Estimate(point, float(low), float(high), runs)
 
 
 def significant(value: Any, digits: int = SIGNIFICANT_DIGITS) -> str:

@@ -7,6 +7,9 @@ Figures and clips (``bertctl.report.figure_set``) come from trajectories and cli
 once and kept in ``bertctl_trajectories``. Everything lands in ``--out``: the tables in each
 format, PNG and SVG figures, and one self-contained HTML file (``bertctl.report.page``) with the
 clips embedded. ``bertctl.report.sweep`` draws the stiffness sweep across several studies.
+An RL column aggregates its seed group over seeds (``bertctl.report.arms``); with CSV, every RL
+arm's per-seed rows go to ``seeds.csv``, and ``results_json`` writes each study's arms as
+``<study>-rl.json`` (``bertctl.report.results``).
 """
 
 from __future__ import annotations
@@ -44,7 +47,8 @@ EXTENSIONS = {"md": "md", "csv": "csv", "latex": "tex", "html": "html", "json": 
 @dataclass(frozen=True)
 class ReportRequest:
     """What ``bertctl report`` was asked for; an empty ``studies`` means every study.
-    ``figures`` False skips figures and clips; ``clips`` False skips only the clips."""
+    ``figures`` False skips figures and clips; ``clips`` False skips only the clips;
+    ``results_json`` names a folder for each study's ``<study>-rl.json``."""
 
     studies: tuple[str, ...] = ()
     storage: str | None = None
@@ -52,6 +56,7 @@ class ReportRequest:
     out: Path = Path("report")
     figures: bool = True
     clips: bool = True
+    results_json: Path | None = None
 
     def __post_init__(self) -> None:
         from bertctl.errors import UnknownNameError
@@ -162,15 +167,13 @@ def _load(storage: Any, name: str, paper: PaperResults) -> _StudyData:
         runs = runs_of(session, name)
         summaries = _summaries(session, name, gait, episodes, trials, chosen)
         session.expunge_all()
-    # a finished run's final evaluation fills an RL column; an unfinished run's evaluated
+    # an RL column shows the newest seed group with a finished seed; an unfinished run's evaluated
     # checkpoint only where no run of that column finished, and its source says so
-    notes = {r.id: f"preset {r.preset}, {r.steps_done} of {r.steps_target} env steps, seed {r.seed}" for r in runs}
-    finished = {r.id for r in runs if r.status == "finished"}
     best = max(trials, key=lambda t: t.value).number
-    table = build_table(name, gait.name, episodes, optimized, run_notes=notes, finished_runs=finished, best_trial=best)
+    table = build_table(name, gait.name, episodes, optimized, runs=runs, best_trial=best)
     push_table = None
     if any(e.condition == CONDITION_PUSH for e in episodes):
-        push_table = build_table(name, gait.name, episodes, optimized, CONDITION_PUSH, notes, finished, best)
+        push_table = build_table(name, gait.name, episodes, optimized, CONDITION_PUSH, runs, best)
     nominal = [e for e in episodes if e.condition != CONDITION_PUSH]
     attach_paper(table, paper)  # the paper ran no pushes: the pushed table has no counterpart
     match = trials_to_match(trials, *hand_tuned_level(nominal, trials))
@@ -216,11 +219,17 @@ def build_report(request: ReportRequest) -> ReportResult:
     with opened_storage(url, heartbeat=False, create=False, check_schema=False) as storage:
         studies = _load_studies(storage, url, request.studies)
         out = prepare_out(Path(request.out))
+        if request.results_json is not None:
+            prepare_out(Path(request.results_json))
         result = ReportResult(out=out, files=[], tables=[t for s in studies for t in s.tables])
         result.comparisons = [s.comparison for s in studies if s.comparison is not None]
         media = _media(storage, url, studies, request, result)
         for fmt in request.formats:
             _write(out, fmt, studies, media, url, result)
+        if request.results_json is not None:
+            from bertctl.report.results import write_results_json
+
+            result.files += write_results_json(result.tables, Path(request.results_json))
     result.wall_s = time.perf_counter() - start
     return result
 
@@ -258,6 +267,12 @@ def _write(
         text += "\n" + render_summaries(comparisons, fmt) if comparisons else ""
     else:
         text = render_tables(result.tables, fmt)
+    if fmt == "csv":
+        from bertctl.report.results import render_seed_rows
+
+        seeds = out / "seeds.csv"
+        seeds.write_text(render_seed_rows(result.tables), encoding="utf-8")
+        result.files.append(seeds)
     if fmt == "json":
         extra = out / "summary.json"
         data = [t.as_dict() for t in [*summaries, *comparisons]]

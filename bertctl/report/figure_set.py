@@ -3,7 +3,8 @@
 Figures: the optimization history; from a recorded trajectory of the optimized candidate (of
 the hand-tuned gait before any evaluation) the gait pattern, joint against motor velocity of the
 front-right leg, and for pronking studies the energy over one cycle; the RL runs' learning
-curves. Clips: the hand-tuned gait, the optimized gait and the newest finished RL run's policy.
+curves (a seed group's as the IQM over its seeds with a band). Clips: the hand-tuned gait, the
+optimized gait and the newest finished RL run's policy.
 Trajectories and clips not stored yet are simulated once and kept in ``bertctl_trajectories``.
 """
 
@@ -16,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from bertctl.core.cpg import CpgParams
+from bertctl.core.stats import stratified_bootstrap
 from bertctl.report import figures
 from bertctl.report.history import hand_tuned_level, trials_to_match
 from bertctl.study.episodes import EVAL_SEED_BASE, HAND_TUNED
@@ -23,6 +25,8 @@ from bertctl.study.episodes import EVAL_SEED_BASE, HAND_TUNED
 __all__ = ["Media", "Medium", "study_clips", "study_figures"]
 
 DEBOUNCE_S = 0.02  # contacts and gaps shorter than this are chatter, not a phase
+BAND_POINTS = 200  # at most, per seed group's band
+BAND_RESAMPLES = 2000  # per point of a band (its interval's ends move by well under a line's width)
 
 
 @dataclass(frozen=True)
@@ -111,14 +115,23 @@ def study_figures(storage: Any, data: Any, out: Path, media: Media) -> list[Medi
 
 def _learning_curves(data: Any, out: Path) -> list[Medium]:
     """The runs' curves; for the trot with the CPG alone's evaluated speed as reference."""
+    from bertctl.rl.runs import run_group
+
     runs = [r for r in data.runs if r.curve]
     if not runs:
         return []
-    curves = [
-        figures.Curve(f"{r.name} {r.label} ({r.preset})", r.curve, r.config.get("preset", {}).get("learning_starts"))
-        for r in runs
-    ]
-    if data.gait.objective == "forward_speed":
+    per_step = data.gait.objective == "forward_speed"
+    groups: dict[str, list[Any]] = {}
+    for run in runs:
+        groups.setdefault(run_group(run) or run.name, []).append(run)
+    curves, bands = [], []
+    for name, members in groups.items():
+        band = _band(name, members, per_step) if len(members) > 1 else None
+        if band is not None:
+            bands.append(band)
+            continue
+        curves += [figures.Curve(f"{r.name} {r.label} ({r.preset})", r.curve, _learning_starts(r)) for r in members]
+    if per_step:
         references = []
         for cpg in dict.fromkeys(r.cpg_candidate for r in runs if r.cpg_candidate):
             speeds = [e.speed_mps for e in data.episodes if e.candidate == cpg]
@@ -136,8 +149,42 @@ def _learning_curves(data: Any, out: Path) -> list[Medium]:
             "Mean return of the last 10 training episodes; no CPG-alone line, since the per-step "
             "reward summed over an episode is not the trial's reward. Dotted: where learning starts."
         )
-    fig = figures.learning_curves(curves, f"RL learning curves: study {data.name}", ylabel, per_step, references)
+    if bands:
+        caption += (
+            " A seed group is one line, the IQM over its seeds at each step (each seed's curve interpolated "
+            "to the steps they share), and a shaded band, its 95% stratified-bootstrap interval."
+        )
+    title = f"RL learning curves: study {data.name}"
+    fig = figures.learning_curves(curves, title, ylabel, per_step, references, bands)
     return [Medium(caption, figures.save(fig, out, f"{data.name}-learning-curves")[0])]
+
+
+def _learning_starts(run: Any) -> int | None:
+    return run.config.get("preset", {}).get("learning_starts")
+
+
+def _band(name: str, runs: list[Any], per_step: bool) -> figures.Band | None:
+    """A seed group's curve over its seeds (None where their curves share no steps)."""
+    arrays = [np.asarray(r.curve, dtype=float) for r in runs]
+    values = [a[:, 1] / np.maximum(a[:, 2], 1.0) if per_step else a[:, 1] for a in arrays]
+    low, high = max(a[0, 0] for a in arrays), min(a[-1, 0] for a in arrays)
+    if high <= low:
+        return None
+    steps = np.unique(np.concatenate([a[:, 0] for a in arrays]))
+    steps = steps[(steps >= low) & (steps <= high)]
+    if steps.size > BAND_POINTS:
+        steps = np.linspace(low, high, BAND_POINTS)
+    matrix = np.stack([np.interp(steps, a[:, 0], y) for a, y in zip(arrays, values, strict=True)], axis=1)
+    estimates = [stratified_bootstrap(row, "iqm", resamples=BAND_RESAMPLES) for row in matrix]
+    first = runs[0]
+    return figures.Band(
+        f"{first.label} ({first.preset}): IQM of {len(runs)} seeds, group …{name[-4:]}",
+        steps,
+        [e.mean for e in estimates],
+        [e.low for e in estimates],
+        [e.high for e in estimates],
+        _learning_starts(first),
+    )
 
 
 def _trajectory(storage: Any, data: Any, candidate: str, media: Media) -> dict[str, np.ndarray]:

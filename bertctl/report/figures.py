@@ -13,6 +13,7 @@ import numpy as np
 from bertctl.core.metrics import velocity_ratios
 
 __all__ = [
+    "Band",
     "Curve",
     "debounced",
     "gait_pattern",
@@ -191,21 +192,38 @@ class Curve:
     learning_starts: int | None = None
 
 
+@dataclass(frozen=True)
+class Band:
+    """A seed group's learning curve, in the plotted unit: at each step the IQM over its seeds
+    and its 95% interval (``bertctl.report.figure_set`` computes them)."""
+
+    name: str
+    steps: Sequence[float]
+    center: Sequence[float]
+    low: Sequence[float]
+    high: Sequence[float]
+    learning_starts: int | None = None
+
+
 def learning_curves(
     curves: Sequence[Curve],
     title: str,
     ylabel: str,
     per_step: bool = False,
     references: Sequence[tuple[str, float]] = (),
+    bands: Sequence[Band] = (),
 ) -> Any:
-    """Mean training-episode return against environment steps, one line per RL run, a dotted
-    line where each run's learning starts and a dashed line per reference level.
+    """Mean training-episode return against environment steps, one line per RL run (and per seed
+    group, with a shaded band over its seeds), a dotted line where each run's learning starts
+    and a dashed line per reference level.
 
     Args:
         curves: the runs' curves.
         title, ylabel: the axes' title and y label.
-        per_step: plot the mean return per policy step (return / length) instead of the return.
+        per_step: plot the mean return per policy step (return / length) instead of the return
+            (for ``curves``; a band is given in the plotted unit).
         references: (label, level) of horizontal reference lines, e.g. the CPG alone.
+        bands: seed groups: a line at their IQM over seeds and the band of its interval.
     """
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.4))
@@ -222,6 +240,11 @@ def learning_curves(
                 lw=1.2,
                 label=f"learning starts ({curve.name.split()[0]})",
             )
+    for i, band in enumerate(bands, start=len(curves)):
+        ax.fill_between(band.steps, band.low, band.high, color=f"C{i}", alpha=0.25, lw=0)
+        ax.plot(band.steps, band.center, color=f"C{i}", label=band.name)
+        if band.learning_starts is not None:
+            ax.axvline(band.learning_starts, color=f"C{i}", linestyle=":", lw=1.2)
     for j, (label, level) in enumerate(references):
         ax.axhline(level, color="k", linestyle=("--", "-.", ":")[j % 3], lw=1, label=label)
     ax.set(xlabel="environment steps", ylabel=ylabel, title=title)

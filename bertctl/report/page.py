@@ -34,6 +34,8 @@ pre { background: #f6f6f6; padding: 0.8em; overflow-x: auto; font-size: 0.8em; }
 <h1>bertctl report</h1>
 <p>Generated {{ generated }} by bertctl {{ version }} from <code>{{ storage }}</code>.
 Each cell: mean [95% bootstrap interval] (number of evaluation episodes), from stored episodes only;
+an RL arm of several seeds: IQM over its seeds [95% stratified-bootstrap interval] (seeds finished, and
+"partial" while fewer finished than started), each seed scored by its mean over its episodes;
 three significant digits.</p>
 {% for study in studies %}
 <h2>Study {{ study.name }} ({{ study.gait }})</h2>

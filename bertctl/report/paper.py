@@ -237,8 +237,9 @@ def comparison_table(table: ReportTable, results: PaperResults, match: Match | N
     comparison.notes += [
         f"paper: the paper's {paper_table} (tex lines {lines[0]}-{lines[-1]}; studies/paper/results.toml), measured "
         "on the real robot, ± as the paper gives it; an empty cell: the paper has no counterpart",
-        "sim / paper: our mean over the paper's value, and our 95% interval's ends over it (the paper's value "
-        "taken as exact); for failures the ratio of failure rates, each over its own episodes",
+        "sim / paper: our mean (for an RL arm of several seeds, its IQM over seeds) over the paper's value, and "
+        "our 95% interval's ends over it (the paper's value taken as exact); for failures the ratio of failure "
+        "rates, each over its own episodes",
     ]
     if any(p["note"] for p in table.paper.values()):
         comparison.notes += sorted({f"{r}: {p['note']}" for (r, _), p in table.paper.items() if p["note"]})

@@ -4,7 +4,8 @@ Table I (trot): speed and mean ratio R for RL, CPG hand-tuned, CPG optimized, CP
 CPG+RL optimized. Table II (pronk): mean reward, drift cost, angular-velocity cost, max height,
 failures and mean R for the four CPG columns. Each cell is a mean with its 95% bootstrap
 interval and its episode count; a column with no episodes says why, and is never filled in
-from anywhere else.
+from anywhere else. An RL column with a seed group of several seeds (``bertctl.report.arms``)
+shows the IQM over its seeds with a stratified-bootstrap interval and how many seeds finished.
 """
 
 from __future__ import annotations
@@ -20,15 +21,8 @@ from typing import Any
 
 from bertctl.core.stats import Estimate, bootstrap_mean, significant
 from bertctl.errors import UnknownNameError
-from bertctl.study.tables import (
-    CONDITION_NOMINAL,
-    CONDITION_PUSH,
-    LABEL_CPG_RL_HAND_TUNED,
-    LABEL_CPG_RL_OPTIMIZED,
-    LABEL_HAND_TUNED,
-    LABEL_RL_SCRATCH,
-    Episode,
-)
+from bertctl.report.arms import ARM_LABELS, RL_COLUMNS, Arm, arm_metrics, reward_term, rl_arm
+from bertctl.study.tables import CONDITION_NOMINAL, CONDITION_PUSH, LABEL_HAND_TUNED, Episode, RlRun
 
 __all__ = [
     "FORMATS",
@@ -47,22 +41,55 @@ _NO_RL = "no RL run stored yet (bertctl train-residual / train-scratch)"
 
 @dataclass(frozen=True)
 class Cell:
-    """One table cell: an estimate over ``estimate.n`` episodes, or a count (failures)."""
+    """One table cell: an estimate over ``estimate.n`` episodes, or a count (failures).
+
+    A cell of a seed arm (``seeds_started`` > 0) holds in ``estimate`` the IQM over its
+    ``seeds`` finished seeds (each seed's score its mean over its episodes) and in ``mean`` their
+    mean, each with its stratified-bootstrap interval; ``episodes`` counts every episode behind it.
+    """
 
     estimate: Estimate | None = None
     count: int | None = None
     episodes: int = 0
+    mean: Estimate | None = None
+    seeds: int = 0
+    seeds_started: int = 0
+
+    @property
+    def over(self) -> str:
+        """``seeds`` or ``episodes``: what the estimate aggregates."""
+        return "seeds" if self.seeds_started else "episodes"
 
     def text(self, digits: int = 3) -> str:
-        """``mean [low, high] (n=N)`` with ``digits`` significant digits (``significant``), ``K of
-        N`` for counts, ``—`` when empty."""
+        """``mean [low, high] (n=N)`` with ``digits`` significant digits (``significant``),
+        ``iqm [low, high] (IQM, 5 seeds)`` over seeds (``3 of 5 seeds: partial``), ``K of N`` for
+        counts, ``—`` when empty."""
         if self.count is not None:
             return f"{self.count} of {self.episodes}"
         if self.estimate is None or self.estimate.n == 0:
             return "—"
         e = self.estimate
         low, high = significant(e.low, digits), significant(e.high, digits)
+        if self.over == "seeds":
+            seeds = f"{self.seeds} seeds" if self.seeds == self.seeds_started else (
+                f"{self.seeds} of {self.seeds_started} seeds: partial")  # fmt: skip
+            return f"{significant(e.mean, digits)} [{low}, {high}] (IQM, {seeds})"
         return f"{significant(e.mean, digits)} [{low}, {high}] (n={e.n})"
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain data: ``{mean, low, high, n}`` over episodes, ``{count, episodes}`` for counts;
+        over seeds also ``iqm``, ``iqm_low``, ``iqm_high``, ``over``, ``seeds_started``, ``episodes``."""
+        if self.count is not None:
+            return {"count": self.count, "episodes": self.episodes}
+        if self.estimate is None:
+            return {"mean": None, "low": None, "high": None, "n": 0}
+        if self.over == "episodes":
+            return self.estimate.as_dict()
+        iqm = self.estimate.as_dict()
+        mean = self.mean.as_dict() if self.mean else {"mean": None, "low": None, "high": None}
+        return {"mean": mean["mean"], "low": mean["low"], "high": mean["high"], "n": self.seeds,
+                "iqm": iqm["mean"], "iqm_low": iqm["low"], "iqm_high": iqm["high"], "over": "seeds",
+                "seeds_started": self.seeds_started, "episodes": self.episodes}  # fmt: skip
 
 
 @dataclass
@@ -80,34 +107,29 @@ class ReportTable:
     # (row, column) -> the paper's value beside the cell and the ratio (``bertctl.report.paper``);
     # a cell the paper has no counterpart of has no entry
     paper: dict[tuple[str, str], dict[str, Any]] = field(default_factory=dict)
+    condition: str = CONDITION_NOMINAL
+    arms: dict[str, Arm] = field(default_factory=dict)  # column -> what fills it (``bertctl.report.arms``)
 
     def as_dict(self) -> dict[str, Any]:
-        """Plain data: every cell's mean, interval and count, and the paper's values (None
-        where the paper has no counterpart)."""
-
-        def cell(c: Cell) -> dict[str, Any]:
-            if c.count is not None:
-                return {"count": c.count, "episodes": c.episodes}
-            return c.estimate.as_dict() if c.estimate else {"mean": None, "low": None, "high": None, "n": 0}
-
+        """Plain data: every cell's mean, interval and count, the paper's values (None where
+        the paper has no counterpart), and each column's arm with its per-seed rows."""
+        metrics = arm_metrics(self.gait)
         return {
             "study": self.study,
             "gait": self.gait,
             "title": self.title,
             "columns": self.columns,
             "rows": self.rows,
-            "cells": {row: {col: cell(self.cells[row, col]) for col in self.columns} for row in self.rows},
+            "cells": {row: {col: self.cells[row, col].as_dict() for col in self.columns} for row in self.rows},
             "missing": self.missing,
             "sources": self.sources,
             "paper": {row: {col: self.paper.get((row, col)) for col in self.columns} for row in self.rows},
+            "condition": self.condition,
+            "arms": {col: arm.as_dict(metrics) for col, arm in self.arms.items()},
         }
 
 
 _Metric = Callable[[Episode], float | None]
-
-
-def _terms(episode: Episode) -> dict[str, float]:
-    return json.loads(episode.metrics_json).get("reward_terms", {})
 
 
 TROT_ROWS: dict[str, _Metric] = {
@@ -116,8 +138,8 @@ TROT_ROWS: dict[str, _Metric] = {
 }
 PRONK_ROWS: dict[str, _Metric | None] = {
     "Mean reward": lambda e: e.reward,
-    "Drift cost": lambda e: _terms(e).get("drift_cost"),
-    "Angular vel. cost": lambda e: _terms(e).get("angular_velocity_cost"),
+    "Drift cost": lambda e: reward_term(e, "drift_cost"),
+    "Angular vel. cost": lambda e: reward_term(e, "angular_velocity_cost"),
     "Max height (cm)": lambda e: 100.0 * e.max_height_gain_m,
     "Failures": None,  # a count, not a mean
     "Mean R": lambda e: e.mean_ratio,
@@ -134,47 +156,12 @@ def _columns(gait: str, optimized: str | None, suffix: str) -> list[tuple[str, C
     columns = [
         ("CPG hand-tuned", label(LABEL_HAND_TUNED), "hand-tuned gait not evaluated yet (bertctl evaluate)"),
         ("CPG optimized", (lambda e: optimized is not None and e.candidate == optimized + suffix), optimized_note),
-        ("CPG+RL hand-tuned", label(LABEL_CPG_RL_HAND_TUNED), _NO_RL),
-        ("CPG+RL optimized", label(LABEL_CPG_RL_OPTIMIZED), _NO_RL),
+        ("CPG+RL hand-tuned", label(ARM_LABELS["CPG+RL hand-tuned"]), _NO_RL),
+        ("CPG+RL optimized", label(ARM_LABELS["CPG+RL optimized"]), _NO_RL),
     ]
     if gait == "trot":
-        columns.insert(0, ("RL", label(LABEL_RL_SCRATCH), _NO_RL))
+        columns.insert(0, ("RL", label(ARM_LABELS["RL"]), _NO_RL))
     return columns
-
-
-_RL_LABELS = {
-    "RL": LABEL_RL_SCRATCH,
-    "CPG+RL hand-tuned": LABEL_CPG_RL_HAND_TUNED,
-    "CPG+RL optimized": LABEL_CPG_RL_OPTIMIZED,
-}
-
-
-def _rl_episodes(
-    episodes: Sequence[Episode], column: str, chosen: list[Episode], finished: set[int] | None
-) -> tuple[list[Episode], int | None]:
-    """The episodes an RL column shows, and the checkpoint step when they are a checkpoint's."""
-    if finished is None:
-        return _newest_run(chosen), None
-    final = _newest_run([e for e in chosen if e.run_id in finished])
-    if final:
-        return final, None
-    checkpoint_label = f"{_RL_LABELS[column]}@checkpoint"
-    checkpoints = _newest_run([e for e in episodes if e.label == checkpoint_label])
-    if not checkpoints:
-        return [], None
-    steps = [int(e.candidate.split("@step")[1].split("@")[0]) for e in checkpoints]
-    newest = max(steps)
-    return [e for e, k in zip(checkpoints, steps, strict=True) if k == newest], newest
-
-
-def _newest_run(chosen: list[Episode]) -> list[Episode]:
-    """An RL column shows one run: the newest one with episodes (runs with other presets or
-    budgets are never pooled)."""
-    runs = [e.run_id for e in chosen if e.run_id is not None]
-    if not runs:
-        return chosen
-    newest = max(runs)
-    return [e for e in chosen if e.run_id == newest]
 
 
 def column_names(gait: str) -> list[str]:
@@ -188,8 +175,7 @@ def build_table(
     episodes: Sequence[Episode],
     optimized_candidate: str | None,
     condition: str = CONDITION_NOMINAL,
-    run_notes: dict[int, str] | None = None,
-    finished_runs: set[int] | None = None,
+    runs: Sequence[RlRun] | None = None,
     best_trial: int | None = None,
 ) -> ReportTable:
     """Table I (trot) or Table II (pronk and other gaits scored by the pronk reward).
@@ -200,10 +186,10 @@ def build_table(
         episodes: the study's stored episodes (those of other conditions are left out).
         optimized_candidate: the candidate ``evaluate`` named most reliable, if any.
         condition: ``nominal``, or ``push`` for the episodes with a lateral push.
-        run_notes: a description of each RL run (preset, steps), for the columns' sources.
-        finished_runs: the finished runs; where given, an RL column shows the newest finished
-            run's final evaluation, and only if there is none, the newest evaluated checkpoint
-            of an unfinished run (labelled so in its source).
+        runs: the study's RL runs; where given, an RL column shows the newest seed group with a
+            finished seed (``bertctl.report.arms.rl_arm``), over its seeds where it has several,
+            and only if there is none, the newest evaluated checkpoint of an unfinished run
+            (labelled so in its source); None: the newest run among the episodes.
         best_trial: Optuna's best trial; the optimized column's source then says why the
             table shows the most reliable candidate instead.
     """
@@ -219,31 +205,37 @@ def build_table(
         suffix = "@push"
         rows = {**rows, "Failures": None} if "Failures" not in rows else rows
     episodes = [e for e in episodes if e.condition == condition]
-    table = ReportTable(study=study, gait=gait, title=title, columns=[], rows=list(rows), cells={})
+    table = ReportTable(study=study, gait=gait, title=title, columns=[], rows=list(rows), cells={}, condition=condition)
     for name, belongs, why in _columns(gait, optimized_candidate, suffix):
-        chosen = [e for e in episodes if belongs(e)]
-        if name.startswith(("RL", "CPG+RL")):
-            chosen, checkpoint = _rl_episodes(episodes, name, chosen, finished_runs)
-            if chosen and chosen[0].run_id is not None:
-                run_id = chosen[0].run_id
-                note = f" ({run_notes[run_id]})" if run_notes and run_id in run_notes else ""
-                table.sources[name] = f"run-{run_id}{note}" + (
-                    f"; the checkpoint at step {checkpoint} of an unfinished run" if checkpoint else ""
-                )
+        if name in RL_COLUMNS:
+            arm = rl_arm(name, episodes, runs)
+        else:
+            chosen = [e for e in episodes if belongs(e)]
+            arm = Arm(name, ARM_LABELS[name], chosen) if chosen else None
         table.columns.append(name)
-        if name == "CPG optimized" and chosen:
+        if arm is not None:
+            table.arms[name] = arm
+            if arm.source():
+                table.sources[name] = arm.source()
+        if name == "CPG optimized" and arm is not None:
             table.sources[name] = most_reliable_note(optimized_candidate or "", best_trial)
-        if not chosen:
+        if arm is None or not arm.episodes:
             table.missing[name] = why
         for row, metric in rows.items():
-            if metric is None:
-                table.cells[row, name] = (
-                    Cell(count=sum(e.fell for e in chosen), episodes=len(chosen)) if chosen else Cell()
-                )
-                continue
-            values = [v for v in (metric(e) for e in chosen) if v is not None and math.isfinite(v)]
-            table.cells[row, name] = Cell(estimate=bootstrap_mean(values), episodes=len(chosen))
+            table.cells[row, name] = _cell(arm, metric)
     return table
+
+
+def _cell(arm: Arm | None, metric: Callable[[Episode], float | None] | None) -> Cell:
+    """The cell of one row in one arm: a count of falls, a mean over episodes or an IQM over seeds."""
+    episodes = arm.episodes if arm is not None else []
+    if metric is None:
+        return Cell(count=sum(e.fell for e in episodes), episodes=len(episodes)) if episodes else Cell()
+    if arm is not None and arm.over == "seeds":
+        iqm, mean = arm.estimates(metric)
+        return Cell(iqm, None, len(episodes), mean, len(arm.finished_seeds), len(arm.seeds))
+    values = [v for v in (metric(e) for e in episodes) if v is not None and math.isfinite(v)]
+    return Cell(estimate=bootstrap_mean(values), episodes=len(episodes))
 
 
 def most_reliable_note(candidate: str, best_trial: int | None) -> str:
@@ -275,17 +267,24 @@ def _long_rows(table: ReportTable) -> list[dict[str, Any]]:
             e = cell.estimate
             paper = table.paper.get((row, col)) or {}
             ratio = paper.get("sim_over_paper") or {}
+            plain = cell.as_dict()
             rows.append(
                 {
                     "study": table.study,
                     "gait": table.gait,
                     "row": row,
                     "column": col,
-                    "mean": e.mean if e and e.n else None,
-                    "low": e.low if e and e.n else None,
-                    "high": e.high if e and e.n else None,
-                    "count": cell.count if cell.count is not None else (e.n if e else 0),
+                    "mean": plain.get("mean") if e and e.n else None,
+                    "low": plain.get("low") if e and e.n else None,
+                    "high": plain.get("high") if e and e.n else None,
+                    "count": cell.count if cell.count is not None else (cell.seeds or (e.n if e else 0)),
                     "episodes": cell.episodes,
+                    "over": cell.over,
+                    "iqm": plain.get("iqm"),
+                    "iqm_low": plain.get("iqm_low"),
+                    "iqm_high": plain.get("iqm_high"),
+                    "seeds": cell.seeds if cell.over == "seeds" else None,
+                    "seeds_started": cell.seeds_started if cell.over == "seeds" else None,
                     "note": table.missing.get(col, ""),
                     "paper": paper.get("value"),
                     "paper_plus_minus": paper.get("plus_minus"),

@@ -9,11 +9,16 @@ every RL command calls it before it looks at the table.
 The writes follow a run's life: ``create_run`` inserts it, ``claim_for_resume`` takes over an
 interrupted one, ``add_segment`` records each start, ``record_progress`` its progress and
 checkpoints (called by ``bertctl.rl.tracker``), ``finish_run`` how it ended.
+
+The runs of one command with several seeds form a seed group (``bertctl.rl.seeds``): each run's
+configuration holds the group's record under ``seed_group`` (its name, every seed it was asked
+for, the request), stamped by ``create_run`` inside ``with seed_group(record)``.
 """
 
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import datetime as dt
 import json
 import os
@@ -35,6 +40,7 @@ from bertctl.study.tables import RUN_STATUSES, RlRun, create_tables, utc_now
 
 __all__ = [
     "RUN_STATUSES",
+    "SEED_GROUP_KEY",
     "STALE_HEARTBEAT_S",
     "RlRun",
     "add_segment",
@@ -51,12 +57,34 @@ __all__ = [
     "record_progress",
     "run_dict",
     "run_folder",
+    "run_group",
     "runs_of",
+    "seed_group",
 ]
 
 # A run's process refreshes its heartbeat at least every 30 s; a row silent for this long
 # belongs to a dead process even where its pid cannot be checked (another machine).
 STALE_HEARTBEAT_S = 300.0
+# The key of a run's configuration that holds its seed group's record.
+SEED_GROUP_KEY = "seed_group"
+_SEED_GROUP: contextvars.ContextVar[dict[str, Any] | None] = contextvars.ContextVar("seed_group", default=None)
+
+
+@contextlib.contextmanager
+def seed_group(record: dict[str, Any]) -> Iterator[None]:
+    """Runs created inside the block (``create_run``) belong to the seed group ``record``
+    (``{"name": ..., "seeds": [...], "request": {...}}``, JSON-able), kept in their configuration."""
+    token = _SEED_GROUP.set(record)
+    try:
+        yield
+    finally:
+        _SEED_GROUP.reset(token)
+
+
+def run_group(run: RlRun) -> str | None:
+    """The name of the seed group the run belongs to (None: a run of one seed, or an older run)."""
+    record = run.config.get(SEED_GROUP_KEY)
+    return record.get("name") if isinstance(record, dict) else None
 
 
 def run_folder(storage_url: str, run_id: int) -> Path:
@@ -191,6 +219,7 @@ def run_dict(run: RlRun) -> dict[str, Any]:
         "cpg": run.cpg_candidate,
         "preset": run.preset,
         "seed": run.seed,
+        "group": run_group(run),
         "status": run.status,
         "steps_done": run.steps_done,
         "steps_target": run.steps_target,
@@ -219,13 +248,15 @@ def create_run(engine: sa.Engine, storage_url: str, run: RlRun, config: dict[str
     Args:
         run: a new row with what the run was asked (study, kind, gait, label, CPG, preset,
             seed, steps_target); the rest is filled in here.
-        config: the run's full configuration (``config_json`` and ``config.json``).
+        config: the run's full configuration (``config_json`` and ``config.json``), with the
+            seed group's record added inside ``with seed_group(...)``.
 
     Raises:
         ConfigError: the run folder cannot be created (the row is then ``failed``).
     """
     now = utc_now()
-    run.config_json = json.dumps(config)
+    group = _SEED_GROUP.get()
+    run.config_json = json.dumps(config if group is None else {**config, SEED_GROUP_KEY: group})
     run.status, run.run_dir = "running", ""
     run.host, run.pid, run.heartbeat_at = socket.gethostname(), os.getpid(), now
     run.bertctl_version, run.created_at = __version__, now

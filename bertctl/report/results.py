@@ -1,0 +1,140 @@
+"""The figures as data: each study's Table I/II arms as ``<study>-rl.json`` (``report
+--results-json DIR``), and every RL arm's per-seed rows as ``seeds.csv``.
+
+Each arm (``bertctl.report.arms``) under its report label (``cpg-hand-tuned``,
+``cpg-optimized``, ``cpg+rl-hand-tuned``, ``cpg+rl-optimized``, ``rl-scratch``)::
+
+    {"over": "seeds", "speed_mps": {"iqm", "ci_low", "ci_high", "mean", "mean_ci_low",
+     "mean_ci_high", "n"}, "mean_ratio": {...}, "falls", "episodes", "n_seeds",
+     "n_seeds_started", "partial", "env_steps", "seeds": [per-seed rows], ...}
+
+with ``angular_cost``, ``drift_cost`` and ``reward`` besides for gaits scored by the pronk
+reward. An arm of several seeds is aggregated over its seeds (``over: seeds``: each seed's score
+is its mean over its evaluation episodes); a CPG arm, and a run trained alone, over episodes
+(``over: episodes``). ``n_seeds`` counts the finished seeds (None for a CPG arm); ``partial`` is
+true while fewer finished than started. The nominal table's arms are ``arms``; where the study
+has episodes with lateral pushes, their table's arms are under ``push``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from bertctl import __version__
+from bertctl.core.stats import Estimate
+from bertctl.errors import ConfigError
+from bertctl.report.arms import ARM_LABELS, Arm, arm_metrics
+from bertctl.report.tables import ReportTable
+from bertctl.study.tables import CONDITION_PUSH
+
+__all__ = ["RESULTS_SUFFIX", "SEED_COLUMNS", "render_seed_rows", "study_results", "table_arms", "write_results_json"]
+
+RESULTS_SUFFIX = "-rl.json"
+SEED_COLUMNS = (
+    "study", "gait", "condition", "column", "label", "group", "over", "run", "run_id", "seed", "status",
+    "steps_done", "steps_target", "wall_s", "episodes", "falls",
+)  # fmt: skip
+
+
+def _interval(iqm: Estimate, mean: Estimate) -> dict[str, Any]:
+    a, b = iqm.as_dict(), mean.as_dict()
+    return {"iqm": a["mean"], "ci_low": a["low"], "ci_high": a["high"], "mean": b["mean"],
+            "mean_ci_low": b["low"], "mean_ci_high": b["high"], "n": a["n"]}  # fmt: skip
+
+
+def _arm(arm: Arm | None, column: str, gait: str, why: str | None, source: str | None) -> dict[str, Any]:
+    """One arm as the results JSON holds it (an empty one, with ``missing``, where no episode is)."""
+    metrics = arm_metrics(gait)
+    shown = arm or Arm(column, ARM_LABELS[column], [])
+    facts = shown.as_dict(metrics)
+    return {
+        "column": column,
+        "over": shown.over,
+        **{key: _interval(*shown.estimates(metric)) for key, metric in metrics.items()},
+        "falls": sum(e.fell for e in shown.episodes),
+        "episodes": len(shown.episodes),
+        **{k: facts[k] for k in ("n_seeds", "n_seeds_started", "partial", "env_steps", "group", "preset")},
+        "checkpoint_step": shown.checkpoint_step,
+        "source": source,
+        "missing": why,
+        "seeds": facts["seeds"],
+    }
+
+
+def table_arms(table: ReportTable) -> dict[str, dict[str, Any]]:
+    """Every column's arm of ``table`` under its report label, in the table's order."""
+    return {
+        ARM_LABELS[col]: _arm(table.arms.get(col), col, table.gait, table.missing.get(col), table.sources.get(col))
+        for col in table.columns
+    }
+
+
+def study_results(tables: Sequence[ReportTable]) -> dict[str, Any]:
+    """One study's results: its main table's arms, and its pushed table's under ``push``.
+
+    Raises:
+        ConfigError: no table, or tables of several studies.
+    """
+    if not tables or len({t.study for t in tables}) != 1:
+        raise ConfigError("study_results takes the tables of one study")
+    main = next((t for t in tables if t.condition != CONDITION_PUSH), tables[0])
+    data: dict[str, Any] = {
+        "study": main.study,
+        "gait": main.gait,
+        "condition": main.condition,
+        "bertctl_version": __version__,
+        "over": "seeds for an arm of several seeds (each seed's score: its mean over its evaluation episodes); "
+        "episodes for a CPG arm and a run trained alone; IQM and mean with percentile 95% intervals of a "
+        "(stratified) bootstrap, 10000 resamples, seeded",
+        "arms": table_arms(main),
+    }
+    pushed = [t for t in tables if t.condition == CONDITION_PUSH]
+    if pushed:
+        data["push"] = {"condition": CONDITION_PUSH, "title": pushed[0].title, "arms": table_arms(pushed[0])}
+    return data
+
+
+def write_results_json(tables: Sequence[ReportTable], folder: Path) -> list[Path]:
+    """Write ``<study>-rl.json`` for each study of ``tables`` into ``folder`` (created).
+
+    Raises:
+        ConfigError: the folder cannot be written.
+    """
+    by_study: dict[str, list[ReportTable]] = {}
+    for table in tables:
+        by_study.setdefault(table.study, []).append(table)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        paths = []
+        for study, mine in by_study.items():
+            path = folder / f"{study}{RESULTS_SUFFIX}"
+            path.write_text(json.dumps(study_results(mine), indent=1, allow_nan=False) + "\n", encoding="utf-8")
+            paths.append(path)
+    except OSError as exc:
+        raise ConfigError(f"cannot write the results to {folder}: {exc.strerror or exc}") from None
+    return paths
+
+
+def render_seed_rows(tables: Sequence[ReportTable]) -> str:
+    """``seeds.csv``: one row per seed of every RL arm of ``tables``, with each metric's mean
+    over that seed's evaluation episodes (the score its arm aggregates)."""
+    records = []
+    keys: dict[str, None] = {}
+    for table in tables:
+        metrics = arm_metrics(table.gait)
+        keys.update(dict.fromkeys(metrics))
+        for col, arm in table.arms.items():
+            for seed in arm.seeds:
+                base = {"study": table.study, "gait": table.gait, "condition": table.condition, "column": col,
+                        "label": arm.label, "group": arm.group, "over": arm.over}  # fmt: skip
+                records.append({**base, **seed.as_dict(metrics)})
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=[*SEED_COLUMNS, *keys], extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(records)
+    return buffer.getvalue()
