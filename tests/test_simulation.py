@@ -5,6 +5,8 @@ Every figure here comes from running the PyBullet model; nothing is a stored con
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import json
 import math
 import subprocess
@@ -46,8 +48,25 @@ def _phase_at(signal: np.ndarray, time_s: np.ndarray, frequency_hz: float) -> co
     return complex(np.sum(centred * np.exp(-2j * math.pi * frequency_hz * time_s)))
 
 
-def test_hand_tuned_trot_alternates_diagonal_pairs(sim: PyBulletSim, trot: GaitConfig) -> None:
+# The calibrated model matches the paper's speed, height and R, not the gaits' footfalls: its
+# hand-tuned trot shuffles (front feet off the ground 1-2% of the time) and its hand-tuned pronk
+# lands its front and hind feet apart (issue 11's closing note, docs/model.md "Calibration").
+_FOOTFALL_MODELS = [
+    "nominal",
+    pytest.param("calibrated", marks=pytest.mark.xfail(strict=True, reason="calibrated: footfalls not matched")),
+]
+
+
+@pytest.fixture(scope="module", params=_FOOTFALL_MODELS)
+def footfall_sim(request: pytest.FixtureRequest) -> Iterator[PyBulletSim]:
+    backend = PyBulletSim(model=request.param)
+    yield backend
+    backend.close()
+
+
+def test_hand_tuned_trot_alternates_diagonal_pairs(footfall_sim: PyBulletSim, trot: GaitConfig) -> None:
     """From foot contacts: FR with HL and FL with HR in phase, the two diagonals half a cycle apart."""
+    sim = footfall_sim
     result = _trial(trot, sim, seed=0, record=True)
     traj = result.trajectory
     assert traj is not None
@@ -63,7 +82,8 @@ def test_hand_tuned_trot_alternates_diagonal_pairs(sim: PyBulletSim, trot: GaitC
     assert abs(abs(np.angle(fr / fl)) - math.pi) < math.pi / 4
 
 
-def test_hand_tuned_pronk_jumps_with_all_feet_together(sim: PyBulletSim, pronk: GaitConfig) -> None:
+def test_hand_tuned_pronk_jumps_with_all_feet_together(footfall_sim: PyBulletSim, pronk: GaitConfig) -> None:
+    sim = footfall_sim
     falls = 0
     for seed in SEEDS:
         result = _trial(pronk, sim, seed, record=True)
