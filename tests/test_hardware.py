@@ -180,7 +180,10 @@ def test_a_dying_driver_gives_one_error_and_a_consistent_study(tmp_path: Path) -
     assert Counter(t.state for t in trials)[TrialState.RUNNING] == 0
     finished = {t.number: t.value for t in trials if t.state == TrialState.COMPLETE}
     lost = [t for t in trials if t.state == TrialState.FAIL]
-    assert len(finished) == 1 and len(lost) == 1 and lost[0].user_attrs["fault"] == "driver_lost"
+    # the driver dies at its 1,500th command: inside the second trial, or the third where a trial
+    # ended early (a fall on the default model); the trial it was running is the one lost
+    assert len(finished) >= 1 and len(lost) == 1 and lost[0].user_attrs["fault"] == "driver_lost"
+    assert lost[0].number == max(finished) + 1
     fresh = StubProcess()
     try:
         assert _optimize(fresh, db, 4).returncode == 0
