@@ -2,11 +2,13 @@
 
 ``save_checkpoint`` writes the pair (each file atomically); ``load_model`` and
 ``load_replay_buffer`` read them back for ``train-residual --resume``, ``evaluate --run`` and
-``load_run``. A file that is missing, empty, truncated, overwritten or not SB3's becomes one
-``ConfigError`` (``StudyError`` where it is a stored run's) that names the file once and says
-what to do, never a traceback. The files are handed to SB3 open, not by name: given a name,
-SB3 also tries it with ``.zip`` or ``.pkl`` appended, and its errors then name a file that
-never existed (``model-200.zip.zip``).
+``load_run``. Every learner (``bertctl.rl.learners``: sb3-contrib's or SBX's TQC and CrossQ)
+writes SB3's zip format; ``load_model`` loads it with the learner the caller names (the run's),
+or, given none, the one the file's ``data`` records. A file that is missing, empty, truncated,
+overwritten or not SB3's becomes one ``ConfigError`` (``StudyError`` where it is a stored run's)
+that names the file once and says what to do, never a traceback. The files are handed to SB3
+open, not by name: given a name, SB3 also tries it with ``.zip`` or ``.pkl`` appended, and its
+errors then name a file that never existed (``model-200.zip.zip``).
 """
 
 from __future__ import annotations
@@ -42,8 +44,10 @@ _UNREADABLE: tuple[type[BaseException], ...] = (
     zipfile.BadZipFile,
     zlib.error,
 )
-# SB3's model archive holds its class parameters (JSON) and the policy's weights
-_MODEL_ENTRIES = ("data", "policy.pth")
+# SB3's model archive holds its class parameters (JSON) and, for torch learners, the policy's
+# weights (an SBX model's are pickled inside ``data``)
+_DATA_ENTRY = "data"
+_TORCH_ENTRIES = (_DATA_ENTRY, "policy.pth")
 
 
 def save_checkpoint(model: Any, run_dir: Path) -> tuple[Path, Path]:
@@ -70,16 +74,20 @@ def load_model(
     label: str,
     advice: str,
     *,
+    learner: str | None = None,
     error: type[ConfigError] = StudyError,
     fits: Any = None,
     **load_kwargs: Any,
 ) -> Any:
-    """The TQC model saved in ``path`` (``TQC.load(file, **load_kwargs)``: ``env``, ``device``, ...).
+    """The model saved in ``path`` (``<learner's class>.load(file, **load_kwargs)``: ``env``,
+    ``device``, ...).
 
     Args:
         path: the model file.
         label: what it is, for the message (``run 3's model``).
         advice: what the user can do about a broken file (``restore it, or start a new run``).
+        learner: the learner that wrote it (``bertctl.rl.learners``; a run's
+            ``learner_of_config(run.config)``); None: the one the file records.
         error: the error to raise (``StudyError`` for a stored run's file).
         fits: an env whose observation and action spaces the model must have (a model loaded
             with ``env=`` is checked by SB3 itself).
@@ -88,22 +96,31 @@ def load_model(
         ConfigError (``error``): ``"<label> <path> <what is wrong>; <advice>"``: the file is
             missing or unreadable, empty, not a zip file, a damaged one, a zip file that is not
             an SB3 model (or a truncated one: SB3's weights are zip files inside it), a model
-            SB3 cannot load or another algorithm's, or one of another env's spaces.
+            of another learner than ``learner`` (or, with None, of none bertctl knows), one its
+            learner cannot load, or one of another env's spaces.
+        UnknownNameError: ``learner`` is no learner's name.
     """
-    from sb3_contrib import TQC
-    from sb3_contrib.tqc.policies import TQCPolicy
+    from bertctl.rl.learners import get_learner, learner_of_archive
 
     def fault(problem: str) -> ConfigError:
         return error(f"{label} {path} {problem}; {advice}")
 
+    expected = get_learner(learner) if learner is not None else None
     with _opened(path, fault) as handle:
         _check_archive(handle, fault)
+        written_by = learner_of_archive(handle)
+        if written_by is None:
+            wanted = f"a {expected.name} model" if expected else "a model of a bertctl learner"
+            raise fault(f"holds another algorithm's model (not {wanted})")
+        if expected is not None and written_by != expected.name:
+            raise fault(f"holds a {written_by} model, not {expected.name}'s")
+        found = get_learner(written_by)
+        _check_entries(handle, fault, () if found.is_jax else _TORCH_ENTRIES[1:])
+        cls = found.algorithm_class()
         try:
-            model = TQC.load(handle, **load_kwargs)
+            model = cls.load(handle, **load_kwargs)
         except _UNREADABLE as exc:
-            raise fault(f"cannot be loaded as a TQC model ({_reason(exc)})") from None
-    if not isinstance(model.policy, TQCPolicy):
-        raise fault(f"holds another algorithm's model (a {type(model.policy).__name__}, not TQC's)")
+            raise fault(f"cannot be loaded as a {found.name} model ({_reason(exc)})") from None
     if fits is not None and _spaces(model) != _spaces(fits):
         raise fault(
             f"is another env's model (observations {model.observation_space.shape}, actions "
@@ -135,20 +152,33 @@ def load_replay_buffer(
 
 
 def _check_archive(handle: IO[bytes], fault: Callable[[str], ConfigError]) -> None:
-    """The file must be a whole zip archive (every entry's checksum right) with SB3's entries."""
+    """The file must be a whole zip archive (every entry's checksum right) holding SB3's ``data``."""
     if not zipfile.is_zipfile(handle):
         raise fault("is not a zip file (truncated or overwritten)")
+    _check_entries(handle, fault, ())
     try:
         with zipfile.ZipFile(handle) as archive:
-            missing = [name for name in _MODEL_ENTRIES if name not in archive.namelist()]
-            damaged = None if missing else archive.testzip()
+            damaged = archive.testzip()
     except (zipfile.BadZipFile, zlib.error, EOFError, ValueError, NotImplementedError) as exc:
         raise fault(f"is a damaged zip file ({_reason(exc)})") from None
-    if missing:
-        raise fault(f"is truncated or not an SB3 model (it holds no {' or '.join(missing)})")
+    finally:
+        handle.seek(0)
     if damaged is not None:
         raise fault(f"is damaged (its entry {damaged} fails its checksum)")
-    handle.seek(0)
+
+
+def _check_entries(handle: IO[bytes], fault: Callable[[str], ConfigError], entries: tuple[str, ...]) -> None:
+    """The archive must hold ``data`` and ``entries`` (a torch learner's ``policy.pth``)."""
+    try:
+        with zipfile.ZipFile(handle) as archive:
+            names = archive.namelist()
+    except (zipfile.BadZipFile, zlib.error, EOFError, ValueError) as exc:
+        raise fault(f"is a damaged zip file ({_reason(exc)})") from None
+    finally:
+        handle.seek(0)
+    missing = [name for name in (_DATA_ENTRY, *entries) if name not in names]
+    if missing:
+        raise fault(f"is truncated or not an SB3 model (it holds no {' or '.join(missing)})")
 
 
 def _spaces(thing: Any) -> tuple[Any, Any]:

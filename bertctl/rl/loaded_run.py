@@ -7,6 +7,9 @@ rules, pushes). ``load_run`` needs nothing else: no database, no study, so a fol
 another machine still gives the policy and its env (the gait's study file, ``studies/<gait>.toml``,
 is read by name as the env always reads it).
 
+The model is loaded with the learner ``config.json`` names (``learner``: ``sb3-tqc``,
+``sbx-tqc``, ...; a folder written before bertctl stored it was trained with ``sb3-tqc``).
+
 A folder written before bertctl stored these fields is refused with a ``ConfigError`` that
 names what is missing: its run can still be evaluated from its database
 (``bertctl evaluate --run RUN``), whose row has them.
@@ -24,6 +27,7 @@ from bertctl.errors import ConfigError
 from bertctl.rl.checkpoint import load_model
 from bertctl.rl.env_spec import ENTRY_POINT, env_kwargs
 from bertctl.rl.folder import CONFIG_FILE
+from bertctl.rl.learners import learner_of_config
 from bertctl.rl.run_config import versions
 
 __all__ = ["REQUIRED_FIELDS", "LoadedRun", "load_run"]
@@ -41,8 +45,8 @@ class LoadedRun:
     """A run rebuilt from its folder. Use it in ``with`` (or call ``close()``) to close the env.
 
     Attributes:
-        model: the TQC learner of the run's last checkpoint: ``model.predict(obs,
-            deterministic=True)`` is the policy the final evaluation ran.
+        model: the model of the run's last checkpoint, of the run's learner (``learner``):
+            ``model.predict(obs, deterministic=True)`` is the policy the final evaluation ran.
         env: the env it trained on: ``gym.make(config["env"]["id"], **kwargs)`` (Gymnasium's
             wrappers around ``ResidualCpgEnv``; ``env.unwrapped.episode_result(seed)`` measures
             an episode as a trial).
@@ -61,6 +65,11 @@ class LoadedRun:
     def policy(self) -> Any:
         """The policy network (``model.policy``)."""
         return self.model.policy
+
+    @property
+    def learner(self) -> str:
+        """The learner that trained the run (``bertctl.rl.learners``: ``sb3-tqc``, ``sbx-tqc``, ...)."""
+        return learner_of_config(self.config)
 
     def close(self) -> None:
         """Close the env (and its simulator)."""
@@ -124,17 +133,23 @@ def _folder_config(folder: Path) -> dict[str, Any]:
 
 
 def _load_model(folder: Path, config: dict[str, Any], env: Any, device: str) -> Any:
-    """The TQC model of the file ``config.json`` names, checked to fit ``env``.
+    """The model of the file ``config.json`` names, loaded with the run's learner and checked
+    to fit ``env``.
 
     Raises:
-        ConfigError: no checkpoint yet, or a model file that is missing, broken or another env's.
+        ConfigError: no checkpoint yet, or a model file that is missing, broken, another
+            learner's or another env's.
+        UnknownNameError: a learner this bertctl does not know.
     """
     name = config["model"]
     if name is None:
         raise ConfigError(f"run folder {folder} has no checkpoint yet (no model file)")
     if not isinstance(name, str) or not name or Path(name).name != name:
         raise ConfigError(f'{folder / CONFIG_FILE}: "model" must name a file in the run folder, got {name!r}')
-    return load_model(folder / name, "the run's model", LOAD_ADVICE, error=ConfigError, fits=env, device=device)
+    learner = learner_of_config(config)
+    return load_model(
+        folder / name, "the run's model", LOAD_ADVICE, learner=learner, error=ConfigError, fits=env, device=device
+    )
 
 
 def _make_env(spec: dict[str, Any], push: bool | None) -> Any:

@@ -1,7 +1,8 @@
 """One episode of a stored RL policy, run again (``bertctl simulate --run RUN``); nothing is stored.
 
 The run's env is rebuilt from its stored spec (``bertctl.rl.env_spec``: gait, CPG, control rate,
-noise, trial rules and pushes as it trained), its policy loaded from its last checkpoint, and
+noise, trial rules and pushes as it trained), its policy loaded from its last checkpoint (with
+the learner the run recorded, ``bertctl.rl.learners``), and
 one episode of the deterministic policy runs on a seed: by default ``EVAL_SEED_BASE``, the seed
 of the first episode ``bertctl evaluate --run`` and the run's final evaluation store, so the
 replay shows that episode. It can be filmed (``.mp4``/``.gif``, as ``simulate --video`` films a
@@ -17,6 +18,7 @@ from typing import Any
 from bertctl.errors import ConfigError, StudyError
 from bertctl.rl.checkpoint import load_model
 from bertctl.rl.env_spec import env_kwargs, env_spec_of
+from bertctl.rl.learners import learner_of_config
 from bertctl.rl.policy_eval import PolicyEpisode, run_policy_episode
 from bertctl.rl.runs import get_run, opened_run_storage
 from bertctl.study.episodes import EVAL_SEED_BASE
@@ -89,7 +91,8 @@ def replay_policy(request: PolicyReplayRequest) -> PolicyReplay:
         raise StudyError(f"run {run.id} has no saved policy yet")
     env = _env(run, request)
     try:
-        model = load_model(Path(run.model_path), f"run {run.id}'s model", REPLAY_ADVICE, fits=env, device="cpu")
+        label, learner = f"run {run.id}'s model", learner_of_config(run.config)
+        model = load_model(Path(run.model_path), label, REPLAY_ADVICE, learner=learner, fits=env, device="cpu")
         episode, frames = _episode(model, env, request.seed, request.video, f"{run.name} {run.gait}")
     finally:
         env.close()
