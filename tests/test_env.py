@@ -31,21 +31,23 @@ def test_both_env_checkers_pass(env: ResidualCpgEnv) -> None:
 
 def test_spaces_and_an_episode_end_as_a_trial_does(env: ResidualCpgEnv) -> None:
     obs, _ = env.reset(seed=0)
-    assert obs.shape == (OBSERVATION_SIZE,) and env.action_space.shape == (8,)
+    # the authors' setting: the trot's diagonals share their offsets (4 actions), the pronk's not
+    actions = 4 if env.gait.pattern == "trot" else 8
+    assert obs.shape == (OBSERVATION_SIZE,) and env.action_space.shape == (actions,)
     steps, terminated, truncated = 0, False, False
     while not (terminated or truncated):
-        obs, reward, terminated, truncated, info = env.step(np.zeros(8, dtype=np.float32))
+        obs, reward, terminated, truncated, info = env.step(np.zeros(actions, dtype=np.float32))
         steps += 1
         assert np.isfinite(reward) and np.all(np.isfinite(obs))
         assert set(info["reward_terms"])
     assert truncated and info["termination"] == "timeout"
-    assert steps == 30  # 1 s at 30 Hz
+    assert steps == 30  # 1 s at 30 Hz: control at 60 Hz, the policy every 2 control periods
 
 
 def test_the_residual_changes_what_the_robot_does() -> None:
     """A public PMTG implementation shipped with its residual unused: here it must act."""
     runs = []
-    for action in (np.zeros(8), np.full(8, 1.0)):
+    for action in (np.zeros(4), np.full(4, 1.0)):
         env = ResidualCpgEnv("trot", load_gait("trot").hand_tuned, settings=TrialSettings(duration_s=0.5), noise=None)
         env.reset(seed=3)
         for _ in range(10):
@@ -95,7 +97,7 @@ def test_tqc_with_gsde_trains_on_the_env_for_64_steps() -> None:
         action, _ = model.predict(env.reset(seed=1)[0], deterministic=True)
     finally:
         env.close()
-    assert action.shape == (8,) and np.all(np.abs(action) <= 1.0)
+    assert action.shape == (4,) and np.all(np.abs(action) <= 1.0)  # the trot's front feet (x, z)
     assert model.num_timesteps == 64
 
 
@@ -104,7 +106,9 @@ def test_the_action_offsets_the_cpg_foot_targets_by_its_documented_scale() -> No
     from bertctl.core.kinematics import forward_kinematics
 
     trot = load_gait("trot")
-    env = ResidualCpgEnv(trot, trot.hand_tuned, settings=TrialSettings(duration_s=0.5), residual_scale_m=(0.02, 0.015))
+    env = ResidualCpgEnv(
+        trot, trot.hand_tuned, settings=TrialSettings(duration_s=0.5), residual_scale_m=(0.02, 0.015), symmetry="none"
+    )
     env.reset(seed=2)
     commanded, cpg_feet = [], []
     send = env.backend.command
@@ -189,7 +193,7 @@ def test_a_zero_residual_episode_is_the_trial_it_sits_on(trot) -> None:
     env.reset(seed=4)
     done = False
     while not done:
-        *_, terminated, truncated, _ = env.step(np.zeros(8, dtype=np.float32))
+        *_, terminated, truncated, _ = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
         done = terminated or truncated
     episode = env.episode_result(4)
     env.close()

@@ -60,3 +60,40 @@ def test_demo_json_reports_every_stage(tmp_path: Path) -> None:
     data = json.loads(proc.stdout)
     assert data["training"]["status"] == "finished" and data["training"]["steps_done"] == 120
     assert (tmp_path / "report" / "report.html").is_file()
+
+
+def _with_speeds(rl: tuple[float, float, float] | None, cpg: tuple[float, float, float], steps: int = 4000):
+    """A pipeline result whose main table holds these (mean, low, high) speeds over 3 episodes."""
+    from types import SimpleNamespace
+
+    from bertctl.core.stats import Estimate
+    from bertctl.report.tables import Cell
+
+    cells = {("Speed (m/s)", "CPG optimized"): Cell(estimate=Estimate(*cpg, n=3), episodes=3)}
+    if rl is not None:
+        cells["Speed (m/s)", "CPG+RL optimized"] = Cell(estimate=Estimate(*rl, n=3), episodes=3)
+    table = SimpleNamespace(title="trot, nominal", rows=["Speed (m/s)"], cells=cells)
+    return SimpleNamespace(report=SimpleNamespace(tables=[table]), training=SimpleNamespace(steps_done=steps))
+
+
+def test_the_demos_last_line_says_whether_cpg_rl_kept_up_with_its_cpg_and_why_not() -> None:
+    from bertctl.cli.pipeline import rl_verdict
+
+    assert rl_verdict(_with_speeds((0.44, 0.42, 0.46), (0.43, 0.41, 0.45))).startswith(
+        "CPG+RL 0.440 m/s is at or above"
+    )
+    close = rl_verdict(_with_speeds((0.42, 0.40, 0.44), (0.43, 0.41, 0.45)))
+    assert close.startswith("CPG+RL ended below the CPG it started from: 0.420 vs 0.430 m/s")
+    assert "within the 95% intervals of 3 episodes" in close and "4000 RL steps" in close
+    worse = rl_verdict(_with_speeds((0.30, 0.28, 0.32), (0.43, 0.41, 0.45), steps=8000))
+    assert "ended below" in worse and "within" not in worse and "after 8000 RL steps" in worse
+    assert rl_verdict(_with_speeds(None, (0.43, 0.41, 0.45))) is None  # no RL stage: no verdict
+
+
+def test_the_demo_trains_the_authors_preset_past_its_warm_up() -> None:
+    from bertctl.cli.pipeline import DEMO
+    from bertctl.rl import get_preset
+
+    preset = get_preset(DEMO.rl_preset)
+    assert DEMO.rl_preset == "authors" == PipelineRequest(gait="trot", trials=1, top=1, episodes=1).rl_preset
+    assert preset.zero_init_policy and DEMO.rl_steps >= 2 * preset.learning_starts

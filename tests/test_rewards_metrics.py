@@ -225,3 +225,53 @@ def test_kinetic_energy_zero_for_single_sample() -> None:
     """One sample has no velocity, so no kinetic energy."""
     energy = energies_j(np.array([0.0]), np.array([0.2]), np.zeros((1, 8)), 2.75, 2.5, np.zeros((1, 3)))
     np.testing.assert_array_equal(energy["kinetic_j"], [0.0])
+
+
+# -- the authors' RL rewards (custom_envs, CPGBertEnv.compute_reward), per policy step ------------
+def test_the_angular_cost_is_the_squared_mean_of_roll_and_yaw_rates_over_35_deg_per_s() -> None:
+    """c_ang = (mean(|w_roll|, |w_yaw|) / 35 deg/s)^2; the pitch rate is not penalised."""
+    from bertctl.core.rewards import angular_velocity_cost
+
+    w_max = math.radians(35.0)
+    assert angular_velocity_cost(np.array([0.3, 9.0, -0.5])) == pytest.approx(((0.3 + 0.5) / 2 / w_max) ** 2)
+    assert angular_velocity_cost(np.array([0.0, 5.0, 0.0])) == 0.0
+    assert angular_velocity_cost(np.array([w_max, 0.0, -w_max])) == pytest.approx(1.0)
+
+
+def test_the_speed_task_rewards_20_per_metre_less_the_angular_cost() -> None:
+    from bertctl.core.rewards import speed_task_reward
+
+    w_max = math.radians(35.0)
+    gyro = np.array([0.5 * w_max, 2.0, 0.5 * w_max])  # c_ang = 0.25
+    total, terms = speed_task_reward(0.012, gyro, terminal=False)
+    assert terms == pytest.approx({"distance": 0.24, "angular_velocity": -0.0025})
+    assert total == pytest.approx(0.24 - 0.0025)
+    backwards, _ = speed_task_reward(-0.01, np.zeros(3), terminal=False)
+    assert backwards == pytest.approx(-0.2)
+
+
+def test_the_speed_task_pays_no_distance_on_a_terminal_step() -> None:
+    """A fall's last step earns nothing for its distance ("to avoid encouraging aggressive
+    behavior"), but its angular cost still counts."""
+    from bertctl.core.rewards import speed_task_reward
+
+    gyro = np.array([1.0, 0.0, 0.0])
+    total, terms = speed_task_reward(0.05, gyro, terminal=True)
+    assert terms["distance"] == 0.0 and terms["angular_velocity"] < 0
+    assert total == terms["angular_velocity"] == speed_task_reward(0.0, gyro, terminal=False)[0]
+
+
+def test_the_balance_task_by_hand() -> None:
+    """r = (1 - c_ang) + (0.2 - 5 sqrt(dx^2 + dy^2) / 2.5 cm) + |dz / dt| / 0.1 m/s."""
+    from bertctl.core.rewards import balance_task_reward
+
+    w_max = math.radians(35.0)
+    displacement = np.array([0.003, -0.004, -0.01])  # 5 mm sideways drift, 1 cm down
+    total, terms = balance_task_reward(displacement, 1 / 30, np.array([0.0, 3.0, w_max]))
+    assert terms["angular_velocity"] == pytest.approx(1 - 0.25)
+    assert terms["drift"] == pytest.approx(0.2 - 5 * 0.005 / 0.025)
+    assert terms["z_velocity"] == pytest.approx(0.01 * 30 / 0.1)  # 0.3 m/s over 0.1 m/s
+    assert total == pytest.approx(sum(terms.values()))
+    still, terms = balance_task_reward(np.zeros(3), 0.0, np.zeros(3))  # no new tracking sample
+    assert terms == {"angular_velocity": 1.0, "drift": pytest.approx(0.2), "z_velocity": 0.0}
+    assert still == pytest.approx(1.2)

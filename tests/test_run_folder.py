@@ -91,7 +91,7 @@ def test_config_json_holds_what_rebuilds_the_env_and_the_buffer_is_gone(trained:
     config = json.loads((folder / "config.json").read_text())
     assert config["cpg_params"] == json.loads(run.cpg_params_json) == config["env"]["kwargs"]["params"]
     assert config["env"]["id"] == "bertctl/ResidualTrot-v0"
-    assert config["env"]["kwargs"]["control_hz"] == 30.0 and config["env"]["kwargs"]["push"] is None
+    assert config["env"]["kwargs"]["control_hz"] == 60.0 and config["env"]["kwargs"]["push"] is None
     assert (config["preset"]["name"], config["seed"], config["model"]) == ("smoke", 0, "model-300.zip")
     assert config["versions"]["sb3-contrib"] and config["versions"]["python"]
     assert (config["run_id"], config["checkpoint_step"], config["cpg_candidate"]) == (1, 300, run.cpg_candidate)
@@ -124,7 +124,7 @@ def test_bertctl_scalars_are_in_sb3s_event_file(trained: Path) -> None:
     accumulator.Reload()
     tags = set(accumulator.Tags()["scalars"])
     expected = {"bertctl/speed_mps", "bertctl/mean_ratio", "bertctl/fell", "bertctl/falls"}
-    assert expected | {"bertctl/reward/forward_velocity"} <= tags
+    assert expected | {"bertctl/reward/distance"} <= tags
     assert any(tag.startswith("train/") for tag in tags)  # SB3's own, in the same file
     speeds = accumulator.Scalars("bertctl/speed_mps")
     assert len(speeds) == len(accumulator.Scalars("bertctl/fell")) >= 1  # one point per finished episode

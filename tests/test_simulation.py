@@ -5,12 +5,11 @@ Every figure here comes from running the PyBullet model; nothing is a stored con
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-
 import json
 import math
 import subprocess
 import sys
+from collections.abc import Iterator
 from dataclasses import replace
 
 import numpy as np

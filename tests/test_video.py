@@ -135,7 +135,7 @@ def test_the_env_renders_rgb_array_frames_of_the_episode() -> None:
         env.reset(seed=0)
         first = env.render()
         for _ in range(5):
-            env.step(np.zeros(8, dtype=np.float32))
+            env.step(np.zeros(env.action_space.shape, dtype=np.float32))
         later = env.render()
         assert isinstance(first, np.ndarray) and first.shape == (360, 480, 3) and first.dtype == np.uint8
         assert isinstance(later, np.ndarray) and not np.array_equal(first, later)

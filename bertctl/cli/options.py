@@ -28,6 +28,7 @@ __all__ = [
     "JobsOpt",
     "JsonOpt",
     "KeepBufferOpt",
+    "LearnerOpt",
     "ModelOpt",
     "PresetOpt",
     "ReportDirOpt",
@@ -100,7 +101,8 @@ StiffnessOpt = Annotated[
 
 # RL training: train-residual and train-scratch.
 PresetOpt = Annotated[
-    str | None, typer.Option(help="TQC settings: zoo, cpu-light, scratch or smoke (bertctl presets lists them).")
+    str | None,
+    typer.Option(help="TQC settings: authors, zoo, zoo-residual, cpu-light, scratch or smoke (bertctl presets)."),
 ]
 StepsOpt = Annotated[int, typer.Option(help="Environment steps in total.")]
 ResumeOpt = Annotated[
@@ -109,9 +111,22 @@ ResumeOpt = Annotated[
 EvalEpisodesOpt = Annotated[int, typer.Option(help="Episodes of the final evaluation (deterministic policy).")]
 CheckpointOpt = Annotated[int, typer.Option(help="Steps between checkpoints (model and replay buffer).")]
 ThreadsOpt = Annotated[int | None, typer.Option(help="torch CPU threads (default: torch's choice).")]
-ControlOpt = Annotated[float, typer.Option(help="The policy's rate (Hz), in training and evaluation.")]
+ControlOpt = Annotated[
+    float,
+    typer.Option(
+        help="Control rate (Hz): the policy acts every 2nd control period in training (30 Hz) "
+        "and every one in evaluation (60 Hz)."
+    ),
+]
 TrainPushOpt = Annotated[bool, typer.Option("--pushes", help="Random lateral pushes in training and evaluation.")]
 DeviceOpt = Annotated[str, typer.Option(help="torch device: auto, cpu or cuda.")]
+LearnerOpt = Annotated[
+    str,
+    typer.Option(
+        help="The RL library: sb3-tqc (sb3-contrib's TQC), sbx-tqc or sbx-crossq (SBX, JAX: pip install -e .[sbx]), "
+        "sb3-crossq; see docs/rl.md."
+    ),
+]
 KeepBufferOpt = Annotated[
     bool,
     typer.Option(

@@ -5,6 +5,11 @@ either picks up where it stopped: optimize tops the study up to its trial budget
 each candidate up to its episode count, the residual RL run is reused when one with the same
 settings finished (and resumed when one was interrupted), and the report is redrawn from what
 is stored.
+
+The RL stage trains on the authors' setting (``authors`` preset: the policy starts as the CPG
+alone and warms up for 1,200 steps with gSDE around it), so that a short stage cannot undo the
+CPG it sits on; ``rl_verdict`` is the demo's last line, saying whether CPG+RL ended at or above
+that CPG, and why not where it did not.
 """
 
 from __future__ import annotations
@@ -28,9 +33,17 @@ from bertctl.optimize import (
 )
 from bertctl.report import ReportRequest, ReportResult, build_report
 from bertctl.rl import TrainRequest, TrainResult, find_run, get_preset, train
+from bertctl.rl.request import DEFAULT_PRESETS
 from bertctl.robot.factory import model_of
 
-__all__ = ["DEMO", "PipelineRequest", "PipelineResult", "paper_request", "run_pipeline"]
+__all__ = ["DEMO", "PipelineRequest", "PipelineResult", "paper_request", "rl_verdict", "run_pipeline"]
+
+_SPEED_ROW = "Speed (m/s)"
+_CPG, _CPG_RL = "CPG optimized", "CPG+RL optimized"
+
+
+# the demo's RL stage: about 2 minutes of training on 2 cores, past the 1,200-step warm-up
+DEMO_RL_STEPS = 4_000
 
 
 @dataclass(frozen=True)
@@ -48,22 +61,28 @@ class PipelineRequest:
     out: Path = Path("report")
     command_line: str = ""
     rl_steps: int = 0  # 0: no RL stage
-    rl_preset: str = "zoo"
+    rl_preset: str = DEFAULT_PRESETS["residual"]
+    # torch's threads in the RL stage: one. Its nets are small, and torch's default (a thread per
+    # core) is ruinous on a shared machine: on 2 cores with other work running, `authors` learned
+    # at 1.7 env steps/s with 2 threads and at 30 with 1 (docs/rl.md)
+    rl_torch_threads: int | None = 1
     model: str | None = None  # the robot model of a new study (None: the study's, else the default)
 
     def __post_init__(self) -> None:
         if self.rl_steps < 0:
             raise ConfigError(f"--rl-steps must be 0 (no RL stage) or more, got {self.rl_steps}")
         get_preset(self.rl_preset)  # an unknown preset fails before any stage runs
+        if self.rl_torch_threads is not None and self.rl_torch_threads < 1:
+            raise ConfigError(f"the RL stage's torch threads must be at least 1, got {self.rl_torch_threads}")
         if self.model is not None:
             model_of(self.model)  # so does a bad model
 
 
 DEMO = PipelineRequest(
-    gait="trot", trials=40, top=5, episodes=3, study="demo-trot", rl_steps=8_000, rl_preset="cpu-light"
+    gait="trot", trials=40, top=5, episodes=3, study="demo-trot", rl_steps=DEMO_RL_STEPS, rl_preset="authors"
 )
 """``bertctl demo``: the trot on a small budget, in study demo-trot, with a short residual run on the
-CPU-light preset (a demonstration of the pipeline; the paper's RL budget is 100k steps)."""
+authors' preset (a demonstration of the pipeline; the paper's RL budget is 100k steps)."""
 
 
 def paper_request(gait: str, **options: Any) -> PipelineRequest:
@@ -160,6 +179,7 @@ def _train_residual(
         seed=request.seed,
         preset=request.rl_preset,
         eval_episodes=request.episodes,  # as many as each CPG candidate gets
+        torch_threads=request.rl_torch_threads,
         command_line=request.command_line,
         model=request.model,
     )
@@ -169,3 +189,27 @@ def _train_residual(
     if found is not None and found["checkpoint_step"] > 0:
         return train(replace(wanted, resume=found["id"]), on_step, on_episode)
     return train(wanted, on_step, on_episode)
+
+
+def rl_verdict(result: PipelineResult) -> str | None:
+    """One line: whether CPG+RL's mean speed ended at or above the optimized CPG's it trained on
+    (the same evaluation seeds), and why not where it did not. None without both cells (no RL
+    stage, or a gait whose table has no speed row)."""
+    table = next((t for t in result.report.tables if "push" not in t.title), None)
+    if table is None or _SPEED_ROW not in table.rows:
+        return None
+    rl, cpg = table.cells.get((_SPEED_ROW, _CPG_RL)), table.cells.get((_SPEED_ROW, _CPG))
+    if rl is None or cpg is None or rl.estimate is None or cpg.estimate is None or not rl.episodes:
+        return None
+    ours, base = rl.estimate, cpg.estimate
+    if ours.mean >= base.mean:
+        return f"CPG+RL {ours.mean:.3f} m/s is at or above the CPG it started from ({base.mean:.3f} m/s)."
+    steps = result.training.steps_done if result.training is not None else None
+    budget = f"{steps} RL steps" if steps is not None else "its RL steps"
+    below = f"CPG+RL ended below the CPG it started from: {ours.mean:.3f} vs {base.mean:.3f} m/s"
+    paper = "the paper trained about 100k steps (train-residual --steps 100000)"
+    if ours.high >= base.low:
+        return f"{below}, within the 95% intervals of {ours.n} episodes: not a measured loss after {budget}; {paper}."
+    return (
+        f"{below}: after {budget} the learned residual (it started at zero, the CPG alone) still costs speed; {paper}."
+    )

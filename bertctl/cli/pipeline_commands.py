@@ -10,7 +10,7 @@ import typer
 
 from bertctl.cli.options import JobsOpt, JsonOpt, ModelOpt, ReportDirOpt, StorageOpt, command_line, default_of
 from bertctl.cli.output import print_json, stderr, stdout
-from bertctl.cli.pipeline import DEMO, PipelineRequest, PipelineResult, paper_request, run_pipeline
+from bertctl.cli.pipeline import DEMO, PipelineRequest, PipelineResult, paper_request, rl_verdict, run_pipeline
 from bertctl.cli.progress import progress_display
 from bertctl.cli.render import short_path
 from bertctl.cli.summaries import evaluation_table, pipeline_lines
@@ -40,9 +40,10 @@ def demo(
     """The main job: the whole pipeline on the trot, on a small budget.
 
     It optimizes the trot (study demo-trot, 2 processes), re-evaluates the 5 best trials and the
-    hand-tuned gait, trains a short residual policy on the optimized CPG, compares them and
-    writes the report. The RL stage demonstrates the pipeline at 8000 steps; the paper's budget
-    is train-residual --steps 100000.
+    hand-tuned gait, trains a short residual policy on the optimized CPG (the authors' setting:
+    it starts as the CPG alone), compares them and writes the report. The RL stage demonstrates
+    the pipeline at 4000 steps; the paper's budget is train-residual --steps 100000. The last
+    line says whether CPG+RL ended at or above the CPG, and why not.
 
     Example: bertctl demo --trials 40
     """
@@ -101,9 +102,11 @@ def _show(result: PipelineResult, as_json: bool) -> None:
                 "evaluation": result.evaluation.as_dict(),
                 "report": result.report.as_dict(),
                 "training": result.training.as_dict() if result.training else None,
+                "rl_verdict": rl_verdict(result),
             }
         )
         return
     stdout.print(evaluation_table(result.evaluation.as_dict()))
-    for line in pipeline_lines(result):
+    verdict = rl_verdict(result)
+    for line in [*pipeline_lines(result), *([verdict] if verdict else [])]:
         stdout.print(line, highlight=False, soft_wrap=True)

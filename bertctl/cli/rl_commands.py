@@ -25,6 +25,7 @@ from bertctl.cli.options import (
     GaitArg,
     JsonOpt,
     KeepBufferOpt,
+    LearnerOpt,
     ModelOpt,
     PresetOpt,
     StepsOpt,
@@ -104,11 +105,12 @@ def train_residual(
     pushes: TrainPushOpt = default_of(TrainRequest, "pushes"),
     torch_threads: ThreadsOpt = None,
     device: DeviceOpt = default_of(TrainRequest, "device"),
+    learner: LearnerOpt = default_of(TrainRequest, "learner"),
     keep_replay_buffer: KeepBufferOpt = default_of(TrainRequest, "keep_replay_buffer"),
     model: ModelOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
-    """Learn residual foot offsets on top of a CPG with TQC + gSDE (default preset: the RL Zoo's).
+    """Learn residual foot offsets on top of a CPG with TQC + gSDE (default preset: authors, the Zoo's TQC for bert).
 
     The run, its learning curve and its artefacts are kept in the study; it ends with an
     evaluation of the deterministic policy. Ctrl-C saves a checkpoint and exits 130. The run
@@ -139,11 +141,12 @@ def train_scratch(
     pushes: TrainPushOpt = default_of(TrainRequest, "pushes"),
     torch_threads: ThreadsOpt = None,
     device: DeviceOpt = default_of(TrainRequest, "device"),
+    learner: LearnerOpt = default_of(TrainRequest, "learner"),
     keep_replay_buffer: KeepBufferOpt = default_of(TrainRequest, "keep_replay_buffer"),
     model: ModelOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
-    """Train the RL baseline without a CPG: TQC whose actions are foot targets.
+    """Train the RL baseline without a CPG: TQC, with DroQ's regularised critics, whose actions are foot targets.
 
     The foot targets lie in the CPG's workspace; the default preset, scratch, takes 10 gradient
     steps per environment step. --seeds and --n-jobs as for train-residual.

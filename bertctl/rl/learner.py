@@ -21,10 +21,11 @@ __all__ = ["RESUME_ADVICE", "check_checkpoint", "make_env", "make_learner"]
 RESUME_ADVICE = "restore the run folder's checkpoint, or start a new run (this one stays interrupted)"
 
 
-def make_env(run: RlRun, *, push: bool | None = None) -> Any:
-    """The run's environment, as it trained, from its env spec (``push`` overrides whether
-    episodes are pushed)."""
-    return make_spec_env(env_spec_of(run), push=push)
+def make_env(run: RlRun, *, push: bool | None = None, training: bool = False) -> Any:
+    """The run's environment from its env spec: as its policy is evaluated, or with
+    ``training`` as it trains (the action repeat differs: ``bertctl.rl.env_spec``); ``push``
+    overrides whether episodes are pushed."""
+    return make_spec_env(env_spec_of(run), push=push, training=training)
 
 
 def make_learner(run: RlRun, env: Any, preset: RlPreset, device: str, resume: bool) -> Any:
@@ -35,32 +36,26 @@ def make_learner(run: RlRun, env: Any, preset: RlPreset, device: str, resume: bo
         StudyError: a resumed checkpoint's file is missing or broken, or its buffer does not
             match its model (the message names the file).
     """
-    from sb3_contrib import TQC
+    from bertctl.rl.learners import build_model, learner_of_config
 
     tb = run.tensorboard_dir
+    learner = learner_of_config(run.config)
     if resume:
         model = load_model(
-            Path(run.model_path), f"run {run.id}'s model", RESUME_ADVICE, env=env, device=device, tensorboard_log=tb
+            Path(run.model_path),
+            f"run {run.id}'s model",
+            RESUME_ADVICE,
+            learner=learner,
+            env=env,
+            device=device,
+            tensorboard_log=tb,
         )
         buffer_path = Path(run.replay_buffer_path)
         load_replay_buffer(model, buffer_path, f"run {run.id}'s replay buffer", RESUME_ADVICE)
         check_checkpoint(model, run)
         return model
-    model = TQC("MlpPolicy", env, seed=run.seed, device=device, tensorboard_log=tb, verbose=0, **preset.tqc_kwargs())
-    if preset.zero_init_policy:
-        _zero_policy_output(model)
-    return model
-
-
-def _zero_policy_output(model: Any) -> None:
-    """Zero the actor's output layer: the first policy adds no residual (the CPG alone)."""
-    import torch
-
-    mu = model.actor.mu
-    layer = mu[0] if isinstance(mu, torch.nn.Sequential) else mu
-    with torch.no_grad():
-        layer.weight.zero_()
-        layer.bias.zero_()
+    # a new model of the run's learner (bertctl.rl.learners; zero-initialised where the preset says)
+    return build_model(learner, env, preset, seed=run.seed, device=device, tensorboard_log=tb)
 
 
 def check_checkpoint(model: Any, run: RlRun) -> None:

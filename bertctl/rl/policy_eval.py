@@ -2,7 +2,10 @@
 
 Each episode becomes a row of ``bertctl_episodes`` (``bertctl.study.episodes.store_episode``):
 candidate ``run-<id>`` (``run-<id>@push`` with pushes), on the evaluation seeds of
-``bertctl evaluate``, so that the report compares a policy with the CPG it sits on. A finished
+``bertctl evaluate``, so that the report compares a policy with the CPG it sits on. The policy
+acts at the run's evaluation rate (its env spec's ``eval_action_repeat``: 60 Hz for a run of the
+authors' setting, trained at 30 Hz, as the paper evaluated; an older run at the rate it trained
+at). A finished
 run is evaluated at its end (``top_up_evaluation``); ``evaluate_stored_run`` adds episodes
 later, and evaluates an unfinished run's checkpoint apart from any final evaluation. Besides the
 trial's measures, an episode's ``metrics_json`` holds its return (``episode_return``: the sum of

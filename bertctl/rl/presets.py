@@ -1,13 +1,18 @@
 """Named TQC hyper-parameter sets for ``train-residual`` and ``train-scratch`` (plain data).
 
+``authors`` (train-residual's default) is the RL Zoo's TQC entry for the authors' simulated
+bert (``WalkingBertSim-v1`` in rl-baselines3-zoo's ``hyperparams/tqc.yml``): [256, 256] nets,
+learning from step 1,200, gSDE resampled every 4 steps and used during the warm-up too, and
+the residual's convention that the first policy is the CPG alone (its output layer zeroed).
 ``zoo`` is the RL Zoo's tuned setting for PyBullet robots, which the paper started from.
 ``cpu-light`` trades some sample efficiency for about twice the speed on a laptop CPU.
-``scratch`` is the RL-from-scratch baseline of Smith et al. (2022): the Zoo's setting with a
-high update-to-data ratio (10 gradient steps per environment step). ``zoo-residual`` is the
-Zoo's setting with two conventions of residual RL: the policy starts at a zero residual (its
-output layer zeroed, so the first policy is the CPG alone) and the warm-up explores with gSDE
-around it instead of uniform random actions. ``smoke`` is for tests only: tiny networks,
-learning from the 100th step; its results mean nothing.
+``scratch`` is the RL-from-scratch baseline of Smith et al. (2022): a high update-to-data ratio
+(10 gradient steps per environment step) with DroQ's regularised critics (dropout 0.01 and
+layer normalisation after each hidden layer, ``bertctl.rl.droq``), the authors' [256, 256] nets.
+``zoo-residual`` is the Zoo's setting with two conventions of residual RL: the policy starts at
+a zero residual and the warm-up explores with gSDE around it instead of uniform random actions.
+``smoke`` is for tests only: tiny networks, learning from the 100th step; its results mean
+nothing. Sources for every value: docs/rl.md.
 """
 
 from __future__ import annotations
@@ -39,7 +44,10 @@ class RlPreset:
     log_std_init: float = -3.0
     net_arch: tuple[int, ...] = (400, 300)
     use_sde_at_warmup: bool = False
+    sde_sample_freq: int = -1  # SB3's default: new gSDE noise at each rollout only
     zero_init_policy: bool = False  # applied by learner.make_learner to a new model
+    critic_dropout: float = 0.0  # DroQ: dropout after each hidden layer of the critics
+    critic_layer_norm: bool = False  # DroQ: layer normalisation after each hidden layer
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -47,8 +55,25 @@ class RlPreset:
         """Gradient steps per environment step (the update-to-data ratio)."""
         return self.gradient_steps / self.train_freq
 
+    @property
+    def regularised_critic(self) -> bool:
+        """Whether the critics are DroQ's (dropout or layer normalisation)."""
+        return self.critic_dropout > 0 or self.critic_layer_norm
+
+    def policy(self) -> Any:
+        """TQC's policy: ``"MlpPolicy"``, or with a regularised critic the DroQ policy class
+        (``bertctl.rl.droq.DroQPolicy``, imported here: it imports torch)."""
+        if not self.regularised_critic:
+            return "MlpPolicy"
+        from bertctl.rl.droq import DroQPolicy
+
+        return DroQPolicy
+
     def tqc_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments for ``sb3_contrib.TQC``."""
+        """Keyword arguments for ``sb3_contrib.TQC`` (its policy: ``policy()``)."""
+        policy_kwargs: dict[str, Any] = {"log_std_init": self.log_std_init, "net_arch": list(self.net_arch)}
+        if self.regularised_critic:
+            policy_kwargs |= {"dropout_rate": self.critic_dropout, "layer_norm": self.critic_layer_norm}
         return {
             "learning_rate": self.learning_rate,
             "buffer_size": self.buffer_size,
@@ -61,7 +86,8 @@ class RlPreset:
             "ent_coef": self.ent_coef,
             "use_sde": self.use_sde,
             "use_sde_at_warmup": self.use_sde_at_warmup,
-            "policy_kwargs": {"log_std_init": self.log_std_init, "net_arch": list(self.net_arch)},
+            "sde_sample_freq": self.sde_sample_freq,
+            "policy_kwargs": policy_kwargs,
             **self.extra,
         }
 
@@ -75,6 +101,16 @@ class RlPreset:
 PRESETS: dict[str, RlPreset] = {
     p.name: p
     for p in (
+        RlPreset(
+            "authors",
+            "the RL Zoo's TQC for the authors' bert: [256, 256], learning from step 1200, gSDE in "
+            "the warm-up, resampled every 4 steps; the policy starts at zero residual",
+            net_arch=(256, 256),
+            learning_starts=1_200,
+            use_sde_at_warmup=True,
+            sde_sample_freq=4,
+            zero_init_policy=True,
+        ),
         RlPreset("zoo", "RL Zoo's tuned TQC for PyBullet robots (the paper's starting point)"),
         RlPreset(
             "zoo-residual",
@@ -91,9 +127,13 @@ PRESETS: dict[str, RlPreset] = {
         ),
         RlPreset(
             "scratch",
-            "the Zoo's setting at 10 gradient steps per env step (Smith et al. 2022)",
+            "10 gradient steps per env step with DroQ's critics (dropout 0.01, layer norm; Smith "
+            "et al. 2022), [256, 256]",
+            net_arch=(256, 256),
             train_freq=1,
             gradient_steps=10,
+            critic_dropout=0.01,
+            critic_layer_norm=True,
         ),
         RlPreset(
             "smoke",

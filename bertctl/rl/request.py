@@ -9,27 +9,61 @@ from dataclasses import dataclass
 
 from bertctl.core.param_set import is_param_file
 from bertctl.errors import ConfigError
+from bertctl.rl.learners import DEFAULT_LEARNER, get_learner
 from bertctl.rl.presets import get_preset
 from bertctl.robot.factory import ModelSpec, model_of
 
 __all__ = [
+    "ACTION_REPEAT",
     "CONTROL_HZ",
     "CONTROL_HZ_RANGE",
+    "DEFAULT_PRESETS",
+    "EVAL_ACTION_REPEAT",
     "KINDS",
+    "MAX_ACTION_REPEAT",
     "MAX_STEPS",
     "RESIDUAL_SCALE_M",
+    "REWARD",
+    "REWARDS",
+    "SYMMETRIES",
     "TrainRequest",
+    "default_symmetry",
     "is_trial_number",
 ]
 
 KINDS = ("residual", "scratch")
 MAX_STEPS = 100_000_000
-# The policy's rate and the residual's scale (paper: 30 Hz, 2 cm per axis), the defaults of
-# training and of ``bertctl.rl.env.ResidualCpgEnv`` alike; the rate's bounds are the env's too.
-CONTROL_HZ = 30.0
+# The authors' setting (their gym package ``custom_envs``, env ``BertTrotSpeed-v1`` and
+# ``BertPronk-v1``; sources in docs/rl.md), the defaults of training and of
+# ``bertctl.rl.env.ResidualCpgEnv`` alike: control at 60 Hz ("capped at 60Hz because of the
+# tracking system"), the policy acting every ACTION_REPEAT control periods in training (30 Hz)
+# and every one in evaluation (the paper: trained at 30 Hz, evaluated at 60 Hz), a residual of
+# at most 4 mm per axis (``max_offset`` 0.004 m), the trot's diagonals sharing their offsets, and
+# the authors' RL rewards. The rate's bounds are the env's too.
+CONTROL_HZ = 60.0
 CONTROL_HZ_RANGE = (1.0, 200.0)
-RESIDUAL_SCALE_M = 0.02
+ACTION_REPEAT = 2
+EVAL_ACTION_REPEAT = 1
+MAX_ACTION_REPEAT = 100
+RESIDUAL_SCALE_M = 0.004
+# ``authors``: the authors' RL rewards (``bertctl.core.rewards.speed_task_reward`` and
+# ``balance_task_reward``); ``objective``: the optimization's task reward over the step (what
+# bertctl trained on before, and what a run stored without a reward kind ran on).
+REWARDS = ("authors", "objective")
+REWARD = "authors"
+# ``auto``: the authors' symmetry for the gait (``default_symmetry``); ``trot``: 4 actions, the
+# front feet's offsets mirrored onto the hind diagonal; ``none``: 8 actions, one offset per foot.
+SYMMETRIES = ("auto", "none", "trot")
+# the preset a run of each kind gets when none is asked
+DEFAULT_PRESETS = {"residual": "authors", "scratch": "scratch"}
 _MAX_TRIAL_DIGITS = 9
+
+
+def default_symmetry(pattern: str, cpg: bool) -> str:
+    """The authors' action symmetry for a gait pattern: ``trot`` for the trot with a CPG
+    (``BertTrotSpeed-v1``: ``symmetry="trot"``), ``none`` otherwise (``BertPronk-v1``:
+    ``symmetry=None``; the RL-from-scratch baseline gets no gait prior)."""
+    return "trot" if cpg and pattern == "trot" else "none"
 
 
 def is_trial_number(text: str) -> bool:
@@ -50,7 +84,10 @@ class TrainRequest:
         gait: scratch runs: the gait (its study is the gait's name unless ``study`` is given).
         steps: environment steps in total (a resumed run keeps its own target).
         checkpoint_every: steps between checkpoints (model and replay buffer).
-        control_hz: the policy's rate in training and evaluation.
+        control_hz: the control rate: the policy acts every ``ACTION_REPEAT`` control periods
+            in training and every ``EVAL_ACTION_REPEAT`` in evaluation (the defaults: 30 Hz and
+            60 Hz).
+        residual_scale_m: the largest foot offset per axis an action of 1 means (m).
         pushes: lateral pushes in training and in the final evaluation.
         resume: continue this interrupted run instead of starting one.
         torch_threads: torch's CPU threads (default: torch's choice).
@@ -77,11 +114,13 @@ class TrainRequest:
     resume: int | None = None
     torch_threads: int | None = None
     device: str = "auto"
+    learner: str = DEFAULT_LEARNER
     keep_replay_buffer: bool = False
     command_line: str = ""
     model: ModelSpec = None
 
     def __post_init__(self) -> None:
+        get_learner(self.learner)  # an unknown learner: one line, exit 2
         if self.kind not in KINDS:
             raise ConfigError(f"unknown run kind {self.kind!r}; known: {', '.join(KINDS)}")
         if not 1 <= self.steps <= MAX_STEPS:
@@ -109,5 +148,6 @@ class TrainRequest:
 
     @property
     def preset_name(self) -> str:
-        """The preset: as given, else ``zoo`` for residual runs and ``scratch`` for scratch runs."""
-        return self.preset or ("zoo" if self.kind == "residual" else "scratch")
+        """The preset: as given, else ``authors`` for residual runs and ``scratch`` for scratch
+        runs (``DEFAULT_PRESETS``)."""
+        return self.preset or DEFAULT_PRESETS[self.kind]

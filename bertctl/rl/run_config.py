@@ -197,6 +197,7 @@ def run_config(
         "study": study,
         "gait": gait,
         "preset": preset.as_dict(),
+        "learner": request.learner,
         "steps": request.steps,
         "seed": request.seed,
         "control_hz": request.control_hz,

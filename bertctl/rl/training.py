@@ -196,7 +196,7 @@ def _learn(engine: sa.Engine, run: RlRun, resume: bool, tracker: Tracker) -> int
     model = None
     env = None
     try:
-        env = Monitor(EpisodeMeasure(make_env(run)))
+        env = Monitor(EpisodeMeasure(make_env(run, training=True)))
         if run.checkpoint_step < run.steps_target:
             model = make_learner(run, env, preset, run.config.get("device", "auto"), resume)
             start_step = model.num_timesteps
