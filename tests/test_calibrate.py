@@ -140,8 +140,6 @@ def test_the_paper_targets_are_the_hand_tuned_gaits() -> None:
         "trot/hand-tuned mean_ratio": 1.4,
         "pronk/hand-tuned max_height_gain_m": 0.073,  # paper, Table II
         "pronk/hand-tuned mean_ratio": 2.9,
-        "trot/hand-tuned min_foot_lift_share": 0.2,  # every foot lifts: a trot, not a limp
-        "pronk/hand-tuned min_foot_lift_share": 0.5,
     }
     assert targets.model_values({})["cpg_clock_scale"] == 0.9  # the authors' loop
     assert len(targets.runs()) == 2  # each gait's trials serve both of its targets

@@ -208,3 +208,29 @@ def test_unknown_gait_name_is_unknown_name_error(name: str, tmp_path: Path) -> N
         load_gait(name)
     with pytest.raises(UnknownNameError):
         load_gait(name, directory=tmp_path)
+
+
+def test_a_gait_starts_where_its_study_file_says() -> None:
+    """The pronk jumps in place from the treadmill's centre (studies/pronk.toml); the trot, with no
+    start_x_m, from the backend's default near the rear end. Checked on the fake robot."""
+    from bertctl.robot.fake_backend import FakeBackend
+    from bertctl.robot.trial import run_trial
+
+    pronk, trot = load_gait("pronk"), load_gait("trot")
+    assert pronk.start_x_m == 0.0 and trot.start_x_m is None
+    backend = FakeBackend()
+    starts = {}
+    for gait in (pronk, trot):
+        result = run_trial(gait, gait.hand_tuned, backend, seed=0, record=True)
+        starts[gait.name] = float(np.asarray(result.trajectory["tracking_position_m"])[0, 0])
+    assert abs(starts["pronk"]) < 0.02  # the placement noise is +-1 cm
+    assert starts["trot"] == pytest.approx(backend.settings.start_x_m, abs=0.02)
+
+
+@pytest.mark.parametrize("value", ["'0'", "true", "2.0", "-1.5", "nan"])
+def test_a_start_off_the_treadmill_is_refused(tmp_path, value: str) -> None:
+    text = (studies_dir() / "pronk.toml").read_text().replace("start_x_m = 0.0", f"start_x_m = {value}")
+    path = tmp_path / "pronk.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match="start_x_m"):
+        parse_gait("pronk", tomllib.loads(text), path)

@@ -304,7 +304,7 @@ def test_zoo_residual_starts_at_the_cpg_alone() -> None:
 
     from bertctl.core.config import load_gait
     from bertctl.rl.env import ResidualCpgEnv
-    from bertctl.rl.learner import _zero_policy_output
+    from bertctl.rl.learners import build_model
     from bertctl.rl.presets import get_preset
 
     env = ResidualCpgEnv("trot", load_gait("trot").hand_tuned)
@@ -312,9 +312,8 @@ def test_zoo_residual_starts_at_the_cpg_alone() -> None:
     actions = {}
     for name in ("zoo", "zoo-residual"):
         preset = replace(get_preset(name), buffer_size=1000)
-        model = TQC("MlpPolicy", env, seed=0, device="cpu", **preset.tqc_kwargs())
-        if preset.zero_init_policy:
-            _zero_policy_output(model)
+        model = build_model("sb3-tqc", env, preset, seed=0, device="cpu")  # zero-init where the preset says
+        assert isinstance(model, TQC)
         actions[name] = model.predict(obs, deterministic=True)[0]
     env.close()
     assert np.all(actions["zoo-residual"] == 0.0) and np.any(actions["zoo"] != 0.0)

@@ -43,7 +43,6 @@ from bertctl.cli.render import add_column, fmt, new_table
 from bertctl.cli.summaries import training_table
 from bertctl.errors import ConfigError
 from bertctl.rl import PRESETS, TrainRequest, list_runs, train
-from bertctl.rl.request import is_trial_number
 
 __all__ = ["presets", "runs", "train_residual", "train_scratch"]
 
@@ -197,7 +196,7 @@ def _train(kind: str, as_json: bool, seed: int | None, seeds: str | None, n_jobs
     if resume is not None and seeds is not None:
         raise ConfigError("--resume continues the seeds of its run or group; leave out --seeds")
     group = resume if resume is not None and is_group_name(resume) else None
-    if resume is not None and group is None and not is_trial_number(resume):
+    if resume is not None and group is None and not (resume.isascii() and resume.isdigit()):
         raise ConfigError(f"--resume takes a run id or a seed group's name (seeds-...), got {resume!r}")
     chosen = parse_seeds(seeds) if seeds is not None else None
     request = TrainRequest(

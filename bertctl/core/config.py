@@ -54,6 +54,8 @@ class GaitConfig:
         pronk_weights: the reward weights (used by ``pronk_reward``; also reported for trot).
         search_space: what ``bertctl optimize`` searches; holds the hand-tuned parameters.
         paper_trials: the paper's optimization budget for the gait (the default ``--trials``).
+        start_x_m: where along the treadmill (from its centre, m) the gait's trials start; None:
+            the backend's default, 0.2 m from the rear end, for gaits that move forward.
         source: the file it came from.
         param_sets: the file's named parameter sets (``[param_sets.NAME]``, each all five
             parameters), besides ``hand-tuned``; ``named_params`` looks one up.
@@ -69,6 +71,7 @@ class GaitConfig:
     paper_trials: int
     source: Path
     param_sets: dict[str, CpgParams] = field(default_factory=dict, hash=False)
+    start_x_m: float | None = None
 
     @property
     def metric_name(self) -> str:
@@ -142,7 +145,12 @@ def parse_gait(name: str, data: dict[str, Any], source: Path) -> GaitConfig:
     unknown = sorted(set(data) - _TOP_KEYS)
     if unknown:
         raise ConfigError(f"{source}: unknown table {unknown[0]!r}")
-    gait = _table(data, "gait", {"pattern", "description", "paper_trials"}, source)
+    gait = _table(data, "gait", {"pattern", "description", "paper_trials", "start_x_m"}, source)
+    start_x_m = gait.get("start_x_m")
+    if start_x_m is not None and (
+        isinstance(start_x_m, bool) or not isinstance(start_x_m, (int, float)) or not -1.5 < start_x_m < 1.5
+    ):
+        raise ConfigError(f"{source}: [gait] start_x_m must be a number inside the treadmill (-1.5, 1.5) m")
     trials = gait.get("paper_trials", 100)
     if not isinstance(trials, int) or isinstance(trials, bool) or trials < 1:
         raise ConfigError(f"{source}: [gait] paper_trials must be a positive integer")
@@ -175,6 +183,7 @@ def parse_gait(name: str, data: dict[str, Any], source: Path) -> GaitConfig:
         pronk_weights=pronk_weights,
         search_space=space,
         paper_trials=trials,
+        start_x_m=float(start_x_m) if start_x_m is not None else None,
         source=source,
         param_sets=_param_sets(data.get("param_sets", {}), source),
     )

@@ -164,7 +164,8 @@ class HardwareBackend:
         return check_frame(welcome, DRIVER_FRAMES)
 
     # -- Backend contract ---------------------------------------------------------------
-    def reset(self, noise: TrialNoise, standing_targets_rad: np.ndarray) -> Sensors:
+    def reset(self, noise: TrialNoise, standing_targets_rad: np.ndarray, start_x_m: float | None = None) -> Sensors:
+        """As ``Backend.reset``; ``start_x_m`` is the operator's to honour (the driver is not told)."""
         if self._broken:  # after a timeout the stream is out of step: start a new session
             self.connection.close()
             self._connect()

@@ -222,7 +222,14 @@ class ResidualCpgEnv(gym.Env):
             if self.backend is None:
                 self.backend = self._make_backend()
             generator = self._generator_factory(self.backend.geometry)
-            self.rollout = Rollout(self.backend, generator, noise=self.noise, settings=self.settings, push=self.push)
+            self.rollout = Rollout(
+                self.backend,
+                generator,
+                noise=self.noise,
+                settings=self.settings,
+                push=self.push,
+                start_x_m=self.gait.start_x_m,
+            )
         sensors = self.rollout.start(self.np_random)
         self._periods = 0
         self._termination = None

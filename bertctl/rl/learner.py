@@ -36,10 +36,10 @@ def make_learner(run: RlRun, env: Any, preset: RlPreset, device: str, resume: bo
         StudyError: a resumed checkpoint's file is missing or broken, or its buffer does not
             match its model (the message names the file).
     """
-    from bertctl.rl.learners import build_model, learner_of_config
+    from bertctl.rl.learners import LEGACY_LEARNER, build_model, learner_of_config
 
     tb = run.tensorboard_dir
-    learner = learner_of_config(run.config)
+    learner = learner_of_config(run.config) if run.config_json else LEGACY_LEARNER
     if resume:
         model = load_model(
             Path(run.model_path),

@@ -28,12 +28,15 @@ class Backend(Protocol):
     geometry: LegGeometry
     total_mass_kg: float
 
-    def reset(self, noise: TrialNoise, standing_targets_rad: np.ndarray) -> Sensors:
+    def reset(self, noise: TrialNoise, standing_targets_rad: np.ndarray, start_x_m: float | None = None) -> Sensors:
         """Put the robot at the start of the treadmill, standing on the given motor targets.
 
         Args:
             noise: this trial's variation (start pose, friction, mass, latency, sensor noise).
             standing_targets_rad: motor targets (8,) of the standing pose.
+            start_x_m: where along the treadmill (from its centre) the gait starts
+                (``GaitConfig.start_x_m``; None: the backend's default, a trot's start near the rear
+                end). A real robot is placed by its operator and ignores it.
 
         Returns:
             The sensors at time 0 of the trial clock.

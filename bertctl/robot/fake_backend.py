@@ -117,7 +117,7 @@ class FakeBackend:
         self.closed = False
 
     # -- Backend contract ---------------------------------------------------------------
-    def reset(self, noise: TrialNoise, standing_targets_rad: np.ndarray) -> Sensors:
+    def reset(self, noise: TrialNoise, standing_targets_rad: np.ndarray, start_x_m: float | None = None) -> Sensors:
         sensor_seed, tracking_seed = np.random.SeedSequence(noise.sensor_seed).spawn(2)
         self._noise = noise
         self._sensor_rng = np.random.default_rng(sensor_seed)
@@ -130,7 +130,8 @@ class FakeBackend:
         friction = 0.9 * float(np.mean(noise.foot_friction_scale))
         self._grip = friction / (friction + 0.3)
         self._time_s, self._next_sample = 0.0, 0
-        self._xy = [self.settings.start_x_m + noise.start_xy_m[0], noise.start_xy_m[1]]
+        x0 = self.settings.start_x_m if start_x_m is None else start_x_m
+        self._xy = [x0 + noise.start_xy_m[0], noise.start_xy_m[1]]
         self._yaw = noise.start_yaw_rad
         self._speed_mps = self._vz_mps = self._lag_rad = self._roll_over_rad = 0.0
         self._feet_x, feet_z = self._feet()

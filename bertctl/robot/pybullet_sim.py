@@ -182,7 +182,7 @@ class PyBulletSim:
             )
 
     # -- Backend contract ---------------------------------------------------------------
-    def reset(self, noise: TrialNoise, standing_targets_rad: np.ndarray) -> Sensors:
+    def reset(self, noise: TrialNoise, standing_targets_rad: np.ndarray, start_x_m: float | None = None) -> Sensors:
         c = self._client
         c.restoreState(self._saved_state)
         # restoreState keeps the contact manifolds of the last episode (their warm-start
@@ -198,7 +198,7 @@ class PyBulletSim:
         self._rng, self._tracking_rng = np.random.default_rng(sensor_seq), np.random.default_rng(tracking_seq)
         self._apply_dynamics_noise(noise)
         foot_clearance_m = 0.012 + 0.001  # foot radius plus 1 mm so the robot starts in the air
-        x0 = self.settings.start_x_m + noise.start_xy_m[0]
+        x0 = (self.settings.start_x_m if start_x_m is None else start_x_m) + noise.start_xy_m[0]
         base_z = -self.geometry.nominal_foot_z_m + foot_clearance_m
         orientation = c.getQuaternionFromEuler([0.0, 0.0, noise.start_yaw_rad])
         c.resetBasePositionAndOrientation(self._robot, [x0, noise.start_xy_m[1], base_z], orientation)

@@ -121,6 +121,7 @@ class Rollout:
         record: keep every step's sensors, targets and generator signals (``trajectory``).
         on_step: called with the rollout after ``start`` and after every generator period (a
             video samples its frames so); it may read the backend but must not change it.
+        start_x_m: where the gait starts along the treadmill (``GaitConfig.start_x_m``).
 
     Attributes (after ``start``):
         tracking: every tracking sample of the episode, the start's first.
@@ -139,7 +140,9 @@ class Rollout:
         push: PushSettings | None = None,
         record: bool = False,
         on_step: Callable[[Rollout], None] | None = None,
+        start_x_m: float | None = None,
     ) -> None:
+        self.start_x_m = start_x_m
         self.backend = backend
         self.generator = generator
         self.noise = noise if noise is not None else NoiseSettings()
@@ -179,7 +182,7 @@ class Rollout:
         if self.drawn_push is not None and not supports_push(self.backend):
             raise ConfigError(f"the {self.backend.name} backend cannot apply pushes")
         self.generator.reset()
-        sensors = self.backend.reset(noise, standing_motor_targets_rad(self.backend.geometry))
+        sensors = self.backend.reset(noise, standing_motor_targets_rad(self.backend.geometry), self.start_x_m)
         self.tracking = [sensors.tracking]
         self.steps = 0
         self._recorder = _Recorder() if self.record else None

@@ -111,7 +111,16 @@ def run_trial(
     settings = settings or TrialSettings()
     cpg_settings = cpg_settings or CpgSettings(clock_scale=getattr(backend, "cpg_clock_scale", 1.0))
     generator = CpgGenerator(CpgController(gait.pattern, params, backend.geometry, cpg_settings))
-    rollout = Rollout(backend, generator, noise=noise, settings=settings, push=push, record=record, on_step=on_step)
+    rollout = Rollout(
+        backend,
+        generator,
+        noise=noise,
+        settings=settings,
+        push=push,
+        record=record,
+        on_step=on_step,
+        start_x_m=gait.start_x_m,
+    )
     rollout.start(np.random.default_rng(seed))
     try:
         _, reason = rollout.advance_until(round(settings.duration_s / generator.dt_s) * generator.dt_s)
