@@ -47,26 +47,30 @@ def _phase_at(signal: np.ndarray, time_s: np.ndarray, frequency_hz: float) -> co
     return complex(np.sum(centred * np.exp(-2j * math.pi * frequency_hz * time_s)))
 
 
-# The calibrated model matches the paper's speed, height and R, not the gaits' footfalls: its
-# hand-tuned trot shuffles (front feet off the ground 1-2% of the time) and its hand-tuned pronk
-# lands its front and hind feet apart (issue 11's closing note, docs/model.md "Calibration").
-_FOOTFALL_MODELS = [
+# The calibrated model matches the paper's speed, height and R, not the trot's footfalls: its
+# hand-tuned trot shuffles (three feet off the ground 1-2% of the time; docs/model.md,
+# "Calibration"). Its pronk lands all four feet together.
+_TROT_MODELS = [
     "nominal",
-    pytest.param("calibrated", marks=pytest.mark.xfail(strict=True, reason="calibrated: footfalls not matched")),
+    pytest.param("calibrated", marks=pytest.mark.xfail(strict=True, reason="calibrated: the trot's feet shuffle")),
 ]
 
 
-@pytest.fixture(scope="module", params=_FOOTFALL_MODELS)
+@pytest.fixture(scope="module", params=["nominal", "calibrated"])
 def footfall_sim(request: pytest.FixtureRequest) -> Iterator[PyBulletSim]:
     backend = PyBulletSim(model=request.param)
     yield backend
     backend.close()
 
 
-def test_hand_tuned_trot_alternates_diagonal_pairs(footfall_sim: PyBulletSim, trot: GaitConfig) -> None:
+@pytest.mark.parametrize("model", _TROT_MODELS)
+def test_hand_tuned_trot_alternates_diagonal_pairs(model: str, trot: GaitConfig) -> None:
     """From foot contacts: FR with HL and FL with HR in phase, the two diagonals half a cycle apart."""
-    sim = footfall_sim
-    result = _trial(trot, sim, seed=0, record=True)
+    sim = PyBulletSim(model=model)
+    try:
+        result = _trial(trot, sim, seed=0, record=True)
+    finally:
+        sim.close()
     traj = result.trajectory
     assert traj is not None
     keep = traj["time_s"] > 1.0  # after the oscillators have converged
