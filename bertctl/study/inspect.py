@@ -44,17 +44,28 @@ def _names(storage: Any) -> list[str]:
     return sorted(optuna.get_all_study_names(storage))
 
 
+def _minimizes(study: Any) -> bool:
+    """Whether the study's best is its lowest value (a calibration's error), not its highest."""
+    return study.direction.name == "MINIMIZE"
+
+
+def _calibration_label(study: Any) -> str | None:
+    name = study.user_attrs.get("bertctl_calibration")  # calibrate.results.CALIBRATION_ATTR (a wing above)
+    return f"calibration ({name})" if name else None
+
+
 def _study_row(study: Any, episodes: dict[str, int]) -> dict[str, Any]:
     trials = study.get_trials(deepcopy=False)
     states = [t.state.name for t in trials]
     values = [t.value for t in trials if t.state.name == "COMPLETE"]
     return {
         "study": study.study_name,
-        "gait": study.user_attrs.get("bertctl_gait"),
+        # a calibration study has no gait: it names its target file (bertctl calibrate)
+        "gait": study.user_attrs.get("bertctl_gait") or _calibration_label(study),
         "complete": states.count("COMPLETE"),
         "failed": states.count("FAIL"),
         "running": states.count("RUNNING"),
-        "best_value": max(values) if values else None,
+        "best_value": (min(values) if _minimizes(study) else max(values)) if values else None,
         "episodes": episodes.get(study.study_name, 0),
         "optimized": (optimized_cpg(study) or {}).get("candidate"),
     }
@@ -83,7 +94,7 @@ def list_trials(storage_url: str | None, study_name: str | None, top: int | None
         notes = _notes(study, trials)
         if top is not None:
             finished = (t for t in trials if t.state == TrialState.COMPLETE)
-            trials = sorted(finished, key=lambda t: t.value, reverse=True)[:top]
+            trials = sorted(finished, key=lambda t: t.value, reverse=not _minimizes(study))[:top]
         return [
             {
                 "number": t.number,
@@ -105,7 +116,8 @@ def _notes(study: Any, trials: list[Any]) -> dict[int, str]:
     notes: dict[int, list[str]] = {}
     finished = [t for t in trials if t.state == TrialState.COMPLETE]
     if finished:
-        notes[max(finished, key=lambda t: t.value).number] = ["best trial (one episode)"]
+        best = (min if _minimizes(study) else max)(finished, key=lambda t: t.value)
+        notes[best.number] = ["best trial (one episode)" if not _minimizes(study) else "best trial"]
     optimized = optimized_cpg(study) or {}
     if optimized.get("trial_number") is not None:
         text = f"most reliable (mean of {optimized.get('episodes', '?')} episodes)"
