@@ -23,7 +23,7 @@ import pytest
 import sqlalchemy as sa
 from sqlalchemy.orm import Session
 
-from bertctl.core.stats import iqm, stratified_bootstrap
+from bertctl.core.stats import iqm, significant, stratified_bootstrap, stratified_bootstrap_ratio
 from bertctl.errors import ConfigError, StudyError
 from bertctl.optimize.evaluation import EvaluateRequest, evaluate
 from bertctl.optimize.optimizer import OptimizeRequest, optimize
@@ -362,6 +362,42 @@ def test_the_results_json_has_the_shape_the_docs_commit() -> None:
     assert cpg["speed_mps"]["iqm"] == pytest.approx(0.2) and cpg["seeds"] == []
     assert arms["cpg-optimized"]["episodes"] == 0 and arms["cpg-optimized"]["missing"]
     json.dumps(data, allow_nan=False)  # no NaN anywhere: an empty arm's numbers are null
+
+
+def test_a_cpg_rl_arm_says_how_many_times_its_cpgs_speed_it_runs_with_an_interval() -> None:
+    group = _jobs((0, 1, 2, 3, 4))[0].group
+    runs = [_run_row(10 + s, s, "finished", group) for s in range(5)]
+    # the seeds average 0.36, 0.40, 0.44, 0.48, 0.90: IQM 0.44 (0.36 and 0.90 cut)
+    episodes = _group_episodes(10, [[0.36, 0.36], [0.4, 0.4], [0.44, 0.44], [0.48, 0.48], [0.9, 0.9]])
+
+    def arms_with_cpg(speeds: tuple[float, ...]) -> dict[str, dict]:
+        cpg = [_episode("trial-7", "trial-7", v) for v in speeds]  # the optimized CPG's episodes
+        return study_results([build_table("trot", "trot", episodes + cpg, "trial-7", runs=runs)])["arms"]
+
+    steady, noisy = arms_with_cpg((0.40, 0.40, 0.40)), arms_with_cpg((0.30, 0.40, 0.50))
+    ratio = noisy["cpg+rl-optimized"]["speed_vs_cpg"]
+    assert ratio["of"] == "cpg-optimized" and ratio["n"] == 5
+    assert ratio["ratio"] == pytest.approx(0.44 / 0.40) and ratio["ci_low"] < ratio["ratio"] < ratio["ci_high"]
+    # a CPG without spread: the seeds' own interval over 0.40; a CPG with spread widens it
+    seeds_only, fixed = steady["cpg+rl-optimized"]["speed_mps"], steady["cpg+rl-optimized"]["speed_vs_cpg"]
+    expected = (seeds_only["ci_low"] / 0.4, seeds_only["ci_high"] / 0.4)
+    assert (fixed["ci_low"], fixed["ci_high"]) == pytest.approx(expected)
+    assert ratio["ci_low"] < fixed["ci_low"] and ratio["ci_high"] > fixed["ci_high"]
+    table = build_table("trot", "trot", [*episodes, _episode("trial-7", "trial-7", 0.4)], "trial-7", runs=runs)
+    low, high = (significant(v) for v in (fixed["ci_low"], fixed["ci_high"]))
+    assert table.sources["CPG+RL optimized"].endswith(f"; speed 1.10x CPG optimized's [{low}, {high}]")
+    # no hand-tuned CPG+RL arm, and no ratio for a CPG arm
+    assert noisy["cpg+rl-hand-tuned"]["speed_vs_cpg"] is None and "speed_vs_cpg" not in noisy["cpg-optimized"]
+
+
+def test_the_ratio_over_a_baseline_is_nan_without_data_and_refuses_an_unknown_statistic() -> None:
+    assert math.isnan(stratified_bootstrap_ratio([], [1.0]).mean)
+    assert math.isnan(stratified_bootstrap_ratio([1.0], [0.0, 0.0]).mean)
+    assert math.isnan(stratified_bootstrap_ratio([1.0, math.nan], [1.0]).mean)
+    one = stratified_bootstrap_ratio([1.2], [1.0, 1.0])
+    assert astuple(one) == pytest.approx((1.2, 1.2, 1.2, 1))
+    with pytest.raises(ValueError, match="unknown statistic"):
+        stratified_bootstrap_ratio([1.0], [1.0], "median")
 
 
 # -- two real seeds -----------------------------------------------------------------------

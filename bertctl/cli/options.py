@@ -123,7 +123,7 @@ DeviceOpt = Annotated[str, typer.Option(help="torch device: auto, cpu or cuda.")
 LearnerOpt = Annotated[
     str,
     typer.Option(
-        help="The RL library: sb3-tqc (sb3-contrib's TQC), sbx-tqc or sbx-crossq (SBX, JAX: pip install -e .[sbx]), "
+        help="The RL library: sb3-tqc (sb3-contrib's TQC), sbx-tqc or sbx-crossq (SBX, JAX: pip install -e .\\[sbx]), "
         "sb3-crossq; see docs/rl.md."
     ),
 ]

@@ -28,6 +28,7 @@ __all__ = [
     "iqm_along",
     "significant",
     "stratified_bootstrap",
+    "stratified_bootstrap_ratio",
 ]
 
 SIGNIFICANT_DIGITS = 3
@@ -165,6 +166,57 @@ def stratified_bootstrap(
     tail = (1.0 - confidence) / 2.0
     low, high = np.quantile(values, [tail, 1.0 - tail])
     return Estimate(point, float(low), float(high), runs)
+
+
+def stratified_bootstrap_ratio(
+    run_scores: Sequence[float],
+    baseline: Sequence[float],
+    statistic: str = "iqm",
+    *,
+    confidence: float = 0.95,
+    resamples: int = 10_000,
+    seed: int = 0,
+) -> Estimate:
+    """A statistic of runs' scores over the mean of a baseline's samples, with its interval.
+
+    What "CPG+RL is 1.2x the CPG" means when the CPG+RL arm is several seeds (each seed's score
+    its mean over its episodes) and the CPG arm is episodes of one gait: the runs are resampled
+    with replacement as ``stratified_bootstrap`` resamples them (one task), the baseline's
+    samples on their own as ``bootstrap_ratio`` does, and the interval is the percentile
+    interval of statistic(runs) / mean(baseline) over the resamples.
+
+    Args:
+        run_scores: one score per run.
+        baseline: the baseline's samples (e.g. the CPG's evaluation episodes).
+        statistic: ``iqm`` or ``mean`` of the runs.
+        confidence, resamples, seed: as ``stratified_bootstrap``.
+
+    Returns:
+        The ratio in ``mean``, its interval, ``n`` the number of runs. NaN throughout (``n`` the
+        finite runs) without runs or baseline samples, with a non-finite value, or a baseline
+        mean of zero. With one run only the baseline is resampled.
+
+    Raises:
+        ValueError: an unknown statistic.
+    """
+    if statistic not in ("iqm", "mean"):
+        raise ValueError(f"unknown statistic {statistic!r}; known: iqm, mean")
+    runs = np.asarray(run_scores, dtype=float).ravel()
+    base = np.asarray(baseline, dtype=float).ravel()
+    nan = Estimate(math.nan, math.nan, math.nan, int(np.isfinite(runs).sum()))
+    if runs.size == 0 or base.size == 0 or not (np.isfinite(runs).all() and np.isfinite(base).all()):
+        return nan
+    if base.mean() == 0:
+        return nan
+    point = (float(iqm_along(runs)) if statistic == "iqm" else float(runs.mean())) / float(base.mean())
+    rng = np.random.default_rng(seed)
+    picked = runs[rng.integers(0, runs.size, size=(resamples, runs.size))]
+    tops = iqm_along(picked) if statistic == "iqm" else picked.mean(axis=1)
+    bottoms = base[rng.integers(0, base.size, size=(resamples, base.size))].mean(axis=1)
+    ratios = tops[bottoms != 0] / bottoms[bottoms != 0]
+    tail = (1.0 - confidence) / 2.0
+    low, high = np.quantile(ratios, [tail, 1.0 - tail])
+    return Estimate(point, float(low), float(high), int(runs.size))
 
 
 def significant(value: Any, digits: int = SIGNIFICANT_DIGITS) -> str:

@@ -20,7 +20,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from bertctl.core.stats import Estimate, stratified_bootstrap
+from bertctl.core.stats import Estimate, stratified_bootstrap, stratified_bootstrap_ratio
 from bertctl.study.tables import (
     LABEL_CPG_RL_HAND_TUNED,
     LABEL_CPG_RL_OPTIMIZED,
@@ -32,6 +32,7 @@ from bertctl.study.tables import (
 
 __all__ = [
     "ARM_LABELS",
+    "CPG_OF_COLUMN",
     "RL_COLUMNS",
     "Arm",
     "SeedRun",
@@ -39,6 +40,7 @@ __all__ = [
     "reward_term",
     "rl_arm",
     "run_note",
+    "speed_over_cpg",
 ]
 
 Metric = Callable[[Episode], float | None]
@@ -51,6 +53,8 @@ ARM_LABELS = {
     "CPG+RL optimized": LABEL_CPG_RL_OPTIMIZED,
 }
 RL_COLUMNS = ("RL", "CPG+RL hand-tuned", "CPG+RL optimized")
+# The CPG each CPG+RL column starts from: the paper's "1.3x" compares these two columns.
+CPG_OF_COLUMN = {"CPG+RL hand-tuned": "CPG hand-tuned", "CPG+RL optimized": "CPG optimized"}
 
 
 def reward_term(episode: Episode, name: str) -> float | None:
@@ -273,3 +277,16 @@ def _checkpoint_arm(
     group = run_group(run) or run.name
     seeds = groups.get(group) or [_seed_run(run, [])]
     return Arm(column, label, shown, "episodes", seeds, group, run.preset, step)
+
+
+def speed_over_cpg(arm: Arm | None, cpg: Arm | None) -> dict[str, Any] | None:
+    """A CPG+RL arm's speed over its CPG's: the IQM over seeds (the mean over episodes for a run
+    trained alone) over the mean of the CPG's episodes, with a bootstrap 95% interval that
+    resamples both (``stratified_bootstrap_ratio``); None where either arm is missing."""
+    if arm is None or cpg is None or not arm.episodes or not cpg.episodes:
+        return None
+    speed = arm_metrics("trot")["speed_mps"]
+    ratio = stratified_bootstrap_ratio(arm.values(speed), cpg.values(speed), "iqm" if arm.over == "seeds" else "mean")
+    facts = ratio.as_dict()
+    return {"ratio": facts["mean"], "ci_low": facts["low"], "ci_high": facts["high"], "n": facts["n"],
+            "of": ARM_LABELS[cpg.column]}  # fmt: skip

@@ -9,7 +9,8 @@ Each arm (``bertctl.report.arms``) under its report label (``cpg-hand-tuned``,
      "n_seeds_started", "partial", "env_steps", "seeds": [per-seed rows], ...}
 
 with ``angular_cost``, ``drift_cost`` and ``reward`` besides for gaits scored by the pronk
-reward. An arm of several seeds is aggregated over its seeds (``over: seeds``: each seed's score
+reward, and for a CPG+RL arm ``speed_vs_cpg``: ``{"ratio", "ci_low", "ci_high", "n", "of"}``, its
+speed over the speed of the CPG it started from (``bertctl.report.arms.speed_over_cpg``). An arm of several seeds is aggregated over its seeds (``over: seeds``: each seed's score
 is its mean over its evaluation episodes); a CPG arm, and a run trained alone, over episodes
 (``over: episodes``). ``n_seeds`` counts the finished seeds (None for a CPG arm); ``partial`` is
 true while fewer finished than started. The nominal table's arms are ``arms``; where the study
@@ -28,7 +29,7 @@ from typing import Any
 from bertctl import __version__
 from bertctl.core.stats import Estimate
 from bertctl.errors import ConfigError
-from bertctl.report.arms import ARM_LABELS, Arm, arm_metrics
+from bertctl.report.arms import ARM_LABELS, CPG_OF_COLUMN, Arm, arm_metrics, speed_over_cpg
 from bertctl.report.tables import ReportTable
 from bertctl.study.tables import CONDITION_PUSH
 
@@ -67,11 +68,15 @@ def _arm(arm: Arm | None, column: str, gait: str, why: str | None, source: str |
 
 
 def table_arms(table: ReportTable) -> dict[str, dict[str, Any]]:
-    """Every column's arm of ``table`` under its report label, in the table's order."""
-    return {
-        ARM_LABELS[col]: _arm(table.arms.get(col), col, table.gait, table.missing.get(col), table.sources.get(col))
-        for col in table.columns
-    }
+    """Every column's arm of ``table`` under its report label, in the table's order; a CPG+RL
+    arm also holds ``speed_vs_cpg`` (``speed_over_cpg``) against the CPG it started from."""
+    arms = {}
+    for col in table.columns:
+        arm = _arm(table.arms.get(col), col, table.gait, table.missing.get(col), table.sources.get(col))
+        if col in CPG_OF_COLUMN:
+            arm["speed_vs_cpg"] = speed_over_cpg(table.arms.get(col), table.arms.get(CPG_OF_COLUMN[col]))
+        arms[ARM_LABELS[col]] = arm
+    return arms
 
 
 def study_results(tables: Sequence[ReportTable]) -> dict[str, Any]:

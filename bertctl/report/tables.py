@@ -21,7 +21,16 @@ from typing import Any
 
 from bertctl.core.stats import Estimate, bootstrap_mean, significant
 from bertctl.errors import UnknownNameError
-from bertctl.report.arms import ARM_LABELS, RL_COLUMNS, Arm, arm_metrics, reward_term, rl_arm
+from bertctl.report.arms import (
+    ARM_LABELS,
+    CPG_OF_COLUMN,
+    RL_COLUMNS,
+    Arm,
+    arm_metrics,
+    reward_term,
+    rl_arm,
+    speed_over_cpg,
+)
 from bertctl.study.tables import CONDITION_NOMINAL, CONDITION_PUSH, LABEL_HAND_TUNED, Episode, RlRun
 
 __all__ = [
@@ -223,6 +232,13 @@ def build_table(
             table.missing[name] = why
         for row, metric in rows.items():
             table.cells[row, name] = _cell(arm, metric)
+    for name, cpg in CPG_OF_COLUMN.items():
+        ratio = speed_over_cpg(table.arms.get(name), table.arms.get(cpg))
+        if ratio is not None and ratio["ratio"] is not None and name in table.sources:
+            table.sources[name] += (
+                f"; speed {significant(ratio['ratio'])}x {cpg}'s "
+                f"[{significant(ratio['ci_low'])}, {significant(ratio['ci_high'])}]"
+            )
     return table
 
 
