@@ -15,7 +15,7 @@ import optuna
 import pytest
 
 from bertctl.core.config import load_gait
-from bertctl.core.model import RobotModel, load_model, write_model
+from bertctl.core.model import RobotModel, load_model, model_names, write_model
 from bertctl.optimize.optimizer import OptimizeRequest, optimize
 from bertctl.study.metadata import record_invocation, study_config, study_invocations, study_model
 from tests.conftest import run_cli
@@ -209,7 +209,7 @@ def test_run_replays_take_no_model(soft_db: Path, capfd: pytest.CaptureFixture[s
 def _bad_model(tmp_path: Path, kind: str) -> tuple[str, str]:
     """(--model's value, a piece of its one-line error)."""
     if kind == "unknown":
-        return "nope", "unknown model 'nope'; known: calibrated, nominal, prior"
+        return "nope", "unknown model 'nope'; known: " + ", ".join(model_names())  # the models/ files
     path = tmp_path / f"{kind}.toml"
     if kind == "broken":
         path.write_text("[actuator\nstiffness_nm_per_rad = 2.0\n")

@@ -5,7 +5,9 @@ Each has a motor-side state (theta, theta_dot) after the gearbox and a linear to
 to its joint: tau = k (theta - q) (eq. torque). The motor is a position servo whose output
 torque is limited to ``max_motor_torque_nm`` and whose velocity is capped at
 ``max_motor_velocity_radps``; the cap is applied after every integration step, so no step
-ever exceeds it.
+ever exceeds it. With ``velocity_limit = "reference"`` the servo also tracks a reference slewed
+towards the target at no more than the cap, instead of the target itself (see
+``motor_step_lists``).
 
 The joint coordinates q here are the paper's (both angles against the trunk's vertical, see
 ``bertctl.core.kinematics``); ``paper_from_urdf`` and ``urdf_torques_from_paper`` translate to the
@@ -19,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bertctl.core.model import RobotModel
+from bertctl.core.model import VELOCITY_LIMITS, RobotModel
 from bertctl.errors import ConfigError
 
 __all__ = [
@@ -57,6 +59,9 @@ class ActuatorParams:
         joint_damping_nms_per_rad: viscous friction of bearings and belts on each joint.
         spring_damping_nms_per_rad: a damper in parallel with each spring:
             tau = k (theta - q) + c (theta_dot - q_dot).
+        velocity_limit: how the servo keeps to the velocity cap: ``"clamp"`` (track the target,
+            clamp the velocity after each step) or ``"reference"`` (track a reference slewed at
+            the cap, clamp kept as the safety limit); see ``motor_step_lists``.
     """
 
     stiffness_nm_per_rad: float = 2.75
@@ -69,6 +74,7 @@ class ActuatorParams:
     joint_damping_nms_per_rad: float = 0.01
     servo_ki_nm_per_rad_s: float = 0.0
     spring_damping_nms_per_rad: float = 0.0
+    velocity_limit: str = "clamp"
 
     @classmethod
     def from_model(cls, model: RobotModel, *, rigid: bool = False) -> ActuatorParams:
@@ -84,6 +90,7 @@ class ActuatorParams:
             joint_damping_nms_per_rad=model.joint_damping_nms_per_rad,
             servo_ki_nm_per_rad_s=model.servo_ki_nm_per_rad_s,
             spring_damping_nms_per_rad=model.spring_damping_nms_per_rad,
+            velocity_limit=model.velocity_limit,
         )
 
     def __post_init__(self) -> None:
@@ -107,6 +114,11 @@ class ActuatorParams:
             value = getattr(self, name)
             if not math.isfinite(value) or value < 0:
                 raise ConfigError(f"actuator {name} must be >= 0, got {value!r}")
+        if self.velocity_limit not in VELOCITY_LIMITS:
+            raise ConfigError(
+                f"actuator velocity_limit must be one of {', '.join(map(repr, VELOCITY_LIMITS))}, "
+                f"got {self.velocity_limit!r}"
+            )
 
     def stable_physics_step_s(self, spring_frequency_radps: float) -> float:
         """Largest physics step for which the explicit spring and the motor servo stay well
@@ -145,26 +157,52 @@ def motor_step_lists(
     (about 1 us a call) would cost more than the physics step itself; ``motor_step`` is the
     same model for arrays.
 
+    The servo: tau = kp e - kd theta_dot + I, I += ki dt e (clamped to the torque limit), tau
+    clamped to the torque limit, then the velocity clamped to the cap. With
+    ``velocity_limit = "clamp"`` the error is e = target - theta. With ``"reference"`` it is
+    e = r - theta, where the reference r moves towards the target by at most cap * dt a step:
+    a target that jumps (the 60 Hz sample-and-hold of ``bertctl.core.command_path``) is
+    approached at the cap instead of by a torque step that the velocity clamp cuts off, which
+    made a capped motor chatter between the cap and half of it at every new target.
+
     Args:
         theta_rad, theta_dot_radps: motor positions and velocities.
         target_rad: the motors' position targets.
         load_torque_nm: torque the springs exert back on the motors, i.e. tau_spring.
         params: actuator parameters.
         dt_s: step length.
-        integral: the servo's integral terms in Nm (8,), updated in place; needed when
-            ``servo_ki_nm_per_rad_s`` > 0 (None: no integral action).
+        integral: the servo's state, updated in place: the integral terms in Nm (8,), needed
+            when ``servo_ki_nm_per_rad_s`` > 0 (None: no integral action); with
+            ``velocity_limit = "reference"`` (then required) followed by the references (8,),
+            which the first step appends from ``theta_rad`` (a fresh ``[0.0] * 8`` restarts both).
 
     Returns:
         (theta, theta_dot, motor_torque): the new state and the torque each motor produced.
+
+    Raises:
+        ValueError: ``velocity_limit = "reference"`` without a state list.
     """
     kp, kd, ki = params.servo_kp_nm_per_rad, params.servo_kd_nms_per_rad, params.servo_ki_nm_per_rad_s
     limit, cap = params.max_motor_torque_nm, params.max_motor_velocity_radps
     gain = dt_s / params.rotor_inertia_kgm2
     use_integral = integral is not None and ki > 0.0
+    profiled = params.velocity_limit == "reference"
+    if profiled:
+        if integral is None:
+            raise ValueError("velocity_limit 'reference' needs the servo's state list (integral)")
+        if len(integral) == 8:
+            integral.extend(theta_rad)
+    step_max = cap * dt_s
     thetas, velocities, torques = [], [], []
     for i, (theta, velocity, target, load) in enumerate(
         zip(theta_rad, theta_dot_radps, target_rad, load_torque_nm, strict=True)
     ):
+        if profiled:
+            ref = integral[8 + i]  # type: ignore[index]
+            move = target - ref
+            ref += -step_max if move < -step_max else step_max if move > step_max else move
+            integral[8 + i] = ref  # type: ignore[index]
+            target = ref
         torque = kp * (target - theta) - kd * velocity
         if use_integral:
             held = integral[i] + ki * dt_s * (target - theta)  # type: ignore[index]
@@ -232,8 +270,10 @@ def motor_step(
     load_torque_nm: np.ndarray,
     params: ActuatorParams,
     dt_s: float,
+    state: list[float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``motor_step_lists`` on arrays (8,): the new (theta, theta_dot, motor_torque)."""
+    """``motor_step_lists`` on arrays (8,): the new (theta, theta_dot, motor_torque).
+    ``state``: the servo's state list, updated in place (``motor_step_lists``'s ``integral``)."""
     lists = motor_step_lists(
         np.asarray(theta_rad, dtype=float).tolist(),
         np.asarray(theta_dot_radps, dtype=float).tolist(),
@@ -241,6 +281,7 @@ def motor_step(
         np.asarray(load_torque_nm, dtype=float).tolist(),
         params,
         dt_s,
+        state,
     )
     theta, velocity, torque = (np.array(column) for column in lists)
     return theta, velocity, torque

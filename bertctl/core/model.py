@@ -28,6 +28,7 @@ __all__ = [
     "LEGACY_MODEL",
     "MODEL_PARAMETERS",
     "MODEL_SECTIONS",
+    "VELOCITY_LIMITS",
     "RobotModel",
     "load_model",
     "model_from_dict",
@@ -44,6 +45,8 @@ DEFAULT_MODEL = "calibrated"
 LEGACY_MODEL = "nominal"
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
 TOTAL_MASS_KG = 3.1  # paper: "about 3.1 kg"; the trunk takes what the legs leave
+# How the servo holds the motor to its velocity cap (``RobotModel.velocity_limit``).
+VELOCITY_LIMITS = ("clamp", "reference")
 
 
 @dataclass(frozen=True)
@@ -53,7 +56,11 @@ class RobotModel:
     Actuators (``[actuator]``): the series-elastic actuator of every joint, see
     ``bertctl.core.actuator``; ``spring_damping_nms_per_rad`` is a damper in parallel with the
     spring (tau = k (theta - q) + c (theta_dot - q_dot)); the servo is a PID position loop on the
-    motor with integral gain ``servo_ki_nm_per_rad_s``.
+    motor with integral gain ``servo_ki_nm_per_rad_s``. ``velocity_limit`` (a choice, not a number)
+    is how the servo keeps the motor at ``max_motor_velocity_radps``: ``"clamp"`` (the default)
+    tracks the target itself and clamps the velocity after every step; ``"reference"`` tracks a
+    reference slewed towards the target at the cap (a profiled position servo), clamp kept as the
+    safety limit (see ``bertctl.core.actuator.motor_step_lists``).
 
     Command path (``[command]``): ``command_hz`` is the rate at which the robot's driver takes a
     new motor target (the authors' loop sends one per 60 Hz control step); the motors hold the
@@ -96,6 +103,7 @@ class RobotModel:
     shank_mass_share: float = 0.4
     trunk_inertia_scale: float = 1.0
     knee_forward: bool = True
+    velocity_limit: str = "clamp"
     name: str = field(default="nominal", compare=False)
     description: str = field(default="", compare=False)
     source: str = field(default="", compare=False)
@@ -110,6 +118,11 @@ class RobotModel:
             object.__setattr__(self, name, float(value))
         if not isinstance(self.knee_forward, bool):
             raise ConfigError(f"model knee_forward must be true or false, got {self.knee_forward!r}")
+        if self.velocity_limit not in VELOCITY_LIMITS:
+            raise ConfigError(
+                f"model velocity_limit must be one of {', '.join(map(repr, VELOCITY_LIMITS))}, "
+                f"got {self.velocity_limit!r}"
+            )
         if self.contact_stiffness_n_per_m == 0.0 and self.contact_damping_ns_per_m != 0.0:
             raise ConfigError("contact_damping_ns_per_m needs a contact_stiffness_n_per_m above 0")
 
@@ -140,9 +153,13 @@ class RobotModel:
         return replace(self, **values, **labels)
 
     def as_dict(self) -> dict[str, Any]:
-        """JSON-able form: the name and every parameter (stored in each study's provenance)."""
+        """JSON-able form: the name and every parameter (stored in each study's provenance).
+        ``velocity_limit`` only where it is not the default ``"clamp"``, so that the provenance of
+        every model from before that choice existed stays what it was."""
         data = asdict(self)
         data.pop("source")
+        if data["velocity_limit"] == "clamp":
+            data.pop("velocity_limit")
         return data
 
 
@@ -196,9 +213,21 @@ MODEL_SECTIONS: dict[str, tuple[str, ...]] = {
     "mass": ("leg_mass_kg", "shank_mass_share", "trunk_inertia_scale"),
 }
 # Settings that are not numbers (not searchable), by section.
-MODEL_CHOICES: dict[str, tuple[str, ...]] = {"geometry": ("knee_forward",)}
+MODEL_CHOICES: dict[str, tuple[str, ...]] = {"actuator": ("velocity_limit",), "geometry": ("knee_forward",)}
 assert sorted(n for names in MODEL_SECTIONS.values() for n in names) == sorted(MODEL_PARAMETERS)
-assert set(MODEL_PARAMETERS) == {f.name for f in fields(RobotModel)} - {"name", "description", "source", "knee_forward"}
+assert set(MODEL_PARAMETERS) == {f.name for f in fields(RobotModel)} - {
+    "name",
+    "description",
+    "source",
+    "knee_forward",
+    "velocity_limit",
+}
+
+
+def _file_sections() -> dict[str, tuple[str, ...]]:
+    """A model file's sections and their keys: the parameters, then the choices."""
+    names = list(MODEL_SECTIONS) + [s for s in MODEL_CHOICES if s not in MODEL_SECTIONS]
+    return {s: MODEL_SECTIONS.get(s, ()) + MODEL_CHOICES.get(s, ()) for s in names}
 
 
 def models_dir() -> Path:
@@ -220,7 +249,7 @@ def parse_model(data: dict[str, Any], name: str, source: str = "") -> RobotModel
             not a finite number in its range.
     """
     where = source or name
-    sections = {**MODEL_SECTIONS, **MODEL_CHOICES}
+    sections = _file_sections()
     unknown_sections = sorted(set(data) - set(sections) - {"model"})
     if unknown_sections:
         raise ConfigError(
@@ -286,11 +315,18 @@ def resolve_model(model: RobotModel | str | Path | None) -> RobotModel:
 
 def model_from_dict(data: dict[str, Any]) -> RobotModel:
     """The model a study's provenance stored (``RobotModel.as_dict``); unknown keys are refused."""
-    values = {k: v for k, v in data.items() if k not in ("name", "description", "knee_forward")}
+    values = {k: v for k, v in data.items() if k not in ("name", "description", "knee_forward", "velocity_limit")}
     labels = {"name": str(data.get("name", "stored")), "description": str(data.get("description", ""))}
     # a model stored before the knee was a choice is the nominal one, whose knees bent to the rear
     model = RobotModel().with_parameters(values, **labels)
-    return replace(model, knee_forward=bool(data.get("knee_forward", False)))
+    try:
+        return replace(
+            model,
+            knee_forward=bool(data.get("knee_forward", False)),
+            velocity_limit=data.get("velocity_limit", "clamp"),  # stored only when not the default
+        )
+    except ConfigError as exc:
+        raise ConfigError(f"stored model {labels['name']!r}: {exc}") from None
 
 
 def write_model(model: RobotModel, path: Path, comments: dict[str, str] | None = None) -> Path:
@@ -306,12 +342,15 @@ def write_model(model: RobotModel, path: Path, comments: dict[str, str] | None =
     comments = comments or {}
     lines = [f"# Robot model {path.stem}: physical parameters of the simulated bert (see docs/model.md).", ""]
     lines += ["[model]", f"description = {_toml_string(model.description)}", ""]
-    for section, names in {**MODEL_SECTIONS, **MODEL_CHOICES}.items():
+    for section, names in _file_sections().items():
         lines.append(f"[{section}]")
         for name in names:
             note = comments.get(name)
             value = getattr(model, name)
-            text = ("true" if value else "false") if isinstance(value, bool) else repr(value)
+            if isinstance(value, bool):
+                text = "true" if value else "false"
+            else:
+                text = _toml_string(value) if isinstance(value, str) else repr(value)
             lines.append(f"{name} = {text}" + (f"  # {note}" if note else ""))
         lines.append("")
     text = "\n".join(lines).encode("utf-8")
