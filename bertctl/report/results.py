@@ -9,12 +9,13 @@ Each arm (``bertctl.report.arms``) under its report label (``cpg-hand-tuned``,
      "n_seeds_started", "partial", "env_steps", "seeds": [per-seed rows], ...}
 
 with ``angular_cost``, ``drift_cost`` and ``reward`` besides for gaits scored by the pronk
-reward, and for a CPG+RL arm ``speed_vs_cpg``: ``{"ratio", "ci_low", "ci_high", "n", "of"}``, its
-speed over the speed of the CPG it started from (``bertctl.report.arms.speed_over_cpg``). An
-arm of several seeds is aggregated over its seeds (``over: seeds``: each seed's score is its mean over its evaluation episodes); a CPG arm, and a run trained alone, over episodes
-(``over: episodes``). ``n_seeds`` counts the finished seeds (None for a CPG arm); ``partial`` is
-true while fewer finished than started. The nominal table's arms are ``arms``; where the study
-has episodes with lateral pushes, their table's arms are under ``push``.
+reward, and for a CPG+RL arm ``speed_vs_cpg``: ``{"ratio", "ci_low", "ci_high", "n", "of"}``,
+its speed over the speed of the CPG it started from (``bertctl.report.arms.speed_over_cpg``). An
+arm of several seeds is aggregated over its seeds (``over: seeds``: each seed's score is its
+mean over its evaluation episodes); a CPG arm, and a run trained alone, over episodes (``over:
+episodes``). ``n_seeds`` counts the finished seeds (None for a CPG arm); ``partial`` is true
+while fewer finished than started. The nominal table's arms are ``arms``; where the study has
+episodes with lateral pushes, their table's arms are under ``push``.
 """
 
 from __future__ import annotations
