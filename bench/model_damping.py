@@ -1,0 +1,70 @@
+"""Benchmark: spring damping against the fitted and the held-out gaits.
+
+The default model with only ``spring_damping_nms_per_rad`` changed, the hand-tuned (fitted) and
+paper-optimized (held-out) trot and pronk, ``--seeds`` seeds each, default trial noise: does one
+damping fit both? (docs/model.md, "The held-out trot's R"). One process. Prints one JSON line
+per damping and writes ``--out``.
+
+Run: .venv/bin/python bench/model_damping.py 0.0048 0.02 0.04 --out docs/results/model-damping.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+GAITS = (("trot", "hand-tuned"), ("pronk", "hand-tuned"), ("trot", "paper-optimized"), ("pronk", "paper-optimized"))
+
+
+def measure(damping: float, seeds: int, model_name: str | None) -> dict[str, Any]:
+    from bertctl.core.config import load_gait
+    from bertctl.core.model import load_model
+    from bertctl.core.param_set import resolve_params
+    from bertctl.robot.pybullet_sim import PyBulletSim
+    from bertctl.robot.trial import run_trial
+
+    base = load_model(model_name)
+    model = base.with_parameters({"spring_damping_nms_per_rad": damping}, name=f"{base.name}-damping-{damping}")
+    sim = PyBulletSim(model=model)
+    row: dict[str, Any] = {}
+    try:
+        for gait_name, params in GAITS:
+            gait = load_gait(gait_name)
+            trials = [run_trial(gait, resolve_params(gait, params), sim, seed=s) for s in range(seeds)]
+            row[f"{gait_name}/{params}"] = {
+                "speed_mps": float(np.mean([t.speed_mps for t in trials])),
+                "mean_ratio": float(np.mean([t.mean_ratio for t in trials])),
+                "max_height_gain_m": float(np.mean([t.max_height_gain_m for t in trials])),
+                "falls": int(sum(t.fell for t in trials)),
+                "episodes": seeds,
+            }
+    finally:
+        sim.close()
+    return row
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("damping", type=float, nargs="+", help="spring damping values (Nm s/rad)")
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--model", default=None, help="model name or file (default: the default model)")
+    parser.add_argument("--out", type=Path)
+    args = parser.parse_args()
+    results = {}
+    for damping in args.damping:
+        results[str(damping)] = measure(damping, args.seeds, args.model)
+        print(json.dumps({"spring_damping_nms_per_rad": damping, **results[str(damping)]}), flush=True)
+    if args.out:
+        from bertctl import __version__
+
+        data = {"model": args.model or "default", "seeds": args.seeds, "bertctl_version": __version__}
+        data["results"] = results
+        args.out.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
+
+
+if __name__ == "__main__":
+    main()
