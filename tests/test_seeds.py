@@ -338,6 +338,13 @@ def test_an_arm_of_five_seeds_is_their_iqm_and_a_partial_arm_says_so() -> None:
     arm = study_results([partial])["arms"]["cpg+rl-optimized"]
     assert (arm["over"], arm["n_seeds"], arm["n_seeds_started"], arm["partial"]) == ("seeds", 4, 5, True)
     assert [s["status"] for s in arm["seeds"]] == ["finished"] * 4 + ["interrupted"]
+    # seeds 3 and 4 never began (a stopped group): still 3 of the 5 asked, not "3 of 3"
+    begun = build_table("trot", "trot", [e for e in episodes if e.run_id not in (13, 14)], None, runs=runs[:4])
+    cell = begun.cells["Speed (m/s)", "CPG+RL optimized"]
+    assert cell.text().endswith("(IQM, 3 of 5 seeds: partial)")
+    assert "partial: 3 of 5 seeds finished" in begun.sources["CPG+RL optimized"]
+    arm = study_results([begun])["arms"]["cpg+rl-optimized"]
+    assert (arm["n_seeds"], arm["n_seeds_started"], arm["n_seeds_asked"], arm["partial"]) == (3, 3, 5, True)
 
 
 def test_the_results_json_has_the_shape_the_docs_commit() -> None:

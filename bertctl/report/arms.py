@@ -133,6 +133,7 @@ class Arm:
         group: the seed group's name (``run-<id>`` for a run trained alone).
         preset: the runs' preset.
         checkpoint_step: the step of the unfinished run's checkpoint that fills the column.
+        seeds_asked: how many seeds the group was asked for (``--seeds``), begun or not.
     """
 
     column: str
@@ -143,15 +144,21 @@ class Arm:
     group: str | None = None
     preset: str | None = None
     checkpoint_step: int | None = None
+    seeds_asked: int = 0
 
     @property
     def finished_seeds(self) -> list[SeedRun]:
         return [s for s in self.seeds if s.finished]
 
     @property
+    def seeds_total(self) -> int:
+        """The group's seeds: those asked for, or those with a run where more have one."""
+        return max(len(self.seeds), self.seeds_asked)
+
+    @property
     def partial(self) -> bool:
-        """An RL arm with fewer finished seeds than started (or shown from a checkpoint)."""
-        return bool(self.seeds) and (self.checkpoint_step is not None or len(self.finished_seeds) < len(self.seeds))
+        """An RL arm with fewer finished seeds than its group has (or shown from a checkpoint)."""
+        return bool(self.seeds) and (self.checkpoint_step is not None or len(self.finished_seeds) < self.seeds_total)
 
     @property
     def env_steps(self) -> int | None:
@@ -187,7 +194,7 @@ class Arm:
         runs = ", ".join(f"run-{s.run_id}" for s in done) or "none"
         state = "partial: " if self.partial else ""
         return (
-            f"seed group {self.group} ({state}{len(done)} of {len(self.seeds)} seeds finished: {runs}; preset "
+            f"seed group {self.group} ({state}{len(done)} of {self.seeds_total} seeds finished: {runs}; preset "
             f"{self.preset}, {self.env_steps} env steps each): IQM over seeds of each seed's mean over its episodes"
         )
 
@@ -200,6 +207,7 @@ class Arm:
             "preset": self.preset,
             "n_seeds": len(self.finished_seeds) if self.seeds else None,
             "n_seeds_started": len(self.seeds) if self.seeds else None,
+            "n_seeds_asked": self.seeds_total if self.seeds else None,
             "partial": self.partial,
             "checkpoint_step": self.checkpoint_step,
             "env_steps": self.env_steps,
@@ -213,6 +221,16 @@ def _seed_run(run: RlRun, episodes: Sequence[Episode]) -> SeedRun:
         run.id, run.seed, run.status, run.steps_done, run.steps_target, run.wall_s,
         tuple(e for e in episodes if e.run_id == run.id),
     )  # fmt: skip
+
+
+def _seeds_asked(runs: Sequence[RlRun], seeds: Sequence[SeedRun]) -> int:
+    """How many seeds the group of ``seeds`` was asked for (its record's ``seeds``; 0 if none)."""
+    from bertctl.rl.runs import SEED_GROUP_KEY
+
+    mine = next((r for r in runs if r.id == seeds[0].run_id), None) if seeds else None
+    record = mine.config.get(SEED_GROUP_KEY) if mine is not None else None
+    asked = record.get("seeds") if isinstance(record, dict) else None
+    return len(asked) if isinstance(asked, list) else 0
 
 
 def _groups(runs: Sequence[RlRun], label: str) -> dict[str, list[RlRun]]:
@@ -253,7 +271,7 @@ def rl_arm(column: str, episodes: Sequence[Episode], runs: Sequence[RlRun] | Non
         shown = [e for s in seeds if s.finished for e in s.episodes]
         over = "seeds" if len(seeds) > 1 else "episodes"
         preset = next(r.preset for r in runs if r.id == seeds[0].run_id)
-        return Arm(column, label, shown, over, seeds, name, preset)
+        return Arm(column, label, shown, over, seeds, name, preset, seeds_asked=_seeds_asked(runs, seeds))
     return _checkpoint_arm(column, label, episodes, runs, groups)
 
 
@@ -276,7 +294,7 @@ def _checkpoint_arm(
 
     group = run_group(run) or run.name
     seeds = groups.get(group) or [_seed_run(run, [])]
-    return Arm(column, label, shown, "episodes", seeds, group, run.preset, step)
+    return Arm(column, label, shown, "episodes", seeds, group, run.preset, step, _seeds_asked(runs, seeds))
 
 
 def speed_over_cpg(arm: Arm | None, cpg: Arm | None) -> dict[str, Any] | None:

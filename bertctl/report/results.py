@@ -6,7 +6,7 @@ Each arm (``bertctl.report.arms``) under its report label (``cpg-hand-tuned``,
 
     {"over": "seeds", "speed_mps": {"iqm", "ci_low", "ci_high", "mean", "mean_ci_low",
      "mean_ci_high", "n"}, "mean_ratio": {...}, "falls", "episodes", "n_seeds",
-     "n_seeds_started", "partial", "env_steps", "seeds": [per-seed rows], ...}
+     "n_seeds_started", "n_seeds_asked", "partial", "env_steps", "seeds": [per-seed rows], ...}
 
 with ``angular_cost``, ``drift_cost`` and ``reward`` besides for gaits scored by the pronk
 reward, and for a CPG+RL arm ``speed_vs_cpg``: ``{"ratio", "ci_low", "ci_high", "n", "of"}``,
@@ -43,6 +43,9 @@ SEED_COLUMNS = (
 )  # fmt: skip
 
 
+_ARM_FACTS = ("n_seeds", "n_seeds_started", "n_seeds_asked", "partial", "env_steps", "group", "preset")
+
+
 def _interval(iqm: Estimate, mean: Estimate) -> dict[str, Any]:
     a, b = iqm.as_dict(), mean.as_dict()
     return {"iqm": a["mean"], "ci_low": a["low"], "ci_high": a["high"], "mean": b["mean"],
@@ -60,7 +63,7 @@ def _arm(arm: Arm | None, column: str, gait: str, why: str | None, source: str |
         **{key: _interval(*shown.estimates(metric)) for key, metric in metrics.items()},
         "falls": sum(e.fell for e in shown.episodes),
         "episodes": len(shown.episodes),
-        **{k: facts[k] for k in ("n_seeds", "n_seeds_started", "partial", "env_steps", "group", "preset")},
+        **{k: facts[k] for k in _ARM_FACTS},
         "checkpoint_step": shown.checkpoint_step,
         "source": source,
         "missing": why,

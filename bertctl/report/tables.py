@@ -249,7 +249,7 @@ def _cell(arm: Arm | None, metric: Callable[[Episode], float | None] | None) -> 
         return Cell(count=sum(e.fell for e in episodes), episodes=len(episodes)) if episodes else Cell()
     if arm is not None and arm.over == "seeds":
         iqm, mean = arm.estimates(metric)
-        return Cell(iqm, None, len(episodes), mean, len(arm.finished_seeds), len(arm.seeds))
+        return Cell(iqm, None, len(episodes), mean, len(arm.finished_seeds), arm.seeds_total)
     values = [v for v in (metric(e) for e in episodes) if v is not None and math.isfinite(v)]
     return Cell(estimate=bootstrap_mean(values), episodes=len(episodes))
 
