@@ -368,6 +368,7 @@ def test_the_results_json_has_the_shape_the_docs_commit() -> None:
     assert cpg["over"] == "episodes" and cpg["n_seeds"] is None and (cpg["falls"], cpg["episodes"]) == (1, 3)
     assert cpg["speed_mps"]["iqm"] == pytest.approx(0.2) and cpg["seeds"] == []
     assert arms["cpg-optimized"]["episodes"] == 0 and arms["cpg-optimized"]["missing"]
+    assert "speed_vs_cpg" not in rl  # a pronk's speed is its drift: no "x the CPG's speed"
     json.dumps(data, allow_nan=False)  # no NaN anywhere: an empty arm's numbers are null
 
 

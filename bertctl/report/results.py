@@ -9,7 +9,7 @@ Each arm (``bertctl.report.arms``) under its report label (``cpg-hand-tuned``,
      "n_seeds_started", "n_seeds_asked", "partial", "env_steps", "seeds": [per-seed rows], ...}
 
 with ``angular_cost``, ``drift_cost`` and ``reward`` besides for gaits scored by the pronk
-reward, and for a CPG+RL arm ``speed_vs_cpg``: ``{"ratio", "ci_low", "ci_high", "n", "of"}``,
+reward, and for a trot's CPG+RL arm ``speed_vs_cpg``: ``{"ratio", "ci_low", "ci_high", "n", "of"}``,
 its speed over the speed of the CPG it started from (``bertctl.report.arms.speed_over_cpg``). An
 arm of several seeds is aggregated over its seeds (``over: seeds``: each seed's score is its
 mean over its evaluation episodes); a CPG arm, and a run trained alone, over episodes (``over:
@@ -77,7 +77,7 @@ def table_arms(table: ReportTable) -> dict[str, dict[str, Any]]:
     arms = {}
     for col in table.columns:
         arm = _arm(table.arms.get(col), col, table.gait, table.missing.get(col), table.sources.get(col))
-        if col in CPG_OF_COLUMN:
+        if col in CPG_OF_COLUMN and table.gait == "trot":  # a pronk's speed is its drift
             arm["speed_vs_cpg"] = speed_over_cpg(table.arms.get(col), table.arms.get(CPG_OF_COLUMN[col]))
         arms[ARM_LABELS[col]] = arm
     return arms

@@ -232,7 +232,7 @@ def build_table(
             table.missing[name] = why
         for row, metric in rows.items():
             table.cells[row, name] = _cell(arm, metric)
-    for name, cpg in CPG_OF_COLUMN.items():
+    for name, cpg in CPG_OF_COLUMN.items() if gait == "trot" else ():  # the pronk's speed is drift
         ratio = speed_over_cpg(table.arms.get(name), table.arms.get(cpg))
         if ratio is not None and ratio["ratio"] is not None and name in table.sources:
             table.sources[name] += (
