@@ -442,3 +442,23 @@ def test_two_seeds_train_at_once_as_two_runs_of_one_group(fake_db: Path, tmp_pat
     assert (out / "seeds.csv").read_text().count(result["group"]) == 2
     arm = json.loads((out / "trot-rl.json").read_text())["arms"]["cpg+rl-optimized"]
     assert arm["n_seeds"] == 2 and not arm["partial"] and arm["env_steps"] == 150
+
+
+def test_a_learning_curve_of_the_authors_speed_task_is_drawn_as_the_speed_it_stands_for() -> None:
+    from types import SimpleNamespace
+
+    from bertctl.core.rewards import speed_from_step_reward
+    from bertctl.report.figure_set import _per_step_curve
+
+    # 20 dx per policy step at 30 Hz: a trot at 0.41 m/s earns 0.41 * 20 / 30 per step, 41 in 150 steps
+    assert speed_from_step_reward(0.41 * 20 / 30, 1 / 30) == pytest.approx(0.41)
+    kwargs = {"reward": "authors", "control_hz": 60.0, "action_repeat": 2}
+    authors = SimpleNamespace(curve=[[1000, 41.0, 150.0, 3.0]], config={"env": {"kwargs": kwargs}})
+    step, value, length, wall = _per_step_curve(authors)[0]
+    assert (step, length, wall) == (1000, 150.0, 3.0) and value / length == pytest.approx(0.41)
+    # the optimization's reward is already a velocity per step; a run stored before the env spec too
+    objective = SimpleNamespace(
+        curve=[[1000, 41.0, 150.0, 3.0]], config={"env": {"kwargs": {**kwargs, "reward": "objective"}}}
+    )
+    assert _per_step_curve(objective) == objective.curve
+    assert _per_step_curve(SimpleNamespace(curve=[[1, 2.0, 3.0, 4.0]], config={})) == [[1, 2.0, 3.0, 4.0]]

@@ -28,6 +28,7 @@ __all__ = [
     "angular_velocity_cost",
     "balance_task_reward",
     "pronk_reward",
+    "speed_from_step_reward",
     "speed_task_reward",
     "trot_reward",
     "trot_step_reward",
@@ -147,6 +148,13 @@ def speed_task_reward(
         "angular_velocity": -_ANGULAR_WEIGHT * angular_velocity_cost(angular_velocity_radps),
     }
     return terms["distance"] + terms["angular_velocity"], terms
+
+
+def speed_from_step_reward(mean_step_reward: float, policy_period_s: float) -> float:
+    """The forward speed (m/s) a mean speed-task reward per policy step stands for: the
+    distance term 20 dx over the policy period, the angular term (-0.01 c_ang, a fraction of a
+    percent on a trot that stands up) taken as part of it."""
+    return mean_step_reward / (_DISTANCE_WEIGHT_PER_M * policy_period_s)
 
 
 def balance_task_reward(

@@ -130,7 +130,11 @@ def _learning_curves(data: Any, out: Path) -> list[Medium]:
         if band is not None:
             bands.append(band)
             continue
-        curves += [figures.Curve(f"{r.name} {r.label} ({r.preset})", r.curve, _learning_starts(r)) for r in members]
+        curves += [
+            figures.Curve(f"{r.name} {r.label} ({r.preset})", _per_step_curve(r) if per_step else r.curve,
+                          _learning_starts(r))
+            for r in members
+        ]  # fmt: skip
     if per_step:
         references = []
         for cpg in dict.fromkeys(r.cpg_candidate for r in runs if r.cpg_candidate):
@@ -139,8 +143,10 @@ def _learning_curves(data: Any, out: Path) -> list[Medium]:
                 references.append((f"CPG alone ({cpg}): evaluated speed, n={len(speeds)}", float(np.mean(speeds))))
         ylabel, per_step = "mean forward velocity per step (m/s)", True
         caption = (
-            "Each run's mean training-episode return divided by its length: the mean forward velocity "
-            "(the trot's step reward), comparable with the CPG alone's mean evaluated speed (dashed). "
+            "Each run's mean training-episode return divided by its length, as a forward velocity: the "
+            "optimization's step reward is one, the authors' speed task's 20 dx per policy step is divided "
+            "by 20 x the policy period (its angular term, a fraction of a percent, left in); comparable "
+            "with the CPG alone's mean evaluated speed (dashed), though training episodes explore. "
             "Dotted: the step where learning starts (the preset's learning_starts)."
         )
     else:
@@ -159,13 +165,32 @@ def _learning_curves(data: Any, out: Path) -> list[Medium]:
     return [Medium(caption, figures.save(fig, out, f"{data.name}-learning-curves")[0])]
 
 
+def _speed_scale(run: Any) -> float:
+    """What turns a run's mean reward per policy step into m/s: 1 for the optimization's
+    forward-velocity reward; for the authors' speed task (20 dx per step) 1 / (20 x the
+    training policy period), ``bertctl.core.rewards.speed_from_step_reward``."""
+    from bertctl.core.rewards import speed_from_step_reward
+
+    kwargs = run.config.get("env", {}).get("kwargs", {})
+    if kwargs.get("reward") != "authors":
+        return 1.0
+    return speed_from_step_reward(1.0, float(kwargs["action_repeat"]) / float(kwargs["control_hz"]))
+
+
+def _per_step_curve(run: Any) -> list[list[float]]:
+    """The run's curve with each return as the speed it stands for, times the episode length
+    (so that ``figures.learning_curves``' return / length is the speed)."""
+    scale = _speed_scale(run)
+    return [[p[0], p[1] * scale, *p[2:]] for p in run.curve] if scale != 1.0 else run.curve
+
+
 def _learning_starts(run: Any) -> int | None:
     return run.config.get("preset", {}).get("learning_starts")
 
 
 def _band(name: str, runs: list[Any], per_step: bool) -> figures.Band | None:
     """A seed group's curve over its seeds (None where their curves share no steps)."""
-    arrays = [np.asarray(r.curve, dtype=float) for r in runs]
+    arrays = [np.asarray(_per_step_curve(r) if per_step else r.curve, dtype=float) for r in runs]
     values = [a[:, 1] / np.maximum(a[:, 2], 1.0) if per_step else a[:, 1] for a in arrays]
     low, high = max(a[0, 0] for a in arrays), min(a[-1, 0] for a in arrays)
     if high <= low:
