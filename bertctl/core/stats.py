@@ -86,22 +86,18 @@ def bootstrap_ratio(
     seed: int = 0,
 ) -> Estimate:
     """The ratio of the means of two independent samples and its percentile bootstrap interval
-    (each sample resampled on its own, the ratio of the resampled means taken).
+    (each sample resampled on its own, the ratio of the resampled means taken):
+    ``stratified_bootstrap_ratio`` with the mean, None and non-finite values left out.
 
     ``n`` is the smaller sample's size; with an empty sample or a denominator mean of zero,
     everything is NaN. Seeded, as ``bootstrap_mean``.
     """
-    top = np.asarray([v for v in numerator if v is not None and math.isfinite(v)], dtype=float)
-    bottom = np.asarray([v for v in denominator if v is not None and math.isfinite(v)], dtype=float)
-    if top.size == 0 or bottom.size == 0 or bottom.mean() == 0:
+    top = [v for v in numerator if v is not None and math.isfinite(v)]
+    bottom = [v for v in denominator if v is not None and math.isfinite(v)]
+    ratio = stratified_bootstrap_ratio(top, bottom, "mean", confidence=confidence, resamples=resamples, seed=seed)
+    if not math.isfinite(ratio.mean):
         return Estimate(math.nan, math.nan, math.nan, 0)
-    rng = np.random.default_rng(seed)
-    tops = top[rng.integers(0, top.size, size=(resamples, top.size))].mean(axis=1)
-    bottoms = bottom[rng.integers(0, bottom.size, size=(resamples, bottom.size))].mean(axis=1)
-    ratios = tops[bottoms != 0] / bottoms[bottoms != 0]
-    tail = (1.0 - confidence) / 2.0
-    low, high = np.quantile(ratios, [tail, 1.0 - tail])
-    return Estimate(float(top.mean() / bottom.mean()), float(low), float(high), int(min(top.size, bottom.size)))
+    return Estimate(ratio.mean, ratio.low, ratio.high, min(len(top), len(bottom)))
 
 
 def iqm(values: Sequence[float]) -> float:

@@ -303,7 +303,10 @@ def speed_over_cpg(arm: Arm | None, cpg: Arm | None) -> dict[str, Any] | None:
     resamples both (``stratified_bootstrap_ratio``); None where either arm is missing."""
     if arm is None or cpg is None or not arm.episodes or not cpg.episodes:
         return None
-    speed = arm_metrics("trot")["speed_mps"]
+
+    def speed(e: Episode) -> float | None:
+        return e.speed_mps
+
     ratio = stratified_bootstrap_ratio(arm.values(speed), cpg.values(speed), "iqm" if arm.over == "seeds" else "mean")
     facts = ratio.as_dict()
     return {"ratio": facts["mean"], "ci_low": facts["low"], "ci_high": facts["high"], "n": facts["n"],

@@ -30,7 +30,7 @@ from typing import Any
 from bertctl import __version__
 from bertctl.core.stats import Estimate
 from bertctl.errors import ConfigError
-from bertctl.report.arms import ARM_LABELS, CPG_OF_COLUMN, Arm, arm_metrics, speed_over_cpg
+from bertctl.report.arms import ARM_LABELS, Arm, arm_metrics
 from bertctl.report.tables import ReportTable
 from bertctl.study.tables import CONDITION_PUSH
 
@@ -72,13 +72,13 @@ def _arm(arm: Arm | None, column: str, gait: str, why: str | None, source: str |
 
 
 def table_arms(table: ReportTable) -> dict[str, dict[str, Any]]:
-    """Every column's arm of ``table`` under its report label, in the table's order; a CPG+RL
-    arm also holds ``speed_vs_cpg`` (``speed_over_cpg``) against the CPG it started from."""
+    """Every column's arm of ``table`` under its report label, in the table's order; a trot's
+    CPG+RL arm also holds ``speed_vs_cpg``, its speed over its CPG's (``ReportTable.speed_vs_cpg``)."""
     arms = {}
     for col in table.columns:
         arm = _arm(table.arms.get(col), col, table.gait, table.missing.get(col), table.sources.get(col))
-        if col in CPG_OF_COLUMN and table.gait == "trot":  # a pronk's speed is its drift
-            arm["speed_vs_cpg"] = speed_over_cpg(table.arms.get(col), table.arms.get(CPG_OF_COLUMN[col]))
+        if col in table.speed_vs_cpg:
+            arm["speed_vs_cpg"] = table.speed_vs_cpg[col]
         arms[ARM_LABELS[col]] = arm
     return arms
 

@@ -118,6 +118,8 @@ class ReportTable:
     paper: dict[tuple[str, str], dict[str, Any]] = field(default_factory=dict)
     condition: str = CONDITION_NOMINAL
     arms: dict[str, Arm] = field(default_factory=dict)  # column -> what fills it (``bertctl.report.arms``)
+    # a trot's CPG+RL column -> its speed over its CPG's (``bertctl.report.arms.speed_over_cpg``)
+    speed_vs_cpg: dict[str, dict[str, Any] | None] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         """Plain data: every cell's mean, interval and count, the paper's values (None where
@@ -233,7 +235,7 @@ def build_table(
         for row, metric in rows.items():
             table.cells[row, name] = _cell(arm, metric)
     for name, cpg in CPG_OF_COLUMN.items() if gait == "trot" else ():  # the pronk's speed is drift
-        ratio = speed_over_cpg(table.arms.get(name), table.arms.get(cpg))
+        ratio = table.speed_vs_cpg[name] = speed_over_cpg(table.arms.get(name), table.arms.get(cpg))
         if ratio is not None and ratio["ratio"] is not None and name in table.sources:
             table.sources[name] += (
                 f"; speed {significant(ratio['ratio'])}x {cpg}'s "
