@@ -60,8 +60,9 @@ def main() -> None:
         print(json.dumps({"spring_damping_nms_per_rad": damping, **results[str(damping)]}), flush=True)
     if args.out:
         from bertctl import __version__
+        from bertctl.core.model import load_model
 
-        data = {"model": args.model or "default", "seeds": args.seeds, "bertctl_version": __version__}
+        data = {"model": load_model(args.model).name, "seeds": args.seeds, "bertctl_version": __version__}
         data["results"] = results
         args.out.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
 
