@@ -98,6 +98,18 @@ def test_only_sb3_tqc_takes_the_droq_policy_class() -> None:
     assert sbx["dropout_rate"] == scratch.critic_dropout and sbx["layer_norm"] is True
 
 
+def test_the_crossq_scratch_preset_costs_one_update_per_step_not_droqs_ten() -> None:
+    """``scratch-crossq`` is RL from scratch at CrossQ's ratio: the budget of a residual run."""
+    crossq, droq = get_preset("scratch-crossq"), get_preset("scratch")
+    assert crossq.updates_per_step == 1.0 and droq.updates_per_step == 10.0
+    assert crossq.net_arch == droq.net_arch == (256, 256)
+    assert crossq.learning_starts == droq.learning_starts
+    assert not crossq.zero_init_policy  # from scratch: no CPG for a zero output to stand on
+    kwargs = get_learner("sbx-crossq").kwargs(crossq)
+    assert kwargs["gradient_steps"] / kwargs["train_freq"] == 1.0
+    assert kwargs["policy_kwargs"]["net_arch"] == [256, 256] and "tau" not in kwargs
+
+
 # -- each learner: train, checkpoint, resume, load, evaluate -------------------------------------
 
 

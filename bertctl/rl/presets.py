@@ -9,6 +9,10 @@ the residual's convention that the first policy is the CPG alone (its output lay
 ``scratch`` is the RL-from-scratch baseline of Smith et al. (2022): a high update-to-data ratio
 (10 gradient steps per environment step) with DroQ's regularised critics (dropout 0.01 and
 layer normalisation after each hidden layer, ``bertctl.rl.droq``), the authors' [256, 256] nets.
+``scratch-crossq`` is the other published answer to that ratio, for ``--learner sbx-crossq``
+(or ``sb3-crossq``): CrossQ (Bhatt et al. 2024) reaches DroQ's sample efficiency at one
+gradient step per environment step, with batch renormalisation instead of target networks, so
+a 100k-step run costs what a residual run costs, not ten times as much.
 ``zoo-residual`` is the Zoo's setting with two conventions of residual RL: the policy starts at
 a zero residual and the warm-up explores with gSDE around it instead of uniform random actions.
 ``smoke`` is for tests only: tiny networks, learning from the 100th step; its results mean
@@ -134,6 +138,12 @@ PRESETS: dict[str, RlPreset] = {
             gradient_steps=10,
             critic_dropout=0.01,
             critic_layer_norm=True,
+        ),
+        RlPreset(
+            "scratch-crossq",
+            "RL from scratch with CrossQ (--learner sbx-crossq; Bhatt et al. 2024): 1 gradient step "
+            "per env step, batch renormalisation in place of DroQ's 10, [256, 256]",
+            net_arch=(256, 256),
         ),
         RlPreset(
             "smoke",
