@@ -347,6 +347,22 @@ def test_an_arm_of_five_seeds_is_their_iqm_and_a_partial_arm_says_so() -> None:
     assert (arm["n_seeds"], arm["n_seeds_started"], arm["n_seeds_asked"], arm["partial"]) == (3, 3, 5, True)
 
 
+def test_an_arm_names_the_learner_its_runs_trained_with() -> None:
+    """A learner other than the default is a deviation from the authors' setting: the table's
+    note and the results JSON say which one, and a run stored before learners were recorded
+    counts as sb3-contrib's TQC."""
+    group = _jobs((0, 1))[0].group
+    runs = [_run_row(10 + s, s, "finished", group) for s in range(2)]
+    for run in runs:
+        run.config_json = json.dumps(run.config | {"learner": "sbx-tqc"})
+    episodes = _group_episodes(10, [[0.1], [0.2]])
+    table = build_table("trot", "trot", episodes, None, runs=runs)
+    assert "; preset smoke, learner sbx-tqc, 10 env steps each" in table.sources["CPG+RL optimized"]
+    assert study_results([table])["arms"]["cpg+rl-optimized"]["learner"] == "sbx-tqc"
+    legacy = build_table("trot", "trot", episodes, None, runs=[_run_row(10 + s, s, "finished", group) for s in range(2)])
+    assert "learner sb3-tqc" in legacy.sources["CPG+RL optimized"]
+
+
 def test_the_results_json_has_the_shape_the_docs_commit() -> None:
     five = _jobs((0, 1, 2))[0].group
     runs = [_run_row(10 + s, s, "finished", five) for s in range(3)]

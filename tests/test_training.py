@@ -277,7 +277,7 @@ def test_the_report_shows_the_newest_run_per_column_and_a_pushed_table(db: Path,
     newest = _episodes(db, "run-2")
     cell = main.cells["Speed (m/s)", "CPG+RL optimized"]
     assert cell.estimate.n == 2 and cell.estimate.mean == pytest.approx(sum(e.speed_mps for e in newest) / 2)
-    assert main.sources["CPG+RL optimized"].startswith("run-2 (preset smoke, 160 of 160 env steps")
+    assert main.sources["CPG+RL optimized"].startswith("run-2 (preset smoke, learner sb3-tqc, 160 of 160 env steps")
     assert "lateral push" in push.title
     assert push.cells["Failures", "CPG+RL optimized"].episodes == 1
     assert push.cells["Speed (m/s)", "CPG hand-tuned"].episodes == 0  # only what was pushed is shown

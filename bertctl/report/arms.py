@@ -132,6 +132,7 @@ class Arm:
         seeds: an RL arm's seeds, one per seed the group was asked for that has a run.
         group: the seed group's name (``run-<id>`` for a run trained alone).
         preset: the runs' preset.
+        learner: the runs' learner (``sb3-tqc``, ``sbx-tqc``, ...; ``bertctl.rl.learners``).
         checkpoint_step: the step of the unfinished run's checkpoint that fills the column.
         seeds_asked: how many seeds the group was asked for (``--seeds``), begun or not.
     """
@@ -145,6 +146,7 @@ class Arm:
     preset: str | None = None
     checkpoint_step: int | None = None
     seeds_asked: int = 0
+    learner: str | None = None
 
     @property
     def finished_seeds(self) -> list[SeedRun]:
@@ -185,7 +187,7 @@ class Arm:
             shown = self.episodes[0].run_id if self.episodes else None
             seed = next((s for s in self.seeds if s.run_id == shown), (done or self.seeds)[0])
             text = (
-                f"run-{seed.run_id} (preset {self.preset}, {seed.steps_done} of {seed.steps_target} env steps, "
+                f"run-{seed.run_id} ({self._settings()}, {seed.steps_done} of {seed.steps_target} env steps, "
                 f"seed {seed.seed})"
             )
             if self.checkpoint_step is not None:
@@ -194,9 +196,13 @@ class Arm:
         runs = ", ".join(f"run-{s.run_id}" for s in done) or "none"
         state = "partial: " if self.partial else ""
         return (
-            f"seed group {self.group} ({state}{len(done)} of {self.seeds_total} seeds finished: {runs}; preset "
-            f"{self.preset}, {self.env_steps} env steps each): IQM over seeds of each seed's mean over its episodes"
+            f"seed group {self.group} ({state}{len(done)} of {self.seeds_total} seeds finished: {runs}; "
+            f"{self._settings()}, {self.env_steps} env steps each): IQM over seeds of each seed's mean over its episodes"
         )
+
+    def _settings(self) -> str:
+        """``preset authors, learner sbx-tqc`` (the learner left out where unknown)."""
+        return f"preset {self.preset}" + (f", learner {self.learner}" if self.learner else "")
 
     def as_dict(self, metrics: dict[str, Metric]) -> dict[str, Any]:
         """The arm's facts and its per-seed rows (``tables.json``)."""
@@ -205,6 +211,7 @@ class Arm:
             "over": self.over,
             "group": self.group,
             "preset": self.preset,
+            "learner": self.learner,
             "n_seeds": len(self.finished_seeds) if self.seeds else None,
             "n_seeds_started": len(self.seeds) if self.seeds else None,
             "n_seeds_asked": self.seeds_total if self.seeds else None,
@@ -231,6 +238,14 @@ def _seeds_asked(runs: Sequence[RlRun], seeds: Sequence[SeedRun]) -> int:
     record = mine.config.get(SEED_GROUP_KEY) if mine is not None else None
     asked = record.get("seeds") if isinstance(record, dict) else None
     return len(asked) if isinstance(asked, list) else 0
+
+
+def _learner(run: RlRun) -> str:
+    """The learner the run trained with, as its configuration records it (runs stored before
+    bertctl recorded one trained with ``LEGACY_LEARNER``)."""
+    from bertctl.rl.learners import LEGACY_LEARNER
+
+    return str(run.config.get("learner") or LEGACY_LEARNER)
 
 
 def _groups(runs: Sequence[RlRun], label: str) -> dict[str, list[RlRun]]:
@@ -270,8 +285,11 @@ def rl_arm(column: str, episodes: Sequence[Episode], runs: Sequence[RlRun] | Non
         seeds = sorted(done[name], key=lambda s: s.seed)
         shown = [e for s in seeds if s.finished for e in s.episodes]
         over = "seeds" if len(seeds) > 1 else "episodes"
-        preset = next(r.preset for r in runs if r.id == seeds[0].run_id)
-        return Arm(column, label, shown, over, seeds, name, preset, seeds_asked=_seeds_asked(runs, seeds))
+        first = next(r for r in runs if r.id == seeds[0].run_id)
+        return Arm(
+            column, label, shown, over, seeds, name, first.preset,
+            seeds_asked=_seeds_asked(runs, seeds), learner=_learner(first),
+        )  # fmt: skip
     return _checkpoint_arm(column, label, episodes, runs, groups)
 
 
@@ -294,7 +312,9 @@ def _checkpoint_arm(
 
     group = run_group(run) or run.name
     seeds = groups.get(group) or [_seed_run(run, [])]
-    return Arm(column, label, shown, "episodes", seeds, group, run.preset, step, _seeds_asked(runs, seeds))
+    return Arm(
+        column, label, shown, "episodes", seeds, group, run.preset, step, _seeds_asked(runs, seeds), _learner(run)
+    )  # fmt: skip
 
 
 def speed_over_cpg(arm: Arm | None, cpg: Arm | None) -> dict[str, Any] | None:

@@ -6,7 +6,7 @@ Each arm (``bertctl.report.arms``) under its report label (``cpg-hand-tuned``,
 
     {"over": "seeds", "speed_mps": {"iqm", "ci_low", "ci_high", "mean", "mean_ci_low",
      "mean_ci_high", "n"}, "mean_ratio": {...}, "falls", "episodes", "n_seeds",
-     "n_seeds_started", "n_seeds_asked", "partial", "env_steps", "seeds": [per-seed rows], ...}
+     "n_seeds_started", "n_seeds_asked", "partial", "env_steps", "group", "preset", "learner", "seeds": [per-seed rows], ...}
 
 with ``angular_cost``, ``drift_cost`` and ``reward`` besides for gaits scored by the pronk
 reward, and for a trot's CPG+RL arm ``speed_vs_cpg``: ``{"ratio", "ci_low", "ci_high", "n", "of"}``,
@@ -43,7 +43,7 @@ SEED_COLUMNS = (
 )  # fmt: skip
 
 
-_ARM_FACTS = ("n_seeds", "n_seeds_started", "n_seeds_asked", "partial", "env_steps", "group", "preset")
+_ARM_FACTS = ("n_seeds", "n_seeds_started", "n_seeds_asked", "partial", "env_steps", "group", "preset", "learner")
 
 
 def _interval(iqm: Estimate, mean: Estimate) -> dict[str, Any]:
