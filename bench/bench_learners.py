@@ -14,7 +14,11 @@ core inflates far less than the wall clock), and the ratio to the first candidat
 ``curves`` trains each arm of ``--arms`` on ``--seeds`` for ``--eval-at`` steps and evaluates
 the deterministic policy at each of them on ``--episodes`` episodes of the evaluation seeds
 (``EVAL_SEED_BASE + k``, as ``bertctl evaluate``), through ``bertctl.rl.policy_eval``'s
-``run_policy_episode``; ``--out FILE.json`` keeps the numbers.
+``run_policy_episode``; ``--out FILE.json`` keeps the numbers. Two arms train with a named preset exactly as
+``train-residual --preset`` does, ignoring ``--warmup``: ``zoo-preset`` (sb3-contrib TQC with
+the ``zoo`` preset: [400, 300], 10,000 uniform random warm-up steps, train-residual's default
+before the authors' setting) and ``authors-sbx`` (SBX TQC with the ``authors`` preset, what the
+seed runs of docs/results.md trained with).
 
 Torch threads are set per candidate; JAX's (XLA's CPU threads) once for the process, before JAX
 starts (``--jax-threads``, default 1). ``OMP_NUM_THREADS`` is 1 unless set.
@@ -45,6 +49,7 @@ class Candidate:
     learner: str
     net_arch: tuple[int, ...]
     torch_threads: int = 1
+    preset: str | None = None  # a named preset as it is (else: zoo with --warmup, zero-init)
 
 
 CANDIDATES = {
@@ -57,6 +62,8 @@ CANDIDATES = {
         Candidate("sbx-tqc-256", "sbx-tqc", (256, 256)),
         Candidate("sbx-crossq", "sbx-crossq", (256, 256)),
         Candidate("sb3-crossq", "sb3-crossq", (256, 256)),
+        Candidate("zoo-preset", "sb3-tqc", (400, 300), preset="zoo"),
+        Candidate("authors-sbx", "sbx-tqc", (256, 256), preset="authors"),
     )
 }
 
@@ -71,6 +78,8 @@ def _env() -> Any:
 def _preset(candidate: Candidate, warmup: int) -> Any:
     from bertctl.rl.presets import get_preset
 
+    if candidate.preset is not None:
+        return get_preset(candidate.preset)
     return replace(get_preset("zoo"), learning_starts=warmup, net_arch=candidate.net_arch, zero_init_policy=True)
 
 
@@ -142,6 +151,7 @@ def curves(arms: list[Candidate], seeds: list[int], eval_at: list[int], warmup: 
                 model.learn(total_timesteps=step - model.num_timesteps, reset_num_timesteps=False)
                 result = evaluate(model, episodes)
                 row = {"arm": arm.label, "learner": arm.learner, "net_arch": list(arm.net_arch), "seed": seed}
+                row["preset"] = arm.preset or f"zoo, warm-up {warmup}, zero-init"
                 row |= {"steps": model.num_timesteps, "wall_s": round(time.perf_counter() - start, 1), **result}
                 rows.append(row)
                 print(
