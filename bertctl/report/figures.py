@@ -171,6 +171,10 @@ def pronk_energy(time_s: np.ndarray, energies: dict[str, np.ndarray], title: str
     return fig
 
 
+# the longest legend label that still fits one of two columns across a 7 in figure, small font
+_LEGEND_COLUMN_CHARS = 44
+
+
 def save(fig: Any, folder: Path, stem: str) -> list[Path]:
     # Fixed margins (subplots_adjust) rather than constrained layout: the layout engine draws
     # every figure twice, which doubled the report's figure time.
@@ -248,7 +252,15 @@ def learning_curves(
     for j, (label, level) in enumerate(references):
         ax.axhline(level, color="k", linestyle=("--", "-.", ":")[j % 3], lw=1, label=label)
     ax.set(xlabel="environment steps", ylabel=ylabel, title=title)
-    fig.legend(*ax.get_legend_handles_labels(), loc="lower center", ncol=2, fontsize="small", frameon=False)
+    handles, names = ax.get_legend_handles_labels()
+    # two columns where the labels fit the figure's width, else one; the figure grows to hold them
+    ncol = 2 if max((len(n) for n in names), default=0) <= _LEGEND_COLUMN_CHARS else 1
+    rows = -(-len(names) // ncol)
+    legend_in, axes_in, top_in = 0.55 + 0.19 * rows, 3.3, 0.35
+    height_in = legend_in + axes_in + top_in
+    fig.set_size_inches(7, height_in)
+    fig.subplots_adjust(left=0.1, right=0.97, bottom=legend_in / height_in, top=1 - top_in / height_in)
+    fig.legend(handles, names, loc="lower center", ncol=ncol, fontsize="small", frameon=False)
     return fig
 
 
