@@ -88,14 +88,12 @@ def main() -> None:
             env = gym.make(spec["id"], **env_kwargs(spec["kwargs"], training=False))
             cap = env.unwrapped.model.max_motor_velocity_radps
             zero = np.zeros(env.action_space.shape, dtype=np.float32)
-            policies = {"policy": lambda obs: run.model.predict(obs, deterministic=True)[0]}
+            policies = {"policy": lambda obs, model=run.model: model.predict(obs, deterministic=True)[0]}
             if args.zero and spec["id"].startswith("bertctl/Residual"):
-                policies["zero"] = lambda obs: zero
+                policies["zero"] = lambda obs, action=zero: action
             try:
                 for who, act in policies.items():
-                    rows = [
-                        _episode(env, EVAL_SEED_BASE + k, act, cap, args.cutoff_hz) for k in range(args.episodes)
-                    ]
+                    rows = [_episode(env, EVAL_SEED_BASE + k, act, cap, args.cutoff_hz) for k in range(args.episodes)]
                     means = {key: float(np.mean([r[key] for r in rows])) for key in rows[0]}
                     line = {"run_folder": str(folder), "env": spec["id"], "policy": who, "episodes": args.episodes}
                     print(json.dumps(line | {"cutoff_hz": args.cutoff_hz} | means), flush=True)

@@ -359,7 +359,8 @@ def test_an_arm_names_the_learner_its_runs_trained_with() -> None:
     table = build_table("trot", "trot", episodes, None, runs=runs)
     assert "; preset smoke, learner sbx-tqc, 10 env steps each" in table.sources["CPG+RL optimized"]
     assert study_results([table])["arms"]["cpg+rl-optimized"]["learner"] == "sbx-tqc"
-    legacy = build_table("trot", "trot", episodes, None, runs=[_run_row(10 + s, s, "finished", group) for s in range(2)])
+    unrecorded = [_run_row(10 + s, s, "finished", group) for s in range(2)]
+    legacy = build_table("trot", "trot", episodes, None, runs=unrecorded)
     assert "learner sb3-tqc" in legacy.sources["CPG+RL optimized"]
 
 

@@ -102,7 +102,9 @@ StiffnessOpt = Annotated[
 # RL training: train-residual and train-scratch.
 PresetOpt = Annotated[
     str | None,
-    typer.Option(help="TQC settings: authors, zoo, zoo-residual, cpu-light, scratch, scratch-crossq or smoke (bertctl presets)."),
+    typer.Option(
+        help="TQC settings: authors, zoo, zoo-residual, cpu-light, scratch, scratch-crossq or smoke (bertctl presets)."
+    ),
 ]
 StepsOpt = Annotated[int, typer.Option(help="Environment steps in total.")]
 ResumeOpt = Annotated[

@@ -197,7 +197,8 @@ class Arm:
         state = "partial: " if self.partial else ""
         return (
             f"seed group {self.group} ({state}{len(done)} of {self.seeds_total} seeds finished: {runs}; "
-            f"{self._settings()}, {self.env_steps} env steps each): IQM over seeds of each seed's mean over its episodes"
+            f"{self._settings()}, {self.env_steps} env steps each): "
+            "IQM over seeds of each seed's mean over its episodes"
         )
 
     def _settings(self) -> str:

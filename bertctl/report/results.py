@@ -6,7 +6,8 @@ Each arm (``bertctl.report.arms``) under its report label (``cpg-hand-tuned``,
 
     {"over": "seeds", "speed_mps": {"iqm", "ci_low", "ci_high", "mean", "mean_ci_low",
      "mean_ci_high", "n"}, "mean_ratio": {...}, "falls", "episodes", "n_seeds",
-     "n_seeds_started", "n_seeds_asked", "partial", "env_steps", "group", "preset", "learner", "seeds": [per-seed rows], ...}
+     "n_seeds_started", "n_seeds_asked", "partial", "env_steps", "group", "preset", "learner",
+     "seeds": [per-seed rows], ...}
 
 with ``angular_cost``, ``drift_cost`` and ``reward`` besides for gaits scored by the pronk
 reward, and for a trot's CPG+RL arm ``speed_vs_cpg``: ``{"ratio", "ci_low", "ci_high", "n", "of"}``,
