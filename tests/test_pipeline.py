@@ -87,6 +87,7 @@ def test_the_demos_last_line_says_whether_cpg_rl_kept_up_with_its_cpg_and_why_no
     assert "within the 95% intervals of 3 episodes" in close and "4000 RL steps" in close
     worse = rl_verdict(_with_speeds((0.30, 0.28, 0.32), (0.43, 0.41, 0.45), steps=8000))
     assert "ended below" in worse and "within" not in worse and "after 8000 RL steps" in worse
+    assert "velocity cap" in worse  # the measured reason, not only "train longer"
     assert rl_verdict(_with_speeds(None, (0.43, 0.41, 0.45))) is None  # no RL stage: no verdict
 
 

@@ -207,7 +207,11 @@ def rl_verdict(result: PipelineResult) -> str | None:
     steps = result.training.steps_done if result.training is not None else None
     budget = f"{steps} RL steps" if steps is not None else "its RL steps"
     below = f"CPG+RL ended below the CPG it started from: {ours.mean:.3f} vs {base.mean:.3f} m/s"
-    paper = "the paper trained about 100k steps (train-residual --steps 100000)"
+    paper = (
+        "the paper trained about 100k steps (train-residual --steps 100000), but on this model an optimized "
+        "CPG's motors sit at their velocity cap most of the time, which leaves a residual little speed to add "
+        "(docs/results.md, 'Residual RL on the calibrated model')"
+    )
     if ours.high >= base.low:
         return f"{below}, within the 95% intervals of {ours.n} episodes: not a measured loss after {budget}; {paper}."
     return (
