@@ -362,6 +362,10 @@ def test_an_arm_names_the_learner_its_runs_trained_with() -> None:
     unrecorded = [_run_row(10 + s, s, "finished", group) for s in range(2)]
     legacy = build_table("trot", "trot", episodes, None, runs=unrecorded)
     assert "learner sb3-tqc" in legacy.sources["CPG+RL optimized"]
+    for run in unrecorded:  # a learner of a newer bertctl: shown as stored, the report still builds
+        run.config_json = json.dumps(run.config | {"learner": "future-learner"})
+    newer = build_table("trot", "trot", episodes, None, runs=unrecorded)
+    assert "learner future-learner" in newer.sources["CPG+RL optimized"]
 
 
 def test_the_results_json_has_the_shape_the_docs_commit() -> None:

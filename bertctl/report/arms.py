@@ -242,11 +242,15 @@ def _seeds_asked(runs: Sequence[RlRun], seeds: Sequence[SeedRun]) -> int:
 
 
 def _learner(run: RlRun) -> str:
-    """The learner the run trained with, as its configuration records it (runs stored before
-    bertctl recorded one trained with ``LEGACY_LEARNER``)."""
-    from bertctl.rl.learners import LEGACY_LEARNER
+    """The learner the run trained with (``bertctl.rl.learners.learner_of_config``); a name
+    this bertctl does not know is shown as stored rather than failing the report."""
+    from bertctl.errors import UnknownNameError
+    from bertctl.rl.learners import learner_of_config
 
-    return str(run.config.get("learner") or LEGACY_LEARNER)
+    try:
+        return learner_of_config(run.config)
+    except UnknownNameError:
+        return str(run.config.get("learner"))
 
 
 def _groups(runs: Sequence[RlRun], label: str) -> dict[str, list[RlRun]]:

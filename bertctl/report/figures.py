@@ -230,8 +230,7 @@ def learning_curves(
         bands: seed groups: a line at their IQM over seeds and the band of its interval.
     """
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4.4))
-    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.26, top=0.92)
+    fig, ax = plt.subplots(figsize=(7, 4.4))  # resized to its legend below
     for i, curve in enumerate(curves):
         data = np.asarray(curve.points, dtype=float)
         y = data[:, 1] / np.maximum(data[:, 2], 1.0) if per_step else data[:, 1]
