@@ -282,3 +282,24 @@ def test_the_operator_resets_pauses_and_aborts(stub: StubProcess) -> None:
         assert isinstance(OperatorAbort(), KeyboardInterrupt)
     finally:
         backend.close()
+
+
+def test_the_watchdog_window_is_an_option_announced_in_the_welcome() -> None:
+    slow = StubProcess("--watchdog-ms", "400")
+    try:
+        backend = HardwareBackend(slow.address)
+        try:
+            assert backend.welcome["watchdog_s"] == 0.4
+            backend.reset(_noise(), _standing(backend))
+            backend.advance(0.005)
+            time.sleep(0.25)  # past the default 100 ms, inside this driver's 400 ms
+            backend.advance(0.005)
+            assert backend.control("disarm")["status"]["latched"] is None
+        finally:
+            backend.close()
+    finally:
+        slow.stop()
+    proc = subprocess.run(
+        bertctl_command("driver-stub", "--watchdog-ms", "0"), capture_output=True, text=True, timeout=60
+    )
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr

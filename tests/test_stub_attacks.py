@@ -146,6 +146,33 @@ def test_arming_before_any_reset_leaves_the_watchdog_alive_and_latching() -> Non
         assert client.ask({"type": "disarm"})["status"]["latched"] == "watchdog"
 
 
+def test_slow_physics_off_real_time_is_not_a_silent_client(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Off --realtime the client's window opens at its reply: a stub whose own physics takes longer
+    than the watchdog (a loaded machine) does not trip it on a client that answers at once, and a
+    client that is silent for longer still does."""
+    with in_process_stub() as (stub, address):
+        slow = stub.sim.advance
+
+        def advance(duration_s: float) -> object:
+            time.sleep(2 * stub.settings.watchdog_s)
+            return slow(duration_s)
+
+        monkeypatch.setattr(stub.sim, "advance", advance)
+        backend = HardwareBackend(address)
+        try:
+            backend.reset(_noise(), np.zeros(8))
+            for _ in range(3):
+                backend.command(np.zeros(8))
+                backend.advance(0.005)
+            assert stub.latched is None
+            time.sleep(2.5 * stub.settings.watchdog_s)
+            with pytest.raises(HardwareFault) as fault:
+                backend.advance(0.005)
+            assert fault.value.kind == "watchdog"
+        finally:
+            backend.close()
+
+
 # -- item 2: no client can crash the stub --------------------------------------------------
 DEEP = b"[" * 100_000 + b"]" * 100_000
 

@@ -16,6 +16,15 @@ HostOpt = Annotated[str, typer.Option(help="Address to listen on (loopback unles
 PortOpt = Annotated[int, typer.Option(help="Port to listen on (0: any free port, printed at start).")]
 AllowRemoteOpt = Annotated[bool, typer.Option("--allow-remote", help="Listen on a non-loopback address.")]
 RealtimeOpt = Annotated[bool, typer.Option("--realtime", help="Run the simulation in real time.")]
+WatchdogOpt = Annotated[
+    int,
+    typer.Option(
+        "--watchdog-ms",
+        min=1,
+        help="Armed and no command for this long: the motors hold and the fault latches. Off "
+        "--realtime, counted from the stub's reply (its own physics time is not the client's).",
+    ),
+]
 InjectOpt = Annotated[
     list[str] | None,
     typer.Option(
@@ -33,11 +42,12 @@ def driver_stub(
     realtime: RealtimeOpt = default_of(StubSettings, "realtime"),
     inject: InjectOpt = None,
     model: ModelOpt = None,
+    watchdog_ms: WatchdogOpt = round(StubSettings.watchdog_s * 1000),
 ) -> None:
     """Serve a stand-in for bert's robot driver, backed by the PyBullet model (--model: which one).
 
-    It speaks protocol v1 over TCP and enforces the velocity cap, the joint limits, a 100 ms
-    watchdog and a latched e-stop.
+    It speaks protocol v1 over TCP and enforces the velocity cap, the joint limits, a watchdog
+    (100 ms by default) and a latched e-stop.
 
     Example: bertctl driver-stub --port 7770 --inject tracking_loss@2000
     """
@@ -47,6 +57,7 @@ def driver_stub(
         token=token,
         allow_remote=allow_remote,
         realtime=realtime,
+        watchdog_s=watchdog_ms / 1000,
         injections=tuple(parse_injection(i) for i in inject or ()),
         model=model,
     )

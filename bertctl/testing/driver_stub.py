@@ -3,7 +3,8 @@
 It enforces the driver's half of the safety on its own: every command is clamped to the
 motor velocity cap (over the time it actually simulates), the joint limits and the step limit,
 whatever the client sent; a watchdog latches the robot into a hold when no command arrives for
-100 ms while armed; an e-stop latches the same way, from any state. Latched faults refuse
+100 ms (``--watchdog-ms``) while armed (off real time counted from the reply to the last
+command); an e-stop latches the same way, from any state. Latched faults refuse
 commands until an explicit ``rearm``. A robot not yet reset is disarmed and cannot be armed.
 No client can crash it or hold it: see ``stub_server`` and docs/reliability.md.
 
@@ -267,6 +268,11 @@ class DriverStub:
             start = time.perf_counter()
             samples = self.sim.advance(held_s)
             reply = self._state_reply(message["seq"], refused, samples)
+            if not self.settings.realtime:
+                # off real time, the simulation's own compute is not robot time: the client's
+                # window opens when its reply is ready, not when its command arrived (a loaded
+                # machine that slows the physics must not be read as a silent client)
+                self.last_command_at = time.monotonic()
         if self.late_left > 0:
             self.late_left -= 1
             time.sleep(_LATE_S)
