@@ -22,7 +22,7 @@ WINGS = ("core", "hardware", "robot", "study", "optimize", "calibrate", "rl", "r
 # What each wing may import besides itself and the foundation: the wings below it
 # (core < hardware < robot < study < optimize < calibrate, optimize | rl < report < cli; testing
 # sits beside study, above robot). optimize and rl are siblings: neither imports the other;
-# calibrate reuses optimize's trial workers.
+# calibrate reuses optimize's seeding; both run trials through study.trial_workers.
 ALLOWED: dict[str, frozenset[str]] = {
     "core": frozenset(),
     "hardware": frozenset({"core"}),

@@ -1,0 +1,153 @@
+"""Processes that share one Optuna study's trials: the loop each runs, and the parent's pool.
+
+Every worker (this process or a spawned one) loads the study from the storage and runs trials
+until the study holds the target number of finished ones, so workers and several commands on
+the same study share it without knowing of each other. What "finished" means is the caller's
+(optimize counts complete trials; calibrate also counts pruned ones, models the simulation
+refused). Queued trials (a baseline, retries of dead workers' trials) run in the parent first,
+never in two workers at once. ``bertctl.optimize.workers`` and ``bertctl.calibrate.workers``
+supply the objective and the worker entry point; this module is the bookkeeping they share.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import multiprocessing
+import os
+import signal
+import time
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol, TypeVar
+
+from bertctl.core.interrupt import raise_if_stop_requested
+from bertctl.errors import SimulationError
+from bertctl.study.optuna_access import lost_queued_trial_race
+from bertctl.study.optuna_study import reap_dead_trials
+from bertctl.study.storage import opened_storage
+
+__all__ = ["POLL_S", "PoolSpec", "drain_waiting", "run_parallel", "run_until", "state_counts"]
+
+POLL_S = 0.5
+
+Counts = dict[Any, int]  # TrialState -> how many
+
+
+class PoolSpec(Protocol):
+    """What every worker spec carries (a frozen dataclass, picklable for spawned workers)."""
+
+    url: str
+    study: str
+    target: int
+
+
+Spec = TypeVar("Spec", bound=PoolSpec)
+
+
+def state_counts(study: Any) -> Counts:
+    """How many of the study's trials are in each ``TrialState``."""
+    from optuna.trial import TrialState
+
+    counts = dict.fromkeys(TrialState, 0)
+    for trial in study.get_trials(deepcopy=False):
+        counts[trial.state] += 1
+    return counts
+
+
+def run_until(study: Any, run_one: Callable[[], None], finished: Callable[[Counts], int], target: int) -> int:
+    """Run trials here (``run_one``: one ``study.optimize(..., n_trials=1)``) until ``finished``
+    counts ``target``; returns how many this process ran.
+
+    Between trials is a safe point for Ctrl-C (``core.interrupt``). While the last trials run
+    elsewhere it waits, reaping trials of processes that died, rather than overshooting.
+    """
+    from optuna.trial import TrialState
+
+    ran = 0
+    while True:
+        counts = state_counts(study)
+        done = finished(counts)
+        if done >= target:
+            return ran
+        raise_if_stop_requested()
+        if done + counts[TrialState.RUNNING] >= target:
+            time.sleep(POLL_S)  # the last trials are running elsewhere; one may still fail
+            reap_dead_trials(study)  # ... or belong to a process that died
+            continue
+        try:
+            run_one()
+        except ValueError as exc:
+            if not lost_queued_trial_race(exc):
+                raise
+            continue  # another process ran the same queued trial and told it first: its result stands
+        ran += 1
+
+
+def drain_waiting(
+    spec: Spec,
+    run_worker: Callable[[Spec, Callable[[Any], None]], int],
+    finished: Callable[[Counts], int],
+    report: Callable[[Any], None],
+) -> None:
+    """Run the study's queued trials in this process, one worker target at a time."""
+    import optuna
+    from optuna.trial import TrialState
+
+    with opened_storage(spec.url, heartbeat=False, create=False, check_file=False) as storage:
+        study = optuna.load_study(study_name=spec.study, storage=storage)
+        while True:
+            counts = state_counts(study)
+            done = finished(counts)
+            if counts[TrialState.WAITING] == 0 or done >= spec.target:
+                return
+            run_worker(dataclasses.replace(spec, target=done + 1), report)
+
+
+def run_parallel(
+    specs: Sequence[Spec],
+    entry: Callable[[Spec], None],
+    finished: Callable[[Counts], int],
+    report: Callable[[Any], None],
+    what: str,
+) -> None:
+    """Spawn one worker per spec (each builds its own PyBullet clients) and poll the study.
+
+    ``entry`` must be a module-level function (spawned workers import it by module path) that
+    stops on SIGTERM like on Ctrl-C. ``what`` names the workers in process names and errors.
+
+    Raises:
+        KeyboardInterrupt: Ctrl-C or SIGTERM here (the workers are stopped and joined first).
+        SimulationError: a worker stopped with an error (its finished trials are stored).
+    """
+    import optuna
+
+    context = multiprocessing.get_context("spawn")
+    workers = []
+    for index, spec in enumerate(specs):
+        process = context.Process(target=entry, args=(spec,), name=f"bertctl-{what}-{index}")
+        process.start()
+        workers.append(process)
+    first = specs[0]
+    with opened_storage(first.url, heartbeat=False, create=False, check_file=False) as storage:
+        study = optuna.load_study(study_name=first.study, storage=storage)
+        try:
+            while any(p.is_alive() for p in workers):
+                raise_if_stop_requested()
+                report(study)
+                if finished(state_counts(study)) >= first.target:
+                    break
+                time.sleep(POLL_S)
+        except KeyboardInterrupt:
+            for process in workers:
+                if process.is_alive():
+                    os.kill(process.pid, signal.SIGTERM)
+            raise
+        finally:
+            for process in workers:
+                process.join()
+            report(study)
+    crashed = [p.exitcode for p in workers if p.exitcode not in (0, None)]
+    if crashed:
+        raise SimulationError(
+            f"{len(crashed)} of {len(workers)} {what} workers stopped with exit codes {crashed}; "
+            "their finished trials are stored"
+        )
