@@ -157,21 +157,18 @@ def test_spring_torque_is_applied_every_physics_step(sim: PyBulletSim, trot: Gai
 
 
 def test_rigid_actuators_give_a_ratio_near_one(pronk: GaitConfig) -> None:
+    """Issue 11: the rigid ablation scores R <= 1.1 under eq. ratio's signed peaks."""
     rigid = PyBulletSim(actuator=ActuatorParams(rigid=True))
     try:
         ratios = [_trial(pronk, rigid, seed).mean_ratio for seed in range(3)]
     finally:
         rigid.close()
-    assert all(abs(r - 1.0) <= 0.15 for r in ratios), ratios
+    assert all(0.9 <= r <= 1.1 for r in ratios), ratios
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="rigid trot measures R = 1.11-1.22 with signed peaks (1.16-1.24 with max |.|): the joint "
-    "constraint's position correction lets the joints outrun the motors after foot impacts",
-)
 def test_rigid_trot_ratio_near_one(trot: GaitConfig) -> None:
-    """Issue 11: the rigid ablation's trot should score R <= 1.1 under eq. ratio's signed peaks."""
+    """Issue 11: the same for the trot, whose foot impacts made the joints slip past their motors
+    while the solver ran PyBullet's default 50 iterations (R 1.10-1.16; RIGID_SOLVER_ITERATIONS)."""
     rigid = PyBulletSim(actuator=ActuatorParams(rigid=True))
     try:
         ratios = [_trial(trot, rigid, seed).mean_ratio for seed in range(3)]

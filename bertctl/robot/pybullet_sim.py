@@ -39,6 +39,17 @@ _GRAVITY_MPS2 = 9.81
 _NO_LOAD = [0.0] * 8
 
 
+# PyBullet's default, under which the model was calibrated (the SEA joints are torque-driven:
+# no constraint of theirs needs the solver to converge).
+_SOLVER_ITERATIONS = 50
+# The rigid ablation locks each joint to its motor with a constraint, which the iterative solver
+# must converge against the feet's contacts at every impact. At 50 iterations it does not: the
+# joints slip past their motors for 1-2 ms and the hand-tuned trot's R came out 1.10-1.16 where
+# an ideal transmission has 1. Measured on 5 seeds: 200 iterations give R 1.076-1.080 and 500
+# the same (converged), at 1.5x the step's cost.
+RIGID_SOLVER_ITERATIONS = 200
+
+
 @dataclass(frozen=True)
 class SimSettings:
     """How the simulation runs.
@@ -127,7 +138,12 @@ class PyBulletSim:
     def _connect(self):
         client, self._pb = connect(gui=self.settings.gui)
         client.setGravity(0, 0, -_GRAVITY_MPS2)
-        client.setPhysicsEngineParameter(fixedTimeStep=self.dt_s, numSubSteps=0, deterministicOverlappingPairs=1)
+        client.setPhysicsEngineParameter(
+            fixedTimeStep=self.dt_s,
+            numSubSteps=0,
+            deterministicOverlappingPairs=1,
+            numSolverIterations=RIGID_SOLVER_ITERATIONS if self.actuator.rigid else _SOLVER_ITERATIONS,
+        )
         return client
 
     def _load_world(self) -> tuple[int, int]:
