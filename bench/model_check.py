@@ -5,6 +5,8 @@ For one model (default: the default model), with the default trial noise:
 - held out: the paper's optimized trot and pronk (``--params paper-optimized``), same seeds;
 - the failure mode: the open-loop hand-tuned pronk's falls over ``--fail-seeds`` seeds;
 - the rigid ablation's R (trot and pronk);
+- each gait's largest |roll| and |pitch| of a trial (a trial falls at 0.7 rad): how far the
+  open-loop pronk is from the robot's failure, which "fails when the roll angle increases";
 - a figure of the front-right hip's joint and motor velocity over 2 s of the paper-optimized
   trot, drawn like the paper's (``Motor_vel_vs_joint_vel_trotting_optimized.png``), stance shaded.
 Prints a table and writes ``--out`` (JSON) and ``--figure`` (PNG).
@@ -46,7 +48,14 @@ def _trials(job: tuple[str | None, str, str, list[int], bool]) -> list[dict[str,
     sim = PyBulletSim(model=model, actuator=actuator)
     gait = load_gait(gait_name)
     try:
-        return [run_trial(gait, resolve_params(gait, params), sim, seed=s).as_dict() for s in seeds]
+        rows = []
+        for seed in seeds:
+            result = run_trial(gait, resolve_params(gait, params), sim, seed=seed, record=True)
+            rpy = np.abs(np.asarray(result.trajectory["base_rpy_rad"]))  # at every control period
+            row = result.as_dict()
+            row["max_abs_roll_rad"], row["max_abs_pitch_rad"] = float(rpy[:, 0].max()), float(rpy[:, 1].max())
+            rows.append(row)
+        return rows
     finally:
         sim.close()
 
@@ -67,6 +76,8 @@ def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "speed_mps": stat("speed_mps"),
         "mean_ratio": stat("mean_ratio"),
         "max_height_gain_m": stat("max_height_gain_m"),
+        "max_abs_roll_rad": stat("max_abs_roll_rad"),
+        "max_abs_pitch_rad": stat("max_abs_pitch_rad"),
     }
 
 
@@ -127,7 +138,10 @@ def main() -> None:
     with ProcessPoolExecutor(2) as pool:
         done = dict(zip(jobs, pool.map(_trials, jobs.values()), strict=True))
     results = {f"{g}/{p}": _summary(rows) for (g, p), rows in done.items()}
-    print(f"{'gait/params':26s} {'speed (m/s)':>14s} {'R':>11s} {'height (cm)':>12s} {'falls':>7s}   paper")
+    print(
+        f"{'gait/params':26s} {'speed (m/s)':>14s} {'R':>11s} {'height (cm)':>12s} {'falls':>7s}"
+        f" {'max|roll|':>10s} {'max|pitch|':>10s}   paper"
+    )
     for (g, p), rows in done.items():
         s = _summary(rows)
         paper = PAPER.get((g, p), {})
@@ -135,7 +149,8 @@ def main() -> None:
             f"{g + '/' + p:26s} {s['speed_mps']['mean']:7.3f}±{s['speed_mps']['std']:.3f}"
             f" {s['mean_ratio']['mean']:6.2f}±{s['mean_ratio']['std']:.2f}"
             f" {100 * s['max_height_gain_m']['mean']:8.1f}±{100 * s['max_height_gain_m']['std']:.1f}"
-            f" {s['falls']:3d}/{s['episodes']:<3d}  {paper}"
+            f" {s['falls']:3d}/{s['episodes']:<3d}"
+            f" {s['max_abs_roll_rad']['max']:10.3f} {s['max_abs_pitch_rad']['max']:10.3f}  {paper}"
         )
     if args.figure:
         _figure(args.model, args.figure)
