@@ -3,7 +3,7 @@
 For a run folder (``studies/<db>.runs/run-N``), the run's deterministic policy and the zero
 action in the env the run trained on, at the training action repeat and at the evaluation one,
 on the evaluation seeds of ``bertctl evaluate`` (``EVAL_SEED_BASE`` + 0...``--episodes``-1): the
-mean return, speed and each reward term. It says whether a CPG+RL arm below its CPG lost on the
+mean return, speed, falls and each reward term. It says whether a CPG+RL arm below its CPG lost on the
 reward it was trained on (the learner did not improve) or traded speed for another term. One
 process; prints one JSON line per (action repeat, policy).
 
@@ -38,7 +38,7 @@ def main() -> None:
             env = gym.make(spec["id"], **kwargs)
             try:
                 for who in ("zero", "policy"):
-                    returns, speeds, terms = [], [], {}
+                    returns, speeds, fell, terms = [], [], [], {}
                     for k in range(args.episodes):
                         seed = EVAL_SEED_BASE + k
                         obs, _ = env.reset(seed=seed)
@@ -54,7 +54,9 @@ def main() -> None:
                             for name, value in (info.get("reward_terms") or {}).items():
                                 terms[name] = terms.get(name, 0.0) + float(value) / args.episodes
                         returns.append(episode_return)
-                        speeds.append(env.unwrapped.episode_result(seed).speed_mps)
+                        result = env.unwrapped.episode_result(seed)
+                        speeds.append(result.speed_mps)
+                        fell.append(bool(result.fell))
                     row = {
                         "run_folder": str(args.run_folder),
                         "action_repeat": kwargs["action_repeat"],
@@ -62,6 +64,12 @@ def main() -> None:
                         "episodes": args.episodes,
                         "return": float(np.mean(returns)),
                         "speed_mps": float(np.mean(speeds)),
+                        "falls": sum(fell),
+                        "speed_mps_without_falls": float(
+                            np.mean([v for v, f in zip(speeds, fell, strict=True) if not f])
+                        )
+                        if not all(fell)
+                        else None,
                         "reward_terms": terms,
                     }
                     print(json.dumps(row), flush=True)
