@@ -11,7 +11,15 @@ import numpy as np
 from bertctl.core.actuator import ActuatorParams, urdf_from_paper
 from bertctl.core.model import RobotModel
 
-__all__ = ["TO_PAPER", "apply_model", "command_rigid", "natural_rates"]
+__all__ = [
+    "RIGID_SOLVER_ITERATIONS",
+    "SOLVER_ITERATIONS",
+    "TO_PAPER",
+    "apply_model",
+    "command_rigid",
+    "natural_rates",
+    "solver_iterations",
+]
 
 # q_paper = TO_PAPER @ q_urdf (knee angle against the trunk = hip + relative knee); its
 # transpose maps torques on the paper's coordinates to URDF joint torques (virtual work).
@@ -85,6 +93,22 @@ _RIGID_TORQUE_LIMIT_NM = 50.0
 # drift; at 0.05 it does so over 20 physics steps (20 ms) instead of one, whose dead-beat
 # corrections would show up as joint velocity that no rigid joint has.
 _RIGID_POSITION_GAIN = 0.05
+
+
+# PyBullet's default, under which the model was calibrated (the SEA joints are torque-driven:
+# no constraint of theirs needs the solver to converge).
+SOLVER_ITERATIONS = 50
+# The rigid ablation locks each joint to its motor with a constraint, which the iterative solver
+# must converge against the feet's contacts at every impact. At 50 iterations it does not: the
+# joints slip past their motors for 1-2 ms and the hand-tuned trot's R came out 1.10-1.16 where
+# an ideal transmission has 1. Measured on 5 seeds: 200 iterations give R 1.076-1.080 and 500
+# the same (converged), at 1.5x the step's cost.
+RIGID_SOLVER_ITERATIONS = 200
+
+
+def solver_iterations(rigid: bool) -> int:
+    """PyBullet's constraint-solver iterations for the sprung model or the rigid ablation."""
+    return RIGID_SOLVER_ITERATIONS if rigid else SOLVER_ITERATIONS
 
 
 def command_rigid(

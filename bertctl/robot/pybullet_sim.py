@@ -29,7 +29,7 @@ from bertctl.core.sensors import Sensors, TrackingSample
 from bertctl.errors import ConfigError, ModelError, SimulationError
 from bertctl.robot._quiet import quiet_stdout
 from bertctl.robot.floor import Floor
-from bertctl.robot.pybullet_model import TO_PAPER, apply_model, command_rigid, natural_rates
+from bertctl.robot.pybullet_model import TO_PAPER, apply_model, command_rigid, natural_rates, solver_iterations
 from bertctl.robot.viewer import CameraSettings, connect, follow_in_window, render_frame, texture_floor
 
 __all__ = ["JOINT_NAMES", "PyBulletSim", "SimSettings"]
@@ -37,17 +37,6 @@ __all__ = ["JOINT_NAMES", "PyBulletSim", "SimSettings"]
 JOINT_NAMES: tuple[str, ...] = tuple(f"{leg}_{j}" for leg in LEGS for j in ("hip", "knee"))
 _GRAVITY_MPS2 = 9.81
 _NO_LOAD = [0.0] * 8
-
-
-# PyBullet's default, under which the model was calibrated (the SEA joints are torque-driven:
-# no constraint of theirs needs the solver to converge).
-_SOLVER_ITERATIONS = 50
-# The rigid ablation locks each joint to its motor with a constraint, which the iterative solver
-# must converge against the feet's contacts at every impact. At 50 iterations it does not: the
-# joints slip past their motors for 1-2 ms and the hand-tuned trot's R came out 1.10-1.16 where
-# an ideal transmission has 1. Measured on 5 seeds: 200 iterations give R 1.076-1.080 and 500
-# the same (converged), at 1.5x the step's cost.
-RIGID_SOLVER_ITERATIONS = 200
 
 
 @dataclass(frozen=True)
@@ -142,7 +131,7 @@ class PyBulletSim:
             fixedTimeStep=self.dt_s,
             numSubSteps=0,
             deterministicOverlappingPairs=1,
-            numSolverIterations=RIGID_SOLVER_ITERATIONS if self.actuator.rigid else _SOLVER_ITERATIONS,
+            numSolverIterations=solver_iterations(self.actuator.rigid),
         )
         return client
 
