@@ -14,12 +14,13 @@ core inflates far less than the wall clock), and the ratio to the first candidat
 ``curves`` trains each arm of ``--arms`` on ``--seeds`` for ``--eval-at`` steps and evaluates
 the deterministic policy at each of them on ``--episodes`` episodes of the evaluation seeds
 (``EVAL_SEED_BASE + k``, as ``bertctl evaluate``), through ``bertctl.rl.policy_eval``'s
-``run_policy_episode``; ``--out FILE.json`` keeps the numbers. Three arms train with a named preset exactly as
+``run_policy_episode``; ``--out FILE.json`` keeps the numbers. Four arms train with a named preset exactly as
 ``train-residual --preset`` does, ignoring ``--warmup``: ``zoo-preset`` (sb3-contrib TQC with
 the ``zoo`` preset: [400, 300], 10,000 uniform random warm-up steps, train-residual's default
 before the authors' setting) and ``authors-sbx`` (SBX TQC with the ``authors`` preset, what the
 seed runs of docs/results.md trained with); ``zoo-preset-sbx`` (SBX TQC with the ``zoo`` preset)
-tells the learner's part from the preset's.
+tells the learner's part from the preset's; ``authors-crossq`` (SBX CrossQ with the ``authors``
+preset) is the other fast learner, its curve set beside ``zoo-preset``'s on the same seeds.
 
 Torch threads are set per candidate; JAX's (XLA's CPU threads) once for the process, before JAX
 starts (``--jax-threads``, default 1). ``OMP_NUM_THREADS`` is 1 unless set.
@@ -66,6 +67,7 @@ CANDIDATES = {
         Candidate("zoo-preset", "sb3-tqc", (400, 300), preset="zoo"),
         Candidate("authors-sbx", "sbx-tqc", (256, 256), preset="authors"),
         Candidate("zoo-preset-sbx", "sbx-tqc", (400, 300), preset="zoo"),
+        Candidate("authors-crossq", "sbx-crossq", (256, 256), preset="authors"),
     )
 }
 
