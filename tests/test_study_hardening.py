@@ -445,3 +445,25 @@ def test_trials_and_the_report_tell_the_best_trial_from_the_most_reliable(db: Pa
     (table,) = result.tables
     assert table.sources["CPG optimized"].startswith(f"{summary.most_reliable}, the most reliable candidate")
     assert "most reliable candidate" in (tmp_path / "r" / "tables.md").read_text()
+
+
+def test_a_run_id_is_never_reused_after_its_row_is_deleted(db: Path) -> None:
+    """A run's episodes (``run-<id>``) and folder are named by its id: a newer run must not
+    inherit them when the newest run's row is deleted by hand (SQLite reuses a plain key)."""
+    from bertctl.rl.runs import RlRun, create_run
+
+    url = resolve_storage_url(str(db))
+
+    def new_run() -> int:
+        run = RlRun(
+            study_name="trot", kind="residual", gait="trot", label="cpg+rl-optimized", cpg_candidate="trial-1",
+            preset="smoke", seed=0, steps_target=100,
+        )  # fmt: skip
+        with opened_storage(url) as storage:
+            return create_run(storage.engine, url, run, {"cpg_choice": "best"})
+
+    first, second = new_run(), new_run()
+    with closing(sqlite3.connect(db)) as connection, connection:
+        connection.execute("DELETE FROM bertctl_rl_runs WHERE id = ?", (second,))
+    third = new_run()
+    assert first < second < third

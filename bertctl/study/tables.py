@@ -221,6 +221,11 @@ class RlRun(Base):
     resume as ``{"start_step", "buffer_size", "pid", "started_at"}``."""
 
     __tablename__ = "bertctl_rl_runs"
+    # On SQLite a plain integer key reuses the largest id once its row is gone; a run's episodes
+    # (candidate ``run-<id>``) and its folder are named by the id, so a row deleted by hand would
+    # pass both to the next run. AUTOINCREMENT never reuses an id (tables created since; an
+    # older file keeps its table). PostgreSQL's sequences never reuse one.
+    __table_args__ = ({"sqlite_autoincrement": True},)
 
     id: Mapped[int] = mapped_column(primary_key=True, autoincrement=True)
     study_name: Mapped[str] = mapped_column(sa.String(512), index=True)
