@@ -222,10 +222,10 @@ def main() -> None:
         return
     print(
         f"warm-up {args.warmup} random steps, {args.settle} settle steps, then {args.steps} timed learning steps "
-        f"(at most {args.max_s:g} s); zoo preset, zero-init residual, seed 0"
+        f"(at most {args.max_s:g} s); seed 0; zoo preset with a zero-init residual unless the candidate names one"
     )
     print(
-        f"{'candidate':<14} {'learner':<11} {'nets':<11} {'torch thr':>9} {'steps':>6} {'env steps/s':>11} "
+        f"{'candidate':<14} {'learner':<11} {'nets':<21} {'torch thr':>9} {'steps':>6} {'env steps/s':>11} "
         f"{'CPU s/1k':>9} {'x zoo':>6} {'settle s':>8}"
     )
     base: float | None = None
@@ -233,9 +233,9 @@ def main() -> None:
         c = CANDIDATES[label]
         r = bench_speed(c, args.warmup, args.settle, args.steps, args.max_s)
         base = base or r["steps_per_s"]
-        nets = "x".join(map(str, c.net_arch))
+        nets = "x".join(map(str, c.net_arch)) + (f" ({c.preset})" if c.preset else "")
         print(
-            f"{label:<14} {c.learner:<11} {nets:<11} {c.torch_threads:>9} {r['steps']:>6.0f} {r['steps_per_s']:>11.1f} "
+            f"{label:<14} {c.learner:<11} {nets:<21} {c.torch_threads:>9} {r['steps']:>6.0f} {r['steps_per_s']:>11.1f} "
             f"{r['cpu_s_per_1k']:>9.1f} {r['steps_per_s'] / base:>6.2f} {r['settle_s']:>8.1f}",
             flush=True,
         )
