@@ -1,11 +1,19 @@
-"""Benchmark: spring damping against the fitted and the held-out gaits.
+"""Benchmark: spring damping, and dry joint friction, against the fitted and the held-out gaits.
 
 The default model with only ``spring_damping_nms_per_rad`` changed, the hand-tuned (fitted) and
 paper-optimized (held-out) trot and pronk, ``--seeds`` seeds each, default trial noise: does one
 damping fit both? (docs/model.md, "The held-out trot's R"). One process. Prints one JSON line
 per damping and writes ``--out``.
 
+``--dry-friction MU ...`` adds, for every damping, Coulomb friction of MU Nm on each URDF joint:
+a loss that, unlike a viscous one, grows with the swing's amplitude, not its speed (the other
+suspect docs/model.md names). The model format has no such parameter, so this bench applies it
+itself, as PyBullet's own implicit idiom: each joint's velocity motor held at target 0 with MU
+as its largest force (``forces=[0.0] * 8`` is how the simulation disables those motors).
+
 Run: .venv/bin/python bench/model_damping.py 0.0048 0.02 0.04 --out docs/results/model-damping.json
+     .venv/bin/python bench/model_damping.py 0.0048 --dry-friction 0 0.02 0.05 0.1 \
+         --out docs/results/model-dry-friction.json
 """
 
 from __future__ import annotations
@@ -20,7 +28,15 @@ import numpy as np
 GAITS = (("trot", "hand-tuned"), ("pronk", "hand-tuned"), ("trot", "paper-optimized"), ("pronk", "paper-optimized"))
 
 
-def measure(damping: float, seeds: int, model_name: str | None) -> dict[str, Any]:
+def _with_dry_friction(sim: Any, friction_nm: float) -> None:
+    """Hold every joint's PyBullet velocity motor at 0 with ``friction_nm`` as its force limit
+    (set once: the motors' settings outlive the resets)."""
+    sim._client.setJointMotorControlArray(
+        sim._robot, sim._joint_ids, sim._pb.VELOCITY_CONTROL, targetVelocities=[0.0] * 8, forces=[friction_nm] * 8
+    )
+
+
+def measure(damping: float, seeds: int, model_name: str | None, dry_friction_nm: float = 0.0) -> dict[str, Any]:
     from bertctl.core.config import load_gait
     from bertctl.core.model import load_model
     from bertctl.core.param_set import resolve_params
@@ -30,6 +46,8 @@ def measure(damping: float, seeds: int, model_name: str | None) -> dict[str, Any
     base = load_model(model_name)
     model = base.with_parameters({"spring_damping_nms_per_rad": damping}, name=f"{base.name}-damping-{damping}")
     sim = PyBulletSim(model=model)
+    if dry_friction_nm:
+        _with_dry_friction(sim, dry_friction_nm)
     row: dict[str, Any] = {}
     try:
         for gait_name, params in GAITS:
@@ -50,19 +68,27 @@ def measure(damping: float, seeds: int, model_name: str | None) -> dict[str, Any
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("damping", type=float, nargs="+", help="spring damping values (Nm s/rad)")
+    parser.add_argument("--dry-friction", type=float, nargs="+", metavar="MU", help="dry joint friction values (Nm)")
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--model", default=None, help="model name or file (default: the default model)")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
     results = {}
     for damping in args.damping:
-        results[str(damping)] = measure(damping, args.seeds, args.model)
-        print(json.dumps({"spring_damping_nms_per_rad": damping, **results[str(damping)]}), flush=True)
+        for friction in args.dry_friction or [None]:
+            key = str(damping) if friction is None else f"{damping}/{friction}"
+            results[key] = measure(damping, args.seeds, args.model, friction or 0.0)
+            labels = {"spring_damping_nms_per_rad": damping}
+            if friction is not None:
+                labels["dry_friction_nm"] = friction
+            print(json.dumps({**labels, **results[key]}), flush=True)
     if args.out:
         from bertctl import __version__
         from bertctl.core.model import load_model
 
         data = {"model": load_model(args.model).name, "seeds": args.seeds, "bertctl_version": __version__}
+        if args.dry_friction:
+            data["keys"] = "spring damping (Nm s/rad) / dry joint friction (Nm)"
         data["results"] = results
         args.out.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
 
