@@ -121,6 +121,7 @@ def test_bad_requests_are_refused_before_anything_runs(tmp_path: Path, capfd: py
         (["--out", str(tmp_path / "no" / "model.toml")], "does not exist"),
         (["--resume"], "no study database"),
         (["--study", ""], "--study is empty"),
+        (["--sampler", "cmaes"], "unknown sampler 'cmaes'; known: tpe, random"),
     ):
         code, _, err = run_cli(capfd, "calibrate", str(path), "--storage", str(db), *args)
         assert (code, len(err.strip().splitlines())) == (2, 1), err
@@ -247,6 +248,33 @@ def test_a_tiny_calibration_stores_its_trials_writes_a_model_and_resumes(
     best = min(_study(db).get_trials(), key=lambda t: t.value)
     assert load_model(exported).parameters() == nominal.with_parameters(best.user_attrs[MODEL_ATTR]).parameters()
     assert len(_study(db).get_trials()) == 5  # nothing ran
+
+
+def test_a_random_survey_draws_other_models_than_tpe_and_records_its_sampler(
+    tmp_path: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    """``--sampler random`` surveys the model family: past TPE's start-up trials the two samplers,
+    on the same seed, propose different models; every draw stays in its range, and each
+    invocation records the sampler its trials came from."""
+    from bertctl.study.metadata import study_invocations
+
+    path = _write(tmp_path, TINY)
+    studies = {}
+    for sampler in ("tpe", "random"):
+        db = tmp_path / f"{sampler}.db"
+        args = ["calibrate", str(path), "--storage", str(db), "--trials", "14", "--seed", "3", "--sampler", sampler]
+        code, _, err = run_cli(capfd, *args)
+        assert code == 0, err
+        studies[sampler] = _study(db)
+        assert study_invocations(studies[sampler])[-1]["sampler"] == sampler
+    tpe, random = (studies[s].get_trials() for s in ("tpe", "random"))
+    assert [t.state.name for t in random] == ["COMPLETE"] * 14
+    # TPE's first 10 trials (the base model's included) are random draws too; past them it models
+    assert all(a.params != b.params for a, b in zip(tpe[10:], random[10:], strict=True))
+    for trial in random[1:]:
+        assert 0.0 <= trial.params["spring_damping_nms_per_rad"] <= 0.03
+        assert 60.0 <= trial.params["servo_kp_nm_per_rad"] <= 250.0
+        assert 0.5 <= trial.params["friction"] <= 1.0
 
 
 def test_the_dashboard_shows_a_calibration_study(tmp_path: Path) -> None:

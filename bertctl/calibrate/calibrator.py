@@ -32,11 +32,11 @@ from bertctl.calibrate.results import (
     summarize,
     write_calibrated_model,
 )
-from bertctl.calibrate.workers import CalibrationSpec, finished_count, run_trials
+from bertctl.calibrate.workers import CALIBRATION_SAMPLERS, CalibrationSpec, finished_count, run_trials
 from bertctl.core.calibration_targets import CalibrationTargets, load_targets
 from bertctl.core.interrupt import deferred_interrupts
 from bertctl.core.model import RobotModel, load_model
-from bertctl.errors import ConfigError, InterruptError, StudyError
+from bertctl.errors import ConfigError, InterruptError, StudyError, UnknownNameError
 from bertctl.optimize.objective import MAX_SEED, sampler_seed
 from bertctl.robot.factory import robot_description
 from bertctl.study.metadata import record_invocation
@@ -52,7 +52,12 @@ _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
 
 @dataclass(frozen=True)
 class CalibrateRequest:
-    """What ``bertctl calibrate`` was asked to do (``seed`` None: the study's, 0 for a new one)."""
+    """What ``bertctl calibrate`` was asked to do (``seed`` None: the study's, 0 for a new one).
+
+    ``sampler``: ``tpe`` (multivariate TPE, to fit) or ``random`` (uniform over the search ranges:
+    a survey of what the model family can do, every model an unbiased draw). It holds for this
+    invocation's trials, is recorded with it, and may differ between invocations of one study.
+    """
 
     targets: str
     trials: int = 100
@@ -63,8 +68,11 @@ class CalibrateRequest:
     resume: bool = False
     out: str | None = None
     command_line: str = ""
+    sampler: str = "tpe"
 
     def __post_init__(self) -> None:
+        if self.sampler not in CALIBRATION_SAMPLERS:
+            raise UnknownNameError(f"unknown sampler {self.sampler!r}; known: {', '.join(CALIBRATION_SAMPLERS)}")
         if self.trials < 1:
             raise ConfigError(f"--trials must be at least 1, got {self.trials}")
         if not 1 <= self.n_jobs <= 64:
@@ -134,6 +142,7 @@ def calibrate(
             request.trials,
             sampler_seed(seed, len(study.get_trials(deepcopy=False))),
             seed,
+            request.sampler,
         )
         interrupted = False
         try:
@@ -239,7 +248,13 @@ def _check_resumable(study: Any, request: CalibrateRequest, targets: Calibration
 
 
 def _details(request: CalibrateRequest, seed: int) -> dict[str, Any]:
-    return {"trials": request.trials, "n_jobs": request.n_jobs, "seed": seed, "resume": request.resume}
+    return {
+        "trials": request.trials,
+        "n_jobs": request.n_jobs,
+        "seed": seed,
+        "resume": request.resume,
+        "sampler": request.sampler,
+    }
 
 
 def _set_metric_name(study: Any) -> None:

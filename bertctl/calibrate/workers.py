@@ -28,7 +28,10 @@ from bertctl.study import trial_workers
 from bertctl.study.storage import opened_storage
 from bertctl.study.trial_workers import state_counts
 
-__all__ = ["CalibrationSpec", "finished_count", "run_trials", "run_worker", "worker_main"]
+__all__ = ["CALIBRATION_SAMPLERS", "CalibrationSpec", "finished_count", "run_trials", "run_worker", "worker_main"]
+
+# ``bertctl calibrate --sampler``: TPE fits; random surveys the model family without bias.
+CALIBRATION_SAMPLERS: tuple[str, ...] = ("tpe", "random")
 
 
 @dataclass(frozen=True)
@@ -42,6 +45,7 @@ class CalibrationSpec:
     target: int
     sampler_seed: int
     study_seed: int
+    sampler: str = "tpe"
 
 
 def _finished(counts: dict[Any, int]) -> int:
@@ -55,10 +59,12 @@ def finished_count(study: Any) -> int:
     return _finished(state_counts(study))
 
 
-def make_sampler(seed: int) -> Any:
-    """Multivariate TPE, seeded."""
+def make_sampler(seed: int, name: str = "tpe") -> Any:
+    """The sampler ``name`` of ``CALIBRATION_SAMPLERS``, seeded: multivariate TPE or random."""
     import optuna
 
+    if name == "random":
+        return optuna.samplers.RandomSampler(seed=seed)
     return optuna.samplers.TPESampler(seed=seed, multivariate=True)
 
 
@@ -70,7 +76,8 @@ def run_worker(spec: CalibrationSpec, on_trial: Callable[[Any], None] | None = N
     objective = CalibrationObjective(spec.targets, spec.base, spec.study_seed)
     callbacks = [lambda study, trial: on_trial(study)] if on_trial else []
     with opened_storage(spec.url, heartbeat=True, create=False, check_file=False) as storage:
-        study = optuna.load_study(study_name=spec.study, storage=storage, sampler=make_sampler(spec.sampler_seed))
+        sampler = make_sampler(spec.sampler_seed, spec.sampler)
+        study = optuna.load_study(study_name=spec.study, storage=storage, sampler=sampler)
 
         def run_one() -> None:
             study.optimize(objective, n_trials=1, catch=(SimulationError,), callbacks=callbacks)

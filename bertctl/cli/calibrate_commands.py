@@ -35,6 +35,12 @@ CalibrationStudyOpt = Annotated[
 ]
 ResumeFlag = Annotated[bool, typer.Option("--resume", help="Continue the study, which must exist.")]
 OutOpt = Annotated[Path | None, typer.Option(help="Write the best trial's model here (models/NAME.toml).")]
+CalibrationSamplerOpt = Annotated[
+    str,
+    typer.Option(
+        help="Optuna's sampler: tpe (multivariate, to fit) or random (uniform over the ranges: a survey of the family)."
+    ),
+]
 ExportOnlyFlag = Annotated[
     bool, typer.Option("--export-only", help="Run nothing: write --out from the stored study's best trial.")
 ]
@@ -50,6 +56,7 @@ def calibrate(
     resume: ResumeFlag = False,
     out: OutOpt = None,
     export_only: ExportOnlyFlag = False,
+    sampler: CalibrationSamplerOpt = default_of(CalibrateRequest, "sampler"),
     as_json: JsonOpt = False,
 ) -> None:
     """Fit the simulated robot's physical parameters to a target file's features, every trial kept in a study.
@@ -71,6 +78,7 @@ def calibrate(
         resume=resume,
         out=str(out) if out is not None else None,
         command_line=command_line(),
+        sampler=sampler,
     )
     if export_only:
         _show(export_model(request).as_dict(), as_json)
