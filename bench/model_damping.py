@@ -12,7 +12,7 @@ itself, as PyBullet's own implicit idiom: each joint's velocity motor held at ta
 as its largest force (``forces=[0.0] * 8`` is how the simulation disables those motors).
 
 Run: .venv/bin/python bench/model_damping.py 0.0048 0.02 0.04 --out docs/results/model-damping.json
-     .venv/bin/python bench/model_damping.py 0.0048 --dry-friction 0 0.02 0.05 0.1 \
+     .venv/bin/python bench/model_damping.py 0.0048 --dry-friction 0 0.01 0.02 0.05 0.1 \
          --out docs/results/model-dry-friction.json
 """
 

@@ -8,7 +8,9 @@ inside each band of the issue ("a bert that moves like the robot"): the fitted o
 trot speed +/-20% of 0.15 m/s and R +/-0.25 of 1.4; pronk height +/-25% of 7.3 cm and R +/-0.5 of
 2.9), the held-out ones (paper-optimized trot without a fall, speed +/-30% of 0.26 m/s, R +/-0.4
 of 1.9; the paper-optimized pronk higher than the hand-tuned one, with a higher R), and all of
-them at once; and per model the two trots' R ratio (the robot's: 1.9 / 1.4 = 1.36). Read-only.
+them at once; among the models inside a gait's fitted bands, the held-out bands of that gait;
+and per model the two trots' R ratio (the robot's: 1.9 / 1.4 = 1.36). The base model's trial
+counts as a model where it lies inside the ranges. Read-only.
 Prints a table and writes ``--out``.
 
 Run: .venv/bin/python bench/model_family.py studies/calibration-diag.db calibration-diagnostic-v1 \
@@ -22,6 +24,8 @@ import json
 import sqlite3
 from collections.abc import Callable
 from pathlib import Path
+
+import numpy as np
 
 Features = dict[str, float]
 TROT_H, TROT_O = "trot/hand-tuned", "trot/paper-optimized"
@@ -55,7 +59,16 @@ def _models(db: sqlite3.Connection, study: str) -> list[Features]:
     models: dict[int, Features] = {}
     for trial_id, key, value in rows:
         models.setdefault(trial_id, {})[key.removeprefix("feature:")] = float(json.loads(value))
-    needed = {f"{TROT_O} fell_share", f"{PRONK_O} mean_ratio", f"{TROT_H} mean_ratio"}
+    needed = {
+        f"{gait} {name}"
+        for gait, names in (
+            (TROT_H, ("speed_mps", "mean_ratio")),
+            (TROT_O, ("speed_mps", "mean_ratio", "fell_share")),
+            (PRONK_H, ("max_height_gain_m", "mean_ratio")),
+            (PRONK_O, ("max_height_gain_m", "mean_ratio")),
+        )
+        for name in names
+    }
     return [f for f in models.values() if needed <= set(f)]
 
 
@@ -72,7 +85,7 @@ def main() -> None:
     counts = {name: sum(band(f) for f in models) for name, band in BANDS.items()}
     fitted = [f for f in models if all(b(f) for n, b in BANDS.items() if n.startswith("fitted"))]
     every = [f for f in fitted if all(b(f) for b in BANDS.values())]
-    upright = [f for f in models if f[f"{TROT_O} fell_share"] == 0.0]
+    upright = [f for f in models if f[f"{TROT_O} fell_share"] == 0.0 and f[f"{TROT_H} mean_ratio"] > 0]
     ratios = sorted(f[f"{TROT_O} mean_ratio"] / f[f"{TROT_H} mean_ratio"] for f in upright)
     held_in_fitted = {name: sum(band(f) for f in fitted) for name, band in BANDS.items() if name.startswith("held")}
     same_gait = {}  # each held-out band among the models inside its own gait's two fitted bands
@@ -81,6 +94,10 @@ def main() -> None:
         for name, band in BANDS.items():
             if name.startswith(f"held out: {gait}"):
                 same_gait[name] = {"models": sum(band(f) for f in fitted_gait), "of": len(fitted_gait)}
+    trot_fitted = [f for f in models if all(b(f) for n, b in BANDS.items() if n.startswith("fitted: trot"))]
+    held_r = sorted(f[f"{TROT_O} mean_ratio"] for f in trot_fitted)
+    higher = sorted(f[f"{PRONK_H} max_height_gain_m"] for f in models if BANDS["held out: pronk jumps higher"](f))
+    below, above = [h for h in higher if h < 0.073], [h for h in higher if h >= 0.073]
     result = {
         "storage": str(args.storage),
         "study": args.study,
@@ -90,10 +107,21 @@ def main() -> None:
         "held_out_bands_among_those": held_in_fitted,
         "held_out_bands_among_the_same_gaits_fitted_bands": same_gait,
         "all_bands": len(every),
+        "paper_optimized_trot_r_where_the_hand_tuned_trot_is_fitted": {
+            "models": len(held_r),
+            "min": held_r[0] if held_r else None,
+            "band": [1.5, 2.3],
+        },
+        "hand_tuned_pronk_height_where_the_optimized_jumps_higher_m": {
+            "models": len(higher),
+            "largest_below_7.3_cm": below[-1] if below else None,
+            "smallest_above_7.3_cm": above[0] if above else None,
+            "fitted_band": [0.073 - 0.01825, 0.073 + 0.01825],
+        },
         "trot_r_ratio_paper_optimized_over_hand_tuned": {
             "models_without_a_fall": len(upright),
             "min": ratios[0] if ratios else None,
-            "median": ratios[len(ratios) // 2] if ratios else None,
+            "median": float(np.median(ratios)) if ratios else None,
             "robot": 1.9 / 1.4,
         },
     }
@@ -106,10 +134,16 @@ def main() -> None:
     for name, count in same_gait.items():
         print(f"  {name:40s} {count['models']:5d} of the {count['of']} inside its gait's fitted bands")
     print(f"  {'every band':40s} {len(every):5d}")
+    if held_r:
+        print(f"  paper-optimized trot R where the hand-tuned trot is fitted ({len(held_r)}): min {held_r[0]:.2f}")
+    if higher:
+        low = f"{100 * below[-1]:.2f}" if below else "-"
+        high = f"{100 * above[0]:.2f}" if above else "-"
+        print(f"  hand-tuned pronk height where the optimized one jumps higher: at most {low} cm or at least {high} cm")
     if ratios:
         print(
             f"  trot R(paper-optimized) / R(hand-tuned), {len(upright)} models without a fall: "
-            f"min {ratios[0]:.2f}, median {ratios[len(ratios) // 2]:.2f} (robot 1.36)"
+            f"min {ratios[0]:.2f}, median {np.median(ratios):.2f} (robot 1.36)"
         )
     if args.out:
         args.out.write_text(json.dumps(result, indent=1) + "\n", encoding="utf-8")

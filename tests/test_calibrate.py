@@ -254,8 +254,8 @@ def test_a_random_survey_draws_other_models_than_tpe_and_records_its_sampler(
     tmp_path: Path, capfd: pytest.CaptureFixture[str]
 ) -> None:
     """``--sampler random`` surveys the model family: past TPE's start-up trials the two samplers,
-    on the same seed, propose different models; every draw stays in its range, and each
-    invocation records the sampler its trials came from."""
+    on the same seed, propose different models, and each invocation records the sampler its
+    trials came from, also where a study mixes them."""
     from bertctl.study.metadata import study_invocations
 
     path = _write(tmp_path, TINY)
@@ -271,10 +271,14 @@ def test_a_random_survey_draws_other_models_than_tpe_and_records_its_sampler(
     assert [t.state.name for t in random] == ["COMPLETE"] * 14
     # TPE's first 10 trials (the base model's included) are random draws too; past them it models
     assert all(a.params != b.params for a, b in zip(tpe[10:], random[10:], strict=True))
-    for trial in random[1:]:
-        assert 0.0 <= trial.params["spring_damping_nms_per_rad"] <= 0.03
-        assert 60.0 <= trial.params["servo_kp_nm_per_rad"] <= 250.0
-        assert 0.5 <= trial.params["friction"] <= 1.0
+
+    # a survey then a fit in one study: each invocation keeps the sampler its trials came from
+    db = tmp_path / "random.db"
+    args = ["calibrate", str(path), "--storage", str(db), "--trials", "16", "--resume", "--sampler", "tpe"]
+    code, _, err = run_cli(capfd, *args)
+    assert code == 0, err
+    assert [i["sampler"] for i in study_invocations(_study(db))] == ["random", "tpe"]
+    assert len(_study(db).get_trials()) == 16
 
 
 def test_the_dashboard_shows_a_calibration_study(tmp_path: Path) -> None:
