@@ -320,7 +320,9 @@ def test_a_model_the_simulation_refuses_is_a_pruned_trial(tmp_path: Path) -> Non
 def test_parallel_workers_share_the_study(tmp_path: Path) -> None:
     db = tmp_path / "studies.db"
     summary = calibrate(CalibrateRequest(targets=str(_write(tmp_path, TINY)), trials=4, n_jobs=2, storage=str(db)))
-    assert summary.finished == 4 and summary.failed == 0
+    # both workers may start the last trial at once (up to n_jobs - 1 past --trials, as optimize):
+    # seen under load, 5 of 4; never fewer than asked
+    assert 4 <= summary.finished <= 4 + (2 - 1) and summary.failed == 0
     trials = _study(db).get_trials()
     assert sum(t.state.name == "COMPLETE" for t in trials) >= 4
     assert trials[0].user_attrs["baseline"]  # the base model, scored before the workers start

@@ -26,7 +26,12 @@ TargetsArg = Annotated[
         metavar="TARGET_FILE", help="Calibration target file (studies/calibration/NAME.toml).", show_default=False
     ),
 ]
-CalibrationTrialsOpt = Annotated[int, typer.Option(help="Finished trials (complete or pruned) the study should hold.")]
+CalibrationTrialsOpt = Annotated[
+    int,
+    typer.Option(
+        help="Finished trials (complete or pruned) the study should hold (with --n-jobs J, up to J-1 more may finish)."
+    ),
+]
 CalibrationSeedOpt = Annotated[
     int | None, typer.Option(help="Seed of the sampler and of the simulated trials (default: the study's, 0 if new).")
 ]
