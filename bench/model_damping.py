@@ -3,7 +3,7 @@
 The default model with only ``spring_damping_nms_per_rad`` changed, the hand-tuned (fitted) and
 paper-optimized (held-out) trot and pronk, ``--seeds`` seeds each, default trial noise: does one
 damping fit both? (docs/model.md, "The held-out trot's R"). One process. Prints one JSON line
-per damping and writes ``--out``.
+per damping (per damping and friction with ``--dry-friction``) and writes ``--out``.
 
 ``--dry-friction MU ...`` adds, for every damping, Coulomb friction of MU Nm on each URDF joint:
 a loss that, unlike a viscous one, grows with the swing's amplitude, not its speed (the other
@@ -73,6 +73,8 @@ def main() -> None:
     parser.add_argument("--model", default=None, help="model name or file (default: the default model)")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
+    if any(v < 0 for v in args.damping + (args.dry_friction or [])):
+        parser.error("damping and dry friction must be >= 0")
     results = {}
     for damping in args.damping:
         for friction in args.dry_friction or [None]:

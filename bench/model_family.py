@@ -78,10 +78,13 @@ def main() -> None:
     parser.add_argument("study", help="the calibration study's name")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
+    missing = [str(path) for path in [args.storage] if not path.is_file()]
+    if missing:
+        parser.error(f"no SQLite file {missing[0]}")
     db = sqlite3.connect(f"file:{args.storage}?mode=ro", uri=True)
     models = _models(db, args.study)
     if not models:
-        raise SystemExit(f"{args.study}: no complete trial with both gaits' features in {args.storage}")
+        parser.error(f"{args.study}: no complete trial with both gaits' features in {args.storage}")
     counts = {name: sum(band(f) for f in models) for name, band in BANDS.items()}
     fitted = [f for f in models if all(b(f) for n, b in BANDS.items() if n.startswith("fitted"))]
     every = [f for f in fitted if all(b(f) for b in BANDS.values())]

@@ -69,18 +69,21 @@ def main() -> None:
     parser.add_argument("--steps", type=int, help="keep only runs of this budget")
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args()
+    missing = [str(path) for path in args.storage if not path.is_file()]
+    if missing:
+        parser.error(f"no SQLite file {missing[0]}")
     runs = [r for storage in args.storage for r in _runs(storage, args.study)]
     runs = [r for r in runs if args.learner in (None, r["learner"]) and args.steps in (None, r["steps"])]
     runs = [r for r in runs if args.cpg in (None, r["cpg"])]
     if not runs:
-        raise SystemExit(f"no {args.study} residual run of {', '.join(map(str, args.storage))} passes the filters")
+        parser.error(f"no {args.study} residual run of {', '.join(map(str, args.storage))} passes the filters")
     for key in ("learner", "steps"):
         values = sorted({str(r[key]) for r in runs})
         if len(values) > 1:
-            raise SystemExit(f"the runs mix {key}s ({', '.join(values)}): keep one with --{key}")
+            parser.error(f"the runs mix {key}s ({', '.join(values)}): keep one with --{key}")
     cpgs = sorted({r["cpg"] for r in runs})
     if len(cpgs) != 1:
-        raise SystemExit(f"the runs sit on {len(cpgs)} CPGs ({', '.join(map(str, cpgs))}): name one with --cpg")
+        parser.error(f"the runs sit on {len(cpgs)} CPGs ({', '.join(map(str, cpgs))}): name one with --cpg")
     (cpg,) = cpgs  # a sweep varies the scale on one CPG
     first = sqlite3.connect(f"file:{args.storage[0]}?mode=ro", uri=True)
     cpg_speeds = [
