@@ -58,6 +58,17 @@ def test_the_stored_form_rebuilds_the_model() -> None:
     assert rebuilt == model and rebuilt.name == "fitted"
 
 
+def test_the_hips_width_is_a_geometry_parameter_stored_only_when_moved(tmp_path: Path) -> None:
+    """A lab sets its robot's width in ``[geometry]``; models and studies from before the
+    parameter existed keep their stored form (the URDF's 0.09 m is left out of it)."""
+    narrow = RobotModel(hip_half_width_m=0.06, name="narrow")
+    assert load_model(str(write_model(narrow, tmp_path / "narrow.toml"))) == narrow
+    assert "[geometry]\nhip_half_width_m = 0.06" in (tmp_path / "narrow.toml").read_text()
+    assert model_from_dict(narrow.as_dict()) == narrow
+    assert "hip_half_width_m" not in RobotModel().as_dict()
+    assert model_from_dict(RobotModel().as_dict()).hip_half_width_m == 0.09
+
+
 @pytest.mark.parametrize(
     ("text", "message"),
     [
@@ -69,6 +80,8 @@ def test_the_stored_form_rebuilds_the_model() -> None:
         ("[actuator]\nservo_kp_nm_per_rad = true\n", "finite number"),
         ("[contact]\ncontact_damping_ns_per_m = 5\n", "needs a contact_stiffness"),
         ("[actuator\n", "cannot read model file"),
+        ("[geometry]\nhip_half_width_m = 0.01\n", "outside"),
+        ("[mass]\nhip_half_width_m = 0.06\n", "belongs in [geometry]"),
     ],
 )
 def test_a_broken_model_file_is_refused_with_its_reason(tmp_path: Path, text: str, message: str) -> None:

@@ -304,6 +304,21 @@ def test_a_missing_or_broken_urdf_is_a_model_error(tmp_path) -> None:
         PyBulletSim(SimSettings(urdf_path=broken))
 
 
+def test_the_model_places_the_hips_and_narrow_hips_tip_the_pronk_over(pronk: GaitConfig) -> None:
+    """``hip_half_width_m`` moves the simulated hips; the open-loop pronk's roll stability hangs
+    on it (docs/model.md): legs 5 cm off the centre line let it roll over, 9 cm keep it up."""
+    from bertctl.core.model import load_model
+
+    for width_m, termination in ((0.09, "timeout"), (0.05, "fell")):
+        sim = PyBulletSim(model=replace(load_model(), hip_half_width_m=width_m))
+        try:
+            hips_y = [sim._client.getJointInfo(sim._robot, j)[14][1] for j in sim._joint_ids[0::2]]
+            assert sorted(hips_y) == pytest.approx([-width_m, -width_m, width_m, width_m])
+            assert _trial(pronk, sim, seed=0).termination == termination
+        finally:
+            sim.close()
+
+
 def test_pushes_are_a_capability_a_backend_declares(trot: GaitConfig) -> None:
     """The PyBullet model declares pushes; a backend that does not is refused one up front."""
     from bertctl.core.kinematics import LegGeometry

@@ -1,4 +1,4 @@
-"""The robot model: every physical parameter of the simulated bert that is not its geometry, as data.
+"""The robot model: every physical parameter of the simulated bert that is not in its URDF, as data.
 
 A model file is TOML under ``models/`` (``models/NAME.toml``), grouped in sections for the
 reader and flat in code: every parameter has one unique name (``spring_damping_nms_per_rad``),
@@ -28,6 +28,7 @@ __all__ = [
     "LEGACY_MODEL",
     "MODEL_PARAMETERS",
     "MODEL_SECTIONS",
+    "URDF_HIP_HALF_WIDTH_M",
     "VELOCITY_LIMITS",
     "RobotModel",
     "load_model",
@@ -45,6 +46,8 @@ DEFAULT_MODEL = "calibrated"
 LEGACY_MODEL = "nominal"
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
 TOTAL_MASS_KG = 3.1  # paper: "about 3.1 kg"; the trunk takes what the legs leave
+# urdf/bert.urdf's hips sit at y = +-0.09 m (an estimate); a model's ``hip_half_width_m`` moves them.
+URDF_HIP_HALF_WIDTH_M = 0.09
 # How the servo holds the motor to its velocity cap (``RobotModel.velocity_limit``).
 VELOCITY_LIMITS = ("clamp", "reference")
 
@@ -77,8 +80,11 @@ class RobotModel:
     scales with its mass. ``trunk_inertia_scale`` scales the trunk's inertia beyond that (a
     uniform box is 1; bert's eight motors sit near the hips, which raises roll and pitch inertia).
 
-    Geometry (``[geometry]``): ``knee_forward``, the side the knees bend to (a choice, not a
-    number, so not in ``MODEL_PARAMETERS``; see ``bertctl.core.kinematics.LegGeometry``).
+    Geometry (``[geometry]``): ``hip_half_width_m``, each hip's lateral distance from the trunk's
+    centre line (the URDF's 0.09 m is an estimate: no dimension of bert's width is published; the
+    pronk's roll stability hinges on it, see docs/model.md); ``knee_forward``, the side the knees
+    bend to (a choice, not a number, so not in ``MODEL_PARAMETERS``; see
+    ``bertctl.core.kinematics.LegGeometry``).
     """
 
     stiffness_nm_per_rad: float = 2.75
@@ -102,6 +108,7 @@ class RobotModel:
     leg_mass_kg: float = 0.1
     shank_mass_share: float = 0.4
     trunk_inertia_scale: float = 1.0
+    hip_half_width_m: float = URDF_HIP_HALF_WIDTH_M
     knee_forward: bool = True
     velocity_limit: str = "clamp"
     name: str = field(default="nominal", compare=False)
@@ -154,12 +161,15 @@ class RobotModel:
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-able form: the name and every parameter (stored in each study's provenance).
-        ``velocity_limit`` only where it is not the default ``"clamp"``, so that the provenance of
-        every model from before that choice existed stays what it was."""
+        ``velocity_limit`` and ``hip_half_width_m`` only where they are not their defaults
+        (``"clamp"``, the URDF's 0.09 m), so that the provenance of every model from before they
+        existed stays what it was (a stored model without them is read with the defaults)."""
         data = asdict(self)
         data.pop("source")
         if data["velocity_limit"] == "clamp":
             data.pop("velocity_limit")
+        if data["hip_half_width_m"] == URDF_HIP_HALF_WIDTH_M:
+            data.pop("hip_half_width_m")
         return data
 
 
@@ -186,6 +196,7 @@ MODEL_PARAMETERS: dict[str, tuple[float, float]] = {
     "leg_mass_kg": (0.02, 0.5),
     "shank_mass_share": (0.1, 0.9),
     "trunk_inertia_scale": (0.2, 5.0),
+    "hip_half_width_m": (0.03, 0.3),  # the legs must clear each other: thighs are 1 cm in radius
 }
 # How a model file groups the parameters (``write_model``'s layout; ``parse_model`` takes each
 # name in its own section only).
@@ -211,6 +222,7 @@ MODEL_SECTIONS: dict[str, tuple[str, ...]] = {
         "friction_hl",
     ),
     "mass": ("leg_mass_kg", "shank_mass_share", "trunk_inertia_scale"),
+    "geometry": ("hip_half_width_m",),
 }
 # Settings that are not numbers (not searchable), by section.
 MODEL_CHOICES: dict[str, tuple[str, ...]] = {"actuator": ("velocity_limit",), "geometry": ("knee_forward",)}

@@ -1,15 +1,18 @@
-"""The robot model (``bertctl.core.model``) applied to a loaded PyBullet bert: masses, foot
-contacts, and the natural rates that bound the physics step."""
+"""The robot model (``bertctl.core.model``) applied to a PyBullet bert: the hips' width (in the
+URDF, before loading), masses, foot contacts, and the natural rates that bound the physics step."""
 
 from __future__ import annotations
 
 import math
+import xml.etree.ElementTree as ET
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from bertctl.core.actuator import ActuatorParams, urdf_from_paper
 from bertctl.core.model import RobotModel
+from bertctl.errors import ModelError
 
 __all__ = [
     "RIGID_SOLVER_ITERATIONS",
@@ -19,6 +22,7 @@ __all__ = [
     "command_rigid",
     "natural_rates",
     "solver_iterations",
+    "urdf_with_hip_width",
 ]
 
 # q_paper = TO_PAPER @ q_urdf (knee angle against the trunk = hip + relative knee); its
@@ -29,6 +33,34 @@ TO_PAPER = np.eye(8) + np.kron(np.eye(4), np.array([[0.0, 0.0], [1.0, 0.0]]))
 # urdf/bert.urdf's joint limits (relative knee), for knees bending to the rear.
 _HIP_LIMIT_RAD = (-1.0, 1.6)
 _KNEE_LIMIT_RAD = (-2.6, 0.0)
+
+
+def urdf_with_hip_width(path: Path, half_width_m: float) -> str | None:
+    """The URDF at ``path`` with every ``*_hip`` joint's origin moved to y = +-``half_width_m``
+    (each keeps its side), or None where the hips already sit there (load the file as it is).
+
+    Raises:
+        ModelError: the file is not XML, or a hip has no origin or sits on the centre line.
+    """
+    try:
+        tree = ET.parse(path)
+    except (OSError, ET.ParseError) as exc:
+        raise ModelError(f"cannot read robot model {path}: {exc}") from None
+    hips = [j for j in tree.getroot().iter("joint") if j.get("name", "").endswith("_hip")]
+    if not hips:
+        return None  # no hips to place: loading reports the missing joints
+    changed = False
+    for hip in hips:
+        origin = hip.find("origin")
+        if origin is None:
+            raise ModelError(f"robot model {path}: joint {hip.get('name')!r} has no <origin> to place it by")
+        x, y, z = (float(v) for v in origin.get("xyz", "0 0 0").split())
+        if y == 0.0:
+            raise ModelError(f"robot model {path}: a hip on the centre line (y = 0) has no side to move to")
+        if not math.isclose(abs(y), half_width_m, abs_tol=1e-12):
+            origin.set("xyz", f"{x!r} {math.copysign(half_width_m, y)!r} {z!r}")
+            changed = True
+    return ET.tostring(tree.getroot(), encoding="unicode") if changed else None
 
 
 def apply_model(client: Any, robot: int, model: RobotModel, foot_links: list[int]) -> None:
