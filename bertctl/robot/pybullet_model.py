@@ -4,6 +4,7 @@ URDF, before loading), masses, foot contacts, and the natural rates that bound t
 from __future__ import annotations
 
 import math
+import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
@@ -13,6 +14,7 @@ import numpy as np
 from bertctl.core.actuator import ActuatorParams, urdf_from_paper
 from bertctl.core.model import RobotModel
 from bertctl.errors import ModelError
+from bertctl.robot._quiet import quiet_stdout
 
 __all__ = [
     "RIGID_SOLVER_ITERATIONS",
@@ -20,6 +22,7 @@ __all__ = [
     "TO_PAPER",
     "apply_model",
     "command_rigid",
+    "load_robot",
     "natural_rates",
     "solver_iterations",
     "urdf_with_hip_width",
@@ -61,6 +64,24 @@ def urdf_with_hip_width(path: Path, half_width_m: float) -> str | None:
             origin.set("xyz", f"{x!r} {math.copysign(half_width_m, y)!r} {z!r}")
             changed = True
     return ET.tostring(tree.getroot(), encoding="unicode") if changed else None
+
+
+def load_robot(client: Any, pb: Any, path: Path, hip_half_width_m: float) -> int:
+    """Load bert's URDF at ``path`` into ``client`` (``pb``: the pybullet module), its hips
+    moved to y = +-``hip_half_width_m`` (``urdf_with_hip_width``); inertias from the file, fixed
+    links merged. Raises ``ModelError`` for a file PyBullet refuses."""
+    flags = pb.URDF_USE_INERTIA_FROM_FILE | pb.URDF_MERGE_FIXED_LINKS
+    moved = urdf_with_hip_width(path, hip_half_width_m)  # None: the file's own hips
+    with tempfile.TemporaryDirectory(prefix="bertctl-urdf-") as folder:
+        load_path = path
+        if moved is not None:  # PyBullet loads URDFs from files only
+            load_path = Path(folder) / path.name
+            load_path.write_text(moved, encoding="utf-8")
+        try:
+            with quiet_stdout():
+                return client.loadURDF(str(load_path), [0, 0, 0.2], flags=flags)
+        except pb.error as exc:
+            raise ModelError(f"cannot load robot model {path}: {exc}") from None
 
 
 def apply_model(client: Any, robot: int, model: RobotModel, foot_links: list[int]) -> None:

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,15 +27,14 @@ from bertctl.core.noise import TrialNoise
 from bertctl.core.paths import default_urdf_path
 from bertctl.core.sensors import Sensors, TrackingSample
 from bertctl.errors import ConfigError, ModelError, SimulationError
-from bertctl.robot._quiet import quiet_stdout
 from bertctl.robot.floor import Floor
 from bertctl.robot.pybullet_model import (
     TO_PAPER,
     apply_model,
     command_rigid,
+    load_robot,
     natural_rates,
     solver_iterations,
-    urdf_with_hip_width,
 )
 from bertctl.robot.viewer import CameraSettings, connect, follow_in_window, render_frame, texture_floor
 
@@ -152,18 +150,7 @@ class PyBulletSim:
         plane = c.createMultiBody(baseMass=0, baseCollisionShapeIndex=plane_shape)
         c.changeDynamics(plane, -1, lateralFriction=self.settings.ground_friction)
         texture_floor(c, plane)  # for the renderers alone
-        flags = self._pb.URDF_USE_INERTIA_FROM_FILE | self._pb.URDF_MERGE_FIXED_LINKS
-        moved = urdf_with_hip_width(path, self.model.hip_half_width_m)  # None: the file's own hips
-        with tempfile.TemporaryDirectory(prefix="bertctl-urdf-") as folder:
-            load_path = path
-            if moved is not None:  # PyBullet loads URDFs from files only
-                load_path = Path(folder) / path.name
-                load_path.write_text(moved, encoding="utf-8")
-            try:
-                with quiet_stdout():
-                    robot = c.loadURDF(str(load_path), [0, 0, 0.2], flags=flags)
-            except self._pb.error as exc:
-                raise ModelError(f"cannot load robot model {path}: {exc}") from None
+        robot = load_robot(c, self._pb, path, self.model.hip_half_width_m)
         for link in range(-1, c.getNumJoints(robot)):
             # PyBullet adds 0.04 linear and angular damping to every link by default.
             c.changeDynamics(robot, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0)
