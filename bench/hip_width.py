@@ -80,7 +80,12 @@ def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", default=None, help="model name or file (default: the default model)")
-    parser.add_argument("--widths", type=float, nargs="+", default=[0.09, 0.08, 0.075, 0.07, 0.065, 0.06, 0.05])
+    parser.add_argument(
+        "--widths",
+        type=float,
+        nargs="+",
+        default=[0.12, 0.11, 0.1, 0.09, 0.08, 0.07, 0.065, 0.0625, 0.06, 0.055, 0.05],  # docs/results/hip-width.json's
+    )
     parser.add_argument("--pronk-seeds", type=int, default=20)
     parser.add_argument("--trot-seeds", type=int, default=10)
     parser.add_argument("--jobs", type=int, default=2)

@@ -23,7 +23,7 @@ from bertctl.core.calibration_targets import CalibrationTargets
 from bertctl.core.interrupt import deferred_interrupts
 from bertctl.core.model import RobotModel
 from bertctl.errors import SimulationError
-from bertctl.optimize.objective import sampler_seed
+from bertctl.optimize.objective import make_sampler, sampler_seed
 from bertctl.study import trial_workers
 from bertctl.study.storage import opened_storage
 from bertctl.study.trial_workers import state_counts
@@ -59,15 +59,6 @@ def finished_count(study: Any) -> int:
     return _finished(state_counts(study))
 
 
-def make_sampler(seed: int, name: str = "tpe") -> Any:
-    """The sampler ``name`` of ``CALIBRATION_SAMPLERS``, seeded: multivariate TPE or random."""
-    import optuna
-
-    if name == "random":
-        return optuna.samplers.RandomSampler(seed=seed)
-    return optuna.samplers.TPESampler(seed=seed, multivariate=True)
-
-
 def run_worker(spec: CalibrationSpec, on_trial: Callable[[Any], None] | None = None) -> int:
     """Run trials until the study holds ``spec.target`` finished ones; returns how many it ran."""
     import optuna
@@ -76,7 +67,7 @@ def run_worker(spec: CalibrationSpec, on_trial: Callable[[Any], None] | None = N
     objective = CalibrationObjective(spec.targets, spec.base, spec.study_seed)
     callbacks = [lambda study, trial: on_trial(study)] if on_trial else []
     with opened_storage(spec.url, heartbeat=True, create=False, check_file=False) as storage:
-        sampler = make_sampler(spec.sampler_seed, spec.sampler)
+        sampler = make_sampler(spec.sampler, spec.sampler_seed)  # optimize's: multivariate TPE or random
         study = optuna.load_study(study_name=spec.study, storage=storage, sampler=sampler)
 
         def run_one() -> None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 from typing import Any
 
 from bertctl.core.config import GaitConfig
+from bertctl.errors import ConfigError
 from bertctl.hardware.client import HardwareFault
 from bertctl.hardware.protocol import DriverLostError
 from bertctl.study.optuna_study import FAULT_ATTR, WORKER_ATTR, worker_id
@@ -34,13 +35,16 @@ def sampler_seed(seed: int, trials_stored: int, worker: int = 0) -> int:
     return int(np.random.SeedSequence([seed, trials_stored, worker]).generate_state(1)[0])
 
 
-def make_sampler(name: str, seed: int, gait: GaitConfig) -> Any:
-    """The Optuna sampler called ``name``, seeded."""
+def make_sampler(name: str, seed: int, gait: GaitConfig | None = None) -> Any:
+    """The Optuna sampler called ``name``, seeded (``cmaes`` starts from ``gait``'s hand-tuned
+    parameters, so it needs one; ``bertctl calibrate`` uses ``tpe`` and ``random``)."""
     import optuna
 
     if name == "tpe":
         return optuna.samplers.TPESampler(seed=seed, multivariate=True)
     if name == "cmaes":
+        if gait is None:
+            raise ConfigError("the cmaes sampler starts from a gait's hand-tuned parameters: give the gait")
         x0 = gait.search_space.searched_values(gait.hand_tuned)
         return optuna.samplers.CmaEsSampler(seed=seed, x0=x0, warn_independent_sampling=False)
     return optuna.samplers.RandomSampler(seed=seed)

@@ -71,17 +71,21 @@ def load_robot(client: Any, pb: Any, path: Path, hip_half_width_m: float) -> int
     moved to y = +-``hip_half_width_m`` (``urdf_with_hip_width``); inertias from the file, fixed
     links merged. Raises ``ModelError`` for a file PyBullet refuses."""
     flags = pb.URDF_USE_INERTIA_FROM_FILE | pb.URDF_MERGE_FIXED_LINKS
-    moved = urdf_with_hip_width(path, hip_half_width_m)  # None: the file's own hips
-    with tempfile.TemporaryDirectory(prefix="bertctl-urdf-") as folder:
-        load_path = path
-        if moved is not None:  # PyBullet loads URDFs from files only
-            load_path = Path(folder) / path.name
-            load_path.write_text(moved, encoding="utf-8")
+
+    def load(file: Path) -> int:
         try:
             with quiet_stdout():
-                return client.loadURDF(str(load_path), [0, 0, 0.2], flags=flags)
+                return client.loadURDF(str(file), [0, 0, 0.2], flags=flags)
         except pb.error as exc:
             raise ModelError(f"cannot load robot model {path}: {exc}") from None
+
+    moved = urdf_with_hip_width(path, hip_half_width_m)
+    if moved is None:  # the hips already sit where the model puts them
+        return load(path)
+    with tempfile.TemporaryDirectory(prefix="bertctl-urdf-") as folder:  # PyBullet loads files only
+        copy = Path(folder) / path.name
+        copy.write_text(moved, encoding="utf-8")
+        return load(copy)
 
 
 def apply_model(client: Any, robot: int, model: RobotModel, foot_links: list[int]) -> None:

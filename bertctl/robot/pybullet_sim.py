@@ -50,7 +50,8 @@ class SimSettings:
     """How the simulation runs.
 
     Attributes:
-        urdf_path: the robot model.
+        urdf_path: the robot's URDF; the model's ``hip_half_width_m`` places its ``*_hip`` joints
+            sideways (0.09 m, this project's URDF's own, unless the model says otherwise).
         physics_hz: physics rate; checked against the springs' stability limit at start-up.
         tracking_hz: rate of the simulated tracking system (the paper's: 60 Hz).
         start_x_m: start of the trunk along the treadmill, from its centre (the robot faces +x
