@@ -97,6 +97,7 @@ def fake_db(tmp_path_factory: pytest.TempPathFactory) -> Path:
         (["--seeds", "0-1", "--resume", "1"], "leave out --seeds"),
         (["--resume", "latest"], "a run id or a seed group's name"),
         (["--resume", "seeds-20250102-030405-abcd"], "no seed group"),
+        (["--resume", "seeds-20250102-030405-abcd", "--seeds", "2"], "no seed group"),
     ],
 )
 def test_bad_seed_options_are_one_line_exit_2_and_store_nothing(fake_db: Path, args: list[str], message: str) -> None:
@@ -260,6 +261,36 @@ def test_a_group_resumes_its_interrupted_runs_and_starts_the_seeds_it_lacks() ->
         resume_jobs(request, group["name"], [_run_row(1, s, "finished", group) for s in range(5)])
     with pytest.raises(StudyError, match="no seed group"):
         resume_jobs(request, "seeds-20250102-030405-ffff", [])
+
+
+def test_a_group_takes_more_seeds_that_train_what_its_others_trained() -> None:
+    group = _jobs((0, 1))[0].group
+    runs = [_run_row(1, 0, "finished", group), _run_row(2, 1, "finished", group)]
+    request = TrainRequest(storage="sqlite:///x.db", torch_threads=1, steps=999, preset="zoo")
+    jobs, notes = resume_jobs(request, group["name"], runs, add_seeds=(2, 3))
+    assert [(j.seed, j.request.resume, j.run_id) for j in jobs] == [(2, None, None), (3, None, None)] and not notes
+    # the group's own request, not the command's: the added seeds are the same arm
+    assert [(j.request.steps, j.request.preset, j.request.torch_threads) for j in jobs] == [(10, None, 1)] * 2
+    assert all(j.group == {**group, "seeds": [0, 1, 2, 3]} for j in jobs)
+    # a finished group with nothing added still has nothing to resume; a seed it has is refused
+    with pytest.raises(StudyError, match="nothing to resume"):
+        resume_jobs(request, group["name"], runs)
+    with pytest.raises(ConfigError, match="seed 1 is already in seed group"):
+        resume_jobs(request, group["name"], runs, add_seeds=(1, 2))
+
+
+def test_the_report_counts_the_seeds_a_group_was_widened_to() -> None:
+    two = _jobs((0, 1))[0].group
+    widened = {**two, "seeds": [0, 1, 2]}
+    runs = [_run_row(1, 0, "finished", two), _run_row(2, 1, "finished", two), _run_row(3, 2, "interrupted", widened)]
+    episodes = _group_episodes(1, [[0.1], [0.2]])
+    cell = build_table("trot", "trot", episodes, None, runs=runs).cells["Speed (m/s)", "CPG+RL optimized"]
+    assert cell.text().endswith("(IQM, 2 of 3 seeds: partial)")
+    runs[-1] = _run_row(3, 2, "finished", widened)
+    cell = build_table("trot", "trot", [*episodes, *_group_episodes(3, [[0.3]])], None, runs=runs).cells[
+        "Speed (m/s)", "CPG+RL optimized"
+    ]
+    assert cell.text().endswith("(IQM, 3 seeds)") and cell.estimate.mean == pytest.approx(0.2)
 
 
 # -- the statistics -----------------------------------------------------------------------
@@ -463,6 +494,16 @@ def test_two_seeds_train_at_once_as_two_runs_of_one_group(fake_db: Path, tmp_pat
     assert (out / "seeds.csv").read_text().count(result["group"]) == 2
     arm = json.loads((out / "trot-rl.json").read_text())["arms"]["cpg+rl-optimized"]
     assert arm["n_seeds"] == 2 and not arm["partial"] and arm["env_steps"] == 150
+    # a third seed joins the group later, and the arm is then three seeds of one group
+    wider = ["--resume", result["group"], "--seeds", "2", "--steps", "9999", "--json"]
+    proc = subprocess.run(
+        bertctl_command("train-residual", "--storage", str(db), *wider), capture_output=True, text=True, timeout=600
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert [(s["seed"], s["status"]) for s in json.loads(proc.stdout)["seeds"]] == [(2, "finished")]
+    build_report(ReportRequest(storage=str(db), out=out, formats=("csv",), figures=False, results_json=out))
+    arm = json.loads((out / "trot-rl.json").read_text())["arms"]["cpg+rl-optimized"]
+    assert (arm["n_seeds"], arm["partial"], arm["env_steps"]) == (3, False, 150)
 
 
 def test_a_learning_curve_of_the_authors_speed_task_is_drawn_as_the_speed_it_stands_for() -> None:

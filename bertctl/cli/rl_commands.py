@@ -82,7 +82,8 @@ ResumeOpt = Annotated[
         "--resume",
         metavar="RUN|GROUP",
         help="Continue this interrupted run (its id) from its last checkpoint, or every interrupted run of a "
-        "seed group (its name, seeds-...), starting the seeds it never began.",
+        "seed group (its name, seeds-...), starting the seeds it never began; with --seeds, those seeds join "
+        "the group and train what its others trained.",
     ),
 ]
 
@@ -193,11 +194,11 @@ def _train(kind: str, as_json: bool, seed: int | None, seeds: str | None, n_jobs
         raise ConfigError("give --seed or --seeds, not both")
     if n_jobs < 1:
         raise ConfigError(f"--n-jobs must be at least 1, got {n_jobs}")
-    if resume is not None and seeds is not None:
-        raise ConfigError("--resume continues the seeds of its run or group; leave out --seeds")
     group = resume if resume is not None and is_group_name(resume) else None
     if resume is not None and group is None and not (resume.isascii() and resume.isdigit()):
         raise ConfigError(f"--resume takes a run id or a seed group's name (seeds-...), got {resume!r}")
+    if resume is not None and group is None and seeds is not None:
+        raise ConfigError("--resume RUN continues that run's seed; leave out --seeds (a seed group takes more)")
     chosen = parse_seeds(seeds) if seeds is not None else None
     request = TrainRequest(
         kind=kind,
@@ -215,7 +216,7 @@ def _train(kind: str, as_json: bool, seed: int | None, seeds: str | None, n_jobs
     with progress_display(stderr) as display:
         on_event = _seed_progress(display, "resume" if group else f"train {kind}")
         if group is not None:
-            outcome = resume_group(request, group, n_jobs, on_event)
+            outcome = resume_group(request, group, n_jobs, on_event, add_seeds=chosen or ())
         else:
             outcome = train_seeds(request, chosen or (), n_jobs, on_event)
     _show_group(outcome.as_dict(), as_json)

@@ -232,10 +232,12 @@ def _seed_run(run: RlRun, episodes: Sequence[Episode]) -> SeedRun:
 
 
 def _seeds_asked(runs: Sequence[RlRun], seeds: Sequence[SeedRun]) -> int:
-    """How many seeds the group of ``seeds`` was asked for (its record's ``seeds``; 0 if none)."""
+    """How many seeds the group of ``seeds`` was asked for (its newest run's record's ``seeds``,
+    which counts the seeds added by a later ``--resume GROUP --seeds``; 0 if none)."""
     from bertctl.rl.runs import SEED_GROUP_KEY
 
-    mine = next((r for r in runs if r.id == seeds[0].run_id), None) if seeds else None
+    ids = {s.run_id for s in seeds}
+    mine = max((r for r in runs if r.id in ids), key=lambda r: r.id, default=None)
     record = mine.config.get(SEED_GROUP_KEY) if mine is not None else None
     asked = record.get("seeds") if isinstance(record, dict) else None
     return len(asked) if isinstance(asked, list) else 0

@@ -134,16 +134,22 @@ def train_seeds(
 
 
 def resume_group(
-    request: TrainRequest, name: str, n_jobs: int = 1, on_event: SeedEvent | None = None
+    request: TrainRequest,
+    name: str,
+    n_jobs: int = 1,
+    on_event: SeedEvent | None = None,
+    add_seeds: Sequence[int] = (),
 ) -> SeedGroupResult:
     """Continue a seed group: resume its interrupted runs and start the seeds it lacks.
 
     ``request`` gives the storage and how to run (torch threads, device, keeping the replay
-    buffer); what each seed trains is the group's own.
+    buffer); what each seed trains is the group's own. ``add_seeds`` widens the group: those
+    seeds train what the group's others trained, and the report counts them as its seeds.
 
     Raises:
+        ConfigError: an added seed the group already has.
         StudyError: no such group, or nothing in it to resume (every seed finished, running or
-            failed).
+            failed, and none added).
     """
     _check_jobs(n_jobs)
     url = resolve_storage_url(request.storage, must_exist=True)
@@ -154,21 +160,30 @@ def resume_group(
             runs = [r for r in runs_of(session) if run_group(r) == name]
             session.expunge_all()
     request = _threads_each(dataclasses.replace(request, storage=url), n_jobs)
-    jobs, notes = resume_jobs(request, name, runs)
+    jobs, notes = resume_jobs(request, name, runs, add_seeds)
     result = _with_run_ids(url, run_seed_jobs(jobs, n_jobs, on_event))
     result.notes = notes + result.notes
     return result
 
 
-def resume_jobs(request: TrainRequest, name: str, runs: Sequence[RlRun]) -> tuple[list[SeedJob], list[str]]:
-    """The jobs that continue seed group ``name`` from its ``runs``, and notes on the seeds left alone.
+def resume_jobs(
+    request: TrainRequest, name: str, runs: Sequence[RlRun], add_seeds: Sequence[int] = ()
+) -> tuple[list[SeedJob], list[str]]:
+    """The jobs that continue seed group ``name`` from its ``runs`` (and train ``add_seeds``, which
+    join the group), and notes on the seeds left alone.
 
     Raises:
+        ConfigError: an added seed the group already has.
         StudyError: no run of that group, or nothing to resume.
     """
     if not runs:
         raise StudyError(f"no seed group {name!r} in this storage (bertctl runs --json shows each run's group)")
     record = max(runs, key=lambda r: r.id).config[SEED_GROUP_KEY]
+    taken = sorted(set(add_seeds) & set(record["seeds"]))
+    if taken:
+        raise ConfigError(f"seed {taken[0]} is already in seed group {name}; --seeds with --resume adds new seeds")
+    if add_seeds:
+        record = {**record, "seeds": [*record["seeds"], *add_seeds]}
     known = {f.name for f in dataclasses.fields(TrainRequest)}  # a field of an older bertctl is left out
     stored = {k: v for k, v in record["request"].items() if k in known}
     stored.update(storage=request.storage, resume=None, command_line=request.command_line)
