@@ -19,7 +19,7 @@ from bertctl.calibrate import CalibrateRequest, calibrate, sample_parameters
 from bertctl.calibrate.objective import FEATURE_PREFIX, MODEL_ATTR, base_values, calibration_error, run_seeds
 from bertctl.cli.calibrate_commands import calibrate as calibrate_command
 from bertctl.core.calibration_targets import load_targets, parse_targets
-from bertctl.core.model import MODEL_PARAMETERS, load_model
+from bertctl.core.model import MODEL_PARAMETERS, load_model, write_model
 from bertctl.errors import ConfigError, StudyError
 from tests.conftest import run_cli
 
@@ -160,6 +160,19 @@ def test_a_target_file_parses_to_shared_runs(tmp_path: Path) -> None:
     assert values["command_hz"] == 60.0  # fixed
     assert [values[f"friction_{leg}"] for leg in ("fr", "fl", "hr", "hl")] == [0.7] * 4
     assert set(values) <= set(MODEL_PARAMETERS)
+
+
+def test_a_model_file_is_found_beside_the_target_file_from_any_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    (tmp_path / "models").mkdir()
+    model = load_model("nominal").with_parameters({"servo_kp_nm_per_rad": 123.0}, name="mine")
+    write_model(model, tmp_path / "models" / "mine.toml")
+    monkeypatch.chdir(tmp_path / "models")  # not the target file's folder
+    targets = load_targets(_write(tmp_path, TINY.replace('model = "nominal"', 'model = "models/mine.toml"')))
+    assert load_model(targets.model).servo_kp_nm_per_rad == 123.0
+    with pytest.raises(ConfigError, match="model file not found"):
+        load_targets(_write(tmp_path, TINY.replace('model = "nominal"', 'model = "mine.toml"'), "other.toml"))
 
 
 def test_sampling_error_and_seeds_are_plain_functions(tmp_path: Path) -> None:

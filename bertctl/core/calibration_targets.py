@@ -5,7 +5,8 @@ parameters to search and the trial features the fitted model should reproduce::
 
     [calibration]
     description = "..."
-    model = "nominal"        # the base model (models/NAME.toml); unsearched parameters keep its values
+    model = "nominal"        # the base model (models/NAME.toml, or a .toml path relative to this file);
+                             # unsearched parameters keep its values
     seeds = 3                # simulated trials per gait and parameter set (their features are averaged)
     noise = true             # trial noise on (false: one deterministic trial, seeds = 1)
     duration_s = 5.0         # trial length (the paper's 5 s)
@@ -201,7 +202,7 @@ def _parse(data: dict[str, Any], source: Path, text: str) -> CalibrationTargets:
     header = _table(data.get("calibration", {}), "[calibration]")
     _known_keys(header, _HEADER_KEYS, "[calibration]")
     description = _string(header.get("description", ""), "[calibration] description")
-    model_name = _string(header.get("model", "nominal"), "[calibration] model")
+    model_name = _model_spec(_string(header.get("model", "nominal"), "[calibration] model"), source.parent)
     seeds = header.get("seeds", 1)
     if isinstance(seeds, bool) or not isinstance(seeds, int) or not 1 <= seeds <= 100:
         raise ConfigError(f"[calibration] seeds must be an integer in 1..100, got {seeds!r}")
@@ -345,6 +346,14 @@ def _target(index: int, entry: Any, folder: Path, default_run: tuple[int, bool, 
     else:
         scale = DEFAULT_RELATIVE_SCALE * abs(value)
     return Target(label, name, value, weight, scale, run, source)
+
+
+def _model_spec(spec: str, folder: Path) -> str:
+    """A model's name as given; a model file's path relative to the target file's folder, as a
+    recording's is (an absolute path stays as it is)."""
+    if not (spec.endswith(".toml") or "/" in spec) or Path(spec).is_absolute():
+        return spec
+    return str(folder / spec)
 
 
 def _recording_run(metrics: dict[str, Any], path: Path) -> Run:
