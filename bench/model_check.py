@@ -123,12 +123,19 @@ def main() -> None:
     parser.add_argument("--model", default=None, help="model name or file (default: the default model)")
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--fail-seeds", type=int, default=20)
+    parser.add_argument(
+        "--first-seed",
+        type=int,
+        default=0,
+        help="the first trial seed (a calibration with study seed 0 and S seeds ran seeds 0..S-1: start past them "
+        "for seeds the fit never saw)",
+    )
     parser.add_argument("--out", type=Path)
     parser.add_argument("--figure", type=Path)
     args = parser.parse_args()
     start = time.perf_counter()
-    seeds = list(range(args.seeds))
-    fail_seeds = list(range(args.seeds, args.seeds + args.fail_seeds))
+    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
+    fail_seeds = list(range(seeds[-1] + 1, seeds[-1] + 1 + args.fail_seeds))
     jobs = {
         (g, p): (args.model, g, p, seeds, False) for g in ("trot", "pronk") for p in ("hand-tuned", "paper-optimized")
     }
