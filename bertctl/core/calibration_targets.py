@@ -1,12 +1,11 @@
 """Calibration target files: what ``bertctl calibrate`` fits the robot model to, as TOML.
 
-A target file (``studies/calibration/NAME.toml``) names the model to start from, the model
-parameters to search and the trial features the fitted model should reproduce::
+A target file (``studies/calibration/NAME.toml``) names the model to start from (unsearched
+parameters keep its values), the model parameters to search and the features to reproduce::
 
     [calibration]
     description = "..."
-    model = "nominal"        # the base model (models/NAME.toml, or a .toml path relative to this file);
-                             # unsearched parameters keep its values
+    model = "nominal"        # the base model (models/NAME.toml, or a path relative to this file)
     seeds = 3                # simulated trials per gait and parameter set (their features are averaged)
     noise = true             # trial noise on (false: one deterministic trial, seeds = 1)
     duration_s = 5.0         # trial length (the paper's 5 s)
@@ -21,8 +20,7 @@ parameters to search and the trial features the fitted model should reproduce::
     params = "hand-tuned"    # a named set of the gait's study file (default: hand-tuned)
     feature = "speed_mps"    # bertctl.core.features.FEATURES
     value = 0.15
-    scale = 0.01             # the error that counts as one unit (default: 10% of |value|)
-    weight = 1.0             # default 1
+    scale = 0.01             # one unit of error (default: 10% of |value|); weight defaults to 1
 
     [[target]]               # ... or of a recording (a .npz of bertctl's trajectory format)
     trajectory = "run.npz"   # relative to this file; the target value is the feature of the recording,
@@ -349,8 +347,7 @@ def _target(index: int, entry: Any, folder: Path, default_run: tuple[int, bool, 
 
 
 def _model_spec(spec: str, folder: Path) -> str:
-    """A model's name as given; a model file's path relative to the target file's folder, as a
-    recording's is (an absolute path stays as it is)."""
+    """A model's name as given; a relative model file's path from the target file's folder."""
     if not (spec.endswith(".toml") or "/" in spec) or Path(spec).is_absolute():
         return spec
     return str(folder / spec)
