@@ -43,7 +43,7 @@ from typing import Any
 from bertctl.core.config import load_gait
 from bertctl.core.cpg import CpgParams
 from bertctl.core.features import compute_feature, feature, load_recording
-from bertctl.core.model import MODEL_PARAMETERS, load_model
+from bertctl.core.model import MODEL_PARAMETERS, is_model_file, load_model
 from bertctl.errors import ConfigError, UnknownNameError
 
 __all__ = [
@@ -348,7 +348,7 @@ def _target(index: int, entry: Any, folder: Path, default_run: tuple[int, bool, 
 
 def _model_spec(spec: str, folder: Path) -> str:
     """A model's name as given; a relative model file's path from the target file's folder."""
-    if not (spec.endswith(".toml") or "/" in spec) or Path(spec).is_absolute():
+    if not is_model_file(spec) or Path(spec).is_absolute():
         return spec
     return str(folder / spec)
 

@@ -31,6 +31,7 @@ __all__ = [
     "URDF_HIP_HALF_WIDTH_M",
     "VELOCITY_LIMITS",
     "RobotModel",
+    "is_model_file",
     "load_model",
     "model_from_dict",
     "model_names",
@@ -291,6 +292,11 @@ def parse_model(data: dict[str, Any], name: str, source: str = "") -> RobotModel
         raise ConfigError(f"{where}: {exc}") from None
 
 
+def is_model_file(spec: str) -> bool:
+    """Whether ``load_model`` reads ``spec`` as a file's path (``.toml`` or with a ``/``), not a name."""
+    return spec.endswith(".toml") or "/" in spec
+
+
 def load_model(name_or_path: str | Path | None = None) -> RobotModel:
     """A model by name (``models/NAME.toml``) or from a ``.toml`` file's path; None: the default.
 
@@ -301,7 +307,7 @@ def load_model(name_or_path: str | Path | None = None) -> RobotModel:
     spec = str(name_or_path) if name_or_path is not None else DEFAULT_MODEL
     if not spec.strip():
         raise ConfigError("--model must name a model")
-    if spec.endswith(".toml") or "/" in spec:
+    if is_model_file(spec):
         path = Path(spec)
         if not path.is_file():
             raise ConfigError(f"model file not found: {path}")
