@@ -8,6 +8,7 @@ import io
 import json
 import math
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -154,6 +155,21 @@ def test_sim_over_paper_is_our_mean_and_interval_over_the_papers_value() -> None
     assert sim_over_paper(Cell(), _paper(0.26)) is None
 
 
+def test_rows_on_our_own_scale_show_the_papers_value_without_a_ratio() -> None:
+    """Table II's reward and cost rows are sums weighted by our w1-w3, which the paper does not
+    give: a ratio there would measure our weights, not the model."""
+    results = load_paper_results()
+    for row in ("Mean reward", "Drift cost", "Angular vel. cost"):
+        for column in column_names("pronk"):
+            assert "weight" in results.get("pronk", row, column).no_ratio
+    for row in ("Max height (cm)", "Mean R", "Failures"):
+        assert not results.get("pronk", row, "CPG hand-tuned").no_ratio
+    cell = Cell(estimate=Estimate(1387.0, 1300.0, 1450.0, 5), episodes=5)
+    paper = results.get("pronk", "Mean reward", "CPG hand-tuned")
+    assert sim_over_paper(cell, paper) is None
+    assert sim_over_paper(cell, replace(paper, no_ratio="")) == pytest.approx({"mean": 1.387, "low": 1.3, "high": 1.45})
+
+
 def test_a_table_without_a_counterpart_in_the_paper_stays_empty() -> None:
     table = build_table("hop", "hop", [], None)  # a gait the paper did not run: Table II's layout
     attach_paper(table, load_paper_results())
@@ -203,7 +219,9 @@ def test_the_json_and_csv_tables_carry_the_papers_values_and_ratios(report: Path
                 paper, cell = table["paper"][row][column], table["cells"][row][column]
                 expected = results.get(study, row, column)
                 assert paper["value"] == expected.value and paper["tex_line"] == expected.tex_line
-                if cell.get("n"):
+                if expected.no_ratio:
+                    assert paper["sim_over_paper"] is None and paper["no_ratio"] == expected.no_ratio
+                elif cell.get("n"):
                     assert paper["sim_over_paper"]["mean"] == pytest.approx(cell["mean"] / expected.value)
                 elif "count" not in cell:
                     assert paper["sim_over_paper"] is None  # no episodes of ours: no ratio, not 0

@@ -42,7 +42,7 @@ PAPER_DIGITS = 2  # the paper's tables give two significant digits
 _TABLES = {"Table I": "trot", "Table II": "pronk", "Fig. optim_hist_trot": "trot"}
 _REQUIRED = {"table": str, "gait": str, "row": str, "column": str, "value": (int, float), "tex_line": int,
              "tex_text": str}  # fmt: skip
-_OPTIONAL = {"plus_minus": (int, float), "episodes": int, "note": str}
+_OPTIONAL = {"plus_minus": (int, float), "episodes": int, "note": str, "no_ratio": str}
 
 
 @dataclass(frozen=True)
@@ -57,6 +57,9 @@ class PaperValue:
         plus_minus: the paper's +/- where it gives one.
         episodes: for a count (failures), out of how many episodes.
         note: what a reader must know to compare.
+        no_ratio: why our cell and this value are on different scales, so that sim / paper would
+            measure our choices, not the model (the report then gives no ratio); "" where they
+            are comparable.
     """
 
     table: str
@@ -69,6 +72,7 @@ class PaperValue:
     plus_minus: float | None = None
     episodes: int | None = None
     note: str = ""
+    no_ratio: str = ""
 
     @property
     def source(self) -> str:
@@ -173,8 +177,9 @@ def _check_place(path: Path, index: int, value: PaperValue) -> None:
 def sim_over_paper(cell: Cell, paper: PaperValue) -> dict[str, float | None] | None:
     """Our cell over the paper's value: the ratio of the means, and our interval's ends over the
     paper's value (the paper's value taken as exact); for a count, the ratio of failure rates
-    (no interval). None where either side is empty or the paper's value is 0."""
-    if paper.value == 0:
+    (no interval). None where either side is empty, the paper's value is 0 or the two are on
+    different scales (``paper.no_ratio``)."""
+    if paper.value == 0 or paper.no_ratio:
         return None
     if paper.episodes is not None:
         if cell.count is None or cell.episodes == 0:
@@ -201,6 +206,7 @@ def attach_paper(table: ReportTable, results: PaperResults) -> None:
             "source": paper.source,
             "tex_line": paper.tex_line,
             "note": paper.note,
+            "no_ratio": paper.no_ratio,
             "sim_over_paper": sim_over_paper(cell, paper),
         }
 
@@ -243,6 +249,10 @@ def comparison_table(table: ReportTable, results: PaperResults, match: Match | N
     ]
     if any(p["note"] for p in table.paper.values()):
         comparison.notes += sorted({f"{r}: {p['note']}" for (r, _), p in table.paper.items() if p["note"]})
+    if any(p["no_ratio"] for p in table.paper.values()):
+        comparison.notes += sorted(
+            {f"{r}: no sim / paper: {p['no_ratio']}" for (r, _), p in table.paper.items() if p["no_ratio"]}
+        )
     if match is not None:
         _add_match(comparison, table.gait, results, match)
     return comparison
