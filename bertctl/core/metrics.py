@@ -53,7 +53,9 @@ def energies_j(
     Args:
         time_s: (N,) sample times.
         height_m: (N,) trunk height.
-        spring_torque_nm: (N, 8) spring torques; the spring energy is tau^2 / (2 k).
+        spring_torque_nm: (N, 8) spring torques; the spring energy is tau^2 / (2 k). An estimate:
+            tau includes the spring damper's share where the model has one, and k is the nominal
+            stiffness where the trial noise varies each joint's (+-10% by default).
         stiffness_nm_per_rad: k, or None for rigid actuators.
         mass_kg: the robot's mass.
         position_m: (N, 3) trunk position.

@@ -32,7 +32,8 @@ class Sensors:
         time_s: trial clock.
         joint_position_rad, joint_velocity_radps: q and q_dot (8,).
         motor_position_rad, motor_velocity_radps: theta and theta_dot (8,).
-        spring_torque_nm: k (theta - q) (8,), or the holding torque with rigid actuators.
+        spring_torque_nm: k (theta - q) (8,), plus c (theta_dot - q_dot) where the model has spring
+            damping c; the holding torque with rigid actuators.
         imu_acceleration_mps2: specific force in the trunk frame (3,), gravity included.
         imu_angular_velocity_radps: trunk angular velocity in the trunk frame (3,).
         tracking: the latest tracking sample.
