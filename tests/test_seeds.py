@@ -293,6 +293,17 @@ def test_the_report_counts_the_seeds_a_group_was_widened_to() -> None:
     assert cell.text().endswith("(IQM, 3 seeds)") and cell.estimate.mean == pytest.approx(0.2)
 
 
+def test_a_cell_says_when_a_finished_seed_has_no_value_for_its_row() -> None:
+    group = _jobs((0, 1, 2))[0].group
+    runs = [_run_row(1 + s, s, "finished", group) for s in range(3)]
+    episodes = _group_episodes(1, [[0.1], [0.2], [0.3]])
+    episodes[2].mean_ratio = None  # seed 2: R not measured
+    table = build_table("trot", "trot", episodes, None, runs=runs)
+    assert table.cells["Speed (m/s)", "CPG+RL optimized"].text().endswith("(IQM, 3 seeds)")
+    ratio = table.cells["Mean R", "CPG+RL optimized"]
+    assert ratio.estimate.n == 2 and ratio.text().endswith("(IQM, 3 seeds; 1 without a value)")
+
+
 # -- the statistics -----------------------------------------------------------------------
 
 

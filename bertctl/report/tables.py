@@ -82,6 +82,8 @@ class Cell:
         if self.over == "seeds":
             seeds = f"{self.seeds} seeds" if self.seeds == self.seeds_started else (
                 f"{self.seeds} of {self.seeds_started} seeds: partial")  # fmt: skip
+            if e.n < self.seeds:  # a finished seed whose episodes give no finite value here
+                seeds += f"; {self.seeds - e.n} without a value"
             return f"{significant(e.mean, digits)} [{low}, {high}] (IQM, {seeds})"
         return f"{significant(e.mean, digits)} [{low}, {high}] (n={e.n})"
 
