@@ -14,7 +14,9 @@ import signal
 import sqlite3
 import subprocess
 import time
+from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import pytest
 import sqlalchemy as sa
@@ -186,6 +188,55 @@ def test_ctrl_c_saves_a_checkpoint_and_exits_130(db: Path) -> None:
     (table,) = build_report(ReportRequest(storage=str(db), out=db.parent / "report", figures=False)).tables
     assert table.cells["Speed (m/s)", "CPG+RL optimized"].estimate.mean == pytest.approx(episode.speed_mps)
     assert f"the checkpoint at step {run.checkpoint_step} of an unfinished run" in table.sources["CPG+RL optimized"]
+
+
+@pytest.mark.parametrize("when", ["one signal in the last gradient steps", "two signals in a gradient step"])
+def test_a_stop_inside_the_gradient_steps_leaves_a_resumable_run(
+    db: Path, when: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A stop outside the callback (SB3's train()) must not save a model a step off its buffer,
+    and a second signal, which may cut a gradient step, saves nothing and keeps the older pair."""
+    import bertctl.rl.training as training
+    from bertctl.errors import InterruptError
+    from bertctl.rl.request import TrainRequest
+
+    fired: list[int] = []
+    make_learner = training.make_learner
+
+    def with_signals(run: Any, env: Any, preset: Any, device: str, resume: bool) -> Any:
+        model = make_learner(run, env, preset, device, resume)
+        train = type(model).train
+
+        def signalled_train(self: Any, *args: Any, **kwargs: Any) -> None:
+            double = when.startswith("two")
+            if double and self.num_timesteps >= 200 and not fired:
+                fired.append(self.num_timesteps)
+                os.kill(os.getpid(), signal.SIGINT)
+                os.kill(os.getpid(), signal.SIGINT)  # raises here, as it would inside a step
+            train(self, *args, **kwargs)
+            if not double and self.num_timesteps >= 300 and not fired:
+                fired.append(self.num_timesteps)
+                os.kill(os.getpid(), signal.SIGINT)
+
+        monkeypatch.setattr(type(model), "train", signalled_train)
+        return model
+
+    monkeypatch.setattr(training, "make_learner", with_signals)
+    request = TrainRequest(storage=str(db), steps=300, preset="smoke", eval_episodes=1, checkpoint_every=100)
+    with pytest.raises(InterruptError, match="resume with --resume 1"):
+        training.train(request)
+    (run,) = _runs(db)
+    assert fired and run.status == "interrupted" and run.checkpoint_step == run.steps_done
+    with open(run.replay_buffer_path, "rb") as handle:
+        assert pickle.load(handle).size() == run.checkpoint_step  # the pair matches
+    if when.startswith("two"):
+        # the newest checkpoint before the stop (step 200's comes due at the next rollout's start)
+        assert run.checkpoint_step == 100 and Path(run.model_path).name == "model-100.zip"
+    else:
+        assert run.checkpoint_step == 300
+    monkeypatch.setattr(training, "make_learner", make_learner)
+    resumed = training.train(replace(request, resume=1))
+    assert resumed.status == "finished" and _runs(db)[0].steps_done == 300
 
 
 @pytest.mark.slow

@@ -53,6 +53,15 @@ class Tracker:
         target: the run's steps in total.
         wall_before_s: the wall time of the run's earlier segments.
         on_progress: called as ``on_progress(steps_done, steps_target, recent_return)``.
+        checkpoint_step: the step of the run's checkpoint when this segment starts.
+
+    Attributes:
+        stored_steps: the steps whose transitions SB3 stores: ``_on_step`` returned True for
+            them (a step stopped from ``_on_step`` is counted by SB3 but never stored).
+        checkpoint_step: the newest consistent checkpoint's step.
+        stop_requested: a first Ctrl-C or SIGTERM came; training stops at the next env step.
+        hard_stop: a second one came and stopped training at once, perhaps inside a gradient
+            step or a buffer write: the model in memory is not a consistent checkpoint.
     """
 
     def __init__(
@@ -64,6 +73,7 @@ class Tracker:
         target: int,
         wall_before_s: float,
         on_progress: ProgressCallback | None,
+        checkpoint_step: int = 0,
     ) -> None:
         self.engine, self.run_id, self.run_dir = engine, run_id, run_dir
         self.checkpoint_every, self.target = checkpoint_every, target
@@ -78,6 +88,9 @@ class Tracker:
         self.last_progress = 0.0
         self.checkpoint_due = False
         self.stop_requested = False
+        self.hard_stop = False
+        self.stored_steps = checkpoint_step
+        self.checkpoint_step = checkpoint_step
 
     @property
     def wall_s(self) -> float:
@@ -95,7 +108,10 @@ class Tracker:
                 infos = self.locals.get("infos", [])
                 tracker.on_step(self.model, self.num_timesteps, infos)
                 self._log_episodes(infos)
-                return not tracker.stop_requested
+                if tracker.stop_requested:
+                    return False  # SB3 returns before it stores this step's transition
+                tracker.stored_steps = self.num_timesteps
+                return True
 
             def _log_episodes(self, infos: list[dict[str, Any]]) -> None:
                 # one point per finished episode, in SB3's own event files (dumped at once:
@@ -149,6 +165,7 @@ class Tracker:
         name the pair in ``config.json`` and delete the older one."""
         model_path, buffer_path = save_checkpoint(model, self.run_dir)
         self.update(steps=steps, checkpoint_step=steps, model_path=str(model_path), replay_buffer_path=str(buffer_path))
+        self.checkpoint_step = steps  # the row is the commit point
         write_folder_config(fetch_run(self.engine, self.run_id))
         remove_stale_checkpoints(self.run_dir, {model_path, buffer_path})
 
@@ -162,13 +179,15 @@ class Tracker:
 @contextlib.contextmanager
 def stop_on_signals(tracker: Tracker) -> Iterator[None]:
     """Ctrl-C or SIGTERM asks training to stop at the next environment step (never inside a
-    gradient step, so the checkpoint is a consistent network); a second one stops at once."""
+    gradient step, so the checkpoint is a consistent network); a second one stops at once, and
+    then nothing is saved (``Tracker.hard_stop``): the run resumes from its last checkpoint."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
 
     def request_stop(signum: int, frame: object) -> None:
         if tracker.stop_requested:
+            tracker.hard_stop = True
             raise KeyboardInterrupt
         tracker.stop_requested = True
 

@@ -124,8 +124,9 @@ def train(
             torch.set_num_threads(request.torch_threads)
         checkpoint_every = run.config["checkpoint_every"]
         tracker = Tracker(
-            storage.engine, run.id, Path(run.run_dir), checkpoint_every, run.steps_target, run.wall_s, on_progress
-        )
+            storage.engine, run.id, Path(run.run_dir), checkpoint_every, run.steps_target, run.wall_s, on_progress,
+            run.checkpoint_step,
+        )  # fmt: skip
         start_step = _learn(storage.engine, run, request.resume is not None, tracker)
         evaluation = _final_evaluation(storage.engine, run.id, tracker, on_episode)
         finish_run(storage.engine, run.id, "finished", None)
@@ -230,12 +231,20 @@ def _learn(engine: sa.Engine, run: RlRun, resume: bool, tracker: Tracker) -> int
 
 
 def _checkpoint_on_stop(model: Any, start_step: int, tracker: Tracker) -> int:
-    """Save what a stopped segment learned (if anything); returns the run's step now."""
+    """Save what a stopped segment learned (if anything); returns the run's step now.
+
+    A first signal stops at an env step, outside any gradient step: the model is consistent
+    with the transitions stored (``Tracker.stored_steps``; SB3 counts a step stopped from the
+    callback but does not store it). A second signal may have cut a gradient step or a buffer
+    write, so nothing is saved and the newest checkpoint (and its files) stay the run's."""
+    if tracker.hard_stop:
+        tracker.update(steps=tracker.checkpoint_step)
+        return tracker.checkpoint_step
     if model is None or model.num_timesteps <= start_step:
         return start_step
-    if tracker.stop_requested:
-        # stopped from _on_step: SB3 counted this step but never stored its transition
-        model.num_timesteps -= 1
+    model.num_timesteps = min(model.num_timesteps, tracker.stored_steps)
+    if model.num_timesteps <= tracker.checkpoint_step:
+        return tracker.checkpoint_step
     tracker.checkpoint(model, model.num_timesteps)
     return model.num_timesteps
 
