@@ -119,6 +119,28 @@ def test_a_study_keeps_its_gait(tmp_path: Path) -> None:
         optimize(OptimizeRequest(gait="pronk", trials=1, storage=str(db), study="shared", backend="fake"))
 
 
+def test_a_study_another_tool_made_is_refused_and_left_as_it_was(tmp_path: Path) -> None:
+    """A calibration study (it minimizes its error) or any foreign study is never adopted."""
+    db = tmp_path / "s.db"
+    url = f"sqlite:///{db}"
+    foreign = optuna.create_study(study_name="calib", storage=url, direction="minimize")
+    foreign.set_user_attr("bertctl_calibration", "paper")
+    foreign.add_trial(optuna.trial.create_trial(params={}, distributions={}, value=0.9))
+    optuna.create_study(study_name="theirs", storage=url, direction="maximize").add_trial(
+        optuna.trial.create_trial(params={}, distributions={}, value=1.0)
+    )
+    for name in ("calib", "theirs"):
+        with pytest.raises(ConfigError, match=f"study '{name}' was not made by bertctl optimize"):
+            optimize(OptimizeRequest(gait="trot", trials=1, storage=str(db), study=name, backend="fake"))
+    after = optuna.load_study(study_name="calib", storage=url)
+    assert after.user_attrs == {"bertctl_calibration": "paper"} and [t.value for t in after.trials] == [0.9]
+    assert len(optuna.load_study(study_name="theirs", storage=url).trials) == 1
+    # an empty, untagged study (a crash between creating and tagging it) is still adopted
+    optuna.create_study(study_name="empty", storage=url, direction="maximize")
+    optimize(OptimizeRequest(gait="trot", trials=1, storage=str(db), study="empty", backend="fake"))
+    assert optuna.load_study(study_name="empty", storage=url).user_attrs["bertctl_gait"] == "trot"
+
+
 def test_parallel_jobs_share_the_study(tmp_path: Path) -> None:
     db = tmp_path / "s.db"
     # spawned workers build their fake robots by name; enough trials that both get some

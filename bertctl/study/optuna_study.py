@@ -61,10 +61,13 @@ def create_or_load_study(storage: Any, name: str, gait: GaitConfig, sampler: Any
     """The study ``name`` for ``gait``, created (maximizing) if new.
 
     Raises:
-        StudyError: the study exists for another gait.
+        StudyError: the study exists for another gait, or was not made by ``bertctl optimize``
+            (a calibration study, another tool's): it is left as it was.
     """
     import optuna
 
+    if name in optuna.get_all_study_names(storage):
+        _check_adoptable(optuna.load_study(study_name=name, storage=storage), name)
     study = optuna.create_study(
         study_name=name, storage=storage, direction="maximize", sampler=sampler, load_if_exists=True
     )
@@ -78,6 +81,20 @@ def create_or_load_study(storage: Any, name: str, gait: GaitConfig, sampler: Any
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
             study.set_metric_names([gait.metric_name])
     return study
+
+
+def _check_adoptable(study: Any, name: str) -> None:
+    """An existing study without bertctl's gait tag is adopted only if it is empty: one that
+    ``create_or_load_study`` created and did not get to tag (a crash in between)."""
+    import optuna
+
+    if GAIT_ATTR in study.user_attrs:
+        return
+    if study.direction != optuna.study.StudyDirection.MAXIMIZE or study.user_attrs or study.trials:
+        raise StudyError(
+            f"study {name!r} was not made by bertctl optimize (a calibration study, or another tool's); "
+            "choose another --study"
+        )
 
 
 def load_existing_study(storage: Any, name: str, sampler: Any = None) -> Any:
