@@ -12,6 +12,7 @@ import pytest
 import typer
 
 from bertctl.cli.app import app
+from bertctl.core.paths import project_root
 from tests.conftest import run_cli
 
 REQUIRED_JSON_KEYS = {
@@ -172,6 +173,44 @@ def test_bad_input_is_one_line_and_exit_code_2(
     assert len(lines) == 1, err
     assert message in lines[0]
     assert "Traceback" not in err
+
+
+def test_numbers_too_large_and_broken_files_are_one_line_and_exit_code_2(
+    capfd: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    """Inputs a review found raising tracebacks: a TOML integer too large for a float, a
+    truncated recording, a port that is not a number."""
+    huge = "1" + "0" * 400
+    model = (project_root() / "models" / "calibrated.toml").read_text()
+    (tmp_path / "big-model.toml").write_text(
+        model.replace("max_motor_torque_nm = 4.0", f"max_motor_torque_nm = {huge}")
+    )
+    params = (project_root() / "docs" / "results" / "trot-cpg-optimized.toml").read_text()
+    step = next(line for line in params.splitlines() if line.startswith("step_length_m"))
+    (tmp_path / "big-params.toml").write_text(params.replace(step, f"step_length_m = {huge}"))
+    targets = (project_root() / "studies" / "calibration" / "paper.toml").read_text()
+    (tmp_path / "big-targets.toml").write_text(targets.replace("value = 0.15", f"value = {huge}", 1))
+    np.savez_compressed(tmp_path / "run.npz", time_s=np.arange(1000.0), metrics_json=np.array("{}"))
+    (tmp_path / "cut.npz").write_bytes((tmp_path / "run.npz").read_bytes()[:300])
+    (tmp_path / "cut-targets.toml").write_text(
+        '[calibration]\nmodel = "nominal"\n[search]\nfriction = { low = 0.5, high = 1.0 }\n'
+        '[[target]]\ntrajectory = "cut.npz"\nfeature = "speed_mps"\n'
+    )
+    cases = [
+        (["studies", "--storage", "postgresql://u@localhost:abc/db"], "not a storage URL"),
+        (["simulate", "trot", "--model", str(tmp_path / "big-model.toml")], "max_motor_torque_nm must be a finite"),
+        (["simulate", "trot", "--params", str(tmp_path / "big-params.toml")], "step_length_m must be a finite number"),
+        (["calibrate", str(tmp_path / "big-targets.toml"), "--storage", str(tmp_path / "c.db")], "finite number"),
+        (["calibrate", str(tmp_path / "cut-targets.toml"), "--storage", str(tmp_path / "c.db")], "not a trajectory"),
+        (["optimize", "trot", "--backend", "hardware", "--robot", "h:\u00b2", "--storage", str(tmp_path / "o.db")],
+         "--robot expects HOST:PORT"),
+    ]  # fmt: skip
+    for args, message in cases:
+        code, out, err = run_cli(capfd, *args)
+        lines = err.strip().splitlines()
+        assert (code, out, len(lines)) == (2, "", 1), (args, err)
+        assert message in lines[0] and "Traceback" not in err, (args, err)
+    assert not (tmp_path / "c.db").exists() and not (tmp_path / "o.db").exists()
 
 
 @pytest.mark.sim  # the missing model is found missing by the PyBullet backend

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from bertctl.core.model import VELOCITY_LIMITS, RobotModel
+from bertctl.core.number import is_finite_number
 from bertctl.errors import ConfigError
 
 __all__ = [
@@ -103,7 +104,7 @@ class ActuatorParams:
         )
         for name in positive:
             value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+            if not is_finite_number(value) or value <= 0:
                 raise ConfigError(f"actuator {name} must be a positive number, got {value!r}")
         for name in (
             "servo_kd_nms_per_rad",

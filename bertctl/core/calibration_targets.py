@@ -44,6 +44,7 @@ from bertctl.core.config import load_gait
 from bertctl.core.cpg import CpgParams
 from bertctl.core.features import compute_feature, feature, load_recording
 from bertctl.core.model import MODEL_PARAMETERS, is_model_file, load_model
+from bertctl.core.number import is_finite_number
 from bertctl.errors import ConfigError, UnknownNameError
 
 __all__ = [
@@ -328,9 +329,7 @@ def _target(index: int, entry: Any, folder: Path, default_run: tuple[int, bool, 
         _, noise, duration_s = default_run
         run = Run(gait.name, gait.named_params(source), None, noise, duration_s)
         if wanted.objective is not None and gait.objective != wanted.objective:
-            raise ConfigError(
-                f"{where} feature {name} needs a {wanted.objective} gait; {gait.name} is {gait.objective}"
-            )
+            raise ConfigError(f"{where} feature {name} needs a {wanted.objective} gait, not {gait.objective}")
         value = _number(entry["value"], f"{where} value")
         label = f"{gait.name}/{source} {name}"
     if not math.isfinite(value):
@@ -388,7 +387,7 @@ def _string(value: Any, where: str) -> str:
 
 
 def _number(value: Any, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+    if not is_finite_number(value):
         raise ConfigError(f"{where} must be a finite number, got {value!r}")
     return float(value)
 

@@ -12,6 +12,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from bertctl.core.number import is_finite_number
 from bertctl.errors import ConfigError, UnknownNameError
 
 __all__ = [
@@ -55,7 +56,7 @@ class CpgParams:
     def __post_init__(self) -> None:
         for name, (low, high) in PARAM_RANGES.items():
             value = getattr(self, name)
-            if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+            if not is_finite_number(value):
                 raise ConfigError(f"{name} must be a finite number, got {value!r}")
             if not low <= value <= high:
                 raise ConfigError(f"{name}={value:g} is outside its physical range [{low:g}, {high:g}]")

@@ -12,7 +12,6 @@ Pure: the standard library only. ``actuator_params`` turns a model into the actu
 
 from __future__ import annotations
 
-import math
 import re
 import tomllib
 from dataclasses import asdict, dataclass, field, fields, replace
@@ -20,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from bertctl.core.kinematics import LegGeometry
+from bertctl.core.number import is_finite_number
 from bertctl.core.paths import project_root
 from bertctl.errors import ConfigError, UnknownNameError
 
@@ -119,7 +119,7 @@ class RobotModel:
     def __post_init__(self) -> None:
         for name, (low, high) in MODEL_PARAMETERS.items():
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            if not is_finite_number(value):
                 raise ConfigError(f"model parameter {name} must be a finite number, got {value!r}")
             if not low <= value <= high:
                 raise ConfigError(f"model parameter {name}={value:g} is outside [{low:g}, {high:g}]")

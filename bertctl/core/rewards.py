@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bertctl.core.number import is_finite_number
 from bertctl.errors import ConfigError
 
 __all__ = [
@@ -59,7 +60,7 @@ class PronkWeights:
     def __post_init__(self) -> None:
         for name in ("z_velocity", "angular_velocity", "drift"):
             value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+            if not is_finite_number(value) or value < 0:
                 raise ConfigError(f"pronk weight {name} must be >= 0, got {value!r}")
 
 

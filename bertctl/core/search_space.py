@@ -11,11 +11,11 @@ Every one of the five parameters must appear, either with bounds (sampled unifor
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any, Protocol
 
 from bertctl.core.cpg import PARAM_RANGES, CpgParams
+from bertctl.core.number import is_finite_number
 from bertctl.errors import ConfigError
 
 __all__ = ["ParamRange", "SearchSpace", "TrialLike", "parse_search_space"]
@@ -79,7 +79,7 @@ def _range(name: str, spec: Any, where: str) -> ParamRange:
     values = [spec["fixed"]] * 2 if "fixed" in spec else [spec.get("low"), spec.get("high")]
     if "fixed" in spec and ("low" in spec or "high" in spec):
         raise ConfigError(f"{where}: {name} is either fixed or has bounds, not both")
-    if any(not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) for v in values):
+    if not all(map(is_finite_number, values)):
         raise ConfigError(f"{where}: {name} needs numeric low and high (or fixed)")
     low, high = (float(v) for v in values)
     limit_low, limit_high = PARAM_RANGES[name]

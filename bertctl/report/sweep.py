@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from bertctl.core.number import is_finite_number
 from bertctl.errors import ConfigError, StudyError
 
 __all__ = ["SweepRequest", "SweepResult", "SweepRow", "build_sweep", "fitted_exponent", "render_sweep", "stiffness_of"]
@@ -102,7 +103,7 @@ def stiffness_of(config: dict[str, Any]) -> tuple[float | None, bool] | None:
         return None, True
     for part in parts:
         k = part.get("stiffness_nm_per_rad")
-        if isinstance(k, (int, float)) and not isinstance(k, bool) and math.isfinite(k) and k > 0:
+        if is_finite_number(k) and k > 0:
             return float(k), False
     return None
 

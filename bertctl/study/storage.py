@@ -100,7 +100,7 @@ def resolve_storage_url(url: str | None, *, must_exist: bool = False) -> str:
         url = f"sqlite:///{Path(url).resolve()}"
     try:
         parsed = make_url(url)
-    except ArgumentError:
+    except (ArgumentError, ValueError):  # ValueError: a port that is not a number
         raise StorageError(f"not a storage URL: {url!r}") from None
     if (
         parsed.get_backend_name() == "postgresql"
