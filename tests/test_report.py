@@ -161,6 +161,16 @@ def test_every_format_is_written(db: Path, tmp_path: Path) -> None:
     assert "Simulation against the paper&#x27;s Table I," in html and "sim / paper" in html
 
 
+def test_by_default_a_calibration_study_beside_the_optimizations_is_left_out(db: Path, tmp_path: Path) -> None:
+    calibration = optuna.create_study(study_name="calibration-x", storage=f"sqlite:///{db}", direction="minimize")
+    calibration.set_user_attr("bertctl_calibration", "paper")
+    calibration.add_trial(optuna.trial.create_trial(params={}, distributions={}, value=0.5))
+    result = build_report(ReportRequest(storage=str(db), out=tmp_path / "r", formats=("json",), figures=False))
+    assert sorted(t.study for t in result.tables) == ["pronk", "trot"]
+    with pytest.raises(StudyError, match="not made by bertctl optimize"):  # asked for by name: refused
+        build_report(ReportRequest(storage=str(db), studies=("calibration-x",), out=tmp_path / "s", figures=False))
+
+
 @pytest.mark.sim
 def test_a_missing_trajectory_is_recorded_once(db: Path, tmp_path: Path) -> None:
     first = build_report(ReportRequest(storage=str(db), out=tmp_path / "a", formats=("md",)))

@@ -24,7 +24,10 @@ from bertctl.report import (
 
 __all__ = ["report"]
 
-StudiesOpt = Annotated[list[str] | None, typer.Option("--study", help="Study to report (repeatable; default: all).")]
+StudiesOpt = Annotated[
+    list[str] | None,
+    typer.Option("--study", help="Study to report (repeatable; default: every study of bertctl optimize)."),
+]
 FormatsOpt = Annotated[
     list[str] | None, typer.Option("--format", help="md, csv, latex, html or json (repeatable; default: all).")
 ]

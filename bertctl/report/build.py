@@ -46,7 +46,7 @@ EXTENSIONS = {"md": "md", "csv": "csv", "latex": "tex", "html": "html", "json": 
 
 @dataclass(frozen=True)
 class ReportRequest:
-    """What ``bertctl report`` was asked for; an empty ``studies`` means every study.
+    """What ``bertctl report`` was asked for; an empty ``studies`` means every study of ``bertctl optimize``.
     ``figures`` False skips figures and clips; ``clips`` False skips only the clips;
     ``results_json`` names a folder for each study's ``<study>-rl.json``."""
 
@@ -119,7 +119,15 @@ def _study_names(storage: Any, requested: tuple[str, ...]) -> list[str]:
     for name in requested:
         if name not in names:
             raise StudyError(f"no study {name!r} in this storage; studies: {', '.join(names)}")
-    return list(requested) or names
+    if requested:
+        return list(requested)
+    from bertctl.study.optuna_study import GAIT_ATTR
+
+    # by default every optimization study: a calibration study beside them is not reported
+    optimizations = sorted(s.study_name for s in storage.get_all_studies() if GAIT_ATTR in s.user_attrs)
+    if not optimizations:
+        raise StudyError(f"the storage holds no study of bertctl optimize; studies: {', '.join(names)}")
+    return optimizations
 
 
 @dataclass
