@@ -6,6 +6,7 @@ import json
 import shutil
 import subprocess
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import optuna
@@ -104,6 +105,31 @@ def test_the_database_refuses_a_duplicate_episode(db: Path) -> None:
         with pytest.raises(IntegrityError):
             session.commit()
     engine.dispose()
+
+
+def test_a_ctrl_c_after_an_episode_ends_stores_it_first(db: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import os
+    import signal
+
+    import bertctl.optimize.evaluation as evaluation
+
+    run_episode = evaluation._run_episode
+
+    def ends_with_a_ctrl_c(*args: Any) -> Any:
+        result = run_episode(*args)
+        os.kill(os.getpid(), signal.SIGINT)  # the episode is over, not yet stored
+        return result
+
+    monkeypatch.setattr(evaluation, "_run_episode", ends_with_a_ctrl_c)
+    with pytest.raises(KeyboardInterrupt):
+        evaluate(EvaluateRequest(storage=str(db), top=1, episodes=3, backend="fake"))
+    assert len(_rows(db)) == 1  # the finished episode, and nothing after it
+    monkeypatch.setattr(evaluation, "_run_episode", run_episode)
+    evaluate(EvaluateRequest(storage=str(db), top=1, episodes=3, backend="fake"))
+    rows = _rows(db)  # 3 more for each of the two candidates (the top trial, the hand-tuned gait)
+    indices = sorted((r.candidate, r.episode_index) for r in rows)
+    first = rows[0].candidate
+    assert len(rows) == 7 and [i for c, i in indices if c == first] == [0, 1, 2, 3]  # no index left claimed
 
 
 def test_top_larger_than_the_finished_trials_writes_nothing(db: Path) -> None:

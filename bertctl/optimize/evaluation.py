@@ -18,6 +18,7 @@ from typing import Any
 
 from bertctl.core.config import GaitConfig, load_gait
 from bertctl.core.cpg import CpgParams
+from bertctl.core.interrupt import deferred_interrupts
 from bertctl.core.push import PushSettings
 from bertctl.errors import ConfigError, StudyError
 from bertctl.hardware.protocol import parse_address
@@ -263,14 +264,16 @@ def _run_episodes(
     for candidate in candidates:
         for _ in range(todo[candidate.name]):
             # the index (and so the seed) is claimed first: another evaluate of the same
-            # study running at once takes the next one, never the same seed
-            index, seed = claim_episode(engine, study_name, candidate.name)
-            try:
-                result = _run_episode(gait, candidate.params, backend, seed, push)
-            except BaseException:
-                release_claim(engine, study_name, candidate.name, index)
-                raise
-            store_episode(engine, study_name, candidate, index, seed, result, config)
+            # study running at once takes the next one, never the same seed. A Ctrl-C waits for
+            # the episode's next control step, or, once it has ended, until it is stored.
+            with deferred_interrupts():
+                index, seed = claim_episode(engine, study_name, candidate.name)
+                try:
+                    result = _run_episode(gait, candidate.params, backend, seed, push)
+                except BaseException:
+                    release_claim(engine, study_name, candidate.name, index)
+                    raise
+                store_episode(engine, study_name, candidate, index, seed, result, config)
             done += 1
             if on_episode is not None:
                 on_episode(done, total)
