@@ -17,6 +17,7 @@ import pytest
 
 from bertctl.calibrate import CalibrateRequest, calibrate, sample_parameters
 from bertctl.calibrate.objective import FEATURE_PREFIX, MODEL_ATTR, base_values, calibration_error, run_seeds
+from bertctl.calibrate.results import CALIBRATION_ATTR
 from bertctl.cli.calibrate_commands import calibrate as calibrate_command
 from bertctl.core.calibration_targets import load_targets, parse_targets
 from bertctl.core.model import MODEL_PARAMETERS, load_model, write_model
@@ -292,6 +293,19 @@ def test_a_random_survey_draws_other_models_than_tpe_and_records_its_sampler(
     assert code == 0, err
     assert [i["sampler"] for i in study_invocations(_study(db))] == ["random", "tpe"]
     assert len(_study(db).get_trials()) == 16
+
+
+def test_a_study_a_crash_left_before_its_configuration_is_made_anew(tmp_path: Path) -> None:
+    import optuna
+
+    db = tmp_path / "s.db"
+    half = optuna.create_study(study_name="calibration-tiny", storage=f"sqlite:///{db}", direction="minimize")
+    half.set_user_attr(CALIBRATION_ATTR, "tiny")  # what a crash right after create_study leaves
+    summary = calibrate(CalibrateRequest(targets=str(_write(tmp_path, TINY)), trials=2, storage=str(db)))
+    assert summary.finished == 2
+    # a study with trials is never taken over
+    with pytest.raises(StudyError, match="exists: continue it with --resume"):
+        calibrate(CalibrateRequest(targets=str(_write(tmp_path, TINY)), trials=2, storage=str(db)))
 
 
 def test_the_dashboard_shows_a_calibration_study(tmp_path: Path) -> None:

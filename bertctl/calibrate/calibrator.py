@@ -39,7 +39,7 @@ from bertctl.core.model import RobotModel, load_model
 from bertctl.errors import ConfigError, InterruptError, StudyError, UnknownNameError
 from bertctl.optimize.objective import MAX_SEED, sampler_seed
 from bertctl.robot.factory import robot_description
-from bertctl.study.metadata import record_invocation
+from bertctl.study.metadata import record_invocation, study_config
 from bertctl.study.optuna_study import BASELINE_ATTR, check_study_name, reap_dead_trials
 from bertctl.study.storage import display_url, opened_storage, resolve_storage_url
 
@@ -203,6 +203,8 @@ def _prepare_study(
 
     name = request.study_name
     exists = name in optuna.get_all_study_names(storage)
+    if exists and _half_made(optuna.load_study(study_name=name, storage=storage)):
+        exists = False  # a crash between creating it and storing its configuration: made anew
     if exists and not request.resume:
         raise StudyError(f"study {name!r} exists: continue it with --resume, or name another with --study")
     if request.resume and not exists:
@@ -229,6 +231,14 @@ def _prepare_study(
     record_invocation(study, request.command_line, config, _details(request, seed))
     _add_base_trial(study, targets, base, base_score)
     return study, seed, []
+
+
+def _half_made(study: Any) -> bool:
+    """A minimising study without trials or a configuration: what a crash right after
+    ``create_study`` leaves (it could be neither resumed nor made again)."""
+    import optuna
+
+    return study.direction == optuna.study.StudyDirection.MINIMIZE and not study.trials and not study_config(study)
 
 
 def _check_resumable(study: Any, request: CalibrateRequest, targets: CalibrationTargets, base: RobotModel) -> int:
