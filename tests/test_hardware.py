@@ -19,7 +19,7 @@ from bertctl.core.noise import NoiseSettings, sample_noise
 from bertctl.errors import ConfigError
 from bertctl.hardware.client import HardwareBackend, HardwareFault
 from bertctl.hardware.protocol import Connection, DriverLostError, ProtocolError
-from bertctl.hardware.safety import UnsafeCommandError
+from bertctl.hardware.safety import BERT_LIMITS, SafetyLimits, UnsafeCommandError, clamp_targets, tightest
 from bertctl.testing.driver_stub import StubSettings
 from tests.conftest import StubProcess, bertctl_command
 
@@ -142,6 +142,81 @@ def test_an_estop_latches_until_rearmed(stub: StubProcess) -> None:
         with pytest.raises(HardwareFault, match="estop"):
             backend.advance(0.005)
         assert backend.control("arm")["status"]["latched"] == "estop"
+    finally:
+        backend.close()
+
+
+def test_the_client_never_goes_beyond_berts_own_limits() -> None:
+    """A driver's welcome cannot loosen the client's clamp; the joint limits apply before the
+    rate limit, so a start outside the range comes back at the capped rate."""
+    loose = SafetyLimits(1e9, (-1e9,) * 8, (1e9,) * 8, 1e9)
+    assert tightest(loose) == BERT_LIMITS
+    with pytest.raises(ValueError, match="empty joint range"):
+        tightest(SafetyLimits(4.0, (2.0,) * 8, (3.0,) * 8, 0.2))
+    limits = tightest(loose)
+    previous = np.zeros(8)
+    previous[1] = -3.5  # a knee measured past its -2.8 rad limit
+    safe = clamp_targets(np.full(8, 50.0), previous, limits, 0.005)
+    assert np.max(np.abs(safe - previous)) == pytest.approx(4.0 * 0.005)  # no 0.7 rad jump
+
+
+def test_a_command_the_robot_does_not_take_is_a_fault(stub: StubProcess) -> None:
+    backend = HardwareBackend(stub.address)
+    try:
+        standing = _standing(backend)
+        backend.reset(_noise(), standing)
+        backend.command(standing)
+        backend.advance(0.005)
+        backend.control("disarm")  # the driver refuses every command: the gait is not running
+        with pytest.raises(HardwareFault) as fault:
+            backend.advance(0.005)
+        assert fault.value.kind == "not_armed"
+    finally:
+        backend.close()
+
+
+def test_silent_tracking_is_a_fault(stub: StubProcess, monkeypatch: pytest.MonkeyPatch) -> None:
+    backend = HardwareBackend(stub.address)
+    try:
+        standing = _standing(backend)
+        backend.reset(_noise(), standing)
+        backend.command(standing)
+        receive = backend.connection.receive
+
+        def without_tracking() -> dict:
+            frame = receive()
+            return {**frame, "tracking": []} if frame.get("type") == "state" else frame
+
+        monkeypatch.setattr(backend.connection, "receive", without_tracking)
+        with pytest.raises(HardwareFault) as fault:
+            for _ in range(100):  # 0.5 s of robot time
+                backend.advance(0.005)
+        assert fault.value.kind == "tracking_loss" and backend.sensors().time_s <= 0.2
+    finally:
+        backend.close()
+
+
+def test_a_second_ctrl_c_in_a_wait_ends_the_session_and_the_next_trial_reconnects(
+    stub: StubProcess, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    backend = HardwareBackend(stub.address)
+    try:
+        standing = _standing(backend)
+        backend.reset(_noise(), standing)
+        backend.command(standing)
+        receive = backend.connection.receive
+
+        def interrupted() -> dict:
+            raise KeyboardInterrupt
+
+        monkeypatch.setattr(backend.connection, "receive", interrupted)
+        with pytest.raises(KeyboardInterrupt):  # not a protocol fault that hides the stop
+            backend.advance(0.005)
+        monkeypatch.setattr(backend.connection, "receive", receive)
+        backend.end_trial()  # closes the session (the driver disarms on a lost connection)
+        backend.reset(_noise(1), standing)  # a new session
+        backend.command(standing)
+        backend.advance(0.005)
     finally:
         backend.close()
 

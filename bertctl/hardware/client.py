@@ -36,14 +36,18 @@ from bertctl.hardware.protocol import (
     excerpt,
     parse_address,
 )
-from bertctl.hardware.safety import SafetyLimits, clamp_targets
+from bertctl.hardware.safety import SafetyLimits, clamp_targets, tightest
 
 __all__ = ["AutoOperator", "HardwareBackend", "HardwareFault", "Operator", "OperatorAbort", "PromptOperator"]
+
+# Robot time without a tracking sample after which tracking counts as lost (falls are judged
+# from tracking): 6 samples of the authors' 60 Hz system.
+TRACKING_SILENCE_S = 0.1
 
 
 class HardwareFault(BertctlError):  # noqa: N818 - a fault, not a programming error
     """A fault that is not the gait's doing; ``kind`` says which (estop, watchdog, joint_limit,
-    tracking_loss, driver_timeout, driver_protocol)."""
+    tracking_loss, driver_timeout, driver_protocol, not_armed)."""
 
     exit_code = 1
 
@@ -119,7 +123,11 @@ class HardwareBackend:
         self._address, self._token, self._timeout_s, self._protocol = address, token, timeout_s, protocol
         welcome = self._connect()
         self.welcome = welcome
-        self.limits = SafetyLimits.from_dict(welcome["limits"])
+        try:  # the driver's limits, never looser than bert's own
+            self.limits = tightest(SafetyLimits.from_dict(welcome["limits"]))
+        except ValueError as exc:
+            self.connection.close()
+            raise ProtocolError(f"the robot driver announced unusable limits: {exc}") from None
         self.total_mass_kg = float(welcome["total_mass_kg"])
         self.geometry = geometry or LegGeometry()
         self.operator = operator or (AutoOperator() if welcome.get("simulated") else PromptOperator())
@@ -187,6 +195,7 @@ class HardwareBackend:
         self._last = reply
         self._sent = _array(reply["state"]["theta"])
         self._targets = _array(standing_targets_rad)
+        self._tracked_t = float(reply["state"]["t"])
         self._peaks = (np.zeros(8), np.zeros(8))
         return self._sensors(reply["state"])
 
@@ -213,8 +222,13 @@ class HardwareBackend:
         if latched:
             self._fault = latched
             raise HardwareFault(latched, f"the robot stopped: {latched}")
+        if reply["refused"] is not None or not reply["status"]["armed"]:  # the motors hold: no gait
+            self._fault = "not_armed"
+            raise HardwareFault("not_armed", f"the robot did not take the command: {reply['refused'] or 'disarmed'}")
         samples = tuple(self._tracking(t) for t in reply["tracking"])
-        if any(t["stale"] for t in reply["tracking"]):
+        now_s = float(reply["state"]["t"])
+        self._tracked_t = max([self._tracked_t, *(s.time_s for s in samples)])
+        if any(t["stale"] for t in reply["tracking"]) or now_s - self._tracked_t > TRACKING_SILENCE_S:
             self._fault = "tracking_loss"
             raise HardwareFault("tracking_loss", "the tracking system lost the robot")
         self._peaks = (_array(reply["peak_joint_radps"]), _array(reply["peak_motor_radps"]))
@@ -224,7 +238,9 @@ class HardwareBackend:
         return self._sensors(self._last["state"])
 
     def end_trial(self) -> None:
-        if not self._broken:  # a session out of step is replaced at the next reset
+        if self._broken:  # out of step (a timeout, a bad frame, a second Ctrl-C in a wait): no
+            self.connection.close()  # request can be trusted; a lost connection disarms the robot
+        else:
             self.control("disarm")
 
     def trunk_on_ground(self) -> bool | None:
@@ -267,6 +283,9 @@ class HardwareBackend:
         except ProtocolError as exc:
             self._broken = True
             raise self._protocol_fault(str(exc)) from None
+        except KeyboardInterrupt:  # a second Ctrl-C in the wait: the reply is still to come
+            self._broken = True
+            raise
 
     def _protocol_fault(self, detail: str) -> HardwareFault:
         self._fault = "driver_protocol"

@@ -11,7 +11,7 @@ import numpy as np
 
 from bertctl.errors import BertctlError
 
-__all__ = ["SafetyLimits", "UnsafeCommandError", "clamp_targets", "commanded_velocity"]
+__all__ = ["BERT_LIMITS", "SafetyLimits", "UnsafeCommandError", "clamp_targets", "commanded_velocity"]
 
 
 class UnsafeCommandError(BertctlError):
@@ -52,10 +52,39 @@ class SafetyLimits:
         )
 
 
+BERT_LIMITS = SafetyLimits(
+    max_motor_velocity_radps=4.0,  # the paper's safety cap on bert's motors
+    position_low_rad=(-1.0, -2.8) * 4,  # hip and absolute-knee ranges, paper coordinates
+    position_high_rad=(1.6, 1.6) * 4,
+    max_step_change_rad=0.2,
+)
+"""bert's own limits: the client never commands beyond them, whatever a driver announces."""
+
+
+def tightest(announced: SafetyLimits, own: SafetyLimits = BERT_LIMITS) -> SafetyLimits:
+    """The limits a client enforces: the tighter of a driver's announced ones and its own.
+
+    Raises:
+        ValueError: a joint range ends up empty (a low limit at or above its high one).
+    """
+    low = tuple(max(a, b) for a, b in zip(announced.position_low_rad, own.position_low_rad, strict=True))
+    high = tuple(min(a, b) for a, b in zip(announced.position_high_rad, own.position_high_rad, strict=True))
+    if any(lo >= hi for lo, hi in zip(low, high, strict=True)):
+        raise ValueError(f"empty joint range: low {low}, high {high}")
+    return SafetyLimits(
+        max_motor_velocity_radps=min(announced.max_motor_velocity_radps, own.max_motor_velocity_radps),
+        position_low_rad=low,
+        position_high_rad=high,
+        max_step_change_rad=min(announced.max_step_change_rad, own.max_step_change_rad),
+    )
+
+
 def clamp_targets(targets: Any, previous: np.ndarray, limits: SafetyLimits, dt_s: float) -> np.ndarray:
     """The targets made safe: within the joint limits, and within ``cap * dt`` (and the step
     limit) of the previous targets. ``dt_s`` is the time the targets are held for: on a driver,
-    the time it actually runs, not the time it was asked for.
+    the time it actually runs, not the time it was asked for. The joint limits apply to the
+    target and the rate limit last, so a previous target outside the range (a measured start)
+    moves back into it at the capped rate, never in one jump.
 
     Raises:
         UnsafeCommandError: a target is not a finite number, there are not 8, or ``dt_s`` is not
@@ -74,8 +103,8 @@ def clamp_targets(targets: Any, previous: np.ndarray, limits: SafetyLimits, dt_s
     if not (math.isfinite(held_s) and held_s > 0):
         raise UnsafeCommandError(f"refused a motor command held for {dt_s!r} s (must be positive and finite)")
     step = min(limits.max_motor_velocity_radps * held_s, limits.max_step_change_rad)
-    values = np.clip(values, previous - step, previous + step)
-    return np.clip(values, limits.position_low_rad, limits.position_high_rad)
+    values = np.clip(values, limits.position_low_rad, limits.position_high_rad)
+    return np.clip(values, previous - step, previous + step)
 
 
 def commanded_velocity(targets: np.ndarray, previous: np.ndarray, dt_s: float) -> float:

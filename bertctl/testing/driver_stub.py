@@ -20,7 +20,7 @@ import os
 import socket
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -29,7 +29,7 @@ from bertctl import __version__
 from bertctl.errors import ConfigError
 from bertctl.hardware.frames import CLIENT_FRAMES, FrameError, check_frame
 from bertctl.hardware.protocol import FAULTS, PROTOCOL_VERSION, excerpt, is_loopback
-from bertctl.hardware.safety import SafetyLimits, UnsafeCommandError, clamp_targets, commanded_velocity
+from bertctl.hardware.safety import BERT_LIMITS, SafetyLimits, UnsafeCommandError, clamp_targets, commanded_velocity
 from bertctl.robot.factory import ModelSpec, model_of, sim_backend
 from bertctl.testing.stub_server import RefusedRequestError, SessionServer
 
@@ -85,15 +85,9 @@ def parse_injection(text: str) -> tuple[str, int]:
 
 
 def stub_limits(sim: Any) -> SafetyLimits:
-    """The robot's limits in paper coordinates (hip and absolute-knee angle ranges)."""
-    low = [-1.0, -2.8] * 4
-    high = [1.6, 1.6] * 4
-    return SafetyLimits(
-        max_motor_velocity_radps=sim.actuator.max_motor_velocity_radps,
-        position_low_rad=tuple(low),
-        position_high_rad=tuple(high),
-        max_step_change_rad=0.2,
-    )
+    """The robot's limits in paper coordinates (hip and absolute-knee angle ranges): bert's,
+    with the simulated model's motor cap."""
+    return replace(BERT_LIMITS, max_motor_velocity_radps=sim.actuator.max_motor_velocity_radps)
 
 
 class DriverStub:
