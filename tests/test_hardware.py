@@ -160,12 +160,22 @@ def test_the_client_never_goes_beyond_berts_own_limits() -> None:
     assert np.max(np.abs(safe - previous)) == pytest.approx(4.0 * 0.005)  # no 0.7 rad jump
 
 
-def test_a_command_the_robot_does_not_take_is_a_fault(stub: StubProcess) -> None:
+def _standing_ready(stub: StubProcess) -> tuple[HardwareBackend, np.ndarray]:
+    """A backend reset, armed and holding the standing pose (close it when done)."""
     backend = HardwareBackend(stub.address)
+    standing = _standing(backend)
     try:
-        standing = _standing(backend)
         backend.reset(_noise(), standing)
-        backend.command(standing)
+    except BaseException:
+        backend.close()
+        raise
+    backend.command(standing)
+    return backend, standing
+
+
+def test_a_command_the_robot_does_not_take_is_a_fault(stub: StubProcess) -> None:
+    backend, _ = _standing_ready(stub)
+    try:
         backend.advance(0.005)
         backend.control("disarm")  # the driver refuses every command: the gait is not running
         with pytest.raises(HardwareFault) as fault:
@@ -176,11 +186,8 @@ def test_a_command_the_robot_does_not_take_is_a_fault(stub: StubProcess) -> None
 
 
 def test_silent_tracking_is_a_fault(stub: StubProcess, monkeypatch: pytest.MonkeyPatch) -> None:
-    backend = HardwareBackend(stub.address)
+    backend, _ = _standing_ready(stub)
     try:
-        standing = _standing(backend)
-        backend.reset(_noise(), standing)
-        backend.command(standing)
         receive = backend.connection.receive
 
         def without_tracking() -> dict:
@@ -199,11 +206,8 @@ def test_silent_tracking_is_a_fault(stub: StubProcess, monkeypatch: pytest.Monke
 def test_a_second_ctrl_c_in_a_wait_ends_the_session_and_the_next_trial_reconnects(
     stub: StubProcess, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    backend = HardwareBackend(stub.address)
+    backend, standing = _standing_ready(stub)
     try:
-        standing = _standing(backend)
-        backend.reset(_noise(), standing)
-        backend.command(standing)
         receive = backend.connection.receive
 
         def interrupted() -> dict:
