@@ -203,6 +203,27 @@ def test_silent_tracking_is_a_fault(stub: StubProcess, monkeypatch: pytest.Monke
         backend.close()
 
 
+def test_a_hold_longer_than_the_protocol_allows_is_refused_before_it_is_sent(stub: StubProcess) -> None:
+    backend, _ = _standing_ready(stub)
+    try:
+        with pytest.raises(UnsafeCommandError, match=r"at most 0\.1 s"):
+            backend.advance(0.5)
+        backend.advance(0.005)  # nothing was sent: the session is still in step
+    finally:
+        backend.close()
+
+
+def test_a_new_session_must_be_the_same_robot_with_the_same_limits(stub: StubProcess) -> None:
+    backend, standing = _standing_ready(stub)
+    try:
+        backend.welcome = {**backend.welcome, "robot_id": "another-bert"}  # as if it had changed
+        backend._broken = True  # a timeout: the next trial opens a new session
+        with pytest.raises(ProtocolError, match="another robot"):
+            backend.reset(_noise(1), standing)
+    finally:
+        backend.connection.close()
+
+
 def test_a_second_ctrl_c_in_a_wait_ends_the_session_and_the_next_trial_reconnects(
     stub: StubProcess, monkeypatch: pytest.MonkeyPatch
 ) -> None:

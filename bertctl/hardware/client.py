@@ -27,7 +27,7 @@ from bertctl.core.kinematics import LegGeometry
 from bertctl.core.noise import TrialNoise
 from bertctl.core.sensors import Sensors, TrackingSample
 from bertctl.errors import BertctlError
-from bertctl.hardware.frames import DRIVER_FRAMES, check_frame
+from bertctl.hardware.frames import DRIVER_FRAMES, MAX_DURATION_S, check_frame
 from bertctl.hardware.protocol import (
     PROTOCOL_VERSION,
     Connection,
@@ -36,7 +36,7 @@ from bertctl.hardware.protocol import (
     excerpt,
     parse_address,
 )
-from bertctl.hardware.safety import SafetyLimits, clamp_targets, tightest
+from bertctl.hardware.safety import SafetyLimits, UnsafeCommandError, clamp_targets, tightest
 
 __all__ = ["AutoOperator", "HardwareBackend", "HardwareFault", "Operator", "OperatorAbort", "PromptOperator"]
 
@@ -176,7 +176,10 @@ class HardwareBackend:
         """As ``Backend.reset``; ``start_x_m`` is the operator's to honour (the driver is not told)."""
         if self._broken:  # after a timeout the stream is out of step: start a new session
             self.connection.close()
-            self._connect()
+            welcome = self._connect()
+            if (welcome["robot_id"], welcome["limits"]) != (self.welcome["robot_id"], self.welcome["limits"]):
+                self.connection.close()  # not the robot (or not the limits) this run started with
+                raise ProtocolError("the robot driver came back as another robot, or with other limits")
             self._broken = False
         latched = self.control("disarm")["status"]["latched"]
         self.operator.between_trials(self, self._fault or latched)
@@ -203,6 +206,8 @@ class HardwareBackend:
         self._targets = _array(motor_targets_rad)
 
     def advance(self, duration_s: float) -> tuple[TrackingSample, ...]:
+        if not duration_s <= MAX_DURATION_S:  # the driver would refuse it as a protocol error
+            raise UnsafeCommandError(f"refused a motor command held for {duration_s!r} s (at most {MAX_DURATION_S} s)")
         safe = clamp_targets(self._targets, self._sent, self.limits, duration_s)
         self._seq += 1
         self.connection.send({"type": "command", "seq": self._seq, "targets": safe.tolist(), "duration_s": duration_s})
