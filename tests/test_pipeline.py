@@ -62,8 +62,14 @@ def test_demo_json_reports_every_stage(tmp_path: Path) -> None:
     assert (tmp_path / "report" / "report.html").is_file()
 
 
-def _with_speeds(rl: tuple[float, float, float] | None, cpg: tuple[float, float, float], steps: int = 4000):
-    """A pipeline result whose main table holds these (mean, low, high) speeds over 3 episodes."""
+def _with_speeds(
+    rl: tuple[float, float, float] | None,
+    cpg: tuple[float, float, float],
+    steps: int = 4000,
+    ratio: tuple[float, float, float] | None = None,
+):
+    """A pipeline result whose main table holds these (mean, low, high) speeds over 3 episodes
+    and, if given, CPG+RL's speed ratio over its CPG (ratio, low, high)."""
     from types import SimpleNamespace
 
     from bertctl.core.stats import Estimate
@@ -72,7 +78,10 @@ def _with_speeds(rl: tuple[float, float, float] | None, cpg: tuple[float, float,
     cells = {("Speed (m/s)", "CPG optimized"): Cell(estimate=Estimate(*cpg, n=3), episodes=3)}
     if rl is not None:
         cells["Speed (m/s)", "CPG+RL optimized"] = Cell(estimate=Estimate(*rl, n=3), episodes=3)
-    table = SimpleNamespace(title="trot, nominal", rows=["Speed (m/s)"], cells=cells)
+    speed_vs_cpg = {}
+    if ratio is not None:
+        speed_vs_cpg["CPG+RL optimized"] = dict(zip(("ratio", "ci_low", "ci_high"), ratio, strict=True))
+    table = SimpleNamespace(title="trot, nominal", rows=["Speed (m/s)"], cells=cells, speed_vs_cpg=speed_vs_cpg)
     return SimpleNamespace(report=SimpleNamespace(tables=[table]), training=SimpleNamespace(steps_done=steps))
 
 
@@ -89,6 +98,12 @@ def test_the_demos_last_line_says_whether_cpg_rl_kept_up_with_its_cpg_and_why_no
     assert "ended below" in worse and "within" not in worse and "after 8000 RL steps" in worse
     assert "velocity cap" in worse  # the measured reason, not only "train longer"
     assert rl_verdict(_with_speeds(None, (0.43, 0.41, 0.45))) is None  # no RL stage: no verdict
+    # where the table has the speed ratio's interval, it decides: overlapping arms' intervals
+    # with a ratio interval below 1 are a measured loss (the demo of 2026-12-21 said otherwise)
+    paired = rl_verdict(_with_speeds((0.395, 0.385, 0.410), (0.423, 0.405, 0.44), ratio=(0.934, 0.896, 0.975)))
+    assert "(0.934x, 95% interval [0.896, 0.975])" in paired and "still costs speed" in paired
+    level = rl_verdict(_with_speeds((0.42, 0.40, 0.44), (0.43, 0.41, 0.45), ratio=(0.977, 0.93, 1.02)))
+    assert "not a measured loss" in level
 
 
 def test_the_demo_trains_the_authors_preset_past_its_warm_up() -> None:

@@ -212,7 +212,15 @@ def rl_verdict(result: PipelineResult) -> str | None:
         "CPG's motors sit at their velocity cap most of the time, which leaves a residual little speed to add "
         "(docs/results.md, 'Residual RL on the calibrated model')"
     )
-    if ours.high >= base.low:
+    # the speed ratio's interval (the line above the verdict prints it) where the table has one,
+    # else whether the two arms' intervals overlap
+    ratio = getattr(table, "speed_vs_cpg", {}).get(_CPG_RL) or {}
+    if ratio.get("ci_high") is not None:
+        below += f" ({ratio['ratio']:.3f}x, 95% interval [{ratio['ci_low']:.3f}, {ratio['ci_high']:.3f}])"
+        measured = ratio["ci_high"] < 1.0
+    else:
+        measured = ours.high < base.low
+    if not measured:
         return f"{below}, within the 95% intervals of {ours.n} episodes: not a measured loss after {budget}; {paper}."
     return (
         f"{below}: after {budget} the learned residual (it started at zero, the CPG alone) still costs speed; {paper}."
