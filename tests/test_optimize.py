@@ -253,7 +253,9 @@ def _stop_mid_trial(proc: subprocess.Popen, db: Path, finished: int) -> None:
 
 def test_kill_9_mid_trial_loses_nothing_and_the_rerun_completes(tmp_path: Path) -> None:
     db = tmp_path / "s.db"
-    args = ("optimize", "trot", "--trials", "7", "--storage", str(db), "--backend", "fake")
+    # 40 trials of milliseconds each: enough for the poll to catch one running (with 7, a clean-
+    # clone CI run once saw the study finish first)
+    args = ("optimize", "trot", "--trials", "40", "--storage", str(db), "--backend", "fake")
     proc = subprocess.Popen(bertctl_command(*args), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     _stop_mid_trial(proc, db, 3)
     proc.kill()
@@ -267,7 +269,7 @@ def test_kill_9_mid_trial_loses_nothing_and_the_rerun_completes(tmp_path: Path) 
     assert summary["reaped_trials"] == killed
     trials = _study(db).get_trials()
     states = Counter(t.state for t in trials)
-    assert states[TrialState.RUNNING] == 0 and states[TrialState.COMPLETE] == 7
+    assert states[TrialState.RUNNING] == 0 and states[TrialState.COMPLETE] == 40
     assert {t.number: (t.value, t.params) for t in trials if t.number in before} == before
     assert trials[killed[0]].state == TrialState.FAIL
     retried = [t for t in trials if t.system_attrs.get("failed_trial") == killed[0]]
