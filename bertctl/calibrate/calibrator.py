@@ -202,15 +202,14 @@ def _prepare_study(
     import optuna
 
     name = request.study_name
-    exists = name in optuna.get_all_study_names(storage)
-    if exists and _half_made(optuna.load_study(study_name=name, storage=storage)):
-        exists = False  # a crash between creating it and storing its configuration: made anew
+    study = optuna.load_study(study_name=name, storage=storage) if name in optuna.get_all_study_names(storage) else None
+    # a study a crash left between creating it and storing its configuration is made anew
+    exists = study is not None and not _half_made(study)
     if exists and not request.resume:
         raise StudyError(f"study {name!r} exists: continue it with --resume, or name another with --study")
     if request.resume and not exists:
         raise StudyError(f"no calibration study {name!r} to resume in this storage")
     if exists:
-        study = optuna.load_study(study_name=name, storage=storage)
         seed = _check_resumable(study, request, targets, base)
         record_invocation(study, request.command_line, None, _details(request, seed))
         return study, seed, reap_dead_trials(study)

@@ -214,7 +214,7 @@ def rl_verdict(result: PipelineResult) -> str | None:
     )
     # the speed ratio's interval (the line above the verdict prints it) where the table has one,
     # else whether the two arms' intervals overlap
-    ratio = getattr(table, "speed_vs_cpg", {}).get(_CPG_RL) or {}
+    ratio = table.speed_vs_cpg.get(_CPG_RL) or {}
     if ratio.get("ci_high") is not None:
         below += f" ({ratio['ratio']:.3f}x, 95% interval [{ratio['ci_low']:.3f}, {ratio['ci_high']:.3f}])"
         measured = ratio["ci_high"] < 1.0

@@ -11,7 +11,7 @@ import numpy as np
 
 from bertctl.errors import BertctlError
 
-__all__ = ["BERT_LIMITS", "SafetyLimits", "UnsafeCommandError", "clamp_targets", "commanded_velocity"]
+__all__ = ["BERT_LIMITS", "SafetyLimits", "UnsafeCommandError", "clamp_targets", "commanded_velocity", "tightest"]
 
 
 class UnsafeCommandError(BertctlError):

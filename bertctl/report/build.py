@@ -111,9 +111,10 @@ def prepare_out(out: Path) -> Path:
 
 
 def _study_names(storage: Any, requested: tuple[str, ...]) -> list[str]:
-    import optuna
+    from bertctl.study.optuna_study import GAIT_ATTR
 
-    names = sorted(optuna.get_all_study_names(storage))  # summaries would load every trial
+    studies = storage.get_all_studies()  # their attributes, not their trials (summaries would load them)
+    names = sorted(s.study_name for s in studies)
     if not names:
         raise StudyError("the storage holds no study; run bertctl optimize first")
     for name in requested:
@@ -121,10 +122,8 @@ def _study_names(storage: Any, requested: tuple[str, ...]) -> list[str]:
             raise StudyError(f"no study {name!r} in this storage; studies: {', '.join(names)}")
     if requested:
         return list(requested)
-    from bertctl.study.optuna_study import GAIT_ATTR
-
     # by default every optimization study: a calibration study beside them is not reported
-    optimizations = sorted(s.study_name for s in storage.get_all_studies() if GAIT_ATTR in s.user_attrs)
+    optimizations = sorted(s.study_name for s in studies if GAIT_ATTR in s.user_attrs)
     if not optimizations:
         raise StudyError(f"the storage holds no study of bertctl optimize; studies: {', '.join(names)}")
     return optimizations
