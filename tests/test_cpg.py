@@ -11,8 +11,8 @@ from bertctl.core.cpg import (
     CpgParams,
     CpgSettings,
     CpgState,
-    derivatives,
     foot_offsets_m,
+    hopf_rates,
     in_swing,
     initial_state,
     rk4_step,
@@ -139,6 +139,14 @@ def test_amplitude_follows_closed_form_solution() -> None:
 # --- the right-hand side ---------------------------------------------------------------------
 
 
+def derivatives(
+    rho: np.ndarray, phi_rad: np.ndarray, params: CpgParams, settings: CpgSettings, bias_rad: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``hopf_rates`` (what ``rk4_step`` integrates) on arrays."""
+    rho_dot, phi_dot = hopf_rates(rho.tolist(), phi_rad.tolist(), params, settings, bias_rad.tolist())
+    return np.array(rho_dot), np.array(phi_dot)
+
+
 @pytest.mark.parametrize("pattern", sorted(gaits.PHASE_OFFSETS_RAD))
 @pytest.mark.parametrize("theta_rad", [0.3, 1.2, 2.0, 3.5, 4.4, 5.9])
 def test_locked_phase_velocity_is_omega_of_the_phase(pattern: str, theta_rad: float) -> None:
@@ -152,7 +160,7 @@ def test_locked_phase_velocity_is_omega_of_the_phase(pattern: str, theta_rad: fl
 
 
 def test_derivatives_match_eq_hopf_term_by_term() -> None:
-    """derivatives() equals eq. hopf written out with explicit sums, for an arbitrary state."""
+    """hopf_rates() equals eq. hopf written out with explicit sums, for an arbitrary state."""
     rng = np.random.default_rng(11)
     settings = CpgSettings(convergence_gain=30.0, mu=0.81, coupling_weight=0.7)
     rho = rng.uniform(0.05, 1.5, size=4)

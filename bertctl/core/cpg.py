@@ -20,8 +20,8 @@ __all__ = [
     "CpgParams",
     "CpgSettings",
     "CpgState",
-    "derivatives",
     "foot_offsets_m",
+    "hopf_rates",
     "in_swing",
     "initial_state",
     "rk4_step",
@@ -137,16 +137,25 @@ def in_swing(phi_rad: np.ndarray) -> np.ndarray:
     return np.sin(phi_rad) > 0.0
 
 
-def _rates(
+def hopf_rates(
     rho: list[float],
     phi: list[float],
     params: CpgParams,
     settings: CpgSettings,
     bias: list[list[float]],
 ) -> tuple[list[float], list[float]]:
-    """Eq. hopf on Python floats, the coupling sum written out for bert's four oscillators:
-    four values are too few for numpy's per-call overhead, and this runs four times per
-    control step (2.6x faster than a generator sum, 5x faster than numpy here)."""
+    """The right-hand side of eq. hopf, (d rho/dt, d phi/dt) for the four oscillators (what
+    ``rk4_step`` integrates):
+
+    d rho_i/dt = a (mu - rho_i^2) rho_i;
+    d phi_i/dt = omega_i + sum_j rho_j w_ij sin(phi_j - phi_i - Phi_ij), with omega_i the swing
+    frequency while sin(phi_i) > 0 and the stance frequency otherwise (w_ii plays no role:
+    its term is sin(0) = 0).
+
+    On Python floats, the coupling sum written out for bert's four oscillators: four values are
+    too few for numpy's per-call overhead, and this runs four times per control step (2.6x
+    faster than a generator sum, 5x faster than numpy here).
+    """
     a, mu, w = settings.convergence_gain, settings.mu, settings.coupling_weight
     swing, stance = params.omega_swing_radps, params.omega_stance_radps
     sin = math.sin
@@ -157,30 +166,6 @@ def _rates(
         coupling = r0 * sin(p0 - p_i - b0) + r1 * sin(p1 - p_i - b1) + r2 * sin(p2 - p_i - b2) + r3 * sin(p3 - p_i - b3)
         phi_dot.append((swing if sin(p_i) > 0.0 else stance) + w * coupling)
     return [a * (mu - r * r) * r for r in rho], phi_dot
-
-
-def derivatives(
-    rho: np.ndarray,
-    phi_rad: np.ndarray,
-    params: CpgParams,
-    settings: CpgSettings,
-    phase_bias_rad: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Right-hand side of eq. hopf: (d rho/dt, d phi/dt) for all four oscillators.
-
-    d rho_i/dt = a (mu - rho_i^2) rho_i;
-    d phi_i/dt = omega_i + sum_j rho_j w_ij sin(phi_j - phi_i - Phi_ij), with omega_i the swing
-    frequency while sin(phi_i) > 0 and the stance frequency otherwise (w_ii plays no role:
-    its term is sin(0) = 0).
-    """
-    rho_dot, phi_dot = _rates(
-        np.asarray(rho, dtype=float).tolist(),
-        np.asarray(phi_rad, dtype=float).tolist(),
-        params,
-        settings,
-        np.asarray(phase_bias_rad, dtype=float).tolist(),
-    )
-    return np.array(rho_dot), np.array(phi_dot)
 
 
 def rk4_step(
@@ -197,10 +182,10 @@ def rk4_step(
     def shifted(values: list[float], rates: list[float], factor: float) -> list[float]:
         return [v + factor * d for v, d in zip(values, rates, strict=True)]
 
-    k1r, k1p = _rates(r, p, params, settings, bias)
-    k2r, k2p = _rates(shifted(r, k1r, 0.5 * dt_s), shifted(p, k1p, 0.5 * dt_s), params, settings, bias)
-    k3r, k3p = _rates(shifted(r, k2r, 0.5 * dt_s), shifted(p, k2p, 0.5 * dt_s), params, settings, bias)
-    k4r, k4p = _rates(shifted(r, k3r, dt_s), shifted(p, k3p, dt_s), params, settings, bias)
+    k1r, k1p = hopf_rates(r, p, params, settings, bias)
+    k2r, k2p = hopf_rates(shifted(r, k1r, 0.5 * dt_s), shifted(p, k1p, 0.5 * dt_s), params, settings, bias)
+    k3r, k3p = hopf_rates(shifted(r, k2r, 0.5 * dt_s), shifted(p, k2p, 0.5 * dt_s), params, settings, bias)
+    k4r, k4p = hopf_rates(shifted(r, k3r, dt_s), shifted(p, k3p, dt_s), params, settings, bias)
     sixth = dt_s / 6.0
     rho = [v + sixth * (a + 2 * b + 2 * c + d) for v, a, b, c, d in zip(r, k1r, k2r, k3r, k4r, strict=True)]
     phi = [v + sixth * (a + 2 * b + 2 * c + d) for v, a, b, c, d in zip(p, k1p, k2p, k3p, k4p, strict=True)]

@@ -37,7 +37,6 @@ __all__ = [
     "compute_feature",
     "dominant_frequency_hz",
     "feature",
-    "feature_names",
     "load_recording",
     "signed_peak",
 ]
@@ -201,11 +200,6 @@ FEATURES: dict[str, Feature] = _features(
         True,
     ),
 )
-
-
-def feature_names() -> list[str]:
-    """The known features, in registry order."""
-    return list(FEATURES)
 
 
 def feature(name: str) -> Feature:

@@ -39,7 +39,6 @@ __all__ = [
     "arm_metrics",
     "reward_term",
     "rl_arm",
-    "run_note",
     "speed_over_cpg",
 ]
 
@@ -75,11 +74,6 @@ def arm_metrics(gait: str) -> dict[str, Metric]:
 
 def _finite(values: Sequence[float | None]) -> list[float]:
     return [float(v) for v in values if v is not None and math.isfinite(v)]
-
-
-def run_note(run: RlRun) -> str:
-    """``preset zoo, 100000 of 100000 env steps, seed 0``."""
-    return f"preset {run.preset}, {run.steps_done} of {run.steps_target} env steps, seed {run.seed}"
 
 
 @dataclass(frozen=True)

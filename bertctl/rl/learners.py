@@ -40,7 +40,6 @@ from __future__ import annotations
 
 import importlib
 import json
-import os
 import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -58,7 +57,6 @@ __all__ = [
     "get_learner",
     "learner_of_archive",
     "learner_of_config",
-    "set_jax_threads",
     "zero_policy_output",
 ]
 
@@ -273,18 +271,3 @@ def learner_of_archive(handle: IO[bytes]) -> str | None:
     finally:
         handle.seek(0)
     return next((learner.name for learner in LEARNERS.values() if module in learner.policy_modules), None)
-
-
-def set_jax_threads(threads: int | None) -> bool:
-    """Ask XLA's CPU backend for ``threads`` threads (1: one thread; None: XLA's choice) before JAX
-    starts; returns False where JAX has already started (the setting is then JAX's as it was)."""
-    import sys
-
-    if threads is None:
-        return True
-    if "jax" in sys.modules:
-        return False
-    flags = os.environ.get("XLA_FLAGS", "")
-    extra = f"--xla_cpu_multi_thread_eigen={'false' if threads == 1 else 'true'} intra_op_parallelism_threads={threads}"
-    os.environ["XLA_FLAGS"] = f"{flags} {extra}".strip()
-    return True
