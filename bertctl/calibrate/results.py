@@ -171,7 +171,7 @@ def _parameter_row(entry: dict[str, Any], base_model: dict[str, Any], best: Any 
 
 
 def _model_names(name: str) -> tuple[str, ...]:
-    from bertctl.core.calibration_targets import SHARED_PARAMETERS
+    from bertctl.core.calibration_search import SHARED_PARAMETERS
 
     return SHARED_PARAMETERS.get(name, (name,))
 

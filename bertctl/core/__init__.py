@@ -1,4 +1,5 @@
-"""The pure core: CPG, kinematics, actuator model, rewards, metrics, noise, configuration.
+"""The pure core: CPG, kinematics, actuator model, rewards, metrics, noise, configuration,
+calibration target files.
 
 numpy and the standard library only (``tests/test_architecture.py`` checks it).
 """
@@ -22,6 +23,11 @@ _EXPORTS = {
     "GeneratorFactory": "gait_generator",
     "FootTargetGenerator": "gait_generator",
     "CpgGenerator": "gait_generator",
+    "CalibrationTargets": "calibration_targets",
+    "load_targets": "calibration_targets",
+    "parse_targets": "calibration_targets",
+    "SHARED_PARAMETERS": "calibration_search",
+    "SearchParameter": "calibration_search",
     "CpgController": "controller",
     "Estimate": "stats",
     "FootTargets": "controller",

@@ -1,0 +1,126 @@
+"""What a calibration searches: the ``[search]`` table of a target file
+(``bertctl.core.calibration_targets``), robot model parameters and their ranges.
+
+Each entry names a model parameter (``bertctl.core.model.MODEL_PARAMETERS``) or a shared name
+that sets several to one value (``friction``: the four feet), with a range inside the
+parameter's validity range (``log``: sampled on a log scale) or a ``fixed`` value::
+
+    [search]
+    servo_kp_nm_per_rad = { low = 30.0, high = 300.0, log = true }
+    friction = { low = 0.4, high = 1.2 }
+    command_hz = { fixed = 60.0 }
+
+Pure.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from bertctl.core.model import MODEL_PARAMETERS, RobotModel
+from bertctl.core.toml_fields import check_known_keys, number_field, table_field
+from bertctl.errors import ConfigError, UnknownNameError
+
+__all__ = ["SHARED_PARAMETERS", "SearchParameter", "check_corners", "parse_search"]
+
+# Search names that set several model parameters to one value.
+SHARED_PARAMETERS: dict[str, tuple[str, ...]] = {
+    "friction": ("friction_fr", "friction_fl", "friction_hr", "friction_hl"),
+}
+_RANGE_KEYS = {"low", "high", "log"}
+
+
+@dataclass(frozen=True)
+class SearchParameter:
+    """One entry of ``[search]``: a range (``log``: sampled on a log scale) or a ``fixed`` value."""
+
+    name: str
+    low: float
+    high: float
+    log: bool = False
+    fixed: float | None = None
+
+    @property
+    def model_names(self) -> tuple[str, ...]:
+        """The model parameters this entry sets (several for a shared name such as ``friction``)."""
+        return SHARED_PARAMETERS.get(self.name, (self.name,))
+
+    @property
+    def searched(self) -> bool:
+        """Whether the calibration searches it (else it is fixed)."""
+        return self.fixed is None
+
+
+def parse_search(table: dict[str, Any]) -> tuple[SearchParameter, ...]:
+    """The ``[search]`` table's entries, in file order.
+
+    Raises:
+        UnknownNameError: a name that is neither a model parameter nor a shared name.
+        ConfigError: a bad range or fixed value, two entries that set one model parameter, or
+            no entry searched.
+    """
+    entries = []
+    set_by: dict[str, str] = {}
+    for name, spec in table.items():
+        known = name in MODEL_PARAMETERS or name in SHARED_PARAMETERS
+        if not known:
+            names = ", ".join([*MODEL_PARAMETERS, *SHARED_PARAMETERS])
+            raise UnknownNameError(f"[search] unknown model parameter {name!r}; known: {names}")
+        entry = _search_entry(name, table_field(spec, f"[search] {name}"))
+        for model_name in entry.model_names:
+            if model_name in set_by:
+                raise ConfigError(f"[search] {name} and {set_by[model_name]} both set {model_name}")
+            set_by[model_name] = name
+        entries.append(entry)
+    if not any(e.searched for e in entries):
+        raise ConfigError("[search] names no parameter to search (each is fixed, or there is none)")
+    return tuple(entries)
+
+
+def _search_entry(name: str, spec: dict[str, Any]) -> SearchParameter:
+    where = f"[search] {name}"
+    bounds = [MODEL_PARAMETERS[n] for n in SHARED_PARAMETERS.get(name, (name,))]
+    low_limit, high_limit = max(b[0] for b in bounds), min(b[1] for b in bounds)
+    if "fixed" in spec:
+        check_known_keys(spec, {"fixed"}, where)
+        value = number_field(spec["fixed"], f"{where} fixed")
+        if not low_limit <= value <= high_limit:
+            raise ConfigError(
+                f"{where} fixed = {value:g} is outside its validity range [{low_limit:g}, {high_limit:g}]"
+            )
+        return SearchParameter(name, value, value, fixed=value)
+    check_known_keys(spec, _RANGE_KEYS, where)
+    if "low" not in spec or "high" not in spec:
+        raise ConfigError(f"{where} needs low and high (or fixed)")
+    low, high = number_field(spec["low"], f"{where} low"), number_field(spec["high"], f"{where} high")
+    log = spec.get("log", False)
+    if not isinstance(log, bool):
+        raise ConfigError(f"{where} log must be true or false")
+    if not low < high:
+        raise ConfigError(f"{where} needs low < high, got [{low:g}, {high:g}]")
+    if low < low_limit or high > high_limit:
+        raise ConfigError(
+            f"{where} range [{low:g}, {high:g}] leaves its validity range [{low_limit:g}, {high_limit:g}]"
+        )
+    if log and low <= 0:
+        raise ConfigError(f"{where} is searched on a log scale: low must be above 0, got {low:g}")
+    return SearchParameter(name, low, high, log)
+
+
+def check_corners(base: RobotModel, search: tuple[SearchParameter, ...]) -> None:
+    """Every searched parameter at its low end, then at its high end, must make a valid model
+    (e.g. contact damping needs a contact stiffness).
+
+    Raises:
+        ConfigError: the corner at which ``base`` with the searched values is invalid.
+    """
+    for end in ("low", "high"):
+        values: dict[str, float] = {}
+        for entry in search:
+            value = entry.fixed if entry.fixed is not None else getattr(entry, end)
+            values.update(dict.fromkeys(entry.model_names, value))
+        try:
+            base.with_parameters(values)
+        except ConfigError as exc:
+            raise ConfigError(f"[search] at every range's {end} end the model {base.name} is invalid: {exc}") from None
