@@ -5,12 +5,14 @@ and docs/architecture.md states the same wing table and the layout figures count
 A module refers to another by any of these, and each counts, at the top of a module or inside a
 function (a lazy import still makes the importer depend on what it imports):
 - an ``import`` or ``from ... import`` statement;
-- a call of ``importlib.import_module``, ``__import__``, ``importlib.util.find_spec`` or
-  ``runpy.run_module`` (under any alias) with a name written out, relative names resolved;
+- a call of ``importlib.import_module``, ``__import__``, ``importlib.util.find_spec``,
+  ``runpy.run_module`` or ``pkgutil.resolve_name`` (under any alias) with a name written out,
+  relative names resolved;
 - the lazy loader: ``lazy_exports(package, exports)`` refers to ``package.module`` for each
   module of ``exports``;
 - a string constant (constant pieces joined: ``"bertctl." + "cli"``) that names a module of
-  the package or a heavy library (``python -m bertctl.rl.seed_worker``, a table of libraries).
+  the package or a heavy library (``python -m bertctl.rl.seed_worker``, a table of libraries,
+  an entry point ``"module:attribute"``).
 A dynamic import whose name is not written out, and ``exec`` or ``eval``, cannot be checked:
 they are refused outside ``DYNAMIC_IMPORTERS``. tests/test_architecture_rules.py proves that
 each of these is caught, on small planted packages.
@@ -36,7 +38,7 @@ DYNAMIC_IMPORTERS = {
     f"{PACKAGE}._lazy": "the lazy loader: what it loads are the lazy_exports tables, checked here",
     f"{PACKAGE}.rl.learners": "the --learner libraries, named as strings in LEARNERS (checked here as strings)",
 }
-IMPORT_FUNCTIONS = ("import_module", "__import__", "find_spec", "run_module")
+IMPORT_FUNCTIONS = ("import_module", "__import__", "find_spec", "run_module", "resolve_name")
 LAZY_LOADER = "lazy_exports"
 _DOTTED = re.compile(r"[A-Za-z_]\w*(\.[A-Za-z_]\w*)*")
 
@@ -155,6 +157,8 @@ class _References:
             level = len(target) - len(target.lstrip("."))
             base = None if anchor is None else anchor.rsplit(".", level - 1)[0] if level > 1 else anchor
             target = None if base is None else f"{base}.{target.lstrip('.')}".rstrip(".")
+        if target is not None:
+            target = target.partition(":")[0]  # pkgutil.resolve_name's "module:attribute"
         if target is None:
             self.unchecked.append(
                 f"{self.module}:{node.lineno} {how}({ast.unparse(node.args[0]) if node.args else ''})"
@@ -187,7 +191,7 @@ class _References:
         if text is None:
             for child in ast.iter_child_nodes(node):
                 self._strings(child)
-        elif _DOTTED.fullmatch(text) and (target := self._module_named(text)) is not None:
+        elif _DOTTED.fullmatch(text := text.partition(":")[0]) and (target := self._module_named(text)) is not None:
             self.found.append(Import(self.module, target, getattr(node, "lineno", 0), "string"))
 
     def _module_named(self, text: str) -> str | None:

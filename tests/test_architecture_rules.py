@@ -144,6 +144,18 @@ TRICKS: list[tuple[str, str, Check, list[str]]] = [
         ["bertctl.core.trick:3 (core) imports bertctl.cli.app (cli) by lazy_exports"],
     ),
     (
+        "pkgutil.resolve_name",
+        "import pkgutil\n\nmain = pkgutil.resolve_name('bertctl.cli.app:main')\n",
+        wing_violations,
+        ["bertctl.core.trick:3 (core) imports bertctl.cli.app (cli) by resolve_name"],
+    ),
+    (
+        "an entry point string",
+        "ENTRY = {'console_scripts': ['bertctl = bertctl.cli.app:main']}\nMAIN = 'bertctl.cli.app:main'\n",
+        wing_violations,
+        ["bertctl.core.trick:2 (core) imports bertctl.cli.app (cli) by string"],
+    ),
+    (
         "a name in a variable",
         "import importlib\n\nTARGET = 'bertctl.cli.app'\nimportlib.import_module(TARGET)\n",
         wing_violations,
