@@ -11,7 +11,7 @@ For one model (default: the default model), with the default trial noise:
   trot, drawn like the paper's (``Motor_vel_vs_joint_vel_trotting_optimized.png``), stance shaded.
 Prints a table and writes ``--out`` (JSON) and ``--figure`` (PNG).
 
-Run: .venv/bin/python bench/model_check.py --out docs/results/model-check.json \
+Run: .venv/bin/python research/model_check.py --out research/results/model-check.json \
         --figure docs/figures/velocity-calibrated.png
 """
 

@@ -6,7 +6,7 @@ the first second at which a motor runs at >= 95% of its cap (all eight motors po
 99th percentile of |joint velocity|. A gait whose motors sit at the cap leaves a residual policy
 little to add (docs/results.md, "Residual RL on the calibrated model"). One process.
 
-Run: .venv/bin/python bench/motor_saturation.py trot hand-tuned paper-optimized studies/params/best.toml
+Run: .venv/bin/python research/motor_saturation.py trot hand-tuned paper-optimized studies/params/best.toml
 """
 
 from __future__ import annotations

@@ -11,9 +11,9 @@ suspect docs/model.md names). The model format has no such parameter, so this be
 itself, as PyBullet's own implicit idiom: each joint's velocity motor held at target 0 with MU
 as its largest force (``forces=[0.0] * 8`` is how the simulation disables those motors).
 
-Run: .venv/bin/python bench/model_damping.py 0.0048 0.02 0.04 --out docs/results/model-damping.json
-     .venv/bin/python bench/model_damping.py 0.0048 --dry-friction 0 0.01 0.02 0.05 0.1 \
-         --out docs/results/model-dry-friction.json
+Run: .venv/bin/python research/model_damping.py 0.0048 0.02 0.04 --out research/results/model-damping.json
+     .venv/bin/python research/model_damping.py 0.0048 --dry-friction 0 0.01 0.02 0.05 0.1 \
+         --out research/results/model-dry-friction.json
 """
 
 from __future__ import annotations

@@ -8,8 +8,8 @@ re-runs the top candidates and the hand-tuned gait. Prints, per seed and as medi
 - with ``--compare-random``, the best value after ``--compare-at`` trials for TPE and for
   random search (random runs only that many trials).
 
-Run: .venv/bin/python bench/bench_optimize.py --gait trot --seeds 5 --compare-random
-     .venv/bin/python bench/bench_optimize.py --gait pronk --seeds 5
+Run: .venv/bin/python research/optimization_gain.py --gait trot --seeds 5 --compare-random
+     .venv/bin/python research/optimization_gain.py --gait pronk --seeds 5
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ of up to the residual's scale already beats the CPG (a gain the optimizer could 
 the CPG's own parameters) and how much of the action space breaks the gait (docs/results.md,
 "Residual RL on the calibrated model"). One process; prints the ranking.
 
-Run: .venv/bin/python bench/constant_residuals.py studies/rl-trot.runs/run-1
+Run: .venv/bin/python research/constant_residuals.py studies/rl-trot.runs/run-1
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ then ``bertctl report --sweep`` draws the best swing and stance durations and sp
 and writes ``sweep.json``. Prints each study's best trial and the fitted exponents (a natural
 period scales as k^-0.5).
 
-Run: .venv/bin/python bench/bench_sweep.py --gait trot --trials 150 --out /tmp/sweep
+Run: .venv/bin/python research/stiffness_sweep.py --gait trot --trials 150 --out /tmp/sweep
      (the recipe by hand: bertctl optimize trot --stiffness 5.5 --study trot-k5.5 ...;
       bertctl report --sweep-prefix trot-k)
 """
@@ -51,7 +51,7 @@ def main() -> None:
                 n_jobs=args.n_jobs,
                 stiffness_nm_per_rad=None if rigid else float(k),
                 rigid=rigid,
-                command_line=f"bench_sweep --stiffness {k}",
+                command_line=f"stiffness_sweep --stiffness {k}",
             )
         )
         print(f"{name}: {args.trials} trials in {time.perf_counter() - start:.0f} s", flush=True)

@@ -7,7 +7,7 @@ mean return, speed, falls and each reward term. It says whether a CPG+RL arm bel
 reward it was trained on (the learner did not improve) or traded speed for another term. One
 process; prints one JSON line per (action repeat, policy).
 
-Run: .venv/bin/python bench/policy_vs_zero.py studies/rl-trot.runs/run-1
+Run: .venv/bin/python research/policy_vs_zero.py studies/rl-trot.runs/run-1
 """
 
 from __future__ import annotations

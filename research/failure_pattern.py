@@ -3,7 +3,7 @@
 The robot's hand-tuned pronk fails about 1 time in 5 without any push (paper, Table II), while
 its paper-optimized trot runs without a fall (Table I). A calibration study whose target file
 holds both fall shares beside paper.toml's four hand-tuned targets
-(``studies/calibration/diagnostic-roll.toml`` and ``diagnostic-roll-narrow.toml``) stores, per
+(``research/calibration/diagnostic-roll.toml`` and ``diagnostic-roll-narrow.toml``) stores, per
 complete trial, each target's simulated value as ``feature:GAIT/PARAMS NAME`` (a mean over the
 study's seeds, so a fall share steps by 1 / seeds). This counts, over the study's models:
 
@@ -17,8 +17,8 @@ study's seeds, so a fall share steps by 1 / seeds). This counts, over the study'
 
 Read-only. Prints a table and writes ``--out``.
 
-Run: .venv/bin/python bench/failure_pattern.py studies/calibration-roll.db calibration-diagnostic-roll \
-        calibration-diagnostic-roll-narrow --out docs/results/failure-pattern.json
+Run: .venv/bin/python research/failure_pattern.py studies/calibration-roll.db calibration-diagnostic-roll \
+        calibration-diagnostic-roll-narrow --out research/results/failure-pattern.json
 """
 
 from __future__ import annotations

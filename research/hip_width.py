@@ -10,7 +10,7 @@ and prints, per gait, how trials ended (``fell``: rolled or pitched past 0.7 rad
 the ground; ``left_area``: left the tracked treadmill), the median and largest |roll| of a
 trial, height gain, speed and R.
 
-Run: .venv/bin/python bench/hip_width.py --out docs/results/hip-width.json
+Run: .venv/bin/python research/hip_width.py --out research/results/hip-width.json
 """
 
 from __future__ import annotations
@@ -84,7 +84,7 @@ def main() -> None:
         "--widths",
         type=float,
         nargs="+",
-        default=[0.12, 0.11, 0.1, 0.09, 0.08, 0.07, 0.065, 0.0625, 0.06, 0.055, 0.05],  # docs/results/hip-width.json's
+        default=[0.12, 0.11, 0.1, 0.09, 0.08, 0.07, 0.065, 0.0625, 0.06, 0.055, 0.05],  # research/results/hip-width.json's
     )
     parser.add_argument("--pronk-seeds", type=int, default=20)
     parser.add_argument("--trot-seeds", type=int, default=10)

@@ -3,7 +3,7 @@
 Every complete trial of a ``bertctl calibrate`` study is one model of the searched family, and
 stores each target's simulated value (a mean over the study's seeds) as a user attribute
 ``feature:GAIT/PARAMS NAME``. For a study whose target file holds both the hand-tuned and the
-paper-optimized gaits (``studies/calibration/diagnostic-all-gaits.toml``), this counts the models
+paper-optimized gaits (``research/calibration/diagnostic-all-gaits.toml``), this counts the models
 inside each band of the issue ("a bert that moves like the robot"): the fitted ones (hand-tuned
 trot speed +/-20% of 0.15 m/s and R +/-0.25 of 1.4; pronk height +/-25% of 7.3 cm and R +/-0.5 of
 2.9), the held-out ones (paper-optimized trot without a fall, speed +/-30% of 0.26 m/s, R +/-0.4
@@ -13,8 +13,8 @@ and per model the two trots' R ratio (the robot's: 1.9 / 1.4 = 1.36). The base m
 counts as a model where it lies inside the ranges. Read-only.
 Prints a table and writes ``--out``.
 
-Run: .venv/bin/python bench/model_family.py studies/calibration-diag.db calibration-diagnostic-v1 \
-        --out docs/results/model-family-diagnostic.json
+Run: .venv/bin/python research/model_family.py studies/calibration-diag.db calibration-diagnostic-v1 \
+        --out research/results/model-family-diagnostic.json
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ evaluate``, recording every generator period. Per episode, pooled over the eight
 
 One process; prints one JSON line per (run, policy).
 
-Run: .venv/bin/python bench/policy_smoothness.py studies/rl-trot.runs/run-9 studies/rl-trot.runs/run-1 --zero
+Run: .venv/bin/python research/policy_smoothness.py studies/rl-trot.runs/run-9 studies/rl-trot.runs/run-1 --zero
 """
 
 from __future__ import annotations

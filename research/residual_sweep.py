@@ -9,9 +9,9 @@ over seeds) the speed, beside the CPG alone on its own evaluation episodes. Seve
 a sweep whose scales ran in copies of the study (e.g. 4 mm in one, 10 and 20 mm in another);
 ``--learner`` and ``--steps`` keep only the runs of one learner and budget.
 
-Run: .venv/bin/python bench/residual_sweep.py studies/rl-sweep.db --out docs/results/residual-sweep-trot.json
-     .venv/bin/python bench/residual_sweep.py studies/rl-trot-crossq.db studies/rl-sweep-crossq.db --cpg trial-142 \
-         --learner sbx-crossq --steps 100000 --out docs/results/residual-sweep-trot-crossq.json
+Run: .venv/bin/python research/residual_sweep.py studies/rl-sweep.db --out research/results/residual-sweep-trot.json
+     .venv/bin/python research/residual_sweep.py studies/rl-trot-crossq.db studies/rl-sweep-crossq.db --cpg trial-142 \
+         --learner sbx-crossq --steps 100000 --out research/results/residual-sweep-trot-crossq.json
 """
 
 from __future__ import annotations
