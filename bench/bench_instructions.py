@@ -34,8 +34,9 @@ def _loop(mode: str, steps: int) -> None:
             gait, gait.hand_tuned, sim, seed=0, settings=TrialSettings(duration_s=steps / sim.settings.physics_hz)
         )
         return
-    c, robot, ids, torque_mode = sim._client, sim._robot, sim._joint_ids, sim._pb.TORQUE_CONTROL
-    c.restoreState(sim._saved_state)
+    world = sim.world
+    c, robot, ids, torque_mode = world.client, world.robot_id, world.joint_ids, world.pb.TORQUE_CONTROL
+    world.restore_initial_state()
     stand = [s[0] for s in c.getJointStates(robot, ids)]
     for _ in range(round(sim.settings.settle_s * sim.settings.physics_hz) + steps):  # same settle as a trial
         states = c.getJointStates(robot, ids)

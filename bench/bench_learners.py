@@ -42,7 +42,7 @@ from typing import Any
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-from bench_trial import _machine  # the same machine line as the other benches
+from machine import machine_line  # bench/machine.py: the same line in every bench
 
 
 @dataclass(frozen=True)
@@ -178,7 +178,7 @@ def _versions() -> str:
 
 
 def _header(args: argparse.Namespace) -> None:
-    print(f"machine: {_machine()}; load average at start {os.getloadavg()[0]:.2f}")
+    print(f"machine: {machine_line()}; load average at start {os.getloadavg()[0]:.2f}")
     print(f"versions: {_versions()}")
     env = _env()
     print(
@@ -192,6 +192,19 @@ def _header(args: argparse.Namespace) -> None:
         f"threads: torch per candidate (below), OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}, "
         f"jax/XLA CPU threads {args.jax_threads} (XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r})"
     )
+
+
+def set_jax_threads(threads: int | None) -> bool:
+    """Ask XLA's CPU backend for ``threads`` threads (1: one thread; None: XLA's choice) before JAX
+    starts; returns False where JAX has already started (the setting is then JAX's as it was)."""
+    if threads is None:
+        return True
+    if "jax" in sys.modules:
+        return False
+    flags = os.environ.get("XLA_FLAGS", "")
+    extra = f"--xla_cpu_multi_thread_eigen={'false' if threads == 1 else 'true'} intra_op_parallelism_threads={threads}"
+    os.environ["XLA_FLAGS"] = f"{flags} {extra}".strip()
+    return True
 
 
 def main() -> None:
@@ -209,8 +222,6 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=5)
     parser.add_argument("--out", help="curves: write the rows to this JSON file")
     args = parser.parse_args()
-
-    from bertctl.rl.learners import set_jax_threads
 
     set_jax_threads(args.jax_threads)
     _header(args)

@@ -22,7 +22,7 @@ from dataclasses import replace
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-from bench_trial import _machine  # the same machine line as the other benches
+from machine import machine_line  # bench/machine.py: the same line in every bench
 
 
 class _Clock:
@@ -87,7 +87,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=1500)
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
-    print(f"machine: {_machine()}; torch threads: {args.threads}")
+    print(f"machine: {machine_line()}; torch threads: {args.threads}")
     print(f"{'preset':<10} {'grad/env step':>13} {'env steps/s':>12} {'env.step share':>15} {'env code share':>15}")
     for name in args.presets:
         r = bench(name, args.warmup, args.steps, args.threads)

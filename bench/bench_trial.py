@@ -12,21 +12,12 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import statistics
 import time
 
+from machine import machine_line  # bench/machine.py: the same line in every bench
+
 os.environ.setdefault("OMP_NUM_THREADS", "1")
-
-
-def _machine() -> str:
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as handle:
-            cpu = next(line.split(":", 1)[1].strip() for line in handle if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}"
 
 
 def _trial_runner():
@@ -49,14 +40,14 @@ def _minimal_runner(sim):
     """The minimal loop on the same client, URDF, flags and time step: one batched read, one
     torque write (a plain spring law towards the standing pose, computed inline, so that the
     robot stands on its feet and the contacts are comparable) and one stepSimulation."""
-    c, robot, ids = sim._client, sim._robot, sim._joint_ids
-    torque_mode = sim._pb.TORQUE_CONTROL
+    world = sim.world
+    c, robot, ids, torque_mode = world.client, world.robot_id, world.joint_ids, world.pb.TORQUE_CONTROL
     get_states, set_array, step_sim = c.getJointStates, c.setJointMotorControlArray, c.stepSimulation
-    c.restoreState(sim._saved_state)
+    world.restore_initial_state()
     stand = [s[0] for s in get_states(robot, ids)]
 
     def run(steps: int) -> float:
-        c.restoreState(sim._saved_state)
+        world.restore_initial_state()
         start = time.perf_counter()
         for _ in range(steps):
             states = get_states(robot, ids)
@@ -87,7 +78,7 @@ def main() -> None:
         minimal_steps.append(per_step_s)
         ratios.append(wall_s / steps / per_step_s)
     median = statistics.median
-    print(f"machine: {_machine()}")
+    print(f"machine: {machine_line()}")
     print(
         f"trial: hand-tuned trot, {trial_s:g} s + {sim.settings.settle_s:g} s settle = {steps} physics steps at 1 kHz"
     )

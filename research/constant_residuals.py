@@ -1,4 +1,4 @@
-"""Benchmark: every constant residual at the action space's corners and centre, on a run's env.
+"""Analysis: every constant residual at the action space's corners and centre, on a run's env.
 
 Each action in {-1, 0, 1}^n (n the run's actions: 4 with the trot's symmetry, 81 actions)
 held for a whole episode in the env the run trained on, on the first evaluation seed; the best

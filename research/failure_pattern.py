@@ -1,4 +1,4 @@
-"""Benchmark report: does any model of a calibration study fail the way the robot does?
+"""Analysis: does any model of a calibration study fail the way the robot does?
 
 The robot's hand-tuned pronk fails about 1 time in 5 without any push (paper, Table II), while
 its paper-optimized trot runs without a fall (Table I). A calibration study whose target file
@@ -88,7 +88,7 @@ def load_models(db: sqlite3.Connection, study: str) -> list[dict[str, float]]:
 
 
 def summarize(models: list[dict[str, float]]) -> dict[str, Any]:
-    """The counts this bench reports, for one study's models."""
+    """The counts this analysis reports, for one study's models."""
     falling = [m for m in models if m[PRONK_FELL] > 0]
     pattern = [m for m in models if robot_pattern(m)]
     bins: dict[str, dict[str, int]] = {}

@@ -1,8 +1,8 @@
-"""Benchmark: what the hips' lateral spacing does to the open-loop gaits (``hip_half_width_m``).
+"""Analysis: what the hips' lateral spacing does to the open-loop gaits (``hip_half_width_m``).
 
 bert's width is not published: the URDF's hips at y = +-0.09 m are an estimate. The paper's
 open-loop pronk "rapidly fails when the robot roll angle increases" (1 failure in 5 episodes,
-Table II); the calibrated model's never does. This bench runs, for each width, on a copy of the
+Table II); the calibrated model's never does. This analysis runs, for each width, on a copy of the
 model with only ``hip_half_width_m`` changed and the default trial noise:
 - the hand-tuned and paper-optimized pronk, ``--pronk-seeds`` seeds each;
 - the hand-tuned and paper-optimized trot, ``--trot-seeds`` seeds each;
@@ -84,7 +84,7 @@ def main() -> None:
         "--widths",
         type=float,
         nargs="+",
-        default=[0.12, 0.11, 0.1, 0.09, 0.08, 0.07, 0.065, 0.0625, 0.06, 0.055, 0.05],  # research/results/hip-width.json's
+        default=[0.12, 0.11, 0.1, 0.09, 0.08, 0.07, 0.065, 0.0625, 0.06, 0.055, 0.05],  # hip-width.json's
     )
     parser.add_argument("--pronk-seeds", type=int, default=20)
     parser.add_argument("--trot-seeds", type=int, default=10)

@@ -1,4 +1,4 @@
-"""Benchmark: how a robot model measures against the paper, on fitted and held-out gaits.
+"""Analysis: how a robot model measures against the paper, on fitted and held-out gaits.
 
 For one model (default: the default model), with the default trial noise:
 - fitted: the hand-tuned trot and pronk (the calibration's targets), ``--seeds`` seeds each;

@@ -1,4 +1,4 @@
-"""Benchmark: spring damping, and dry joint friction, against the fitted and the held-out gaits.
+"""Analysis: spring damping, and dry joint friction, against the fitted and the held-out gaits.
 
 The default model with only ``spring_damping_nms_per_rad`` changed, the hand-tuned (fitted) and
 paper-optimized (held-out) trot and pronk, ``--seeds`` seeds each, default trial noise: does one
@@ -7,9 +7,9 @@ per damping (per damping and friction with ``--dry-friction``) and writes ``--ou
 
 ``--dry-friction MU ...`` adds, for every damping, Coulomb friction of MU Nm on each URDF joint:
 a loss that, unlike a viscous one, grows with the swing's amplitude, not its speed (the other
-suspect docs/model.md names). The model format has no such parameter, so this bench applies it
-itself, as PyBullet's own implicit idiom: each joint's velocity motor held at target 0 with MU
-as its largest force (``forces=[0.0] * 8`` is how the simulation disables those motors).
+suspect docs/model.md names). The model format has no such parameter, so this analysis applies it
+through the simulator's knob ``PyBulletWorld.set_joint_dry_friction`` (``sim.world``), PyBullet's
+own implicit idiom: each joint's velocity motor held at target 0 with MU as its largest force.
 
 Run: .venv/bin/python research/model_damping.py 0.0048 0.02 0.04 --out research/results/model-damping.json
      .venv/bin/python research/model_damping.py 0.0048 --dry-friction 0 0.01 0.02 0.05 0.1 \
@@ -28,14 +28,6 @@ import numpy as np
 GAITS = (("trot", "hand-tuned"), ("pronk", "hand-tuned"), ("trot", "paper-optimized"), ("pronk", "paper-optimized"))
 
 
-def _with_dry_friction(sim: Any, friction_nm: float) -> None:
-    """Hold every joint's PyBullet velocity motor at 0 with ``friction_nm`` as its force limit
-    (set once: the motors' settings outlive the resets)."""
-    sim._client.setJointMotorControlArray(
-        sim._robot, sim._joint_ids, sim._pb.VELOCITY_CONTROL, targetVelocities=[0.0] * 8, forces=[friction_nm] * 8
-    )
-
-
 def measure(damping: float, seeds: int, model_name: str | None, dry_friction_nm: float = 0.0) -> dict[str, Any]:
     from bertctl.core.config import load_gait
     from bertctl.core.model import load_model
@@ -47,7 +39,7 @@ def measure(damping: float, seeds: int, model_name: str | None, dry_friction_nm:
     model = base.with_parameters({"spring_damping_nms_per_rad": damping}, name=f"{base.name}-damping-{damping}")
     sim = PyBulletSim(model=model)
     if dry_friction_nm:
-        _with_dry_friction(sim, dry_friction_nm)
+        sim.world.set_joint_dry_friction(dry_friction_nm)  # set once: it outlives the resets
     row: dict[str, Any] = {}
     try:
         for gait_name, params in GAITS:

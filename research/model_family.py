@@ -1,4 +1,4 @@
-"""Benchmark report: which of issue 11's bands the models of one calibration study meet, alone and together.
+"""Analysis: which of issue 11's bands the models of one calibration study meet, alone and together.
 
 Every complete trial of a ``bertctl calibrate`` study is one model of the searched family, and
 stores each target's simulated value (a mean over the study's seeds) as a user attribute

@@ -1,4 +1,4 @@
-"""Benchmark: how much of a gait's time the motors spend at their velocity cap.
+"""Analysis: how much of a gait's time the motors spend at their velocity cap.
 
 For each parameter set (a name of the gait file, or a ``bertctl export`` file), ``--seeds``
 trials on the default model with the default noise: the speed, the share of 1 kHz samples after

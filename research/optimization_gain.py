@@ -1,4 +1,4 @@
-"""Benchmark: what black-box optimization buys, over several optimizer seeds.
+"""Analysis: what black-box optimization buys, over several optimizer seeds.
 
 For each seed, a fresh study optimizes the gait with the paper's budget, then ``evaluate``
 re-runs the top candidates and the hand-tuned gait. Prints, per seed and as medians:
@@ -98,7 +98,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, help="also write the results as JSON here")
     args = parser.parse_args()
     trials = args.trials or load_gait(args.gait).paper_trials
-    folder = Path(tempfile.mkdtemp(prefix="bertctl-bench-"))
+    folder = Path(tempfile.mkdtemp(prefix="bertctl-research-"))
     rows = []
     for seed in range(args.seeds):
         rows.append(run_seed(args.gait, seed, trials, args.n_jobs, args.top, args.episodes, folder))

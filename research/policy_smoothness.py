@@ -1,4 +1,4 @@
-"""Benchmark: how smooth a stored policy's motor commands are, beside the CPG's.
+"""Analysis: how smooth a stored policy's motor commands are, beside the CPG's.
 
 The paper's RL-from-scratch baseline ran on the robot, where "the smoothness of the controller
 must be enforced to not damage the motors with high frequency control output"; bertctl's

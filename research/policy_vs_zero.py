@@ -1,4 +1,4 @@
-"""Benchmark: a residual policy against the zero residual (its CPG alone), on its own reward.
+"""Analysis: a residual policy against the zero residual (its CPG alone), on its own reward.
 
 For a run folder (``studies/<db>.runs/run-N``), the run's deterministic policy and the zero
 action in the env the run trained on, at the training action repeat and at the evaluation one,

@@ -1,4 +1,4 @@
-"""Benchmark report: the residual-scale sweep (4/10/20 mm) from the runs of one or more storages.
+"""Analysis: the residual-scale sweep (4/10/20 mm) from the runs of one or more storages.
 
 Reads every RL run of the SQLite storages trained on one study's CPG (``--study``, default
 ``trot``; ``--cpg``, default: the only CPG the runs sit on) with ``train-residual

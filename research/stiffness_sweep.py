@@ -1,4 +1,4 @@
-"""Benchmark: the stiffness sweep of issue 11 (paper: good gaits match the natural dynamics).
+"""Analysis: the stiffness sweep of issue 11 (paper: good gaits match the natural dynamics).
 
 Optimizes one gait on the default model with its spring stiffness replaced (``optimize
 --stiffness K``) for each K, and on the rigid ablation, each in its own study of one storage;

@@ -2,81 +2,35 @@
 
 The actuators live outside PyBullet (``bertctl.core.actuator``): every physics step reads the joints
 with one batched call, integrates the motors, and writes the spring torques with one batched
-``TORQUE_CONTROL`` call (a torque lasts one ``stepSimulation``). PyBullet's default velocity
-motors are disabled first, or they would fight the springs. Frames and PyBullet's window, only
+``TORQUE_CONTROL`` call (a torque lasts one ``stepSimulation``). The client and the bodies are a
+``PyBulletWorld`` (``bertctl.robot.pybullet_world``: set-up, the saved state, dynamics), the
+settings a ``SimSettings`` (``bertctl.robot.sim_settings``). Frames and PyBullet's window, only
 when asked: ``render_rgb`` and ``SimSettings.gui`` (``bertctl.robot.viewer``).
 """
 
 from __future__ import annotations
 
-import contextlib
 import math
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from bertctl.core.actuator import ActuatorParams, motor_step_lists, paper_torques_from_urdf, sea_step, urdf_from_paper
 from bertctl.core.command_path import CommandPath
 from bertctl.core.controller import standing_motor_targets_rad
-from bertctl.core.gaits import LEGS
 from bertctl.core.kinematics import LegGeometry
 from bertctl.core.model import RobotModel, resolve_model
 from bertctl.core.noise import TrialNoise
-from bertctl.core.paths import default_urdf_path
 from bertctl.core.sensors import Sensors, TrackingSample
-from bertctl.errors import ConfigError, ModelError, SimulationError
-from bertctl.robot.floor import Floor
-from bertctl.robot.pybullet_model import (
-    TO_PAPER,
-    apply_model,
-    command_rigid,
-    load_robot,
-    natural_rates,
-    solver_iterations,
-)
-from bertctl.robot.viewer import CameraSettings, connect, follow_in_window, render_frame, texture_floor
+from bertctl.errors import SimulationError
+from bertctl.robot.pybullet_model import TO_PAPER, command_rigid
+from bertctl.robot.pybullet_world import GRAVITY_MPS2, JOINT_NAMES, PyBulletWorld
+from bertctl.robot.sim_settings import SimSettings
+from bertctl.robot.viewer import CameraSettings, follow_in_window, render_frame
 
 __all__ = ["JOINT_NAMES", "PyBulletSim", "SimSettings"]
 
-JOINT_NAMES: tuple[str, ...] = tuple(f"{leg}_{j}" for leg in LEGS for j in ("hip", "knee"))
-_GRAVITY_MPS2 = 9.81
 _NO_LOAD = [0.0] * 8
-
-
-@dataclass(frozen=True)
-class SimSettings:
-    """How the simulation runs.
-
-    Attributes:
-        urdf_path: the robot's URDF; the model's ``hip_half_width_m`` places its ``*_hip`` joints
-            sideways (0.09 m, this project's URDF's own, unless the model says otherwise).
-        physics_hz: physics rate; checked against the springs' stability limit at start-up.
-        tracking_hz: rate of the simulated tracking system (the paper's: 60 Hz).
-        start_x_m: start of the trunk along the treadmill, from its centre (the robot faces +x
-            and starts 0.2 m from the rear end of the 3 m treadmill).
-        settle_s: time the robot stands on its springs before the trial clock starts.
-        ground_friction: the treadmill belt's friction coefficient (PyBullet multiplies it
-            with the feet's).
-        gui: show the trial in PyBullet's window (one per process; needs a display), in real time.
-    """
-
-    urdf_path: Path = field(default_factory=default_urdf_path)
-    physics_hz: float = 1000.0
-    tracking_hz: float = 60.0
-    start_x_m: float = -1.3
-    settle_s: float = 0.5
-    ground_friction: float = 1.0
-    gui: bool = False
-
-    def __post_init__(self) -> None:
-        if not self.physics_hz > 0 or not self.tracking_hz > 0:
-            raise ConfigError("physics_hz and tracking_hz must be positive")
-        if self.tracking_hz > self.physics_hz:
-            raise ConfigError("tracking_hz cannot exceed physics_hz")
-        if self.settle_s < 0:
-            raise ConfigError("settle_s must be >= 0")
 
 
 class PyBulletSim:
@@ -102,25 +56,14 @@ class PyBulletSim:
         self.geometry = geometry or self.model.geometry()
         self.cpg_clock_scale = self.model.cpg_clock_scale  # how the robot's loop clocks the CPG
         self.dt_s = 1.0 / self.settings.physics_hz
-        self._client = self._connect()
-        self._robot, plane = self._load_world()
-        self._floor = Floor(self._client, self._pb, plane, self.settings.ground_friction)
-        self._plane = plane
-        self._joint_ids, self._foot_links = self._index_joints()
-        self._disable_default_motors()
-        apply_model(self._client, self._robot, self.model, self._foot_links)
         q_standing = urdf_from_paper(standing_motor_targets_rad(self.geometry))
-        self.spring_frequency_radps, self.damping_rate_per_s = natural_rates(
-            self._client, self._robot, self._joint_ids, self.actuator, q_standing
-        )
-        self._check_step_stability()
-        self._nominal_mass = self._client.getDynamicsInfo(self._robot, -1)[0]
-        self._nominal_inertia = self._client.getDynamicsInfo(self._robot, -1)[2]
-        self.total_mass_kg = sum(
-            self._client.getDynamicsInfo(self._robot, link)[0]
-            for link in range(-1, self._client.getNumJoints(self._robot))
-        )
-        self._saved_state = self._client.saveState()
+        self.world = PyBulletWorld(self.settings, self.model, self.actuator, q_standing)
+        w = self.world
+        # the hot path's handles, looked up once
+        self._client, self._pb, self._robot, self._joint_ids = w.client, w.pb, w.robot_id, w.joint_ids
+        self._floor, self._plane, self._foot_links = w.floor, w.floor.plane, w.foot_links
+        self.spring_frequency_radps, self.damping_rate_per_s = w.spring_frequency_radps, w.damping_rate_per_s
+        self.total_mass_kg = w.total_mass_kg
         self._theta = np.zeros(8)
         self._theta_dot = np.zeros(8)
         self._target = np.zeros(8)
@@ -130,68 +73,10 @@ class PyBulletSim:
         self._push_force: list[float] = [0.0, 0.0, 0.0]
         self._push_steps_left = 0
 
-    # -- set-up -------------------------------------------------------------------------
-    def _connect(self):
-        client, self._pb = connect(gui=self.settings.gui)
-        client.setGravity(0, 0, -_GRAVITY_MPS2)
-        client.setPhysicsEngineParameter(
-            fixedTimeStep=self.dt_s,
-            numSubSteps=0,
-            deterministicOverlappingPairs=1,
-            numSolverIterations=solver_iterations(self.actuator.rigid),
-        )
-        return client
-
-    def _load_world(self) -> tuple[int, int]:
-        path = Path(self.settings.urdf_path)
-        if not path.is_file():
-            raise ModelError(f"robot model not found: {path}")
-        c = self._client
-        plane_shape = c.createCollisionShape(self._pb.GEOM_PLANE)
-        plane = c.createMultiBody(baseMass=0, baseCollisionShapeIndex=plane_shape)
-        c.changeDynamics(plane, -1, lateralFriction=self.settings.ground_friction)
-        texture_floor(c, plane)  # for the renderers alone
-        robot = load_robot(c, self._pb, path, self.model.hip_half_width_m)
-        for link in range(-1, c.getNumJoints(robot)):
-            # PyBullet adds 0.04 linear and angular damping to every link by default.
-            c.changeDynamics(robot, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0)
-        return robot, plane
-
-    def _index_joints(self) -> tuple[list[int], list[int]]:
-        c = self._client
-        by_name = {c.getJointInfo(self._robot, i)[1].decode(): i for i in range(c.getNumJoints(self._robot))}
-        missing = [n for n in JOINT_NAMES if n not in by_name]
-        if missing:
-            raise ModelError(f"robot model {self.settings.urdf_path} has no joint {missing[0]!r}")
-        # Fixed foot links are merged into the shanks at load time (URDF_MERGE_FIXED_LINKS,
-        # 15% cheaper physics steps), so a foot's contact is a contact of its shank's link,
-        # whose only collision shape is the foot sphere.
-        ids = [by_name[n] for n in JOINT_NAMES]
-        return ids, ids[1::2]
-
-    def _disable_default_motors(self) -> None:
-        self._client.setJointMotorControlArray(
-            self._robot, self._joint_ids, self._pb.VELOCITY_CONTROL, forces=[0.0] * 8
-        )
-
-    def _check_step_stability(self) -> None:
-        if self.actuator.rigid:
-            return
-        limit_s = self.actuator.stable_physics_step_s(self.spring_frequency_radps)
-        if self.damping_rate_per_s > 0:  # explicit damping is stable while dt * rate < 2: keep < 1
-            limit_s = min(limit_s, 1.0 / self.damping_rate_per_s)
-        if self.dt_s > limit_s:
-            act = self.actuator
-            raise ConfigError(
-                f"physics step {self.dt_s * 1e3:.3g} ms is too coarse for k={act.stiffness_nm_per_rad:g} Nm/rad, "
-                f"spring damping {act.spring_damping_nms_per_rad:g} Nm s/rad and the servo's gains "
-                f"(stable below {limit_s * 1e3:.3g} ms)"
-            )
-
     # -- Backend contract ---------------------------------------------------------------
     def reset(self, noise: TrialNoise, standing_targets_rad: np.ndarray, start_x_m: float | None = None) -> Sensors:
         c = self._client
-        c.restoreState(self._saved_state)
+        self.world.restore_initial_state()
         # restoreState keeps the contact manifolds of the last episode (their warm-start
         # impulses): lift the robot clear and detect collisions once, so that every reset
         # starts from the same solver state and a seed gives the same episode.
@@ -203,7 +88,7 @@ class PyBulletSim:
         # reading the sensors more often (recording, a policy) leaves the tracking samples alone.
         sensor_seq, tracking_seq = np.random.SeedSequence(noise.sensor_seed).spawn(2)
         self._rng, self._tracking_rng = np.random.default_rng(sensor_seq), np.random.default_rng(tracking_seq)
-        self._apply_dynamics_noise(noise)
+        self.world.apply_dynamics_noise(noise, self.model.foot_friction)
         foot_clearance_m = 0.012 + 0.001  # foot radius plus 1 mm so the robot starts in the air
         x0 = (self.settings.start_x_m if start_x_m is None else start_x_m) + noise.start_xy_m[0]
         base_z = -self.geometry.nominal_foot_z_m + foot_clearance_m
@@ -264,7 +149,7 @@ class PyBulletSim:
         _, orientation = c.getBasePositionAndOrientation(self._robot)
         rotation = np.array(c.getMatrixFromQuaternion(orientation)).reshape(3, 3)
         lin, ang = (np.array(v) for v in c.getBaseVelocity(self._robot))
-        specific_force = (lin - self._lin_before) / self._period_s + np.array([0.0, 0.0, _GRAVITY_MPS2])
+        specific_force = (lin - self._lin_before) / self._period_s + np.array([0.0, 0.0, GRAVITY_MPS2])
         touching = {pt[3] for pt in c.getContactPoints(bodyA=self._robot, bodyB=self._plane)}
         noise = rng.normal(0.0, 1.0, 22)
         return Sensors(
@@ -291,26 +176,11 @@ class PyBulletSim:
         pass  # the simulation simply waits for the next reset
 
     def close(self) -> None:
-        if getattr(self, "_client", None) is not None:
-            with contextlib.suppress(self._pb.error):
-                self._client.disconnect()
+        if getattr(self, "world", None) is not None:
+            self.world.close()
             self._client = None
 
     # -- internals ----------------------------------------------------------------------
-    def _apply_dynamics_noise(self, noise: TrialNoise) -> None:
-        c = self._client
-        scale = noise.trunk_mass_scale
-        c.changeDynamics(
-            self._robot,
-            -1,
-            mass=self._nominal_mass * scale,
-            localInertiaDiagonal=[v * scale for v in self._nominal_inertia],
-        )
-        for link, friction, scale in zip(
-            self._foot_links, self.model.foot_friction, noise.foot_friction_scale, strict=True
-        ):
-            c.changeDynamics(self._robot, link, lateralFriction=friction * scale)
-
     def _start_clock(self) -> Sensors:
         self._step = 0
         self._path.restart_clock()
