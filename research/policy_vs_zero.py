@@ -1,4 +1,4 @@
-"""Benchmark: a residual policy against the zero residual (its CPG alone), on its own reward.
+"""Analysis: a residual policy against the zero residual (its CPG alone), on its own reward.
 
 For a run folder (``studies/<db>.runs/run-N``), the run's deterministic policy and the zero
 action in the env the run trained on, at the training action repeat and at the evaluation one,
@@ -7,7 +7,7 @@ mean return, speed, falls and each reward term. It says whether a CPG+RL arm bel
 reward it was trained on (the learner did not improve) or traded speed for another term. One
 process; prints one JSON line per (action repeat, policy).
 
-Run: .venv/bin/python bench/policy_vs_zero.py studies/rl-trot.runs/run-1
+Run: .venv/bin/python research/policy_vs_zero.py studies/rl-trot.runs/run-1
 """
 
 from __future__ import annotations

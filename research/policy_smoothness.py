@@ -1,4 +1,4 @@
-"""Benchmark: how smooth a stored policy's motor commands are, beside the CPG's.
+"""Analysis: how smooth a stored policy's motor commands are, beside the CPG's.
 
 The paper's RL-from-scratch baseline ran on the robot, where "the smoothness of the controller
 must be enforced to not damage the motors with high frequency control output"; bertctl's
@@ -18,7 +18,7 @@ evaluate``, recording every generator period. Per episode, pooled over the eight
 
 One process; prints one JSON line per (run, policy).
 
-Run: .venv/bin/python bench/policy_smoothness.py studies/rl-trot.runs/run-9 studies/rl-trot.runs/run-1 --zero
+Run: .venv/bin/python research/policy_smoothness.py studies/rl-trot.runs/run-9 studies/rl-trot.runs/run-1 --zero
 """
 
 from __future__ import annotations

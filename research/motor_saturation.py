@@ -1,4 +1,4 @@
-"""Benchmark: how much of a gait's time the motors spend at their velocity cap.
+"""Analysis: how much of a gait's time the motors spend at their velocity cap.
 
 For each parameter set (a name of the gait file, or a ``bertctl export`` file), ``--seeds``
 trials on the default model with the default noise: the speed, the share of 1 kHz samples after
@@ -6,7 +6,7 @@ the first second at which a motor runs at >= 95% of its cap (all eight motors po
 99th percentile of |joint velocity|. A gait whose motors sit at the cap leaves a residual policy
 little to add (docs/results.md, "Residual RL on the calibrated model"). One process.
 
-Run: .venv/bin/python bench/motor_saturation.py trot hand-tuned paper-optimized studies/params/best.toml
+Run: .venv/bin/python research/motor_saturation.py trot hand-tuned paper-optimized studies/params/best.toml
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Benchmark: every constant residual at the action space's corners and centre, on a run's env.
+"""Analysis: every constant residual at the action space's corners and centre, on a run's env.
 
 Each action in {-1, 0, 1}^n (n the run's actions: 4 with the trot's symmetry, 81 actions)
 held for a whole episode in the env the run trained on, on the first evaluation seed; the best
@@ -7,7 +7,7 @@ of up to the residual's scale already beats the CPG (a gain the optimizer could 
 the CPG's own parameters) and how much of the action space breaks the gait (docs/results.md,
 "Residual RL on the calibrated model"). One process; prints the ranking.
 
-Run: .venv/bin/python bench/constant_residuals.py studies/rl-trot.runs/run-1
+Run: .venv/bin/python research/constant_residuals.py studies/rl-trot.runs/run-1
 """
 
 from __future__ import annotations

@@ -1,9 +1,9 @@
-"""Benchmark report: does any model of a calibration study fail the way the robot does?
+"""Analysis: does any model of a calibration study fail the way the robot does?
 
 The robot's hand-tuned pronk fails about 1 time in 5 without any push (paper, Table II), while
 its paper-optimized trot runs without a fall (Table I). A calibration study whose target file
 holds both fall shares beside paper.toml's four hand-tuned targets
-(``studies/calibration/diagnostic-roll.toml`` and ``diagnostic-roll-narrow.toml``) stores, per
+(``research/calibration/diagnostic-roll.toml`` and ``diagnostic-roll-narrow.toml``) stores, per
 complete trial, each target's simulated value as ``feature:GAIT/PARAMS NAME`` (a mean over the
 study's seeds, so a fall share steps by 1 / seeds). This counts, over the study's models:
 
@@ -17,8 +17,8 @@ study's seeds, so a fall share steps by 1 / seeds). This counts, over the study'
 
 Read-only. Prints a table and writes ``--out``.
 
-Run: .venv/bin/python bench/failure_pattern.py studies/calibration-roll.db calibration-diagnostic-roll \
-        calibration-diagnostic-roll-narrow --out docs/results/failure-pattern.json
+Run: .venv/bin/python research/failure_pattern.py studies/calibration-roll.db calibration-diagnostic-roll \
+        calibration-diagnostic-roll-narrow --out research/results/failure-pattern.json
 """
 
 from __future__ import annotations
@@ -88,7 +88,7 @@ def load_models(db: sqlite3.Connection, study: str) -> list[dict[str, float]]:
 
 
 def summarize(models: list[dict[str, float]]) -> dict[str, Any]:
-    """The counts this bench reports, for one study's models."""
+    """The counts this analysis reports, for one study's models."""
     falling = [m for m in models if m[PRONK_FELL] > 0]
     pattern = [m for m in models if robot_pattern(m)]
     bins: dict[str, dict[str, int]] = {}
