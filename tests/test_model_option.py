@@ -35,7 +35,7 @@ def soft(tmp_path: Path) -> Path:
 def soft_db(tmp_path: Path, soft: Path) -> Path:
     """A 3-trial trot study on the fake robot, optimized on the soft model."""
     db = tmp_path / "soft.db"
-    optimize(OptimizeRequest(gait="trot", trials=3, storage=str(db), backend="fake", model=str(soft)))
+    optimize(OptimizeRequest(gait="trot", trials=3, storage=str(db), backend="fake", model=load_model(soft)))
     return db
 
 
@@ -266,16 +266,41 @@ def test_models_lists_the_models(capfd: pytest.CaptureFixture[str]) -> None:
 
 
 @pytest.mark.sim
-def test_a_worker_rebuilds_the_stored_model() -> None:
+def test_a_backend_runs_on_the_model_it_is_handed() -> None:
     from bertctl.robot.factory import make_backend
 
     model = load_model("nominal").with_parameters(DAMPING, description="damped")
-    backend = make_backend("sim", model=model.as_dict(), rigid=True)
+    backend = make_backend("sim", model=model, rigid=True)
     try:
-        assert backend.model == model and backend.model.name == "nominal"
+        assert backend.model is model
         assert backend.actuator.spring_damping_nms_per_rad == 0.03 and backend.actuator.rigid
     finally:
         backend.close()
+
+
+def test_the_model_is_read_once_workers_never_read_its_file(tmp_path: Path, soft: Path) -> None:
+    """Parse once: the model file may go once --model is parsed; two workers still optimize
+    on it, and the study records it."""
+    model = load_model(soft)
+    soft.unlink()
+    db = tmp_path / "gone.db"
+    optimize(OptimizeRequest(gait="trot", trials=4, storage=str(db), backend="fake", n_jobs=2, model=model))
+    stored = study_model(_study(db))
+    assert stored is not None and stored[0] == model and stored[0].name == "soft"
+
+
+def test_a_seed_group_hands_its_workers_the_model_not_its_name(tmp_path: Path, soft: Path) -> None:
+    from bertctl.rl.request import TrainRequest
+    from bertctl.rl.seed_runner import request_from_record, request_record
+
+    model = load_model(soft)
+    record = json.loads(json.dumps(request_record(TrainRequest(model=model))))
+    soft.unlink()  # the worker's request never reads the file
+    assert record["model"] == model.as_dict()
+    again = request_from_record(record)
+    assert again.model == model and again.model.name == "soft"
+    older = request_from_record({**record, "model": "nominal"})  # a group an older bertctl stored
+    assert older.model == load_model("nominal")
 
 
 def test_an_rl_run_records_its_model_and_its_env_runs_on_it() -> None:

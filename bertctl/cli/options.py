@@ -11,11 +11,14 @@ import dataclasses
 import shlex
 import sys
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 from bertctl.errors import ConfigError
+
+if TYPE_CHECKING:
+    from bertctl.core.model import RobotModel
 
 __all__ = [
     "BackendOpt",
@@ -45,6 +48,7 @@ __all__ = [
     "WideOpt",
     "command_line",
     "default_of",
+    "parse_model",
     "parse_stiffness",
 ]
 
@@ -81,10 +85,27 @@ BackendOpt = Annotated[
 ]
 RobotOpt = Annotated[str | None, typer.Option(help="The robot driver's HOST:PORT (with --backend hardware).")]
 TokenOpt = Annotated[str | None, typer.Option(help="Shared token of the robot driver.", envvar="BERTCTL_ROBOT_TOKEN")]
+
+
+def parse_model(raw: str) -> RobotModel:
+    """``--model``: the robot model a name or a ``.toml`` file names, resolved here, once; the
+    library receives the ``RobotModel``.
+
+    Raises:
+        UnknownNameError, ConfigError: no such model, a broken model file.
+    """
+    from bertctl.core.model import resolve_model
+
+    return resolve_model(raw)
+
+
+# a RobotModel or None: typer reads the type at run time, and bertctl.core.model (numpy) loads
+# only where --model is given (``parse_model``)
 ModelOpt = Annotated[
-    str | None,
+    Any,
     typer.Option(
         "--model",
+        parser=parse_model,
         metavar="NAME|FILE.toml",
         help="Robot model: a model under models/ (bertctl models lists them) or a model file; recorded in the "
         "study. Default: nominal, or the model a study was optimized on, which a command on that study must keep.",

@@ -17,7 +17,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from bertctl.cli.options import default_of
 from bertctl.core import load_gait
@@ -34,7 +34,9 @@ from bertctl.optimize import (
 from bertctl.report import ReportRequest, ReportResult, build_report
 from bertctl.rl import TrainRequest, TrainResult, find_run, get_preset, train
 from bertctl.rl.request import DEFAULT_PRESETS
-from bertctl.robot.factory import model_of
+
+if TYPE_CHECKING:
+    from bertctl.core.model import RobotModel
 
 __all__ = ["DEMO", "PipelineRequest", "PipelineResult", "paper_request", "rl_verdict", "run_pipeline"]
 
@@ -66,7 +68,7 @@ class PipelineRequest:
     # core) is ruinous on a shared machine: on 2 cores with other work running, `authors` learned
     # at 1.7 env steps/s with 2 threads and at 30 with 1 (docs/rl.md)
     rl_torch_threads: int | None = 1
-    model: str | None = None  # the robot model of a new study (None: the study's, else the default)
+    model: RobotModel | None = None  # the robot model of a new study (None: the study's, else the default)
 
     def __post_init__(self) -> None:
         if self.rl_steps < 0:
@@ -74,8 +76,6 @@ class PipelineRequest:
         get_preset(self.rl_preset)  # an unknown preset fails before any stage runs
         if self.rl_torch_threads is not None and self.rl_torch_threads < 1:
             raise ConfigError(f"the RL stage's torch threads must be at least 1, got {self.rl_torch_threads}")
-        if self.model is not None:
-            model_of(self.model)  # so does a bad model
 
 
 DEMO = PipelineRequest(

@@ -8,7 +8,6 @@ from typing import TYPE_CHECKING, Any
 
 from bertctl.core.param_set import is_param_file, load_param_set
 from bertctl.errors import ConfigError
-from bertctl.robot.factory import model_of
 
 if TYPE_CHECKING:
     from bertctl.core.model import RobotModel
@@ -101,16 +100,19 @@ def check_run_options(options: dict[str, Any], *, default_seconds: float) -> Non
 
 
 def replay_model(
-    model: str | None, stiffness_nm_per_rad: float | None, rigid: bool, replay: TrialReplay | None
+    model: RobotModel | None, stiffness_nm_per_rad: float | None, rigid: bool, replay: TrialReplay | None
 ) -> tuple[RobotModel, bool]:
     """The robot model ``simulate`` runs on, and whether its joints are rigid: ``--model``'s, else
     the replayed study's, else the default; ``--stiffness`` on top (a replay keeps its study's
     rigid joints unless ``--stiffness`` says otherwise).
 
     Raises:
-        UnknownNameError, ConfigError: no such model, a broken model file, a stiffness out of range.
+        ConfigError: a stiffness out of range.
     """
-    chosen = model_of(model) if model is not None or replay is None else replay.model
+    from bertctl.core.model import load_model
+
+    stored = replay.model if replay is not None else None
+    chosen = model or stored or load_model()
     if stiffness_nm_per_rad is not None:
         chosen = chosen.with_parameters({"stiffness_nm_per_rad": stiffness_nm_per_rad})
     elif replay is not None and not rigid:

@@ -14,15 +14,16 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from bertctl.core.config import GaitConfig, load_gait
 from bertctl.core.cpg import CpgParams
 from bertctl.core.interrupt import deferred_interrupts
+from bertctl.core.model import RobotModel, load_model
 from bertctl.core.push import PushSettings
 from bertctl.errors import ConfigError, StudyError
 from bertctl.hardware.protocol import parse_address
-from bertctl.robot.factory import ModelSpec, check_backend, make_backend, model_of, robot_description
+from bertctl.robot.factory import check_backend, make_backend, robot_description
 from bertctl.study.episodes import (
     HAND_TUNED,
     Candidate,
@@ -45,6 +46,14 @@ from bertctl.study.optuna_study import (
 )
 from bertctl.study.storage import display_url, opened_storage, resolve_storage_url, session_scope
 from bertctl.study.tables import create_tables
+
+if TYPE_CHECKING:
+    import optuna
+    import sqlalchemy as sa
+    from optuna.storages import RDBStorage
+
+    from bertctl.robot.backend import Backend
+    from bertctl.robot.trial import TrialResult
 
 __all__ = [
     "EvaluateRequest",
@@ -70,11 +79,9 @@ class EvaluateRequest:
     token: str | None = None
     command_line: str = ""
     pushes: bool = False  # one lateral push per episode (bertctl.core.push); stored apart, as "<candidate>@push"
-    model: ModelSpec = None  # --model: must be the study's (None: the study's)
+    model: RobotModel | None = None  # --model, resolved by the caller: must be the study's (None: the study's)
 
     def __post_init__(self) -> None:
-        if self.model is not None:
-            model_of(self.model)  # a bad model or file fails before anything is written
         if self.top < 1:
             raise ConfigError(f"--top must be at least 1, got {self.top}")
         if self.episodes < 1:
@@ -118,7 +125,7 @@ class EvaluationSummary:
         }
 
 
-def _candidates(study: Any, gait: GaitConfig, top: int) -> list[Candidate]:
+def _candidates(study: optuna.Study, gait: GaitConfig, top: int) -> list[Candidate]:
     from optuna.trial import TrialState
 
     finished = [
@@ -165,7 +172,7 @@ def evaluate(request: EvaluateRequest, on_episode: Callable[[int, int], None] | 
 
 def _evaluate(
     request: EvaluateRequest,
-    storage: Any,
+    storage: RDBStorage,
     url: str,
     on_episode: Callable[[int, int], None] | None,
     start: float,
@@ -177,7 +184,7 @@ def _evaluate(
     gait = load_gait(gait_name)
     candidates = _candidates(study, gait, request.top)
     # the study's model: the episodes must measure what its trials measured
-    model, rigid = model_for_study(study, model_of(request.model) if request.model is not None else None)
+    model, rigid = model_for_study(study, request.model)
     create_tables(storage.engine)
     reaped = reap_dead_trials(study)
     record_invocation(
@@ -240,13 +247,13 @@ def _evaluate(
 
 
 def _run_episodes(
-    engine: Any,
+    engine: sa.Engine,
     study_name: str,
     gait: GaitConfig,
     candidates: list[Candidate],
     episodes: int,
     top_up: bool,
-    backend: Any,
+    backend: Backend,
     on_episode: Callable[[int, int], None] | None,
     push: PushSettings | None = None,
     robot: dict[str, Any] | None = None,
@@ -254,7 +261,9 @@ def _run_episodes(
     """Run and store ``episodes`` new episodes per candidate (with ``top_up``, only as many as
     it lacks to have ``episodes``); each row is committed as soon as its episode ends, with the
     gait's name and ``robot`` (the robot description, default: the default model's)."""
-    config = json.dumps({"gait": gait.name, "robot": robot if robot is not None else robot_description()})
+    if robot is None:
+        robot = robot_description(load_model())
+    config = json.dumps({"gait": gait.name, "robot": robot})
     todo = {}
     for candidate in candidates:
         with session_scope(engine) as session:
@@ -280,7 +289,9 @@ def _run_episodes(
     return done
 
 
-def _run_episode(gait: GaitConfig, params: CpgParams, backend: Any, seed: int, push: PushSettings | None) -> Any:
+def _run_episode(
+    gait: GaitConfig, params: CpgParams, backend: Backend, seed: int, push: PushSettings | None
+) -> TrialResult:
     """One episode; a hardware fault is no result: the episode runs again (the operator re-arms)."""
     from bertctl.hardware.client import HardwareFault
     from bertctl.robot.trial import run_trial

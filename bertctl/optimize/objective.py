@@ -3,13 +3,18 @@ objective that runs them on a backend and stores every metric on the trial."""
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
 
 from bertctl.core.config import GaitConfig
 from bertctl.errors import ConfigError
 from bertctl.hardware.client import HardwareFault
 from bertctl.hardware.protocol import DriverLostError
 from bertctl.study.optuna_study import FAULT_ATTR, WORKER_ATTR, worker_id
+
+if TYPE_CHECKING:
+    import optuna
+
+    from bertctl.robot.backend import Backend
 
 __all__ = ["MAX_SEED", "SAMPLERS", "Objective", "make_sampler", "sampler_seed", "trial_seed"]
 
@@ -35,7 +40,7 @@ def sampler_seed(seed: int, trials_stored: int, worker: int = 0) -> int:
     return int(np.random.SeedSequence([seed, trials_stored, worker]).generate_state(1)[0])
 
 
-def make_sampler(name: str, seed: int, gait: GaitConfig | None = None) -> Any:
+def make_sampler(name: str, seed: int, gait: GaitConfig | None = None) -> optuna.samplers.BaseSampler:
     """The Optuna sampler called ``name``, seeded (``cmaes`` starts from ``gait``'s hand-tuned
     parameters, so it needs one; ``bertctl calibrate`` uses ``tpe`` and ``random``)."""
     import optuna
@@ -53,10 +58,10 @@ def make_sampler(name: str, seed: int, gait: GaitConfig | None = None) -> Any:
 class Objective:
     """One trial: sample parameters, run them on the backend, store every metric on the trial."""
 
-    def __init__(self, gait: GaitConfig, backend: Any, study_seed: int) -> None:
+    def __init__(self, gait: GaitConfig, backend: Backend, study_seed: int) -> None:
         self.gait, self.backend, self.study_seed = gait, backend, study_seed
 
-    def __call__(self, trial: Any) -> float:
+    def __call__(self, trial: optuna.Trial) -> float:
         from bertctl.robot.trial import run_trial
 
         params = self.gait.search_space.sample(trial)

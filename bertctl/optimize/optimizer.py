@@ -19,11 +19,11 @@ import re
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from bertctl.core.config import GaitConfig, load_gait
 from bertctl.core.interrupt import deferred_interrupts
-from bertctl.core.model import RobotModel
+from bertctl.core.model import RobotModel, load_model
 from bertctl.errors import ConfigError, InterruptError, UnknownNameError
 from bertctl.hardware.protocol import DriverLostError, parse_address
 from bertctl.optimize.objective import MAX_SEED, SAMPLERS, sampler_seed, trial_seed
@@ -34,7 +34,7 @@ from bertctl.optimize.workers import (
     run_worker,
     state_counts,
 )
-from bertctl.robot.factory import BACKENDS, ModelSpec, check_backend, model_of, robot_description
+from bertctl.robot.factory import BACKENDS, check_backend, robot_description
 from bertctl.study.metadata import check_model, provenance, record_invocation, study_model
 from bertctl.study.optuna_study import (
     BASELINE_ATTR,
@@ -44,6 +44,11 @@ from bertctl.study.optuna_study import (
     retry_faulted_trials,
 )
 from bertctl.study.storage import display_url, opened_storage, resolve_storage_url
+
+if TYPE_CHECKING:
+    import optuna
+    from optuna.storages import RDBStorage
+    from optuna.trial import TrialState
 
 __all__ = ["BACKENDS", "SAMPLERS", "OptimizeRequest", "OptimizeSummary", "Progress", "optimize", "trial_seed"]
 
@@ -66,14 +71,14 @@ class OptimizeRequest:
     robot: str | None = None
     token: str | None = None
     command_line: str = ""
-    model: ModelSpec = None  # --model: a name or path (None: the study's, else the default)
+    model: RobotModel | None = None  # --model, resolved by the caller (None: the study's, else the default)
     stiffness_nm_per_rad: float | None = None  # --stiffness K: the model's spring stiffness
     rigid: bool = False  # --stiffness rigid: the no-spring ablation
 
     def __post_init__(self) -> None:
         if self.stiffness_nm_per_rad is not None and self.rigid:
             raise ConfigError("--stiffness takes a stiffness or rigid, not both")
-        self.requested_model()  # a bad model, file or stiffness fails before anything is written
+        self.requested_model()  # a stiffness out of range fails before anything is written
         if self.trials < 1:
             raise ConfigError(f"--trials must be at least 1, got {self.trials}")
         if self.sampler not in SAMPLERS:
@@ -102,11 +107,11 @@ class OptimizeRequest:
         or, without one, on ``base`` (the study's, else the default); None if neither is given.
 
         Raises:
-            UnknownNameError, ConfigError: no such model, a broken file, K out of range.
+            ConfigError: K out of range.
         """
         if self.model is None and self.stiffness_nm_per_rad is None:
             return None
-        model = model_of(self.model) if self.model is not None else (base or model_of(None))
+        model = self.model if self.model is not None else (base or load_model())
         if self.stiffness_nm_per_rad is None:
             return model
         return model.with_parameters({"stiffness_nm_per_rad": self.stiffness_nm_per_rad})
@@ -188,7 +193,7 @@ def optimize(request: OptimizeRequest, on_progress: Callable[[Progress], None] |
             request.backend,
             request.robot,
             request.token,
-            model.as_dict(),  # workers rebuild the model from this, not from its file
+            model,  # the resolved model: workers never read its file again
             rigid,
         )
         interrupted = _run_trials(study, spec, request.n_jobs, _reporter(study, request.trials, on_progress))
@@ -201,8 +206,8 @@ def optimize(request: OptimizeRequest, on_progress: Callable[[Progress], None] |
 
 
 def _prepare_study(
-    storage: Any, request: OptimizeRequest, gait: GaitConfig
-) -> tuple[Any, dict[Any, int], list[int], tuple[RobotModel, bool]]:
+    storage: RDBStorage, request: OptimizeRequest, gait: GaitConfig
+) -> tuple[optuna.Study, dict[TrialState, int], list[int], tuple[RobotModel, bool]]:
     """The study, created or loaded, with this command recorded, dead workers' trials reaped
     and the baseline queued; returns it, its trial counts by state, the reaped trials, and
     the robot model (with its rigid flag) its trials run on.
@@ -232,7 +237,7 @@ def _prepare_study(
     return study, state_counts(study), reaped, (model, rigid)
 
 
-def _study_robot(study: Any, request: OptimizeRequest) -> tuple[RobotModel, bool]:
+def _study_robot(study: optuna.Study, request: OptimizeRequest) -> tuple[RobotModel, bool]:
     """The model a new study is optimized on (``--model``, ``--stiffness``; the default), or the
     one a resumed study was, which ``--model`` and ``--stiffness`` must then name again.
 
@@ -241,13 +246,13 @@ def _study_robot(study: Any, request: OptimizeRequest) -> tuple[RobotModel, bool
     """
     stored = study_model(study)
     if stored is None:
-        return request.requested_model() or model_of(None), request.rigid
+        return request.requested_model() or load_model(), request.rigid
     where = f"study {study.study_name} was optimized"
     check_model(where, stored, request.requested_model(stored[0]), request.requested_rigid)
     return stored
 
 
-def _run_trials(study: Any, spec: WorkerSpec, n_jobs: int, report: Callable[[Any], None]) -> bool:
+def _run_trials(study: optuna.Study, spec: WorkerSpec, n_jobs: int, report: Callable[[optuna.Study], None]) -> bool:
     """Run the study's trials here or in ``n_jobs`` workers; returns whether Ctrl-C or SIGTERM
     stopped them.
 
@@ -275,7 +280,7 @@ def _run_trials(study: Any, spec: WorkerSpec, n_jobs: int, report: Callable[[Any
     return False
 
 
-def _enqueue_baseline(study: Any, gait: GaitConfig) -> None:
+def _enqueue_baseline(study: optuna.Study, gait: GaitConfig) -> None:
     """Enqueue the hand-tuned parameters unless a baseline trial is finished, running or queued."""
     from optuna.trial import TrialState
 
@@ -285,8 +290,10 @@ def _enqueue_baseline(study: Any, gait: GaitConfig) -> None:
     study.enqueue_trial(gait.search_space.searched_values(gait.hand_tuned), user_attrs={BASELINE_ATTR: True})
 
 
-def _reporter(study: Any, target: int, on_progress: Callable[[Progress], None] | None) -> Callable[[Any], None]:
-    def report(current: Any) -> None:
+def _reporter(
+    study: optuna.Study, target: int, on_progress: Callable[[Progress], None] | None
+) -> Callable[[optuna.Study], None]:
+    def report(current: optuna.Study) -> None:
         if on_progress is None:
             return
         from optuna.trial import TrialState
@@ -306,11 +313,11 @@ def _reporter(study: Any, target: int, on_progress: Callable[[Progress], None] |
 
 
 def _summary(
-    study: Any,
+    study: optuna.Study,
     request: OptimizeRequest,
     url: str,
     gait: GaitConfig,
-    before: dict[Any, int],
+    before: dict[TrialState, int],
     reaped: list[int],
     interrupted: bool,
     wall_s: float,

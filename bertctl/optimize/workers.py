@@ -15,10 +15,11 @@ import dataclasses
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING
 
 from bertctl.core.config import load_gait
 from bertctl.core.interrupt import deferred_interrupts
+from bertctl.core.model import RobotModel
 from bertctl.errors import SimulationError
 from bertctl.hardware.client import HardwareFault
 from bertctl.optimize.objective import Objective, make_sampler, sampler_seed
@@ -27,6 +28,10 @@ from bertctl.study import trial_workers
 from bertctl.study.optuna_study import FAULT_ATTR, retry_faulted_trials
 from bertctl.study.storage import opened_storage
 from bertctl.study.trial_workers import state_counts
+
+if TYPE_CHECKING:
+    import optuna
+    from optuna.trial import FrozenTrial, TrialState
 
 __all__ = [
     "MAX_CONSECUTIVE_FAULTS",
@@ -56,18 +61,18 @@ class WorkerSpec:
     backend: str = "sim"
     robot: str | None = None
     token: str | None = None
-    model: dict[str, Any] | None = None  # the robot model as the study stores it (None: the default)
+    model: RobotModel | None = None  # the resolved robot model (pickled to spawned workers; None: the default)
     rigid: bool = False
 
 
-def complete_count(counts: dict[Any, int]) -> int:
+def complete_count(counts: dict[TrialState, int]) -> int:
     """Trials that count towards ``--trials``: the complete ones (a failed trial runs again)."""
     from optuna.trial import TrialState
 
     return counts[TrialState.COMPLETE]
 
 
-def run_worker(spec: WorkerSpec, on_trial: Callable[[Any], None] | None = None) -> int:
+def run_worker(spec: WorkerSpec, on_trial: Callable[[optuna.Study], None] | None = None) -> int:
     """Run trials until the study holds ``spec.target`` finished ones; returns how many it ran."""
     import optuna
 
@@ -83,14 +88,16 @@ def run_worker(spec: WorkerSpec, on_trial: Callable[[Any], None] | None = None) 
             backend.close()
 
 
-def _run_until(study: Any, objective: Objective, target: int, on_trial: Callable[[Any], None] | None) -> int:
+def _run_until(
+    study: optuna.Study, objective: Objective, target: int, on_trial: Callable[[optuna.Study], None] | None
+) -> int:
     from optuna.trial import TrialState
 
     # A trial failed by a hardware fault is queued again at once (it runs before any new one);
     # a robot that faults trial after trial stops the run instead of burning the budget.
     faults: list[str] = []
 
-    def after_trial(study: Any, trial: Any) -> None:
+    def after_trial(study: optuna.Study, trial: FrozenTrial) -> None:
         fault = trial.user_attrs.get(FAULT_ATTR) if trial.state == TrialState.FAIL else None
         faults[:] = [*faults, fault] if fault else []
         retry_faulted_trials(study)
@@ -121,12 +128,12 @@ def worker_main(spec: WorkerSpec) -> None:
         sys.exit(130)
 
 
-def drain_waiting(spec: WorkerSpec, report: Callable[[Any], None]) -> None:
+def drain_waiting(spec: WorkerSpec, report: Callable[[optuna.Study], None]) -> None:
     """Run the queued trials (the baseline, retries of dead workers' trials) in this process."""
     trial_workers.drain_waiting(spec, run_worker, complete_count, report)
 
 
-def run_parallel(spec: WorkerSpec, n_jobs: int, report: Callable[[Any], None]) -> None:
+def run_parallel(spec: WorkerSpec, n_jobs: int, report: Callable[[optuna.Study], None]) -> None:
     """Spawn ``n_jobs`` workers (each with its own PyBullet client and sampler seed) and poll the study.
 
     Raises:

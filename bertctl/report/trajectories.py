@@ -20,8 +20,8 @@ import numpy as np
 from bertctl import __version__
 from bertctl.core.config import GaitConfig
 from bertctl.core.cpg import CpgParams
+from bertctl.core.model import RobotModel
 from bertctl.errors import DuplicateKeyError
-from bertctl.robot.factory import ModelSpec
 from bertctl.study.storage import session_scope
 
 __all__ = ["record_trajectory", "trajectory_of"]
@@ -49,14 +49,14 @@ def trajectory_of(
 
 
 def record_trajectory(
-    gait: GaitConfig, params: CpgParams, seed: int, model: ModelSpec = None, *, rigid: bool = False
+    gait: GaitConfig, params: CpgParams, seed: int, model: RobotModel | None = None, *, rigid: bool = False
 ) -> bytes:
     """Simulate one episode of ``params`` with ``seed`` on ``model`` (rigid joints with ``rigid``;
     a study's: ``bertctl.study.metadata.model_for_study``; None: the default model) and return
     its recorded ``.npz`` bytes.
 
     Raises:
-        UnknownNameError, ConfigError: a bad model.
+        ConfigError: a model the physics step cannot hold.
         SimulationError: the simulation diverged.
     """
     from bertctl.robot.factory import sim_backend

@@ -47,7 +47,7 @@ from bertctl.core.gait_generator import (
     ScratchGenerator,
 )
 from bertctl.core.kinematics import LegGeometry
-from bertctl.core.model import RobotModel
+from bertctl.core.model import RobotModel, resolve_model
 from bertctl.core.noise import NoiseSettings
 from bertctl.core.push import PushSettings
 from bertctl.core.rewards import balance_task_reward, pronk_reward, speed_task_reward, trot_step_reward
@@ -65,7 +65,7 @@ from bertctl.rl.request import (
     default_symmetry,
 )
 from bertctl.robot.backend import supports_render
-from bertctl.robot.factory import model_of, sim_backend
+from bertctl.robot.factory import sim_backend
 from bertctl.robot.rollout import Rollout
 from bertctl.robot.trial import TrialResult, TrialSettings, measure_trial
 
@@ -194,7 +194,8 @@ class ResidualCpgEnv(gym.Env):
         self.noise = noise if noise is not None else NoiseSettings()
         self.settings = settings or TrialSettings()
         self._backend_factory = backend_factory
-        self.model = model_of(model)  # a bad model fails here, not at the first reset
+        # gym.make's boundary: a name or a file becomes the model here, not at the first reset
+        self.model = resolve_model(model)
         self.rigid = rigid
         self._generator_factory = generator_factory or (self._cpg_generator if cpg else ScratchGenerator)
         self.backend: Any = None

@@ -30,7 +30,6 @@ from bertctl.core.noise import NoiseSettings
 from bertctl.core.push import PushSettings
 from bertctl.errors import ConfigError
 from bertctl.rl.request import ACTION_REPEAT, EVAL_ACTION_REPEAT, REWARD, default_symmetry
-from bertctl.robot.factory import model_of
 from bertctl.robot.rollout import TrialSettings
 from bertctl.study.tables import RlRun
 
@@ -85,7 +84,7 @@ def env_spec(
         "noise": asdict(NoiseSettings()),
         "settings": asdict(TrialSettings()),
         "push": asdict(PushSettings()) if pushes else None,
-        "model": (model or model_of(None)).as_dict(),
+        "model": (model if model is not None else load_model()).as_dict(),
         "rigid": rigid,
         "symmetry": symmetry,
         "action_repeat": action_repeat,

@@ -6,12 +6,15 @@ Its field defaults are the training defaults, stated once: the CLI's options rea
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from bertctl.core.param_set import is_param_file
 from bertctl.errors import ConfigError
 from bertctl.rl.learners import DEFAULT_LEARNER, get_learner
 from bertctl.rl.presets import get_preset
-from bertctl.robot.factory import ModelSpec, model_of
+
+if TYPE_CHECKING:
+    from bertctl.core.model import RobotModel
 
 __all__ = [
     "ACTION_REPEAT",
@@ -94,8 +97,8 @@ class TrainRequest:
         keep_replay_buffer: keep the replay buffer file once the run has finished (by default it
             is deleted after the final evaluation; an interrupted run always keeps its own, which
             its resume needs).
-        model: the robot model (a name or a model file): a run trains on its study's model, so
-            this must be that one (None: the study's; a resumed run keeps its own).
+        model: the robot model, resolved by the caller (``--model``): a run trains on its
+            study's model, so this must be that one (None: the study's; a resumed run keeps its own).
     """
 
     kind: str = "residual"
@@ -117,7 +120,7 @@ class TrainRequest:
     learner: str = DEFAULT_LEARNER
     keep_replay_buffer: bool = False
     command_line: str = ""
-    model: ModelSpec = None
+    model: RobotModel | None = None
 
     def __post_init__(self) -> None:
         get_learner(self.learner)  # an unknown learner: one line, exit 2
@@ -143,8 +146,6 @@ class TrainRequest:
                 f"--cpg must be best, hand-tuned or a trial number (or a parameter file FILE.toml), got {self.cpg!r}"
             )
         get_preset(self.preset_name)
-        if self.model is not None:
-            model_of(self.model)  # a bad model or file fails before anything is written
 
     @property
     def preset_name(self) -> str:

@@ -20,7 +20,7 @@ import sqlalchemy as sa
 from bertctl import __version__
 from bertctl.core.config import GaitConfig, load_gait
 from bertctl.core.cpg import CpgParams
-from bertctl.core.model import LEGACY_MODEL, RobotModel
+from bertctl.core.model import LEGACY_MODEL, RobotModel, load_model
 from bertctl.core.param_set import is_param_file, load_param_set
 from bertctl.core.push import PushSettings
 from bertctl.errors import ConfigError, StudyError
@@ -28,7 +28,6 @@ from bertctl.rl.env_spec import env_kwargs, env_spec, env_spec_of
 from bertctl.rl.presets import RlPreset, get_preset
 from bertctl.rl.request import TrainRequest
 from bertctl.rl.runs import RlRun, create_run
-from bertctl.robot.factory import model_of
 from bertctl.study.tables import LABEL_CPG_RL_HAND_TUNED, LABEL_CPG_RL_OPTIMIZED, LABEL_RL_SCRATCH
 
 __all__ = ["check_run_model", "cpg_choice", "new_run", "run_config", "run_model", "study_for", "versions"]
@@ -118,7 +117,7 @@ def new_run(engine: sa.Engine, url: str, request: TrainRequest, study: Any) -> i
     from bertctl.study.optuna_study import GAIT_ATTR
 
     gait = load_gait(study.user_attrs[GAIT_ATTR])
-    robot = model_for_study(study, model_of(request.model) if request.model is not None else None)
+    robot = model_for_study(study, request.model)
     cpg: CpgParams | None = None
     candidate, trial_number, label = None, None, LABEL_RL_SCRATCH
     if request.kind == "residual":
@@ -143,7 +142,7 @@ def run_model(run: RlRun) -> tuple[RobotModel, bool]:
     """The robot model a run trains on, from its env spec (a run stored before bertctl stored
     models: ``nominal``), and whether its joints are rigid."""
     kwargs = env_kwargs(env_spec_of(run)["kwargs"])
-    return kwargs["model"] or model_of(LEGACY_MODEL), kwargs["rigid"]
+    return kwargs["model"] or load_model(LEGACY_MODEL), kwargs["rigid"]
 
 
 def check_run_model(run: RlRun, requested: RobotModel | None) -> None:
@@ -180,7 +179,7 @@ def run_config(
     from bertctl.robot.factory import robot_description
 
     candidate, cpg, trial_number = cpg_chosen
-    model, rigid = robot or (model_of(None), False)
+    model, rigid = robot or (load_model(), False)
 
     env = env_spec(
         gait=gait,

@@ -26,9 +26,9 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
+from bertctl.core.model import model_from_dict, resolve_model
 from bertctl.errors import ConfigError
 from bertctl.rl.request import TrainRequest
 
@@ -39,6 +39,7 @@ __all__ = [
     "SeedGroupResult",
     "SeedJob",
     "SeedOutcome",
+    "request_from_record",
     "request_record",
     "run_seed_jobs",
 ]
@@ -52,18 +53,26 @@ SeedEvent = Callable[[int, dict[str, Any]], None]
 
 
 def request_record(request: TrainRequest) -> dict[str, Any]:
-    """The request's fields as JSON-able data (what a worker gets, and a seed group keeps).
+    """The request's fields as JSON-able data (what a worker gets, and a seed group keeps), the
+    robot model in its stored form (``RobotModel.as_dict``): a worker never reads its file."""
+    fields = dataclasses.asdict(request)
+    fields["model"] = request.model.as_dict() if request.model is not None else None
+    return fields
+
+
+def request_from_record(fields: dict[str, Any]) -> TrainRequest:
+    """The request ``request_record`` made ``fields`` of. A seed group of an older bertctl kept
+    the model's name or file (a string), read as it was then.
 
     Raises:
-        ConfigError: a robot model given as an object rather than a name or a file.
+        ConfigError, UnknownNameError: a field ``TrainRequest`` refuses, a broken stored model.
     """
-    fields = dataclasses.asdict(request)
     model = fields.get("model")
-    if isinstance(model, Path):
-        fields["model"] = str(model)
-    elif model is not None and not isinstance(model, str):
-        raise ConfigError("several seeds need the robot model as a name or a model file")
-    return fields
+    if isinstance(model, dict):
+        model = model_from_dict(model)
+    elif model is not None:
+        model = resolve_model(str(model))
+    return TrainRequest(**{**fields, "model": model})
 
 
 @dataclass(frozen=True)

@@ -42,12 +42,12 @@ def _train(emit: Any) -> int:
     from bertctl.errors import BertctlError
 
     try:
-        from bertctl.rl.request import TrainRequest
         from bertctl.rl.runs import seed_group
+        from bertctl.rl.seed_runner import request_from_record
         from bertctl.rl.training import train
 
         job = json.loads(sys.stdin.read())
-        request = TrainRequest(**job["request"])
+        request = request_from_record(job["request"])
         with seed_group(job["group"]):
             result = train(
                 request,

@@ -24,7 +24,15 @@ from collections.abc import Sequence
 from bertctl.errors import ConfigError, StudyError
 from bertctl.rl.request import TrainRequest
 from bertctl.rl.runs import SEED_GROUP_KEY, RlRun, opened_run_storage, reap_dead_runs, run_group, runs_of
-from bertctl.rl.seed_runner import SeedEvent, SeedGroupResult, SeedJob, SeedOutcome, request_record, run_seed_jobs
+from bertctl.rl.seed_runner import (
+    SeedEvent,
+    SeedGroupResult,
+    SeedJob,
+    SeedOutcome,
+    request_from_record,
+    request_record,
+    run_seed_jobs,
+)
 from bertctl.study.storage import resolve_storage_url, session_scope
 
 __all__ = [
@@ -196,7 +204,7 @@ def resume_jobs(
         if run is None or (run.status == "interrupted" and not _has_checkpoint(run)):
             if run is not None:
                 notes.append(f"seed {seed}: {run.name} stopped before its first checkpoint; it starts again")
-            jobs.append(SeedJob(seed, TrainRequest(**{**stored, "seed": seed}), record))
+            jobs.append(SeedJob(seed, request_from_record({**stored, "seed": seed}), record))
         elif run.status == "interrupted":
             jobs.append(SeedJob(seed, dataclasses.replace(request, resume=run.id, seed=seed), record, run.id))
         elif run.status == "running":

@@ -47,7 +47,6 @@ from bertctl.rl.runs import (
     reap_dead_runs,
 )
 from bertctl.rl.tracker import Tracker, beating, stop_on_signals
-from bertctl.robot.factory import model_of
 from bertctl.study.storage import display_url, resolve_storage_url, session_scope
 
 # KINDS, MAX_STEPS, TrainRequest (bertctl.rl.request), RunEvaluation, evaluate_run,
@@ -157,7 +156,7 @@ def _run_to_train(storage: Any, url: str, request: TrainRequest) -> RlRun:
             with session_scope(storage.engine) as session:
                 run = get_run(session, request.resume)
                 session.expunge(run)
-            check_run_model(run, model_of(request.model))
+            check_run_model(run, request.model)
         return claim_for_resume(storage.engine, request.resume)
     study = study_for(storage, request)
     return fetch_run(storage.engine, new_run(storage.engine, url, request, study))

@@ -9,35 +9,33 @@ The simulated robot is a robot model (``bertctl.core.model``, ``--model``) and, 
 no-spring ablation, ``rigid`` joints (``ActuatorParams.rigid``); ``robot_description`` records
 both in a study's provenance. The fake backend and the hardware ignore the model (the real robot
 is what it is); the study still records the one it was asked for.
+
+Every function here takes the robot model as a ``RobotModel``: a name or a file becomes one
+where it enters (``bertctl.core.model.resolve_model``, called by the CLI's ``--model``), and
+travels as that object; nothing here reads a model file again. ``None`` is the default model,
+for callers (tests, benches) that have none.
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict
-from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from bertctl.core.model import RobotModel, model_from_dict, resolve_model
+from bertctl.core.model import RobotModel, load_model
 from bertctl.errors import ConfigError, UnknownNameError
 
-__all__ = ["BACKENDS", "ModelSpec", "check_backend", "make_backend", "model_of", "robot_description", "sim_backend"]
+if TYPE_CHECKING:
+    from bertctl.robot.backend import Backend
+    from bertctl.robot.pybullet_sim import PyBulletSim, SimSettings
+
+__all__ = ["BACKENDS", "check_backend", "make_backend", "robot_description", "sim_backend"]
 
 BACKENDS: tuple[str, ...] = ("sim", "hardware", "fake")
-# A robot model as requests carry it: a RobotModel, a name or a path (None: the default), or
-# the JSON form a study or a run stored (``RobotModel.as_dict``).
-ModelSpec = RobotModel | str | Path | dict[str, Any] | None
 
 
-def model_of(model: ModelSpec) -> RobotModel:
-    """The robot model ``model`` names: as given, loaded by name or path (None: the default), or
-    rebuilt from its stored form (never read from the file again).
-
-    Raises:
-        UnknownNameError, ConfigError: no such model, a broken model file or stored form.
-    """
-    if isinstance(model, dict):
-        return model_from_dict(model)
-    return resolve_model(model)
+def _or_default(model: RobotModel | None) -> RobotModel:
+    """``model``, or the default model where there is none."""
+    return model if model is not None else load_model()
 
 
 def check_backend(kind: str, robot: str | None) -> None:
@@ -52,17 +50,19 @@ def check_backend(kind: str, robot: str | None) -> None:
         raise ConfigError("--backend hardware needs --robot HOST:PORT")
 
 
-def sim_backend(model: ModelSpec = None, *, rigid: bool = False, settings: Any = None) -> Any:
-    """A ``PyBulletSim`` of ``model`` (rigid joints with ``rigid``), with ``settings`` (``SimSettings``).
+def sim_backend(
+    model: RobotModel | None = None, *, rigid: bool = False, settings: SimSettings | None = None
+) -> PyBulletSim:
+    """A ``PyBulletSim`` of ``model`` (None: the default; rigid joints with ``rigid``), with ``settings``.
 
     Raises:
-        UnknownNameError, ConfigError: see ``model_of``; a model the physics step cannot hold.
+        ConfigError: a model the physics step cannot hold.
         ModelError: the URDF is missing or broken.
     """
     from bertctl.core.actuator import ActuatorParams
     from bertctl.robot.pybullet_sim import PyBulletSim
 
-    resolved = model_of(model)
+    resolved = _or_default(model)
     return PyBulletSim(settings, ActuatorParams.from_model(resolved, rigid=rigid), model=resolved)
 
 
@@ -70,19 +70,19 @@ def make_backend(
     kind: str = "sim",
     robot: str | None = None,
     token: str | None = None,
-    model: ModelSpec = None,
+    model: RobotModel | None = None,
     *,
     rigid: bool = False,
-) -> Any:
-    """The backend trials run on: the PyBullet model of ``model`` (rigid joints with ``rigid``),
-    a robot driver at ``robot``, or the fake robot (a worker process builds its own from the
-    same ``kind`` and model). The fake robot and the hardware ignore the model.
+) -> Backend:
+    """The backend trials run on: the PyBullet model of ``model`` (None: the default; rigid
+    joints with ``rigid``), a robot driver at ``robot``, or the fake robot (a worker process
+    builds its own from the same ``kind`` and model). The fake robot and the hardware ignore
+    the model.
 
     Raises:
-        UnknownNameError, ConfigError: see ``check_backend`` and ``model_of``.
+        UnknownNameError, ConfigError: see ``check_backend``; a model the physics step cannot hold.
     """
     check_backend(kind, robot)
-    resolved = model_of(model)  # a bad model is bad input on every backend
     if kind == "hardware":
         from bertctl.hardware.client import HardwareBackend
 
@@ -91,10 +91,10 @@ def make_backend(
         from bertctl.robot.fake_backend import FakeBackend
 
         return FakeBackend()
-    return sim_backend(resolved, rigid=rigid)
+    return sim_backend(model, rigid=rigid)
 
 
-def robot_description(model: ModelSpec = None, *, rigid: bool = False) -> dict[str, Any]:
+def robot_description(model: RobotModel, *, rigid: bool = False) -> dict[str, Any]:
     """The robot model and trial rules a study runs with (stored for provenance): the model's
     parameters (``model``), the actuator they make (``actuator``, with ``rigid``), the leg
     geometry, CPG, simulation, noise and trial settings."""
@@ -104,13 +104,12 @@ def robot_description(model: ModelSpec = None, *, rigid: bool = False) -> dict[s
     from bertctl.robot.pybullet_sim import SimSettings
     from bertctl.robot.trial import TrialSettings
 
-    resolved = model_of(model)
     sim = asdict(SimSettings())
     sim["urdf_path"] = str(sim["urdf_path"])
     return {
-        "model": resolved.as_dict(),
-        "actuator": asdict(ActuatorParams.from_model(resolved, rigid=rigid)),
-        "geometry": asdict(resolved.geometry()),
+        "model": model.as_dict(),
+        "actuator": asdict(ActuatorParams.from_model(model, rigid=rigid)),
+        "geometry": asdict(model.geometry()),
         "cpg": asdict(CpgSettings()),
         "simulation": sim,
         "noise": asdict(NoiseSettings()),

@@ -11,10 +11,11 @@ from typing import Any
 
 from bertctl.core.config import load_gait
 from bertctl.core.cpg import CpgParams, CpgSettings
+from bertctl.core.model import RobotModel, load_model
 from bertctl.core.noise import NoiseSettings
 from bertctl.core.param_set import resolve_params
 from bertctl.errors import ConfigError
-from bertctl.robot.factory import ModelSpec, model_of, sim_backend
+from bertctl.robot.factory import sim_backend
 from bertctl.robot.rollout import Rollout
 from bertctl.robot.trial import TrialResult, TrialSettings, run_trial
 
@@ -27,8 +28,8 @@ class SimulationRequest:
     gait's study file (``hand-tuned``, the default, or ``paper-optimized``...) or a parameter set
     file (``.toml``, ``bertctl export``'s); ``overrides`` replaces some of them by name; ``video``
     films the trial into an ``.mp4`` or ``.gif`` file; ``gui`` shows it in PyBullet's window
-    (needs a display). ``model`` is the robot model (a name, a ``.toml`` path, a stored model's
-    ``as_dict`` or a ``RobotModel``; None: the default); ``stiffness_nm_per_rad`` replaces its
+    (needs a display). ``model`` is the robot model, resolved by the caller (``--model``:
+    ``bertctl.core.model.resolve_model``; None: the default); ``stiffness_nm_per_rad`` replaces its
     spring stiffness, ``rigid`` replaces the springs by rigid joints."""
 
     gait: str
@@ -39,7 +40,7 @@ class SimulationRequest:
     deterministic: bool = False
     stiffness_nm_per_rad: float | None = None
     rigid: bool = False
-    model: ModelSpec = None
+    model: RobotModel | None = None
     urdf_path: Path | None = None
     record: bool = False
     video: Path | None = None
@@ -53,8 +54,7 @@ def simulate_trial(request: SimulationRequest) -> TrialResult:
         ConfigError: unknown gait, parameter or parameter set, a parameter set file that is
             missing, broken or another gait's, value out of range, bad duration, a video
             suffix other than .mp4/.gif or a video that cannot be written, no display for
-            ``gui``, a broken model file or a model parameter out of range.
-        UnknownNameError: no such model.
+            ``gui``, a stiffness out of range.
         ModelError: the URDF is missing or broken.
     """
     from bertctl.robot.pybullet_sim import SimSettings
@@ -70,7 +70,7 @@ def simulate_trial(request: SimulationRequest) -> TrialResult:
         from bertctl.robot.video import video_suffix
 
         video_suffix(request.video)  # before the robot is built
-    model = model_of(request.model)
+    model = request.model if request.model is not None else load_model()
     if request.stiffness_nm_per_rad is not None:
         model = model.with_parameters({"stiffness_nm_per_rad": request.stiffness_nm_per_rad})
     sim_settings = SimSettings(gui=request.gui)

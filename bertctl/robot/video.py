@@ -24,12 +24,13 @@ from PIL import Image, ImageDraw, ImageFont
 from bertctl.core.config import GaitConfig
 from bertctl.core.cpg import CpgParams, CpgSettings
 from bertctl.core.metrics import forward_speed_mps
+from bertctl.core.model import RobotModel
 from bertctl.core.noise import NoiseSettings
 from bertctl.core.push import PushSettings
 from bertctl.core.sensors import TrackingSample
 from bertctl.errors import ConfigError
 from bertctl.robot.backend import Backend, supports_render
-from bertctl.robot.factory import ModelSpec, sim_backend
+from bertctl.robot.factory import sim_backend
 from bertctl.robot.rollout import Rollout, TrialSettings
 from bertctl.robot.trial import TrialResult, run_trial
 from bertctl.robot.viewer import CameraSettings
@@ -116,7 +117,7 @@ def record_video(
     record: bool = False,
     push: PushSettings | None = None,
     video: VideoSettings | None = None,
-    model: ModelSpec = None,
+    model: RobotModel | None = None,
     rigid: bool = False,
 ) -> VideoResult:
     """Run one trial as ``run_trial`` does and film it into ``path`` (``.mp4`` or ``.gif``).
@@ -129,8 +130,8 @@ def record_video(
         backend: where the trial runs; it must render (a ``RenderableBackend``). Default: a
             headless ``PyBulletSim`` of ``model``, closed afterwards (a backend handed in stays open).
         video: frame rate, camera, overlay.
-        model, rigid: the robot model of the default backend (``bertctl.robot.factory.model_of``;
-            None: the default model) and whether its joints are rigid.
+        model, rigid: the robot model of the default backend (None: the default model) and
+            whether its joints are rigid.
 
     Raises:
         ConfigError: a suffix other than .mp4/.gif, a backend that cannot render, the file

@@ -26,11 +26,12 @@ from typing import Any
 import numpy as np
 
 from bertctl import __version__
+from bertctl.core.model import RobotModel
 from bertctl.errors import ConfigError
 from bertctl.hardware.frames import CLIENT_FRAMES, FrameError, check_frame
 from bertctl.hardware.protocol import FAULTS, PROTOCOL_VERSION, excerpt, is_loopback
 from bertctl.hardware.safety import BERT_LIMITS, SafetyLimits, UnsafeCommandError, clamp_targets, commanded_velocity
-from bertctl.robot.factory import ModelSpec, model_of, sim_backend
+from bertctl.robot.factory import sim_backend
 from bertctl.testing.stub_server import RefusedRequestError, SessionServer
 
 __all__ = ["DriverStub", "StubSettings", "parse_injection", "stub_limits"]
@@ -61,10 +62,9 @@ class StubSettings:
     injections: tuple[tuple[str, int], ...] = field(default_factory=tuple)
     hello_deadline_s: float = 2.0
     idle_timeout_s: float = 30.0
-    model: ModelSpec = None
+    model: RobotModel | None = None  # resolved by the caller (None: the default)
 
     def __post_init__(self) -> None:
-        model_of(self.model)  # a bad model fails before the port is taken
         if not is_loopback(self.host):
             if not self.allow_remote:
                 raise ConfigError(f"refusing to listen on {self.host}: not loopback (pass --allow-remote and --token)")
