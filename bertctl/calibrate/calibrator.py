@@ -21,7 +21,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from bertctl.calibrate.objective import FAILURE_ATTR, FEATURE_PREFIX, MODEL_ATTR, base_result, base_values
 from bertctl.calibrate.results import (
@@ -42,6 +42,10 @@ from bertctl.robot.factory import robot_description
 from bertctl.study.metadata import record_invocation, study_config
 from bertctl.study.optuna_study import BASELINE_ATTR, check_study_name, reap_dead_trials
 from bertctl.study.storage import display_url, opened_storage, resolve_storage_url
+
+if TYPE_CHECKING:
+    import optuna
+    from optuna.storages import RDBStorage
 
 __all__ = ["METRIC_NAME", "CalibrateRequest", "CalibrationProgress", "calibrate", "export_model"]
 
@@ -190,7 +194,7 @@ def export_model(request: CalibrateRequest) -> CalibrationSummary:
 
 
 def _prepare_study(
-    storage: Any, request: CalibrateRequest, targets: CalibrationTargets, base: RobotModel
+    storage: RDBStorage, request: CalibrateRequest, targets: CalibrationTargets, base: RobotModel
 ) -> tuple[Any, int, list[int]]:
     """The study, created (minimising) or, with ``resume``, loaded and checked; returns it, the
     trials' seed and the trials of dead workers reaped.
@@ -232,7 +236,7 @@ def _prepare_study(
     return study, seed, []
 
 
-def _half_made(study: Any) -> bool:
+def _half_made(study: optuna.Study) -> bool:
     """A minimising study without trials or a configuration: what a crash right after
     ``create_study`` leaves (it could be neither resumed nor made again)."""
     import optuna
@@ -240,7 +244,9 @@ def _half_made(study: Any) -> bool:
     return study.direction == optuna.study.StudyDirection.MINIMIZE and not study.trials and not study_config(study)
 
 
-def _check_resumable(study: Any, request: CalibrateRequest, targets: CalibrationTargets, base: RobotModel) -> int:
+def _check_resumable(
+    study: optuna.Study, request: CalibrateRequest, targets: CalibrationTargets, base: RobotModel
+) -> int:
     config = calibration_config(study)
     name = study.study_name
     if config.get("targets_file") != targets.text:
@@ -266,7 +272,7 @@ def _details(request: CalibrateRequest, seed: int) -> dict[str, Any]:
     }
 
 
-def _set_metric_name(study: Any) -> None:
+def _set_metric_name(study: optuna.Study) -> None:
     import warnings
 
     import optuna
@@ -276,7 +282,7 @@ def _set_metric_name(study: Any) -> None:
         study.set_metric_names([METRIC_NAME])
 
 
-def _add_base_trial(study: Any, targets: CalibrationTargets, base: RobotModel, result: dict[str, Any]) -> None:
+def _add_base_trial(study: optuna.Study, targets: CalibrationTargets, base: RobotModel, result: dict[str, Any]) -> None:
     """The base model as the study's first trial, already scored (``result``): TPE starts from
     it and every later trial is compared with it. Left out where the base model lies outside
     the search ranges."""
@@ -304,7 +310,7 @@ def _add_base_trial(study: Any, targets: CalibrationTargets, base: RobotModel, r
 def _reporter(
     target: int, base_error: float | None, on_progress: Callable[[CalibrationProgress], None] | None
 ) -> Callable[[Any], None]:
-    def report(study: Any) -> None:
+    def report(study: optuna.Study) -> None:
         if on_progress is None:
             return
         best = best_trial(study)

@@ -18,7 +18,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 from bertctl.core.calibration_targets import CalibrationTargets, Run
 from bertctl.core.config import GaitConfig, load_gait
@@ -28,6 +28,11 @@ from bertctl.core.noise import NoiseSettings
 from bertctl.errors import ConfigError, ModelError, SimulationError
 from bertctl.optimize.objective import trial_seed
 from bertctl.study.optuna_study import WORKER_ATTR, worker_id
+
+if TYPE_CHECKING:
+    import optuna
+
+    from bertctl.robot.backend import Backend
 
 __all__ = [
     "FAILURE_ATTR",
@@ -92,7 +97,7 @@ def run_seeds(run: Run, targets: CalibrationTargets, study_seed: int) -> list[in
 
 def simulate_features(
     targets: CalibrationTargets,
-    backend: Any,
+    backend: Backend,
     study_seed: int,
     gaits: Callable[[str], GaitConfig] = load_gait,
 ) -> Simulated:
@@ -163,7 +168,7 @@ class CalibrationObjective:
             self._gaits[name] = load_gait(name)
         return self._gaits[name]
 
-    def __call__(self, trial: Any) -> float:
+    def __call__(self, trial: optuna.Trial) -> float:
         import optuna
 
         sampled = sample_parameters(trial, self.targets)

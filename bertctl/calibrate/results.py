@@ -12,12 +12,16 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from bertctl.calibrate.objective import FAILURE_ATTR, FEATURE_PREFIX, MODEL_ATTR
 from bertctl.core.model import RobotModel, model_from_dict, write_model
 from bertctl.errors import StudyError
 from bertctl.study.metadata import study_config
+
+if TYPE_CHECKING:
+    import optuna
+    from optuna.trial import FrozenTrial
 
 __all__ = [
     "CALIBRATION_ATTR",
@@ -72,7 +76,7 @@ class CalibrationSummary:
         return asdict(self)
 
 
-def calibration_config(study: Any) -> dict[str, Any]:
+def calibration_config(study: optuna.Study) -> dict[str, Any]:
     """The study's calibration provenance (``targets``, ``targets_file``, ``base_model``,
     ``study_seed``).
 
@@ -87,7 +91,7 @@ def calibration_config(study: Any) -> dict[str, Any]:
     return config
 
 
-def best_trial(study: Any) -> Any | None:
+def best_trial(study: optuna.Study) -> FrozenTrial | None:
     """The finished trial with the smallest error, or None."""
     from optuna.trial import TrialState
 
@@ -95,7 +99,7 @@ def best_trial(study: Any) -> Any | None:
     return min(complete, key=lambda t: t.value, default=None)
 
 
-def summarize(study: Any, storage: str, target: int, before: int = 0, **extra: Any) -> CalibrationSummary:
+def summarize(study: optuna.Study, storage: str, target: int, before: int = 0, **extra: Any) -> CalibrationSummary:
     """The study's summary (``before``: finished trials before this command; ``extra``: the
     fields a command adds, ``reaped_trials``, ``interrupted``, ``wall_s``, ``model_path``)."""
     from optuna.trial import TrialState
@@ -133,7 +137,7 @@ def summarize(study: Any, storage: str, target: int, before: int = 0, **extra: A
     )
 
 
-def _feature(trial: Any | None, label: str) -> float | None:
+def _feature(trial: FrozenTrial | None, label: str) -> float | None:
     if trial is None:
         return None
     value = trial.user_attrs.get(f"{FEATURE_PREFIX}{label}")
@@ -176,7 +180,7 @@ def _model_names(name: str) -> tuple[str, ...]:
     return SHARED_PARAMETERS.get(name, (name,))
 
 
-def calibrated_model(study: Any, name: str) -> tuple[RobotModel, dict[str, str]]:
+def calibrated_model(study: optuna.Study, name: str) -> tuple[RobotModel, dict[str, str]]:
     """The model of the study's best trial, called ``name``, and a comment per parameter: where
     its value came from.
 
@@ -207,7 +211,7 @@ def calibrated_model(study: Any, name: str) -> tuple[RobotModel, dict[str, str]]
     return base.with_parameters(values, name=name, description=description, source=""), comments
 
 
-def write_calibrated_model(study: Any, path: Path) -> Path:
+def write_calibrated_model(study: optuna.Study, path: Path) -> Path:
     """Write the best trial's model to ``path`` (``models/NAME.toml``); returns the path.
 
     Raises:

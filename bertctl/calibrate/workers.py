@@ -16,7 +16,7 @@ import dataclasses
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from bertctl.calibrate.objective import CalibrationObjective
 from bertctl.core.calibration_targets import CalibrationTargets
@@ -27,6 +27,10 @@ from bertctl.optimize.objective import make_sampler, sampler_seed
 from bertctl.study import trial_workers
 from bertctl.study.storage import opened_storage
 from bertctl.study.trial_workers import state_counts
+
+if TYPE_CHECKING:
+    import optuna
+
 
 __all__ = ["CALIBRATION_SAMPLERS", "CalibrationSpec", "finished_count", "run_trials", "run_worker", "worker_main"]
 
@@ -54,7 +58,7 @@ def _finished(counts: dict[Any, int]) -> int:
     return counts[TrialState.COMPLETE] + counts[TrialState.PRUNED]
 
 
-def finished_count(study: Any) -> int:
+def finished_count(study: optuna.Study) -> int:
     """Trials that count towards ``--trials``: complete and pruned (a model the simulation refused)."""
     return _finished(state_counts(study))
 

@@ -55,6 +55,7 @@ if TYPE_CHECKING:
     from bertctl.robot.backend import Backend
     from bertctl.robot.trial import TrialResult
 
+
 __all__ = [
     "EvaluateRequest",
     "EvaluationSummary",

@@ -16,6 +16,7 @@ if TYPE_CHECKING:
 
     from bertctl.robot.backend import Backend
 
+
 __all__ = ["MAX_SEED", "SAMPLERS", "Objective", "make_sampler", "sampler_seed", "trial_seed"]
 
 SAMPLERS: tuple[str, ...] = ("tpe", "cmaes", "random")

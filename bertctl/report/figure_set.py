@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -21,6 +21,9 @@ from bertctl.core.stats import stratified_bootstrap
 from bertctl.report import figures
 from bertctl.report.history import hand_tuned_level, trials_to_match
 from bertctl.study.episodes import EVAL_SEED_BASE, HAND_TUNED
+
+if TYPE_CHECKING:
+    from optuna.storages import RDBStorage
 
 __all__ = ["Media", "Medium", "study_clips", "study_figures"]
 
@@ -52,7 +55,7 @@ def _params_of(data: Any, candidate: str) -> CpgParams:
     return CpgParams.from_mapping(data.chosen["params"])
 
 
-def study_figures(storage: Any, data: Any, out: Path, media: Media) -> list[Medium]:
+def study_figures(storage: RDBStorage, data: Any, out: Path, media: Media) -> list[Medium]:
     """Draw the study's figures into ``out`` (PNG and SVG); simulate its trajectory if needed."""
     made: list[Medium] = []
 
@@ -212,7 +215,7 @@ def _band(name: str, runs: list[Any], per_step: bool) -> figures.Band | None:
     )
 
 
-def _trajectory(storage: Any, data: Any, candidate: str, media: Media) -> dict[str, np.ndarray]:
+def _trajectory(storage: RDBStorage, data: Any, candidate: str, media: Media) -> dict[str, np.ndarray]:
     """The stored trajectory of ``candidate``, recorded (and stored) first if there is none."""
     from bertctl.report.trajectories import record_trajectory, trajectory_of
 
@@ -228,7 +231,7 @@ def _trajectory(storage: Any, data: Any, candidate: str, media: Media) -> dict[s
     return arrays
 
 
-def study_clips(storage: Any, url: str, data: Any, media: Media) -> list[Medium]:
+def study_clips(storage: RDBStorage, url: str, data: Any, media: Media) -> list[Medium]:
     """GIF clips of the hand-tuned gait, the optimized gait and the newest finished RL policy."""
     from bertctl.report.clips import clip_of, cpg_clip, policy_clip
     from bertctl.study.metadata import model_for_study

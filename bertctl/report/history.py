@@ -7,13 +7,17 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from sqlalchemy.exc import SQLAlchemyError
 
 from bertctl.study.episodes import HAND_TUNED
 from bertctl.study.optuna_access import study_id_of
+
+if TYPE_CHECKING:
+    import optuna
+    from optuna.storages import RDBStorage
 
 __all__ = ["Finished", "Match", "finished_trials", "hand_tuned_level", "trials_to_match"]
 
@@ -68,7 +72,7 @@ ORDER BY t.number
 """
 
 
-def finished_trials(storage: Any, study: Any) -> list[Finished]:
+def finished_trials(storage: RDBStorage, study: optuna.Study) -> list[Finished]:
     """Number, value and baseline flag of every finished trial, in number order.
 
     Read straight from Optuna's tables (schema v12 and later): Optuna's API loads every

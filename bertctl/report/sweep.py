@@ -17,12 +17,15 @@ import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from bertctl.core.number import is_finite_number
 from bertctl.errors import ConfigError, StudyError
+
+if TYPE_CHECKING:
+    from optuna.storages import RDBStorage
 
 __all__ = ["SweepRequest", "SweepResult", "SweepRow", "build_sweep", "fitted_exponent", "render_sweep", "stiffness_of"]
 
@@ -159,7 +162,7 @@ def build_sweep(request: SweepRequest) -> SweepResult:
     return result
 
 
-def _names(storage: Any, request: SweepRequest) -> list[str]:
+def _names(storage: RDBStorage, request: SweepRequest) -> list[str]:
     import optuna
 
     names = sorted(optuna.get_all_study_names(storage))
@@ -174,7 +177,7 @@ def _names(storage: Any, request: SweepRequest) -> list[str]:
     return list(request.studies)
 
 
-def _row(storage: Any, name: str) -> tuple[SweepRow, str]:
+def _row(storage: RDBStorage, name: str) -> tuple[SweepRow, str]:
     """One study's row, and its objective."""
     import optuna
 

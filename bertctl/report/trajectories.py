@@ -13,7 +13,7 @@ import datetime as dt
 import io
 import json
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -24,11 +24,15 @@ from bertctl.core.model import RobotModel
 from bertctl.errors import DuplicateKeyError
 from bertctl.study.storage import session_scope
 
+if TYPE_CHECKING:
+    import sqlalchemy as sa
+
+
 __all__ = ["record_trajectory", "trajectory_of"]
 
 
 def trajectory_of(
-    engine: Any, study_name: str, candidate: str, seed: int, record: Callable[[], bytes]
+    engine: sa.Engine, study_name: str, candidate: str, seed: int, record: Callable[[], bytes]
 ) -> tuple[dict[str, np.ndarray], bool]:
     """The stored trajectory of ``candidate``, recorded with ``record`` (and stored) first if
     there is none.
@@ -72,7 +76,7 @@ def record_trajectory(
     return buffer.getvalue()
 
 
-def _stored(engine: Any, study_name: str, candidate: str, seed: int) -> bytes | None:
+def _stored(engine: sa.Engine, study_name: str, candidate: str, seed: int) -> bytes | None:
     import sqlalchemy as sa
 
     from bertctl.study.tables import Trajectory
@@ -86,7 +90,7 @@ def _stored(engine: Any, study_name: str, candidate: str, seed: int) -> bytes | 
         return row.npz if row is not None else None
 
 
-def _store(engine: Any, study_name: str, candidate: str, seed: int, blob: bytes) -> None:
+def _store(engine: sa.Engine, study_name: str, candidate: str, seed: int, blob: bytes) -> None:
     from bertctl.study.tables import Trajectory
 
     row = Trajectory(

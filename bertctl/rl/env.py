@@ -70,6 +70,7 @@ from bertctl.robot.rollout import Rollout
 from bertctl.robot.trial import TrialResult, TrialSettings, measure_trial
 
 if TYPE_CHECKING:
+    from bertctl.robot.backend import Backend
     from bertctl.robot.viewer import CameraSettings
 
 __all__ = [
@@ -148,7 +149,7 @@ class ResidualCpgEnv(gym.Env):
         params: CpgParams | None = None,
         control_hz: float = CONTROL_HZ,
         residual_scale_m: tuple[float, float] = (RESIDUAL_SCALE_M, RESIDUAL_SCALE_M),
-        backend_factory: Callable[[], Any] | None = None,
+        backend_factory: Callable[[], Backend] | None = None,
         noise: NoiseSettings | None = None,
         settings: TrialSettings | None = None,
         cpg: bool = True,
@@ -198,7 +199,7 @@ class ResidualCpgEnv(gym.Env):
         self.model = resolve_model(model)
         self.rigid = rigid
         self._generator_factory = generator_factory or (self._cpg_generator if cpg else ScratchGenerator)
-        self.backend: Any = None
+        self.backend: Backend | None = None
         self.rollout: Rollout | None = None
         self._periods = 0  # control periods of this episode
         self._termination: str | None = None
@@ -212,7 +213,7 @@ class ResidualCpgEnv(gym.Env):
         settings = CpgSettings(clock_scale=getattr(self.backend, "cpg_clock_scale", 1.0))
         return CpgGenerator(CpgController(self.gait.pattern, self.params, geometry, settings), self.residual_scale_m)
 
-    def _make_backend(self) -> Any:
+    def _make_backend(self) -> Backend:
         if self._backend_factory is not None:
             return self._backend_factory()
         return sim_backend(self.model, rigid=self.rigid)

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from bertctl.core.config import load_gait
 from bertctl.core.cpg import CpgParams
@@ -32,6 +32,10 @@ from bertctl.errors import ConfigError
 from bertctl.rl.request import ACTION_REPEAT, EVAL_ACTION_REPEAT, REWARD, default_symmetry
 from bertctl.robot.rollout import TrialSettings
 from bertctl.study.tables import RlRun
+
+if TYPE_CHECKING:
+    from bertctl.rl.env import ResidualCpgEnv
+
 
 __all__ = ["ENTRY_POINT", "LEGACY_SETTINGS", "env_id", "env_kwargs", "env_spec", "env_spec_of", "make_spec_env"]
 
@@ -154,7 +158,7 @@ def env_kwargs(data: dict[str, Any], *, push: bool | None = None, training: bool
     }
 
 
-def make_spec_env(spec: dict[str, Any], *, push: bool | None = None, training: bool = False) -> Any:
+def make_spec_env(spec: dict[str, Any], *, push: bool | None = None, training: bool = False) -> ResidualCpgEnv:
     """The env of ``spec`` itself (``ResidualCpgEnv``, no Gymnasium wrappers), as the policy
     evaluation steps it, or with ``training`` as training steps it."""
     from bertctl.rl.env import ResidualCpgEnv

@@ -7,7 +7,7 @@ and only inside the functions that need them.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from bertctl.errors import StudyError
 from bertctl.rl.checkpoint import load_model, load_replay_buffer
@@ -15,20 +15,25 @@ from bertctl.rl.env_spec import env_spec_of, make_spec_env
 from bertctl.rl.presets import RlPreset
 from bertctl.rl.runs import RlRun
 
+if TYPE_CHECKING:
+    import gymnasium as gym
+
+    from bertctl.rl.env import ResidualCpgEnv
+
 __all__ = ["RESUME_ADVICE", "check_checkpoint", "make_env", "make_learner"]
 
 # what to do about a resumed run's broken checkpoint file (the run stays interrupted)
 RESUME_ADVICE = "restore the run folder's checkpoint, or start a new run (this one stays interrupted)"
 
 
-def make_env(run: RlRun, *, push: bool | None = None, training: bool = False) -> Any:
+def make_env(run: RlRun, *, push: bool | None = None, training: bool = False) -> ResidualCpgEnv:
     """The run's environment from its env spec: as its policy is evaluated, or with
     ``training`` as it trains (the action repeat differs: ``bertctl.rl.env_spec``); ``push``
     overrides whether episodes are pushed."""
     return make_spec_env(env_spec_of(run), push=push, training=training)
 
 
-def make_learner(run: RlRun, env: Any, preset: RlPreset, device: str, resume: bool) -> Any:
+def make_learner(run: RlRun, env: gym.Env, preset: RlPreset, device: str, resume: bool) -> Any:
     """The run's TQC model on ``env``: with ``resume``, its checkpoint and replay buffer
     (checked to belong together), else a new model of the preset, seeded with the run's seed.
 

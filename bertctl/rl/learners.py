@@ -44,10 +44,13 @@ import os
 import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 from bertctl.errors import ConfigError, UnknownNameError
 from bertctl.rl.presets import RlPreset
+
+if TYPE_CHECKING:
+    import gymnasium as gym
 
 __all__ = [
     "DEFAULT_LEARNER",
@@ -202,7 +205,7 @@ def learner_of_config(config: Mapping[str, Any]) -> str:
 
 def build_model(
     name: str,
-    env: Any,
+    env: gym.Env,
     preset: RlPreset,
     *,
     seed: int,

@@ -21,7 +21,7 @@ import json
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from bertctl.errors import ConfigError
 from bertctl.rl.checkpoint import load_model
@@ -29,6 +29,10 @@ from bertctl.rl.env_spec import ENTRY_POINT, env_kwargs
 from bertctl.rl.folder import CONFIG_FILE
 from bertctl.rl.learners import learner_of_config
 from bertctl.rl.run_config import versions
+
+if TYPE_CHECKING:
+    import gymnasium as gym
+
 
 __all__ = ["REQUIRED_FIELDS", "LoadedRun", "load_run"]
 
@@ -56,7 +60,7 @@ class LoadedRun:
     """
 
     model: Any
-    env: Any
+    env: gym.Env
     config: dict[str, Any]
     folder: Path
     version_changes: dict[str, tuple[str, str]] = field(default_factory=dict)
@@ -132,7 +136,7 @@ def _folder_config(folder: Path) -> dict[str, Any]:
     return config
 
 
-def _load_model(folder: Path, config: dict[str, Any], env: Any, device: str) -> Any:
+def _load_model(folder: Path, config: dict[str, Any], env: gym.Env, device: str) -> Any:
     """The model of the file ``config.json`` names, loaded with the run's learner and checked
     to fit ``env``.
 

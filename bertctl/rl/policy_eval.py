@@ -19,7 +19,7 @@ import json
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import sqlalchemy as sa
@@ -41,6 +41,9 @@ from bertctl.study.episodes import (
 )
 from bertctl.study.storage import session_scope
 from bertctl.study.tables import CONDITION_NOMINAL, CONDITION_PUSH, Episode
+
+if TYPE_CHECKING:
+    import gymnasium as gym
 
 __all__ = [
     "PolicyEpisode",
@@ -158,7 +161,7 @@ def _candidate(run: RlRun, pushes: bool, checkpoint: bool) -> Candidate:
 
 
 def run_policy_episode(
-    model: Any, env: Any, obs: np.ndarray, seed: int, on_step: Callable[[Rollout], Any] | None = None
+    model: Any, env: gym.Env, obs: np.ndarray, seed: int, on_step: Callable[[Rollout], Any] | None = None
 ) -> PolicyEpisode:
     """Run the model's deterministic policy in ``env`` (a ``ResidualCpgEnv`` just reset on
     ``seed``, whose first observation is ``obs``) to the episode's end, measured as a trial;

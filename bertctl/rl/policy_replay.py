@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from bertctl.errors import ConfigError, StudyError
 from bertctl.rl.checkpoint import load_model
@@ -24,6 +24,12 @@ from bertctl.rl.runs import get_run, opened_run_storage
 from bertctl.study.episodes import EVAL_SEED_BASE
 from bertctl.study.sessions import session_scope
 from bertctl.study.tables import RlRun
+
+if TYPE_CHECKING:
+    import gymnasium as gym
+
+    from bertctl.rl.env import ResidualCpgEnv
+    from bertctl.robot.backend import Backend
 
 __all__ = ["PolicyReplay", "PolicyReplayRequest", "replay_policy"]
 
@@ -99,7 +105,7 @@ def replay_policy(request: PolicyReplayRequest) -> PolicyReplay:
     return PolicyReplay(run.name, run.status, run.checkpoint_step, env.push is not None, episode, frames)
 
 
-def _env(run: RlRun, request: PolicyReplayRequest) -> Any:
+def _env(run: RlRun, request: PolicyReplayRequest) -> ResidualCpgEnv:
     """The run's env as it trained (its robot model included), with a window for ``gui``,
     rendering for a video."""
     from bertctl.rl.env import ResidualCpgEnv
@@ -108,14 +114,14 @@ def _env(run: RlRun, request: PolicyReplayRequest) -> Any:
 
     kwargs = env_kwargs(env_spec_of(run)["kwargs"])
 
-    def backend() -> Any:
+    def backend() -> Backend:
         return sim_backend(kwargs["model"], rigid=kwargs["rigid"], settings=SimSettings(gui=request.gui))
 
     render_mode = "rgb_array" if request.video is not None else None
     return ResidualCpgEnv(**kwargs, backend_factory=backend, render_mode=render_mode)
 
 
-def _episode(model: Any, env: Any, seed: int, video: Path | None, label: str) -> tuple[PolicyEpisode, int | None]:
+def _episode(model: Any, env: gym.Env, seed: int, video: Path | None, label: str) -> tuple[PolicyEpisode, int | None]:
     """One deterministic episode (as the policy evaluation runs it), filmed into ``video``."""
     from bertctl.robot.simulation import filming
 

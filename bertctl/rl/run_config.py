@@ -13,7 +13,7 @@ from __future__ import annotations
 import json
 import platform
 from dataclasses import asdict
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import sqlalchemy as sa
 
@@ -30,13 +30,17 @@ from bertctl.rl.request import TrainRequest
 from bertctl.rl.runs import RlRun, create_run
 from bertctl.study.tables import LABEL_CPG_RL_HAND_TUNED, LABEL_CPG_RL_OPTIMIZED, LABEL_RL_SCRATCH
 
+if TYPE_CHECKING:
+    import optuna
+    from optuna.storages import RDBStorage
+
 __all__ = ["check_run_model", "cpg_choice", "new_run", "run_config", "run_model", "study_for", "versions"]
 
 # A label is "cpg+rl-<candidate>" in a 64-character column.
 _CANDIDATE_MAX = 64 - len("cpg+rl-")
 
 
-def study_for(storage: Any, request: TrainRequest) -> Any:
+def study_for(storage: RDBStorage, request: TrainRequest) -> optuna.Study:
     """The Optuna study a new run trains in: a scratch run's gait study, else the study of
     ``bertctl optimize`` that ``request.study`` names (or the storage's only one).
 
@@ -58,7 +62,7 @@ def study_for(storage: Any, request: TrainRequest) -> Any:
     return study
 
 
-def cpg_choice(study: Any, gait: GaitConfig, choice: str) -> tuple[str, CpgParams, int | None, str]:
+def cpg_choice(study: optuna.Study, gait: GaitConfig, choice: str) -> tuple[str, CpgParams, int | None, str]:
     """(candidate, params, trial number, episode label) of the CPG named by ``--cpg``.
 
     Raises:
@@ -94,7 +98,7 @@ def cpg_choice(study: Any, gait: GaitConfig, choice: str) -> tuple[str, CpgParam
     return name, params, number, LABEL_CPG_RL_OPTIMIZED if is_optimized else f"cpg+rl-{name}"
 
 
-def _file_choice(study: Any, gait: GaitConfig, path: str) -> tuple[str, CpgParams, int | None, str]:
+def _file_choice(study: optuna.Study, gait: GaitConfig, path: str) -> tuple[str, CpgParams, int | None, str]:
     """``--cpg FILE.toml``: candidate ``params-<name>`` (cut to fit the label's 64 characters),
     and the trial it was exported from where that is a trial of this study."""
     param_set = load_param_set(path)
@@ -106,7 +110,7 @@ def _file_choice(study: Any, gait: GaitConfig, path: str) -> tuple[str, CpgParam
     return candidate, param_set.params, trial if isinstance(trial, int) else None, f"cpg+rl-{candidate}"
 
 
-def new_run(engine: sa.Engine, url: str, request: TrainRequest, study: Any) -> int:
+def new_run(engine: sa.Engine, url: str, request: TrainRequest, study: optuna.Study) -> int:
     """Start a new run of ``request`` in ``study``, on the study's robot model; returns its id.
 
     Raises:

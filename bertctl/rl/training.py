@@ -22,7 +22,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import sqlalchemy as sa
 
@@ -48,6 +48,9 @@ from bertctl.rl.runs import (
 )
 from bertctl.rl.tracker import Tracker, beating, stop_on_signals
 from bertctl.study.storage import display_url, resolve_storage_url, session_scope
+
+if TYPE_CHECKING:
+    from optuna.storages import RDBStorage
 
 # KINDS, MAX_STEPS, TrainRequest (bertctl.rl.request), RunEvaluation, evaluate_run,
 # evaluate_stored_run (bertctl.rl.policy_eval), find_run, list_runs (bertctl.rl.runs) and make_env
@@ -148,7 +151,7 @@ def train(
     )
 
 
-def _run_to_train(storage: Any, url: str, request: TrainRequest) -> RlRun:
+def _run_to_train(storage: RDBStorage, url: str, request: TrainRequest) -> RlRun:
     """The run ``request`` trains: the interrupted one it resumes (on its own robot model, which
     ``--model`` must name if given), else a new one."""
     if request.resume is not None:

@@ -18,7 +18,7 @@ import contextlib
 import datetime as dt
 import json
 from dataclasses import asdict, dataclass, replace
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import sqlalchemy as sa
 
@@ -36,6 +36,12 @@ from bertctl.study.tables import (
     episodes_of,
     finite_or_none,
 )
+
+if TYPE_CHECKING:
+    from sqlalchemy.orm import Session
+
+    from bertctl.robot.trial import TrialResult
+
 
 __all__ = [
     "EVAL_SEED_BASE",
@@ -116,7 +122,7 @@ class ClaimedEpisode(NamedTuple):
     seed: int
 
 
-def claim_episode(engine: Any, study_name: str, candidate: str) -> ClaimedEpisode:
+def claim_episode(engine: sa.Engine, study_name: str, candidate: str) -> ClaimedEpisode:
     """Claim the candidate's next episode index (one past every stored or claimed one) before
     running the episode; its seed is ``EVAL_SEED_BASE + index``.
 
@@ -152,7 +158,7 @@ def claim_episode(engine: Any, study_name: str, candidate: str) -> ClaimedEpisod
     raise StudyError(f"could not claim an episode of {candidate}: its index kept being taken")
 
 
-def release_claim(engine: Any, study_name: str, candidate: str, index: int) -> None:
+def release_claim(engine: sa.Engine, study_name: str, candidate: str, index: int) -> None:
     """Give back a claimed index whose episode did not run (interrupted, failed); best effort."""
     from bertctl.errors import BertctlError
     from bertctl.study.sessions import session_scope
@@ -170,7 +176,7 @@ def _unclaim(study_name: str, candidate: str, index: int) -> sa.Delete:
 
 
 def store_episode(
-    engine: Any, study_name: str, candidate: Candidate, index: int, seed: int, result: Any, config: str
+    engine: sa.Engine, study_name: str, candidate: Candidate, index: int, seed: int, result: TrialResult, config: str
 ) -> None:
     """Insert one episode's row, and drop the claim on its index, committed at once.
 
@@ -198,13 +204,15 @@ def store_episode(
     raise StudyError(f"could not store an episode of {candidate.name}: its index kept being taken")
 
 
-def stored_episodes(session: Any, study_name: str, candidate: str) -> int:
+def stored_episodes(session: Session, study_name: str, candidate: str) -> int:
     """How many episodes of the candidate are stored (claims of running ones not counted)."""
     query = sa.select(sa.func.count()).where(Episode.study_name == study_name, Episode.candidate == candidate)
     return int(session.scalar(query))
 
 
-def episode_row(study_name: str, candidate: Candidate, index: int, seed: int, result: Any, config: str) -> Episode:
+def episode_row(
+    study_name: str, candidate: Candidate, index: int, seed: int, result: TrialResult, config: str
+) -> Episode:
     """The ``bertctl_episodes`` row of one measured episode (a ``TrialResult``)."""
     return Episode(
         study_name=study_name,
@@ -233,7 +241,7 @@ def episode_row(study_name: str, candidate: Candidate, index: int, seed: int, re
 
 
 def candidate_stats(
-    session: Any,
+    session: Session,
     study_name: str,
     candidate: str,
     trial_number: int | None,

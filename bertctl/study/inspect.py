@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from bertctl.errors import ConfigError
 from bertctl.study.metadata import optimized_cpg
 from bertctl.study.storage import opened_storage, session_scope
+
+if TYPE_CHECKING:
+    import optuna
+    from optuna.storages import RDBStorage
 
 __all__ = ["BEST_VS_RELIABLE", "list_studies", "list_trials"]
 
@@ -38,23 +42,23 @@ def list_studies(storage_url: str | None) -> list[dict[str, Any]]:
         return [_study_row(optuna.load_study(study_name=name, storage=storage), counts) for name in _names(storage)]
 
 
-def _names(storage: Any) -> list[str]:
+def _names(storage: RDBStorage) -> list[str]:
     import optuna
 
     return sorted(optuna.get_all_study_names(storage))
 
 
-def _minimizes(study: Any) -> bool:
+def _minimizes(study: optuna.Study) -> bool:
     """Whether the study's best is its lowest value (a calibration's error), not its highest."""
     return study.direction.name == "MINIMIZE"
 
 
-def _calibration_label(study: Any) -> str | None:
+def _calibration_label(study: optuna.Study) -> str | None:
     name = study.user_attrs.get("bertctl_calibration")  # calibrate.results.CALIBRATION_ATTR (a wing above)
     return f"calibration ({name})" if name else None
 
 
-def _study_row(study: Any, episodes: dict[str, int]) -> dict[str, Any]:
+def _study_row(study: optuna.Study, episodes: dict[str, int]) -> dict[str, Any]:
     trials = study.get_trials(deepcopy=False)
     states = [t.state.name for t in trials]
     values = [t.value for t in trials if t.state.name == "COMPLETE"]
@@ -108,7 +112,7 @@ def list_trials(storage_url: str | None, study_name: str | None, top: int | None
         ]
 
 
-def _notes(study: Any, trials: list[Any]) -> dict[int, str]:
+def _notes(study: optuna.Study, trials: list[Any]) -> dict[int, str]:
     """``best trial`` on Optuna's best trial, ``most reliable (mean of N episodes)`` on the
     candidate ``evaluate`` chose; by trial number."""
     from optuna.trial import TrialState

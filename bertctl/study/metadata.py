@@ -18,7 +18,7 @@ from __future__ import annotations
 import datetime as dt
 import json
 from dataclasses import asdict
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import sqlalchemy as sa
 
@@ -29,6 +29,9 @@ from bertctl.errors import ConfigError, DuplicateKeyError
 from bertctl.study.optuna_access import engine_of
 from bertctl.study.sessions import session_scope
 from bertctl.study.tables import CONFIG_KEY, LEGACY_ATTRS, OPTIMIZED_KEY, Invocation, StudyMeta, replace_study_fact
+
+if TYPE_CHECKING:
+    import optuna
 
 __all__ = [
     "CONFIG_KEY",
@@ -62,7 +65,9 @@ def provenance(gait: GaitConfig, robot: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def record_invocation(study: Any, command_line: str, config: dict[str, Any] | None, extra: dict[str, Any]) -> None:
+def record_invocation(
+    study: optuna.Study, command_line: str, config: dict[str, Any] | None, extra: dict[str, Any]
+) -> None:
     """Add this command to the study's history (a row of its own), with the version it ran
     with; ``config``, where given, becomes the study's configuration.
 
@@ -84,24 +89,24 @@ def record_invocation(study: Any, command_line: str, config: dict[str, Any] | No
         _put(engine, study.study_name, CONFIG_KEY, config)
 
 
-def set_optimized_cpg(study: Any, optimized: dict[str, Any]) -> None:
+def set_optimized_cpg(study: optuna.Study, optimized: dict[str, Any]) -> None:
     """Record the candidate ``evaluate`` found most reliable (``optimized_cpg`` reads it)."""
     _put(engine_of(study), study.study_name, OPTIMIZED_KEY, optimized)
 
 
-def optimized_cpg(study: Any) -> dict[str, Any] | None:
+def optimized_cpg(study: optuna.Study) -> dict[str, Any] | None:
     """The candidate ``evaluate`` found most reliable, as the study attribute
     ``bertctl_optimized_cpg`` held it (``candidate``, ``trial_number``, ``params``,
     ``mean_objective``, ``episodes``), or None before any evaluation."""
     return _fact(study, OPTIMIZED_KEY)
 
 
-def study_config(study: Any) -> dict[str, Any]:
+def study_config(study: optuna.Study) -> dict[str, Any]:
     """The configuration the study was last optimized with (``provenance``); {} if none."""
     return _fact(study, CONFIG_KEY) or {}
 
 
-def study_model(study: Any) -> tuple[RobotModel, bool] | None:
+def study_model(study: optuna.Study) -> tuple[RobotModel, bool] | None:
     """The robot model the study was last optimized on, rebuilt from its provenance (never read
     from the model file again), and whether its joints were rigid. A study optimized before
     bertctl stored models ran on ``nominal``; None for a study with no provenance.
@@ -120,7 +125,7 @@ def study_model(study: Any) -> tuple[RobotModel, bool] | None:
 
 
 def model_for_study(
-    study: Any, requested: RobotModel | None = None, rigid: bool | None = None
+    study: optuna.Study, requested: RobotModel | None = None, rigid: bool | None = None
 ) -> tuple[RobotModel, bool]:
     """The robot model (and rigid flag) a command that continues ``study`` runs on: the one it
     was optimized on (``study_model``; ``nominal`` for a study with no provenance). ``requested``
@@ -164,7 +169,7 @@ def _shown(value: Any) -> str:
     return f"{value:g}" if isinstance(value, float) else str(value).lower()
 
 
-def study_invocations(study: Any) -> list[dict[str, Any]]:
+def study_invocations(study: optuna.Study) -> list[dict[str, Any]]:
     """Every command that wrote to the study, oldest first, as the study attribute
     ``bertctl_invocations`` held them (``command_line``, ``bertctl_version``, ``started_at``
     and the command's options)."""
@@ -177,7 +182,7 @@ def study_invocations(study: Any) -> list[dict[str, Any]]:
     return history
 
 
-def _fact(study: Any, key: str) -> Any | None:
+def _fact(study: optuna.Study, key: str) -> Any | None:
     engine = engine_of(study)
     if sa.inspect(engine).has_table(StudyMeta.__tablename__):
         with session_scope(engine) as session:

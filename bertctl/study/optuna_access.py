@@ -19,9 +19,14 @@ from __future__ import annotations
 
 import json
 from collections.abc import Iterable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import sqlalchemy as sa
+
+if TYPE_CHECKING:
+    import optuna
+    from optuna.storages import BaseStorage
+    from optuna.trial import FrozenTrial
 
 __all__ = [
     "engine_of",
@@ -39,7 +44,7 @@ _STUDY_USER_ATTRS = sa.table("study_user_attributes", sa.column("study_id"), sa.
 _STUDIES = sa.table("studies", sa.column("study_id"), sa.column("study_name"))
 
 
-def storage_of(study: Any) -> Any:
+def storage_of(study: optuna.Study) -> BaseStorage:
     """The storage a study was loaded from (``Study._storage``).
 
     Needed to change a trial's state from outside its own process: ``Study`` only tells trials
@@ -48,7 +53,7 @@ def storage_of(study: Any) -> Any:
     return study._storage
 
 
-def study_id_of(study: Any) -> int:
+def study_id_of(study: optuna.Study) -> int:
     """The study's row id in Optuna's tables (``Study._study_id``).
 
     Needed by the report's direct SQL query of finished trials (``bertctl.report.build``),
@@ -57,13 +62,13 @@ def study_id_of(study: Any) -> int:
     return int(study._study_id)
 
 
-def trial_id_of(trial: Any) -> int:
+def trial_id_of(trial: FrozenTrial) -> int:
     """The trial's row id in the storage (``FrozenTrial._trial_id``); its ``number`` counts
     within the study only, and the storage's methods take the id."""
     return int(trial._trial_id)
 
 
-def fail_trial(study: Any, trial: Any) -> Any | None:
+def fail_trial(study: optuna.Study, trial: FrozenTrial) -> FrozenTrial | None:
     """Mark a RUNNING trial of another process FAIL, as Optuna's heartbeat does for stale trials.
 
     Returns:
@@ -82,7 +87,7 @@ def fail_trial(study: Any, trial: Any) -> Any | None:
     return storage.get_trial(trial_id) if failed else None
 
 
-def engine_of(study: Any) -> sa.Engine:
+def engine_of(study: optuna.Study) -> sa.Engine:
     """The SQLAlchemy engine of the RDB storage a study was loaded from (``_CachedStorage``
     wraps the ``RDBStorage``, whose ``engine`` is public).
 
@@ -92,7 +97,7 @@ def engine_of(study: Any) -> sa.Engine:
     return getattr(storage, "_backend", storage).engine
 
 
-def heartbeat_trial_ids(study: Any, trial_ids: Iterable[int]) -> set[int]:
+def heartbeat_trial_ids(study: optuna.Study, trial_ids: Iterable[int]) -> set[int]:
     """Which of these trials have a heartbeat row (``trial_heartbeats``).
 
     Needed to tell a trial whose process died between Optuna creating it and its first

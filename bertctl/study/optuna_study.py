@@ -18,11 +18,17 @@ import os
 import socket
 import time
 import warnings
-from typing import Any
+from typing import TYPE_CHECKING
 
 from bertctl.core.config import GaitConfig
 from bertctl.errors import ConfigError, StudyError
 from bertctl.study.optuna_access import engine_of, fail_trial, heartbeat_trial_ids, trial_id_of
+
+if TYPE_CHECKING:
+    import optuna
+    from optuna.samplers import BaseSampler
+    from optuna.storages import RDBStorage
+    from optuna.trial import FrozenTrial
 
 __all__ = [
     "BASELINE_ATTR",
@@ -57,7 +63,7 @@ def worker_id() -> str:
     return f"{socket.gethostname()}:{os.getpid()}"
 
 
-def create_or_load_study(storage: Any, name: str, gait: GaitConfig, sampler: Any) -> Any:
+def create_or_load_study(storage: RDBStorage, name: str, gait: GaitConfig, sampler: BaseSampler | None) -> optuna.Study:
     """The study ``name`` for ``gait``, created (maximizing) if new.
 
     Raises:
@@ -83,7 +89,7 @@ def create_or_load_study(storage: Any, name: str, gait: GaitConfig, sampler: Any
     return study
 
 
-def _check_adoptable(study: Any, name: str) -> None:
+def _check_adoptable(study: optuna.Study, name: str) -> None:
     """An existing study without bertctl's gait tag is adopted only if it is empty: one that
     ``create_or_load_study`` created and did not get to tag (a crash in between)."""
     import optuna
@@ -97,7 +103,7 @@ def _check_adoptable(study: Any, name: str) -> None:
         )
 
 
-def load_existing_study(storage: Any, name: str, sampler: Any = None) -> Any:
+def load_existing_study(storage: RDBStorage, name: str, sampler: BaseSampler | None = None) -> optuna.Study:
     """Load a study that must exist.
 
     Raises:
@@ -123,7 +129,7 @@ def pid_alive(pid: int) -> bool:
     return True
 
 
-def reap_dead_trials(study: Any) -> list[int]:
+def reap_dead_trials(study: optuna.Study) -> list[int]:
     """Fail the RUNNING trials nobody runs any more, and retry them: those whose worker process
     on this host is gone, and orphans (``orphaned_trials``).
 
@@ -161,7 +167,7 @@ def reap_dead_trials(study: Any) -> list[int]:
 _orphans_seen: dict[tuple[str, int], float] = {}
 
 
-def orphaned_trials(study: Any, running: list[Any]) -> list[Any]:
+def orphaned_trials(study: optuna.Study, running: list[FrozenTrial]) -> list[FrozenTrial]:
     """The RUNNING trials no process owns: no ``worker`` attribute and no heartbeat row, for
     longer than the grace period.
 
@@ -189,7 +195,7 @@ def orphaned_trials(study: Any, running: list[Any]) -> list[Any]:
     return orphans
 
 
-def retry_trial(study: Any, trial: Any) -> bool:
+def retry_trial(study: optuna.Study, trial: FrozenTrial) -> bool:
     """Enqueue the parameters of a trial that failed for a reason not its own (its process died).
 
     Like Optuna's ``RetryFailedTrialCallback`` (same ``failed_trial`` and ``retry_history``
@@ -214,7 +220,7 @@ def retry_trial(study: Any, trial: Any) -> bool:
     return True
 
 
-def retry_faulted_trials(study: Any) -> list[int]:
+def retry_faulted_trials(study: optuna.Study) -> list[int]:
     """Queue again the trials that failed by a hardware fault (``fault`` attribute) and have no
     retry yet; returns their numbers."""
     from optuna.trial import TrialState
@@ -239,7 +245,7 @@ def check_study_name(name: str | None) -> None:
         raise ConfigError("--study is empty: give a study's name, or leave it out for the default")
 
 
-def pick_study(storage: Any, requested: str | None) -> str:
+def pick_study(storage: RDBStorage, requested: str | None) -> str:
     """The study a command works on: ``requested``, or the storage's only study.
 
     Raises:

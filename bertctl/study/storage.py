@@ -24,7 +24,7 @@ import time
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sqlalchemy.engine import make_url
 from sqlalchemy.exc import ArgumentError, SQLAlchemyError
@@ -42,6 +42,9 @@ from bertctl.study.sessions import (
     translate_errors,
 )
 from bertctl.study.sqlite_file import check_integrity, check_sqlite_file, create_sqlite_file, prepare_for_writes
+
+if TYPE_CHECKING:
+    from optuna.storages import RDBStorage
 
 __all__ = [
     "DEFAULT_DB_NAME",
@@ -138,7 +141,7 @@ def open_storage(
     create: bool = True,
     check_schema: bool = True,
     check_file: bool = True,
-) -> Any:
+) -> RDBStorage:
     """Open Optuna's RDB storage (and bertctl's tables) at a checked URL.
 
     Args:
@@ -205,7 +208,7 @@ def _prepare_file(url: str, *, create: bool, check_file: bool) -> None:
         create_sqlite_file(path)
 
 
-def _open_rdb(url: str, *, heartbeat: bool, create: bool, check_schema: bool, check_file: bool) -> Any:
+def _open_rdb(url: str, *, heartbeat: bool, create: bool, check_schema: bool, check_file: bool) -> RDBStorage:
     """``RDBStorage`` at ``url`` (and bertctl's tables, with ``create``), closed again if
     creating the tables fails. A writer to an SQLite file holds the file's start-up lock meanwhile."""
     with _startup_lock(url, create=create):
@@ -237,7 +240,7 @@ def _startup_lock(url: str, *, create: bool) -> Iterator[None]:
         os.close(fd)  # releases the lock
 
 
-def _open_rdb_unlocked(url: str, *, heartbeat: bool, create: bool, check_schema: bool, check_file: bool) -> Any:
+def _open_rdb_unlocked(url: str, *, heartbeat: bool, create: bool, check_schema: bool, check_file: bool) -> RDBStorage:
     import optuna
 
     from bertctl.study.tables import create_tables
@@ -275,7 +278,7 @@ def opened_storage(
     create: bool = True,
     check_schema: bool = True,
     check_file: bool = True,
-) -> Iterator[Any]:
+) -> Iterator[RDBStorage]:
     """Optuna's RDB storage at ``url`` (resolved with ``resolve_storage_url``), closed on every
     path out of the block; database errors inside it become bertctl's (``storage_fault``).
 
@@ -299,7 +302,7 @@ def opened_storage(
         close_storage(storage)
 
 
-def close_storage(storage: Any) -> None:
+def close_storage(storage: RDBStorage) -> None:
     """Close the storage's connections; for SQLite in WAL mode this also folds the write-ahead
     log back into the database file, so that the ``.db`` file alone holds the whole study."""
     with contextlib.suppress(SQLAlchemyError):

@@ -17,13 +17,17 @@ import os
 import signal
 import time
 from collections.abc import Callable, Sequence
-from typing import Any, Protocol, TypeVar
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar
 
 from bertctl.core.interrupt import raise_if_stop_requested
 from bertctl.errors import SimulationError
 from bertctl.study.optuna_access import lost_queued_trial_race
 from bertctl.study.optuna_study import reap_dead_trials
 from bertctl.study.storage import opened_storage
+
+if TYPE_CHECKING:
+    import optuna
+
 
 __all__ = ["POLL_S", "PoolSpec", "drain_waiting", "run_parallel", "run_until", "state_counts"]
 
@@ -43,7 +47,7 @@ class PoolSpec(Protocol):
 Spec = TypeVar("Spec", bound=PoolSpec)
 
 
-def state_counts(study: Any) -> Counts:
+def state_counts(study: optuna.Study) -> Counts:
     """How many of the study's trials are in each ``TrialState``."""
     from optuna.trial import TrialState
 
@@ -53,7 +57,7 @@ def state_counts(study: Any) -> Counts:
     return counts
 
 
-def run_until(study: Any, run_one: Callable[[], None], finished: Callable[[Counts], int], target: int) -> int:
+def run_until(study: optuna.Study, run_one: Callable[[], None], finished: Callable[[Counts], int], target: int) -> int:
     """Run trials here (``run_one``: one ``study.optimize(..., n_trials=1)``) until ``finished``
     counts ``target``; returns how many this process ran.
 
