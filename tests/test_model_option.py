@@ -289,6 +289,26 @@ def test_the_model_is_read_once_workers_never_read_its_file(tmp_path: Path, soft
     assert stored is not None and stored[0] == model and stored[0].name == "soft"
 
 
+@pytest.mark.parametrize("n_jobs", ["1", "2"])
+def test_model_file_is_read_once_where_the_option_is_parsed(
+    tmp_path: Path, soft: Path, capfd: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch, n_jobs: str
+) -> None:
+    import bertctl.core.model as core_model
+
+    reads: list[str] = []
+    real = core_model.parse_model
+    monkeypatch.setattr(
+        core_model, "parse_model", lambda data, name, source="": reads.append(name) or real(data, name, source)
+    )
+    db = tmp_path / "once.db"
+    args = ("optimize", "trot", "--backend", "fake", "--trials", "3", "--n-jobs", n_jobs, "--storage", str(db))
+    code, _, err = run_cli(capfd, *args, "--model", str(soft), "--stiffness", "3")
+    assert code == 0, err
+    assert reads == ["soft"]  # spawned workers would not show here: they are handed the object
+    stored = study_model(_study(db))
+    assert stored is not None and stored[0].name == "soft" and stored[0].stiffness_nm_per_rad == 3.0
+
+
 def test_a_seed_group_hands_its_workers_the_model_not_its_name(tmp_path: Path, soft: Path) -> None:
     from bertctl.rl.request import TrainRequest
     from bertctl.rl.seed_runner import request_from_record, request_record

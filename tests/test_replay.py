@@ -332,6 +332,25 @@ def test_an_exported_file_replays_the_trial_with_its_seed(
 
 
 @pytest.mark.sim
+def test_a_parameter_file_is_read_once_where_it_is_parsed(
+    sim_db: Path, tmp_path: Path, capfd: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Parse once: ``--params FILE.toml`` names its own gait and parameters; the file is read
+    where the option is parsed, not again by the simulation."""
+    import bertctl.core.param_set as param_set
+
+    out = tmp_path / "t1.toml"
+    assert run_cli(capfd, "export", "--storage", str(sim_db), "--trial", "1", "--out", str(out))[0] == 0
+    reads: list[Path | None] = []
+    real = param_set.parse_param_set
+    monkeypatch.setattr(param_set, "parse_param_set", lambda data, source: reads.append(source) or real(data, source))
+    code, stdout, err = run_cli(capfd, "simulate", "--params", str(out), "--seconds", "0.5", "--json")
+    assert code == 0, err
+    assert reads == [out]
+    assert json.loads(stdout)["params"] == load_param_set(out).params.as_dict()
+
+
+@pytest.mark.sim
 def test_a_changed_robot_description_is_said(sim_db: Path, tmp_path: Path, capfd: pytest.CaptureFixture[str]) -> None:
     from bertctl.study.metadata import record_invocation, study_config
     from bertctl.study.storage import opened_storage

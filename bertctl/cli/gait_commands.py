@@ -37,6 +37,7 @@ from bertctl.errors import ConfigError
 from bertctl.robot import SimulationRequest, save_trajectory, simulate_trial
 
 if TYPE_CHECKING:
+    from bertctl.core.param_set import ParamSet
     from bertctl.study.replay import TrialReplay
 
 __all__ = ["gaits", "models", "simulate"]
@@ -54,10 +55,26 @@ ParamOpt = Annotated[
     list[str] | None,
     typer.Option("--param", "-p", help="Override a CPG parameter, NAME=VALUE (SI units), on top of the rest."),
 ]
+
+
+def parse_params(raw: str) -> str | ParamSet:
+    """``--params``: a parameter set file is read here, once (a ``ParamSet``); a set's name stays
+    a name, looked up in the gait's study file once the gait is known.
+
+    Raises:
+        ConfigError: a missing or broken file.
+    """
+    from bertctl.core.param_set import is_param_file, load_param_set
+
+    return load_param_set(raw) if is_param_file(raw) else raw
+
+
+# a set's name or a ParamSet (``parse_params``): typer reads the type at run time
 ParamsOpt = Annotated[
-    str | None,
+    Any,
     typer.Option(
         "--params",
+        parser=parse_params,
         metavar="NAME|FILE.toml",
         help="Start from a parameter set: one of the gait's study file (hand-tuned, the default; paper-optimized) "
         "or a file bertctl export wrote.",

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-from bertctl.core.param_set import is_param_file, load_param_set
+from bertctl.core.param_set import ParamSet
 from bertctl.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -30,7 +30,7 @@ MISSING_GAIT = (
 
 
 def stored_replay(
-    storage: str | None, study: str | None, trial: int | None, candidate: str | None, params: str | None
+    storage: str | None, study: str | None, trial: int | None, candidate: str | None, params: str | ParamSet | None
 ) -> TrialReplay | None:
     """The stored trial (``--trial``) or candidate (``--candidate``) to replay; None without either.
 
@@ -53,7 +53,7 @@ def stored_replay(
     return candidate_replay(storage, study, candidate or "")
 
 
-def replayed_gait(gait: str | None, replay: TrialReplay | None, params: str | None) -> str:
+def replayed_gait(gait: str | None, replay: TrialReplay | None, params: str | ParamSet | None) -> str:
     """The gait to simulate: GAIT, else the stored trial's or the parameter file's.
 
     Raises:
@@ -65,8 +65,8 @@ def replayed_gait(gait: str | None, replay: TrialReplay | None, params: str | No
         return replay.gait
     if gait is not None:
         return gait
-    if params is not None and is_param_file(params):
-        return load_param_set(params).gait  # a file of another gait than GAIT is refused later
+    if isinstance(params, ParamSet):
+        return params.gait  # a file of another gait than GAIT is refused later
     raise ConfigError(MISSING_GAIT)
 
 

@@ -129,9 +129,11 @@ def is_param_file(text: str) -> bool:
     return text.lower().endswith(PARAM_FILE_SUFFIX)
 
 
-def resolve_params(gait: GaitConfig, source: str | None) -> CpgParams:
+def resolve_params(gait: GaitConfig, source: str | ParamSet | None) -> CpgParams:
     """The parameters ``--params SOURCE`` names for ``gait``: a named set of its study file
-    (``hand-tuned``, the default, or a ``[param_sets.NAME]``), or a parameter set file (``.toml``).
+    (``hand-tuned``, the default, or a ``[param_sets.NAME]``), a parameter set already read
+    (``ParamSet``: the CLI reads ``--params FILE.toml`` once, where it is parsed), or a
+    parameter set file (``.toml``) to read.
 
     Raises:
         UnknownNameError: the gait has no set of that name.
@@ -139,11 +141,12 @@ def resolve_params(gait: GaitConfig, source: str | None) -> CpgParams:
     """
     if source is None:
         return gait.hand_tuned
-    if not is_param_file(source):
+    if isinstance(source, str) and not is_param_file(source):
         return gait.named_params(source)
-    param_set = load_param_set(source)
+    param_set = source if isinstance(source, ParamSet) else load_param_set(source)
     if param_set.gait != gait.name:
-        raise ConfigError(f"{source} holds parameters of the {param_set.gait} gait, not of {gait.name}")
+        shown = param_set.source or param_set.name
+        raise ConfigError(f"{shown} holds parameters of the {param_set.gait} gait, not of {gait.name}")
     return param_set.params
 
 

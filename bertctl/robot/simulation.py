@@ -7,17 +7,21 @@ import contextlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from bertctl.core.config import load_gait
 from bertctl.core.cpg import CpgParams, CpgSettings
 from bertctl.core.model import RobotModel, load_model
 from bertctl.core.noise import NoiseSettings
-from bertctl.core.param_set import resolve_params
+from bertctl.core.param_set import ParamSet, resolve_params
 from bertctl.errors import ConfigError
 from bertctl.robot.factory import sim_backend
 from bertctl.robot.rollout import Rollout
 from bertctl.robot.trial import TrialResult, TrialSettings, run_trial
+
+if TYPE_CHECKING:
+    from bertctl.robot.backend import Backend
+
 
 __all__ = ["SimulationRequest", "filming", "simulate_trial"]
 
@@ -25,7 +29,8 @@ __all__ = ["SimulationRequest", "filming", "simulate_trial"]
 @dataclass(frozen=True)
 class SimulationRequest:
     """What to simulate. ``param_set`` names the parameters to start from: a named set of the
-    gait's study file (``hand-tuned``, the default, or ``paper-optimized``...) or a parameter set
+    gait's study file (``hand-tuned``, the default, or ``paper-optimized``...), a parameter set
+    already read (``ParamSet``: the CLI reads ``--params FILE.toml`` once) or a parameter set
     file (``.toml``, ``bertctl export``'s); ``overrides`` replaces some of them by name; ``video``
     films the trial into an ``.mp4`` or ``.gif`` file; ``gui`` shows it in PyBullet's window
     (needs a display). ``model`` is the robot model, resolved by the caller (``--model``:
@@ -34,7 +39,7 @@ class SimulationRequest:
 
     gait: str
     overrides: dict[str, float] = field(default_factory=dict)
-    param_set: str | None = None
+    param_set: str | ParamSet | None = None
     seconds: float = 5.0
     seed: int = 0
     deterministic: bool = False
@@ -100,7 +105,7 @@ def simulate_trial(request: SimulationRequest) -> TrialResult:
 
 
 @contextlib.contextmanager
-def filming(path: Path, backend: Any, label: str, end_s: float) -> Iterator[Callable[[Rollout], Any]]:
+def filming(path: Path, backend: Backend, label: str, end_s: float) -> Iterator[Callable[[Rollout], Any]]:
     """A hook that films an episode into ``path`` (``.mp4`` or ``.gif``) as ``record_video`` films
     a trial (same frame rate, camera and overlay), for a loop that is not ``run_trial``'s: call
     it with the episode's ``Rollout`` after the start and after every step. The file replaces
