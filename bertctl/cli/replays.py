@@ -6,9 +6,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-from bertctl.core.param_set import is_param_file, load_param_set
+from bertctl.core.param_set import ParamSet
 from bertctl.errors import ConfigError
-from bertctl.robot.factory import model_of
 
 if TYPE_CHECKING:
     from bertctl.core.model import RobotModel
@@ -31,7 +30,7 @@ MISSING_GAIT = (
 
 
 def stored_replay(
-    storage: str | None, study: str | None, trial: int | None, candidate: str | None, params: str | None
+    storage: str | None, study: str | None, trial: int | None, candidate: str | None, params: str | ParamSet | None
 ) -> TrialReplay | None:
     """The stored trial (``--trial``) or candidate (``--candidate``) to replay; None without either.
 
@@ -54,7 +53,7 @@ def stored_replay(
     return candidate_replay(storage, study, candidate or "")
 
 
-def replayed_gait(gait: str | None, replay: TrialReplay | None, params: str | None) -> str:
+def replayed_gait(gait: str | None, replay: TrialReplay | None, params: str | ParamSet | None) -> str:
     """The gait to simulate: GAIT, else the stored trial's or the parameter file's.
 
     Raises:
@@ -66,8 +65,8 @@ def replayed_gait(gait: str | None, replay: TrialReplay | None, params: str | No
         return replay.gait
     if gait is not None:
         return gait
-    if params is not None and is_param_file(params):
-        return load_param_set(params).gait  # a file of another gait than GAIT is refused later
+    if isinstance(params, ParamSet):
+        return params.gait  # a file of another gait than GAIT is refused later
     raise ConfigError(MISSING_GAIT)
 
 
@@ -101,16 +100,19 @@ def check_run_options(options: dict[str, Any], *, default_seconds: float) -> Non
 
 
 def replay_model(
-    model: str | None, stiffness_nm_per_rad: float | None, rigid: bool, replay: TrialReplay | None
+    model: RobotModel | None, stiffness_nm_per_rad: float | None, rigid: bool, replay: TrialReplay | None
 ) -> tuple[RobotModel, bool]:
     """The robot model ``simulate`` runs on, and whether its joints are rigid: ``--model``'s, else
     the replayed study's, else the default; ``--stiffness`` on top (a replay keeps its study's
     rigid joints unless ``--stiffness`` says otherwise).
 
     Raises:
-        UnknownNameError, ConfigError: no such model, a broken model file, a stiffness out of range.
+        ConfigError: a stiffness out of range.
     """
-    chosen = model_of(model) if model is not None or replay is None else replay.model
+    from bertctl.core.model import load_model
+
+    stored = replay.model if replay is not None else None
+    chosen = model or stored or load_model()
     if stiffness_nm_per_rad is not None:
         chosen = chosen.with_parameters({"stiffness_nm_per_rad": stiffness_nm_per_rad})
     elif replay is not None and not rigid:

@@ -13,22 +13,26 @@ import datetime as dt
 import io
 import json
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from bertctl import __version__
 from bertctl.core.config import GaitConfig
 from bertctl.core.cpg import CpgParams
+from bertctl.core.model import RobotModel
 from bertctl.errors import DuplicateKeyError
-from bertctl.robot.factory import ModelSpec
 from bertctl.study.storage import session_scope
+
+if TYPE_CHECKING:
+    import sqlalchemy as sa
+
 
 __all__ = ["record_trajectory", "trajectory_of"]
 
 
 def trajectory_of(
-    engine: Any, study_name: str, candidate: str, seed: int, record: Callable[[], bytes]
+    engine: sa.Engine, study_name: str, candidate: str, seed: int, record: Callable[[], bytes]
 ) -> tuple[dict[str, np.ndarray], bool]:
     """The stored trajectory of ``candidate``, recorded with ``record`` (and stored) first if
     there is none.
@@ -49,14 +53,14 @@ def trajectory_of(
 
 
 def record_trajectory(
-    gait: GaitConfig, params: CpgParams, seed: int, model: ModelSpec = None, *, rigid: bool = False
+    gait: GaitConfig, params: CpgParams, seed: int, model: RobotModel | None = None, *, rigid: bool = False
 ) -> bytes:
     """Simulate one episode of ``params`` with ``seed`` on ``model`` (rigid joints with ``rigid``;
     a study's: ``bertctl.study.metadata.model_for_study``; None: the default model) and return
     its recorded ``.npz`` bytes.
 
     Raises:
-        UnknownNameError, ConfigError: a bad model.
+        ConfigError: a model the physics step cannot hold.
         SimulationError: the simulation diverged.
     """
     from bertctl.robot.factory import sim_backend
@@ -72,7 +76,7 @@ def record_trajectory(
     return buffer.getvalue()
 
 
-def _stored(engine: Any, study_name: str, candidate: str, seed: int) -> bytes | None:
+def _stored(engine: sa.Engine, study_name: str, candidate: str, seed: int) -> bytes | None:
     import sqlalchemy as sa
 
     from bertctl.study.tables import Trajectory
@@ -86,7 +90,7 @@ def _stored(engine: Any, study_name: str, candidate: str, seed: int) -> bytes | 
         return row.npz if row is not None else None
 
 
-def _store(engine: Any, study_name: str, candidate: str, seed: int, blob: bytes) -> None:
+def _store(engine: sa.Engine, study_name: str, candidate: str, seed: int, blob: bytes) -> None:
     from bertctl.study.tables import Trajectory
 
     row = Trajectory(

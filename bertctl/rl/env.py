@@ -47,7 +47,7 @@ from bertctl.core.gait_generator import (
     ScratchGenerator,
 )
 from bertctl.core.kinematics import LegGeometry
-from bertctl.core.model import RobotModel
+from bertctl.core.model import RobotModel, resolve_model
 from bertctl.core.noise import NoiseSettings
 from bertctl.core.push import PushSettings
 from bertctl.core.rewards import balance_task_reward, pronk_reward, speed_task_reward, trot_step_reward
@@ -65,11 +65,12 @@ from bertctl.rl.request import (
     default_symmetry,
 )
 from bertctl.robot.backend import supports_render
-from bertctl.robot.factory import model_of, sim_backend
+from bertctl.robot.factory import sim_backend
 from bertctl.robot.rollout import Rollout
 from bertctl.robot.trial import TrialResult, TrialSettings, measure_trial
 
 if TYPE_CHECKING:
+    from bertctl.robot.backend import Backend
     from bertctl.robot.viewer import CameraSettings
 
 __all__ = [
@@ -148,7 +149,7 @@ class ResidualCpgEnv(gym.Env):
         params: CpgParams | None = None,
         control_hz: float = CONTROL_HZ,
         residual_scale_m: tuple[float, float] = (RESIDUAL_SCALE_M, RESIDUAL_SCALE_M),
-        backend_factory: Callable[[], Any] | None = None,
+        backend_factory: Callable[[], Backend] | None = None,
         noise: NoiseSettings | None = None,
         settings: TrialSettings | None = None,
         cpg: bool = True,
@@ -194,10 +195,11 @@ class ResidualCpgEnv(gym.Env):
         self.noise = noise if noise is not None else NoiseSettings()
         self.settings = settings or TrialSettings()
         self._backend_factory = backend_factory
-        self.model = model_of(model)  # a bad model fails here, not at the first reset
+        # gym.make's boundary: a name or a file becomes the model here, not at the first reset
+        self.model = resolve_model(model)
         self.rigid = rigid
         self._generator_factory = generator_factory or (self._cpg_generator if cpg else ScratchGenerator)
-        self.backend: Any = None
+        self.backend: Backend | None = None
         self.rollout: Rollout | None = None
         self._periods = 0  # control periods of this episode
         self._termination: str | None = None
@@ -211,7 +213,7 @@ class ResidualCpgEnv(gym.Env):
         settings = CpgSettings(clock_scale=getattr(self.backend, "cpg_clock_scale", 1.0))
         return CpgGenerator(CpgController(self.gait.pattern, self.params, geometry, settings), self.residual_scale_m)
 
-    def _make_backend(self) -> Any:
+    def _make_backend(self) -> Backend:
         if self._backend_factory is not None:
             return self._backend_factory()
         return sim_backend(self.model, rigid=self.rigid)

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from bertctl.core.config import load_gait
 from bertctl.core.cpg import CpgParams
@@ -30,9 +30,12 @@ from bertctl.core.noise import NoiseSettings
 from bertctl.core.push import PushSettings
 from bertctl.errors import ConfigError
 from bertctl.rl.request import ACTION_REPEAT, EVAL_ACTION_REPEAT, REWARD, default_symmetry
-from bertctl.robot.factory import model_of
 from bertctl.robot.rollout import TrialSettings
 from bertctl.study.tables import RlRun
+
+if TYPE_CHECKING:
+    from bertctl.rl.env import ResidualCpgEnv
+
 
 __all__ = ["ENTRY_POINT", "LEGACY_SETTINGS", "env_id", "env_kwargs", "env_spec", "env_spec_of", "make_spec_env"]
 
@@ -85,7 +88,7 @@ def env_spec(
         "noise": asdict(NoiseSettings()),
         "settings": asdict(TrialSettings()),
         "push": asdict(PushSettings()) if pushes else None,
-        "model": (model or model_of(None)).as_dict(),
+        "model": (model if model is not None else load_model()).as_dict(),
         "rigid": rigid,
         "symmetry": symmetry,
         "action_repeat": action_repeat,
@@ -155,7 +158,7 @@ def env_kwargs(data: dict[str, Any], *, push: bool | None = None, training: bool
     }
 
 
-def make_spec_env(spec: dict[str, Any], *, push: bool | None = None, training: bool = False) -> Any:
+def make_spec_env(spec: dict[str, Any], *, push: bool | None = None, training: bool = False) -> ResidualCpgEnv:
     """The env of ``spec`` itself (``ResidualCpgEnv``, no Gymnasium wrappers), as the policy
     evaluation steps it, or with ``training`` as training steps it."""
     from bertctl.rl.env import ResidualCpgEnv

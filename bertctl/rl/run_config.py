@@ -13,14 +13,14 @@ from __future__ import annotations
 import json
 import platform
 from dataclasses import asdict
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import sqlalchemy as sa
 
 from bertctl import __version__
 from bertctl.core.config import GaitConfig, load_gait
 from bertctl.core.cpg import CpgParams
-from bertctl.core.model import LEGACY_MODEL, RobotModel
+from bertctl.core.model import LEGACY_MODEL, RobotModel, load_model
 from bertctl.core.param_set import is_param_file, load_param_set
 from bertctl.core.push import PushSettings
 from bertctl.errors import ConfigError, StudyError
@@ -28,8 +28,11 @@ from bertctl.rl.env_spec import env_kwargs, env_spec, env_spec_of
 from bertctl.rl.presets import RlPreset, get_preset
 from bertctl.rl.request import TrainRequest
 from bertctl.rl.runs import RlRun, create_run
-from bertctl.robot.factory import model_of
 from bertctl.study.tables import LABEL_CPG_RL_HAND_TUNED, LABEL_CPG_RL_OPTIMIZED, LABEL_RL_SCRATCH
+
+if TYPE_CHECKING:
+    import optuna
+    from optuna.storages import RDBStorage
 
 __all__ = ["check_run_model", "cpg_choice", "new_run", "run_config", "run_model", "study_for", "versions"]
 
@@ -37,7 +40,7 @@ __all__ = ["check_run_model", "cpg_choice", "new_run", "run_config", "run_model"
 _CANDIDATE_MAX = 64 - len("cpg+rl-")
 
 
-def study_for(storage: Any, request: TrainRequest) -> Any:
+def study_for(storage: RDBStorage, request: TrainRequest) -> optuna.Study:
     """The Optuna study a new run trains in: a scratch run's gait study, else the study of
     ``bertctl optimize`` that ``request.study`` names (or the storage's only one).
 
@@ -59,7 +62,7 @@ def study_for(storage: Any, request: TrainRequest) -> Any:
     return study
 
 
-def cpg_choice(study: Any, gait: GaitConfig, choice: str) -> tuple[str, CpgParams, int | None, str]:
+def cpg_choice(study: optuna.Study, gait: GaitConfig, choice: str) -> tuple[str, CpgParams, int | None, str]:
     """(candidate, params, trial number, episode label) of the CPG named by ``--cpg``.
 
     Raises:
@@ -95,7 +98,7 @@ def cpg_choice(study: Any, gait: GaitConfig, choice: str) -> tuple[str, CpgParam
     return name, params, number, LABEL_CPG_RL_OPTIMIZED if is_optimized else f"cpg+rl-{name}"
 
 
-def _file_choice(study: Any, gait: GaitConfig, path: str) -> tuple[str, CpgParams, int | None, str]:
+def _file_choice(study: optuna.Study, gait: GaitConfig, path: str) -> tuple[str, CpgParams, int | None, str]:
     """``--cpg FILE.toml``: candidate ``params-<name>`` (cut to fit the label's 64 characters),
     and the trial it was exported from where that is a trial of this study."""
     param_set = load_param_set(path)
@@ -107,7 +110,7 @@ def _file_choice(study: Any, gait: GaitConfig, path: str) -> tuple[str, CpgParam
     return candidate, param_set.params, trial if isinstance(trial, int) else None, f"cpg+rl-{candidate}"
 
 
-def new_run(engine: sa.Engine, url: str, request: TrainRequest, study: Any) -> int:
+def new_run(engine: sa.Engine, url: str, request: TrainRequest, study: optuna.Study) -> int:
     """Start a new run of ``request`` in ``study``, on the study's robot model; returns its id.
 
     Raises:
@@ -118,7 +121,7 @@ def new_run(engine: sa.Engine, url: str, request: TrainRequest, study: Any) -> i
     from bertctl.study.optuna_study import GAIT_ATTR
 
     gait = load_gait(study.user_attrs[GAIT_ATTR])
-    robot = model_for_study(study, model_of(request.model) if request.model is not None else None)
+    robot = model_for_study(study, request.model)
     cpg: CpgParams | None = None
     candidate, trial_number, label = None, None, LABEL_RL_SCRATCH
     if request.kind == "residual":
@@ -143,7 +146,7 @@ def run_model(run: RlRun) -> tuple[RobotModel, bool]:
     """The robot model a run trains on, from its env spec (a run stored before bertctl stored
     models: ``nominal``), and whether its joints are rigid."""
     kwargs = env_kwargs(env_spec_of(run)["kwargs"])
-    return kwargs["model"] or model_of(LEGACY_MODEL), kwargs["rigid"]
+    return kwargs["model"] or load_model(LEGACY_MODEL), kwargs["rigid"]
 
 
 def check_run_model(run: RlRun, requested: RobotModel | None) -> None:
@@ -180,7 +183,7 @@ def run_config(
     from bertctl.robot.factory import robot_description
 
     candidate, cpg, trial_number = cpg_chosen
-    model, rigid = robot or (model_of(None), False)
+    model, rigid = robot or (load_model(), False)
 
     env = env_spec(
         gait=gait,

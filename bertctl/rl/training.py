@@ -22,7 +22,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import sqlalchemy as sa
 
@@ -47,8 +47,10 @@ from bertctl.rl.runs import (
     reap_dead_runs,
 )
 from bertctl.rl.tracker import Tracker, beating, stop_on_signals
-from bertctl.robot.factory import model_of
 from bertctl.study.storage import display_url, resolve_storage_url, session_scope
+
+if TYPE_CHECKING:
+    from optuna.storages import RDBStorage
 
 # KINDS, MAX_STEPS, TrainRequest (bertctl.rl.request), RunEvaluation, evaluate_run,
 # evaluate_stored_run (bertctl.rl.policy_eval), find_run, list_runs (bertctl.rl.runs) and make_env
@@ -149,7 +151,7 @@ def train(
     )
 
 
-def _run_to_train(storage: Any, url: str, request: TrainRequest) -> RlRun:
+def _run_to_train(storage: RDBStorage, url: str, request: TrainRequest) -> RlRun:
     """The run ``request`` trains: the interrupted one it resumes (on its own robot model, which
     ``--model`` must name if given), else a new one."""
     if request.resume is not None:
@@ -157,7 +159,7 @@ def _run_to_train(storage: Any, url: str, request: TrainRequest) -> RlRun:
             with session_scope(storage.engine) as session:
                 run = get_run(session, request.resume)
                 session.expunge(run)
-            check_run_model(run, model_of(request.model))
+            check_run_model(run, request.model)
         return claim_for_resume(storage.engine, request.resume)
     study = study_for(storage, request)
     return fetch_run(storage.engine, new_run(storage.engine, url, request, study))

@@ -7,16 +7,21 @@ import contextlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from bertctl.core.config import load_gait
 from bertctl.core.cpg import CpgParams, CpgSettings
+from bertctl.core.model import RobotModel, load_model
 from bertctl.core.noise import NoiseSettings
-from bertctl.core.param_set import resolve_params
+from bertctl.core.param_set import ParamSet, resolve_params
 from bertctl.errors import ConfigError
-from bertctl.robot.factory import ModelSpec, model_of, sim_backend
+from bertctl.robot.factory import sim_backend
 from bertctl.robot.rollout import Rollout
 from bertctl.robot.trial import TrialResult, TrialSettings, run_trial
+
+if TYPE_CHECKING:
+    from bertctl.robot.backend import Backend
+
 
 __all__ = ["SimulationRequest", "filming", "simulate_trial"]
 
@@ -24,22 +29,23 @@ __all__ = ["SimulationRequest", "filming", "simulate_trial"]
 @dataclass(frozen=True)
 class SimulationRequest:
     """What to simulate. ``param_set`` names the parameters to start from: a named set of the
-    gait's study file (``hand-tuned``, the default, or ``paper-optimized``...) or a parameter set
+    gait's study file (``hand-tuned``, the default, or ``paper-optimized``...), a parameter set
+    already read (``ParamSet``: the CLI reads ``--params FILE.toml`` once) or a parameter set
     file (``.toml``, ``bertctl export``'s); ``overrides`` replaces some of them by name; ``video``
     films the trial into an ``.mp4`` or ``.gif`` file; ``gui`` shows it in PyBullet's window
-    (needs a display). ``model`` is the robot model (a name, a ``.toml`` path, a stored model's
-    ``as_dict`` or a ``RobotModel``; None: the default); ``stiffness_nm_per_rad`` replaces its
+    (needs a display). ``model`` is the robot model, resolved by the caller (``--model``:
+    ``bertctl.core.model.resolve_model``; None: the default); ``stiffness_nm_per_rad`` replaces its
     spring stiffness, ``rigid`` replaces the springs by rigid joints."""
 
     gait: str
     overrides: dict[str, float] = field(default_factory=dict)
-    param_set: str | None = None
+    param_set: str | ParamSet | None = None
     seconds: float = 5.0
     seed: int = 0
     deterministic: bool = False
     stiffness_nm_per_rad: float | None = None
     rigid: bool = False
-    model: ModelSpec = None
+    model: RobotModel | None = None
     urdf_path: Path | None = None
     record: bool = False
     video: Path | None = None
@@ -53,8 +59,7 @@ def simulate_trial(request: SimulationRequest) -> TrialResult:
         ConfigError: unknown gait, parameter or parameter set, a parameter set file that is
             missing, broken or another gait's, value out of range, bad duration, a video
             suffix other than .mp4/.gif or a video that cannot be written, no display for
-            ``gui``, a broken model file or a model parameter out of range.
-        UnknownNameError: no such model.
+            ``gui``, a stiffness out of range.
         ModelError: the URDF is missing or broken.
     """
     from bertctl.robot.pybullet_sim import SimSettings
@@ -70,7 +75,7 @@ def simulate_trial(request: SimulationRequest) -> TrialResult:
         from bertctl.robot.video import video_suffix
 
         video_suffix(request.video)  # before the robot is built
-    model = model_of(request.model)
+    model = request.model if request.model is not None else load_model()
     if request.stiffness_nm_per_rad is not None:
         model = model.with_parameters({"stiffness_nm_per_rad": request.stiffness_nm_per_rad})
     sim_settings = SimSettings(gui=request.gui)
@@ -100,7 +105,7 @@ def simulate_trial(request: SimulationRequest) -> TrialResult:
 
 
 @contextlib.contextmanager
-def filming(path: Path, backend: Any, label: str, end_s: float) -> Iterator[Callable[[Rollout], Any]]:
+def filming(path: Path, backend: Backend, label: str, end_s: float) -> Iterator[Callable[[Rollout], Any]]:
     """A hook that films an episode into ``path`` (``.mp4`` or ``.gif``) as ``record_video`` films
     a trial (same frame rate, camera and overlay), for a loop that is not ``run_trial``'s: call
     it with the episode's ``Rollout`` after the start and after every step. The file replaces
