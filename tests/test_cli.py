@@ -68,7 +68,7 @@ def test_train_residual_seed_help_names_what_it_seeds(capfd: pytest.CaptureFixtu
 def test_both_training_commands_keep_the_replay_buffer_on_request(
     capfd: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from bertctl.cli import rl_commands
+    import bertctl.rl  # the command imports train from here as it runs
 
     requests = []
 
@@ -76,7 +76,7 @@ def test_both_training_commands_keep_the_replay_buffer_on_request(
         requests.append(request)
         raise typer.Exit(0)
 
-    monkeypatch.setattr(rl_commands, "train", stopped)
+    monkeypatch.setattr(bertctl.rl, "train", stopped)
     for args in (["train-residual"], ["train-scratch", "trot"]):
         assert run_cli(capfd, *args, "--keep-replay-buffer")[0] == 0
         assert run_cli(capfd, *args)[0] == 0
@@ -86,7 +86,7 @@ def test_both_training_commands_keep_the_replay_buffer_on_request(
 def test_report_no_clips_reaches_the_request(
     capfd: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from bertctl.cli import report_commands
+    import bertctl.report  # the command imports build_report from here as it runs
 
     requests = []
 
@@ -94,7 +94,7 @@ def test_report_no_clips_reaches_the_request(
         requests.append(request)
         raise typer.Exit(0)
 
-    monkeypatch.setattr(report_commands, "build_report", stopped)
+    monkeypatch.setattr(bertctl.report, "build_report", stopped)
     assert run_cli(capfd, "report", "--no-clips")[0] == 0 and run_cli(capfd, "report")[0] == 0
     assert [(r.figures, r.clips) for r in requests] == [(True, False), (True, True)]  # type: ignore[attr-defined]
 

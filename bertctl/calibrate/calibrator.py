@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from bertctl import defaults
 from bertctl.calibrate.objective import FAILURE_ATTR, FEATURE_PREFIX, MODEL_ATTR, base_result, base_values
 from bertctl.calibrate.results import (
     CALIBRATION_ATTR,
@@ -60,15 +61,15 @@ class CalibrateRequest:
     """
 
     targets: str
-    trials: int = 100
+    trials: int = defaults.CALIBRATE_TRIALS
     storage: str | None = None
     study: str | None = None
     seed: int | None = None
-    n_jobs: int = 1
+    n_jobs: int = defaults.CALIBRATE_N_JOBS
     resume: bool = False
     out: str | None = None
     command_line: str = ""
-    sampler: str = "tpe"
+    sampler: str = defaults.CALIBRATE_SAMPLER
 
     def __post_init__(self) -> None:
         if self.sampler not in CALIBRATION_SAMPLERS:

@@ -4,19 +4,21 @@ and write the best trial's model file."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.markup import escape
 from rich.table import Table
 
-from bertctl.calibrate import CalibrateRequest, CalibrationProgress, export_model
-from bertctl.calibrate import calibrate as run_calibration
-from bertctl.cli.options import JobsOpt, JsonOpt, StorageOpt, command_line, default_of
+from bertctl import defaults
+from bertctl.cli.options import JobsOpt, JsonOpt, StorageOpt, command_line
 from bertctl.cli.output import print_json, stderr, stdout
 from bertctl.cli.progress import progress_display
 from bertctl.cli.render import add_column, fmt, new_table, short_path
 from bertctl.errors import InterruptError
+
+if TYPE_CHECKING:
+    from bertctl.calibrate import CalibrationProgress
 
 __all__ = ["calibrate", "calibration_tables"]
 
@@ -53,15 +55,15 @@ ExportOnlyFlag = Annotated[
 
 def calibrate(
     targets: TargetsArg,
-    trials: CalibrationTrialsOpt = default_of(CalibrateRequest, "trials"),
-    n_jobs: JobsOpt = default_of(CalibrateRequest, "n_jobs"),
+    trials: CalibrationTrialsOpt = defaults.CALIBRATE_TRIALS,
+    n_jobs: JobsOpt = defaults.CALIBRATE_N_JOBS,
     seed: CalibrationSeedOpt = None,
     storage: StorageOpt = None,
     study: CalibrationStudyOpt = None,
     resume: ResumeFlag = False,
     out: OutOpt = None,
     export_only: ExportOnlyFlag = False,
-    sampler: CalibrationSamplerOpt = default_of(CalibrateRequest, "sampler"),
+    sampler: CalibrationSamplerOpt = defaults.CALIBRATE_SAMPLER,
     as_json: JsonOpt = False,
 ) -> None:
     """Fit the simulated robot's physical parameters to a target file's features, every trial kept in a study.
@@ -73,6 +75,9 @@ def calibrate(
 
     Example: bertctl calibrate studies/calibration/paper.toml --trials 200 --n-jobs 2 --out models/paper.toml
     """
+    from bertctl.calibrate import CalibrateRequest, export_model
+    from bertctl.calibrate import calibrate as run_calibration
+
     request = CalibrateRequest(
         targets=str(targets),
         trials=trials,

@@ -6,9 +6,9 @@ from typing import Annotated
 
 import typer
 
-from bertctl.cli.options import ModelOpt, TokenOpt, default_of
+from bertctl import defaults
+from bertctl.cli.options import ModelOpt, TokenOpt
 from bertctl.cli.output import stderr
-from bertctl.testing import DriverStub, StubSettings, parse_injection
 
 __all__ = ["driver_stub"]
 
@@ -35,14 +35,14 @@ InjectOpt = Annotated[
 
 
 def driver_stub(
-    host: HostOpt = default_of(StubSettings, "host"),
-    port: PortOpt = default_of(StubSettings, "port"),
+    host: HostOpt = defaults.STUB_HOST,
+    port: PortOpt = defaults.STUB_PORT,
     token: TokenOpt = None,
-    allow_remote: AllowRemoteOpt = default_of(StubSettings, "allow_remote"),
-    realtime: RealtimeOpt = default_of(StubSettings, "realtime"),
+    allow_remote: AllowRemoteOpt = False,
+    realtime: RealtimeOpt = False,
     inject: InjectOpt = None,
     model: ModelOpt = None,
-    watchdog_ms: WatchdogOpt = round(StubSettings.watchdog_s * 1000),
+    watchdog_ms: WatchdogOpt = round(defaults.STUB_WATCHDOG_S * 1000),
 ) -> None:
     """Serve a stand-in for bert's robot driver, backed by the PyBullet model (--model: which one).
 
@@ -51,6 +51,8 @@ def driver_stub(
 
     Example: bertctl driver-stub --port 7770 --inject tracking_loss@2000
     """
+    from bertctl.testing import DriverStub, StubSettings, parse_injection
+
     settings = StubSettings(
         host=host,
         port=port,

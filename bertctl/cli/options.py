@@ -1,20 +1,21 @@
-"""The options several commands share, declared once as ``Annotated`` types, and ``default_of``.
+"""The options several commands share, declared once as ``Annotated`` types.
 
 A command writes ``storage: StorageOpt = None`` and gets the same flag and help text as every
-other command. Defaults that the library has an opinion on are read from its request
-dataclasses with ``default_of(TrainRequest, "steps")``, never restated here.
+other command. Defaults that the library has an opinion on are read from ``bertctl.defaults``
+(``defaults.TRAIN_STEPS``), where the library's requests read them too, never restated here:
+that module imports nothing, so ``--help`` loads no library.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import shlex
 import sys
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import typer
 
+from bertctl import defaults
 from bertctl.errors import ConfigError
 
 __all__ = [
@@ -44,7 +45,6 @@ __all__ = [
     "TrainSeedOpt",
     "WideOpt",
     "command_line",
-    "default_of",
     "parse_stiffness",
 ]
 
@@ -87,7 +87,8 @@ ModelOpt = Annotated[
         "--model",
         metavar="NAME|FILE.toml",
         help="Robot model: a model under models/ (bertctl models lists them) or a model file; recorded in the "
-        "study. Default: nominal, or the model a study was optimized on, which a command on that study must keep.",
+        f"study. Default: {defaults.MODEL}, or the model a study was optimized on, which a command on that study "
+        "must keep.",
         show_default=False,
     ),
 ]
@@ -137,23 +138,6 @@ KeepBufferOpt = Annotated[
         "final evaluation; an interrupted run always keeps it for its resume).",
     ),
 ]
-
-
-def default_of(request: type, name: str) -> Any:
-    """The default of field ``name`` of the dataclass ``request``: the library's, shown by ``--help``.
-
-    Raises:
-        TypeError: the field does not exist or has no default (a bug in the CLI, found at import).
-    """
-    for field in dataclasses.fields(request):
-        if field.name != name:
-            continue
-        if field.default is not dataclasses.MISSING:
-            return field.default
-        if field.default_factory is not dataclasses.MISSING:
-            return field.default_factory()
-        break
-    raise TypeError(f"{request.__name__} has no field {name!r} with a default")
 
 
 def command_line() -> str:

@@ -17,11 +17,9 @@ from typing import Any, Literal
 
 from rich.table import Table
 
-from bertctl.core.stats import SIGNIFICANT_DIGITS, significant
 from bertctl.errors import ConfigError
 
 __all__ = [
-    "SIGNIFICANT_DIGITS",
     "Column",
     "add_column",
     "fmt",
@@ -32,15 +30,16 @@ __all__ = [
     "short_path",
 ]
 
-"""Every number the CLI shows has this many significant digits (more where its integer part
-needs them); ``--json`` gives full precision."""
 
 _UNITS = {"_mps": "m/s", "_radps": "rad/s", "_nm_per_rad": "Nm/rad", "_hz": "Hz", "_m": "m", "_s": "s"}
 
 
 def fmt(value: Any) -> str:
     """A number as every bertctl table shows it (``bertctl.core.stats.significant``: 3 significant
-    digits, an em dash for a missing value); anything else as ``str``."""
+    digits, an em dash for a missing value); anything else as ``str``. ``--json`` gives full
+    precision."""
+    from bertctl.core.stats import significant  # numpy: loaded by the time a table is drawn
+
     return significant(value)
 
 

@@ -7,20 +7,11 @@ from typing import Annotated
 
 import typer
 
-from bertctl.cli.options import JsonOpt, ReportDirOpt, StorageOpt, default_of
+from bertctl import defaults
+from bertctl.cli.options import JsonOpt, ReportDirOpt, StorageOpt
 from bertctl.cli.output import print_json, stderr
 from bertctl.cli.render import fmt, short_path
 from bertctl.errors import ConfigError
-from bertctl.report import (
-    FORMATS,
-    ReportRequest,
-    SweepRequest,
-    build_report,
-    build_sweep,
-    render_summaries,
-    render_sweep,
-    render_tables,
-)
 
 __all__ = ["report"]
 
@@ -58,7 +49,7 @@ SweepPrefixOpt = Annotated[
 def report(
     study: StudiesOpt = None,
     formats: FormatsOpt = None,
-    out: ReportDirOpt = default_of(ReportRequest, "out"),
+    out: ReportDirOpt = defaults.REPORT_DIR,
     storage: StorageOpt = None,
     no_figures: NoFiguresOpt = False,
     no_clips: NoClipsOpt = False,
@@ -83,6 +74,8 @@ def report(
         other = bool(study or formats or no_figures or no_clips or results_json)
         _sweep(sweep, sweep_prefix, storage, out, as_json, other)
         return
+    from bertctl.report import FORMATS, ReportRequest, build_report, render_summaries, render_tables
+
     request = ReportRequest(
         studies=tuple(study or ()),
         storage=storage,
@@ -113,6 +106,8 @@ def _sweep(sweep: str | None, prefix: str | None, storage: str | None, out: Path
         raise ConfigError(
             "--sweep writes only the sweep: leave out --study, --format, --no-figures, --no-clips and --results-json"
         )
+    from bertctl.report import SweepRequest, build_sweep, render_sweep
+
     names = tuple(name.strip() for name in sweep.split(",")) if sweep is not None else ()  # "" is refused
     result = build_sweep(SweepRequest(studies=names, prefix=prefix, storage=storage, out=out))
     if as_json:

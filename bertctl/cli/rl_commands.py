@@ -2,8 +2,9 @@
 ``presets`` list what is stored and what can be chosen.
 
 The two training commands share a dozen options: their types and help texts are the aliases of
-``bertctl.cli.options``, their defaults ``TrainRequest``'s, and their parameters are named as
-``TrainRequest``'s fields, so that one helper, ``_train``, builds the request for both. With
+``bertctl.cli.options``, their defaults ``TrainRequest``'s (read from ``bertctl.defaults``), and
+their parameters are named as ``TrainRequest``'s fields, so that one helper, ``_train``, builds
+the request for both. With
 ``--seeds`` they train a seed group, one process per seed (``bertctl.rl.seeds``); ``--resume``
 takes a run id or a seed group's name.
 """
@@ -15,6 +16,7 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
+from bertctl import defaults
 from bertctl.cli.listings import presets_table, runs_table
 from bertctl.cli.options import (
     CheckpointOpt,
@@ -35,14 +37,12 @@ from bertctl.cli.options import (
     TrainPushOpt,
     WideOpt,
     command_line,
-    default_of,
 )
 from bertctl.cli.output import print_json, show, stderr, stdout
 from bertctl.cli.progress import ProgressDisplay, progress_display
 from bertctl.cli.render import add_column, fmt, new_table
 from bertctl.cli.summaries import training_table
 from bertctl.errors import ConfigError
-from bertctl.rl import PRESETS, TrainRequest, list_runs, train
 
 __all__ = ["presets", "runs", "train_residual", "train_scratch"]
 
@@ -61,7 +61,7 @@ SeedOpt = Annotated[
     typer.Option(
         "--seed",
         help="Seed of the learner (network, exploration, replay sampling) and of its training environment "
-        f"(default: {default_of(TrainRequest, 'seed')}); the final evaluation runs on the fixed evaluation seeds, "
+        f"(default: {defaults.TRAIN_SEED}); the final evaluation runs on the fixed evaluation seeds, "
         "as bertctl evaluate does.",
         show_default=False,
     ),
@@ -91,22 +91,22 @@ ResumeOpt = Annotated[
 def train_residual(
     study: StudyOpt = None,
     storage: StorageOpt = None,
-    cpg: CpgOpt = default_of(TrainRequest, "cpg"),
-    steps: StepsOpt = default_of(TrainRequest, "steps"),
+    cpg: CpgOpt = defaults.TRAIN_CPG,
+    steps: StepsOpt = defaults.TRAIN_STEPS,
     seed: SeedOpt = None,
     seeds: SeedsOpt = None,
     n_jobs: SeedJobsOpt = 1,
     preset: PresetOpt = None,
     resume: ResumeOpt = None,
-    eval_episodes: EvalEpisodesOpt = default_of(TrainRequest, "eval_episodes"),
-    checkpoint_every: CheckpointOpt = default_of(TrainRequest, "checkpoint_every"),
-    control_hz: ControlOpt = default_of(TrainRequest, "control_hz"),
-    residual_scale_m: ResidualScaleOpt = default_of(TrainRequest, "residual_scale_m"),
-    pushes: TrainPushOpt = default_of(TrainRequest, "pushes"),
+    eval_episodes: EvalEpisodesOpt = defaults.TRAIN_EVAL_EPISODES,
+    checkpoint_every: CheckpointOpt = defaults.TRAIN_CHECKPOINT_EVERY,
+    control_hz: ControlOpt = defaults.CONTROL_HZ,
+    residual_scale_m: ResidualScaleOpt = defaults.RESIDUAL_SCALE_M,
+    pushes: TrainPushOpt = False,
     torch_threads: ThreadsOpt = None,
-    device: DeviceOpt = default_of(TrainRequest, "device"),
-    learner: LearnerOpt = default_of(TrainRequest, "learner"),
-    keep_replay_buffer: KeepBufferOpt = default_of(TrainRequest, "keep_replay_buffer"),
+    device: DeviceOpt = defaults.TRAIN_DEVICE,
+    learner: LearnerOpt = defaults.LEARNER,
+    keep_replay_buffer: KeepBufferOpt = False,
     model: ModelOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
@@ -129,20 +129,20 @@ def train_scratch(
     gait: GaitArg,
     study: ScratchStudyOpt = None,
     storage: StorageOpt = None,
-    steps: StepsOpt = default_of(TrainRequest, "steps"),
+    steps: StepsOpt = defaults.TRAIN_STEPS,
     seed: SeedOpt = None,
     seeds: SeedsOpt = None,
     n_jobs: SeedJobsOpt = 1,
     preset: PresetOpt = None,
     resume: ResumeOpt = None,
-    eval_episodes: EvalEpisodesOpt = default_of(TrainRequest, "eval_episodes"),
-    checkpoint_every: CheckpointOpt = default_of(TrainRequest, "checkpoint_every"),
-    control_hz: ControlOpt = default_of(TrainRequest, "control_hz"),
-    pushes: TrainPushOpt = default_of(TrainRequest, "pushes"),
+    eval_episodes: EvalEpisodesOpt = defaults.TRAIN_EVAL_EPISODES,
+    checkpoint_every: CheckpointOpt = defaults.TRAIN_CHECKPOINT_EVERY,
+    control_hz: ControlOpt = defaults.CONTROL_HZ,
+    pushes: TrainPushOpt = False,
     torch_threads: ThreadsOpt = None,
-    device: DeviceOpt = default_of(TrainRequest, "device"),
-    learner: LearnerOpt = default_of(TrainRequest, "learner"),
-    keep_replay_buffer: KeepBufferOpt = default_of(TrainRequest, "keep_replay_buffer"),
+    device: DeviceOpt = defaults.TRAIN_DEVICE,
+    learner: LearnerOpt = defaults.LEARNER,
+    keep_replay_buffer: KeepBufferOpt = False,
     model: ModelOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
@@ -170,6 +170,8 @@ def runs(
 
     Example: bertctl runs --study trot
     """
+    from bertctl.rl import list_runs
+
     show(list_runs(storage, study), lambda rows: runs_table(rows, wide, columns), as_json)
 
 
@@ -181,6 +183,8 @@ def presets(
 
     Example: bertctl presets --wide
     """
+    from bertctl.rl import PRESETS
+
     stdout.print(presets_table(PRESETS.values(), wide, columns))
 
 
@@ -188,6 +192,7 @@ def _train(kind: str, as_json: bool, seed: int | None, seeds: str | None, n_jobs
            **fields: Any) -> None:  # fmt: skip
     """Train a run (or a seed group) of ``kind`` from the command's options (every one in
     ``fields`` a ``TrainRequest`` field of the same name), showing the training, then the evaluation."""
+    from bertctl.rl import TrainRequest, train
     from bertctl.rl.seeds import is_group_name, parse_seeds, resume_group, train_seeds
 
     if seed is not None and seeds is not None:
@@ -202,7 +207,7 @@ def _train(kind: str, as_json: bool, seed: int | None, seeds: str | None, n_jobs
     chosen = parse_seeds(seeds) if seeds is not None else None
     request = TrainRequest(
         kind=kind,
-        seed=default_of(TrainRequest, "seed") if seed is None else seed,
+        seed=defaults.TRAIN_SEED if seed is None else seed,
         resume=int(resume) if resume is not None and group is None else None,
         **fields,
         command_line=command_line(),

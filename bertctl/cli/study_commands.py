@@ -8,6 +8,7 @@ from typing import Annotated
 
 import typer
 
+from bertctl import defaults
 from bertctl.cli.listings import studies_table, trials_table
 from bertctl.cli.options import (
     BackendOpt,
@@ -23,21 +24,12 @@ from bertctl.cli.options import (
     TokenOpt,
     WideOpt,
     command_line,
-    default_of,
     parse_stiffness,
 )
 from bertctl.cli.output import show, stderr
 from bertctl.cli.progress import progress_display
 from bertctl.cli.summaries import evaluation_table, optimize_table, param_set_table, run_evaluation_table
-from bertctl.core import load_gait
-from bertctl.core.param_set import default_param_path, write_param_set
 from bertctl.errors import ConfigError, InterruptError
-from bertctl.optimize import EvaluateRequest, OptimizeRequest
-from bertctl.optimize import evaluate as run_evaluation
-from bertctl.optimize import optimize as run_optimization
-from bertctl.rl import evaluate_stored_run
-from bertctl.rl.request import is_trial_number
-from bertctl.study import list_studies, list_trials
 
 __all__ = ["evaluate", "export", "optimize", "studies", "trials"]
 
@@ -65,10 +57,10 @@ def optimize(
     trials: TrialsOpt = None,
     storage: StorageOpt = None,
     study: Annotated[str | None, typer.Option(help="Study name (default: the gait's name).")] = None,
-    sampler: SamplerOpt = default_of(OptimizeRequest, "sampler"),
-    seed: SamplerSeedOpt = default_of(OptimizeRequest, "seed"),
-    n_jobs: JobsOpt = default_of(OptimizeRequest, "n_jobs"),
-    backend: BackendOpt = default_of(OptimizeRequest, "backend"),
+    sampler: SamplerOpt = defaults.OPTIMIZE_SAMPLER,
+    seed: SamplerSeedOpt = defaults.OPTIMIZE_SEED,
+    n_jobs: JobsOpt = defaults.OPTIMIZE_N_JOBS,
+    backend: BackendOpt = defaults.OPTIMIZE_BACKEND,
     robot: RobotOpt = None,
     token: TokenOpt = None,
     model: ModelOpt = None,
@@ -86,6 +78,10 @@ def optimize(
 
     Example: bertctl optimize trot --stiffness 5.5 --study trot-k5.5
     """
+    from bertctl.core import load_gait
+    from bertctl.optimize import OptimizeRequest
+    from bertctl.optimize import optimize as run_optimization
+
     stiffness_nm_per_rad, rigid = parse_stiffness(stiffness)
     request = OptimizeRequest(
         gait=gait,
@@ -114,10 +110,10 @@ def optimize(
 
 def evaluate(
     study: StudyOpt = None,
-    top: TopOpt = default_of(EvaluateRequest, "top"),
-    episodes: EpisodesOpt = default_of(EvaluateRequest, "episodes"),
+    top: TopOpt = defaults.EVALUATE_TOP,
+    episodes: EpisodesOpt = defaults.EVALUATE_EPISODES,
     storage: StorageOpt = None,
-    backend: BackendOpt = default_of(EvaluateRequest, "backend"),
+    backend: BackendOpt = defaults.EVALUATE_BACKEND,
     robot: RobotOpt = None,
     token: TokenOpt = None,
     run_id: RunOpt = None,
@@ -139,6 +135,9 @@ def evaluate(
             raise ConfigError("--model does not apply to --run: the policy runs on the model it trained on")
         _evaluate_policy(storage, run_id, episodes, pushes, as_json)
         return
+    from bertctl.optimize import EvaluateRequest
+    from bertctl.optimize import evaluate as run_evaluation
+
     request = EvaluateRequest(
         study=study,
         storage=storage,
@@ -158,6 +157,8 @@ def evaluate(
 
 def _evaluate_policy(storage: str | None, run_id: int, episodes: int, pushes: bool | None, as_json: bool) -> None:
     """``evaluate --run``: the stored RL policy's deterministic episodes."""
+    from bertctl.rl import evaluate_stored_run
+
     with progress_display(stderr) as display:
         result = evaluate_stored_run(storage, run_id, episodes, pushes, display.episodes(f"evaluate run-{run_id}"))
     show(result.summary(), run_evaluation_table, as_json)
@@ -173,6 +174,8 @@ def studies(
 
     Example: bertctl studies --storage studies/bertctl.db
     """
+    from bertctl.study import list_studies
+
     show(list_studies(storage), lambda rows: studies_table(rows, wide, columns), as_json)
 
 
@@ -191,6 +194,8 @@ def trials(
 
     Example: bertctl trials --study trot --top 10 --wide
     """
+    from bertctl.study import list_trials
+
     show(list_trials(storage, study, top), lambda rows: trials_table(rows, wide, columns), as_json)
 
 
@@ -223,7 +228,9 @@ def export(
 
     Example: bertctl export --study trot --trial best
     """
-    from bertctl.study.replay import BEST, export_param_set
+    from bertctl.core.param_set import default_param_path, write_param_set
+    from bertctl.rl.request import is_trial_number
+    from bertctl.study.export import BEST, export_param_set
 
     if trial != BEST and not is_trial_number(trial):
         raise ConfigError(f"--trial takes a trial number or {BEST}, got {trial!r}")

@@ -18,6 +18,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+from bertctl import defaults
 from bertctl.core.kinematics import LegGeometry
 from bertctl.core.number import is_finite_number
 from bertctl.core.paths import project_root
@@ -42,7 +43,7 @@ __all__ = [
 ]
 
 # The model every command runs on unless told otherwise (``--model``).
-DEFAULT_MODEL = "calibrated"
+DEFAULT_MODEL = defaults.MODEL
 # The model a study or RL run stored before bertctl recorded models ran on.
 LEGACY_MODEL = "nominal"
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")

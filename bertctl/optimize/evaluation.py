@@ -16,6 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from bertctl import defaults
 from bertctl.core.config import GaitConfig, load_gait
 from bertctl.core.cpg import CpgParams
 from bertctl.core.interrupt import deferred_interrupts
@@ -62,10 +63,10 @@ class EvaluateRequest:
 
     study: str | None = None
     storage: str | None = None
-    top: int = 5
-    episodes: int = 5
+    top: int = defaults.EVALUATE_TOP
+    episodes: int = defaults.EVALUATE_EPISODES
     top_up: bool = False  # run only what each candidate lacks to reach ``episodes`` stored episodes
-    backend: str = "sim"
+    backend: str = defaults.EVALUATE_BACKEND
     robot: str | None = None
     token: str | None = None
     command_line: str = ""

@@ -21,6 +21,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from bertctl import defaults
 from bertctl.core.config import GaitConfig, load_gait
 from bertctl.core.interrupt import deferred_interrupts
 from bertctl.core.model import RobotModel
@@ -59,10 +60,10 @@ class OptimizeRequest:
     trials: int
     storage: str | None = None
     study: str | None = None
-    sampler: str = "tpe"
-    seed: int = 0
-    n_jobs: int = 1
-    backend: str = "sim"
+    sampler: str = defaults.OPTIMIZE_SAMPLER
+    seed: int = defaults.OPTIMIZE_SEED
+    n_jobs: int = defaults.OPTIMIZE_N_JOBS
+    backend: str = defaults.OPTIMIZE_BACKEND
     robot: str | None = None
     token: str | None = None
     command_line: str = ""

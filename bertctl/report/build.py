@@ -24,6 +24,7 @@ from typing import Any
 
 from sqlalchemy.exc import SQLAlchemyError
 
+from bertctl import defaults
 from bertctl.errors import ConfigError, StorageError, StudyError
 from bertctl.report.candidates import SummaryTable, candidate_table, evaluated_names, parameter_table, render_summaries
 from bertctl.report.history import Finished, finished_trials, hand_tuned_level, trials_to_match
@@ -53,7 +54,7 @@ class ReportRequest:
     studies: tuple[str, ...] = ()
     storage: str | None = None
     formats: tuple[str, ...] = FORMATS
-    out: Path = Path("report")
+    out: Path = defaults.REPORT_DIR
     figures: bool = True
     clips: bool = True
     results_json: Path | None = None

@@ -46,6 +46,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import IO, Any
 
+from bertctl import defaults
 from bertctl.errors import ConfigError, UnknownNameError
 from bertctl.rl.presets import RlPreset
 
@@ -175,7 +176,7 @@ LEGACY_LEARNER = "sb3-tqc"
 # bench/bench_learners.py (docs/performance.md) measured the candidates;
 # sbx-tqc ran 2.8x as fast, but it is opt-in (pip install -e .[sbx], ~600 MB) and its learning
 # curve is not yet checked against sb3's at 50k steps: the default stays sb3-contrib's TQC.
-DEFAULT_LEARNER = "sb3-tqc"
+DEFAULT_LEARNER = defaults.LEARNER
 
 
 def get_learner(name: str) -> Learner:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from bertctl import defaults
 from bertctl.core.param_set import is_param_file
 from bertctl.errors import ConfigError
 from bertctl.rl.learners import DEFAULT_LEARNER, get_learner
@@ -40,12 +41,12 @@ MAX_STEPS = 100_000_000
 # and every one in evaluation (the paper: trained at 30 Hz, evaluated at 60 Hz), a residual of
 # at most 4 mm per axis (``max_offset`` 0.004 m), the trot's diagonals sharing their offsets, and
 # the authors' RL rewards. The rate's bounds are the env's too.
-CONTROL_HZ = 60.0
+CONTROL_HZ = defaults.CONTROL_HZ
 CONTROL_HZ_RANGE = (1.0, 200.0)
 ACTION_REPEAT = 2
 EVAL_ACTION_REPEAT = 1
 MAX_ACTION_REPEAT = 100
-RESIDUAL_SCALE_M = 0.004
+RESIDUAL_SCALE_M = defaults.RESIDUAL_SCALE_M
 # ``authors``: the authors' RL rewards (``bertctl.core.rewards.speed_task_reward`` and
 # ``balance_task_reward``); ``objective``: the optimization's task reward over the step (what
 # bertctl trained on before, and what a run stored without a reward kind ran on).
@@ -55,7 +56,7 @@ REWARD = "authors"
 # front feet's offsets mirrored onto the hind diagonal; ``none``: 8 actions, one offset per foot.
 SYMMETRIES = ("auto", "none", "trot")
 # the preset a run of each kind gets when none is asked
-DEFAULT_PRESETS = {"residual": "authors", "scratch": "scratch"}
+DEFAULT_PRESETS = {"residual": defaults.RESIDUAL_PRESET, "scratch": "scratch"}
 _MAX_TRIAL_DIGITS = 9
 
 
@@ -101,19 +102,19 @@ class TrainRequest:
     kind: str = "residual"
     study: str | None = None
     storage: str | None = None
-    cpg: str = "best"
+    cpg: str = defaults.TRAIN_CPG
     gait: str | None = None
-    steps: int = 100_000
-    seed: int = 0
+    steps: int = defaults.TRAIN_STEPS
+    seed: int = defaults.TRAIN_SEED
     preset: str | None = None
-    eval_episodes: int = 5
-    checkpoint_every: int = 10_000
+    eval_episodes: int = defaults.TRAIN_EVAL_EPISODES
+    checkpoint_every: int = defaults.TRAIN_CHECKPOINT_EVERY
     control_hz: float = CONTROL_HZ
     residual_scale_m: float = RESIDUAL_SCALE_M
     pushes: bool = False
     resume: int | None = None
     torch_threads: int | None = None
-    device: str = "auto"
+    device: str = defaults.TRAIN_DEVICE
     learner: str = DEFAULT_LEARNER
     keep_replay_buffer: bool = False
     command_line: str = ""

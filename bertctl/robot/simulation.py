@@ -9,6 +9,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from bertctl import defaults
 from bertctl.core.config import load_gait
 from bertctl.core.cpg import CpgParams, CpgSettings
 from bertctl.core.noise import NoiseSettings
@@ -34,8 +35,8 @@ class SimulationRequest:
     gait: str
     overrides: dict[str, float] = field(default_factory=dict)
     param_set: str | None = None
-    seconds: float = 5.0
-    seed: int = 0
+    seconds: float = defaults.SIMULATE_SECONDS
+    seed: int = defaults.SIMULATE_SEED
     deterministic: bool = False
     stiffness_nm_per_rad: float | None = None
     rigid: bool = False

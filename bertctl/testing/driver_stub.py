@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from bertctl import __version__
+from bertctl import __version__, defaults
 from bertctl.errors import ConfigError
 from bertctl.hardware.frames import CLIENT_FRAMES, FrameError, check_frame
 from bertctl.hardware.protocol import FAULTS, PROTOCOL_VERSION, excerpt, is_loopback
@@ -51,12 +51,12 @@ class StubSettings:
     default model).
     """
 
-    host: str = "127.0.0.1"
-    port: int = 7770
+    host: str = defaults.STUB_HOST
+    port: int = defaults.STUB_PORT
     token: str | None = None
     allow_remote: bool = False
     realtime: bool = False
-    watchdog_s: float = 0.1
+    watchdog_s: float = defaults.STUB_WATCHDOG_S
     robot_id: str = "bert-stub"
     injections: tuple[tuple[str, int], ...] = field(default_factory=tuple)
     hello_deadline_s: float = 2.0

@@ -1,0 +1,112 @@
+"""How long bertctl takes to start: best-of-N wall times of whole commands, each a fresh process.
+
+    python bench/bench_startup.py [--repeat 5]
+
+Prints, for ``bertctl --help``, ``bertctl simulate --help`` and ``bertctl simulate trot`` (one
+5 s trial on the default model), the best and the median wall time from the process's start to
+its exit, and the time to its first line of output; then where ``simulate trot``'s time goes:
+the interpreter, the CLI's imports, typer's parsing of a command's options (it builds them
+with pydantic, which ``--help`` does not load), the simulator's imports, building the robot, and
+the trial itself (the ``wall time (s)`` row of the table it prints). The targets
+(issue 26): ``--help`` within 0.3 s, the first line of any command within 0.5 s, ``simulate trot``
+within 1.0 s, on a quiet core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+COMMANDS = (("--help",), ("simulate", "--help"), ("simulate", "trot"))
+# simulate trot's stages, each run in a fresh interpreter after the ones above it
+STAGES = (
+    ("import the CLI (bertctl.cli)", "import bertctl.cli"),
+    ("typer's option parsing (imports pydantic)", "import typer._adapters"),
+    ("import the simulation (robot.simulation)", "import bertctl.robot.simulation"),
+    ("import PyBullet's backend (pybullet_sim)", "import bertctl.robot.pybullet_sim"),
+    (
+        "build the default robot (sim_backend)",
+        "from bertctl.robot.factory import sim_backend; sim_backend(None).close()",
+    ),
+)
+
+
+def _environment() -> dict[str, str]:
+    """This checkout's bertctl first, as the tests run it."""
+    return {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+
+
+def timed(argv: list[str]) -> tuple[float, float, str]:
+    """(seconds to exit, seconds to the first line on stdout or stderr, stdout) of one process."""
+    start = time.perf_counter()
+    proc = subprocess.Popen(
+        argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=_environment(), cwd=ROOT, text=True
+    )
+    assert proc.stdout is not None
+    first = proc.stdout.readline()
+    first_s = time.perf_counter() - start
+    rest = proc.stdout.read()
+    if proc.wait() != 0:
+        raise SystemExit(f"{' '.join(argv)} failed:\n{first}{rest}")
+    return time.perf_counter() - start, first_s, first + rest
+
+
+def best_of(argv: list[str], repeat: int) -> tuple[list[float], list[float], str]:
+    """The wall and first-line times of ``repeat`` runs, and the last run's output."""
+    walls, firsts, out = [], [], ""
+    for _ in range(repeat):
+        wall, first, out = timed(argv)
+        walls.append(wall)
+        firsts.append(first)
+    return walls, firsts, out
+
+
+def stage_s(statements: list[str], repeat: int) -> float:
+    """Best-of-``repeat`` seconds of ``statements`` in a fresh interpreter, its start excluded."""
+    code = f"import time; t = time.perf_counter(); {'; '.join(statements)}; print(time.perf_counter() - t)"
+    return min(float(timed([sys.executable, "-c", code])[2]) for _ in range(repeat))
+
+
+def trial_wall_s(output: str) -> float | None:
+    """The ``wall time (s)`` row of simulate's table: the trial alone."""
+    match = re.search(r"wall time \(s\)\s*│?\s*([0-9.]+)", output)
+    return float(match.group(1)) if match else None
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=5)
+    repeat = parser.parse_args().repeat
+    print(
+        f"bertctl start-up, best of {repeat} (median), python {sys.version.split()[0]}, load {os.getloadavg()[0]:.2f}"
+    )
+    print(f"{'command':<28}{'to exit (s)':>18}{'first line (s)':>18}")
+    outputs = {}
+    for command in COMMANDS:
+        walls, firsts, outputs[command] = best_of([sys.executable, "-m", "bertctl", *command], repeat)
+        shown = " ".join(("bertctl", *command))
+        print(
+            f"{shown:<28}{min(walls):>9.3f} ({statistics.median(walls):.3f})"
+            f"{min(firsts):>9.3f} ({statistics.median(firsts):.3f})"
+        )
+    print("\nwhere simulate trot's time goes (best of each; each stage after those above it):")
+    start_s = min(timed([sys.executable, "-c", "pass"])[0] for _ in range(repeat))
+    print(f"  {'start and stop the interpreter':<44}{start_s:>7.3f} s")
+    done_s = 0.0
+    for stage, (what, _) in enumerate(STAGES):
+        total_s = stage_s([statement for _, statement in STAGES[: stage + 1]], repeat)
+        print(f"  {what:<44}{total_s - done_s:>7.3f} s")
+        done_s = total_s
+    trial = trial_wall_s(outputs[("simulate", "trot")])
+    print(f"  {'the 5 s trial itself (its wall time row)':<44}{trial if trial is not None else float('nan'):>7.3f} s")
+
+
+if __name__ == "__main__":
+    main()
