@@ -9,35 +9,16 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 from rich.markup import escape
 
+from bertctl import defaults
 from bertctl.cli.listings import gait_rows, gaits_table, model_rows, models_table
-from bertctl.cli.options import (
-    ColumnsOpt,
-    JsonOpt,
-    ModelOpt,
-    StiffnessOpt,
-    StorageOpt,
-    WideOpt,
-    default_of,
-    parse_stiffness,
-)
+from bertctl.cli.options import ColumnsOpt, JsonOpt, ModelOpt, StiffnessOpt, StorageOpt, WideOpt, parse_stiffness
 from bertctl.cli.output import print_json, show, stderr, stdout
-from bertctl.cli.replays import (
-    check_run_options,
-    replay_lines,
-    replay_model,
-    replay_seed,
-    replay_warnings,
-    replayed_gait,
-    stored_replay,
-)
-from bertctl.cli.summaries import metrics_table
-from bertctl.core import gait_names, load_gait
-from bertctl.core.model import load_model, model_names
+from bertctl.cli.summaries import metrics_table, replay_lines
 from bertctl.errors import ConfigError
-from bertctl.robot import SimulationRequest, save_trajectory, simulate_trial
 
 if TYPE_CHECKING:
-    from bertctl.study.replay import TrialReplay
+    from bertctl.core.model import RobotModel
+    from bertctl.study.replay import ReplayedTrial
 
 __all__ = ["gaits", "models", "simulate"]
 
@@ -124,9 +105,9 @@ def simulate(
     candidate: CandidateOpt = None,
     run_id: RunOpt = None,
     storage: StorageOpt = None,
-    seconds: SecondsOpt = default_of(SimulationRequest, "seconds"),
+    seconds: SecondsOpt = defaults.SIMULATE_SECONDS,
     seed: NoiseSeedOpt = None,
-    deterministic: DeterministicOpt = default_of(SimulationRequest, "deterministic"),
+    deterministic: DeterministicOpt = False,
     model: ModelOpt = None,
     stiffness: StiffnessOpt = None,
     urdf: UrdfOpt = None,
@@ -146,63 +127,138 @@ def simulate(
     Example: bertctl simulate trot --param step_length_m=0.04 --seed 3 --json
     """
     if run_id is not None:
-        check_run_options(locals(), default_seconds=default_of(SimulationRequest, "seconds"))
+        _check_run_options(locals())
         _simulate_policy(run_id, gait, storage, seed, video, gui, as_json)
         return
     _check_output_path(trajectory_path, "--save-trajectory")
     _check_output_path(video, "--video")
     stiffness_nm_per_rad, rigid = parse_stiffness(stiffness)
     overrides = _parse_params(param or [])
-    replay = stored_replay(storage, study, trial, candidate, params)
-    robot_model, rigid = replay_model(model, stiffness_nm_per_rad, rigid, replay)
-    if replay is not None:
-        replay = replay.on(robot_model, rigid)
-    request = SimulationRequest(
-        gait=replayed_gait(gait, replay, params),
-        overrides={**(replay.params if replay is not None else {}), **overrides},
-        param_set=params,
-        seconds=seconds,
-        seed=replay_seed(seed, replay, default_of(SimulationRequest, "seed")),
-        deterministic=deterministic,
-        rigid=rigid,
-        model=robot_model,
-        urdf_path=urdf,
-        record=trajectory_path is not None,
-        video=video,
-        gui=gui,
-    )
-    result = simulate_trial(request)
+    stored = trial is not None or candidate is not None
+    if not stored and (study is not None or storage is not None):
+        raise ConfigError("--study and --storage say where --trial N or --candidate best is read: give one")
+    if stored and params is not None:
+        raise ConfigError("--params and --trial/--candidate both choose the parameters: give one of them")
+    if stored:
+        from bertctl.study.replay import ReplayRequest, replay_trial
+
+        replayed = replay_trial(
+            ReplayRequest(
+                trial=trial, candidate=candidate, study=study, storage=storage, gait=gait, overrides=overrides,
+                seed=seed, model=model, stiffness_nm_per_rad=stiffness_nm_per_rad, rigid=rigid, seconds=seconds,
+                deterministic=deterministic, urdf_path=urdf, record=trajectory_path is not None, video=video, gui=gui,
+            )
+        )  # fmt: skip
+        result, robot_model = replayed.trial, replayed.model
+    else:
+        from bertctl.robot import SimulationRequest, simulate_trial
+
+        robot_model = _robot_model(model, stiffness_nm_per_rad)
+        replayed = None
+        result = simulate_trial(
+            SimulationRequest(
+                gait=_gait_of(gait, params), overrides=overrides, param_set=params, seconds=seconds,
+                seed=defaults.SIMULATE_SEED if seed is None else seed, deterministic=deterministic, rigid=rigid,
+                model=robot_model, urdf_path=urdf, record=trajectory_path is not None, video=video, gui=gui,
+            )
+        )  # fmt: skip
     if trajectory_path is not None:
+        from bertctl.robot import save_trajectory
+
         _written(save_trajectory(result, trajectory_path), "trajectory", as_json)
     _written(video, "video", as_json)
-    _show_trial({**result.as_dict(), "model": robot_model.name}, replay, result.objective, as_json)
+    _show_trial({**result.as_dict(), "model": robot_model.name, "rigid": rigid}, replayed, as_json)
 
 
-def _show_trial(data: dict[str, Any], replay: TrialReplay | None, objective: float, as_json: bool) -> None:
+MISSING_GAIT = (
+    "Missing argument 'GAIT': name a gait, or run a stored one with --trial N, --candidate best, "
+    "--run RUN or --params FILE.toml"
+)
+
+
+def _gait_of(gait: str | None, params: str | None) -> str:
+    """The gait to simulate: GAIT, else the parameter file's.
+
+    Raises:
+        ConfigError: neither.
+    """
+    from bertctl.core.param_set import is_param_file, load_param_set
+
+    if gait is not None:
+        return gait
+    if params is not None and is_param_file(params):
+        return load_param_set(params).gait  # a file of another gait than GAIT is refused later
+    raise ConfigError(MISSING_GAIT)
+
+
+def _robot_model(model: str | None, stiffness_nm_per_rad: float | None) -> RobotModel:
+    """``--model``'s robot model (None: the default), with ``--stiffness`` on top.
+
+    Raises:
+        UnknownNameError, ConfigError: no such model, a broken model file, a stiffness out of range.
+    """
+    from bertctl.robot.factory import model_of
+
+    chosen = model_of(model)
+    if stiffness_nm_per_rad is not None:
+        chosen = chosen.with_parameters({"stiffness_nm_per_rad": stiffness_nm_per_rad})
+    return chosen
+
+
+def _show_trial(data: dict[str, Any], replayed: ReplayedTrial | None, as_json: bool) -> None:
     """The trial's metrics; a replay's JSON holds what it replayed (``replay``), its table is
     followed by whether it measured the stored value again."""
-    if replay is not None:
-        data["replay"] = {**replay.as_dict(), "same_value": objective == replay.value}
-    for warning in replay_warnings(replay) if replay is not None else []:
+    if replayed is not None:
+        data["replay"] = {**replayed.replay.as_dict(), "same_value": replayed.same_value}
+    for warning in replayed.warnings if replayed is not None else []:
         note = f"[yellow]note:[/yellow] {escape(warning)}: the replay may not measure the stored value"
         stderr.print(note, soft_wrap=True)
     if as_json:
         print_json(data)
         return
     stdout.print(metrics_table([data]))
-    for line in replay_lines(replay, data) if replay is not None else []:
+    for line in replay_lines(replayed.replay, data) if replayed is not None else []:
         stderr.print(escape(line), highlight=False, soft_wrap=True)
+
+
+# What shapes a CPG trial, by ``simulate``'s parameter name: ``--run`` takes none of them.
+_NOT_FOR_RUN = {
+    "param": "--param",
+    "params": "--params",
+    "study": "--study",
+    "trial": "--trial",
+    "candidate": "--candidate",
+    "deterministic": "--deterministic",
+    "model": "--model",
+    "stiffness": "--stiffness",
+    "urdf": "--urdf",
+    "trajectory_path": "--save-trajectory",
+}
+
+
+def _check_run_options(options: dict[str, Any]) -> None:
+    """``--run`` replays a policy as it trained: refuse the options (``simulate``'s arguments, by
+    name) that shape a CPG trial.
+
+    Raises:
+        ConfigError: the first such option given.
+    """
+    given = [flag for name, flag in _NOT_FOR_RUN.items() if options[name] not in (None, False, [])]
+    if options["seconds"] != defaults.SIMULATE_SECONDS:
+        given.append("--seconds")
+    if given:
+        raise ConfigError(f"{given[0]} does not apply to --run: the policy runs on the CPG and rules it trained with")
 
 
 def _simulate_policy(
     run_id: int, gait: str | None, storage: str | None, seed: int | None, video: Path | None, gui: bool, as_json: bool
 ) -> None:
     """``simulate --run``: one episode of the stored policy, its metrics as simulate prints them."""
-    from bertctl.rl.policy_replay import PolicyReplayRequest, replay_policy
+    from bertctl.rl.replay import PolicyReplayRequest, replay_policy
 
     _check_output_path(video, "--video")
     if seed is None:
-        seed = default_of(PolicyReplayRequest, "seed")
+        seed = PolicyReplayRequest.seed
     replayed = replay_policy(PolicyReplayRequest(run_id, gait, storage, seed=seed, video=video, gui=gui))
     data = replayed.episode.as_dict()
     data["replay"] = {
@@ -238,6 +294,8 @@ def gaits(
 
     Example: bertctl gaits
     """
+    from bertctl.core import gait_names, load_gait
+
     configs = [load_gait(name) for name in gait_names()]
     if as_json:
         print_json(gait_rows(configs))
@@ -257,6 +315,8 @@ def models(
 
     Example: bertctl models --columns model,stiffness_nm_per_rad,command_hz
     """
+    from bertctl.core.model import load_model, model_names
+
     rows = model_rows([load_model(name) for name in model_names()])
     show(rows, lambda shown: models_table(shown, wide, columns), as_json)
 

@@ -12,7 +12,8 @@ from rich.table import Table
 from bertctl.cli.render import add_column, fmt, label, new_table, short_path
 
 if TYPE_CHECKING:
-    from bertctl.cli.pipeline import PipelineResult
+    from bertctl.pipeline import PipelineResult
+    from bertctl.study.replay import TrialReplay
 
 __all__ = [
     "evaluation_table",
@@ -20,6 +21,7 @@ __all__ = [
     "optimize_table",
     "param_set_table",
     "pipeline_lines",
+    "replay_lines",
     "run_evaluation_table",
     "training_table",
 ]
@@ -39,6 +41,8 @@ def metrics_table(results: list[dict[str, Any]]) -> Table:
     add_column(table, "metric")
     for result in results:
         add_column(table, f"{result['gait']} (seed {result['seed']})", "right")
+    if all("model" in r for r in results):  # the robot model it ran on (a policy's replay names none)
+        table.add_row("robot model", *(_model_text(r) for r in results))
     rows = [
         ("termination", "termination"),
         ("duration (s)", "duration_s"),
@@ -57,6 +61,11 @@ def metrics_table(results: list[dict[str, Any]]) -> Table:
     for term in terms:
         table.add_row(f"  reward term {term}", *(fmt(r["reward_terms"].get(term)) for r in results))
     return table
+
+
+def _model_text(result: dict[str, Any]) -> str:
+    """The model's name, and ``rigid joints`` for the no-spring ablation."""
+    return f"{result['model']}, rigid joints" if result.get("rigid") else str(result["model"])
 
 
 def optimize_table(summary: dict[str, Any]) -> Table:
@@ -191,3 +200,19 @@ def _comparison(evaluation: dict[str, Any]) -> str:
         f"objective {fmt(mean(best, 'objective'))}  vs  hand-tuned: {fmt(mean(hand, 'speed_mps'))} m/s, "
         f"R {fmt(mean(hand, 'mean_ratio'))}, objective {fmt(mean(hand, 'objective'))}  ->  {fmt(gain)}x"
     )
+
+
+def replay_lines(replay: TrialReplay, result: dict[str, Any]) -> list[str]:
+    """The lines under a replayed trial's table: what was replayed, and whether it measured the
+    stored value again."""
+    lines = [f"replayed {replay.value_of} of study {replay.study!r} ({replay.gait}) on seed {result['seed']}"]
+    if replay.value is None:
+        return lines
+    if result["objective"] == replay.value:
+        lines.append(f"objective {result['objective']!r}: the stored value, exactly")
+    else:
+        lines.append(
+            f"objective {result['objective']!r} differs from the stored {replay.value!r} "
+            f"(by {result['objective'] - replay.value:+.3g})"
+        )
+    return lines

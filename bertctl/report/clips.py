@@ -3,7 +3,7 @@
 A clip is one whole evaluation episode (the first evaluation seed, ``EVAL_SEED_BASE``, so it
 shows an episode ``evaluate`` also measured) filmed in PyBullet by the tracking camera at
 ``CLIP_FPS`` frames per second and ``CLIP_CAMERA``'s size: a CPG gait through
-``bertctl.robot.video.record_video``, an RL policy through ``bertctl.rl.policy_replay``
+``bertctl.robot.video.record_video``, an RL policy through ``bertctl.rl.replay``
 (filmed at the video defaults, then reduced to the clip's rate and size). The GIF's bytes are
 stored as an ``.npz`` (array ``gif``) under the candidate ``<candidate>#clip``, so a second
 report embeds them without rendering again.
@@ -75,7 +75,7 @@ def policy_clip(storage_url: str, run_id: int, seed: int) -> Render:
     """A ``Render`` that films one deterministic episode of RL run ``run_id``'s policy."""
 
     def render(path: Path) -> None:
-        from bertctl.rl.policy_replay import PolicyReplayRequest, replay_policy
+        from bertctl.rl.replay import PolicyReplayRequest, replay_policy
 
         full = path.with_name("full.gif")
         replay_policy(PolicyReplayRequest(run_id=run_id, storage=storage_url, seed=seed, video=full))

@@ -6,9 +6,9 @@ Imports ``bertctl.core``, ``bertctl.robot`` and ``bertctl.study``; never ``bertc
 from bertctl._lazy import lazy_exports
 
 _EXPORTS = {
-    "replay_policy": "policy_replay",
-    "PolicyReplayRequest": "policy_replay",
-    "PolicyReplay": "policy_replay",
+    "replay_policy": "replay",
+    "PolicyReplayRequest": "replay",
+    "PolicyReplay": "replay",
     "KINDS": "request",
     "LoadedRun": "loaded_run",
     "MAX_STEPS": "request",

@@ -1,4 +1,5 @@
-"""One episode of a stored RL policy, run again (``bertctl simulate --run RUN``); nothing is stored.
+"""One episode of a stored RL policy, run again (``bertctl simulate --run RUN``); nothing is stored
+(a stored CPG run again is ``bertctl.study.replay``).
 
 The run's env is rebuilt from its stored spec (``bertctl.rl.env_spec``: gait, CPG, control rate,
 noise, trial rules and pushes as it trained), its policy loaded from its last checkpoint (with

@@ -6,9 +6,12 @@ Imports ``bertctl.core`` and ``bertctl.robot`` only.
 from bertctl._lazy import lazy_exports
 
 _EXPORTS = {
-    "export_param_set": "replay",
+    "export_param_set": "export",
     "candidate_replay": "replay",
+    "replay_trial": "replay",
     "trial_replay": "replay",
+    "ReplayRequest": "replay",
+    "ReplayedTrial": "replay",
     "TrialReplay": "replay",
     "BASELINE_ATTR": "optuna_study",
     "BEST_VS_RELIABLE": "inspect",

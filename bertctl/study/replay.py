@@ -1,40 +1,40 @@
-"""What replaying or exporting a stored CPG needs: a trial's parameters and seed, evaluate's most
-reliable candidate, and the parameter set ``bertctl export`` writes.
+"""A stored CPG run again (``bertctl simulate --trial N`` / ``--candidate best``): which trial, its
+parameters and seed, the robot model it runs on, and whether it measured the stored value again.
 
 A trial keeps all five parameters (``all_params``, the fixed ones included) and the seed of its
 noise (``sim_seed``) in its user attributes: with both, ``bertctl simulate --study S --trial N``
 runs the trial again and, on the same model, measures the same value. The study's provenance
 holds the robot description it was optimized with, its robot model included: a replay runs on
 that model unless told otherwise (``TrialReplay.on``), and ``robot_changes`` says what differs.
+A stored RL policy run again is ``bertctl.rl.replay``.
 """
 
 from __future__ import annotations
 
-import datetime as dt
 import json
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
-from bertctl import __version__
-from bertctl.core.config import GaitConfig, load_gait
-from bertctl.core.cpg import CpgParams
+from bertctl import defaults
 from bertctl.core.model import LEGACY_MODEL, RobotModel, load_model
-from bertctl.core.param_set import ParamSet
 from bertctl.errors import ConfigError, StudyError
+from bertctl.robot.factory import model_of
+from bertctl.robot.simulation import SimulationRequest, simulate_trial
+from bertctl.robot.trial import TrialResult
 from bertctl.study.sessions import session_scope
-from bertctl.study.storage import display_url, opened_storage, resolve_storage_url
+from bertctl.study.storage import opened_storage
+from bertctl.study.stored_trial import BEST, all_params, bertctl_study, finished_trial, most_reliable_trial
 
 __all__ = [
-    "BEST",
+    "ReplayRequest",
+    "ReplayedTrial",
     "TrialReplay",
     "candidate_replay",
     "description_changes",
-    "export_param_set",
-    "robot_changes",
+    "replay_trial",
     "trial_replay",
 ]
-
-BEST = "best"  # evaluate's most reliable candidate (export: else Optuna's best trial)
 
 
 @dataclass(frozen=True)
@@ -100,13 +100,13 @@ def trial_replay(storage_url: str | None, study_name: str | None, trial_number: 
             optimize, no such trial, or a trial that did not finish.
     """
     with opened_storage(storage_url, must_exist=True, heartbeat=False, create=False) as storage:
-        study, gait = _bertctl_study(storage, study_name)
-        trial = _finished_trial(study, trial_number)
+        study, gait = bertctl_study(storage, study_name)
+        trial = finished_trial(study, trial_number)
         return TrialReplay(
             study=study.study_name,
             gait=gait.name,
             trial_number=trial.number,
-            params=_all_params(gait, trial),
+            params=all_params(gait, trial),
             seed=trial.user_attrs.get("sim_seed"),
             value=trial.value,
             value_of=f"trial {trial.number}",
@@ -127,18 +127,18 @@ def candidate_replay(storage_url: str | None, study_name: str | None, candidate:
     if candidate != BEST:
         raise ConfigError(f"--candidate takes {BEST} (evaluate's most reliable candidate), got {candidate!r}")
     with opened_storage(storage_url, must_exist=True, heartbeat=False, create=False) as storage:
-        study, gait = _bertctl_study(storage, study_name)
-        number = _most_reliable_trial(study)
+        study, gait = bertctl_study(storage, study_name)
+        number = most_reliable_trial(study)
         if number is None:
             raise StudyError(f"study {study.study_name!r} has no evaluated candidates; run bertctl evaluate first")
-        trial = _finished_trial(study, number)
+        trial = finished_trial(study, number)
         name = f"trial-{number}"
         index, seed, value, backend = _first_episode(storage, study.study_name, name)
         return TrialReplay(
             study=study.study_name,
             gait=gait.name,
             trial_number=number,
-            params=_all_params(gait, trial),
+            params=all_params(gait, trial),
             seed=seed,
             value=value,
             value_of=f"episode {index} of {name}'s evaluation",
@@ -162,52 +162,6 @@ def _first_episode(storage: Any, study_name: str, candidate: str) -> tuple[int, 
             return 0, None, None, None
         first = min(rows, key=lambda e: e.episode_index)
         return first.episode_index, first.seed, first.objective, first.backend
-
-
-def export_param_set(
-    storage_url: str | None, study_name: str | None, trial: int | str, name: str | None = None
-) -> ParamSet:
-    """The parameter set of trial ``trial`` (or ``best``: evaluate's most reliable candidate, else
-    Optuna's best trial), with its provenance: study, storage (no password), trial, value,
-    evaluation statistics if evaluated, bertctl version and date. Default name:
-    ``<gait>-<study>-trial<N>``.
-
-    Raises:
-        ConfigError: a bad name, or ``trial`` neither a number nor ``best``.
-        StorageError: missing or broken storage.
-        StudyError: no such study, no such trial, a trial that did not finish, no finished trial.
-    """
-    url = resolve_storage_url(storage_url, must_exist=True)
-    with opened_storage(url, must_exist=True, heartbeat=False, create=False) as storage:
-        study, gait = _bertctl_study(storage, study_name)
-        number, chosen_by = _chosen_trial(study, trial)
-        finished = _finished_trial(study, number)
-        provenance = {
-            "study": study.study_name,
-            "storage": display_url(url),
-            "trial": number,
-            "value": finished.value,
-            "metric": gait.metric_name,
-            "sim_seed": finished.user_attrs.get("sim_seed"),
-            "chosen_by": chosen_by,
-            "evaluation": _evaluation(storage, study, finished),
-            "bertctl_version": __version__,
-            "created_at": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-        }
-        params = CpgParams.from_mapping(_all_params(gait, finished))
-        default = f"{gait.name}-{study.study_name}-trial{number}"
-        return ParamSet(gait.name, name or default, params, provenance)
-
-
-def robot_changes(study: Any, model: RobotModel | None = None, rigid: bool | None = None) -> list[str]:
-    """The parts of the robot description (``robot_description``) of ``model`` (default: the
-    study's own, ``study_model``) that differ from the one the study was last optimized with, as
-    dotted names; empty if none or if the study stored none."""
-    from bertctl.study.metadata import study_config, study_model
-
-    own, own_rigid = study_model(study) or (load_model(LEGACY_MODEL), False)
-    stored = study_config(study).get("robot")
-    return description_changes(stored, model or own, own_rigid if rigid is None else rigid)
 
 
 def description_changes(stored: Any, model: RobotModel, rigid: bool) -> list[str]:
@@ -249,86 +203,125 @@ def _differences(stored: Any, now: Any, prefix: str = "") -> list[str]:
     return found
 
 
-def _bertctl_study(storage: Any, study_name: str | None) -> tuple[Any, GaitConfig]:
-    from bertctl.study.optuna_study import GAIT_ATTR, load_existing_study, pick_study
+@dataclass(frozen=True)
+class ReplayRequest:
+    """What ``simulate --trial N`` or ``--candidate best`` asks: a stored CPG of ``study`` in
+    ``storage``, run again.
 
-    study = load_existing_study(storage, pick_study(storage, study_name))
-    gait = study.user_attrs.get(GAIT_ATTR)
-    if gait is None:
-        raise StudyError(f"study {study.study_name!r} was not made by bertctl optimize")
-    return study, load_gait(gait)
+    ``gait``, where given, must be the study's; ``overrides`` replace some of the stored
+    parameters; ``seed`` None: the stored trial's seed; ``model`` None: the study's model, with
+    ``stiffness_nm_per_rad`` on top (the study's rigid joints are kept unless a stiffness or
+    ``rigid`` is given). The rest is ``SimulationRequest``'s.
+    """
 
+    trial: int | None = None
+    candidate: str | None = None
+    study: str | None = None
+    storage: str | None = None
+    gait: str | None = None
+    overrides: dict[str, float] = field(default_factory=dict)
+    seed: int | None = None
+    model: str | None = None
+    stiffness_nm_per_rad: float | None = None
+    rigid: bool = False
+    seconds: float = defaults.SIMULATE_SECONDS
+    deterministic: bool = False
+    urdf_path: Path | None = None
+    record: bool = False
+    video: Path | None = None
+    gui: bool = False
 
-def _finished_trial(study: Any, number: int) -> Any:
-    from optuna.trial import TrialState
-
-    trials = study.get_trials(deepcopy=False)
-    trial = next((t for t in trials if t.number == number), None)
-    if trial is None:
-        span = f"its trials are 0-{len(trials) - 1}" if trials else "it has no trials"
-        raise StudyError(f"study {study.study_name!r} has no trial {number}; {span}")
-    if trial.state != TrialState.COMPLETE:
-        raise StudyError(
-            f"trial {number} of study {study.study_name!r} did not finish ({trial.state.name.lower()}): "
-            "it has no value to replay"
-        )
-    return trial
-
-
-def _all_params(gait: GaitConfig, trial: Any) -> dict[str, float]:
-    """All five parameters: ``all_params`` (older trials: the searched ones over the hand-tuned)."""
-    return {**gait.hand_tuned.as_dict(), **trial.user_attrs.get("all_params", trial.params)}
-
-
-def _most_reliable_trial(study: Any) -> int | None:
-    from bertctl.study.metadata import optimized_cpg
-
-    number = (optimized_cpg(study) or {}).get("trial_number")
-    return int(number) if number is not None else None
+    def __post_init__(self) -> None:
+        if self.trial is not None and self.candidate is not None:
+            raise ConfigError("give --trial N or --candidate best, not both")
+        if self.trial is None and self.candidate is None:
+            raise ConfigError("name the stored CPG to replay: --trial N or --candidate best")
 
 
-def _chosen_trial(study: Any, trial: int | str) -> tuple[int, str]:
-    """The trial number ``--trial`` names, and how it was chosen."""
-    from bertctl.study.metadata import optimized_cpg
+@dataclass(frozen=True)
+class ReplayedTrial:
+    """The trial run again, what it replayed, and the robot model it ran on.
 
-    if isinstance(trial, int):
-        return trial, "trial number"
-    if trial != BEST:
-        raise ConfigError(f"--trial takes a trial number or {BEST}, got {trial!r}")
-    optimized = optimized_cpg(study) or {}
-    if optimized.get("trial_number") is not None:
-        episodes = optimized.get("episodes", "?")
-        return int(optimized["trial_number"]), f"most reliable (bertctl evaluate, mean of {episodes} episodes)"
-    from optuna.trial import TrialState
+    Attributes:
+        trial: the trial's result.
+        replay: the stored CPG, its ``robot_changes`` those on ``model``.
+        model: the robot model the trial ran on.
+        warnings: why the replay may not measure the stored value (another backend, another
+            robot description, no stored seed); empty if none.
+    """
 
-    finished = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
-    if not finished:
-        raise StudyError(f"study {study.study_name!r} has no finished trial")
-    best = max(finished, key=lambda t: t.value)
-    return best.number, "best trial (one episode; bertctl evaluate finds a more reliable one)"
+    trial: TrialResult
+    replay: TrialReplay
+    model: RobotModel
+    warnings: list[str]
+
+    @property
+    def same_value(self) -> bool:
+        """Whether the trial measured the stored value, exactly."""
+        return self.trial.objective == self.replay.value
 
 
-def _evaluation(storage: Any, study: Any, trial: Any) -> dict[str, Any] | None:
-    """The trial's nominal evaluate episodes, summarized (None if it has none)."""
-    import sqlalchemy as sa
+def replay_trial(request: ReplayRequest) -> ReplayedTrial:
+    """Read the stored CPG ``request`` names and run its trial again.
 
-    from bertctl.study.episodes import candidate_stats
-    from bertctl.study.tables import Episode
+    Raises:
+        ConfigError: a GAIT other than the study's, a candidate other than ``best``, or what
+            ``simulate_trial`` refuses.
+        StorageError: missing or broken storage.
+        StudyError: no such study, trial or evaluated candidate, or a trial that did not finish.
+        UnknownNameError: no such model.
+    """
+    if request.trial is not None:
+        replay = trial_replay(request.storage, request.study, request.trial)
+    else:
+        replay = candidate_replay(request.storage, request.study, request.candidate or "")
+    if request.gait is not None and request.gait != replay.gait:
+        raise ConfigError(f"study {replay.study!r} optimizes {replay.gait}, not {request.gait}")
+    model, rigid = _replay_model(request, replay)
+    replay = replay.on(model, rigid)
+    simulation = SimulationRequest(
+        gait=replay.gait,
+        overrides={**replay.params, **request.overrides},
+        seconds=request.seconds,
+        seed=_replay_seed(request.seed, replay),
+        deterministic=request.deterministic,
+        rigid=rigid,
+        model=model,
+        urdf_path=request.urdf_path,
+        record=request.record,
+        video=request.video,
+        gui=request.gui,
+    )
+    return ReplayedTrial(simulate_trial(simulation), replay, model, _warnings(replay))
 
-    if not sa.inspect(storage.engine).has_table(Episode.__tablename__):
-        return None
-    name = f"trial-{trial.number}"
-    with session_scope(storage.engine) as session:
-        stats = candidate_stats(session, study.study_name, name, trial.number, {}, trial.value)
-    if stats.objective.n == 0:
-        return None
-    return {
-        "candidate": name,
-        "episodes": stats.objective.n,
-        "objective_mean": stats.objective.mean,
-        "objective_low": stats.objective.low,
-        "objective_high": stats.objective.high,
-        "speed_mps_mean": stats.speed_mps.mean,
-        "falls": stats.falls,
-        "most_reliable": _most_reliable_trial(study) == trial.number,
-    }
+
+def _replay_model(request: ReplayRequest, replay: TrialReplay) -> tuple[RobotModel, bool]:
+    """The robot model the replay runs on, and whether its joints are rigid: ``--model``'s, else
+    the study's; ``--stiffness`` on top (the study's rigid joints kept unless it says otherwise)."""
+    chosen = model_of(request.model) if request.model is not None else replay.model
+    rigid = request.rigid
+    if request.stiffness_nm_per_rad is not None:
+        chosen = chosen.with_parameters({"stiffness_nm_per_rad": request.stiffness_nm_per_rad})
+    elif not rigid:
+        rigid = replay.rigid
+    return chosen, rigid
+
+
+def _replay_seed(seed: int | None, replay: TrialReplay) -> int:
+    """``--seed``, else the stored trial's seed, else simulate's default."""
+    if seed is not None:
+        return seed
+    return replay.seed if replay.seed is not None else defaults.SIMULATE_SEED
+
+
+def _warnings(replay: TrialReplay) -> list[str]:
+    """Why the replay may not measure the stored value: another backend, model, or no seed."""
+    warnings = []
+    if replay.backend not in (None, "sim"):
+        warnings.append(f"{replay.value_of} ran on the {replay.backend} backend; the replay runs on the PyBullet model")
+    if replay.robot_changes:
+        changed = ", ".join(replay.robot_changes[:4]) + (", ..." if len(replay.robot_changes) > 4 else "")
+        warnings.append(f"the robot description differs from study {replay.study!r}'s ({changed})")
+    if replay.seed is None:
+        warnings.append(f"{replay.value_of} has no stored seed (stored before bertctl kept it)")
+    return warnings
