@@ -1,20 +1,21 @@
 """The pipeline commands: ``demo`` (a small budget) and ``reproduce`` (the paper's), each
-optimize, evaluate, train a residual and report in one go (``bertctl.cli.pipeline``)."""
+optimize, evaluate, train a residual and report in one go (``bertctl.pipeline``)."""
 
 from __future__ import annotations
 
-from dataclasses import replace
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from bertctl.cli.options import JobsOpt, JsonOpt, ModelOpt, ReportDirOpt, StorageOpt, command_line, default_of
+from bertctl import defaults
+from bertctl.cli.options import JobsOpt, JsonOpt, ModelOpt, ReportDirOpt, StorageOpt, command_line
 from bertctl.cli.output import print_json, stderr, stdout
-from bertctl.cli.pipeline import DEMO, PipelineRequest, PipelineResult, paper_request, rl_verdict, run_pipeline
 from bertctl.cli.progress import progress_display
 from bertctl.cli.render import short_path
 from bertctl.cli.summaries import evaluation_table, pipeline_lines
-from bertctl.rl import TrainRequest
+
+if TYPE_CHECKING:
+    from bertctl.pipeline import PipelineRequest, PipelineResult
 
 __all__ = ["demo", "reproduce"]
 
@@ -27,13 +28,13 @@ PipelineSeedOpt = Annotated[int, typer.Option(help="Seed of the sampler, of the 
 
 
 def demo(
-    trials: TrialsOpt = DEMO.trials,
-    episodes: EpisodesOpt = DEMO.episodes,
-    rl_steps: RlStepsOpt = DEMO.rl_steps,
-    rl_preset: RlPresetOpt = DEMO.rl_preset,
-    seed: PipelineSeedOpt = DEMO.seed,
+    trials: TrialsOpt = defaults.DEMO_TRIALS,
+    episodes: EpisodesOpt = defaults.DEMO_EPISODES,
+    rl_steps: RlStepsOpt = defaults.DEMO_RL_STEPS,
+    rl_preset: RlPresetOpt = defaults.RESIDUAL_PRESET,
+    seed: PipelineSeedOpt = defaults.PIPELINE_SEED,
     storage: StorageOpt = None,
-    out: ReportDirOpt = DEMO.out,
+    out: ReportDirOpt = defaults.REPORT_DIR,
     model: ModelOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
@@ -43,10 +44,14 @@ def demo(
     hand-tuned gait, trains a short residual policy on the optimized CPG (the authors' setting:
     it starts as the CPG alone), compares them and writes the report. The RL stage demonstrates
     the pipeline at 4000 steps; the paper's budget is train-residual --steps 100000. The last
-    line says whether CPG+RL ended at or above the CPG, and why not.
+    two lines say whether CPG+RL ended at or above the CPG (the report says why not).
 
     Example: bertctl demo --trials 40
     """
+    from dataclasses import replace
+
+    from bertctl.pipeline import DEMO
+
     request = replace(
         DEMO, trials=trials, episodes=episodes, rl_steps=rl_steps, rl_preset=rl_preset, seed=seed, storage=storage,
         out=out, command_line=command_line(), model=model,
@@ -57,11 +62,11 @@ def demo(
 def reproduce(
     gait: PaperGaitArg,
     storage: StorageOpt = None,
-    n_jobs: JobsOpt = default_of(PipelineRequest, "n_jobs"),
-    seed: PipelineSeedOpt = default_of(PipelineRequest, "seed"),
-    rl_steps: RlStepsOpt = default_of(TrainRequest, "steps"),  # the paper's residual budget
-    rl_preset: RlPresetOpt = default_of(PipelineRequest, "rl_preset"),
-    out: ReportDirOpt = default_of(PipelineRequest, "out"),
+    n_jobs: JobsOpt = defaults.PIPELINE_N_JOBS,
+    seed: PipelineSeedOpt = defaults.PIPELINE_SEED,
+    rl_steps: RlStepsOpt = defaults.TRAIN_STEPS,  # the paper's residual budget
+    rl_preset: RlPresetOpt = defaults.RESIDUAL_PRESET,
+    out: ReportDirOpt = defaults.REPORT_DIR,
     model: ModelOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
@@ -73,6 +78,8 @@ def reproduce(
 
     Example: bertctl reproduce trot
     """
+    from bertctl.pipeline import paper_request
+
     request = paper_request(
         gait, n_jobs=n_jobs, rl_steps=rl_steps, rl_preset=rl_preset, seed=seed, storage=storage, out=out,
         command_line=command_line(), model=model,
@@ -82,6 +89,8 @@ def reproduce(
 
 def _run(request: PipelineRequest) -> PipelineResult:
     """``run_pipeline`` with each stage's progress on stderr."""
+    from bertctl.pipeline import run_pipeline
+
     with progress_display(stderr) as display:
         return run_pipeline(
             request,
@@ -94,7 +103,11 @@ def _run(request: PipelineRequest) -> PipelineResult:
 
 
 def _show(result: PipelineResult, as_json: bool) -> None:
-    """Every stage's result as one JSON object, or the evaluation table and the summary lines."""
+    """Every stage's result as one JSON object, or the evaluation table, the summary lines and,
+    last, the verdict's two lines."""
+    from bertctl.pipeline import rl_verdict
+
+    verdict = rl_verdict(result)
     if as_json:
         print_json(
             {
@@ -102,11 +115,10 @@ def _show(result: PipelineResult, as_json: bool) -> None:
                 "evaluation": result.evaluation.as_dict(),
                 "report": result.report.as_dict(),
                 "training": result.training.as_dict() if result.training else None,
-                "rl_verdict": rl_verdict(result),
+                "rl_verdict": verdict.as_dict() if verdict else None,
             }
         )
         return
     stdout.print(evaluation_table(result.evaluation.as_dict()))
-    verdict = rl_verdict(result)
-    for line in [*pipeline_lines(result), *([verdict] if verdict else [])]:
+    for line in [*pipeline_lines(result), *(verdict.lines() if verdict else [])]:
         stdout.print(line, highlight=False, soft_wrap=True)

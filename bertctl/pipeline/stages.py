@@ -8,8 +8,7 @@ is stored.
 
 The RL stage trains on the authors' setting (``authors`` preset: the policy starts as the CPG
 alone and warms up for 1,200 steps with gSDE around it), so that a short stage cannot undo the
-CPG it sits on; ``rl_verdict`` is the demo's last line, saying whether CPG+RL ended at or above
-that CPG, and why not where it did not.
+CPG it sits on; ``bertctl.pipeline.verdict`` says whether CPG+RL ended at or above that CPG.
 """
 
 from __future__ import annotations
@@ -19,7 +18,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from bertctl.cli.options import default_of
+from bertctl import defaults
 from bertctl.core import load_gait
 from bertctl.errors import ConfigError
 from bertctl.optimize import (
@@ -33,17 +32,9 @@ from bertctl.optimize import (
 )
 from bertctl.report import ReportRequest, ReportResult, build_report
 from bertctl.rl import TrainRequest, TrainResult, find_run, get_preset, train
-from bertctl.rl.request import DEFAULT_PRESETS
 from bertctl.robot.factory import model_of
 
-__all__ = ["DEMO", "PipelineRequest", "PipelineResult", "paper_request", "rl_verdict", "run_pipeline"]
-
-_SPEED_ROW = "Speed (m/s)"
-_CPG, _CPG_RL = "CPG optimized", "CPG+RL optimized"
-
-
-# the demo's RL stage: about 2 minutes of training on 2 cores, past the 1,200-step warm-up
-DEMO_RL_STEPS = 4_000
+__all__ = ["DEMO", "PipelineRequest", "PipelineResult", "paper_request", "run_pipeline"]
 
 
 @dataclass(frozen=True)
@@ -56,12 +47,12 @@ class PipelineRequest:
     episodes: int
     study: str | None = None
     storage: str | None = None
-    seed: int = 0
-    n_jobs: int = 2
-    out: Path = Path("report")
+    seed: int = defaults.PIPELINE_SEED
+    n_jobs: int = defaults.PIPELINE_N_JOBS
+    out: Path = defaults.REPORT_DIR
     command_line: str = ""
     rl_steps: int = 0  # 0: no RL stage
-    rl_preset: str = DEFAULT_PRESETS["residual"]
+    rl_preset: str = defaults.RESIDUAL_PRESET
     # torch's threads in the RL stage: one. Its nets are small, and torch's default (a thread per
     # core) is ruinous on a shared machine: on 2 cores with other work running, `authors` learned
     # at 1.7 env steps/s with 2 threads and at 30 with 1 (docs/rl.md)
@@ -79,7 +70,13 @@ class PipelineRequest:
 
 
 DEMO = PipelineRequest(
-    gait="trot", trials=40, top=5, episodes=3, study="demo-trot", rl_steps=DEMO_RL_STEPS, rl_preset="authors"
+    gait=defaults.DEMO_GAIT,
+    trials=defaults.DEMO_TRIALS,
+    top=defaults.DEMO_TOP,
+    episodes=defaults.DEMO_EPISODES,
+    study=defaults.DEMO_STUDY,
+    rl_steps=defaults.DEMO_RL_STEPS,
+    rl_preset=defaults.RESIDUAL_PRESET,
 )
 """``bertctl demo``: the trot on a small budget, in study demo-trot, with a short residual run on the
 authors' preset (a demonstration of the pipeline; the paper's RL budget is 100k steps)."""
@@ -96,18 +93,20 @@ def paper_request(gait: str, **options: Any) -> PipelineRequest:
         ConfigError: unknown gait, or a bad option (see ``PipelineRequest``).
     """
     trials = load_gait(gait).paper_trials
-    top, episodes = default_of(EvaluateRequest, "top"), default_of(EvaluateRequest, "episodes")
+    top, episodes = defaults.EVALUATE_TOP, defaults.EVALUATE_EPISODES
     return PipelineRequest(gait=gait, trials=trials, top=top, episodes=episodes, study=gait, **options)
 
 
 @dataclass
 class PipelineResult:
-    """What each stage left."""
+    """What each stage left. ``training`` is None where this run trained nothing (no RL stage, or
+    a finished run with the same settings reused); ``rl_steps`` is the RL stage's budget either way."""
 
     optimization: OptimizeSummary
     evaluation: EvaluationSummary
     report: ReportResult
     training: TrainResult | None = None
+    rl_steps: int = 0
 
 
 def run_pipeline(
@@ -159,7 +158,7 @@ def run_pipeline(
     if on_report is not None:
         on_report(request.out)
     report = build_report(ReportRequest(studies=(optimization.study,), storage=request.storage, out=request.out))
-    return PipelineResult(optimization, evaluation, report, training)
+    return PipelineResult(optimization, evaluation, report, training, request.rl_steps)
 
 
 def _train_residual(
@@ -189,39 +188,3 @@ def _train_residual(
     if found is not None and found["checkpoint_step"] > 0:
         return train(replace(wanted, resume=found["id"]), on_step, on_episode)
     return train(wanted, on_step, on_episode)
-
-
-def rl_verdict(result: PipelineResult) -> str | None:
-    """One line: whether CPG+RL's mean speed ended at or above the optimized CPG's it trained on
-    (the same evaluation seeds), and why not where it did not. None without both cells (no RL
-    stage, or a gait whose table has no speed row)."""
-    table = next((t for t in result.report.tables if "push" not in t.title), None)
-    if table is None or _SPEED_ROW not in table.rows:
-        return None
-    rl, cpg = table.cells.get((_SPEED_ROW, _CPG_RL)), table.cells.get((_SPEED_ROW, _CPG))
-    if rl is None or cpg is None or rl.estimate is None or cpg.estimate is None or not rl.episodes:
-        return None
-    ours, base = rl.estimate, cpg.estimate
-    if ours.mean >= base.mean:
-        return f"CPG+RL {ours.mean:.3f} m/s is at or above the CPG it started from ({base.mean:.3f} m/s)."
-    steps = result.training.steps_done if result.training is not None else None
-    budget = f"{steps} RL steps" if steps is not None else "its RL steps"
-    below = f"CPG+RL ended below the CPG it started from: {ours.mean:.3f} vs {base.mean:.3f} m/s"
-    paper = (
-        "the paper trained about 100k steps (train-residual --steps 100000), but on this model an optimized "
-        "CPG's motors sit at their velocity cap most of the time, which leaves a residual little speed to add "
-        "(docs/results.md, 'Residual RL on the calibrated model')"
-    )
-    # the speed ratio's interval (the line above the verdict prints it) where the table has one,
-    # else whether the two arms' intervals overlap
-    ratio = table.speed_vs_cpg.get(_CPG_RL) or {}
-    if ratio.get("ci_high") is not None:
-        below += f" ({ratio['ratio']:.3f}x, 95% interval [{ratio['ci_low']:.3f}, {ratio['ci_high']:.3f}])"
-        measured = ratio["ci_high"] < 1.0
-    else:
-        measured = ours.high < base.low
-    if not measured:
-        return f"{below}, within the 95% intervals of {ours.n} episodes: not a measured loss after {budget}; {paper}."
-    return (
-        f"{below}: after {budget} the learned residual (it started at zero, the CPG alone) still costs speed; {paper}."
-    )
