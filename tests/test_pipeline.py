@@ -134,3 +134,21 @@ def test_the_demo_trains_the_authors_preset_past_its_warm_up() -> None:
     preset = get_preset(DEMO.rl_preset)
     assert DEMO.rl_preset == "authors" == PipelineRequest(gait="trot", trials=1, top=1, episodes=1).rl_preset
     assert preset.zero_init_policy and DEMO.rl_steps >= 2 * preset.learning_starts
+
+
+def test_the_reports_provenance_lists_each_command_once() -> None:
+    """demo writes through optimize, evaluate and train: its report listed ``bertctl demo`` twice."""
+    from bertctl.report.page import command_history
+
+    history = command_history(
+        [
+            {"command_line": "bertctl demo", "bertctl_version": "1", "started_at": "t1"},
+            {"command_line": "bertctl demo", "bertctl_version": "1", "started_at": "t2"},
+            {"command_line": "bertctl evaluate --top 3", "bertctl_version": "1", "started_at": "t3"},
+            {"command_line": "bertctl demo", "bertctl_version": "2", "started_at": "t4"},
+        ]
+    )
+    assert [(h["command_line"], h["started_at"], h["last_at"]) for h in history] == [
+        ("bertctl demo", "t1", "t4"),
+        ("bertctl evaluate --top 3", "t3", None),
+    ]

@@ -214,8 +214,8 @@ def test_export_best_is_optunas_best_before_evaluate_and_the_most_reliable_after
 # -- train-residual --cpg FILE.toml -------------------------------------------------------------------
 def test_train_residual_takes_a_param_file_as_its_cpg(fake_db: Path, tmp_path: Path) -> None:
     from bertctl.rl.run_config import cpg_choice
-    from bertctl.study.optuna_study import load_existing_study
     from bertctl.study.export import export_param_set
+    from bertctl.study.optuna_study import load_existing_study
     from bertctl.study.storage import opened_storage
 
     TrainRequest(cpg="studies/params/x.toml")  # accepted as a file

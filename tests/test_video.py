@@ -168,3 +168,25 @@ def test_a_backend_renders_only_if_it_declares_so(sim: PyBulletSim, tmp_path: Pa
     with pytest.raises(ConfigError, match="cannot render"), film(tmp_path / "a.gif", Undeclared(), "trot", 1.0):
         pass
     assert list(tmp_path.iterdir()) == []
+
+
+def _overlay_rows(frame: np.ndarray) -> int:
+    """How many rows the overlay's black box spans, measured just left of its text."""
+    column = frame[: frame.shape[0] // 4, frame.shape[1] // 50].astype(int).sum(axis=1)
+    return int((column < 30).sum())
+
+
+def test_report_clips_are_filmed_large_enough_to_read_their_overlay(
+    sim: PyBulletSim, trot: GaitConfig, tmp_path: Path
+) -> None:
+    """Clips were 240x180: their time and speed overlay could not be read at 100% zoom."""
+    from bertctl.report.clips import CLIP_CAMERA, CLIP_FPS, CLIP_SUFFIX
+
+    path = tmp_path / "clip.gif"
+    record_video(trot, trot.hand_tuned, path, seed=0, backend=sim, settings=SHORT,
+                 video=VideoSettings(fps=CLIP_FPS, camera=CLIP_CAMERA))  # fmt: skip
+    with Image.open(path) as gif:
+        assert gif.size == (480, 360)
+        frame = np.asarray(gif.convert("RGB"))
+    assert _overlay_rows(frame) >= 24  # a 16 px font in a 26-row box (at 240x180: 10 px in 16 rows)
+    assert CLIP_SUFFIX.endswith("480x360")  # a clip stored at 240x180 is filmed again

@@ -27,8 +27,11 @@ from bertctl.robot.viewer import CameraSettings
 __all__ = ["CLIP_CAMERA", "CLIP_FPS", "CLIP_SUFFIX", "clip_of", "cpg_clip", "policy_clip"]
 
 CLIP_FPS = 15.0
-CLIP_CAMERA = CameraSettings(width_px=240, height_px=180)
-CLIP_SUFFIX = "#clip"  # the stored candidate name of a clip: "<candidate>#clip"
+# the video's own frame size (480x360): at 240x180 the speed written on a frame could not be read
+CLIP_CAMERA = CameraSettings()
+# the stored candidate name of a clip, "<candidate>#clip-480x360": a clip stored at another size
+# is filmed again, not embedded
+CLIP_SUFFIX = f"#clip-{CLIP_CAMERA.width_px}x{CLIP_CAMERA.height_px}"
 
 Render = Callable[[Path], None]  # films an episode into the ``.gif`` at the path
 
