@@ -47,7 +47,7 @@ class Verdict:
         interval = f" [{self.ratio_low:.3f}, {self.ratio_high:.3f}]" if self.ratio_high is not None else ""
         numbers = (
             f"CPG+RL {self.rl_mps:.3f} m/s vs CPG {self.cpg_mps:.3f} m/s: {self.ratio:.3f}x{interval}, "
-            f"{self.episodes} episodes, {self.rl_steps} RL steps"
+            f"{self.episodes} episode{'s' if self.episodes != 1 else ''}, {self.rl_steps} RL steps"
         )
         if self.outcome == "at or above":
             words = "CPG+RL is at or above the CPG it started from"
