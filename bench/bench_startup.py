@@ -1,6 +1,6 @@
 """How long bertctl takes to start: best-of-N wall times of whole commands, each a fresh process.
 
-    python bench/bench_startup.py [--repeat 5]
+    python bench/bench_startup.py [--repeat 5] [--checkout PATH]
 
 Prints, for ``bertctl --help``, ``bertctl simulate --help`` and ``bertctl simulate trot`` (one
 5 s trial on the default model), the best and the median wall time from the process's start to
@@ -9,7 +9,8 @@ the interpreter, the CLI's imports, typer's parsing of a command's options (it b
 with pydantic, which ``--help`` does not load), the simulator's imports, building the robot, and
 the trial itself (the ``wall time (s)`` row of the table it prints). The targets
 (issue 26): ``--help`` within 0.3 s, the first line of any command within 0.5 s, ``simulate trot``
-within 1.0 s, on a quiet core.
+within 1.0 s, on a quiet core. ``--checkout`` times another checkout's bertctl (an older commit's
+worktree) with this script, for a before/after on the same machine.
 """
 
 from __future__ import annotations
@@ -38,17 +39,17 @@ STAGES = (
 )
 
 
-def _environment() -> dict[str, str]:
-    """This checkout's bertctl first, as the tests run it."""
-    return {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+def use_checkout(checkout: Path) -> None:
+    """Time ``checkout``'s bertctl: first on the path of every process started, run from it (as the
+    tests run it)."""
+    os.environ["PYTHONPATH"] = f"{checkout}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"
+    os.chdir(checkout)
 
 
 def timed(argv: list[str]) -> tuple[float, float, str]:
     """(seconds to exit, seconds to the first line on stdout or stderr, stdout) of one process."""
     start = time.perf_counter()
-    proc = subprocess.Popen(
-        argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=_environment(), cwd=ROOT, text=True
-    )
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     assert proc.stdout is not None
     first = proc.stdout.readline()
     first_s = time.perf_counter() - start
@@ -83,9 +84,13 @@ def trial_wall_s(output: str) -> float | None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5)
-    repeat = parser.parse_args().repeat
+    parser.add_argument("--checkout", type=Path, default=ROOT, help="the bertctl checkout to time (default: this one)")
+    args = parser.parse_args()
+    repeat, checkout = args.repeat, args.checkout.resolve()
+    use_checkout(checkout)
     print(
-        f"bertctl start-up, best of {repeat} (median), python {sys.version.split()[0]}, load {os.getloadavg()[0]:.2f}"
+        f"bertctl start-up of {checkout}, best of {repeat} (median), python {sys.version.split()[0]}, "
+        f"load {os.getloadavg()[0]:.2f}"
     )
     print(f"{'command':<28}{'to exit (s)':>18}{'first line (s)':>18}")
     outputs = {}

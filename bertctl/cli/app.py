@@ -1,10 +1,11 @@
 """The ``bertctl`` command line: the typer app, its commands, and ``main``, the error boundary.
 
-Each command lives in a module of its group (``gait_commands``, ``study_commands``, ...) and
+Each command lives in a module of its group (``simulate_commands``, ``study_commands``, ...) and
 parses, calls one library function, renders. Library errors (``BertctlError``) become one red
 line on stderr and the error's exit code (2 for bad input); usage errors exit 2 the same way;
-Ctrl-C and SIGTERM exit 130. No command module imports torch or pybullet before it runs, so
-``bertctl --help`` stays light.
+Ctrl-C and SIGTERM exit 130. No command module imports the library's heavy parts (numpy,
+SQLAlchemy, PyBullet, torch) before it runs: option defaults come from ``bertctl.defaults``, so
+``bertctl --help`` stays light (tests/test_cli_startup.py).
 
 Help reads as sentences: each docstring paragraph is joined into one line before typer's rich
 help wraps it to the terminal, and flags show no ``<bool>`` type (``_Command``).
@@ -31,6 +32,7 @@ from bertctl.cli import (
     pipeline_commands,
     report_commands,
     rl_commands,
+    simulate_commands,
     study_commands,
 )
 from bertctl.cli.output import stderr
@@ -94,7 +96,7 @@ def _root(
 
 # In the order ``bertctl --help`` lists them: the main jobs first, then each stage, then the rest.
 COMMANDS = {
-    "simulate": gait_commands.simulate,
+    "simulate": simulate_commands.simulate,
     "demo": pipeline_commands.demo,
     "reproduce": pipeline_commands.reproduce,
     "optimize": study_commands.optimize,
