@@ -4,7 +4,8 @@
 
 Prints, for ``bertctl --help``, ``bertctl simulate --help`` and ``bertctl simulate trot`` (one
 5 s trial on the default model), the best and the median wall time from the process's start to
-its exit, and the time to its first line of output; then where ``simulate trot``'s time goes:
+its exit, the time to its first line of output, and its CPU time (user and system: its wall time
+on a core of its own, which a loaded machine does not give it); then where ``simulate trot``'s time goes:
 the interpreter, the CLI's imports, typer's parsing of a command's options (it builds them
 with pydantic, which ``--help`` does not load), the simulator's imports, building the robot, and
 the trial itself (the ``wall time (s)`` row of the table it prints). The targets
@@ -18,11 +19,13 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import resource
 import statistics
 import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 ROOT = Path(__file__).resolve().parents[1]
 COMMANDS = (("--help",), ("simulate", "--help"), ("simulate", "trot"))
@@ -46,8 +49,19 @@ def use_checkout(checkout: Path) -> None:
     os.chdir(checkout)
 
 
-def timed(argv: list[str]) -> tuple[float, float, str]:
-    """(seconds to exit, seconds to the first line on stdout or stderr, stdout) of one process."""
+class Run(NamedTuple):
+    """One process: seconds to its exit and to its first line of output, its CPU seconds (user and
+    system: what it would take on a core of its own), and what it printed."""
+
+    wall_s: float
+    first_line_s: float
+    cpu_s: float
+    output: str
+
+
+def timed(argv: list[str]) -> Run:
+    """Run ``argv`` once (stdout and stderr together)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     assert proc.stdout is not None
@@ -56,23 +70,16 @@ def timed(argv: list[str]) -> tuple[float, float, str]:
     rest = proc.stdout.read()
     if proc.wait() != 0:
         raise SystemExit(f"{' '.join(argv)} failed:\n{first}{rest}")
-    return time.perf_counter() - start, first_s, first + rest
-
-
-def best_of(argv: list[str], repeat: int) -> tuple[list[float], list[float], str]:
-    """The wall and first-line times of ``repeat`` runs, and the last run's output."""
-    walls, firsts, out = [], [], ""
-    for _ in range(repeat):
-        wall, first, out = timed(argv)
-        walls.append(wall)
-        firsts.append(first)
-    return walls, firsts, out
+    wall_s = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu_s = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+    return Run(wall_s, first_s, cpu_s, first + rest)
 
 
 def stage_s(statements: list[str], repeat: int) -> float:
     """Best-of-``repeat`` seconds of ``statements`` in a fresh interpreter, its start excluded."""
     code = f"import time; t = time.perf_counter(); {'; '.join(statements)}; print(time.perf_counter() - t)"
-    return min(float(timed([sys.executable, "-c", code])[2]) for _ in range(repeat))
+    return min(float(timed([sys.executable, "-c", code]).output) for _ in range(repeat))
 
 
 def trial_wall_s(output: str) -> float | None:
@@ -92,17 +99,16 @@ def main() -> None:
         f"bertctl start-up of {checkout}, best of {repeat} (median), python {sys.version.split()[0]}, "
         f"load {os.getloadavg()[0]:.2f}"
     )
-    print(f"{'command':<28}{'to exit (s)':>18}{'first line (s)':>18}")
+    print(f"{'command':<28}{'to exit (s)':>18}{'first line (s)':>18}{'CPU (s)':>18}")
     outputs = {}
     for command in COMMANDS:
-        walls, firsts, outputs[command] = best_of([sys.executable, "-m", "bertctl", *command], repeat)
+        runs = [timed([sys.executable, "-m", "bertctl", *command]) for _ in range(repeat)]
+        outputs[command] = runs[-1].output
+        cells = [[run.wall_s for run in runs], [run.first_line_s for run in runs], [run.cpu_s for run in runs]]
         shown = " ".join(("bertctl", *command))
-        print(
-            f"{shown:<28}{min(walls):>9.3f} ({statistics.median(walls):.3f})"
-            f"{min(firsts):>9.3f} ({statistics.median(firsts):.3f})"
-        )
+        print(f"{shown:<28}" + "".join(f"{min(c):>9.3f} ({statistics.median(c):.3f})" for c in cells))
     print("\nwhere simulate trot's time goes (best of each; each stage after those above it):")
-    start_s = min(timed([sys.executable, "-c", "pass"])[0] for _ in range(repeat))
+    start_s = min(timed([sys.executable, "-c", "pass"]).wall_s for _ in range(repeat))
     print(f"  {'start and stop the interpreter':<44}{start_s:>7.3f} s")
     done_s = 0.0
     for stage, (what, _) in enumerate(STAGES):

@@ -39,6 +39,18 @@ def test_importing_the_cli_loads_no_heavy_library() -> None:
     assert not loaded & set(HEAVY), sorted(loaded & set(HEAVY))
 
 
+def test_the_version_is_looked_up_only_when_asked() -> None:
+    """importlib.metadata takes 0.07-0.09 s to import: ``bertctl --help`` does not need it."""
+    code = (
+        "import sys, bertctl.cli\n"
+        "before = 'importlib.metadata' in sys.modules\n"
+        "import bertctl\n"
+        "print(before, bool(bertctl.__version__), 'importlib.metadata' in sys.modules)"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert proc.stdout.split() == ["False", "True", "True"]
+
+
 def test_no_commands_help_loads_a_heavy_library() -> None:
     """``bertctl --help`` and ``bertctl COMMAND --help`` for every command, in one interpreter."""
     names = list(typer.main.get_command(app).commands)  # type: ignore[attr-defined]

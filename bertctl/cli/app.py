@@ -24,7 +24,6 @@ import typer
 from rich.markup import escape
 from typer.core import TyperCommand, TyperGroup
 
-from bertctl import __version__
 from bertctl.cli import (
     calibrate_commands,
     gait_commands,
@@ -80,6 +79,8 @@ app = typer.Typer(
 
 def _print_version(value: bool) -> None:
     if value:
+        from bertctl import __version__
+
         print(f"bertctl {__version__}")
         raise typer.Exit()
 
