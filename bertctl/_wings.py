@@ -21,11 +21,13 @@ WINGS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("calibrate", ("optimize",)),  # reuses optimize's seeding and trial states
     ("rl", ("study",)),  # beside optimize and calibrate: imports neither
     ("report", ("rl",)),  # reads optimization studies through study, never optimize's code
-    ("cli", ("calibrate", "report", "testing")),
+    ("pipeline", ("calibrate", "report")),  # demo and reproduce: optimize, evaluate, train, report
+    ("cli", ("pipeline", "testing")),
 )
 # Modules outside the wings that any module may import, and that import nothing of a wing:
-# BertctlError and its exit codes, the lazy exports, this table (``bertctl`` is ``__version__``).
-FOUNDATION: tuple[str, ...] = ("bertctl", "bertctl.errors", "bertctl._lazy", "bertctl._wings")
+# BertctlError and its exit codes, the lazy exports, this table, the commands' defaults
+# (``bertctl`` is ``__version__``).
+FOUNDATION: tuple[str, ...] = ("bertctl", "bertctl.errors", "bertctl._lazy", "bertctl._wings", "bertctl.defaults")
 
 
 def may_import(wing: str) -> frozenset[str]:

@@ -3,7 +3,7 @@
 A clip is one whole evaluation episode (the first evaluation seed, ``EVAL_SEED_BASE``, so it
 shows an episode ``evaluate`` also measured) filmed in PyBullet by the tracking camera at
 ``CLIP_FPS`` frames per second and ``CLIP_CAMERA``'s size: a CPG gait through
-``bertctl.robot.video.record_video``, an RL policy through ``bertctl.rl.policy_replay``
+``bertctl.robot.video.record_video``, an RL policy through ``bertctl.rl.replay``
 (filmed at the video defaults, then reduced to the clip's rate and size). The GIF's bytes are
 stored as an ``.npz`` (array ``gif``) under the candidate ``<candidate>#clip``, so a second
 report embeds them without rendering again.
@@ -27,8 +27,11 @@ from bertctl.robot.viewer import CameraSettings
 __all__ = ["CLIP_CAMERA", "CLIP_FPS", "CLIP_SUFFIX", "clip_of", "cpg_clip", "policy_clip"]
 
 CLIP_FPS = 15.0
-CLIP_CAMERA = CameraSettings(width_px=240, height_px=180)
-CLIP_SUFFIX = "#clip"  # the stored candidate name of a clip: "<candidate>#clip"
+# the video's own frame size (480x360): at 240x180 the speed written on a frame could not be read
+CLIP_CAMERA = CameraSettings()
+# the stored candidate name of a clip, "<candidate>#clip-480x360": a clip stored at another size
+# is filmed again, not embedded
+CLIP_SUFFIX = f"#clip-{CLIP_CAMERA.width_px}x{CLIP_CAMERA.height_px}"
 
 Render = Callable[[Path], None]  # films an episode into the ``.gif`` at the path
 
@@ -75,7 +78,7 @@ def policy_clip(storage_url: str, run_id: int, seed: int) -> Render:
     """A ``Render`` that films one deterministic episode of RL run ``run_id``'s policy."""
 
     def render(path: Path) -> None:
-        from bertctl.rl.policy_replay import PolicyReplayRequest, replay_policy
+        from bertctl.rl.replay import PolicyReplayRequest, replay_policy
 
         full = path.with_name("full.gif")
         replay_policy(PolicyReplayRequest(run_id=run_id, storage=storage_url, seed=seed, video=full))
