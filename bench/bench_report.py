@@ -25,7 +25,7 @@ from sqlalchemy.orm import Session
 
 from bertctl.optimize.evaluation import EvaluateRequest, evaluate
 from bertctl.optimize.optimizer import OptimizeRequest, optimize
-from bertctl.study.tables import Episode
+from bertctl.study.schema import Episode
 
 
 def build_study(db: Path, trials: int, episodes: int) -> None:

@@ -70,7 +70,7 @@ CALIBRATE_TRIALS = 100
 CALIBRATE_N_JOBS = 1
 CALIBRATE_SAMPLER = "tpe"
 
-# train-residual and train-scratch (bertctl.rl.request: the authors' setting, sourced there)
+# train-residual and train-scratch (bertctl.rl.train_request: the authors' setting, sourced there)
 TRAIN_CPG = "best"
 TRAIN_STEPS = 100_000  # the paper's residual budget
 TRAIN_SEED = 0

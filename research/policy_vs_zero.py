@@ -28,7 +28,7 @@ def main() -> None:
     import gymnasium as gym
 
     from bertctl.rl.env_spec import env_kwargs
-    from bertctl.rl.loaded_run import load_run
+    from bertctl.rl.run_loader import load_run
     from bertctl.study.episodes import EVAL_SEED_BASE
 
     with load_run(args.run_folder) as run:

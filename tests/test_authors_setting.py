@@ -16,9 +16,9 @@ from bertctl.errors import ConfigError
 from bertctl.rl.env import ResidualCpgEnv, expand_action, observation_size
 from bertctl.rl.env_spec import env_kwargs, env_spec, env_spec_of
 from bertctl.rl.presets import PRESETS, RlPreset, get_preset
-from bertctl.rl.request import TrainRequest
+from bertctl.rl.train_request import TrainRequest
 from bertctl.robot.trial import TrialSettings
-from bertctl.study.tables import RlRun
+from bertctl.study.schema import RlRun
 
 pytestmark = pytest.mark.sim
 
@@ -218,7 +218,7 @@ def test_the_authors_preset_is_the_zoos_bert_entry_and_train_residuals_default()
 
 def test_the_authors_preset_starts_as_the_cpg_alone() -> None:
     """A new learner of the preset (as make_learner builds it) acts with zero offsets."""
-    from bertctl.rl.learner import make_learner
+    from bertctl.rl.run_setup import make_learner
 
     env = _trot_env()
     obs, _ = env.reset(seed=0)

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from bertctl.calibrate import CalibrateRequest, calibrate, sample_parameters
-from bertctl.calibrate.objective import FEATURE_PREFIX, MODEL_ATTR, base_values, calibration_error, run_seeds
-from bertctl.calibrate.results import CALIBRATION_ATTR
+from bertctl.calibrate.fit_trial import FEATURE_PREFIX, MODEL_ATTR, base_values, calibration_error, run_seeds
+from bertctl.calibrate.summary import CALIBRATION_ATTR
 from bertctl.cli.calibrate_commands import calibrate as calibrate_command
 from bertctl.core.calibration_targets import load_targets, parse_targets
 from bertctl.core.model import MODEL_PARAMETERS, load_model, write_model

@@ -28,7 +28,7 @@ def study_db(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A 10-trial study on the fake robot, and one RL run row (no training) with a long folder."""
     from bertctl.optimize import OptimizeRequest, optimize
     from bertctl.rl import RlRun
-    from bertctl.rl.runs import create_run
+    from bertctl.rl.run_table import create_run
     from bertctl.study.storage import opened_storage, resolve_storage_url
 
     folder = tmp_path_factory.mktemp("a_folder_with_a_rather_long_name_to_make_paths_long")

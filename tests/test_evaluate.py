@@ -22,7 +22,7 @@ from bertctl.optimize.evaluation import EvaluateRequest, evaluate
 from bertctl.optimize.optimizer import OptimizeRequest, optimize
 from bertctl.study.episodes import EVAL_SEED_BASE, OPTIMIZED_ATTR
 from bertctl.study.metadata import optimized_cpg
-from bertctl.study.tables import Episode, episodes_of
+from bertctl.study.schema import Episode, episodes_of
 from tests.conftest import bertctl_command
 
 # Storing, resuming and summarizing episodes on the fake robot: no PyBullet.

@@ -31,7 +31,7 @@ from bertctl.rl.learners import (
     learner_of_config,
 )
 from bertctl.rl.presets import get_preset
-from bertctl.rl.request import CONTROL_HZ, RESIDUAL_SCALE_M
+from bertctl.rl.train_request import CONTROL_HZ, RESIDUAL_SCALE_M
 from tests.conftest import run_cli
 
 ADVICE = "train it again"
@@ -127,8 +127,8 @@ def one_torch_thread() -> Iterator[None]:
 
 def _folder(tmp_path: Path, spec: dict, learner: str, model_path: Path) -> Path:
     """A run folder as training writes it (``config.json`` naming the model file and learner)."""
-    from bertctl.rl.folder import CONFIG_FILE
     from bertctl.rl.run_config import versions
+    from bertctl.rl.run_folder import CONFIG_FILE
 
     config = {
         "env": spec,
@@ -245,7 +245,7 @@ def test_a_model_of_another_learner_is_refused_in_one_line(tmp_path: Path) -> No
 
 
 def test_a_bad_learner_option_is_one_line_and_exit_2(capfd: pytest.CaptureFixture[str], tmp_path: Path) -> None:
-    from bertctl.rl.request import TrainRequest
+    from bertctl.rl.train_request import TrainRequest
 
     if "learner" not in TrainRequest.__dataclass_fields__:
         pytest.skip("--learner is not wired into train-residual yet")

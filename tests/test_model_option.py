@@ -310,8 +310,8 @@ def test_model_file_is_read_once_where_the_option_is_parsed(
 
 
 def test_a_seed_group_hands_its_workers_the_model_not_its_name(tmp_path: Path, soft: Path) -> None:
-    from bertctl.rl.request import TrainRequest
     from bertctl.rl.seed_runner import request_from_record, request_record
+    from bertctl.rl.train_request import TrainRequest
 
     model = load_model(soft)
     record = json.loads(json.dumps(request_record(TrainRequest(model=model))))
@@ -327,8 +327,8 @@ def test_an_rl_run_records_its_model_and_its_env_runs_on_it() -> None:
     from bertctl.rl.env import ResidualCpgEnv
     from bertctl.rl.env_spec import env_kwargs
     from bertctl.rl.presets import get_preset
-    from bertctl.rl.request import TrainRequest
     from bertctl.rl.run_config import run_config
+    from bertctl.rl.train_request import TrainRequest
 
     model = load_model("nominal").with_parameters(DAMPING, name="soft")
     params = load_gait("trot").hand_tuned

@@ -77,7 +77,7 @@ def _with_speeds(
     from types import SimpleNamespace
 
     from bertctl.core.stats import Estimate
-    from bertctl.report.tables import Cell
+    from bertctl.report.paper_tables import Cell
 
     cells = {("Speed (m/s)", "CPG optimized"): Cell(estimate=Estimate(*cpg, n=3), episodes=3)}
     if rl is not None:

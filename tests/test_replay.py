@@ -28,7 +28,7 @@ from bertctl.core.param_set import (
 from bertctl.core.paths import studies_dir
 from bertctl.errors import ConfigError, StudyError, UnknownNameError
 from bertctl.optimize import EvaluateRequest, OptimizeRequest, evaluate, optimize
-from bertctl.rl.request import TrainRequest
+from bertctl.rl.train_request import TrainRequest
 from tests.conftest import run_cli
 
 

@@ -21,7 +21,7 @@ from bertctl.optimize.evaluation import EvaluateRequest, evaluate
 from bertctl.optimize.optimizer import OptimizeRequest, optimize
 from bertctl.report.build import ReportRequest, build_report
 from bertctl.study.metadata import optimized_cpg
-from bertctl.study.tables import Episode
+from bertctl.study.schema import Episode
 from tests.conftest import bertctl_command
 
 # Tables, formats and bad input from studies made on the fake robot; a test whose report draws
@@ -291,7 +291,7 @@ def test_numbers_are_shown_with_three_significant_digits_and_ratios_have_interva
 def test_contact_chatter_is_debounced() -> None:
     import numpy as np
 
-    from bertctl.report.figures import debounced
+    from bertctl.report.plots import debounced
 
     mask = np.array([1, 1, 1, 0, 1, 1, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 1], dtype=bool)
     out = debounced(mask, min_samples=2)

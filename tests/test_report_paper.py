@@ -34,8 +34,8 @@ from bertctl.report.paper import (
     paper_results_path,
     sim_over_paper,
 )
-from bertctl.report.tables import PRONK_ROWS, TROT_ROWS, Cell, build_table, column_names, render_tables
-from bertctl.study.tables import Episode
+from bertctl.report.paper_tables import PRONK_ROWS, TROT_ROWS, Cell, build_table, column_names, render_tables
+from bertctl.study.schema import Episode
 
 TEX_NAME = "elastic-quadruped-paper.tex"
 
@@ -276,7 +276,7 @@ def test_the_markdown_shows_paper_and_ratio_rows(report: Path) -> None:
 
 # -- the joint-vs-motor figure's signed peaks ---------------------------------------------------
 def test_the_velocity_figure_marks_the_positive_peak() -> None:
-    from bertctl.report.figures import joint_vs_motor_velocity
+    from bertctl.report.plots import joint_vs_motor_velocity
 
     t = np.linspace(0.0, 1.0, 101)
     # hip: a positive peak of 3 rad/s at 0.25 s, a negative one of -9 at 0.75 s; motor +2, then -5

@@ -28,9 +28,9 @@ from bertctl.optimize.optimizer import OptimizeRequest, optimize
 from bertctl.rl import load_run
 from bertctl.rl.env import register_envs
 from bertctl.rl.env_spec import env_kwargs, env_spec
-from bertctl.rl.runs import RlRun
+from bertctl.rl.run_table import RlRun
 from bertctl.study.episodes import EVAL_SEED_BASE
-from bertctl.study.tables import Episode
+from bertctl.study.schema import Episode
 from tests.conftest import bertctl_command
 
 DOCS = Path(__file__).parents[1] / "docs" / "rl.md"

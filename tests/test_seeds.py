@@ -27,13 +27,13 @@ from bertctl.core.stats import iqm, significant, stratified_bootstrap, stratifie
 from bertctl.errors import ConfigError, StudyError
 from bertctl.optimize.evaluation import EvaluateRequest, evaluate
 from bertctl.optimize.optimizer import OptimizeRequest, optimize
-from bertctl.report.results import study_results
-from bertctl.report.tables import build_table
-from bertctl.rl.request import TrainRequest
-from bertctl.rl.runs import SEED_GROUP_KEY, RlRun, run_group
+from bertctl.report.paper_tables import build_table
+from bertctl.report.results_json import study_results
+from bertctl.rl.run_table import SEED_GROUP_KEY, RlRun, run_group
 from bertctl.rl.seed_runner import SeedJob, run_seed_jobs
 from bertctl.rl.seeds import group_jobs, is_group_name, new_group_name, parse_seeds, resume_jobs
-from bertctl.study.tables import LABEL_CPG_RL_OPTIMIZED, LABEL_HAND_TUNED, Episode
+from bertctl.rl.train_request import TrainRequest
+from bertctl.study.schema import LABEL_CPG_RL_OPTIMIZED, LABEL_HAND_TUNED, Episode
 from tests.conftest import bertctl_command
 
 # -- --seeds ------------------------------------------------------------------------------
@@ -521,7 +521,7 @@ def test_a_learning_curve_of_the_authors_speed_task_is_drawn_as_the_speed_it_sta
     from types import SimpleNamespace
 
     from bertctl.core.rewards import speed_from_step_reward
-    from bertctl.report.figure_set import _per_step_curve
+    from bertctl.report.media import _per_step_curve
 
     # 20 dx per policy step at 30 Hz: a trot at 0.41 m/s earns 0.41 * 20 / 30 per step, 41 in 150 steps
     assert speed_from_step_reward(0.41 * 20 / 30, 1 / 30) == pytest.approx(0.41)

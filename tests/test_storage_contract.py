@@ -21,8 +21,8 @@ from bertctl.report.build import ReportRequest, build_report
 from bertctl.robot.trial import TrialResult, run_trial
 from bertctl.study.episodes import EVAL_SEED_BASE, Candidate, candidate_stats, store_episode
 from bertctl.study.inspect import list_studies, list_trials
+from bertctl.study.schema import episodes_of
 from bertctl.study.storage import opened_storage, session_scope
-from bertctl.study.tables import episodes_of
 from bertctl.testing import FakeBackend
 
 OPTUNA_TABLES = {"studies", "trials", "trial_params", "trial_values", "trial_user_attributes", "version_info"}

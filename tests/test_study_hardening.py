@@ -450,7 +450,7 @@ def test_trials_and_the_report_tell_the_best_trial_from_the_most_reliable(db: Pa
 def test_a_run_id_is_never_reused_after_its_row_is_deleted(db: Path) -> None:
     """A run's episodes (``run-<id>``) and folder are named by its id: a newer run must not
     inherit them when the newest run's row is deleted by hand (SQLite reuses a plain key)."""
-    from bertctl.rl.runs import RlRun, create_run
+    from bertctl.rl.run_table import RlRun, create_run
 
     url = resolve_storage_url(str(db))
 

@@ -24,9 +24,9 @@ from sqlalchemy.orm import Session
 
 from bertctl.optimize.evaluation import EvaluateRequest, evaluate
 from bertctl.optimize.optimizer import OptimizeRequest, optimize
-from bertctl.rl.runs import RlRun
+from bertctl.rl.run_table import RlRun
 from bertctl.study.episodes import EVAL_SEED_BASE
-from bertctl.study.tables import (
+from bertctl.study.schema import (
     CONDITION_PUSH,
     LABEL_CPG_RL_HAND_TUNED,
     LABEL_CPG_RL_OPTIMIZED,
@@ -198,7 +198,7 @@ def test_a_stop_inside_the_gradient_steps_leaves_a_resumable_run(
     and a second signal, which may cut a gradient step, saves nothing and keeps the older pair."""
     import bertctl.rl.training as training
     from bertctl.errors import InterruptError
-    from bertctl.rl.request import TrainRequest
+    from bertctl.rl.train_request import TrainRequest
 
     fired: list[int] = []
     make_learner = training.make_learner

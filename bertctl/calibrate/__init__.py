@@ -7,17 +7,17 @@ and trial-state helpers); never ``bertctl.rl``.
 from bertctl._lazy import lazy_exports
 
 _EXPORTS = {
-    "CALIBRATION_ATTR": "results",
+    "CALIBRATION_ATTR": "summary",
     "CalibrateRequest": "calibrator",
-    "CalibrationObjective": "objective",
+    "CalibrationObjective": "fit_trial",
     "CalibrationProgress": "calibrator",
-    "CalibrationSummary": "results",
+    "CalibrationSummary": "summary",
     "METRIC_NAME": "calibrator",
     "calibrate": "calibrator",
-    "calibrated_model": "results",
+    "calibrated_model": "summary",
     "export_model": "calibrator",
-    "sample_parameters": "objective",
-    "simulate_features": "objective",
+    "sample_parameters": "fit_trial",
+    "simulate_features": "fit_trial",
 }
 __all__ = sorted(_EXPORTS)
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)

@@ -3,7 +3,7 @@
 A calibration searches the robot model's physical parameters (``bertctl.core.model``) so that
 simulated trials reproduce a target file's features (``bertctl.core.calibration_targets``):
 each trial builds the base model with sampled parameters, runs every target's gait on it and
-stores each feature's simulated value on the trial (``bertctl.calibrate.objective``). The study
+stores each feature's simulated value on the trial (``bertctl.calibrate.fit_trial``). The study
 lives in the same storage as the optimization studies, so ``bertctl studies`` lists it and
 optuna-dashboard shows its trials; its provenance holds the target file and the base model.
 
@@ -24,8 +24,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from bertctl import defaults
-from bertctl.calibrate.objective import FAILURE_ATTR, FEATURE_PREFIX, MODEL_ATTR, base_result, base_values
-from bertctl.calibrate.results import (
+from bertctl.calibrate.calibrate_workers import CALIBRATION_SAMPLERS, CalibrationSpec, finished_count, run_trials
+from bertctl.calibrate.fit_trial import FAILURE_ATTR, FEATURE_PREFIX, MODEL_ATTR, base_result, base_values
+from bertctl.calibrate.summary import (
     CALIBRATION_ATTR,
     CalibrationSummary,
     best_trial,
@@ -33,7 +34,6 @@ from bertctl.calibrate.results import (
     summarize,
     write_calibrated_model,
 )
-from bertctl.calibrate.workers import CALIBRATION_SAMPLERS, CalibrationSpec, finished_count, run_trials
 from bertctl.core.calibration_targets import CalibrationTargets, load_targets
 from bertctl.core.interrupt import deferred_interrupts
 from bertctl.core.model import RobotModel, load_model

@@ -229,7 +229,7 @@ def export(
     Example: bertctl export --study trot --trial best
     """
     from bertctl.core.param_set import default_param_path, write_param_set
-    from bertctl.rl.request import is_trial_number
+    from bertctl.rl.train_request import is_trial_number
     from bertctl.study.export import BEST, export_param_set
 
     if trial != BEST and not is_trial_number(trial):

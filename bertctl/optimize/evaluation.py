@@ -45,8 +45,8 @@ from bertctl.study.optuna_study import (
     pick_study,
     reap_dead_trials,
 )
+from bertctl.study.schema import create_tables
 from bertctl.study.storage import display_url, opened_storage, resolve_storage_url, session_scope
-from bertctl.study.tables import create_tables
 
 if TYPE_CHECKING:
     import optuna

@@ -9,7 +9,7 @@ Several processes share one study: ``n_jobs`` spawns local workers (the parent c
 schema and the study first; concurrent creation races on SQLite), and several ``bertctl
 optimize`` commands on several machines can share a PostgreSQL URL. One trial (seeds, sampler,
 objective) is ``bertctl.optimize.objective``; the processes that run trials are
-``bertctl.optimize.workers``.
+``bertctl.optimize.optimize_workers``.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from bertctl.core.model import RobotModel, load_model
 from bertctl.errors import ConfigError, InterruptError, UnknownNameError
 from bertctl.hardware.protocol import DriverLostError, parse_address
 from bertctl.optimize.objective import MAX_SEED, SAMPLERS, sampler_seed, trial_seed
-from bertctl.optimize.workers import (
+from bertctl.optimize.optimize_workers import (
     WorkerSpec,
     drain_waiting,
     run_parallel,

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from bertctl.core.stats import Estimate, stratified_bootstrap, stratified_bootstrap_ratio
-from bertctl.study.tables import (
+from bertctl.study.schema import (
     LABEL_CPG_RL_HAND_TUNED,
     LABEL_CPG_RL_OPTIMIZED,
     LABEL_HAND_TUNED,
@@ -228,7 +228,7 @@ def _seed_run(run: RlRun, episodes: Sequence[Episode]) -> SeedRun:
 def _seeds_asked(runs: Sequence[RlRun], seeds: Sequence[SeedRun]) -> int:
     """How many seeds the group of ``seeds`` was asked for (its newest run's record's ``seeds``,
     which counts the seeds added by a later ``--resume GROUP --seeds``; 0 if none)."""
-    from bertctl.rl.runs import SEED_GROUP_KEY
+    from bertctl.rl.run_table import SEED_GROUP_KEY
 
     ids = {s.run_id for s in seeds}
     mine = max((r for r in runs if r.id in ids), key=lambda r: r.id, default=None)
@@ -251,7 +251,7 @@ def _learner(run: RlRun) -> str:
 
 def _groups(runs: Sequence[RlRun], label: str) -> dict[str, list[RlRun]]:
     """The label's runs by seed group (a run trained alone: its own), each the newest run per seed."""
-    from bertctl.rl.runs import run_group
+    from bertctl.rl.run_table import run_group
 
     groups: dict[str, dict[int, RlRun]] = {}
     for run in sorted(runs, key=lambda r: r.id):
@@ -309,7 +309,7 @@ def _checkpoint_arm(
     run = next((r for r in runs if r.id == newest), None)
     if run is None:
         return Arm(column, label, shown, checkpoint_step=step)
-    from bertctl.rl.runs import run_group
+    from bertctl.rl.run_table import run_group
 
     group = run_group(run) or run.name
     seeds = groups.get(group) or [_seed_run(run, [])]

@@ -2,14 +2,14 @@
 
 Tables come from the evaluation episodes only: first the CPG parameters in human units and the
 evaluated candidates (``bertctl.report.candidates``), then the paper's Tables I/II
-(``bertctl.report.tables``), then each beside the paper's own numbers (``bertctl.report.paper``).
-Figures and clips (``bertctl.report.figure_set``) come from trajectories and clips simulated
+(``bertctl.report.paper_tables``), then each beside the paper's own numbers (``bertctl.report.paper``).
+Figures and clips (``bertctl.report.media``) come from trajectories and clips simulated
 once and kept in ``bertctl_trajectories``. Everything lands in ``--out``: the tables in each
 format, PNG and SVG figures, and one self-contained HTML file (``bertctl.report.page``) with the
 clips embedded. ``bertctl.report.sweep`` draws the stiffness sweep across several studies.
 An RL column aggregates its seed group over seeds (``bertctl.report.arms``); with CSV, every RL
 arm's per-seed rows go to ``seeds.csv``, and ``results_json`` writes each study's arms as
-``<study>-rl.json`` (``bertctl.report.results``).
+``<study>-rl.json`` (``bertctl.report.results_json``).
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from bertctl.errors import ConfigError, StorageError, StudyError
 from bertctl.report.candidates import SummaryTable, candidate_table, evaluated_names, parameter_table, render_summaries
 from bertctl.report.history import Finished, finished_trials, hand_tuned_level, trials_to_match
 from bertctl.report.paper import PaperResults, attach_paper, comparison_table, load_paper_results
-from bertctl.report.tables import FORMATS, ReportTable, build_table, render_tables
+from bertctl.report.paper_tables import FORMATS, ReportTable, build_table, render_tables
 from bertctl.study.storage import (
     database_reason,
     display_url,
@@ -155,10 +155,10 @@ def _load(storage: Any, name: str, paper: PaperResults) -> _StudyData:
     import optuna
 
     from bertctl.core.config import load_gait
-    from bertctl.rl.runs import runs_of
+    from bertctl.rl.run_table import runs_of
     from bertctl.study.metadata import optimized_cpg
     from bertctl.study.optuna_study import GAIT_ATTR
-    from bertctl.study.tables import CONDITION_PUSH, episodes_of
+    from bertctl.study.schema import CONDITION_PUSH, episodes_of
 
     study = optuna.load_study(study_name=name, storage=storage)
     trials = finished_trials(storage, study)
@@ -196,7 +196,7 @@ def _summaries(
 ) -> list[SummaryTable]:
     """The parameter table and ``evaluate``'s candidate table, from the nominal episodes."""
     from bertctl.study.episodes import HAND_TUNED, candidate_stats
-    from bertctl.study.tables import CONDITION_NOMINAL
+    from bertctl.study.schema import CONDITION_NOMINAL
 
     nominal = [e for e in episodes if e.condition == CONDITION_NOMINAL]
     values = {f"trial-{t.number}": t.value for t in trials}
@@ -235,7 +235,7 @@ def build_report(request: ReportRequest) -> ReportResult:
         for fmt in request.formats:
             _write(out, fmt, studies, media, url, result)
         if request.results_json is not None:
-            from bertctl.report.results import write_results_json
+            from bertctl.report.results_json import write_results_json
 
             result.files += write_results_json(result.tables, Path(request.results_json))
     result.wall_s = time.perf_counter() - start
@@ -246,7 +246,7 @@ def _media(
     storage: Any, url: str, studies: list[_StudyData], request: ReportRequest, result: ReportResult
 ) -> dict[str, list[Any]]:
     """Each study's figures (written into ``out``) and clips."""
-    from bertctl.report.figure_set import Media, study_clips, study_figures
+    from bertctl.report.media import Media, study_clips, study_figures
 
     made, media = Media(), {}
     if request.figures:
@@ -276,7 +276,7 @@ def _write(
     else:
         text = render_tables(result.tables, fmt)
     if fmt == "csv":
-        from bertctl.report.results import render_seed_rows
+        from bertctl.report.results_json import render_seed_rows
 
         seeds = out / "seeds.csv"
         seeds.write_text(render_seed_rows(result.tables), encoding="utf-8")
@@ -292,7 +292,7 @@ def _write(
 
 def _load_studies(storage: Any, url: str, requested: tuple[str, ...]) -> list[_StudyData]:
     """Every requested study's data."""
-    from bertctl.study.tables import create_tables
+    from bertctl.study.schema import create_tables
 
     with read_errors(url):
         names = _study_names(storage, requested)

@@ -20,9 +20,9 @@ from typing import Any
 from bertctl.core.config import GaitConfig
 from bertctl.core.stats import Estimate, bootstrap_ratio, significant
 from bertctl.errors import UnknownNameError
-from bertctl.report.tables import latex_escape
+from bertctl.report.paper_tables import latex_escape
 from bertctl.study.episodes import HAND_TUNED, CandidateStats
-from bertctl.study.tables import LABEL_OPTIMIZED_CANDIDATE, Episode
+from bertctl.study.schema import LABEL_OPTIMIZED_CANDIDATE, Episode
 
 __all__ = ["PAPER_SET", "SummaryTable", "candidate_table", "interval_text", "parameter_table", "render_summaries"]
 

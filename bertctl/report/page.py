@@ -75,7 +75,7 @@ def html_page(studies: Sequence[Any], media: dict[str, list[Any]], storage: str)
     import jinja2
 
     from bertctl.report.candidates import render_summaries
-    from bertctl.report.tables import render_tables
+    from bertctl.report.paper_tables import render_tables
     from bertctl.study.metadata import study_config, study_invocations
 
     def encoded(data: bytes) -> str:

@@ -21,7 +21,7 @@ from bertctl.core.stats import significant
 from bertctl.errors import ConfigError
 from bertctl.report.candidates import SummaryTable
 from bertctl.report.history import Match
-from bertctl.report.tables import PRONK_ROWS, TROT_ROWS, Cell, ReportTable, column_names
+from bertctl.report.paper_tables import PRONK_ROWS, TROT_ROWS, Cell, ReportTable, column_names
 
 __all__ = [
     "HISTORY_COLUMN",

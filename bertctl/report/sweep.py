@@ -218,7 +218,7 @@ def _row(storage: RDBStorage, name: str) -> tuple[SweepRow, str]:
 
 
 def _draw(result: SweepResult) -> None:
-    from bertctl.report import figures
+    from bertctl.report import plots
 
     rows = result.rows
     panels: list[tuple[str, Sequence[float | None], bool]] = [
@@ -228,13 +228,13 @@ def _draw(result: SweepResult) -> None:
     ]
     if result.objective != "forward_speed":
         panels.append((f"best value ({result.objective})", [r.best_value for r in rows], False))
-    fig = figures.stiffness_sweep(
+    fig = plots.stiffness_sweep(
         [r.stiffness_nm_per_rad for r in rows],
         panels,
         f"Stiffness sweep: {rows[0].gait}, the best trial of each study",
         result.paper_stiffness_nm_per_rad,
     )
-    result.files += figures.save(fig, result.out, "sweep")
+    result.files += plots.save(fig, result.out, "sweep")
 
 
 def render_sweep(result: SweepResult) -> str:

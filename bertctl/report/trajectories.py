@@ -79,7 +79,7 @@ def record_trajectory(
 def _stored(engine: sa.Engine, study_name: str, candidate: str, seed: int) -> bytes | None:
     import sqlalchemy as sa
 
-    from bertctl.study.tables import Trajectory
+    from bertctl.study.schema import Trajectory
 
     with session_scope(engine) as session:
         row = session.scalar(
@@ -91,7 +91,7 @@ def _stored(engine: sa.Engine, study_name: str, candidate: str, seed: int) -> by
 
 
 def _store(engine: sa.Engine, study_name: str, candidate: str, seed: int, blob: bytes) -> None:
-    from bertctl.study.tables import Trajectory
+    from bertctl.study.schema import Trajectory
 
     row = Trajectory(
         study_name=study_name,

@@ -2,7 +2,7 @@
 
 The env is a thin Gymnasium face of the episode loop (``bertctl.robot.rollout.Rollout``, the
 loop ``run_trial`` runs), composed of a backend and a foot-target generator
-(``bertctl.core.gait_generator``). Its defaults are the authors' setting (``bertctl.rl.request``;
+(``bertctl.core.gait_generator``). Its defaults are the authors' setting (``bertctl.rl.train_request``;
 sources in docs/rl.md): control at ``control_hz`` (60 Hz), the policy acting every
 ``action_repeat`` control periods (2: 30 Hz in training; an evaluation env has 1: 60 Hz), its
 action held in between while the generator runs at its own 200 Hz. With the CPG
@@ -53,7 +53,7 @@ from bertctl.core.push import PushSettings
 from bertctl.core.rewards import balance_task_reward, pronk_reward, speed_task_reward, trot_step_reward
 from bertctl.core.sensors import Sensors, TrackingSample
 from bertctl.errors import ConfigError
-from bertctl.rl.request import (
+from bertctl.rl.train_request import (
     ACTION_REPEAT,
     CONTROL_HZ,
     CONTROL_HZ_RANGE,
@@ -117,7 +117,7 @@ class ResidualCpgEnv(gym.Env):
     Args:
         gait: the gait's study file name, or its config.
         params: the CPG parameters (default: the gait's hand-tuned ones).
-        control_hz: the control rate (default: training's, ``bertctl.rl.request.CONTROL_HZ``).
+        control_hz: the control rate (default: training's, ``bertctl.rl.train_request.CONTROL_HZ``).
         residual_scale_m: the largest offset an action of 1 means, per axis (x, z) (default:
             training's, ``RESIDUAL_SCALE_M`` on both).
         backend_factory: builds the backend (default: the PyBullet model, made on first reset).
@@ -136,7 +136,7 @@ class ResidualCpgEnv(gym.Env):
         action_repeat: control periods per policy step (the policy's rate is
             ``control_hz / action_repeat``).
         symmetry: ``trot`` (4 actions mirrored onto the diagonals), ``none`` (8), or ``auto``:
-            the authors' for the gait (``bertctl.rl.request.default_symmetry``).
+            the authors' for the gait (``bertctl.rl.train_request.default_symmetry``).
         reward: ``authors`` (the authors' RL rewards) or ``objective`` (the optimization's).
         observe_rpy: the tracked roll, pitch and yaw end the observation.
     """

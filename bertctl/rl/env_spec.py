@@ -29,9 +29,9 @@ from bertctl.core.model import LEGACY_MODEL, RobotModel, load_model, model_from_
 from bertctl.core.noise import NoiseSettings
 from bertctl.core.push import PushSettings
 from bertctl.errors import ConfigError
-from bertctl.rl.request import ACTION_REPEAT, EVAL_ACTION_REPEAT, REWARD, default_symmetry
+from bertctl.rl.train_request import ACTION_REPEAT, EVAL_ACTION_REPEAT, REWARD, default_symmetry
 from bertctl.robot.rollout import TrialSettings
-from bertctl.study.tables import RlRun
+from bertctl.study.schema import RlRun
 
 if TYPE_CHECKING:
     from bertctl.rl.env import ResidualCpgEnv

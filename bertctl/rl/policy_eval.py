@@ -27,8 +27,8 @@ import sqlalchemy as sa
 from bertctl.core.cpg import CpgParams
 from bertctl.errors import ConfigError, StudyError
 from bertctl.rl.checkpoint import load_model
-from bertctl.rl.learner import make_env
-from bertctl.rl.runs import RlRun, get_run, opened_run_storage, reap_dead_runs
+from bertctl.rl.run_setup import make_env
+from bertctl.rl.run_table import RlRun, get_run, opened_run_storage, reap_dead_runs
 from bertctl.robot.rollout import Rollout
 from bertctl.robot.trial import TrialResult
 from bertctl.study.episodes import (
@@ -39,8 +39,8 @@ from bertctl.study.episodes import (
     store_episode,
     stored_episodes,
 )
+from bertctl.study.schema import CONDITION_NOMINAL, CONDITION_PUSH, Episode
 from bertctl.study.storage import session_scope
-from bertctl.study.tables import CONDITION_NOMINAL, CONDITION_PUSH, Episode
 
 if TYPE_CHECKING:
     import gymnasium as gym

@@ -21,10 +21,10 @@ from bertctl.rl.checkpoint import load_model
 from bertctl.rl.env_spec import env_kwargs, env_spec_of
 from bertctl.rl.learners import learner_of_config
 from bertctl.rl.policy_eval import PolicyEpisode, run_policy_episode
-from bertctl.rl.runs import get_run, opened_run_storage
+from bertctl.rl.run_table import get_run, opened_run_storage
 from bertctl.study.episodes import EVAL_SEED_BASE
+from bertctl.study.schema import RlRun
 from bertctl.study.sessions import session_scope
-from bertctl.study.tables import RlRun
 
 if TYPE_CHECKING:
     import gymnasium as gym

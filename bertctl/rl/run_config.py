@@ -1,6 +1,6 @@
 """A new RL run's configuration: the study it trains in, the CPG it sits on, what it stores.
 
-``new_run`` makes the row (``bertctl.rl.runs.create_run``) from them: the CPG chosen by ``--cpg``
+``new_run`` makes the row (``bertctl.rl.run_table.create_run``) from them: the CPG chosen by ``--cpg``
 (``cpg_choice``), and the full configuration kept in ``config_json`` and the run folder's
 ``config.json`` (``run_config``: the request, the preset, the CPG's parameters, the env's id and
 constructor arguments, the robot, the package versions): enough to rebuild the run's env from
@@ -26,9 +26,9 @@ from bertctl.core.push import PushSettings
 from bertctl.errors import ConfigError, StudyError
 from bertctl.rl.env_spec import env_kwargs, env_spec, env_spec_of
 from bertctl.rl.presets import RlPreset, get_preset
-from bertctl.rl.request import TrainRequest
-from bertctl.rl.runs import RlRun, create_run
-from bertctl.study.tables import LABEL_CPG_RL_HAND_TUNED, LABEL_CPG_RL_OPTIMIZED, LABEL_RL_SCRATCH
+from bertctl.rl.run_table import RlRun, create_run
+from bertctl.rl.train_request import TrainRequest
+from bertctl.study.schema import LABEL_CPG_RL_HAND_TUNED, LABEL_CPG_RL_OPTIMIZED, LABEL_RL_SCRATCH
 
 if TYPE_CHECKING:
     import optuna

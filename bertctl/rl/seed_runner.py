@@ -30,7 +30,7 @@ from typing import Any
 
 from bertctl.core.model import model_from_dict, resolve_model
 from bertctl.errors import ConfigError
-from bertctl.rl.request import TrainRequest
+from bertctl.rl.train_request import TrainRequest
 
 __all__ = [
     "LOG_TAIL_LINES",

@@ -42,7 +42,7 @@ def _train(emit: Any) -> int:
     from bertctl.errors import BertctlError
 
     try:
-        from bertctl.rl.runs import seed_group
+        from bertctl.rl.run_table import seed_group
         from bertctl.rl.seed_runner import request_from_record
         from bertctl.rl.training import train
 

@@ -2,7 +2,7 @@
 process of its own (``bertctl.rl.seed_runner``), the runs forming a seed group.
 
 A seed group is the runs of one command: each run's configuration holds the group's record
-(``bertctl.rl.runs.seed_group``): its name (``seeds-<UTC time>-<hex>``), every seed it was asked
+(``bertctl.rl.run_table.seed_group``): its name (``seeds-<UTC time>-<hex>``), every seed it was asked
 for and the request every seed was built from, so that ``--resume GROUP`` can continue the
 group later: each interrupted run from its checkpoint, and each seed that has no run yet (the
 command was stopped before its turn) or whose run died before its first checkpoint as a new run
@@ -22,8 +22,7 @@ import secrets
 from collections.abc import Sequence
 
 from bertctl.errors import ConfigError, StudyError
-from bertctl.rl.request import TrainRequest
-from bertctl.rl.runs import SEED_GROUP_KEY, RlRun, opened_run_storage, reap_dead_runs, run_group, runs_of
+from bertctl.rl.run_table import SEED_GROUP_KEY, RlRun, opened_run_storage, reap_dead_runs, run_group, runs_of
 from bertctl.rl.seed_runner import (
     SeedEvent,
     SeedGroupResult,
@@ -33,6 +32,7 @@ from bertctl.rl.seed_runner import (
     request_record,
     run_seed_jobs,
 )
+from bertctl.rl.train_request import TrainRequest
 from bertctl.study.storage import resolve_storage_url, session_scope
 
 __all__ = [

@@ -1,11 +1,11 @@
 """Following a training run from SB3's callback: progress, learning curve, heartbeats, checkpoints.
 
-The tracker writes the run's row (``bertctl.rl.runs.record_progress``) at every checkpoint and at
+The tracker writes the run's row (``bertctl.rl.run_table.record_progress``) at every checkpoint and at
 least every ``HEARTBEAT_EVERY_S`` (the heartbeat that tells a live run from a dead one). A
 checkpoint is ``model-<step>.zip`` and ``replay_buffer-<step>.pkl`` in the run folder, each
 written atomically (``bertctl.rl.checkpoint``); the row pointing at them is the commit point,
 after which the older pair is deleted, and the run folder's ``config.json`` names the new pair
-(``bertctl.rl.folder``).
+(``bertctl.rl.run_folder``).
 Ctrl-C or SIGTERM asks for a stop at the next environment step (``stop_on_signals``). Each
 finished training episode's ``bertctl/...`` scalars (``bertctl.rl.episode_scalars``) go to
 TensorBoard through SB3's logger.
@@ -26,8 +26,8 @@ import sqlalchemy as sa
 
 from bertctl.rl.checkpoint import remove_stale_checkpoints, save_checkpoint
 from bertctl.rl.episode_scalars import episode_scalars
-from bertctl.rl.folder import write_folder_config
-from bertctl.rl.runs import fetch_run, record_progress
+from bertctl.rl.run_folder import write_folder_config
+from bertctl.rl.run_table import fetch_run, record_progress
 
 __all__ = [
     "CURVE_EVERY_STEPS",

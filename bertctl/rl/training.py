@@ -2,7 +2,7 @@
 
 A run trains in the study it belongs to, so that its evaluation episodes sit beside the CPG's
 (``bertctl_episodes``) and the report can compare them. Its artefacts live in a run folder
-beside the database (``bertctl.rl.runs.run_folder``): ``model-<step>.zip`` and
+beside the database (``bertctl.rl.run_table.run_folder``): ``model-<step>.zip`` and
 ``replay_buffer-<step>.pkl`` (the last checkpoint, each written atomically), ``config.json``
 and ``tb/`` (TensorBoard). A checkpoint is taken every ``checkpoint_every`` steps and on
 Ctrl-C/SIGTERM; ``resume`` continues an interrupted run from its last checkpoint with its
@@ -10,10 +10,10 @@ replay buffer. Every run ends with E episodes of the deterministic policy (``eva
 once they are stored the run is finished, and its replay buffer is deleted unless the request
 said ``keep_replay_buffer`` (an interrupted run always keeps its own: its resume needs it).
 
-``train`` runs a learn phase, then a final-evaluation phase. The parts: ``bertctl.rl.runs``
-(the rows), ``bertctl.rl.run_config`` (what a new run is made of), ``bertctl.rl.learner`` (env
+``train`` runs a learn phase, then a final-evaluation phase. The parts: ``bertctl.rl.run_table``
+(the rows), ``bertctl.rl.run_config`` (what a new run is made of), ``bertctl.rl.run_setup`` (env
 and TQC model), ``bertctl.rl.tracker`` (progress and checkpoints while learning) and
-``bertctl.rl.policy_eval`` (evaluating a policy); ``bertctl.rl.folder`` keeps the run folder's
+``bertctl.rl.policy_eval`` (evaluating a policy); ``bertctl.rl.run_folder`` keeps the run folder's
 ``config.json``.
 """
 
@@ -28,13 +28,12 @@ import sqlalchemy as sa
 
 from bertctl.errors import ConfigError, InterruptError, StudyError
 from bertctl.rl.episode_scalars import EpisodeMeasure
-from bertctl.rl.folder import drop_replay_buffer
-from bertctl.rl.learner import make_env, make_learner
 from bertctl.rl.policy_eval import RunEvaluation, evaluate_run, evaluate_stored_run, top_up_evaluation
 from bertctl.rl.presets import get_preset
-from bertctl.rl.request import KINDS, MAX_STEPS, TrainRequest
 from bertctl.rl.run_config import check_run_model, new_run, study_for
-from bertctl.rl.runs import (
+from bertctl.rl.run_folder import drop_replay_buffer
+from bertctl.rl.run_setup import make_env, make_learner
+from bertctl.rl.run_table import (
     RlRun,
     add_segment,
     claim_for_resume,
@@ -47,14 +46,15 @@ from bertctl.rl.runs import (
     reap_dead_runs,
 )
 from bertctl.rl.tracker import Tracker, beating, stop_on_signals
+from bertctl.rl.train_request import KINDS, MAX_STEPS, TrainRequest
 from bertctl.study.storage import display_url, resolve_storage_url, session_scope
 
 if TYPE_CHECKING:
     from optuna.storages import RDBStorage
 
-# KINDS, MAX_STEPS, TrainRequest (bertctl.rl.request), RunEvaluation, evaluate_run,
-# evaluate_stored_run (bertctl.rl.policy_eval), find_run, list_runs (bertctl.rl.runs) and make_env
-# (bertctl.rl.learner) are re-exported here until every caller imports them from bertctl.rl.
+# KINDS, MAX_STEPS, TrainRequest (bertctl.rl.train_request), RunEvaluation, evaluate_run,
+# evaluate_stored_run (bertctl.rl.policy_eval), find_run, list_runs (bertctl.rl.run_table) and make_env
+# (bertctl.rl.run_setup) are re-exported here until every caller imports them from bertctl.rl.
 __all__ = [
     "KINDS",
     "MAX_STEPS",

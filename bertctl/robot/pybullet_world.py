@@ -25,7 +25,7 @@ from bertctl.errors import ConfigError, ModelError
 from bertctl.robot.floor import Floor
 from bertctl.robot.pybullet_model import apply_model, load_robot, natural_rates, solver_iterations
 from bertctl.robot.sim_settings import SimSettings
-from bertctl.robot.viewer import connect, texture_floor
+from bertctl.robot.viewer import open_physics_client, texture_floor
 
 __all__ = ["GRAVITY_MPS2", "JOINT_NAMES", "PyBulletWorld"]
 
@@ -85,7 +85,7 @@ class PyBulletWorld:
 
     # -- set-up -------------------------------------------------------------------------
     def _connect(self, rigid: bool) -> tuple[Any, ModuleType]:
-        client, pb = connect(gui=self.settings.gui)
+        client, pb = open_physics_client(gui=self.settings.gui)
         client.setGravity(0, 0, -GRAVITY_MPS2)
         client.setPhysicsEngineParameter(
             fixedTimeStep=self.dt_s,

@@ -23,7 +23,7 @@ import numpy as np
 from bertctl.errors import ConfigError
 from bertctl.robot._quiet import quiet_stdout
 
-__all__ = ["CameraSettings", "connect", "follow_in_window", "render_frame", "texture_floor"]
+__all__ = ["CameraSettings", "follow_in_window", "open_physics_client", "render_frame", "texture_floor"]
 
 # PyBullet's renderers repeat a floor texture every 2 m: 8 x 8 checkers make them 0.25 m, against
 # which a trot of 0.1 m/s reads.
@@ -69,7 +69,7 @@ class CameraSettings:
         return [trunk_position_m[0], trunk_position_m[1], self.target_height_m]
 
 
-def connect(*, gui: bool) -> tuple[Any, ModuleType]:
+def open_physics_client(*, gui: bool) -> tuple[Any, ModuleType]:
     """A ``BulletClient`` (headless ``DIRECT``, or PyBullet's window with ``gui``) and the
     ``pybullet`` module.
 

@@ -26,7 +26,7 @@ from bertctl import __version__
 from bertctl.core.cpg import CpgParams
 from bertctl.core.stats import Estimate, bootstrap_mean
 from bertctl.errors import DuplicateKeyError, StudyError
-from bertctl.study.tables import (
+from bertctl.study.schema import (
     CONDITION_NOMINAL,
     CONDITION_PUSH,
     LABEL_HAND_TUNED,
@@ -188,8 +188,8 @@ def store_episode(
         StudyError: the index kept being taken (ten times).
         StorageError, StorageFault: the database refused the write.
     """
+    from bertctl.study.schema import next_episode_index
     from bertctl.study.sessions import session_scope
-    from bertctl.study.tables import next_episode_index
 
     claimed = index
     for _ in range(10):

@@ -77,7 +77,7 @@ def _evaluation(storage: Any, study: Any, trial: Any) -> dict[str, Any] | None:
     import sqlalchemy as sa
 
     from bertctl.study.episodes import candidate_stats
-    from bertctl.study.tables import Episode
+    from bertctl.study.schema import Episode
 
     if not sa.inspect(storage.engine).has_table(Episode.__tablename__):
         return None

@@ -31,7 +31,7 @@ def list_studies(storage_url: str | None) -> list[dict[str, Any]]:
     import optuna
     import sqlalchemy as sa
 
-    from bertctl.study.tables import Episode
+    from bertctl.study.schema import Episode
 
     with opened_storage(storage_url, must_exist=True, heartbeat=False, create=False, check_schema=False) as storage:
         counts: dict[str, int] = {}
@@ -54,7 +54,7 @@ def _minimizes(study: optuna.Study) -> bool:
 
 
 def _calibration_label(study: optuna.Study) -> str | None:
-    name = study.user_attrs.get("bertctl_calibration")  # calibrate.results.CALIBRATION_ATTR (a wing above)
+    name = study.user_attrs.get("bertctl_calibration")  # calibrate.summary.CALIBRATION_ATTR (a wing above)
     return f"calibration ({name})" if name else None
 
 

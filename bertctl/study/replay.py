@@ -151,7 +151,7 @@ def _first_episode(storage: Any, study_name: str, candidate: str) -> tuple[int, 
     (0, None, None, None) if it has none."""
     import sqlalchemy as sa
 
-    from bertctl.study.tables import Episode, episodes_of
+    from bertctl.study.schema import Episode, episodes_of
 
     if not sa.inspect(storage.engine).has_table(Episode.__tablename__):
         return 0, None, None, None

@@ -5,7 +5,7 @@ whatever else touches a storage (Optuna's calls). Both sort a database error by 
 a storage that cannot be used as given (a read-only, corrupt or foreign file) is a
 ``StorageError`` (exit 2); a key another process took meanwhile a ``DuplicateKeyError``; anything
 else (a lock held past the timeout, a full disk, a connection lost) a ``StorageFault`` (exit 1).
-``bertctl.study.storage`` re-exports all of it; this module sits below ``bertctl.study.tables``,
+``bertctl.study.storage`` re-exports all of it; this module sits below ``bertctl.study.schema``,
 which writes through ``session_scope`` too.
 """
 

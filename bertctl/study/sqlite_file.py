@@ -70,7 +70,7 @@ _told_waiting = False
 
 
 def _bertctl_tables() -> frozenset[str]:
-    from bertctl.study.tables import Base
+    from bertctl.study.schema import Base
 
     return frozenset(Base.metadata.tables)
 

@@ -243,7 +243,7 @@ def _startup_lock(url: str, *, create: bool) -> Iterator[None]:
 def _open_rdb_unlocked(url: str, *, heartbeat: bool, create: bool, check_schema: bool, check_file: bool) -> RDBStorage:
     import optuna
 
-    from bertctl.study.tables import create_tables
+    from bertctl.study.schema import create_tables
 
     _prepare_file(url, create=create, check_file=check_file)
     kwargs: dict[str, Any] = {

@@ -5,7 +5,7 @@ until the study holds the target number of finished ones, so workers and several
 the same study share it without knowing of each other. What "finished" means is the caller's
 (optimize counts complete trials; calibrate also counts pruned ones, models the simulation
 refused). Queued trials (a baseline, retries of dead workers' trials) run in the parent first,
-never in two workers at once. ``bertctl.optimize.workers`` and ``bertctl.calibrate.workers``
+never in two workers at once. ``bertctl.optimize.optimize_workers`` and ``bertctl.calibrate.calibrate_workers``
 supply the objective and the worker entry point; this module is the bookkeeping they share.
 """
 

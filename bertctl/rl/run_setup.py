@@ -13,7 +13,7 @@ from bertctl.errors import StudyError
 from bertctl.rl.checkpoint import load_model, load_replay_buffer
 from bertctl.rl.env_spec import env_spec_of, make_spec_env
 from bertctl.rl.presets import RlPreset
-from bertctl.rl.runs import RlRun
+from bertctl.rl.run_table import RlRun
 
 if TYPE_CHECKING:
     import gymnasium as gym

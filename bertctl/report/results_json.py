@@ -32,8 +32,8 @@ from bertctl import __version__
 from bertctl.core.stats import Estimate
 from bertctl.errors import ConfigError
 from bertctl.report.arms import ARM_LABELS, Arm, arm_metrics
-from bertctl.report.tables import ReportTable
-from bertctl.study.tables import CONDITION_PUSH
+from bertctl.report.paper_tables import ReportTable
+from bertctl.study.schema import CONDITION_PUSH
 
 __all__ = ["RESULTS_SUFFIX", "SEED_COLUMNS", "render_seed_rows", "study_results", "table_arms", "write_results_json"]
 

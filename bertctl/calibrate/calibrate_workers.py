@@ -1,6 +1,6 @@
 """The processes that run a calibration's trials: this one, or ``n_jobs`` spawned workers.
 
-As ``bertctl.optimize.workers`` does for an optimization, on the same bookkeeping
+As ``bertctl.optimize.optimize_workers`` does for an optimization, on the same bookkeeping
 (``bertctl.study.trial_workers``): each worker loads the study from the storage and runs trials
 until the study holds the target number of finished ones (complete or pruned), so workers and
 several ``bertctl calibrate --resume`` commands share one study.
@@ -18,7 +18,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from bertctl.calibrate.objective import CalibrationObjective
+from bertctl.calibrate.fit_trial import CalibrationObjective
 from bertctl.core.calibration_targets import CalibrationTargets
 from bertctl.core.interrupt import deferred_interrupts
 from bertctl.core.model import RobotModel

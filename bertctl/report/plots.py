@@ -199,7 +199,7 @@ class Curve:
 @dataclass(frozen=True)
 class Band:
     """A seed group's learning curve, in the plotted unit: at each step the IQM over its seeds
-    and its 95% interval (``bertctl.report.figure_set`` computes them)."""
+    and its 95% interval (``bertctl.report.media`` computes them)."""
 
     name: str
     steps: Sequence[float]

@@ -31,7 +31,7 @@ from bertctl.report.arms import (
     rl_arm,
     speed_over_cpg,
 )
-from bertctl.study.tables import CONDITION_NOMINAL, CONDITION_PUSH, LABEL_HAND_TUNED, Episode, RlRun
+from bertctl.study.schema import CONDITION_NOMINAL, CONDITION_PUSH, LABEL_HAND_TUNED, Episode, RlRun
 
 __all__ = [
     "FORMATS",

@@ -18,7 +18,7 @@ import numpy as np
 
 from bertctl.core.cpg import CpgParams
 from bertctl.core.stats import stratified_bootstrap
-from bertctl.report import figures
+from bertctl.report import plots
 from bertctl.report.history import hand_tuned_level, trials_to_match
 from bertctl.study.episodes import EVAL_SEED_BASE, HAND_TUNED
 
@@ -60,12 +60,12 @@ def study_figures(storage: RDBStorage, data: Any, out: Path, media: Media) -> li
     made: list[Medium] = []
 
     def save(fig: Any, stem: str, caption: str) -> None:
-        made.append(Medium(caption, figures.save(fig, out, f"{data.name}-{stem}")[0]))
+        made.append(Medium(caption, plots.save(fig, out, f"{data.name}-{stem}")[0]))
 
     speed = data.gait.objective == "forward_speed"
     level, source = hand_tuned_level(data.episodes, data.trials)
     match = trials_to_match(data.trials, level, source)
-    fig = figures.optimization_history(
+    fig = plots.optimization_history(
         [t.number for t in data.trials],
         [t.value for t in data.trials],
         level,
@@ -84,7 +84,7 @@ def study_figures(storage: RDBStorage, data: Any, out: Path, media: Media) -> li
     traj = _trajectory(storage, data, candidate, media)
     label = f"{data.name}, {candidate}"
     t, contacts = traj["time_s"], traj["foot_contacts"]
-    fig = figures.gait_pattern(t, contacts, f"Gait pattern ({label}): stance dark", min_phase_s=DEBOUNCE_S)
+    fig = plots.gait_pattern(t, contacts, f"Gait pattern ({label}): stance dark", min_phase_s=DEBOUNCE_S)
     save(
         fig,
         "gait-pattern",
@@ -92,7 +92,7 @@ def study_figures(storage: RDBStorage, data: Any, out: Path, media: Media) -> li
         f"than {DEBOUNCE_S * 1000:.0f} ms are treated as contact chatter (gaps bridged, touches dropped).",
     )
     window = (t >= t[-1] - 2.0) if t[-1] > 2.5 else np.ones_like(t, dtype=bool)
-    fig = figures.joint_vs_motor_velocity(
+    fig = plots.joint_vs_motor_velocity(
         t[window],
         traj["joint_velocity_radps"][window][:, :2],
         traj["motor_velocity_radps"][window][:, :2],
@@ -110,7 +110,7 @@ def study_figures(storage: RDBStorage, data: Any, out: Path, media: Media) -> li
         cycle_s = np.pi / params.omega_swing_radps + np.pi / params.omega_stance_radps
         keep = (t >= t[-1] - cycle_s) if t[-1] > cycle_s else np.ones_like(t, dtype=bool)
         energies = {k: traj[k][keep] for k in ("spring_potential_j", "gravitational_j", "kinetic_j")}
-        fig = figures.pronk_energy(t[keep], energies, f"Energy over one pronking cycle ({label})")
+        fig = plots.pronk_energy(t[keep], energies, f"Energy over one pronking cycle ({label})")
         save(fig, "pronk-energy", "The episode's last cycle (one swing and one stance).")
     made += _learning_curves(data, out)
     return made
@@ -118,7 +118,7 @@ def study_figures(storage: RDBStorage, data: Any, out: Path, media: Media) -> li
 
 def _learning_curves(data: Any, out: Path) -> list[Medium]:
     """The runs' curves; for the trot with the CPG alone's evaluated speed as reference."""
-    from bertctl.rl.runs import run_group
+    from bertctl.rl.run_table import run_group
 
     runs = [r for r in data.runs if r.curve]
     if not runs:
@@ -134,7 +134,7 @@ def _learning_curves(data: Any, out: Path) -> list[Medium]:
             bands.append(band)
             continue
         curves += [
-            figures.Curve(f"{r.name} {r.label} ({r.preset})", _per_step_curve(r) if per_step else r.curve,
+            plots.Curve(f"{r.name} {r.label} ({r.preset})", _per_step_curve(r) if per_step else r.curve,
                           _learning_starts(r))
             for r in members
         ]  # fmt: skip
@@ -164,8 +164,8 @@ def _learning_curves(data: Any, out: Path) -> list[Medium]:
             "to the steps they share), and a shaded band, its 95% stratified-bootstrap interval."
         )
     title = f"RL learning curves: study {data.name}"
-    fig = figures.learning_curves(curves, title, ylabel, per_step, references, bands)
-    return [Medium(caption, figures.save(fig, out, f"{data.name}-learning-curves")[0])]
+    fig = plots.learning_curves(curves, title, ylabel, per_step, references, bands)
+    return [Medium(caption, plots.save(fig, out, f"{data.name}-learning-curves")[0])]
 
 
 def _speed_scale(run: Any) -> float:
@@ -182,7 +182,7 @@ def _speed_scale(run: Any) -> float:
 
 def _per_step_curve(run: Any) -> list[list[float]]:
     """The run's curve with each return as the speed it stands for, times the episode length
-    (so that ``figures.learning_curves``' return / length is the speed)."""
+    (so that ``plots.learning_curves``' return / length is the speed)."""
     scale = _speed_scale(run)
     return [[p[0], p[1] * scale, *p[2:]] for p in run.curve] if scale != 1.0 else run.curve
 
@@ -191,7 +191,7 @@ def _learning_starts(run: Any) -> int | None:
     return run.config.get("preset", {}).get("learning_starts")
 
 
-def _band(name: str, runs: list[Any], per_step: bool) -> figures.Band | None:
+def _band(name: str, runs: list[Any], per_step: bool) -> plots.Band | None:
     """A seed group's curve over its seeds (None where their curves share no steps)."""
     arrays = [np.asarray(_per_step_curve(r) if per_step else r.curve, dtype=float) for r in runs]
     values = [a[:, 1] / np.maximum(a[:, 2], 1.0) if per_step else a[:, 1] for a in arrays]
@@ -205,7 +205,7 @@ def _band(name: str, runs: list[Any], per_step: bool) -> figures.Band | None:
     matrix = np.stack([np.interp(steps, a[:, 0], y) for a, y in zip(arrays, values, strict=True)], axis=1)
     estimates = [stratified_bootstrap(row, "iqm", resamples=BAND_RESAMPLES) for row in matrix]
     first = runs[0]
-    return figures.Band(
+    return plots.Band(
         f"{first.label} ({first.preset}): IQM of {len(runs)} seeds, group …{name[-4:]}",
         steps,
         [e.mean for e in estimates],

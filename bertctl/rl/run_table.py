@@ -1,4 +1,4 @@
-"""RL runs (rows of ``bertctl_rl_runs``, defined in ``bertctl.study.tables``): queries, writes, liveness.
+"""RL runs (rows of ``bertctl_rl_runs``, defined in ``bertctl.study.schema``): queries, writes, liveness.
 
 One row per ``train-residual`` / ``train-scratch`` run: what it was asked (configuration, seed,
 the CPG it sits on), where it stands (status, steps done, wall time, learning curve) and where
@@ -32,11 +32,11 @@ from sqlalchemy.orm import Session
 
 from bertctl import __version__
 from bertctl.errors import ConfigError, StudyError
-from bertctl.rl.folder import write_folder_config
-from bertctl.rl.request import TrainRequest
+from bertctl.rl.run_folder import write_folder_config
+from bertctl.rl.train_request import TrainRequest
 from bertctl.study.optuna_study import pid_alive
+from bertctl.study.schema import RUN_STATUSES, RlRun, create_tables, utc_now
 from bertctl.study.storage import opened_storage, session_scope
-from bertctl.study.tables import RUN_STATUSES, RlRun, create_tables, utc_now
 
 __all__ = [
     "RUN_STATUSES",
@@ -243,7 +243,7 @@ def run_dict(run: RlRun) -> dict[str, Any]:
 
 def create_run(engine: sa.Engine, storage_url: str, run: RlRun, config: dict[str, Any]) -> int:
     """Insert a new run, ``running`` in this process, give it its run folder and write the
-    folder's ``config.json`` (``bertctl.rl.folder.folder_config``); returns its id.
+    folder's ``config.json`` (``bertctl.rl.run_folder.folder_config``); returns its id.
 
     Args:
         run: a new row with what the run was asked (study, kind, gait, label, CPG, preset,

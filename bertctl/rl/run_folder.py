@@ -17,8 +17,8 @@ from typing import Any
 import sqlalchemy as sa
 
 from bertctl.core.atomic_file import atomic_write
+from bertctl.study.schema import RlRun
 from bertctl.study.storage import session_scope
-from bertctl.study.tables import RlRun
 
 __all__ = ["CONFIG_FILE", "drop_replay_buffer", "folder_config", "write_folder_config"]
 

@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from bertctl.calibrate.objective import FAILURE_ATTR, FEATURE_PREFIX, MODEL_ATTR
+from bertctl.calibrate.fit_trial import FAILURE_ATTR, FEATURE_PREFIX, MODEL_ATTR
 from bertctl.core.model import RobotModel, model_from_dict, write_model
 from bertctl.errors import StudyError
 from bertctl.study.metadata import study_config

@@ -1,6 +1,6 @@
 """``load_run``: a run's policy and the env it trained on, rebuilt from its run folder alone.
 
-The run folder's ``config.json`` (``bertctl.rl.folder``) names the model file of the run's last
+The run folder's ``config.json`` (``bertctl.rl.run_folder``) names the model file of the run's last
 checkpoint and holds the env's Gymnasium id and every constructor argument
 (``bertctl.rl.env_spec``: gait, CPG parameters, control rate, residual scale, noise, trial
 rules, pushes). ``load_run`` needs nothing else: no database, no study, so a folder copied to
@@ -26,9 +26,9 @@ from typing import TYPE_CHECKING, Any
 from bertctl.errors import ConfigError
 from bertctl.rl.checkpoint import load_model
 from bertctl.rl.env_spec import ENTRY_POINT, env_kwargs
-from bertctl.rl.folder import CONFIG_FILE
 from bertctl.rl.learners import learner_of_config
 from bertctl.rl.run_config import versions
+from bertctl.rl.run_folder import CONFIG_FILE
 
 if TYPE_CHECKING:
     import gymnasium as gym
