@@ -8,7 +8,6 @@ from bertctl._lazy import lazy_exports
 _EXPORTS = {
     "AutoOperator": "client",
     "CLIENT_FRAMES": "frames",
-    "CONTROL_TYPES": "protocol",
     "Connection": "protocol",
     "DEFAULT_PORT": "protocol",
     "DRIVER_FRAMES": "frames",

@@ -29,7 +29,6 @@ from typing import Any
 from bertctl.errors import BertctlError
 
 __all__ = [
-    "CONTROL_TYPES",
     "DEFAULT_PORT",
     "FAULTS",
     "MAX_DEPTH",
@@ -46,7 +45,6 @@ __all__ = [
 
 PROTOCOL_VERSION = 1
 DEFAULT_PORT = 7770
-CONTROL_TYPES = ("arm", "disarm", "estop", "rearm", "reset")
 FAULTS = ("drop_frames", "late_frames", "tracking_loss", "joint_limit", "estop", "die")
 MAX_LINE_BYTES = 1 << 20  # the longest frame read by default (a driver's state frame is ~2 KB)
 MAX_DEPTH = 8  # containers within containers in one frame (a state frame has 4)
