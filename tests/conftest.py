@@ -101,15 +101,25 @@ def pronk() -> GaitConfig:
     return load_gait("pronk")
 
 
-class StubProcess:
-    """A ``bertctl driver-stub`` on a free loopback port, in its own process (ARGS: its options)."""
+# The driver stub's watchdog for tests that are not about the watchdog: long enough that a
+# loaded laptop (both cores busy, the client descheduled for a second) never trips it mid-trial.
+# Tests about the watchdog give it the protocol's 100 ms, or a clock they move themselves.
+LOADED_WATCHDOG_S = 5.0
 
-    def __init__(self, *args: str) -> None:
+
+class StubProcess:
+    """A ``bertctl driver-stub`` on a free loopback port, in its own process (ARGS: its options).
+
+    ``watchdog_s``: its watchdog window (None: the stub's own default or ARGS' ``--watchdog-ms``).
+    """
+
+    def __init__(self, *args: str, watchdog_s: float | None = LOADED_WATCHDOG_S) -> None:
         import re
         import subprocess
 
+        window = () if watchdog_s is None else ("--watchdog-ms", str(round(watchdog_s * 1000)))
         self.process = subprocess.Popen(
-            bertctl_command("driver-stub", "--port", "0", *args),
+            bertctl_command("driver-stub", "--port", "0", *window, *args),
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
             text=True,

@@ -185,6 +185,6 @@ def test_the_fake_is_cheap() -> None:
     backend = FakeBackend()
     standing = _standing(backend)
     backend.reset(_noise(), standing)
-    start = time.perf_counter()
+    start = time.process_time()  # this process's CPU time: a loaded machine does not stretch it
     _run(backend, standing, 5.0)
-    assert time.perf_counter() - start < 0.5  # about 20 ms on one core; PyBullet takes seconds
+    assert time.process_time() - start < 0.5  # about 20 ms on one core; PyBullet takes seconds

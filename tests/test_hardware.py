@@ -114,23 +114,27 @@ def test_optimize_and_evaluate_over_the_driver_stub(stub: StubProcess, tmp_path:
     assert len(data["candidates"]) == 3 and data["hand_tuned"]["objective"]["n"] == 1
 
 
-def test_the_watchdog_trips_and_latches(stub: StubProcess) -> None:
-    backend = HardwareBackend(stub.address)
+def test_the_watchdog_trips_and_latches() -> None:
+    """The protocol's 100 ms window, end to end: a robot armed and left silent holds and latches
+    until rearmed (the exact boundary, on a clock the test moves: ``test_stub_attacks``)."""
+    default = StubProcess(watchdog_s=None)
     try:
-        standing = _standing(backend)
-        backend.reset(_noise(), standing)
-        backend.command(standing)
-        backend.advance(0.005)
-        time.sleep(0.25)  # no command for 250 ms: the driver holds and latches
-        with pytest.raises(HardwareFault) as fault:
-            backend.advance(0.005)
-        assert fault.value.kind == "watchdog"
-        assert backend.control("arm")["status"] == {"armed": False, "latched": "watchdog"}  # refused until rearmed
-        backend.control("rearm")
-        backend.reset(_noise(1), standing)
-        backend.advance(0.005)
+        backend = HardwareBackend(default.address)
+        try:
+            assert backend.welcome["watchdog_s"] == 0.1
+            standing = _standing(backend)
+            backend.reset(_noise(), standing)  # armed
+            time.sleep(0.25)  # no command for 250 ms or more: the driver holds and latches
+            with pytest.raises(HardwareFault) as fault:
+                backend.advance(0.005)
+            assert fault.value.kind == "watchdog"
+            assert backend.control("arm")["status"] == {"armed": False, "latched": "watchdog"}  # until rearmed
+            backend.control("rearm")
+            backend.reset(_noise(1), standing)  # arms again (``reset`` raises where the robot does not arm)
+        finally:
+            backend.close()
     finally:
-        backend.close()
+        default.stop()
 
 
 def test_an_estop_latches_until_rearmed(stub: StubProcess) -> None:
@@ -385,14 +389,14 @@ def test_the_operator_resets_pauses_and_aborts(stub: StubProcess) -> None:
 
 
 def test_the_watchdog_window_is_an_option_announced_in_the_welcome() -> None:
-    slow = StubProcess("--watchdog-ms", "400")
+    slow = StubProcess("--watchdog-ms", "5000", watchdog_s=None)
     try:
         backend = HardwareBackend(slow.address)
         try:
-            assert backend.welcome["watchdog_s"] == 0.4
+            assert backend.welcome["watchdog_s"] == 5.0
             backend.reset(_noise(), _standing(backend))
             backend.advance(0.005)
-            time.sleep(0.25)  # past the default 100 ms, inside this driver's 400 ms
+            time.sleep(0.25)  # past the default 100 ms, well inside this driver's 5 s
             backend.advance(0.005)
             assert backend.control("disarm")["status"]["latched"] is None
         finally:

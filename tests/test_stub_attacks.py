@@ -22,13 +22,14 @@ from bertctl.core.noise import NoiseSettings, sample_noise
 from bertctl.hardware.client import HardwareBackend, HardwareFault
 from bertctl.hardware.protocol import ProtocolError
 from bertctl.testing.driver_stub import DriverStub, StubSettings
+from tests.conftest import LOADED_WATCHDOG_S, bertctl_command
 from tests.conftest import StubProcess as Stub
-from tests.conftest import bertctl_command
 
 pytestmark = pytest.mark.sim
 
 TOKEN = "s3cret"
 CAP_RADPS = 4.0 + 1e-9
+PROTOCOL_WATCHDOG_S = StubSettings.watchdog_s  # the stub's default, the protocol's 100 ms
 
 
 def strict_json(line: bytes) -> dict[str, Any]:
@@ -85,10 +86,23 @@ def raw(address: str, timeout_s: float = 5.0) -> Iterator[Raw]:
         client.close()
 
 
+class ManualClock:
+    """A clock that moves only when the test moves it (``now``, in seconds)."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
 @contextmanager
-def in_process_stub(**settings: Any) -> Iterator[tuple[DriverStub, str]]:
-    """A DriverStub serving from a thread of this process (fresh: never reset)."""
-    stub = DriverStub(StubSettings(port=0, **settings))
+def in_process_stub(
+    clock: Callable[[], float] = time.monotonic, watchdog_s: float = LOADED_WATCHDOG_S, **settings: Any
+) -> Iterator[tuple[DriverStub, str]]:
+    """A DriverStub serving from a thread of this process (fresh: never reset), its watchdog
+    reading ``clock``."""
+    stub = DriverStub(StubSettings(port=0, watchdog_s=watchdog_s, **settings), clock=clock)
     thread = threading.Thread(target=stub.serve_forever, daemon=True)
     thread.start()
     try:
@@ -127,15 +141,15 @@ def guarded() -> Iterator[Stub]:
     assert alive and "Traceback" not in log, log
 
 
-def _armed(client: Raw) -> None:
-    client.hello()
+def _armed(client: Raw, token: str | None = TOKEN) -> None:
+    client.hello(token)
     assert client.ask({"type": "reset", "seed": 0})["type"] == "reset_done"
     assert client.ask({"type": "arm"})["status"]["armed"]
 
 
 # -- item 1: the watchdog cannot be switched off -------------------------------------------
 def test_arming_before_any_reset_leaves_the_watchdog_alive_and_latching() -> None:
-    with in_process_stub() as (stub, address), raw(address) as client:
+    with in_process_stub(watchdog_s=PROTOCOL_WATCHDOG_S) as (stub, address), raw(address) as client:
         client.hello(token=None)
         assert client.ask({"type": "arm"})["status"] == {"armed": False, "latched": None}  # not reset: disarmed
         time.sleep(0.4)
@@ -146,15 +160,40 @@ def test_arming_before_any_reset_leaves_the_watchdog_alive_and_latching() -> Non
         assert client.ask({"type": "disarm"})["status"]["latched"] == "watchdog"
 
 
+def _command(seq: int) -> dict[str, Any]:
+    return {"type": "command", "seq": seq, "targets": [0.0] * 8, "duration_s": 0.005}
+
+
+def test_the_default_watchdog_trips_after_100_ms_of_silence_and_not_before() -> None:
+    """On the stub's clock, moved by the test: 99 ms between commands are taken, 101 ms latch
+    the watchdog; it refuses commands and arming until rearmed, then the robot runs again."""
+    clock = ManualClock()
+    with in_process_stub(clock, PROTOCOL_WATCHDOG_S) as (_stub, address), raw(address) as client:
+        _armed(client, token=None)
+        for seq in range(3):
+            clock.now += 0.099
+            reply = client.ask(_command(seq))
+            assert reply["refused"] is None and reply["status"] == {"armed": True, "latched": None}
+        clock.now += 0.101
+        reply = client.ask(_command(3))
+        assert reply["refused"] == "latched: watchdog" and reply["status"] == {"armed": False, "latched": "watchdog"}
+        assert client.ask({"type": "arm"})["status"] == {"armed": False, "latched": "watchdog"}
+        assert client.ask({"type": "rearm"})["status"]["latched"] is None
+        assert client.ask({"type": "reset", "seed": 1})["type"] == "reset_done"
+        assert client.ask({"type": "arm"})["status"] == {"armed": True, "latched": None}
+        assert client.ask(_command(4))["refused"] is None
+
+
 def test_slow_physics_off_real_time_is_not_a_silent_client(monkeypatch: pytest.MonkeyPatch) -> None:
     """Off --realtime the client's window opens at its reply: a stub whose own physics takes longer
     than the watchdog (a loaded machine) does not trip it on a client that answers at once, and a
-    client that is silent for longer still does."""
-    with in_process_stub() as (stub, address):
+    client that is silent for longer still does (on the stub's clock, moved by the test)."""
+    clock = ManualClock()
+    with in_process_stub(clock, PROTOCOL_WATCHDOG_S) as (stub, address):
         slow = stub.sim.advance
 
         def advance(duration_s: float) -> object:
-            time.sleep(2 * stub.settings.watchdog_s)
+            clock.now += 2 * stub.settings.watchdog_s
             return slow(duration_s)
 
         monkeypatch.setattr(stub.sim, "advance", advance)
@@ -165,10 +204,31 @@ def test_slow_physics_off_real_time_is_not_a_silent_client(monkeypatch: pytest.M
                 backend.command(np.zeros(8))
                 backend.advance(0.005)
             assert stub.latched is None
-            time.sleep(2.5 * stub.settings.watchdog_s)
+            clock.now += 2.5 * stub.settings.watchdog_s
             with pytest.raises(HardwareFault) as fault:
                 backend.advance(0.005)
             assert fault.value.kind == "watchdog"
+        finally:
+            backend.close()
+
+
+def test_end_trial_disarms_so_writing_the_study_trips_no_watchdog() -> None:
+    """Between trials the client is silent for as long as the study takes to write: ``end_trial``
+    disarms, so the watchdog (which watches an armed robot) has nothing to latch."""
+    clock = ManualClock()
+    with in_process_stub(clock, PROTOCOL_WATCHDOG_S) as (stub, address):
+        backend = HardwareBackend(address)
+        try:
+            backend.reset(_noise(), np.zeros(8))
+            assert stub.armed
+            backend.end_trial()
+            assert not stub.armed
+            clock.now += 60.0  # a minute of writing
+            time.sleep(4 * PROTOCOL_WATCHDOG_S)  # the watchdog looks, several times
+            assert stub.latched is None
+            backend.reset(_noise(1), np.zeros(8))
+            backend.command(np.zeros(8))
+            backend.advance(0.005)
         finally:
             backend.close()
 

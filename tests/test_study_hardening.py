@@ -11,6 +11,7 @@ from __future__ import annotations
 import datetime as dt
 import hashlib
 import json
+import logging
 import os
 import shutil
 import sqlite3
@@ -19,7 +20,7 @@ import sys
 import threading
 import time
 import warnings
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import closing, contextmanager
 from pathlib import Path
 
@@ -307,39 +308,101 @@ def test_a_damaged_page_is_found_before_anything_writes(db: Path, where: str) ->
 
 
 @contextmanager
-def _exclusive(db: Path, hold_s: float) -> Iterator[threading.Thread]:
-    """Another connection's ``BEGIN EXCLUSIVE`` on ``db``, released after ``hold_s``."""
+def _exclusive(db: Path) -> Iterator[Callable[[], None]]:
+    """Another connection's ``BEGIN EXCLUSIVE`` on ``db``, held until the function it yields
+    is called (at the latest on leaving): the test releases it once the wait was announced, so
+    no margin of time decides the outcome."""
     holder = sqlite3.connect(db, isolation_level=None, timeout=0.1, check_same_thread=False)
     holder.execute("BEGIN EXCLUSIVE")
-    release = threading.Timer(hold_s, lambda: (holder.rollback(), holder.close()))
-    release.start()
+    guard = threading.Lock()
+
+    def release() -> None:
+        with guard:
+            if holder.in_transaction:
+                holder.rollback()
+
     try:
         yield release
     finally:
-        release.join()
+        release()
+        holder.close()
+
+
+def _stderr_until(proc: subprocess.Popen, needle: str, seen: threading.Event) -> tuple[list[str], list[float]]:
+    """Read ``proc``'s stderr on a thread; ``seen`` is set when a line holds ``needle``. The lines,
+    and the monotonic times at which such lines arrived, both filled as they come."""
+    lines: list[str] = []
+    arrivals: list[float] = []
+
+    def read() -> None:
+        for line in proc.stderr:
+            lines.append(line)
+            if needle in line:
+                arrivals.append(time.monotonic())
+                seen.set()
+
+    threading.Thread(target=read, daemon=True).start()
+    return lines, arrivals
 
 
 def test_a_long_wait_for_a_lock_is_announced_once(db: Path) -> None:
     """optimize on a WAL file (readers pass, writers wait): the wait is said on stderr, once,
-    and the command finishes when the lock goes."""
-    with _exclusive(db, hold_s=sqlite_file.LOCK_NOTICE_S + 1.5):
-        proc = _run("optimize", "trot", "--trials", "4", "--storage", str(db), *FAKE, "--json")
-    assert proc.returncode == 0, proc.stderr
-    waiting = [line for line in proc.stderr.splitlines() if "waiting for" in line]
-    assert len(waiting) == 1 and "another process holds a lock" in waiting[0], proc.stderr
+    ``LOCK_NOTICE_S`` into the wait (so no sooner after the command started), and the command
+    finishes when the lock goes."""
+    command = bertctl_command("optimize", "trot", "--trials", "4", "--storage", str(db), *FAKE, "--json")
+    announced = threading.Event()
+    with _exclusive(db) as release:
+        started = time.monotonic()
+        proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        try:
+            lines, arrivals = _stderr_until(proc, "waiting for", announced)
+            announced.wait(timeout=120)  # a loaded machine takes longer to start: held until said
+            release()
+            proc.wait(timeout=120)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    stderr = "".join(lines)
+    assert proc.returncode == 0, stderr
+    waiting = [line for line in lines if "waiting for" in line]
+    assert len(waiting) == 1 and "another process holds a lock" in waiting[0], stderr
+    assert arrivals[0] - started >= sqlite_file.LOCK_NOTICE_S
 
 
-def test_a_reader_announces_its_wait_too(db: Path, monkeypatch: pytest.MonkeyPatch, caplog) -> None:
+class _OnNotice(logging.Handler):
+    """The lock-wait notices logged, each calling ``then`` as it is logged."""
+
+    def __init__(self, then: Callable[[], None]) -> None:
+        super().__init__(logging.WARNING)
+        self.then, self.notices = then, []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if "waiting for" in record.getMessage():
+            self.notices.append(record.created)
+            self.then()
+
+
+def test_a_reader_announces_its_wait_too(db: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The notice comes ``LOCK_NOTICE_S`` after the read began to wait (the lock is let go at the
+    notice, so none is missed however slow the machine)."""
     from bertctl.study import list_trials
 
     with closing(sqlite3.connect(db)) as connection:
         connection.execute("PRAGMA journal_mode=DELETE")  # a rollback journal: a writer locks readers out
     monkeypatch.setattr(sqlite_file, "LOCK_NOTICE_S", 0.2)
     monkeypatch.setattr(sqlite_file, "_told_waiting", False)
-    with _exclusive(db, hold_s=0.8):
-        rows = list_trials(str(db), None, None)
+    logger = logging.getLogger(sqlite_file.__name__)
+    with _exclusive(db) as release:
+        notice = _OnNotice(release)
+        logger.addHandler(notice)
+        try:
+            asked = time.time()
+            rows = list_trials(str(db), None, None)
+        finally:
+            logger.removeHandler(notice)
     assert len(rows) == 4
-    assert [r.message for r in caplog.records if "waiting for" in r.message] != []
+    assert len(notice.notices) == 1 and notice.notices[0] - asked >= 0.2
 
 
 def test_a_5000_character_gait_name_is_one_short_line() -> None:

@@ -20,6 +20,7 @@ import os
 import socket
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -91,10 +92,15 @@ def stub_limits(sim: Any) -> SafetyLimits:
 
 
 class DriverStub:
-    """Serve one client at a time on ``settings.host:settings.port``; ``close()`` stops it."""
+    """Serve one client at a time on ``settings.host:settings.port``; ``close()`` stops it.
 
-    def __init__(self, settings: StubSettings) -> None:
+    ``clock`` is the time the watchdog reads (seconds, monotonic): the real one, unless a test
+    moves time itself.
+    """
+
+    def __init__(self, settings: StubSettings, clock: Callable[[], float] = time.monotonic) -> None:
         self.settings = settings
+        self.clock = clock
         self.sim = sim_backend(settings.model)
         self.limits = stub_limits(self.sim)
         server = socket.create_server((settings.host, settings.port))
@@ -109,7 +115,7 @@ class DriverStub:
         self._lock = threading.Lock()  # the robot's state and the simulation
         self.armed = False
         self.latched: str | None = None
-        self.last_command_at = time.monotonic()
+        self.last_command_at = self.clock()
         self.targets = np.zeros(8)
         self.tracking_lost_left = 0  # commands whose tracking samples are stale
         self.drop_left = 0
@@ -140,7 +146,7 @@ class DriverStub:
             time.sleep(self.settings.watchdog_s / 4)
             try:
                 with self._lock:
-                    late = time.monotonic() - self.last_command_at > self.settings.watchdog_s
+                    late = self.clock() - self.last_command_at > self.settings.watchdog_s
                     if self.armed and self.latched is None and late:
                         self._latch("watchdog")
             except Exception:  # the watchdog outlives any error: log it and keep watching
@@ -218,7 +224,7 @@ class DriverStub:
         with self._lock:
             if kind == "arm" and self.latched is None and self.ready:
                 self.armed = True
-                self.last_command_at = time.monotonic()
+                self.last_command_at = self.clock()
             elif kind == "disarm":
                 self.armed = False
             elif kind == "estop":
@@ -250,7 +256,7 @@ class DriverStub:
                 raise RefusedRequestError("command before the first reset: reset the robot first")
             self.commands += 1
             self._inject()
-            now = time.monotonic()
+            now = self.clock()
             if self.armed and now - self.last_command_at > self.settings.watchdog_s:
                 self._latch("watchdog")
             self.last_command_at = now
@@ -266,7 +272,7 @@ class DriverStub:
                 # off real time, the simulation's own compute is not robot time: the client's
                 # window opens when its reply is ready, not when its command arrived (a loaded
                 # machine that slows the physics must not be read as a silent client)
-                self.last_command_at = time.monotonic()
+                self.last_command_at = self.clock()
         if self.late_left > 0:
             self.late_left -= 1
             time.sleep(_LATE_S)
