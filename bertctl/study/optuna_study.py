@@ -131,14 +131,12 @@ def reap_dead_trials(study: Any) -> list[int]:
     called here too), which fails them once their grace period has passed.
 
     Returns:
-        The numbers of the trials failed here.
+        The numbers of the trials failed here, by either rule: a worker killed more than the
+        grace period before this call has a stale heartbeat too, and is reported all the same.
     """
-    import optuna
     from optuna.trial import TrialState
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-        optuna.storages.fail_stale_trials(study)
+    stale = _fail_stale_trials(study)
     host = socket.gethostname()
     running = study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))
     dead = []
@@ -154,7 +152,22 @@ def reap_dead_trials(study: Any) -> list[int]:
             reaped.append(trial.number)
             if failed.params or "fixed_params" in failed.system_attrs:  # else nothing was chosen yet
                 retry_trial(study, failed)
-    return sorted(reaped)
+    return sorted([*stale, *reaped])
+
+
+def _fail_stale_trials(study: Any) -> list[int]:
+    """Optuna's ``fail_stale_trials`` (which retries through ``retry_trial``, the storage's
+    callback); the numbers of the RUNNING trials it failed and queued again."""
+    import optuna
+    from optuna.trial import TrialState
+
+    running = {t.number for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        optuna.storages.fail_stale_trials(study)
+    trials = study.get_trials(deepcopy=False)
+    retried = {t.system_attrs.get("failed_trial") for t in trials}
+    return [t.number for t in trials if t.number in running and t.state == TrialState.FAIL and t.number in retried]
 
 
 # When this process first saw each orphan candidate: (storage URL, trial id) -> time.monotonic().
