@@ -46,6 +46,8 @@ _TRACKING_LOSS_COMMANDS = 40  # 0.2 s at 200 Hz
 class StubSettings:
     """How the stub listens and behaves.
 
+    ``watchdog_s``: armed and no command for this long, the robot holds and latches (the
+    protocol's 100 ms by default; ``--watchdog-ms``);
     ``hello_deadline_s``: how long a client has to send its whole ``hello``;
     ``idle_timeout_s``: how long an authenticated client may take to send its next whole frame;
     ``model``: the robot model of the simulation behind it (a name or a model file; None: the
