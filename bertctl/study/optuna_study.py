@@ -161,7 +161,7 @@ def reap_dead_trials(study: optuna.Study) -> list[int]:
     return sorted([*stale, *reaped])
 
 
-def _fail_stale_trials(study: Any) -> list[int]:
+def _fail_stale_trials(study: optuna.Study) -> list[int]:
     """Optuna's ``fail_stale_trials`` (which retries through ``retry_trial``, the storage's
     callback); the numbers of the RUNNING trials it failed and queued again."""
     import optuna
