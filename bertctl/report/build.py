@@ -20,7 +20,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sqlalchemy.exc import SQLAlchemyError
 
@@ -39,6 +39,14 @@ from bertctl.study.storage import (
     session_scope,
     storage_fault,
 )
+
+if TYPE_CHECKING:
+    import optuna
+    from optuna.storages import RDBStorage
+
+    from bertctl.core.config import GaitConfig
+    from bertctl.report.media import Medium
+    from bertctl.study.schema import Episode, RlRun
 
 __all__ = ["EXTENSIONS", "ReportRequest", "ReportResult", "build_report", "prepare_out", "read_errors"]
 
@@ -111,7 +119,7 @@ def prepare_out(out: Path) -> Path:
     return out
 
 
-def _study_names(storage: Any, requested: tuple[str, ...]) -> list[str]:
+def _study_names(storage: RDBStorage, requested: tuple[str, ...]) -> list[str]:
     from bertctl.study.optuna_study import GAIT_ATTR
 
     studies = storage.get_all_studies()  # their attributes, not their trials (summaries would load them)
@@ -133,13 +141,13 @@ def _study_names(storage: Any, requested: tuple[str, ...]) -> list[str]:
 @dataclass
 class _StudyData:
     name: str
-    gait: Any
-    study: Any
-    trials: list[Any]
-    episodes: list[Any]
+    gait: GaitConfig
+    study: optuna.Study
+    trials: list[Finished]
+    episodes: list[Episode]
     optimized: str | None
     table: ReportTable
-    runs: list[Any] = field(default_factory=list)
+    runs: list[RlRun] = field(default_factory=list)
     push_table: ReportTable | None = None
     chosen: dict[str, Any] = field(default_factory=dict)  # the optimized CPG (``optimized_cpg``)
     summaries: list[SummaryTable] = field(default_factory=list)  # parameters, evaluated candidates
@@ -151,7 +159,7 @@ class _StudyData:
         return [self.table] if self.push_table is None else [self.table, self.push_table]
 
 
-def _load(storage: Any, name: str, paper: PaperResults) -> _StudyData:
+def _load(storage: RDBStorage, name: str, paper: PaperResults) -> _StudyData:
     import optuna
 
     from bertctl.core.config import load_gait
@@ -243,8 +251,8 @@ def build_report(request: ReportRequest) -> ReportResult:
 
 
 def _media(
-    storage: Any, url: str, studies: list[_StudyData], request: ReportRequest, result: ReportResult
-) -> dict[str, list[Any]]:
+    storage: RDBStorage, url: str, studies: list[_StudyData], request: ReportRequest, result: ReportResult
+) -> dict[str, list[Medium]]:
     """Each study's figures (written into ``out``) and clips."""
     from bertctl.report.media import Media, study_clips, study_figures
 
@@ -260,7 +268,7 @@ def _media(
 
 
 def _write(
-    out: Path, fmt: str, studies: list[_StudyData], media: dict[str, list[Any]], url: str, result: ReportResult
+    out: Path, fmt: str, studies: list[_StudyData], media: dict[str, list[Medium]], url: str, result: ReportResult
 ) -> None:
     """One format's file(s): ``tables.<ext>`` (and ``summary.json``), or ``report.html``."""
     from bertctl.report.page import html_page
@@ -290,7 +298,7 @@ def _write(
     result.files.append(path)
 
 
-def _load_studies(storage: Any, url: str, requested: tuple[str, ...]) -> list[_StudyData]:
+def _load_studies(storage: RDBStorage, url: str, requested: tuple[str, ...]) -> list[_StudyData]:
     """Every requested study's data."""
     from bertctl.study.schema import create_tables
 

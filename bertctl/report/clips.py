@@ -15,7 +15,7 @@ import io
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -23,6 +23,11 @@ from bertctl.core.config import GaitConfig
 from bertctl.core.cpg import CpgParams
 from bertctl.report.trajectories import trajectory_of
 from bertctl.robot.viewer import CameraSettings
+
+if TYPE_CHECKING:
+    import sqlalchemy as sa
+
+    from bertctl.core.model import RobotModel
 
 __all__ = ["CLIP_CAMERA", "CLIP_FPS", "CLIP_SUFFIX", "clip_of", "cpg_clip", "policy_clip"]
 
@@ -36,7 +41,7 @@ CLIP_SUFFIX = f"#clip-{CLIP_CAMERA.width_px}x{CLIP_CAMERA.height_px}"
 Render = Callable[[Path], None]  # films an episode into the ``.gif`` at the path
 
 
-def clip_of(engine: Any, study_name: str, candidate: str, seed: int, render: Render) -> tuple[bytes, bool]:
+def clip_of(engine: sa.Engine, study_name: str, candidate: str, seed: int, render: Render) -> tuple[bytes, bool]:
     """The stored GIF clip of ``candidate``, filmed with ``render`` (and stored) first if there
     is none.
 
@@ -61,7 +66,9 @@ def clip_of(engine: Any, study_name: str, candidate: str, seed: int, render: Ren
     return arrays["gif"].tobytes(), rendered
 
 
-def cpg_clip(gait: GaitConfig, params: CpgParams, seed: int, model: Any = None, rigid: bool = False) -> Render:
+def cpg_clip(
+    gait: GaitConfig, params: CpgParams, seed: int, model: RobotModel | None = None, rigid: bool = False
+) -> Render:
     """A ``Render`` that films one trial of ``params`` on ``seed`` (headless PyBullet) on the robot
     ``model`` (a ``RobotModel``; None: the default) with springs or ``rigid``."""
 

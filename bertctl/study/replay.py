@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from bertctl import defaults
 from bertctl.core.model import LEGACY_MODEL, RobotModel, load_model
@@ -24,6 +24,10 @@ from bertctl.robot.trial import TrialResult
 from bertctl.study.sessions import session_scope
 from bertctl.study.storage import opened_storage
 from bertctl.study.stored_trial import BEST, all_params, bertctl_study, finished_trial, most_reliable_trial
+
+if TYPE_CHECKING:
+    import optuna
+    from optuna.storages import RDBStorage
 
 __all__ = [
     "ReplayRequest",
@@ -146,7 +150,9 @@ def candidate_replay(storage_url: str | None, study_name: str | None, candidate:
         )
 
 
-def _first_episode(storage: Any, study_name: str, candidate: str) -> tuple[int, int | None, float | None, str | None]:
+def _first_episode(
+    storage: RDBStorage, study_name: str, candidate: str
+) -> tuple[int, int | None, float | None, str | None]:
     """(index, seed, objective, backend) of the candidate's first nominal evaluation episode;
     (0, None, None, None) if it has none."""
     import sqlalchemy as sa
@@ -177,7 +183,7 @@ def description_changes(stored: Any, model: RobotModel, rigid: bool) -> list[str
     return [name for name in _differences(stored, now) if name != "model.description"]  # words, not physics
 
 
-def _study_robot(study: Any) -> dict[str, Any]:
+def _study_robot(study: optuna.Study) -> dict[str, Any]:
     """The ``TrialReplay`` fields of the study's robot: its model, joints, stored description,
     and what differs from that description on the study's own model now."""
     from bertctl.study.metadata import study_config, study_model
