@@ -43,6 +43,7 @@ from bertctl.study.storage import (
 if TYPE_CHECKING:
     import optuna
     from optuna.storages import RDBStorage
+    from sqlalchemy.orm import Session
 
     from bertctl.core.config import GaitConfig
     from bertctl.report.media import Medium
@@ -200,7 +201,12 @@ def _load(storage: RDBStorage, name: str, paper: PaperResults) -> _StudyData:
 
 
 def _summaries(
-    session: Any, name: str, gait: Any, episodes: list[Any], trials: list[Finished], chosen: dict[str, Any]
+    session: Session,
+    name: str,
+    gait: GaitConfig,
+    episodes: list[Episode],
+    trials: list[Finished],
+    chosen: dict[str, Any],
 ) -> list[SummaryTable]:
     """The parameter table and ``evaluate``'s candidate table, from the nominal episodes."""
     from bertctl.study.episodes import HAND_TUNED, candidate_stats

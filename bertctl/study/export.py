@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import datetime as dt
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from bertctl import __version__
 from bertctl.core.cpg import CpgParams
@@ -12,6 +12,11 @@ from bertctl.errors import ConfigError, StudyError
 from bertctl.study.sessions import session_scope
 from bertctl.study.storage import display_url, opened_storage, resolve_storage_url
 from bertctl.study.stored_trial import BEST, all_params, bertctl_study, finished_trial, most_reliable_trial
+
+if TYPE_CHECKING:
+    import optuna
+    from optuna.storages import RDBStorage
+    from optuna.trial import FrozenTrial
 
 __all__ = ["BEST", "export_param_set"]
 
@@ -51,7 +56,7 @@ def export_param_set(
         return ParamSet(gait.name, name or default, params, provenance)
 
 
-def _chosen_trial(study: Any, trial: int | str) -> tuple[int, str]:
+def _chosen_trial(study: optuna.Study, trial: int | str) -> tuple[int, str]:
     """The trial number ``--trial`` names, and how it was chosen."""
     from bertctl.study.metadata import optimized_cpg
 
@@ -72,7 +77,7 @@ def _chosen_trial(study: Any, trial: int | str) -> tuple[int, str]:
     return best.number, "best trial (one episode; bertctl evaluate finds a more reliable one)"
 
 
-def _evaluation(storage: Any, study: Any, trial: Any) -> dict[str, Any] | None:
+def _evaluation(storage: RDBStorage, study: optuna.Study, trial: FrozenTrial) -> dict[str, Any] | None:
     """The trial's nominal evaluate episodes, summarized (None if it has none)."""
     import sqlalchemy as sa
 

@@ -3,17 +3,22 @@ five of its parameters, and evaluate's most reliable trial. What ``replay`` and 
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
 
 from bertctl.core.config import GaitConfig, load_gait
 from bertctl.errors import StudyError
+
+if TYPE_CHECKING:
+    import optuna
+    from optuna.storages import RDBStorage
+    from optuna.trial import FrozenTrial
 
 __all__ = ["BEST", "all_params", "bertctl_study", "finished_trial", "most_reliable_trial"]
 
 BEST = "best"  # evaluate's most reliable candidate (export: else Optuna's best trial)
 
 
-def bertctl_study(storage: Any, study_name: str | None) -> tuple[Any, GaitConfig]:
+def bertctl_study(storage: RDBStorage, study_name: str | None) -> tuple[optuna.Study, GaitConfig]:
     """The study ``study_name`` names (None: the storage's only one) and its gait.
 
     Raises:
@@ -28,7 +33,7 @@ def bertctl_study(storage: Any, study_name: str | None) -> tuple[Any, GaitConfig
     return study, load_gait(gait)
 
 
-def finished_trial(study: Any, number: int) -> Any:
+def finished_trial(study: optuna.Study, number: int) -> FrozenTrial:
     """Trial ``number`` of ``study``.
 
     Raises:
@@ -49,12 +54,12 @@ def finished_trial(study: Any, number: int) -> Any:
     return trial
 
 
-def all_params(gait: GaitConfig, trial: Any) -> dict[str, float]:
+def all_params(gait: GaitConfig, trial: FrozenTrial) -> dict[str, float]:
     """All five parameters: ``all_params`` (older trials: the searched ones over the hand-tuned)."""
     return {**gait.hand_tuned.as_dict(), **trial.user_attrs.get("all_params", trial.params)}
 
 
-def most_reliable_trial(study: Any) -> int | None:
+def most_reliable_trial(study: optuna.Study) -> int | None:
     """Evaluate's most reliable trial's number; None before any evaluation."""
     from bertctl.study.metadata import optimized_cpg
 

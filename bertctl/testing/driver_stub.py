@@ -22,7 +22,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -34,6 +34,10 @@ from bertctl.hardware.protocol import FAULTS, PROTOCOL_VERSION, excerpt, is_loop
 from bertctl.hardware.safety import BERT_LIMITS, SafetyLimits, UnsafeCommandError, clamp_targets, commanded_velocity
 from bertctl.robot.factory import sim_backend
 from bertctl.testing.stub_server import RefusedRequestError, SessionServer
+
+if TYPE_CHECKING:
+    from bertctl.core.sensors import Sensors
+    from bertctl.robot.pybullet_sim import PyBulletSim
 
 __all__ = ["DriverStub", "StubSettings", "parse_injection", "stub_limits"]
 
@@ -87,7 +91,7 @@ def parse_injection(text: str) -> tuple[str, int]:
     return fault, int(count)
 
 
-def stub_limits(sim: Any) -> SafetyLimits:
+def stub_limits(sim: PyBulletSim) -> SafetyLimits:
     """The robot's limits in paper coordinates (hip and absolute-knee angle ranges): bert's,
     with the simulated model's motor cap."""
     return replace(BERT_LIMITS, max_motor_velocity_radps=sim.actuator.max_motor_velocity_radps)
@@ -351,7 +355,7 @@ def _standing_params() -> Any:
     return CpgParams(0.0, 0.0, 0.0, 10.0, 10.0)
 
 
-def _state_dict(sensors: Any, sim: Any) -> dict[str, Any]:
+def _state_dict(sensors: Sensors, sim: PyBulletSim) -> dict[str, Any]:
     return {
         "t": sensors.time_s,
         "q": sensors.joint_position_rad.tolist(),
