@@ -395,26 +395,26 @@ def test_an_idle_or_slow_client_after_hello_is_dropped_at_its_deadline() -> None
 
 
 def test_a_second_client_is_refused_while_the_robot_is_held() -> None:
-    with in_process_stub() as (_stub, address), raw(address) as first, raw(address) as second:
+    # the stub's clock stands still: the first client is never idle long enough to be evicted
+    with in_process_stub(ManualClock()) as (_stub, address), raw(address) as first, raw(address) as second:
         first.hello(token=None)
         reply = second.ask({"type": "hello", "protocol": 1, "token": None})
         assert reply == {"type": "refused", "reason": "busy: another client holds the robot"}
 
 
-def test_clients_past_the_connection_limit_are_turned_away_until_one_leaves() -> None:
-    from bertctl.testing.stub_server import MAX_CONNECTIONS
-
-    with in_process_stub(hello_deadline_s=5.0) as (_stub, address):
-        waiting = [Raw(address) for _ in range(MAX_CONNECTIONS)]
+def test_silent_clients_past_the_limit_push_out_the_oldest_and_a_client_is_served() -> None:
+    """Silent sockets past the per-address limit evict the oldest silent one (the old stub turned
+    the newcomer away instead, so eight silent sockets kept every client out: issue 30)."""
+    with in_process_stub(hello_deadline_s=30.0, max_per_address=4) as (_stub, address):
+        waiting = [Raw(address) for _ in range(4)]
         try:
-            time.sleep(0.2)  # each has a handler thread now
             with raw(address) as extra:
-                assert extra.receive() is None  # closed at once, without an answer
+                assert waiting[0].receive() is None  # the oldest is closed, without an answer
+                extra.hello(token=None)
+            assert_serves(address, token=None)  # while three silent sockets are still open
         finally:
             for client in waiting:
                 client.close()
-        time.sleep(0.2)
-        assert_serves(address, token=None)
 
 
 def test_a_bug_in_a_handler_drops_only_its_client(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -11,7 +11,7 @@ from bertctl.robot.fake_backend import FakeSettings as FakeSettings
 
 _EXPORTS = {
     "DriverStub": "driver_stub",
-    "StubSettings": "driver_stub",
+    "StubSettings": "stub_rules",
     "parse_injection": "driver_stub",
     "stub_limits": "driver_stub",
 }

@@ -14,6 +14,7 @@ tracking loss, a joint at its limit, the driver dying.
 
 from __future__ import annotations
 
+import hashlib
 import hmac
 import logging
 import os
@@ -21,18 +22,25 @@ import socket
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from bertctl import __version__, defaults
-from bertctl.core.model import RobotModel
+from bertctl import __version__
 from bertctl.errors import ConfigError
 from bertctl.hardware.frames import CLIENT_FRAMES, FrameError, check_frame
-from bertctl.hardware.protocol import FAULTS, PROTOCOL_VERSION, excerpt, is_loopback
-from bertctl.hardware.safety import BERT_LIMITS, SafetyLimits, UnsafeCommandError, clamp_targets, commanded_velocity
+from bertctl.hardware.protocol import FAULTS, PROTOCOL_VERSION, excerpt
+from bertctl.hardware.safety import (
+    BERT_LIMITS,
+    SafetyLimits,
+    UnsafeCommandError,
+    clamp_targets,
+    commanded_velocity,
+    tightest,
+)
 from bertctl.robot.factory import sim_backend
+from bertctl.testing.stub_rules import StubSettings
 from bertctl.testing.stub_server import RefusedRequestError, SessionServer
 
 if TYPE_CHECKING:
@@ -47,42 +55,6 @@ _LATE_S = 0.3
 _TRACKING_LOSS_COMMANDS = 40  # 0.2 s at 200 Hz
 
 
-@dataclass(frozen=True)
-class StubSettings:
-    """How the stub listens and behaves.
-
-    ``watchdog_s``: armed and no command for this long, the robot holds and latches (the
-    protocol's 100 ms by default; ``--watchdog-ms``);
-    ``hello_deadline_s``: how long a client has to send its whole ``hello``;
-    ``idle_timeout_s``: how long an authenticated client may take to send its next whole frame;
-    ``model``: the robot model of the simulation behind it (a name or a model file; None: the
-    default model).
-    """
-
-    host: str = defaults.STUB_HOST
-    port: int = defaults.STUB_PORT
-    token: str | None = None
-    allow_remote: bool = False
-    realtime: bool = False
-    watchdog_s: float = defaults.STUB_WATCHDOG_S
-    robot_id: str = "bert-stub"
-    injections: tuple[tuple[str, int], ...] = field(default_factory=tuple)
-    hello_deadline_s: float = 2.0
-    idle_timeout_s: float = 30.0
-    model: RobotModel | None = None  # resolved by the caller (None: the default)
-
-    def __post_init__(self) -> None:
-        if not is_loopback(self.host):
-            if not self.allow_remote:
-                raise ConfigError(f"refusing to listen on {self.host}: not loopback (pass --allow-remote and --token)")
-            if not self.token:
-                raise ConfigError("--allow-remote needs a shared --token")
-        if not 0 <= self.port < 65536:
-            raise ConfigError(f"--port must be in 0..65535, got {self.port}")
-        if not min(self.watchdog_s, self.hello_deadline_s, self.idle_timeout_s) > 0:
-            raise ConfigError("watchdog_s, hello_deadline_s and idle_timeout_s must be positive")
-
-
 def parse_injection(text: str) -> tuple[str, int]:
     """``FAULT@N`` into (fault, N)."""
     fault, sep, count = text.partition("@")
@@ -93,15 +65,16 @@ def parse_injection(text: str) -> tuple[str, int]:
 
 def stub_limits(sim: PyBulletSim) -> SafetyLimits:
     """The robot's limits in paper coordinates (hip and absolute-knee angle ranges): bert's,
-    with the simulated model's motor cap."""
-    return replace(BERT_LIMITS, max_motor_velocity_radps=sim.actuator.max_motor_velocity_radps)
+    with the simulated model's motor cap where it is tighter, never looser (a model file with a
+    cap of 100 rad/s still gets bert's 4), as the client's are."""
+    return tightest(replace(BERT_LIMITS, max_motor_velocity_radps=sim.actuator.max_motor_velocity_radps))
 
 
 class DriverStub:
     """Serve one client at a time on ``settings.host:settings.port``; ``close()`` stops it.
 
-    ``clock`` is the time the watchdog reads (seconds, monotonic): the real one, unless a test
-    moves time itself.
+    ``clock`` is the time the watchdog, the session rules and the wrong-token backoff read
+    (seconds, monotonic): the real one, unless a test moves time itself.
     """
 
     def __init__(self, settings: StubSettings, clock: Callable[[], float] = time.monotonic) -> None:
@@ -111,9 +84,7 @@ class DriverStub:
         self.limits = stub_limits(self.sim)
         server = socket.create_server((settings.host, settings.port))
         self.address = server.getsockname()[:2]
-        self.front = SessionServer(
-            server, self, hello_deadline_s=settings.hello_deadline_s, idle_timeout_s=settings.idle_timeout_s
-        )
+        self.front = SessionServer(server, self, settings.rules(), clock)
         self.max_commanded_velocity_radps = 0.0
         self.commands = 0
         self.watchdog: threading.Thread | None = None
@@ -168,7 +139,7 @@ class DriverStub:
 
     # -- the session (``stub_server.Session``) ---------------------------------------------
     def refusal(self, hello: dict[str, Any]) -> str | None:
-        """Why a hello is refused (None: welcome it)."""
+        """Why a hello is refused, its token aside (None: check the token)."""
         if hello["type"] != "hello":
             return "expected hello"
         try:
@@ -178,10 +149,16 @@ class DriverStub:
         protocol = hello["protocol"]
         if type(protocol) is not int or protocol != PROTOCOL_VERSION:
             return f"protocol {excerpt(protocol)} not supported (driver speaks {PROTOCOL_VERSION})"
-        token = self.settings.token
-        if token and not (hello["token"] and hmac.compare_digest(_utf8(hello["token"]), _utf8(token))):
-            return "wrong token"
         return None
+
+    def authenticates(self, hello: dict[str, Any]) -> bool:
+        """Whether a well-formed hello carries the token (any, when the stub has none). Both are
+        hashed first, so the comparison takes the same time whatever their lengths."""
+        token = self.settings.token
+        offered = hello["token"]
+        if not token:
+            return True
+        return bool(offered) and hmac.compare_digest(_digest(offered), _digest(token))
 
     def welcome(self) -> dict[str, Any]:
         """The handshake's answer: who the robot is and its limits."""
@@ -210,7 +187,7 @@ class DriverStub:
         return self._control(kind)
 
     def end(self) -> None:
-        """A lost client disarms the robot."""
+        """A lost client disarms the robot; a latch stays latched (the next client must rearm)."""
         with self._lock:
             self.armed = False
 
@@ -374,5 +351,5 @@ def _state_dict(sensors: Sensors, sim: PyBulletSim) -> dict[str, Any]:
     }
 
 
-def _utf8(text: str) -> bytes:
-    return text.encode("utf-8", "surrogatepass")  # JSON may carry a lone surrogate
+def _digest(text: str) -> bytes:
+    return hashlib.sha256(text.encode("utf-8", "surrogatepass")).digest()  # JSON may carry a lone surrogate
