@@ -51,6 +51,14 @@ class SessionRules:
         if not 2 <= self.max_per_address <= MAX_PENDING:
             raise ConfigError(f"max_per_address must be in 2..{MAX_PENDING}, got {self.max_per_address}")
 
+    def eviction(self, idle_s: float, someone_waits: bool) -> str | None:
+        """Why a holder that has not moved the robot for ``idle_s`` must give it up (None: it keeps it)."""
+        if idle_s >= self.max_unarmed_s:
+            return f"the robot not moved for {self.max_unarmed_s:g} s"
+        if someone_waits and idle_s >= self.evict_idle_s:
+            return f"the robot not moved for {idle_s:.1f} s while another client waited"
+        return None
+
 
 class TokenBackoff:
     """Wrong tokens per peer address: after ``FREE_FAILURES`` in a row, the next check waits

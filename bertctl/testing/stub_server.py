@@ -113,11 +113,10 @@ class _Holder:
 
     def evict(self, reason: str) -> None:
         """Stop reading from it: its handler sees the socket close, says why, and ends."""
-        if self.evicted is None:
-            self.evicted = reason
-            log.info("evicting the client that holds the robot: %s", reason)
-            with contextlib.suppress(OSError):
-                self.sock.shutdown(socket.SHUT_RD)
+        self.evicted = reason
+        log.info("evicting the client that holds the robot: %s", reason)
+        with contextlib.suppress(OSError):
+            self.sock.shutdown(socket.SHUT_RD)
 
 
 class SessionServer:
@@ -170,12 +169,21 @@ class SessionServer:
         except (OSError, ValueError):  # the server socket closed under us
             return
         for pending in ready:  # hellos first: a client that has spoken is never pushed out by newcomers
-            if pending is not None:
-                self._read_hello(pending)
+            if pending is not None and pending in self._pending:
+                self._guarded(self._read_hello, pending)
         if None in ready:
             self._accept_some()
         self._expire_pending()
-        self._police_holder()
+        self._evict_holder(someone_waits=False)
+
+    def _guarded(self, step: Callable[[_Pending], None], pending: _Pending) -> None:
+        """One step of a pending client: a bug in it drops that client, never the front door."""
+        try:
+            step(pending)
+        except Exception:
+            log.exception("the front door failed on a client; dropped it")
+            if pending in self._pending:
+                self._drop_pending(pending, {"type": "error", "reason": "internal error in the driver stub"})
 
     def _accept_some(self) -> None:
         for _ in range(_ACCEPT_BATCH):
@@ -204,7 +212,7 @@ class SessionServer:
         with self._state:
             self._open[address] += 1
         self._selector.register(client, selectors.EVENT_READ, pending)
-        self._read_hello(pending)  # its hello is often here already
+        self._guarded(self._read_hello, pending)  # its hello is often here already
 
     def _evict_oldest(self, address: str | None) -> bool:
         """Drop the oldest pending connection (of ``address``; None: of any); whether there was one."""
@@ -218,10 +226,18 @@ class SessionServer:
         self._forget_pending(pending)
         if reply is not None:
             with contextlib.suppress(OSError, ValueError):
-                pending.sock.send(_line(reply))  # a short frame into an empty send buffer
-        with self._state:
-            self._open[pending.address] -= 1
+                pending.sock.send(json.dumps(reply).encode() + b"\n")  # a short frame, an empty send buffer
+        self._closed(pending)
+
+    def _closed(self, pending: _Pending, session: bool = False) -> None:
+        """A connection is gone: close it; it no longer counts against its address (nor, for an
+        authenticated one, against the sessions)."""
         pending.sock.close()
+        with self._state:
+            self._sessions -= session
+            self._open[pending.address] -= 1
+            if self._open[pending.address] <= 0:
+                del self._open[pending.address]  # the table holds only addresses with connections
 
     def _forget_pending(self, pending: _Pending) -> None:
         self._pending.remove(pending)
@@ -271,10 +287,7 @@ class SessionServer:
         try:
             threading.Thread(target=self._handle, args=(pending,), name="stub-client", daemon=True).start()
         except RuntimeError:  # no thread to spare
-            with self._state:
-                self._sessions -= 1
-                self._open[pending.address] -= 1
-            pending.sock.close()
+            self._closed(pending, session=True)
 
     def _refusal(self, hello: dict[str, Any], address: str) -> str | None:
         reason = self.session.refusal(hello)
@@ -313,9 +326,7 @@ class SessionServer:
             _try_send(connection, {"type": "error", "reason": "internal error in the driver stub"})
         finally:
             connection.close()
-            with self._state:
-                self._sessions -= 1
-                self._open[pending.address] -= 1
+            self._closed(pending, session=True)
 
     def _converse(self, connection: Connection, holder: _Holder) -> None:
         if not self._take_robot(holder):
@@ -366,33 +377,20 @@ class SessionServer:
                     holder.moved_at_s = now
                     self._holder = holder
                 return True
-            if not evicted and self._evict_idle_holder():
+            if not evicted and self._evict_holder(someone_waits=True):
                 evicted, deadline = True, time.monotonic() + _SESSION_WAIT_S  # give it time to go
         return False
 
-    def _evict_idle_holder(self) -> bool:
+    def _evict_holder(self, someone_waits: bool) -> bool:
+        """Evict the holder where the rules say it must go (``SessionRules.eviction``); whether it was."""
         with self._state:
             current = self._holder
             if current is None or current.busy or current.evicted is not None:
                 return False
-            idle_s = self.clock() - current.moved_at_s
-            if idle_s < self.rules.evict_idle_s:
-                return False
-            current.evict(f"the robot not moved for {idle_s:.1f} s while another client waited")
-            return True
-
-    def _police_holder(self) -> None:
-        """Drop a holder past its un-armed limit, whoever waits."""
-        with self._state:
-            current = self._holder
-            if current is None or current.busy or current.evicted is not None:
-                return
-            if self.clock() - current.moved_at_s >= self.rules.max_unarmed_s:
-                current.evict(f"the robot not moved for {self.rules.max_unarmed_s:g} s")
-
-
-def _line(message: dict[str, Any]) -> bytes:
-    return json.dumps(message, separators=(",", ":")).encode() + b"\n"
+            reason = self.rules.eviction(self.clock() - current.moved_at_s, someone_waits)
+            if reason is not None:
+                current.evict(reason)
+            return reason is not None
 
 
 def _try_send(connection: Connection, message: dict[str, Any]) -> None:
