@@ -241,3 +241,18 @@ def test_a_model_with_a_looser_cap_still_caps_the_stub_at_berts() -> None:
                 client.ask({"type": "command", "seq": seq, "targets": targets, "duration_s": 0.001})["type"] == "state"
             )
         assert client.ask({"type": "stats"})["max_commanded_velocity_radps"] <= CAP_RADPS
+
+
+def test_a_bug_while_reading_a_hello_drops_only_that_client(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Hellos are read by the one loop that accepts every client: a bug there must not end it."""
+    with in_process_stub() as (stub, address):
+
+        def broken(hello: dict[str, Any]) -> str | None:
+            raise RuntimeError("a bug")
+
+        with monkeypatch.context() as patch:
+            patch.setattr(stub, "refusal", broken)
+            with raw(address) as client:
+                assert client.ask(HELLO) == {"type": "error", "reason": "internal error in the driver stub"}
+                assert client.receive() is None
+        assert_serves(address, token=None)
