@@ -53,6 +53,7 @@ log = logging.getLogger(__name__)
 _DROP_COUNT = 3
 _LATE_S = 0.3
 _TRACKING_LOSS_COMMANDS = 40  # 0.2 s at 200 Hz
+_LISTEN_BACKLOG = 512  # connections the kernel queues for accept: a flood must not drop a client's SYN
 
 
 def parse_injection(text: str) -> tuple[str, int]:
@@ -82,7 +83,7 @@ class DriverStub:
         self.clock = clock
         self.sim = sim_backend(settings.model)
         self.limits = stub_limits(self.sim)
-        server = socket.create_server((settings.host, settings.port))
+        server = socket.create_server((settings.host, settings.port), backlog=_LISTEN_BACKLOG)
         self.address = server.getsockname()[:2]
         self.front = SessionServer(server, self, settings.rules(), clock)
         self.max_commanded_velocity_radps = 0.0
