@@ -447,6 +447,7 @@ WELCOME = {
     "protocol": 1,
     "robot_id": "fake",
     "simulated": True,
+    "joints": [f"{leg}_{joint}" for leg in ("FR", "FL", "HR", "HL") for joint in ("hip", "knee")],
     "limits": LIMITS,
     "total_mass_kg": 2.0,
 }
@@ -468,13 +469,14 @@ def _good_reply(message: dict[str, Any]) -> dict[str, Any]:
         return {"type": "reset_done", "status": status, "state": STATE}
     if message["type"] == "command":
         status["armed"] = True
+        sample = {**SAMPLE, "t": message["seq"] * message["duration_s"]}  # robot time runs forward
         return {
             "type": "state",
             "seq": message["seq"],
             "status": status,
             "refused": None,
-            "state": STATE,
-            "tracking": [SAMPLE],
+            "state": {**STATE, "t": sample["t"], "tracking": sample},
+            "tracking": [sample],
             "peak_joint_radps": [0.0] * 8,
             "peak_motor_radps": [0.0] * 8,
         }

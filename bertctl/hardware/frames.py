@@ -7,6 +7,8 @@ client sends (``CLIENT_FRAMES``); bertctl's client checks what a driver sends
 (``DRIVER_FRAMES``). ``check_frame`` returns a clean copy (known fields only, defaults filled
 in, numbers as floats) or raises ``FrameError`` naming the field, so that no handler ever sees
 a string where it expects eight floats.
+
+A driver's frame must then describe bert as well: ``bertctl.hardware.plausibility``.
 """
 
 from __future__ import annotations
@@ -223,7 +225,7 @@ DRIVER_FRAMES: dict[str, dict[str, Field]] = {
         "robot_id": Field(text),
         "simulated": Field(flag, False),
         "driver_version": _REASON,
-        "joints": Field(optional(items(text, length=8)), None),
+        "joints": Field(items(text, length=8)),
         "limits": Field(_LIMITS),
         "total_mass_kg": Field(real(0.0, low_open=True)),
         "watchdog_s": Field(optional(real(0.0, low_open=True)), None),

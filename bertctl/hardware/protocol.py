@@ -36,11 +36,14 @@ __all__ = [
     "PROTOCOL_VERSION",
     "Connection",
     "DriverLostError",
+    "DriverTimeoutError",
     "ProtocolError",
+    "check_host",
     "decode_frame",
     "excerpt",
     "is_loopback",
     "parse_address",
+    "shown",
 ]
 
 PROTOCOL_VERSION = 1
@@ -49,6 +52,8 @@ FAULTS = ("drop_frames", "late_frames", "tracking_loss", "joint_limit", "estop",
 MAX_LINE_BYTES = 1 << 20  # the longest frame read by default (a driver's state frame is ~2 KB)
 MAX_DEPTH = 8  # containers within containers in one frame (a state frame has 4)
 _CHUNK_BYTES = 65536
+MAX_HOST_CHARS = 253  # a DNS name (RFC 1035), dots included
+MAX_LABEL_CHARS = 63  # one label of it
 
 
 class ProtocolError(BertctlError):
@@ -63,25 +68,51 @@ class DriverLostError(BertctlError):
     exit_code = 1
 
 
+class DriverTimeoutError(DriverLostError):
+    """The peer's frame did not arrive whole within its deadline (the connection may live on)."""
+
+
+def check_host(host: str, option: str = "--robot") -> str:
+    """``host`` if it can be a host name or address: at most 253 characters, each dot-separated
+    label at most 63 once encoded (IDNA), as resolvers require (a longer one made the socket
+    library raise ``UnicodeError``).
+
+    Raises:
+        ProtocolError: it cannot (bad input, exit 2).
+    """
+    try:
+        encoded = host.encode("idna")
+    except UnicodeError:
+        encoded = b"?" * (MAX_HOST_CHARS + 1)  # a label too long, or not encodable
+    longest = max((len(label) for label in encoded.split(b".")), default=0)
+    if not host or len(encoded) > MAX_HOST_CHARS or longest > MAX_LABEL_CHARS:
+        raise ProtocolError(
+            f"{option}: {excerpt(host)} is not a host name (at most {MAX_HOST_CHARS} characters, "
+            f"{MAX_LABEL_CHARS} between dots)"
+        )
+    return host
+
+
 def parse_address(text: str) -> tuple[str, int]:
     """``HOST:PORT`` (or ``HOST``) into its parts.
 
     Raises:
-        ProtocolError: not of that form.
+        ProtocolError: not of that form, or a host that cannot be a host name (``check_host``).
     """
     host, sep, port = text.rpartition(":")
     if not sep:
         host, port = text, str(DEFAULT_PORT)
     if not host or not (port.isascii() and port.isdigit()) or not 0 < int(port) < 65536:  # not '²'
-        raise ProtocolError(f"--robot expects HOST:PORT, got {text!r}")
-    return host, int(port)
+        raise ProtocolError(f"--robot expects HOST:PORT, got {excerpt(text)}")
+    return check_host(host), int(port)
 
 
 def is_loopback(host: str) -> bool:
-    """Whether ``host`` resolves to a loopback address only."""
+    """Whether ``host`` resolves to a loopback address only (a name that cannot be resolved,
+    or cannot be a host name at all, is not)."""
     try:
         infos = socket.getaddrinfo(host, None)
-    except socket.gaierror:
+    except (socket.gaierror, UnicodeError):
         return False
     addresses = {info[4][0] for info in infos}
     return all(a.startswith("127.") or a == "::1" for a in addresses)
@@ -91,6 +122,14 @@ def excerpt(value: Any, limit: int = 60) -> str:
     """``repr(value)``, cut to ``limit`` characters: safe to put a peer's value in a message."""
     shown = repr(value)
     return shown if len(shown) <= limit else shown[: limit - 3] + "..."
+
+
+def shown(text: str, limit: int = 200) -> str:
+    """A peer's free text (a refusal's reason, a latched fault) fit for a terminal: one line,
+    newlines, escape sequences and other control characters escaped as ``repr`` writes them,
+    cut to ``limit`` characters."""
+    escaped = repr(text)[1:-1]
+    return escaped if len(escaped) <= limit else escaped[: limit - 3] + "..."
 
 
 def _shape_problem(message: dict[str, Any]) -> str | None:
@@ -165,7 +204,8 @@ class Connection:
         timeout; None on a blocking socket: no limit).
 
         Raises:
-            DriverLostError: closed, or timed out.
+            DriverLostError: closed, or timed out (``DriverTimeoutError``: what arrived of the
+                frame is kept, so a later ``receive`` may finish it).
             ProtocolError: too long, not JSON, not an object with a ``type``, too deep, or with
                 non-finite numbers.
         """
@@ -192,7 +232,7 @@ class Connection:
                 self.sock.settimeout(max(deadline - time.monotonic(), 1e-6))
             return self.sock.recv(_CHUNK_BYTES)
         except TimeoutError:
-            raise DriverLostError("connection lost: timed out") from None
+            raise DriverTimeoutError("connection lost: timed out") from None
         except OSError as exc:
             raise DriverLostError(f"connection lost: {exc.strerror or exc}") from None
         finally:
