@@ -3,6 +3,7 @@ objective that runs them on a backend and stores every metric on the trial."""
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 from bertctl.core.config import GaitConfig
@@ -77,6 +78,10 @@ class Objective:
             # not the gait's doing: the trial fails and its parameters are tried again
             trial.set_user_attr(FAULT_ATTR, getattr(fault, "kind", "driver_lost"))
             raise
+        if self.backend.name == "hardware" and not math.isfinite(result.objective):
+            # the last line behind the client's checks: a driver's numbers that measure no number
+            trial.set_user_attr(FAULT_ATTR, "driver_protocol")
+            raise HardwareFault("driver_protocol", f"the trial measured {result.objective!r} from the driver's numbers")
         metrics = result.as_dict()
         for key in ("gait", "params", "seed", "deterministic"):
             metrics.pop(key)
