@@ -130,8 +130,7 @@ class HardwareBackend:
                 every ``wait_notice_s``.
 
         Raises:
-            DriverLostError: the driver cannot be reached or does not answer.
-            ProtocolError: it refused us, or its welcome is malformed or is not bert's.
+            DriverLostError, ProtocolError: see ``_connect``.
         """
         self._address, self._token, self._timeout_s, self._protocol = address, token, timeout_s, protocol
         self._operator_timeout_s, self._wait_notice_s, self._on_wait = operator_timeout_s, wait_notice_s, on_wait
@@ -151,13 +150,14 @@ class HardwareBackend:
         self._sent = np.zeros(8)
         self._fault: str | None = None
         self._broken = False
+        self._stream: TrackingCheck | None = None  # set by each reset
 
     def _connect(self) -> dict[str, Any]:
         """Open the connection and shake hands; the driver's welcome.
 
         Raises:
             DriverLostError: the driver cannot be reached or does not answer.
-            ProtocolError: it refused us, speaks another protocol, or sent a malformed welcome.
+            ProtocolError: it refused us, speaks another protocol, or its welcome is malformed or not bert's.
         """
         host, port = parse_address(self._address)
         try:
@@ -198,8 +198,8 @@ class HardwareBackend:
                 self.connection.close()  # not the robot (or not the limits) this run started with
                 raise ProtocolError("the robot driver came back as another robot, or with other limits")
             self._broken = False
-        latched = self.control("disarm")["status"]["latched"]
-        self.operator.between_trials(self, self._fault or latched)
+        latched = self.control("disarm")["status"]["latched"]  # the driver's text: not for the prompt
+        self.operator.between_trials(self, self._fault or (_latch_kind(latched) if latched else None))
         self._fault = None
         deterministic = noise.settings.tracking_position_sigma_m == 0.0
         reply = self._await_reset({"type": "reset", "seed": noise.sensor_seed, "deterministic": deterministic})
@@ -225,6 +225,8 @@ class HardwareBackend:
     def advance(self, duration_s: float) -> tuple[TrackingSample, ...]:
         if not duration_s <= MAX_DURATION_S:  # the driver would refuse it as a protocol error
             raise UnsafeCommandError(f"refused a motor command held for {duration_s!r} s (at most {MAX_DURATION_S} s)")
+        if self._stream is None:
+            raise UnsafeCommandError("refused a motor command before the robot was reset")
         safe = clamp_targets(self._targets, self._sent, self.limits, duration_s)
         if not np.all((self._low <= safe) & (safe <= self._high)):  # cannot happen: _sent is inside
             raise UnsafeCommandError(f"refused to send targets outside bert's joint limits: {safe.tolist()}")
@@ -309,9 +311,8 @@ class HardwareBackend:
         this request, and after a disarm (or an e-stop) say the robot is disarmed (latched).
 
         Raises:
-            HardwareFault: ``driver_protocol`` for an ack of another request; ``not_disarmed``
-                for a robot the driver does not confirm safe (the session is then closed at the
-                trial's end, and a lost connection disarms the robot).
+            HardwareFault: ``driver_protocol`` (an ack of another request), ``not_disarmed`` (the
+                session is then closed: a lost connection disarms the robot).
         """
         ack = self._request({"type": kind}, "ack")
         if ack["of"] != kind:

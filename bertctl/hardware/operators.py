@@ -4,12 +4,17 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol
+from typing import Any, Protocol
 
-if TYPE_CHECKING:
-    from bertctl.hardware.client import HardwareBackend
+__all__ = ["AutoOperator", "Controls", "Operator", "OperatorAbort", "PromptOperator"]
 
-__all__ = ["AutoOperator", "Operator", "OperatorAbort", "PromptOperator"]
+
+class Controls(Protocol):
+    """What an operator may ask of the robot (``HardwareBackend`` is one)."""
+
+    def control(self, kind: str) -> dict[str, Any]:
+        """Send ``arm``, ``disarm``, ``estop`` or ``rearm``; the driver's ack."""
+        ...
 
 
 class OperatorAbort(KeyboardInterrupt):
@@ -19,7 +24,7 @@ class OperatorAbort(KeyboardInterrupt):
 class Operator(Protocol):
     """Who puts the robot back at the start between trials."""
 
-    def between_trials(self, backend: HardwareBackend, fault: str | None) -> None:
+    def between_trials(self, backend: Controls, fault: str | None) -> None:
         """Return when the robot is at the start and may be armed; raise ``OperatorAbort`` to stop."""
         ...
 
@@ -27,7 +32,7 @@ class Operator(Protocol):
 class AutoOperator:
     """The driver stub resets its simulation itself; latched faults are re-armed automatically."""
 
-    def between_trials(self, backend: HardwareBackend, fault: str | None) -> None:
+    def between_trials(self, backend: Controls, fault: str | None) -> None:
         if fault is not None:
             backend.control("rearm")
 
@@ -38,7 +43,7 @@ class PromptOperator:
 
     ask: Callable[[str], str] = input
 
-    def between_trials(self, backend: HardwareBackend, fault: str | None) -> None:
+    def between_trials(self, backend: Controls, fault: str | None) -> None:
         note = f"The last trial ended with a {fault} fault. " if fault else ""
         while True:
             answer = self.ask(f"{note}Put bert at the start of the treadmill. [c]ontinue, [p]ause, [a]bort: ").strip()
