@@ -99,7 +99,7 @@ def _latch_kind(latched: str) -> str:
 
 
 def _log_wait(waited_s: float, timeout_s: float) -> None:
-    log.warning("waiting for the robot driver's reset (its operator): %.0f s of %g s", waited_s, timeout_s)
+    log.warning("waiting for the robot driver's reset (its operator): %g s of %g s", round(waited_s, 1), timeout_s)
 
 
 class HardwareBackend:
