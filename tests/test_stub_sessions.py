@@ -15,6 +15,7 @@ from typing import Any
 import pytest
 
 from bertctl.core.model import load_model
+from bertctl.errors import BertctlError
 from bertctl.hardware.client import HardwareBackend
 from bertctl.testing.driver_stub import StubSettings
 from bertctl.testing.stub_rules import FREE_FAILURES
@@ -256,3 +257,12 @@ def test_a_bug_while_reading_a_hello_drops_only_that_client(monkeypatch: pytest.
                 assert client.ask(HELLO) == {"type": "error", "reason": "internal error in the driver stub"}
                 assert client.receive() is None
         assert_serves(address, token=None)
+
+
+@pytest.mark.parametrize("allow_remote", [False, True])
+def test_a_stub_host_that_cannot_be_a_host_name_is_bad_input(allow_remote: bool) -> None:
+    """A 64-character label in ``driver-stub --host``: one line, exit 2 (with --allow-remote the
+    socket library raised UnicodeError while binding)."""
+    with pytest.raises(BertctlError, match="not a host name") as error:
+        StubSettings(host="a" * 64 + ".example.org", allow_remote=allow_remote, token="t")
+    assert error.value.exit_code == 2

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 
 from bertctl import defaults
 from bertctl.errors import ConfigError
-from bertctl.hardware.protocol import is_loopback
+from bertctl.hardware.protocol import check_host, is_loopback
 
 if TYPE_CHECKING:
     from bertctl.core.model import RobotModel
@@ -125,6 +125,7 @@ class StubSettings:
     model: RobotModel | None = None  # resolved by the caller (None: the default)
 
     def __post_init__(self) -> None:
+        check_host(self.host, "--host")  # a 64-character label made the socket library raise UnicodeError
         if not is_loopback(self.host):
             if not self.allow_remote:
                 raise ConfigError(f"refusing to listen on {self.host}: not loopback (pass --allow-remote and --token)")
