@@ -198,9 +198,9 @@ def test_numbers_too_large_and_broken_files_are_one_line_and_exit_code_2(
     )
     cases = [
         (["studies", "--storage", "postgresql://u@localhost:abc/db"], "not a storage URL"),
-        (["simulate", "trot", "--model", str(tmp_path / "big-model.toml")], "max_motor_torque_nm must be a finite"),
-        (["simulate", "trot", "--params", str(tmp_path / "big-params.toml")], "step_length_m must be a finite number"),
-        (["calibrate", str(tmp_path / "big-targets.toml"), "--storage", str(tmp_path / "c.db")], "finite number"),
+        (["simulate", "trot", "--model", str(tmp_path / "big-model.toml")], "an integer longer than 30 digits"),
+        (["simulate", "trot", "--params", str(tmp_path / "big-params.toml")], "an integer longer than 30 digits"),
+        (["calibrate", str(tmp_path / "big-targets.toml"), "--storage", str(tmp_path / "c.db")], "30 digits"),
         (["calibrate", str(tmp_path / "cut-targets.toml"), "--storage", str(tmp_path / "c.db")], "not a trajectory"),
         (["optimize", "trot", "--backend", "hardware", "--robot", "h:\u00b2", "--storage", str(tmp_path / "o.db")],
          "--robot expects HOST:PORT"),

@@ -36,7 +36,6 @@ scale that is not a positive finite number. Pure.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -46,7 +45,14 @@ from bertctl.core.config import load_gait
 from bertctl.core.cpg import CpgParams
 from bertctl.core.features import compute_feature, feature, load_recording
 from bertctl.core.model import is_model_file, load_model
-from bertctl.core.toml_fields import check_known_keys, number_field, positive_field, string_field, table_field
+from bertctl.core.toml_fields import (
+    check_known_keys,
+    number_field,
+    positive_field,
+    read_toml_text,
+    string_field,
+    table_field,
+)
 from bertctl.errors import ConfigError
 
 __all__ = ["CalibrationTargets", "Run", "Target", "load_targets", "parse_targets"]
@@ -148,11 +154,7 @@ def load_targets(path: str | Path) -> CalibrationTargets:
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"no calibration target file {path}")
-    try:
-        text = path.read_text(encoding="utf-8")
-        data = tomllib.loads(text)
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ConfigError(f"{path}: not a readable TOML file: {exc}") from None
+    text, data = read_toml_text(path, f"{path}: not a readable TOML file")
     return parse_targets(data, path, text)
 
 

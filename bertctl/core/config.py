@@ -7,7 +7,6 @@ explicit tables.
 from __future__ import annotations
 
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -17,6 +16,7 @@ from bertctl.core.gaits import pattern_names
 from bertctl.core.paths import studies_dir
 from bertctl.core.rewards import PronkWeights
 from bertctl.core.search_space import SearchSpace, parse_search_space
+from bertctl.core.toml_fields import read_toml
 from bertctl.errors import ConfigError, UnknownNameError
 
 __all__ = [
@@ -118,11 +118,7 @@ def load_gait(name: str, directory: Path | None = None) -> GaitConfig:
     if not _GAIT_NAME.fullmatch(name) or not path.is_file():
         known = ", ".join(gait_names(directory)) or "none"
         raise UnknownNameError(f"unknown gait {_shown(name)}; known: {known}")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
-    return parse_gait(name, data, path)
+    return parse_gait(name, read_toml(path, str(path)), path)
 
 
 def _shown(name: str, limit: int = 40) -> str:

@@ -13,7 +13,6 @@ Pure: the standard library only. ``actuator_params`` turns a model into the actu
 from __future__ import annotations
 
 import re
-import tomllib
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -22,6 +21,7 @@ from bertctl import defaults
 from bertctl.core.kinematics import LegGeometry
 from bertctl.core.number import is_finite_number
 from bertctl.core.paths import project_root
+from bertctl.core.toml_fields import read_toml
 from bertctl.errors import ConfigError, UnknownNameError
 
 __all__ = [
@@ -320,11 +320,7 @@ def load_model(name_or_path: str | Path | None = None) -> RobotModel:
         if not path.is_file():
             raise UnknownNameError(f"unknown model {spec!r}; known: {', '.join(model_names()) or 'none'}")
         name = spec
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ConfigError(f"cannot read model file {path}: {exc}") from None
-    return parse_model(data, name, str(path))
+    return parse_model(read_toml(path, f"cannot read model file {path}"), name, str(path))
 
 
 def resolve_model(model: RobotModel | str | Path | None) -> RobotModel:

@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import math
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,6 +40,7 @@ from bertctl.core.atomic_file import atomic_write
 from bertctl.core.config import GaitConfig
 from bertctl.core.cpg import CpgParams
 from bertctl.core.paths import studies_dir
+from bertctl.core.toml_fields import read_toml
 from bertctl.errors import ConfigError
 
 __all__ = [
@@ -164,11 +164,7 @@ def load_param_set(path: str | Path) -> ParamSet:
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"no parameter set file {path}")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: not a readable TOML file: {exc}") from None
-    return parse_param_set(data, path)
+    return parse_param_set(read_toml(path, f"{path}: not a readable TOML file"), path)
 
 
 def parse_param_set(data: dict[str, Any], source: Path | None = None) -> ParamSet:

@@ -11,13 +11,13 @@ on the real robot; every number of ours is simulated.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from bertctl.core.paths import studies_dir
 from bertctl.core.stats import significant
+from bertctl.core.toml_fields import read_toml
 from bertctl.errors import ConfigError
 from bertctl.report.candidates import SummaryTable
 from bertctl.report.history import Match
@@ -108,12 +108,7 @@ def load_paper_results(path: Path | None = None) -> PaperResults:
             or a cell is given twice.
     """
     path = path or paper_results_path()
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"cannot read the paper's results {path}: {exc.strerror or exc}") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    data = read_toml(path, f"cannot read the paper's results {path}")
     unknown = set(data) - {"result", "robot"}
     if unknown:
         raise ConfigError(f"{path}: unknown key {sorted(unknown)[0]!r}; known: result, robot")
