@@ -319,6 +319,8 @@ def _parse_params(pairs: list[str]) -> dict[str, float]:
 
 
 def _check_output_path(path: Path | None, flag: str) -> None:
-    """Refuse a folder, or a file in a missing folder, before the trial runs."""
-    if path is not None and (path.is_dir() or not path.parent.is_dir()):
-        raise ConfigError(f"{flag} {path}: give a file in an existing folder")
+    """Refuse, before the trial runs, a file bertctl could not write (``check_output_file``)."""
+    if path is not None:
+        from bertctl.core.paths import check_output_file
+
+        check_output_file(path, flag)

@@ -8,7 +8,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import BinaryIO
 
-__all__ = ["atomic_write"]
+__all__ = ["atomic_write", "remove_quietly"]
 
 
 def atomic_write(path: Path, write: Callable[[BinaryIO], None]) -> Path:
@@ -23,11 +23,17 @@ def atomic_write(path: Path, write: Callable[[BinaryIO], None]) -> Path:
             os.fsync(handle.fileno())
         os.replace(tmp, path)
     finally:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
+        remove_quietly(tmp)
     folder = os.open(path.parent, os.O_RDONLY)
     try:
         os.fsync(folder)
     finally:
         os.close(folder)
     return path
+
+
+def remove_quietly(path: Path) -> None:
+    """Remove a temporary file if it is there; a removal that fails (a read-only filesystem, a
+    lost disk) raises nothing, so that the error that made it a leftover is the one reported."""
+    with contextlib.suppress(OSError):
+        os.unlink(path)

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from bertctl import __version__
+from bertctl.core.atomic_file import remove_quietly
 from bertctl.core.config import GaitConfig
 from bertctl.core.controller import CpgController
 from bertctl.core.cpg import CpgParams, CpgSettings
@@ -218,6 +219,6 @@ def save_trajectory(result: TrialResult, path: Path) -> Path:
             os.fsync(handle.fileno())
         os.replace(tmp, path)
     except OSError as exc:
-        tmp.unlink(missing_ok=True)
+        remove_quietly(tmp)
         raise ConfigError(f"cannot write trajectory {path}: {exc.strerror or exc}") from None
     return path

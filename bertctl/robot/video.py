@@ -21,6 +21,7 @@ from typing import Protocol
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
+from bertctl.core.atomic_file import remove_quietly
 from bertctl.core.config import GaitConfig
 from bertctl.core.cpg import CpgParams, CpgSettings
 from bertctl.core.metrics import forward_speed_mps
@@ -311,5 +312,4 @@ def _replaced_atomically(path: Path) -> Iterator[Path]:
     except OSError as exc:
         raise ConfigError(f"cannot write video {path}: {exc.strerror or exc}") from None
     finally:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
+        remove_quietly(tmp)
