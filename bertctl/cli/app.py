@@ -120,29 +120,50 @@ for _name, _command in COMMANDS.items():
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Entry point: run the app and map errors to exit codes. SIGTERM stops a command like
-    Ctrl-C does, so that what it finished is stored and it exits 130."""
+    """Run the app and map errors to exit codes. SIGTERM stops a command like Ctrl-C does, so
+    that what it finished is stored and it exits 130. Ctrl-C raises ``KeyboardInterrupt`` only
+    while the command runs; before and after it, SIGINT keeps the handler it had (for the entry
+    point, ``bertctl.cli.quiet_interrupt``), so that rendering the outcome cannot be cut into a
+    traceback."""
     command = typer.main.get_command(app)
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _interrupt)
+    code, message = _outcome(command, argv)
+    if message:
+        _error(message)
+    elif code == 130:
+        stderr.print("interrupted; what was finished is stored")
+    sys.exit(code)
+
+
+def _outcome(command: Any, argv: list[str] | None) -> tuple[int, str]:
+    """Run the command: its exit code and the error line to show ("" for none)."""
+    outside = _interruptible()
     try:
         # standalone_mode=False: typer returns, not raises, the Exit(130) of a Ctrl-C it caught
         code = command.main(args=argv, prog_name="bertctl", standalone_mode=False)
+        return (code if isinstance(code, int) else 0), ""
     except BertctlError as exc:
-        _error(str(exc))
-        sys.exit(exc.exit_code)
+        return exc.exit_code, str(exc)
     except typer.TyperException as exc:  # usage errors: unknown option, missing argument, ...
         if not exc.format_message():  # bare ``bertctl``: the help was printed
-            sys.exit(0)
-        _error(exc.format_message())
-        sys.exit(exc.exit_code or 2)
+            return 0, ""
+        return exc.exit_code or 2, exc.format_message()
     except (KeyboardInterrupt, typer.Abort):
-        code = 130
+        return 130, ""
     except typer.Exit as exc:
-        code = exc.exit_code
-    if code == 130:
-        stderr.print("interrupted; what was finished is stored")
-    sys.exit(code if isinstance(code, int) else 0)
+        return (exc.exit_code if isinstance(exc.exit_code, int) else 0), ""
+    finally:
+        if outside is not None:
+            signal.signal(signal.SIGINT, outside)
+
+
+def _interruptible() -> Any:
+    """Let Ctrl-C raise ``KeyboardInterrupt`` (in the main thread); returns the SIGINT handler
+    it replaced (None off the main thread)."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def _interrupt(signum: int, frame: object) -> None:
