@@ -281,15 +281,16 @@ def create_run(engine: sa.Engine, storage_url: str, run: RlRun, config: dict[str
 
 
 def claim_for_resume(engine: sa.Engine, run_id: int) -> RlRun:
-    """Take over an interrupted run: it must exist, be interrupted and have a checkpoint. The
-    claim is one conditional UPDATE, so two resumes of one run cannot both win.
+    """Take over an interrupted run: it must exist and be interrupted; one stopped before its
+    first checkpoint (step 0) starts again from step 0. The claim is one conditional UPDATE, so
+    two resumes of one run cannot both win.
 
     Returns:
         The claimed row, detached, ``running`` in this process at its checkpoint's step.
 
     Raises:
-        StudyError: no such run, one running, finished or without a checkpoint, or one that
-            another process claimed meanwhile.
+        StudyError: no such run, one running or finished, one past step 0 without its
+            checkpoint's files, or one that another process claimed meanwhile.
     """
     status, curve = _resumable(engine, run_id)
     with session_scope(engine) as session:
@@ -322,7 +323,9 @@ def _resumable(engine: sa.Engine, run_id: int) -> tuple[str, list[list[float]]]:
             raise StudyError(f"run {run_id} is running (pid {run.pid} on {run.host}); it cannot be resumed twice")
         if run.status == "finished":
             raise StudyError(f"run {run_id} has finished; nothing to resume (bertctl evaluate --run {run_id})")
-        if not run.model_path or run.checkpoint_step == 0:
+        if run.checkpoint_step == 0:  # stopped before its first checkpoint: it starts again
+            return run.status, []
+        if not run.model_path:
             raise StudyError(f"run {run_id} has no checkpoint to resume from; start a new run")
         if not run.replay_buffer_path:
             raise StudyError(f"run {run_id} has no replay buffer to resume with; start a new run")

@@ -6,7 +6,8 @@ beside the database (``bertctl.rl.run_table.run_folder``): ``model-<step>.zip`` 
 ``replay_buffer-<step>.pkl`` (the last checkpoint, each written atomically), ``config.json``
 and ``tb/`` (TensorBoard). A checkpoint is taken every ``checkpoint_every`` steps and on
 Ctrl-C/SIGTERM; ``resume`` continues an interrupted run from its last checkpoint with its
-replay buffer. Every run ends with E episodes of the deterministic policy (``evaluate_run``);
+replay buffer, and one stopped before its first checkpoint (step 0) from step 0, as it started.
+Every run ends with E episodes of the deterministic policy (``evaluate_run``);
 once they are stored the run is finished, and its replay buffer is deleted unless the request
 said ``keep_replay_buffer`` (an interrupted run always keeps its own: its resume needs it).
 
@@ -195,20 +196,22 @@ def _learn(engine: sa.Engine, run: RlRun, resume: bool, tracker: Tracker) -> int
     from stable_baselines3.common.monitor import Monitor
 
     preset = get_preset(run.preset)
+    # a run stopped before its first checkpoint resumes as it started: a new learner from step 0
+    from_checkpoint = resume and run.checkpoint_step > 0
     start_step = run.checkpoint_step if resume else 0
     model = None
     env = None
     try:
         env = Monitor(EpisodeMeasure(make_env(run, training=True)))
         if run.checkpoint_step < run.steps_target:
-            model = make_learner(run, env, preset, run.config.get("device", "auto"), resume)
+            model = make_learner(run, env, preset, run.config.get("device", "auto"), from_checkpoint)
             start_step = model.num_timesteps
             add_segment(engine, run.id, start_step, model.replay_buffer.size(), resume)
             with stop_on_signals(tracker):
                 model.learn(
                     total_timesteps=run.steps_target - start_step,  # SB3 adds num_timesteps back
                     callback=tracker.callback(),
-                    reset_num_timesteps=not resume,
+                    reset_num_timesteps=not from_checkpoint,
                     tb_log_name="tqc",
                 )
             if tracker.stop_requested:
@@ -217,7 +220,7 @@ def _learn(engine: sa.Engine, run: RlRun, resume: bool, tracker: Tracker) -> int
     except KeyboardInterrupt:
         steps = _checkpoint_on_stop(model, start_step, tracker)
         finish_run(engine, run.id, "interrupted", f"interrupted at step {steps}")
-        raise InterruptError(f"training interrupted at step {steps}; resume with --resume {run.id}") from None
+        raise InterruptError(_interrupted_message(run.id, steps)) from None
     except StudyError as exc:
         # the resumed checkpoint cannot be loaded (make_learner): nothing ran, the files are
         # as they were, and once they are restored the run resumes
@@ -230,6 +233,17 @@ def _learn(engine: sa.Engine, run: RlRun, resume: bool, tracker: Tracker) -> int
         if env is not None:
             env.close()
     return start_step
+
+
+def _interrupted_message(run_id: int, steps: int) -> str:
+    """What a stopped run says: where it stands and how to resume it (from step 0 before its
+    first checkpoint)."""
+    if steps == 0:
+        return (
+            f"training interrupted at step 0, before its first checkpoint; resume with --resume {run_id}, "
+            "which starts it again from step 0"
+        )
+    return f"training interrupted at step {steps}; resume with --resume {run_id}"
 
 
 def _checkpoint_on_stop(model: Any, start_step: int, tracker: Tracker) -> int:
