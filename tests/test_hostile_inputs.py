@@ -16,11 +16,13 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import fcntl
 import os
 import resource
 import signal
 import subprocess
 import sys
+import threading
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -184,7 +186,8 @@ def test_a_temporary_file_that_cannot_be_removed_leaves_the_writes_own_error(
 
 
 def _entries() -> list[list[str]]:
-    """``python -m bertctl`` and the ``bertctl`` script pip wrote beside this interpreter."""
+    """``python -m bertctl`` and the ``bertctl`` script pip wrote beside this interpreter, each
+    telling on stderr which module it has imported (``-X importtime``)."""
     script = Path(sys.executable).parent / "bertctl"
     entries = [[sys.executable, "-X", "importtime", "-m", "bertctl"]]
     if script.is_file():
@@ -192,30 +195,95 @@ def _entries() -> list[list[str]]:
     return entries
 
 
-def _interrupted_while_typer_imports(entry: list[str], after_s: float) -> tuple[int, str]:
-    """Start ``bertctl --help``, wait (``-X importtime`` tells) until typer, imported only by the
-    app, is importing, then ``after_s`` more, and send SIGINT: (exit code, stderr)."""
-    proc = subprocess.Popen([*entry, "--help"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    assert proc.stderr is not None
-    seen = []
-    for line in proc.stderr:
-        seen.append(line)
-        if line.split("|")[-1].strip().startswith("typer"):
+ENTRY_IDS = ["python -m bertctl", "bertctl"][: len(_entries())]
+
+
+def _is_typer(line: bytes) -> bool:
+    """An ``-X importtime`` line of a typer module: imported only by the app, after
+    ``bertctl.cli`` (so after its Ctrl-C handler)."""
+    return line.split(b"|")[-1].strip().startswith(b"typer")
+
+
+class _Startup:
+    """``bertctl --help`` with its stderr on a pipe of one page (where Linux lets a pipe be that
+    small): the CLI can import no further than a page of ``-X importtime`` lines beyond what the
+    test has read, so a SIGINT sent after line N comes while it imports (no timing in it)."""
+
+    def __init__(self, entry: list[str]) -> None:
+        read_fd, write_fd = os.pipe()
+        with contextlib.suppress(AttributeError, OSError):
+            fcntl.fcntl(read_fd, fcntl.F_SETPIPE_SZ, 4096)  # type: ignore[attr-defined]
+        self.proc = subprocess.Popen([*entry, "--help"], stdout=subprocess.DEVNULL, stderr=write_fd)
+        os.close(write_fd)
+        self.fd, self.pending, self.seen = read_fd, b"", b""
+
+    def lines(self) -> Iterator[bytes]:
+        """stderr's lines as they come, read a little at a time."""
+        while chunk := os.read(self.fd, 256):
+            self.seen += chunk
+            self.pending += chunk
+            *complete, self.pending = self.pending.split(b"\n")
+            yield from complete
+
+    def interrupt_and_finish(self) -> tuple[int, str]:
+        """SIGINT now; then (exit code, all of stderr)."""
+        self.proc.send_signal(signal.SIGINT)
+        for _ in self.lines():
+            pass
+        os.close(self.fd)
+        return self.proc.wait(timeout=120), self.seen.decode(errors="replace")
+
+
+def _interrupted_lines_after_typer(entry: list[str], lines_after: int) -> tuple[int, str]:
+    startup = _Startup(entry)
+    count = None
+    for line in startup.lines():
+        count = 0 if count is None and _is_typer(line) else count if count is None else count + 1
+        if count == lines_after:
             break
-    else:
-        pytest.fail("typer was never imported: " + "".join(seen[-5:]))
-    if after_s:
-        with contextlib.suppress(subprocess.TimeoutExpired):  # it may finish first: fine
-            proc.wait(timeout=after_s)
-    proc.send_signal(signal.SIGINT)
-    rest = proc.stderr.read()
-    return proc.wait(timeout=120), "".join(seen) + rest
+    return startup.interrupt_and_finish()
 
 
-@pytest.mark.parametrize("entry", _entries(), ids=["python -m bertctl", "bertctl"][: len(_entries())])
+def _interrupted_seconds_after_typer(entry: list[str], after_s: float) -> tuple[int, str]:
+    """As above, but stderr is drained meanwhile: the SIGINT comes ``after_s`` later, wherever the
+    command is then (importing, printing its help, exiting, or gone)."""
+    startup = _Startup(entry)
+    reached = threading.Event()
+
+    def drain() -> None:
+        for line in startup.lines():
+            if _is_typer(line):
+                reached.set()
+        reached.set()
+
+    reader = threading.Thread(target=drain, daemon=True)
+    reader.start()
+    reached.wait(timeout=120)
+    with contextlib.suppress(subprocess.TimeoutExpired):  # it may finish first: fine
+        startup.proc.wait(timeout=after_s)
+    startup.proc.send_signal(signal.SIGINT)
+    code = startup.proc.wait(timeout=120)
+    reader.join(timeout=120)
+    os.close(startup.fd)
+    return code, startup.seen.decode(errors="replace")
+
+
+def _quiet(code: int, err: str, *codes: int) -> None:
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err[-2000:]
+    assert code in codes, (code, err[-500:])
+
+
+@pytest.mark.parametrize("entry", _entries(), ids=ENTRY_IDS)
 def test_ctrl_c_while_the_cli_imports_exits_130_without_a_traceback(entry: list[str]) -> None:
-    """At once (typer still importing: 130) and at later moments (130, or --help finished: 0)."""
-    for after_s in (0.0, 0.05, 0.2, 0.5):
-        code, err = _interrupted_while_typer_imports(entry, after_s)
-        assert "Traceback" not in err and "KeyboardInterrupt" not in err, err[-2000:]
-        assert code == 130 if after_s == 0.0 else code in (0, 130), (after_s, code, err[-500:])
+    """SIGINT right after typer's first module, and 50, 100 and 150 modules later (of some 250):
+    the CLI is importing each time (its stderr pipe holds it back), and exits 130."""
+    code, err = _interrupted_lines_after_typer(entry, 0)
+    _quiet(code, err, 130)
+    for lines_after in (50, 100, 150):
+        _quiet(*_interrupted_lines_after_typer(entry, lines_after), 0, 130)
+
+
+@pytest.mark.parametrize("entry", _entries(), ids=ENTRY_IDS)
+def test_ctrl_c_at_any_later_moment_exits_130_or_lets_the_command_finish(entry: list[str]) -> None:
+    for after_s in (0.05, 0.2, 0.5):
+        _quiet(*_interrupted_seconds_after_typer(entry, after_s), 0, 130)
