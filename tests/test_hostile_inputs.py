@@ -93,6 +93,30 @@ def test_a_3_gb_sparse_model_file_under_ulimit_v_is_refused_unread(tmp_path: Pat
     _one_line_exit_2(proc.returncode, proc.stderr, "3,000,000,000 bytes", "(1 MiB)")
 
 
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="no FIFOs here")
+def test_a_fifo_read_as_toml_is_refused_not_waited_on(tmp_path: Path) -> None:
+    from bertctl.core.toml_fields import read_toml
+
+    fifo = tmp_path / "fifo.toml"
+    os.mkfifo(fifo)
+    outcome: list[BaseException] = []
+    reader = threading.Thread(target=lambda: outcome.append(_raised(lambda: read_toml(fifo, "x"))), daemon=True)
+    reader.start()
+    reader.join(timeout=60)
+    if reader.is_alive():  # blocked in open(): a writer lets it go
+        os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
+        pytest.fail("read_toml waited for a writer on a FIFO")
+    assert isinstance(outcome[0], ConfigError) and "not a regular file" in str(outcome[0])
+
+
+def _raised(call: Callable[[], object]) -> BaseException:
+    try:
+        call()
+    except BaseException as exc:  # the test inspects it
+        return exc
+    raise AssertionError("no exception")
+
+
 # -- output paths -------------------------------------------------------------------------
 
 

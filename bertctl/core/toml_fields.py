@@ -84,17 +84,34 @@ def read_toml_text(path: Path, failure: str) -> tuple[str, dict[str, Any]]:
 
 
 def _bounded_text(path: Path) -> str:
-    """The file's text, read only if it is a regular file of at most ``TOML_BYTES_MAX`` bytes
-    (a sparse 3 GB file is refused from its size, never read)."""
-    with open(path, "rb") as handle:
-        info = os.fstat(handle.fileno())
+    """The file's text, read only if it is a regular file of at most ``TOML_BYTES_MAX`` bytes:
+    a sparse 3 GB file is refused from its size, unread, and a file that grows meanwhile is read
+    no further than one byte past the limit. Opened without blocking: a FIFO is refused, not
+    waited on for a writer."""
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    try:
+        info = os.fstat(fd)
         if not stat.S_ISREG(info.st_mode):
             raise ConfigError("not a regular file")
-        raw = handle.read(TOML_BYTES_MAX + 1)  # at most this, whatever the size said
-    if info.st_size > TOML_BYTES_MAX or len(raw) > TOML_BYTES_MAX:
-        size_bytes = max(info.st_size, len(raw))
-        raise ConfigError(f"{size_bytes:,} bytes, larger than bertctl reads ({TOML_BYTES_MAX >> 20} MiB)")
+        _check_size(info.st_size)
+        raw = _read_at_most(fd, TOML_BYTES_MAX + 1)
+    finally:
+        os.close(fd)
+    _check_size(len(raw))
     return raw.decode("utf-8")
+
+
+def _check_size(size_bytes: int) -> None:
+    if size_bytes > TOML_BYTES_MAX:
+        raise ConfigError(f"{size_bytes:,} bytes, larger than bertctl reads ({TOML_BYTES_MAX >> 20} MiB)")
+
+
+def _read_at_most(fd: int, limit_bytes: int) -> bytes:
+    chunks: list[bytes] = []
+    while limit_bytes > 0 and (chunk := os.read(fd, min(limit_bytes, 1 << 16))):
+        chunks.append(chunk)
+        limit_bytes -= len(chunk)
+    return b"".join(chunks)
 
 
 def _check_shape(data: dict[str, Any]) -> None:
