@@ -5,6 +5,11 @@ to the working directory where possible), one for headers (``label``: a name's u
 shown as a unit), and one way to build a table that fits 80 characters: few columns by
 default, ``--wide`` or ``--columns a,b,c`` for others (``pick_columns``), and cells that fold
 instead of being cut with an ellipsis (``new_table``, ``add_column``).
+
+A listing's cells and headers hold what a storage holds (study names, trial attributes), so
+they are plain ``Text``, never read as rich markup (a study named ``loss[/]`` is shown as it
+is), and a cell longer than ``MAX_CELL_CHARS`` is cut with an ellipsis (``plain``): a 10 MB
+attribute took ``trials`` 4 min and 69 MB of output. ``--json`` gives every value whole.
 """
 
 from __future__ import annotations
@@ -16,10 +21,12 @@ from pathlib import Path
 from typing import Any, Literal
 
 from rich.table import Table
+from rich.text import Text
 
 from bertctl.errors import ConfigError
 
 __all__ = [
+    "MAX_CELL_CHARS",
     "Column",
     "add_column",
     "fmt",
@@ -27,8 +34,11 @@ __all__ = [
     "listing_table",
     "new_table",
     "pick_columns",
+    "plain",
     "short_path",
 ]
+
+MAX_CELL_CHARS = 80
 
 
 _UNITS = {"_mps": "m/s", "_radps": "rad/s", "_nm_per_rad": "Nm/rad", "_hz": "Hz", "_m": "m", "_s": "s"}
@@ -73,12 +83,18 @@ def label(name: str) -> str:
     return name.replace("_", " ")
 
 
+def plain(text: Any, max_chars: int = MAX_CELL_CHARS) -> Text:
+    """Text shown as it is (no rich markup), cut to ``max_chars`` with an ellipsis."""
+    text = str(text)
+    return Text(text if len(text) <= max_chars else text[: max_chars - 1] + "…")
+
+
 def new_table(title: str | None = None, **options: Any) -> Table:
     """A table whose title and cells wrap rather than being cut."""
     return Table(title=title, **options)
 
 
-def add_column(table: Table, header: str, justify: Literal["left", "right"] = "left", **options: Any) -> None:
+def add_column(table: Table, header: str | Text, justify: Literal["left", "right"] = "left", **options: Any) -> None:
     """A column that folds a cell (and its header) too long for its width: never an ellipsis."""
     table.add_column(header, justify=justify, overflow="fold", **options)
 
@@ -121,11 +137,11 @@ def pick_columns(
 
 
 def listing_table(title: str, columns: Iterable[Column], rows: Iterable[dict[str, Any]]) -> Table:
-    """One row per item, one column per ``Column``, every cell through ``fmt``."""
+    """One row per item, one column per ``Column``, every cell through ``fmt`` and ``plain``."""
     table = new_table(title)
     columns = list(columns)
     for column in columns:
-        add_column(table, column.header, column.justify, ratio=column.ratio)
+        add_column(table, plain(column.header), column.justify, ratio=column.ratio)
     for row in rows:
-        table.add_row(*(fmt(column.value(row)) for column in columns))
+        table.add_row(*(plain(fmt(column.value(row))) for column in columns))
     return table

@@ -9,6 +9,12 @@ called ``studies``) is refused before anything is written, and so is a damaged f
 ``quick_check``). A new file is created whole, in WAL mode, under a temporary name and linked
 into place, so that another process never meets it empty.
 
+Only a regular file is opened (a FIFO would block every command until Ctrl-C, a device is no
+study), and a path with a name over ``NAME_MAX_BYTES`` is bad input, refused in one line. A file
+in a folder this process cannot write (a read-only filesystem, a shared folder) is read through
+an immutable, read-only connection: SQLite in WAL mode otherwise needs to create its ``-shm``
+side file even to read, and nobody can be writing a file whose folder takes no ``-wal`` file.
+
 A lock held by another process is waited for up to the SQLite timeout; a wait longer than
 ``LOCK_NOTICE_S`` is announced once (a warning on bertctl's log, which the CLI shows on stderr).
 """
@@ -19,6 +25,7 @@ import contextlib
 import logging
 import os
 import sqlite3
+import stat
 from collections.abc import Callable
 from pathlib import Path
 from typing import TypeVar
@@ -28,11 +35,15 @@ from bertctl.study.sessions import SQLITE_TIMEOUT_ENV, fault_reason, is_fault, s
 
 __all__ = [
     "LOCK_NOTICE_S",
+    "NAME_MAX_BYTES",
     "OPTUNA_TABLES",
     "check_integrity",
+    "check_path_names",
+    "check_regular_file",
     "check_sqlite_file",
     "create_sqlite_file",
     "prepare_for_writes",
+    "read_only_url",
 ]
 
 log = logging.getLogger(__name__)
@@ -40,6 +51,9 @@ _T = TypeVar("_T")
 
 SQLITE_MAGIC = b"SQLite format 3\x00"
 LOCK_NOTICE_S = 3.0
+NAME_MAX_BYTES = 255  # the longest file or folder name Linux, macOS and Windows filesystems take
+_FILE_KINDS = ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"))
+_FILE_KINDS += ((stat.S_ISSOCK, "a socket"), (stat.S_ISDIR, "a folder"))
 # Optuna's tables (its RDB schema, 4.x and 5.x), alembic's version table among them.
 OPTUNA_TABLES = frozenset(
     {
@@ -73,6 +87,59 @@ def _bertctl_tables() -> frozenset[str]:
     from bertctl.study.schema import Base
 
     return frozenset(Base.metadata.tables)
+
+
+def check_path_names(path: Path) -> None:
+    """Refuse a path with a file or folder name longer than the filesystem takes.
+
+    Raises:
+        StorageError: a name over ``NAME_MAX_BYTES`` bytes (shown cut).
+    """
+    for name in path.parts:
+        size = len(os.fsencode(name))
+        if size > NAME_MAX_BYTES:
+            raise StorageError(
+                f"--storage: the name {name[:40]!r}... is {size} bytes long; a file or folder name takes at most "
+                f"{NAME_MAX_BYTES}"
+            )
+
+
+def check_regular_file(path: Path) -> None:
+    """Refuse an existing path that is not a regular file, before anything opens it.
+
+    Raises:
+        StorageError: a FIFO, a device, a socket or a folder.
+    """
+    try:
+        mode = path.stat().st_mode
+    except OSError as exc:
+        raise StorageError(f"cannot read storage file {path}: {exc.strerror}") from None
+    for is_kind, kind in _FILE_KINDS:
+        if is_kind(mode):
+            raise StorageError(f"{path} is {kind}, not an SQLite database: give a study file")
+
+
+def _folder_writable(path: Path) -> bool:
+    return os.access(path.parent, os.W_OK | os.X_OK)
+
+
+def _read_only_uri(path: Path) -> str:
+    """SQLite's URI for reading ``path``; immutable where its folder cannot take side files."""
+    return f"file:{path}?mode=ro" + ("" if _folder_writable(path) else "&immutable=1")
+
+
+def read_only_url(url: str) -> str:
+    """The SQLAlchemy URL to open an existing SQLite file in a folder this process cannot write:
+    read-only and immutable (no ``-wal`` or ``-shm`` file needed); any other URL as it is."""
+    from sqlalchemy.engine import make_url
+
+    parsed = make_url(url)
+    path = Path(parsed.database or "")
+    if parsed.get_backend_name() != "sqlite" or not path.is_file() or _folder_writable(path):
+        return url
+    return parsed.set(database=_read_only_uri(path), query={**parsed.query, "uri": "true"}).render_as_string(
+        hide_password=False
+    )
 
 
 def check_sqlite_file(path: Path) -> None:
@@ -118,7 +185,7 @@ def _read_only(path: Path, read: Callable[[sqlite3.Connection], _T]) -> _T:
     """``read`` on a read-only connection, waiting for another process's lock (announced once)."""
 
     def attempt(timeout_s: float) -> _T:
-        uri = f"file:{path}?mode=ro"
+        uri = _read_only_uri(path)
         with contextlib.closing(sqlite3.connect(uri, uri=True, timeout=timeout_s)) as connection:
             return read(connection)
 

@@ -41,7 +41,15 @@ from bertctl.study.sessions import (
     storage_fault,
     translate_errors,
 )
-from bertctl.study.sqlite_file import check_integrity, check_sqlite_file, create_sqlite_file, prepare_for_writes
+from bertctl.study.sqlite_file import (
+    check_integrity,
+    check_path_names,
+    check_regular_file,
+    check_sqlite_file,
+    create_sqlite_file,
+    prepare_for_writes,
+    read_only_url,
+)
 
 if TYPE_CHECKING:
     from optuna.storages import RDBStorage
@@ -117,11 +125,11 @@ def resolve_storage_url(url: str | None, *, must_exist: bool = False) -> str:
     path = Path(parsed.database or "")
     if not parsed.database or parsed.database == ":memory:":
         raise StorageError("an in-memory SQLite storage would lose every trial; give a file")
+    check_path_names(path)
     if not path.parent.is_dir():
         raise StorageError(f"cannot open storage {display_url(url)}: folder {path.parent} does not exist")
-    if path.is_dir():
-        raise StorageError(f"{path} is a folder, not an SQLite database")
     if path.exists():
+        check_regular_file(path)  # before anything opens it: a FIFO would block every reader
         check_sqlite_file(path)
     elif must_exist:
         raise StorageError(f"no study database at {path}")
@@ -259,7 +267,7 @@ def _open_rdb_unlocked(url: str, *, heartbeat: bool, create: bool, check_schema:
         )
     with warnings.catch_warnings():  # heartbeats are "experimental" since Optuna 2.9; we rely on them
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-        storage = optuna.storages.RDBStorage(url, **kwargs)
+        storage = optuna.storages.RDBStorage(url if create else read_only_url(url), **kwargs)
     if create:
         try:
             create_tables(storage.engine)
