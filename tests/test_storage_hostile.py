@@ -143,3 +143,73 @@ def test_readers_read_a_study_in_a_read_only_folder(db: Path, tmp_path: Path, ar
         assert "error" not in proc.stderr
     assert sorted(p.name for p in folder.iterdir()) == ["s.db"]
     assert _digest(db) == before
+
+
+# -- hostile rows in a valid Optuna schema ------------------------------------------------------------
+_DEEP = "[" * 100_000 + "]" * 100_000  # RecursionError in json.loads
+HOSTILE_ROWS = {
+    "bad_json_attribute": "UPDATE trial_user_attributes SET value_json='{no' WHERE key='speed_mps' AND trial_id=2",
+    "unknown_state": "UPDATE trials SET state='EXPLODED' WHERE trial_id=2",
+    "date_yesterday": "UPDATE trials SET datetime_start='yesterday' WHERE trial_id=2",
+    "unknown_distribution": 'UPDATE trial_params SET distribution_json=\'{"name": "Bogus", "attributes": {}}\' '
+    "WHERE trial_id=2",
+    "nan_value": "UPDATE trial_values SET value=NULL WHERE trial_id=2",  # SQLite stores NaN as NULL
+    "text_value": "UPDATE trial_values SET value='abc' WHERE trial_id=2",
+    "deep_attribute": f"UPDATE trial_user_attributes SET value_json='{_DEEP}' WHERE key='speed_mps' AND trial_id=2",
+}
+STUDY_ROWS = {
+    "bad_json_study_attribute": "UPDATE study_user_attributes SET value_json='{bad' WHERE key='bertctl_gait'",
+    "deep_config": f"UPDATE bertctl_study_meta SET value_json='{_DEEP}' WHERE key='config'",
+}
+WRITERS = {
+    "export": ["export", "--out", "x.toml"],
+    "evaluate": ["evaluate", "--top", "1", "--episodes", "1", *FAKE],
+    "optimize": ["optimize", "trot", "--trials", "5", *FAKE],
+}
+
+
+@pytest.mark.parametrize("case", HOSTILE_ROWS)
+def test_listings_show_an_unreadable_trial_and_go_on(db: Path, case: str, capfd: pytest.CaptureFixture[str]) -> None:
+    _sql(db, HOSTILE_ROWS[case])
+    code, out, err = run_cli(capfd, "trials", "--storage", str(db), "--json")
+    assert (code, err) == (0, ""), err
+    rows = json.loads(out)
+    assert [r["state"] for r in rows] == ["COMPLETE", "unreadable", "COMPLETE"]
+    assert rows[1]["number"] == 1 and rows[1]["note"]
+    code, out, err = run_cli(capfd, "trials", "--storage", str(db))
+    assert (code, err) == (0, "") and "unreadable" in out
+    code, out, err = run_cli(capfd, "studies", "--storage", str(db), "--json")
+    assert (code, err) == (0, "")
+    assert [(r["study"], r["complete"], r["unreadable"]) for r in json.loads(out)] == [("trot", 2, 1)]
+
+
+def test_a_study_attribute_that_is_not_json_is_an_unreadable_study(db: Path, capfd: pytest.CaptureFixture[str]) -> None:
+    _sql(db, STUDY_ROWS["bad_json_study_attribute"])
+    code, out, err = run_cli(capfd, "studies", "--storage", str(db), "--json")
+    assert (code, err) == (0, "")
+    assert [(r["study"], r["gait"]) for r in json.loads(out)] == [("trot", "unreadable")]
+    code, out, err = run_cli(capfd, "trials", "--storage", str(db), "--json")
+    assert (code, err) == (0, "") and len(json.loads(out)) == 3
+
+
+@pytest.mark.parametrize(
+    ("case", "command"),
+    # export reads no configuration: a deep one does not stop it
+    [(c, w) for c in [*HOSTILE_ROWS, *STUDY_ROWS] for w in WRITERS if (c, w) != ("deep_config", "export")],
+)
+def test_a_study_with_an_unreadable_row_is_refused_in_one_line(
+    db: Path,
+    tmp_path: Path,
+    case: str,
+    command: str,
+    capfd: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    _sql(db, {**HOSTILE_ROWS, **STUDY_ROWS}[case])
+    before = _digest(db)
+    code, _, err = run_cli(capfd, *WRITERS[command], "--storage", str(db))
+    assert code == 2, err
+    assert "the study 'trot' holds an unreadable row: " in _one_line(err)
+    assert _digest(db) == before
+    assert not (tmp_path / "x.toml").exists()

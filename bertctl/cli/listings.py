@@ -12,7 +12,17 @@ from typing import TYPE_CHECKING, Any
 
 from rich.table import Table
 
-from bertctl.cli.render import Column, add_column, fmt, label, listing_table, new_table, pick_columns, short_path
+from bertctl.cli.render import (
+    LONG_CELL_CHARS,
+    Column,
+    add_column,
+    fmt,
+    label,
+    listing_table,
+    new_table,
+    pick_columns,
+    short_path,
+)
 
 if TYPE_CHECKING:
     from bertctl.core import GaitConfig
@@ -82,12 +92,16 @@ STUDY_COLUMNS = (
     Column("best_value", "best value", _field("best_value")),
     Column("episodes", "episodes", _field("episodes")),
     Column("optimized", "optimized CPG", _field("optimized"), justify="left"),
+    Column("unreadable", "bad\nrows", _field("unreadable"), default=False),  # trials it cannot read
 )
 
 
 def studies_table(rows: list[dict[str, Any]], wide: bool = False, columns: str | None = None) -> Table:
-    """One row per study (``list_studies``)."""
-    return listing_table("Studies", pick_columns(STUDY_COLUMNS, wide, columns), rows)
+    """One row per study (``list_studies``); a count of unreadable trials where a study has some."""
+    picked = pick_columns(STUDY_COLUMNS, wide, columns)
+    if columns is None and not wide and any(row.get("unreadable") for row in rows):
+        picked.append(STUDY_COLUMNS[-1])
+    return listing_table("Studies", picked, rows)
 
 
 RUN_COLUMNS = (
@@ -101,7 +115,14 @@ RUN_COLUMNS = (
     Column("steps", "steps", lambda r: f"{r['steps_done']}/{r['steps_target']}"),
     Column("wall_s", "wall (s)", _field("wall_s"), default=False),
     Column("last_return", "last return", _field("last_return")),
-    Column("run_dir", "folder", lambda r: short_path(r["run_dir"]), default=False, justify="left"),
+    Column(
+        "run_dir",
+        "folder",
+        lambda r: short_path(r["run_dir"]),
+        default=False,
+        justify="left",
+        max_chars=LONG_CELL_CHARS,
+    ),
 )
 
 
@@ -117,7 +138,7 @@ PRESET_COLUMNS = (
     Column("learning_starts", "learning starts", lambda p: p.learning_starts, default=False),
     Column("batch", "batch", lambda p: p.batch_size, default=False),
     Column("buffer", "buffer", lambda p: p.buffer_size, default=False),
-    Column("about", "about", lambda p: p.description, justify="left", ratio=1),
+    Column("about", "about", lambda p: p.description, justify="left", ratio=1, max_chars=LONG_CELL_CHARS),
 )
 
 
@@ -160,8 +181,8 @@ def gaits_table(configs: list[GaitConfig]) -> Table:
 
 MODEL_COLUMNS = (
     Column("model", "model", _field("model"), justify="left"),
-    Column("description", "description", _field("description"), justify="left", ratio=1),
-    Column("path", "file", lambda row: short_path(row["path"]), justify="left"),
+    Column("description", "description", _field("description"), justify="left", ratio=1, max_chars=LONG_CELL_CHARS),
+    Column("path", "file", lambda row: short_path(row["path"]), justify="left", max_chars=LONG_CELL_CHARS),
 )
 
 

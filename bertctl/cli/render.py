@@ -8,8 +8,9 @@ instead of being cut with an ellipsis (``new_table``, ``add_column``).
 
 A listing's cells and headers hold what a storage holds (study names, trial attributes), so
 they are plain ``Text``, never read as rich markup (a study named ``loss[/]`` is shown as it
-is), and a cell longer than ``MAX_CELL_CHARS`` is cut with an ellipsis (``plain``): a 10 MB
-attribute took ``trials`` 4 min and 69 MB of output. ``--json`` gives every value whole.
+is), and a cell longer than ``MAX_CELL_CHARS`` (a path or a description: ``LONG_CELL_CHARS``)
+is cut with an ellipsis (``plain``): a 10 MB attribute took ``trials`` 4 min and 69 MB of
+output. ``--json`` gives every value whole.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from rich.text import Text
 from bertctl.errors import ConfigError
 
 __all__ = [
+    "LONG_CELL_CHARS",
     "MAX_CELL_CHARS",
     "Column",
     "add_column",
@@ -39,6 +41,7 @@ __all__ = [
 ]
 
 MAX_CELL_CHARS = 80
+LONG_CELL_CHARS = 4096  # PATH_MAX: a column of paths or descriptions folds them whole, up to this
 
 
 _UNITS = {"_mps": "m/s", "_radps": "rad/s", "_nm_per_rad": "Nm/rad", "_hz": "Hz", "_m": "m", "_s": "s"}
@@ -110,6 +113,7 @@ class Column:
     default: bool = True
     justify: Literal["left", "right"] = "right"
     ratio: int | None = None  # a share of the width left over (for long text such as a description)
+    max_chars: int = MAX_CELL_CHARS  # a longer cell is cut with an ellipsis (``plain``)
 
 
 def pick_columns(
@@ -143,5 +147,5 @@ def listing_table(title: str, columns: Iterable[Column], rows: Iterable[dict[str
     for column in columns:
         add_column(table, plain(column.header), column.justify, ratio=column.ratio)
     for row in rows:
-        table.add_row(*(plain(fmt(column.value(row))) for column in columns))
+        table.add_row(*(plain(fmt(column.value(row)), column.max_chars) for column in columns))
     return table

@@ -1,6 +1,7 @@
 """The summary tables: what ``simulate``, ``optimize``, ``evaluate``, the training commands and
 the pipeline print when they end. Numbers through ``fmt``, paths through ``short_path``, and no
-cell is ever cut (``bertctl.cli.render``)."""
+cell is ever cut (``bertctl.cli.render``); names a storage or the user gave (studies, sets,
+candidates, paths) are escaped, never read as rich markup."""
 
 from __future__ import annotations
 
@@ -70,13 +71,13 @@ def _model_text(result: dict[str, Any]) -> str:
 
 def optimize_table(summary: dict[str, Any]) -> Table:
     """The state of a study after ``optimize``."""
-    table = _key_value(f"Study {summary['study']} ({summary['gait']}, {summary['objective']})")
+    table = _key_value(escape(f"Study {summary['study']} ({summary['gait']}, {summary['objective']})"))
     ratio = None
     if summary["best_value"] is not None and summary["baseline_value"]:
         ratio = summary["best_value"] / summary["baseline_value"]
     best = summary["best_trial"]
     rows = [
-        ("storage", short_path(summary["storage"])),
+        ("storage", escape(short_path(summary["storage"]))),
         ("finished trials", f"{summary['complete']} of {summary['target']} ({summary['run_now']} run now)"),
         ("failed / running / waiting", f"{summary['failed']} / {summary['running']} / {summary['waiting']}"),
         ("hand-tuned trial value", fmt(summary["baseline_value"])),
@@ -95,9 +96,11 @@ def optimize_table(summary: dict[str, Any]) -> Table:
 def param_set_table(written: dict[str, Any]) -> Table:
     """What ``export`` wrote: the file, the five parameters and where they came from."""
     provenance = written["provenance"]
-    table = _key_value(f"Parameter set {written['name']} ({written['gait']})")
-    table.add_row("file", short_path(written["path"]))
-    table.add_row("from", f"study {provenance['study']}, trial {provenance['trial']} ({provenance['chosen_by']})")
+    table = _key_value(escape(f"Parameter set {written['name']} ({written['gait']})"))
+    table.add_row("file", escape(short_path(written["path"])))
+    table.add_row(
+        "from", escape(f"study {provenance['study']}, trial {provenance['trial']} ({provenance['chosen_by']})")
+    )
     table.add_row(f"trial value ({provenance['metric']})", fmt(provenance["value"]))
     evaluation = provenance.get("evaluation")
     if evaluation:
@@ -117,7 +120,7 @@ def _interval(estimate: dict[str, Any], stacked: bool = False) -> str:
 
 def evaluation_table(summary: dict[str, Any]) -> Table:
     """Each candidate's mean and 95% bootstrap interval over its stored episodes."""
-    table = new_table(f"Evaluation of study {summary['study']}: mean [95% bootstrap CI]")
+    table = new_table(f"Evaluation of study {escape(summary['study'])}: mean \\[95% bootstrap CI]")
     show_objective = summary["objective"] != "forward_speed"  # the trot's objective is its speed
     add_column(table, "candidate")
     for header in ("episodes", "trial\nvalue", *(["objective"] if show_objective else []), "speed (m/s)"):
@@ -139,7 +142,7 @@ def evaluation_table(summary: dict[str, Any]) -> Table:
 def training_table(result: dict[str, Any]) -> Table:
     """How an RL run ended, and its evaluation (``TrainResult.as_dict``)."""
     table = _key_value(f"RL {result['run']} ({result['status']})", show_header=True)
-    table.add_row("study", result["study"])
+    table.add_row("study", escape(result["study"]))
     table.add_row("steps", f"{result['steps_done']} of {result['steps_target']}")
     table.add_row("wall time (s)", fmt(result["wall_s"]))
     table.add_row("env steps/s (this process)", fmt(result["steps_per_s"]))

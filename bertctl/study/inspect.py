@@ -1,18 +1,26 @@
-"""``bertctl studies`` and ``bertctl trials``: what a storage holds, as plain rows."""
+"""``bertctl studies`` and ``bertctl trials``: what a storage holds, as plain rows.
+
+A row that cannot be read (``bertctl.study.optuna_study.readable_trials``) is listed as
+``unreadable``, with why, never a traceback: a study's row says so in its gait, a trial's in
+its state and note; a study's ``unreadable`` count says how many of its trials are.
+"""
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-from bertctl.errors import ConfigError
+from bertctl.errors import ConfigError, StorageError
 from bertctl.study.metadata import optimized_cpg
+from bertctl.study.optuna_study import UNREADABLE_ERRORS, readable_trials
 from bertctl.study.storage import opened_storage, session_scope
 
 if TYPE_CHECKING:
     import optuna
     from optuna.storages import RDBStorage
 
-__all__ = ["BEST_VS_RELIABLE", "list_studies", "list_trials"]
+__all__ = ["BEST_VS_RELIABLE", "UNREADABLE", "list_studies", "list_trials"]
+
+UNREADABLE = "unreadable"
 
 # Why the trial Optuna ranks best is not the one bertctl builds on; ``list_trials`` marks both.
 BEST_VS_RELIABLE = (
@@ -28,7 +36,6 @@ def list_studies(storage_url: str | None) -> list[dict[str, Any]]:
     Raises:
         StorageError: missing or broken storage.
     """
-    import optuna
     import sqlalchemy as sa
 
     from bertctl.study.schema import Episode
@@ -39,13 +46,13 @@ def list_studies(storage_url: str | None) -> list[dict[str, Any]]:
             with session_scope(storage.engine) as session:
                 query = sa.select(Episode.study_name, sa.func.count()).group_by(Episode.study_name)
                 counts = dict(session.execute(query).all())
-        return [_study_row(optuna.load_study(study_name=name, storage=storage), counts) for name in _names(storage)]
+        return [_readable_study_row(storage, name, counts) for name in _names(storage)]
 
 
 def _names(storage: RDBStorage) -> list[str]:
-    import optuna
+    from bertctl.study.optuna_access import study_names
 
-    return sorted(optuna.get_all_study_names(storage))
+    return sorted(study_names(storage))
 
 
 def _minimizes(study: optuna.Study) -> bool:
@@ -58,8 +65,25 @@ def _calibration_label(study: optuna.Study) -> str | None:
     return f"calibration ({name})" if name else None
 
 
+def _readable_study_row(storage: RDBStorage, name: str, episodes: dict[str, int]) -> dict[str, Any]:
+    """The study's row, or one that says it cannot be read."""
+    import optuna
+
+    try:
+        return _study_row(optuna.load_study(study_name=name, storage=storage), episodes)
+    except (*UNREADABLE_ERRORS, StorageError) as exc:
+        return {
+            "study": name,
+            "gait": UNREADABLE,
+            "reason": str(exc) if isinstance(exc, StorageError) else f"{type(exc).__name__}: {exc}"[:200],
+            **dict.fromkeys(("complete", "failed", "running", "best_value", "optimized")),
+            "episodes": episodes.get(name, 0),
+            "unreadable": None,
+        }
+
+
 def _study_row(study: optuna.Study, episodes: dict[str, int]) -> dict[str, Any]:
-    trials = study.get_trials(deepcopy=False)
+    trials, unreadable = readable_trials(study)
     states = [t.state.name for t in trials]
     values = [t.value for t in trials if t.state.name == "COMPLETE"]
     return {
@@ -72,6 +96,7 @@ def _study_row(study: optuna.Study, episodes: dict[str, int]) -> dict[str, Any]:
         "best_value": (min(values) if _minimizes(study) else max(values)) if values else None,
         "episodes": episodes.get(study.study_name, 0),
         "optimized": (optimized_cpg(study) or {}).get("candidate"),
+        "unreadable": len(unreadable),
     }
 
 
@@ -93,13 +118,13 @@ def list_trials(storage_url: str | None, study_name: str | None, top: int | None
     if top is not None and top < 1:
         raise ConfigError(f"--top must be at least 1, got {top}")
     with opened_storage(storage_url, must_exist=True, heartbeat=False, create=False) as storage:
-        study = load_existing_study(storage, pick_study(storage, study_name))
-        trials = study.get_trials(deepcopy=False)
+        study = load_existing_study(storage, pick_study(storage, study_name), check_rows=False)
+        trials, unreadable = readable_trials(study)
         notes = _notes(study, trials)
         if top is not None:
             finished = (t for t in trials if t.state == TrialState.COMPLETE)
             trials = sorted(finished, key=lambda t: t.value, reverse=not _minimizes(study))[:top]
-        return [
+        rows = [
             {
                 "number": t.number,
                 "state": t.state.name,
@@ -110,6 +135,14 @@ def list_trials(storage_url: str | None, study_name: str | None, top: int | None
             }
             for t in trials
         ]
+        if top is None:  # where they are, by number
+            rows += [_unreadable_trial_row(u.number, u.reason) for u in unreadable]
+            rows.sort(key=lambda row: row["number"])
+        return rows
+
+
+def _unreadable_trial_row(number: int, reason: str) -> dict[str, Any]:
+    return {"number": number, "state": UNREADABLE, "value": None, "params": {}, "note": reason}
 
 
 def _notes(study: optuna.Study, trials: list[Any]) -> dict[int, str]:
@@ -118,11 +151,14 @@ def _notes(study: optuna.Study, trials: list[Any]) -> dict[int, str]:
     from optuna.trial import TrialState
 
     notes: dict[int, list[str]] = {}
+    try:
+        optimized = optimized_cpg(study) or {}
+    except StorageError:  # its row cannot be read: no note rather than no listing
+        optimized = {}
     finished = [t for t in trials if t.state == TrialState.COMPLETE]
     if finished:
         best = (min if _minimizes(study) else max)(finished, key=lambda t: t.value)
         notes[best.number] = ["best trial (one episode)" if not _minimizes(study) else "best trial"]
-    optimized = optimized_cpg(study) or {}
     if optimized.get("trial_number") is not None:
         text = f"most reliable (mean of {optimized.get('episodes', '?')} episodes)"
         notes.setdefault(int(optimized["trial_number"]), []).append(text)

@@ -27,6 +27,7 @@ from bertctl.core.config import GaitConfig
 from bertctl.core.model import LEGACY_MODEL, RobotModel, load_model, model_from_dict
 from bertctl.errors import ConfigError, DuplicateKeyError
 from bertctl.study.optuna_access import engine_of
+from bertctl.study.optuna_study import UNREADABLE_ERRORS, unreadable_row
 from bertctl.study.schema import CONFIG_KEY, LEGACY_ATTRS, OPTIMIZED_KEY, Invocation, StudyMeta, replace_study_fact
 from bertctl.study.sessions import session_scope
 
@@ -188,9 +189,24 @@ def _fact(study: optuna.Study, key: str) -> Any | None:
         with session_scope(engine) as session:
             row = session.get(StudyMeta, (study.study_name, key))
             if row is not None:
-                return json.loads(row.value_json)
+                return _decoded(study.study_name, key, row.value_json)
     legacy = {moved: attr for attr, moved in LEGACY_ATTRS.items()}[key]
-    return study.user_attrs.get(legacy)
+    try:
+        return study.user_attrs.get(legacy)
+    except UNREADABLE_ERRORS as exc:
+        raise unreadable_row(study.study_name, "a study attribute", exc) from None
+
+
+def _decoded(study_name: str, key: str, value_json: str) -> Any:
+    """A fact's JSON, decoded.
+
+    Raises:
+        StorageError: it is not JSON, or nested past Python's recursion limit.
+    """
+    try:
+        return json.loads(value_json)
+    except (ValueError, RecursionError) as exc:
+        raise unreadable_row(study_name, f"{StudyMeta.__tablename__} {key!r}", exc) from None
 
 
 def _put(engine: sa.Engine, study_name: str, key: str, value: Any) -> None:

@@ -1,8 +1,9 @@
 """The few Optuna internals bertctl relies on, in one place.
 
 Optuna's public API has no way to fail a RUNNING trial from outside the process that runs it,
-to name a study or trial by its database id, to tell whether a trial ever sent a heartbeat, nor
-to delete a study attribute; bertctl needs all four (to reap the trials of dead workers, to read
+to name a study or trial by its database id, to tell whether a trial ever sent a heartbeat, to
+delete a study attribute, nor to read a study's trials one by one when one of them cannot be
+decoded; bertctl needs all five (to reap the trials of dead workers, to read
 finished trials with one SQL query, and to move its old study attributes into its own tables).
 Each function below says why it is needed. What they touch: ``Study._storage``,
 ``Study._study_id``, ``FrozenTrial._trial_id``, the storage's ``set_trial_state_values``,
@@ -35,13 +36,16 @@ __all__ = [
     "lost_queued_trial_race",
     "storage_of",
     "study_id_of",
+    "study_names",
     "take_study_user_attrs",
     "trial_id_of",
+    "trials_one_by_one",
 ]
 
 _HEARTBEATS = sa.table("trial_heartbeats", sa.column("trial_id"))
 _STUDY_USER_ATTRS = sa.table("study_user_attributes", sa.column("study_id"), sa.column("key"), sa.column("value_json"))
 _STUDIES = sa.table("studies", sa.column("study_id"), sa.column("study_name"))
+_TRIALS = sa.table("trials", sa.column("trial_id"), sa.column("number"), sa.column("study_id"))
 
 
 def storage_of(study: optuna.Study) -> BaseStorage:
@@ -143,3 +147,37 @@ def lost_queued_trial_race(exc: BaseException) -> bool:
     workers can take one (its FAQ's known issue), and the second ``tell`` raises
     ``ValueError("Cannot tell a COMPLETE trial.")``. Checked against Optuna 5.1.0's message."""
     return isinstance(exc, ValueError) and str(exc).startswith("Cannot tell a ") and str(exc).endswith(" trial.")
+
+
+def study_names(storage: BaseStorage) -> list[str]:
+    """The names of the storage's studies, read from the ``studies`` table alone.
+
+    Needed because ``optuna.get_all_study_names`` decodes every study's attributes too, so one
+    attribute that is not JSON made every study of the file unreachable.
+    """
+    backend = getattr(storage, "_backend", storage)
+    with backend.engine.connect() as connection:
+        return [str(name) for (name,) in connection.execute(sa.select(_STUDIES.c.study_name))]
+
+
+def trials_one_by_one(
+    study: optuna.Study, unreadable: tuple[type[BaseException], ...]
+) -> list[tuple[int, FrozenTrial | BaseException]]:
+    """Each of the study's trials by number, read alone from the RDB storage (not Optuna's cache):
+    the trial, or the error (one of ``unreadable``) that reading it raised.
+
+    Needed to list a study one of whose rows Optuna cannot decode (bad JSON, an unknown state,
+    a date that is none): ``get_trials`` raises for the whole study.
+    """
+    storage = storage_of(study)
+    backend = getattr(storage, "_backend", storage)
+    with engine_of(study).connect() as connection:
+        query = sa.select(_TRIALS.c.trial_id, _TRIALS.c.number).where(_TRIALS.c.study_id == study_id_of(study))
+        rows = connection.execute(query.order_by(_TRIALS.c.number)).all()
+    read: list[tuple[int, FrozenTrial | BaseException]] = []
+    for trial_id, number in rows:
+        try:
+            read.append((int(number), backend.get_trial(int(trial_id))))
+        except unreadable as exc:
+            read.append((int(number), exc))
+    return read
