@@ -11,8 +11,8 @@ from typing import TYPE_CHECKING, Any
 
 from bertctl.errors import ConfigError, StorageError
 from bertctl.study.metadata import optimized_cpg
-from bertctl.study.optuna_study import UNREADABLE_ERRORS, readable_trials
 from bertctl.study.storage import opened_storage, session_scope
+from bertctl.study.trial_rows import UNREADABLE_ERRORS, readable_trials
 
 if TYPE_CHECKING:
     import optuna

@@ -27,9 +27,9 @@ from bertctl.core.config import GaitConfig
 from bertctl.core.model import LEGACY_MODEL, RobotModel, load_model, model_from_dict
 from bertctl.errors import ConfigError, DuplicateKeyError
 from bertctl.study.optuna_access import engine_of
-from bertctl.study.optuna_study import UNREADABLE_ERRORS, unreadable_row
 from bertctl.study.schema import CONFIG_KEY, LEGACY_ATTRS, OPTIMIZED_KEY, Invocation, StudyMeta, replace_study_fact
 from bertctl.study.sessions import session_scope
+from bertctl.study.trial_rows import UNREADABLE_ERRORS, unreadable_row
 
 if TYPE_CHECKING:
     import optuna

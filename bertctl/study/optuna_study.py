@@ -10,34 +10,23 @@ Optuna's heartbeat callback does for stale ones. That includes the orphans of a 
 between Optuna creating its trial and the trial's first heartbeat: no worker attribute, no
 heartbeat row, so Optuna's check never sees them.
 
-A study file may hold rows Optuna cannot decode (bad JSON in an attribute, an unknown state, a
-date that is none, an unknown distribution, a value that is no number, JSON nested past
-Python's recursion limit). ``readable_trials`` sorts them out for the listings, which show such
-a trial as ``unreadable``; ``load_existing_study`` and ``create_or_load_study`` refuse a study
-holding one (``StorageError``, exit 2) before anything is written.
+``load_existing_study`` and ``create_or_load_study`` refuse a study holding a row that cannot
+be read (``bertctl.study.trial_rows``) before anything is written.
 """
 
 from __future__ import annotations
 
 import datetime as dt
-import math
 import os
 import socket
 import time
 import warnings
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from bertctl.core.config import GaitConfig
-from bertctl.errors import ConfigError, StorageError, StudyError
-from bertctl.study.optuna_access import (
-    engine_of,
-    fail_trial,
-    heartbeat_trial_ids,
-    study_names,
-    trial_id_of,
-    trials_one_by_one,
-)
+from bertctl.errors import ConfigError, StudyError
+from bertctl.study.optuna_access import engine_of, fail_trial, heartbeat_trial_ids, study_names, trial_id_of
+from bertctl.study.trial_rows import UNREADABLE_ERRORS, check_readable, unreadable_row
 
 if TYPE_CHECKING:
     import optuna
@@ -51,19 +40,14 @@ __all__ = [
     "GAIT_ATTR",
     "GRACE_PERIOD_S",
     "HEARTBEAT_INTERVAL_S",
-    "UNREADABLE_ERRORS",
     "WORKER_ATTR",
-    "UnreadableTrial",
-    "check_readable",
     "check_study_name",
     "create_or_load_study",
     "load_existing_study",
     "pick_study",
-    "readable_trials",
     "reap_dead_trials",
     "retry_faulted_trials",
     "retry_trial",
-    "unreadable_row",
     "worker_id",
 ]
 
@@ -76,84 +60,6 @@ BASELINE_ATTR = "baseline"
 GAIT_ATTR = "bertctl_gait"
 FAULT_ATTR = "fault"
 MAX_RETRIES = 3
-# What decoding a hostile row raises in Optuna (json: ValueError, RecursionError; SQLAlchemy's
-# enum: LookupError; datetime: ValueError; a NULL value of a finished trial: AssertionError).
-UNREADABLE_ERRORS: tuple[type[BaseException], ...] = (
-    ValueError,
-    TypeError,
-    LookupError,
-    AssertionError,
-    RecursionError,
-)
-
-
-@dataclass(frozen=True)
-class UnreadableTrial:
-    """A trial whose row cannot be decoded, and why."""
-
-    number: int
-    reason: str
-
-
-def _reason(exc: BaseException) -> str:
-    """One short line: the error's kind and the first 120 characters of its message."""
-    text = " ".join(str(exc).split()) or "Optuna's check of the row failed"
-    return f"{type(exc).__name__}: {text[:120]}{'...' if len(text) > 120 else ''}"
-
-
-def unreadable_row(study_name: str, where: str, exc: BaseException | str) -> StorageError:
-    """The error of a study holding a row bertctl cannot read: nothing was written."""
-    reason = exc if isinstance(exc, str) else _reason(exc)
-    return StorageError(f"the study {study_name!r} holds an unreadable row: {where}: {reason}; nothing was written")
-
-
-def _not_a_number(value: object) -> bool:
-    return isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value)
-
-
-def _value_problem(trial: FrozenTrial) -> str | None:
-    """Why a decoded trial cannot be used: a value or a numeric parameter that is no number."""
-    from optuna.distributions import CategoricalDistribution
-
-    for value in trial.values or ():
-        if _not_a_number(value):
-            return f"its value {str(value)[:40]!r} is not a number"
-    for name, distribution in trial.distributions.items():
-        if not isinstance(distribution, CategoricalDistribution) and _not_a_number(trial.params.get(name)):
-            return f"its parameter {name[:40]!r} is {str(trial.params.get(name))[:40]!r}, not a number"
-    return None
-
-
-def readable_trials(study: optuna.Study) -> tuple[list[FrozenTrial], list[UnreadableTrial]]:
-    """The study's trials that can be read, by number, and those that cannot (with why)."""
-    try:
-        read = [(t.number, t) for t in study.get_trials(deepcopy=False)]
-    except UNREADABLE_ERRORS:
-        read = trials_one_by_one(study, UNREADABLE_ERRORS)
-    trials, unreadable = [], []
-    for number, trial in read:
-        problem = _reason(trial) if isinstance(trial, BaseException) else _value_problem(trial)
-        if problem is None:
-            trials.append(trial)
-        else:
-            unreadable.append(UnreadableTrial(number, problem))
-    return trials, unreadable  # type: ignore[return-value]
-
-
-def check_readable(study: optuna.Study) -> None:
-    """Refuse a study with a row that cannot be read, before anything is written to it.
-
-    Raises:
-        StorageError: a study attribute or a trial that cannot be decoded.
-    """
-    try:
-        study.user_attrs, study.direction  # noqa: B018 - decoded on access
-    except UNREADABLE_ERRORS as exc:
-        raise unreadable_row(study.study_name, "a study attribute", exc) from None
-    _, unreadable = readable_trials(study)
-    if unreadable:
-        first = unreadable[0]
-        raise unreadable_row(study.study_name, f"trial {first.number}", first.reason)
 
 
 def worker_id() -> str:
@@ -373,7 +279,6 @@ def pick_study(storage: RDBStorage, requested: str | None) -> str:
         ConfigError: an empty name.
         StudyError: no study, or several and none requested.
     """
-
     check_study_name(requested)
     if requested is not None:
         return requested

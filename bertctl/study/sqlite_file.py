@@ -15,6 +15,12 @@ in a folder this process cannot write (a read-only filesystem, a shared folder) 
 an immutable, read-only connection: SQLite in WAL mode otherwise needs to create its ``-shm``
 side file even to read, and nobody can be writing a file whose folder takes no ``-wal`` file.
 
+A file is one file for as long as bertctl has it open: ``watch_identity`` records its device and
+inode when a storage opens it and checks them whenever a connection opens, begins or commits,
+so a file replaced underneath a run (``mv other.db study.db``) stops it with one line instead of
+writing on into the old inode, or laying its write-ahead log onto the new file (which left it
+"malformed"). The size is no identity: it grows as trials are stored.
+
 A lock held by another process is waited for up to the SQLite timeout; a wait longer than
 ``LOCK_NOTICE_S`` is announced once (a warning on bertctl's log, which the CLI shows on stderr).
 """
@@ -28,7 +34,7 @@ import sqlite3
 import stat
 from collections.abc import Callable
 from pathlib import Path
-from typing import TypeVar
+from typing import TYPE_CHECKING, TypeVar
 
 from bertctl.errors import StorageError, StorageFault
 from bertctl.study.sessions import SQLITE_TIMEOUT_ENV, fault_reason, is_fault, sqlite_timeout_s
@@ -44,7 +50,11 @@ __all__ = [
     "create_sqlite_file",
     "prepare_for_writes",
     "read_only_url",
+    "watch_identity",
 ]
+
+if TYPE_CHECKING:
+    import sqlalchemy as sa
 
 log = logging.getLogger(__name__)
 _T = TypeVar("_T")
@@ -140,6 +150,60 @@ def read_only_url(url: str) -> str:
     return parsed.set(database=_read_only_uri(path), query={**parsed.query, "uri": "true"}).render_as_string(
         hide_password=False
     )
+
+
+def _identity(path: Path) -> tuple[int, int] | None:
+    try:
+        info = path.stat()
+    except OSError:
+        return None
+    return info.st_dev, info.st_ino
+
+
+def watch_identity(engine: sa.Engine, path: Path) -> None:
+    """Refuse every connection, transaction and commit of ``engine`` once ``path`` is no longer
+    the file it was now (replaced, or removed).
+
+    Raises (from the engine's calls):
+        StorageFault: the file was replaced or removed; nothing more is written.
+    """
+    from sqlalchemy import event
+
+    opened = _identity(path)
+    moved: list[str] = []  # what was said about the side files, the first time (any thread)
+
+    def check(*_: object) -> None:
+        if _identity(path) != opened:
+            if not moved:
+                moved.append(_move_own_side_files(path))
+            raise StorageFault(
+                f"the study file {path} was replaced or removed while this command ran: what it stored "
+                f"since then is not in the file there now; stopped, nothing more written{moved[0]}"
+            )
+
+    for name in ("connect", "begin", "commit"):
+        event.listen(engine.pool if name == "connect" else engine, name, check)
+
+
+def _move_own_side_files(path: Path) -> str:
+    """Rename the ``-wal`` and ``-shm`` files beside ``path`` that this process holds open: they
+    belong to the file that was replaced, and SQLite would lay them onto the new one. Returns
+    what the error line says about them."""
+    fds = Path("/proc/self/fd")  # Linux; elsewhere they stay, and the line says so
+    held = set()
+    with contextlib.suppress(OSError):
+        held = {_identity(fd) for fd in fds.iterdir()}
+    moved = []
+    for side in (path.with_name(path.name + "-wal"), path.with_name(path.name + "-shm")):
+        identity = _identity(side)
+        if identity is None:
+            continue
+        if identity not in held:
+            return f"; {side.name} beside it may be the old file's: move it away before opening the file"
+        with contextlib.suppress(OSError):
+            side.rename(side.with_name(f"{side.name}.replaced-{os.getpid()}"))
+            moved.append(side.name)
+    return f"; its {' and '.join(moved)} moved aside (.replaced-{os.getpid()})" if moved else ""
 
 
 def check_sqlite_file(path: Path) -> None:

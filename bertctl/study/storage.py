@@ -19,6 +19,8 @@ what an SQLite file must be before bertctl writes to it, in ``bertctl.study.sqli
 from __future__ import annotations
 
 import contextlib
+import functools
+import logging
 import sqlite3
 import time
 import warnings
@@ -49,6 +51,7 @@ from bertctl.study.sqlite_file import (
     create_sqlite_file,
     prepare_for_writes,
     read_only_url,
+    watch_identity,
 )
 
 if TYPE_CHECKING:
@@ -72,6 +75,7 @@ __all__ = [
     "translate_errors",
 ]
 
+log = logging.getLogger(__name__)
 DEFAULT_DB_NAME = "bertctl.db"
 # Processes creating the schema of a new file at once collide on a table or alembic's version
 # row; the loser tries again (the schema is then there, or almost).
@@ -267,7 +271,9 @@ def _open_rdb_unlocked(url: str, *, heartbeat: bool, create: bool, check_schema:
         )
     with warnings.catch_warnings():  # heartbeats are "experimental" since Optuna 2.9; we rely on them
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-        storage = optuna.storages.RDBStorage(url if create else read_only_url(url), **kwargs)
+        storage = _storage_class()(url if create else read_only_url(url), **kwargs)
+    if make_url(url).get_backend_name() == "sqlite":
+        watch_identity(storage.engine, Path(make_url(url).database or ""))
     if create:
         try:
             create_tables(storage.engine)
@@ -275,6 +281,25 @@ def _open_rdb_unlocked(url: str, *, heartbeat: bool, create: bool, check_schema:
             close_storage(storage)
             raise
     return storage
+
+
+@functools.cache
+def _storage_class() -> type[RDBStorage]:
+    """Optuna's ``RDBStorage`` whose heartbeat thread never dies with a traceback."""
+    import optuna
+
+    class StudyStorage(optuna.storages.RDBStorage):
+        """A heartbeat that fails (a full disk, a lock, a replaced file) is skipped: the thread
+        that runs the trial meets the same fault at its next write, and says so in one line;
+        Optuna's heartbeat thread printed a traceback and went on."""
+
+        def record_heartbeat(self, trial_id: int) -> None:
+            try:
+                super().record_heartbeat(trial_id)
+            except (SQLAlchemyError, sqlite3.Error, optuna.exceptions.StorageInternalError, StorageFault) as exc:
+                log.debug("heartbeat of trial %d not recorded: %s", trial_id, exc)
+
+    return StudyStorage
 
 
 @contextlib.contextmanager

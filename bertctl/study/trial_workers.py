@@ -11,18 +11,20 @@ supply the objective and the worker entry point; this module is the bookkeeping 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import multiprocessing
 import os
 import signal
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import TYPE_CHECKING, Any, Protocol, TypeVar
 
 from bertctl.core.interrupt import raise_if_stop_requested
-from bertctl.errors import SimulationError
-from bertctl.study.optuna_access import lost_queued_trial_race
-from bertctl.study.optuna_study import reap_dead_trials
+from bertctl.errors import SimulationError, StorageFault
+from bertctl.study.optuna_access import fail_trial, lost_queued_trial_race
+from bertctl.study.optuna_study import WORKER_ATTR, reap_dead_trials, worker_id
+from bertctl.study.sessions import fault_reason
 from bertctl.study.storage import opened_storage
 
 if TYPE_CHECKING:
@@ -78,12 +80,63 @@ def run_until(study: optuna.Study, run_one: Callable[[], None], finished: Callab
             reap_dead_trials(study)  # ... or belong to a process that died
             continue
         try:
-            run_one()
+            with _storage_faults(study):
+                run_one()
         except ValueError as exc:
             if not lost_queued_trial_race(exc):
                 raise
             continue  # another process ran the same queued trial and told it first: its result stands
         ran += 1
+
+
+def _fault_behind(exc: BaseException) -> BaseException | None:
+    """The storage's error behind ``exc`` (itself, or one it was raised from or while handling),
+    or None: Optuna turns a failed ``tell`` into ``AssertionError("Should not reach.")``."""
+    import sqlite3
+
+    import optuna
+    from sqlalchemy.exc import SQLAlchemyError
+
+    seen: BaseException | None = exc
+    while seen is not None:
+        if isinstance(seen, (StorageFault, SQLAlchemyError, sqlite3.Error, optuna.exceptions.StorageInternalError)):
+            return seen
+        seen = seen.__cause__ or seen.__context__
+    return None
+
+
+@contextlib.contextmanager
+def _storage_faults(study: optuna.Study) -> Iterator[None]:
+    """A storage that fails while a trial runs (a full disk, ``ulimit -f``, failing I/O, a replaced
+    file) becomes one ``StorageFault``; the trial this process was running is failed if the
+    storage still takes the write, else the next run reaps it (its process is gone by then).
+
+    Raises:
+        StorageFault: the storage failed; the trial in flight was not stored.
+    """
+    try:
+        yield
+    except Exception as exc:  # Optuna raises AssertionError or UnboundLocalError when its tell failed
+        fault = _fault_behind(exc)
+        if fault is None:
+            raise
+        _fail_own_trials(study)
+        if isinstance(fault, StorageFault):
+            raise fault from None
+        raise StorageFault(
+            f"the storage failed while a trial ran: {fault_reason(fault)} (a full disk, or a file size limit such "
+            "as ulimit -f?); that trial was not stored and runs again next time"
+        ) from None
+
+
+def _fail_own_trials(study: optuna.Study) -> None:
+    """Fail this process's RUNNING trials, if the storage still takes a write (best effort)."""
+    from optuna.trial import TrialState
+
+    with contextlib.suppress(Exception):  # the storage is failing: the next run reaps them instead
+        for trial in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+            if trial.user_attrs.get(WORKER_ATTR) == worker_id():
+                fail_trial(study, trial)
 
 
 def drain_waiting(
