@@ -41,13 +41,14 @@ def _error_line(stderr: str) -> str:
     return errors[0]
 
 
-def test_a_full_disk_during_optimize_is_one_line_and_no_trial_stays_running(db: Path) -> None:  # noqa: F811
+@pytest.mark.parametrize("n_jobs", ["1", "2"])  # 2: each spawned worker printed its traceback
+def test_a_full_disk_during_optimize_is_one_line_and_no_trial_stays_running(db: Path, n_jobs: str) -> None:  # noqa: F811
     limit = db.stat().st_size + 100_000  # the write-ahead log reaches it within a few trials
 
     def file_size_limit() -> None:
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
 
-    command = bertctl_command("optimize", "trot", "--trials", "200", *FAKE, "--storage", str(db))
+    command = bertctl_command("optimize", "trot", "--trials", "200", "--n-jobs", n_jobs, *FAKE, "--storage", str(db))
     # before: a heartbeat thread's traceback, "AssertionError: Should not reach.", a RUNNING trial
     proc = subprocess.run(command, capture_output=True, text=True, timeout=300, preexec_fn=file_size_limit)
     assert proc.returncode == 1, proc.stderr

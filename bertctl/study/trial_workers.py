@@ -16,12 +16,13 @@ import dataclasses
 import multiprocessing
 import os
 import signal
+import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
 from typing import TYPE_CHECKING, Any, Protocol, TypeVar
 
 from bertctl.core.interrupt import raise_if_stop_requested
-from bertctl.errors import SimulationError, StorageFault
+from bertctl.errors import BertctlError, SimulationError, StorageFault
 from bertctl.study.optuna_access import fail_trial, lost_queued_trial_race
 from bertctl.study.optuna_study import WORKER_ATTR, reap_dead_trials, worker_id
 from bertctl.study.sessions import fault_reason
@@ -31,7 +32,7 @@ if TYPE_CHECKING:
     import optuna
 
 
-__all__ = ["POLL_S", "PoolSpec", "drain_waiting", "run_parallel", "run_until", "state_counts"]
+__all__ = ["POLL_S", "PoolSpec", "drain_waiting", "run_parallel", "run_until", "state_counts", "worker_entry"]
 
 POLL_S = 0.5
 
@@ -159,6 +160,23 @@ def drain_waiting(
             run_worker(dataclasses.replace(spec, target=done + 1), report)
 
 
+def worker_entry(entry: Callable[[Spec], None], spec: Spec, errors: Any) -> None:
+    """A spawned worker: ``entry(spec)``, and a ``BertctlError`` sent to the parent (``errors``)
+    and exited with instead of a traceback on the terminal (multiprocessing printed one per worker)."""
+    try:
+        entry(spec)
+    except BertctlError as exc:
+        errors.put((type(exc).__name__, str(exc)))
+        sys.exit(exc.exit_code)
+
+
+def _drained(errors: Any) -> list[tuple[str, str]]:
+    drained = []
+    while not errors.empty():
+        drained.append(errors.get())
+    return drained
+
+
 def run_parallel(
     specs: Sequence[Spec],
     entry: Callable[[Spec], None],
@@ -178,9 +196,10 @@ def run_parallel(
     import optuna
 
     context = multiprocessing.get_context("spawn")
+    errors = context.SimpleQueue()  # each worker's BertctlError, as one line for the parent to raise
     workers = []
     for index, spec in enumerate(specs):
-        process = context.Process(target=entry, args=(spec,), name=f"bertctl-{what}-{index}")
+        process = context.Process(target=worker_entry, args=(entry, spec, errors), name=f"bertctl-{what}-{index}")
         process.start()
         workers.append(process)
     first = specs[0]
@@ -203,6 +222,9 @@ def run_parallel(
                 process.join()
             report(study)
     crashed = [p.exitcode for p in workers if p.exitcode not in (0, None)]
+    faults = [message for kind, message in _drained(errors) if kind == "StorageFault"]
+    if faults:  # the storage failed under them: the same one line as a single process gives
+        raise StorageFault(faults[0])
     if crashed:
         raise SimulationError(
             f"{len(crashed)} of {len(workers)} {what} workers stopped with exit codes {crashed}; "
