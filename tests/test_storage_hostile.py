@@ -102,6 +102,16 @@ def test_rich_markup_in_names_and_attributes_is_shown_as_it_is(db: Path, capfd: 
     assert "[/red]" in out
 
 
+def test_a_study_named_with_markup_is_evaluated_and_shown(db: Path, capfd: pytest.CaptureFixture[str]) -> None:
+    for table in ("studies", "bertctl_study_meta", "bertctl_invocations"):
+        _sql(db, f"UPDATE {table} SET study_name='loss[/]'")  # the evaluation table's title raised MarkupError
+    code, out, err = run_cli(
+        capfd, "evaluate", "--study", "loss[/]", "--top", "1", "--episodes", "1", *FAKE, "--storage", str(db)
+    )
+    assert code == 0, err
+    assert "Evaluation of study loss[/]: mean [95% bootstrap CI]" in out
+
+
 def test_a_10_mb_attribute_is_cut_in_the_table_and_whole_in_json(db: Path, capfd: pytest.CaptureFixture[str]) -> None:
     huge = "x" * 10_000_000  # trials took 4 min and printed 69 MB
     _sql(db, "UPDATE trial_user_attributes SET value_json=? WHERE key='termination' AND trial_id=2", json.dumps(huge))

@@ -13,7 +13,8 @@ Only a regular file is opened (a FIFO would block every command until Ctrl-C, a 
 study), and a path with a name over ``NAME_MAX_BYTES`` is bad input, refused in one line. A file
 in a folder this process cannot write (a read-only filesystem, a shared folder) is read through
 an immutable, read-only connection: SQLite in WAL mode otherwise needs to create its ``-shm``
-side file even to read, and nobody can be writing a file whose folder takes no ``-wal`` file.
+side file even to read. Such a reader sees the file as its last checkpoint left it (a writer
+with more rights may have a ``-wal`` beside it that an immutable connection does not read).
 
 A file is one file for as long as bertctl has it open: ``watch_identity`` records its device and
 inode when a storage opens it and checks them whenever a connection opens, begins or commits,
