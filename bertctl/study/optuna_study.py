@@ -9,6 +9,9 @@ parameters, so ``reap_dead_trials`` fails them and enqueues their parameters aga
 Optuna's heartbeat callback does for stale ones. That includes the orphans of a process killed
 between Optuna creating its trial and the trial's first heartbeat: no worker attribute, no
 heartbeat row, so Optuna's check never sees them.
+
+``load_existing_study`` and ``create_or_load_study`` refuse a study holding a row that cannot
+be read (``bertctl.study.trial_rows``) before anything is written.
 """
 
 from __future__ import annotations
@@ -22,7 +25,8 @@ from typing import TYPE_CHECKING
 
 from bertctl.core.config import GaitConfig
 from bertctl.errors import ConfigError, StudyError
-from bertctl.study.optuna_access import engine_of, fail_trial, heartbeat_trial_ids, trial_id_of
+from bertctl.study.optuna_access import engine_of, fail_trial, heartbeat_trial_ids, study_names, trial_id_of
+from bertctl.study.trial_rows import UNREADABLE_ERRORS, check_readable, unreadable_row
 
 if TYPE_CHECKING:
     import optuna
@@ -72,8 +76,8 @@ def create_or_load_study(storage: RDBStorage, name: str, gait: GaitConfig, sampl
     """
     import optuna
 
-    if name in optuna.get_all_study_names(storage):
-        _check_adoptable(optuna.load_study(study_name=name, storage=storage), name)
+    if name in study_names(storage):
+        _check_adoptable(load_existing_study(storage, name), name)
     study = optuna.create_study(
         study_name=name, storage=storage, direction="maximize", sampler=sampler, load_if_exists=True
     )
@@ -103,19 +107,29 @@ def _check_adoptable(study: optuna.Study, name: str) -> None:
         )
 
 
-def load_existing_study(storage: RDBStorage, name: str, sampler: BaseSampler | None = None) -> optuna.Study:
-    """Load a study that must exist.
+def load_existing_study(
+    storage: RDBStorage, name: str, sampler: BaseSampler | None = None, *, check_rows: bool = True
+) -> optuna.Study:
+    """Load a study that must exist; with ``check_rows``, every row of it must be readable
+    (``check_readable``). A listing passes False and shows an unreadable trial as such.
 
     Raises:
         StudyError: no such study (the message lists those that exist).
+        StorageError: a row of the study cannot be read.
     """
     import optuna
 
-    names = optuna.get_all_study_names(storage)
+    names = study_names(storage)
     if name not in names:
         known = ", ".join(sorted(names)) or "none"
         raise StudyError(f"no study {name!r} in this storage; studies: {known}")
-    return optuna.load_study(study_name=name, storage=storage, sampler=sampler)
+    try:
+        study = optuna.load_study(study_name=name, storage=storage, sampler=sampler)
+    except UNREADABLE_ERRORS as exc:
+        raise unreadable_row(name, "the study", exc) from None
+    if check_rows:
+        check_readable(study)
+    return study
 
 
 def pid_alive(pid: int) -> bool:
@@ -265,12 +279,10 @@ def pick_study(storage: RDBStorage, requested: str | None) -> str:
         ConfigError: an empty name.
         StudyError: no study, or several and none requested.
     """
-    import optuna
-
     check_study_name(requested)
     if requested is not None:
         return requested
-    names = sorted(optuna.get_all_study_names(storage))
+    names = sorted(study_names(storage))
     if len(names) == 1:
         return names[0]
     if not names:

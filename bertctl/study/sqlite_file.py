@@ -9,6 +9,19 @@ called ``studies``) is refused before anything is written, and so is a damaged f
 ``quick_check``). A new file is created whole, in WAL mode, under a temporary name and linked
 into place, so that another process never meets it empty.
 
+Only a regular file is opened (a FIFO would block every command until Ctrl-C, a device is no
+study), and a path with a name over ``NAME_MAX_BYTES`` is bad input, refused in one line. A file
+in a folder this process cannot write (a read-only filesystem, a shared folder) is read through
+an immutable, read-only connection: SQLite in WAL mode otherwise needs to create its ``-shm``
+side file even to read. Such a reader sees the file as its last checkpoint left it (a writer
+with more rights may have a ``-wal`` beside it that an immutable connection does not read).
+
+A file is one file for as long as bertctl has it open: ``watch_identity`` records its device and
+inode when a storage opens it and checks them whenever a connection opens, begins or commits,
+so a file replaced underneath a run (``mv other.db study.db``) stops it with one line instead of
+writing on into the old inode, or laying its write-ahead log onto the new file (which left it
+"malformed"). The size is no identity: it grows as trials are stored.
+
 A lock held by another process is waited for up to the SQLite timeout; a wait longer than
 ``LOCK_NOTICE_S`` is announced once (a warning on bertctl's log, which the CLI shows on stderr).
 """
@@ -19,27 +32,39 @@ import contextlib
 import logging
 import os
 import sqlite3
+import stat
 from collections.abc import Callable
 from pathlib import Path
-from typing import TypeVar
+from typing import TYPE_CHECKING, TypeVar
 
 from bertctl.errors import StorageError, StorageFault
 from bertctl.study.sessions import SQLITE_TIMEOUT_ENV, fault_reason, is_fault, sqlite_timeout_s
 
 __all__ = [
     "LOCK_NOTICE_S",
+    "NAME_MAX_BYTES",
     "OPTUNA_TABLES",
     "check_integrity",
+    "check_path_names",
+    "check_regular_file",
     "check_sqlite_file",
     "create_sqlite_file",
     "prepare_for_writes",
+    "read_only_url",
+    "watch_identity",
 ]
+
+if TYPE_CHECKING:
+    import sqlalchemy as sa
 
 log = logging.getLogger(__name__)
 _T = TypeVar("_T")
 
 SQLITE_MAGIC = b"SQLite format 3\x00"
 LOCK_NOTICE_S = 3.0
+NAME_MAX_BYTES = 255  # the longest file or folder name Linux, macOS and Windows filesystems take
+_FILE_KINDS = ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"))
+_FILE_KINDS += ((stat.S_ISSOCK, "a socket"), (stat.S_ISDIR, "a folder"))
 # Optuna's tables (its RDB schema, 4.x and 5.x), alembic's version table among them.
 OPTUNA_TABLES = frozenset(
     {
@@ -73,6 +98,113 @@ def _bertctl_tables() -> frozenset[str]:
     from bertctl.study.schema import Base
 
     return frozenset(Base.metadata.tables)
+
+
+def check_path_names(path: Path) -> None:
+    """Refuse a path with a file or folder name longer than the filesystem takes.
+
+    Raises:
+        StorageError: a name over ``NAME_MAX_BYTES`` bytes (shown cut).
+    """
+    for name in path.parts:
+        size = len(os.fsencode(name))
+        if size > NAME_MAX_BYTES:
+            raise StorageError(
+                f"--storage: the name {name[:40]!r}... is {size} bytes long; a file or folder name takes at most "
+                f"{NAME_MAX_BYTES}"
+            )
+
+
+def check_regular_file(path: Path) -> None:
+    """Refuse an existing path that is not a regular file, before anything opens it.
+
+    Raises:
+        StorageError: a FIFO, a device, a socket or a folder.
+    """
+    try:
+        mode = path.stat().st_mode
+    except OSError as exc:
+        raise StorageError(f"cannot read storage file {path}: {exc.strerror}") from None
+    for is_kind, kind in _FILE_KINDS:
+        if is_kind(mode):
+            raise StorageError(f"{path} is {kind}, not an SQLite database: give a study file")
+
+
+def _folder_writable(path: Path) -> bool:
+    return os.access(path.parent, os.W_OK | os.X_OK)
+
+
+def _read_only_uri(path: Path) -> str:
+    """SQLite's URI for reading ``path``; immutable where its folder cannot take side files."""
+    return f"file:{path}?mode=ro" + ("" if _folder_writable(path) else "&immutable=1")
+
+
+def read_only_url(url: str) -> str:
+    """The SQLAlchemy URL to open an existing SQLite file in a folder this process cannot write:
+    read-only and immutable (no ``-wal`` or ``-shm`` file needed); any other URL as it is."""
+    from sqlalchemy.engine import make_url
+
+    parsed = make_url(url)
+    path = Path(parsed.database or "")
+    if parsed.get_backend_name() != "sqlite" or not path.is_file() or _folder_writable(path):
+        return url
+    return parsed.set(database=_read_only_uri(path), query={**parsed.query, "uri": "true"}).render_as_string(
+        hide_password=False
+    )
+
+
+def _identity(path: Path) -> tuple[int, int] | None:
+    try:
+        info = path.stat()
+    except OSError:
+        return None
+    return info.st_dev, info.st_ino
+
+
+def watch_identity(engine: sa.Engine, path: Path) -> None:
+    """Refuse every connection, transaction and commit of ``engine`` once ``path`` is no longer
+    the file it was now (replaced, or removed).
+
+    Raises (from the engine's calls):
+        StorageFault: the file was replaced or removed; nothing more is written.
+    """
+    from sqlalchemy import event
+
+    opened = _identity(path)
+    moved: list[str] = []  # what was said about the side files, the first time (any thread)
+
+    def check(*_: object) -> None:
+        if _identity(path) != opened:
+            if not moved:
+                moved.append(_move_own_side_files(path))
+            raise StorageFault(
+                f"the study file {path} was replaced or removed while this command ran: what it stored "
+                f"since then is not in the file there now; stopped, nothing more written{moved[0]}"
+            )
+
+    for name in ("connect", "begin", "commit"):
+        event.listen(engine.pool if name == "connect" else engine, name, check)
+
+
+def _move_own_side_files(path: Path) -> str:
+    """Rename the ``-wal`` and ``-shm`` files beside ``path`` that this process holds open: they
+    belong to the file that was replaced, and SQLite would lay them onto the new one. Returns
+    what the error line says about them."""
+    fds = Path("/proc/self/fd")  # Linux; elsewhere they stay, and the line says so
+    held = set()
+    with contextlib.suppress(OSError):
+        held = {_identity(fd) for fd in fds.iterdir()}
+    moved = []
+    for side in (path.with_name(path.name + "-wal"), path.with_name(path.name + "-shm")):
+        identity = _identity(side)
+        if identity is None:
+            continue
+        if identity not in held:
+            return f"; {side.name} beside it may be the old file's: move it away before opening the file"
+        with contextlib.suppress(OSError):
+            side.rename(side.with_name(f"{side.name}.replaced-{os.getpid()}"))
+            moved.append(side.name)
+    return f"; its {' and '.join(moved)} moved aside (.replaced-{os.getpid()})" if moved else ""
 
 
 def check_sqlite_file(path: Path) -> None:
@@ -118,7 +250,7 @@ def _read_only(path: Path, read: Callable[[sqlite3.Connection], _T]) -> _T:
     """``read`` on a read-only connection, waiting for another process's lock (announced once)."""
 
     def attempt(timeout_s: float) -> _T:
-        uri = f"file:{path}?mode=ro"
+        uri = _read_only_uri(path)
         with contextlib.closing(sqlite3.connect(uri, uri=True, timeout=timeout_s)) as connection:
             return read(connection)
 
