@@ -13,7 +13,9 @@ peak), not absolute. Pure numpy.
 As calibration targets, some features say more than others: the motors' peak velocity is the
 4 rad/s cap in nearly every model (their RMS follows the servo gain instead), and the dominant
 joint-velocity frequency can jump between the gait's frequency and its harmonic as a parameter
-changes (a step, not a slope, for the sampler).
+changes (a step, not a slope, for the sampler). The trace features (``fr_hip_*``, ``{leg}_*``:
+``bertctl.core.trace_features``) read the shape of one joint's trace and the legs' stance, alike
+from a simulated trial and from a recording.
 """
 
 from __future__ import annotations
@@ -28,6 +30,8 @@ from typing import Any
 
 import numpy as np
 
+from bertctl.core.recording_csv import load_csv_recording
+from bertctl.core.trace_features import TRACE_FEATURES
 from bertctl.errors import ConfigError, UnknownNameError
 
 __all__ = [
@@ -199,6 +203,8 @@ FEATURES: dict[str, Feature] = _features(
         _joint_frequency,
         True,
     ),
+    # the shape of the FR hip's trace and the legs' stance (bertctl.core.trace_features)
+    *(Feature(name, description, function, True) for name, description, function in TRACE_FEATURES),
 )
 
 
@@ -227,12 +233,15 @@ def compute_feature(name: str, metrics: Metrics, trajectory: Trajectory | None =
 
 def load_recording(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """A recorded trial (``bertctl.robot.trial.save_trajectory``'s ``.npz``): its metrics (the
-    ``metrics_json``) and its time series.
+    ``metrics_json``) and its time series; or a ``.csv`` recording (``bertctl.core.recording_csv``:
+    a lab's log, a digitized figure), whose metrics are empty.
 
     Raises:
         ConfigError: no such file, not a recording, or no ``metrics_json`` object in it.
     """
     path = Path(path)
+    if path.suffix.lower() == ".csv":
+        return {}, load_csv_recording(path)
     if not path.is_file():
         raise ConfigError(f"no trajectory file {path}")
     try:
