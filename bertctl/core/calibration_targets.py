@@ -26,6 +26,12 @@ parameters keep its values), the model parameters to search and the features to 
     trajectory = "run.npz"   # relative to this file; the target value is the feature of the recording,
     feature = "joint_velocity_rms_radps"   # and the model runs the recording's gait, parameters and seed
 
+    [[target]]               # ... or of a .csv recording (a log, a digitized figure: bertctl.core.recording_csv),
+    trajectory = "robot/trot-optimized-fr-velocity.csv"   # which names no gait: the target does
+    gait = "trot"
+    params = "paper-optimized"
+    feature = "fr_hip_joint_peak_radps"
+
 A calibration minimises sum(weight * ((simulated - value) / scale)^2) over the targets.
 Everything is checked at load, before anything runs or is stored: an unknown key, feature, model
 parameter, gait or parameter set, a range outside a parameter's validity range (the ``[search]``
@@ -60,7 +66,7 @@ __all__ = ["CalibrationTargets", "Run", "Target", "load_targets", "parse_targets
 _TOP_KEYS = {"calibration", "search", "target"}
 _HEADER_KEYS = {"description", "model", "seeds", "noise", "duration_s"}
 _VALUE_KEYS = {"label", "gait", "params", "feature", "value", "weight", "scale"}
-_RECORDING_KEYS = {"label", "trajectory", "feature", "weight", "scale"}
+_RECORDING_KEYS = {"label", "trajectory", "feature", "weight", "scale", "gait", "params"}
 DEFAULT_RELATIVE_SCALE = 0.1
 
 
@@ -222,7 +228,14 @@ def _target(index: int, entry: Any, folder: Path, default_run: tuple[int, bool, 
     if "trajectory" in entry:
         recording = folder / string_field(entry["trajectory"], f"{where} trajectory")
         metrics, arrays = load_recording(recording)
-        run = _recording_run(metrics, recording)
+        if recording.suffix.lower() == ".csv":  # a log or a digitized figure: the target names its gait
+            if "gait" not in entry:
+                raise ConfigError(f"{where} a .csv recording holds no gait: name the gait (and params) it ran")
+            run = _named_run(entry, where, default_run)
+        elif "gait" in entry or "params" in entry:
+            raise ConfigError(f"{where} a .npz recording names its own gait and parameters: drop gait and params")
+        else:
+            run = _recording_run(metrics, recording)
         try:
             value = compute_feature(name, metrics, arrays)
         except ConfigError as exc:
@@ -231,14 +244,13 @@ def _target(index: int, entry: Any, folder: Path, default_run: tuple[int, bool, 
     else:
         if "gait" not in entry or "value" not in entry:
             raise ConfigError(f"{where} needs a gait and a value (or a trajectory)")
-        gait = load_gait(string_field(entry["gait"], f"{where} gait"))
+        run = _named_run(entry, where, default_run)
         source = string_field(entry.get("params", "hand-tuned"), f"{where} params")
-        _, noise, duration_s = default_run
-        run = Run(gait.name, gait.named_params(source), None, noise, duration_s)
-        if wanted.objective is not None and gait.objective != wanted.objective:
-            raise ConfigError(f"{where} feature {name} needs a {wanted.objective} gait, not {gait.objective}")
         value = number_field(entry["value"], f"{where} value")
-        label = f"{gait.name}/{source} {name}"
+        label = f"{run.gait}/{source} {name}"
+    objective = load_gait(run.gait).objective if wanted.objective is not None else None
+    if objective != wanted.objective:
+        raise ConfigError(f"{where} feature {name} needs a {wanted.objective} gait, not {objective}")
     if not math.isfinite(value):
         raise ConfigError(f"{where} the recording's {name} is not a finite number")
     label = string_field(entry.get("label", label), f"{where} label")
@@ -250,6 +262,14 @@ def _target(index: int, entry: Any, folder: Path, default_run: tuple[int, bool, 
     else:
         scale = DEFAULT_RELATIVE_SCALE * abs(value)
     return Target(label, name, value, weight, scale, run, source)
+
+
+def _named_run(entry: dict[str, Any], where: str, default_run: tuple[int, bool, float]) -> Run:
+    """The run of a target that names its gait and parameter set (default: hand-tuned)."""
+    gait = load_gait(string_field(entry["gait"], f"{where} gait"))
+    source = string_field(entry.get("params", "hand-tuned"), f"{where} params")
+    _, noise, duration_s = default_run
+    return Run(gait.name, gait.named_params(source), None, noise, duration_s)
 
 
 def _model_spec(spec: str, folder: Path) -> str:

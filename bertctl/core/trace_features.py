@@ -46,6 +46,7 @@ MOTOR_CAP_RADPS = 4.0  # the paper's motor velocity cap
 CAP_FRACTION = 0.975  # "at the cap": |motor velocity| at or above 97.5% of it
 LEGS = ("fr", "fl", "hr", "hl")
 FR_HIP = 0  # [FR_hip, FR_knee, FL_hip, FL_knee, HR_hip, HR_knee, HL_hip, HL_knee]
+RINGING_FLOOR = 0.1  # the ringing's half-waves: those down to a tenth of the largest
 _HYSTERESIS = 0.1  # of the 5-95 percentile range, each side of the midpoint
 
 
@@ -126,27 +127,34 @@ def ringing(time_s: np.ndarray, signal: np.ndarray, segments: np.ndarray) -> tup
     minus the motor's) over the samples ``segments`` marks (the swing samples of the steady
     window), each contiguous run taken apart.
 
-    Per run, its mean removed: the zero crossings split it into half-waves; the frequency is the
-    half-waves counted between the first and the last crossing of each run, over twice that time
-    summed over runs; the damping from the half-waves' peak magnitudes a_k after the largest: the
+    Per run, its mean removed: the zero crossings (interpolated between samples) split it into
+    half-waves; the ringing is the half-waves from the largest on, as long as each peak stays
+    above ``RINGING_FLOOR`` of the largest (below it a trace's ripple, not the ringing, makes the
+    crossings). The frequency is 1 / (2 x the median half-wave duration) over all runs (a stray
+    slow half-wave moves it little); the damping comes from the peak magnitudes a_k: the
     least-squares slope of ln a_k against k is minus the half-period log decrement d, and with
-    delta = 2 d, zeta = delta / sqrt(4 pi^2 + delta^2). (NaN, NaN) with fewer than 3 half-waves.
+    delta = 2 d, zeta = delta / sqrt(4 pi^2 + delta^2) (averaged over runs with three half-waves
+    or more). (NaN, NaN) with fewer than three half-waves in all.
     """
-    half_waves, span_s, decrements = 0, 0.0, []
+    durations: list[float] = []
+    decrements = []
     for run in _runs(segments):
         t, r = time_s[run], signal[run] - signal[run].mean()
         crossings = np.flatnonzero(np.signbit(r[:-1]) != np.signbit(r[1:])) + 1
         if len(crossings) < 2:
             continue
-        half_waves += len(crossings) - 1
-        span_s += t[crossings[-1]] - t[crossings[0]]
+        at_s = t[crossings - 1] - r[crossings - 1] * (t[crossings] - t[crossings - 1]) / (
+            r[crossings] - r[crossings - 1]
+        )
         peaks = np.array([np.max(np.abs(r[a:b])) for a, b in pairwise(crossings)])
-        peaks = peaks[int(np.argmax(peaks)) :]
-        if len(peaks) >= 3:
-            decrements.append(-np.polyfit(np.arange(len(peaks)), np.log(peaks), 1)[0])
-    if half_waves < 3 or span_s <= 0:
+        first = int(np.argmax(peaks))
+        count = first + int(np.argmin(np.append(peaks[first:] >= RINGING_FLOOR * peaks[first], False)))
+        durations.extend(np.diff(at_s)[first:count])
+        if count - first >= 3:
+            decrements.append(-np.polyfit(np.arange(count - first), np.log(peaks[first:count]), 1)[0])
+    if len(durations) < 3:
         return float("nan"), float("nan")
-    frequency_hz = half_waves / (2.0 * span_s)
+    frequency_hz = 1.0 / (2.0 * float(np.median(durations)))
     if not decrements:
         return frequency_hz, float("nan")
     delta = 2.0 * float(np.mean(decrements))
