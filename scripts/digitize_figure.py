@@ -1,4 +1,5 @@
-"""Digitize the paper's figures of the optimized trot into recordings bertctl reads.
+"""Digitize the paper's figures of the optimized trot into recordings bertctl reads (the pixel
+helpers: ``figure_pixels.py`` beside it).
 
 Usage::
 
@@ -29,27 +30,38 @@ Method (seaborn "whitegrid" figures drawn by matplotlib, read as RGB):
 
 from __future__ import annotations
 
-import hashlib
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
+from figure_pixels import (
+    DURATION_S,
+    Axis,
+    axis_box,
+    colour_distance,
+    crossings,
+    curve_rows,
+    darkness,
+    gridline_centres,
+    header_lines,
+    in_intervals,
+    intervals,
+    measured_colour,
+    read_rgb,
+    sample_times,
+    tint,
+    toml_spans,
+    write,
+)
 
-SPINE_GREY = (204, 204, 204)
 PALETTE = {"joint": (76, 114, 176), "motor": (221, 132, 82), "green": (85, 168, 104)}  # seaborn "deep"
 # Drawn over each curve (measured: the joint's extent is split by the motor's in 91 columns and by
 # the green's in 19, the motor's by the green's in 15, never the other way).
 DRAWN_OVER = {"joint": ("motor", "green"), "motor": ("green",)}
-SHADE = (237, 243, 252)  # the stance band over white
 COLOUR_TOLERANCE = 40.0  # RGB distance that still counts as the curve's colour
-TOUCH_PX = 2  # an extent's end this close (same column) to a curve drawn over it counts as occluded
 INSET_PX = 4  # the spines are up to 3 px wide: gridlines are looked for this far inside the box
 CLIP_PX = 2  # a curve this close to the box's top or bottom edge is cut off by it
 HIDDEN_PX = 5.0  # a missing joint column this close to the motor's line lies under it
-SAMPLE_S = 0.002
-DURATION_S = 2.0
 VELOCITY_X_TICKS = tuple(0.25 * i for i in range(9))  # 0 .. 2 s, each a gridline inside the box
 VELOCITY_Y_TICKS = tuple(float(v) for v in range(-6, 7, 2))  # the +-8 lines are the spines
 FOOTFALL_X_TICKS = tuple(0.25 * i for i in range(1, 9))  # 0 s is the left spine
@@ -105,184 +117,6 @@ TEXT = {
 def _q(key: str, name: str) -> str:
     """A TOML line ``name = \"TEXT[key]\"``."""
     return f'{name} = "{TEXT[key]}"'
-
-
-@dataclass(frozen=True)
-class Axis:
-    """A linear pixel -> unit map fitted to gridlines: unit = (pixel - offset_px) / px_per_unit."""
-
-    ticks: tuple[float, ...]
-    pixels: tuple[float, ...]
-    offset_px: float
-    px_per_unit: float
-
-    @classmethod
-    def fit(cls, ticks: tuple[float, ...], pixels: list[float]) -> Axis:
-        slope, offset = np.polyfit(np.array(ticks), np.array(pixels), 1)
-        return cls(ticks, tuple(float(p) for p in pixels), float(offset), float(slope))
-
-    def unit(self, pixel: np.ndarray | float) -> np.ndarray:
-        return (np.asarray(pixel, dtype=float) - self.offset_px) / self.px_per_unit
-
-    def residual_units(self) -> float:
-        """The largest gap between a gridline's reading and its tick value."""
-        return float(np.max(np.abs(self.unit(np.array(self.pixels)) - np.array(self.ticks))))
-
-    def toml(self, name: str, unit: str) -> list[str]:
-        return [
-            f"[calibration.{name}]",
-            f"ticks_{unit} = [{', '.join(f'{t:g}' for t in self.ticks)}]",
-            f"gridline_px = [{', '.join(f'{p:.2f}' for p in self.pixels)}]",
-            f"px_per_{unit} = {self.px_per_unit:.4f}",
-            f"zero_px = {self.offset_px:.3f}",
-            f"max_residual_{unit} = {self.residual_units():.5f}",
-            "",
-        ]
-
-
-def read_rgb(path: Path) -> np.ndarray:
-    """The figure as an (H, W, 3) int array."""
-    with Image.open(path) as image:
-        return np.asarray(image.convert("RGB")).astype(int)
-
-
-def colour_distance(image: np.ndarray, colour: tuple[int, int, int]) -> np.ndarray:
-    return np.sqrt(((image - np.array(colour)) ** 2).sum(axis=2))
-
-
-def measured_colour(image: np.ndarray, nominal: tuple[int, int, int]) -> tuple[int, int, int]:
-    """The most common colour within the tolerance of ``nominal`` (the figure's own value)."""
-    near = image[colour_distance(image, nominal) < COLOUR_TOLERANCE]
-    values, counts = np.unique(near, axis=0, return_counts=True)
-    return tuple(int(v) for v in values[np.argmax(counts)])
-
-
-def axis_box(image: np.ndarray) -> tuple[int, int, int, int]:
-    """(top, bottom, left, right) pixel of the spines: the outermost rows and columns mostly grey."""
-    grey = colour_distance(image, SPINE_GREY) < 3
-    rows = np.flatnonzero(grey.sum(axis=1) > 0.6 * image.shape[1])
-    cols = np.flatnonzero(grey.sum(axis=0) > 0.6 * (rows[-1] - rows[0]))
-    return int(rows[0]), int(rows[-1]), int(cols[0]), int(cols[-1])
-
-
-def _tint(image: np.ndarray) -> np.ndarray:
-    """The stance shading's coverage per pixel, 0 (white) to 1 (shaded), from B - R."""
-    return np.clip((image[..., 2] - image[..., 0]) / (SHADE[2] - SHADE[0]), 0.0, 1.0)
-
-
-def _darkness(image: np.ndarray) -> np.ndarray:
-    """How much darker than its background (white, or white under the shading) a neutral pixel is."""
-    background = 255.0 - (255 - SHADE[1]) * _tint(image)
-    neutral = np.abs(image[..., 0] - image[..., 1]) <= 8
-    return np.where(neutral, np.clip(background - image[..., 1], 0.0, None), 0.0)
-
-
-def gridline_centres(profile: np.ndarray, first: int, count: int) -> list[float]:
-    """Weighted centres of the profile's peaks (each a run of columns above a fifth of the highest);
-    exactly ``count`` expected."""
-    strong = profile > 0.2 * profile.max()
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], strong.astype(int), [0]])))
-    centres = []
-    for start, stop in zip(edges[::2], edges[1::2], strict=True):
-        window = np.arange(start - 1, stop + 1)
-        weights = profile[window]
-        centres.append(first + float((window * weights).sum() / weights.sum()))
-    if len(centres) != count:
-        raise SystemExit(f"digitize_figure: found {len(centres)} gridlines, expected {count}")
-    return centres
-
-
-def _run_ends(mask: np.ndarray) -> tuple[int, int] | None:
-    rows = np.flatnonzero(mask)
-    return (int(rows[0]), int(rows[-1])) if len(rows) else None
-
-
-def curve_rows(own: np.ndarray, others: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per column, the middle row of the curve's extent and whether it was read (False: missing or
-    an end touching a curve drawn over it)."""
-    centre = np.full(own.shape[1], np.nan)
-    for column in range(own.shape[1]):
-        ends = _run_ends(own[:, column])
-        if ends is None:
-            continue
-        top, bottom = ends
-        near = (
-            others[max(top - TOUCH_PX, 0) : top, column].any()
-            or others[bottom + 1 : bottom + TOUCH_PX + 1, column].any()
-        )
-        if not near:
-            centre[column] = 0.5 * (top + bottom)
-    return centre, np.isfinite(centre)
-
-
-def crossings(values: np.ndarray, level: float) -> list[tuple[float, int]]:
-    """Fractional indices where ``values`` crosses ``level`` (linear interpolation), with the sign
-    of the crossing (+1 rising)."""
-    found = []
-    above = values > level
-    for i in np.flatnonzero(above[1:] != above[:-1]):
-        fraction = (level - values[i]) / (values[i + 1] - values[i])
-        found.append((float(i + fraction), 1 if above[i + 1] else -1))
-    return found
-
-
-def intervals(
-    edges_s: list[tuple[float, int]], start_s: float, stop_s: float, first_on: bool
-) -> list[tuple[float, float]]:
-    """[start, stop] intervals where a flag is on, from its sorted edges."""
-    spans, opened = [], start_s if first_on else None
-    for time_s, sign in edges_s:
-        if sign > 0:
-            opened = time_s
-        elif opened is not None:
-            spans.append((opened, time_s))
-            opened = None
-    if opened is not None:
-        spans.append((opened, stop_s))
-    return spans
-
-
-def sample_times() -> np.ndarray:
-    return np.round(np.arange(0, round(DURATION_S / SAMPLE_S) + 1) * SAMPLE_S, 6)
-
-
-def in_intervals(time_s: np.ndarray, spans: list[tuple[float, float]]) -> np.ndarray:
-    flag = np.zeros(len(time_s), dtype=bool)
-    for start, stop in spans:
-        flag |= (time_s >= start) & (time_s < stop)
-    return flag
-
-
-def _toml_spans(name: str, spans: list[tuple[float, float]]) -> str:
-    return f"{name} = [{', '.join(f'[{a:.4f}, {b:.4f}]' for a, b in spans)}]"
-
-
-def _header(figure: Path, kind: str) -> list[str]:
-    digest = hashlib.sha256(figure.read_bytes()).hexdigest()
-    return [
-        "# Written by scripts/digitize_figure.py; do not edit (re-run it on the figure).",
-        "[source]",
-        f'figure = "{figure.name}"',
-        f'sha256 = "{digest}"',
-        f'kind = "{kind}"',
-        'paper = "Raffin et al., Learning to Exploit Elastic Actuators for Quadruped Locomotion, ICRA 2023"',
-        "",
-    ]
-
-
-def write(
-    out_dir: Path, stem: str, columns: dict[str, np.ndarray], formats: dict[str, str], sidecar: list[str]
-) -> None:
-    out_dir.mkdir(parents=True, exist_ok=True)
-    names = list(columns)
-    lines = [
-        f"# digitized from a figure of the paper: its source and axis calibration and error in {stem}.toml",
-        ",".join(names),
-    ]
-    for row in range(len(columns[names[0]])):
-        lines.append(",".join(formats[n] % columns[n][row] for n in names))
-    (out_dir / f"{stem}.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
-    (out_dir / f"{stem}.toml").write_text("\n".join(sidecar) + "\n", encoding="utf-8")
 
 
 def _curve(masks: dict[str, np.ndarray], name: str, box: tuple[int, int, int, int], over: np.ndarray | None):
@@ -357,11 +191,11 @@ def _dashed_line_value(
 def velocity(figure: Path, out_dir: Path) -> None:
     image = read_rgb(figure)
     box = top, bottom, left, right = axis_box(image)
-    darkness = _darkness(image)[top + INSET_PX : bottom - INSET_PX + 1, left + INSET_PX : right - INSET_PX + 1]
-    x = Axis.fit(VELOCITY_X_TICKS, gridline_centres(darkness.sum(axis=0), left + INSET_PX, len(VELOCITY_X_TICKS)))
-    y_pixels = gridline_centres(darkness.sum(axis=1), top + INSET_PX, len(VELOCITY_Y_TICKS))[::-1]
+    grey = darkness(image)[top + INSET_PX : bottom - INSET_PX + 1, left + INSET_PX : right - INSET_PX + 1]
+    x = Axis.fit(VELOCITY_X_TICKS, gridline_centres(grey.sum(axis=0), left + INSET_PX, len(VELOCITY_X_TICKS)))
+    y_pixels = gridline_centres(grey.sum(axis=1), top + INSET_PX, len(VELOCITY_Y_TICKS))[::-1]
     y = Axis.fit(VELOCITY_Y_TICKS, y_pixels)
-    colours = {name: measured_colour(image, nominal) for name, nominal in PALETTE.items()}
+    colours = {name: measured_colour(image, nominal, COLOUR_TOLERANCE) for name, nominal in PALETTE.items()}
     masks = {name: colour_distance(image, colour) < COLOUR_TOLERANCE for name, colour in colours.items()}
     time_s = sample_times()
     columns, values, shares = {"time_s": time_s}, {}, {}
@@ -375,7 +209,7 @@ def velocity(figure: Path, out_dir: Path) -> None:
         shares[name] = tuple(float(np.mean(how[window] == k)) for k in (1, 2, 3))
     for name in ("joint", "motor"):
         columns[f"fr_hip_{name}_velocity_radps"] = values[name]
-    shade = np.median(_tint(image[top + INSET_PX : bottom - INSET_PX + 1, left : right + 1]), axis=0)
+    shade = np.median(tint(image[top + INSET_PX : bottom - INSET_PX + 1, left : right + 1]), axis=0)
     edges = [(float(x.unit(left + i)), sign) for i, sign in crossings(shade, 0.5)]
     stance = intervals(edges, 0.0, DURATION_S, bool(shade[round(x.offset_px) - left] > 0.5))
     columns["fr_stance"] = in_intervals(time_s, stance).astype(int)
@@ -385,7 +219,7 @@ def velocity(figure: Path, out_dir: Path) -> None:
     dashed = {name: _dashed_line_value(image, colours[name], box, y) for name in ("joint", "motor")}
     spine = [float(y.unit(top)), float(y.unit(bottom))]
     sidecar = [
-        *_header(figure, "velocity"),
+        *header_lines(figure, "velocity"),
         "[figure]",
         _q("v_what", "what"),
         _q("v_caption", "caption"),
@@ -421,7 +255,7 @@ def velocity(figure: Path, out_dir: Path) -> None:
         f"digitized_motor_max_radps = {values['motor'].max():.3f}",
         "",
         "[stance]",
-        _toml_spans("fr_s", stance),
+        toml_spans("fr_s", stance),
     ]
     formats = {
         "time_s": "%.3f",
@@ -456,8 +290,8 @@ def footfall(figure: Path, out_dir: Path) -> None:
     gaps = np.ones(bottom - top - 2 * INSET_PX + 1, dtype=bool)
     for a, b in bands:
         gaps[a - 4 - (top + INSET_PX) : b + 5 - (top + INSET_PX)] = False
-    darkness = _darkness(image)[top + INSET_PX : bottom - INSET_PX + 1, left + INSET_PX : right - INSET_PX + 1][gaps]
-    x = Axis.fit(FOOTFALL_X_TICKS, gridline_centres(darkness.sum(axis=0), left + INSET_PX, len(FOOTFALL_X_TICKS)))
+    grey = darkness(image)[top + INSET_PX : bottom - INSET_PX + 1, left + INSET_PX : right - INSET_PX + 1][gaps]
+    x = Axis.fit(FOOTFALL_X_TICKS, gridline_centres(grey.sum(axis=0), left + INSET_PX, len(FOOTFALL_X_TICKS)))
     time_s = sample_times()
     columns, spans, levels, colours = {"time_s": time_s}, {}, {}, {}
     for leg, (a, b) in zip(LEGS, bands, strict=True):
@@ -479,7 +313,7 @@ def footfall(figure: Path, out_dir: Path) -> None:
         columns[f"{leg}_stance"] = in_intervals(time_s, spans[leg]).astype(int)
     t_error = 0.5 / x.px_per_unit + x.residual_units()
     sidecar = [
-        *_header(figure, "footfall"),
+        *header_lines(figure, "footfall"),
         "[figure]",
         _q("f_what", "what"),
         _q("f_caption", "caption"),
@@ -500,7 +334,7 @@ def footfall(figure: Path, out_dir: Path) -> None:
         f"time_s = {t_error:.4f}",
         "",
         "[stance]",
-        *(_toml_spans(f"{leg}_s", spans[leg]) for leg in LEGS),
+        *(toml_spans(f"{leg}_s", spans[leg]) for leg in LEGS),
     ]
     formats = {name: "%.3f" if name == "time_s" else "%d" for name in columns}
     write(out_dir, "trot-optimized-footfall", columns, formats, sidecar)

@@ -140,9 +140,10 @@ def test_every_feature_computes_on_a_real_trial(pronk) -> None:
         pronk, pronk.hand_tuned, FakeBackend(), seed=3, settings=TrialSettings(duration_s=1.0), record=True
     )
     metrics = json.loads(json.dumps(result.as_dict()))  # as a recording stores it
+    rings = {"fr_hip_ringing_frequency_hz", "fr_hip_ringing_damping_ratio"}  # the fake robot's legs do not ring
     for name in FEATURES:
         value = compute_feature(name, metrics, result.trajectory)
-        assert math.isfinite(value), name
+        assert math.isfinite(value) != (name in rings), name
     assert compute_feature("speed_mps", metrics) == result.speed_mps
 
 

@@ -62,7 +62,9 @@ def test_cycle_peaks_lag_plateau_and_cap_share_of_a_known_gait() -> None:
     # steady cycles skip the first complete one (peak 6): cycles 2..4, peaks 7, 8, 9
     assert _feature("fr_hip_joint_peak_radps", trajectory) == pytest.approx(8.0, abs=1e-6)
     assert _feature("fr_hip_motor_peak_radps", trajectory) == pytest.approx(3.5, abs=1e-4)
-    assert _feature("fr_hip_peak_lag_s", trajectory) == pytest.approx(0.02, abs=1 / RATE_HZ)
+    # the motor's peak ends where 3 + 0.5 sin(pi u) falls below 95% of 3.5, u = 1 - asin(0.65) / pi
+    peak_end_s = 0.5 * 0.5 * (1 - math.asin((0.95 * 3.5 - 3.0) / 0.5) / math.pi)
+    assert _feature("fr_hip_peak_lag_s", trajectory) == pytest.approx(0.145 - peak_end_s, abs=1 / RATE_HZ)
     # stance: 3 + 0.5 sin(pi u), u uniform on [0, 1): median 3 + 0.5 sin(pi/4) ... sin(3 pi/4)
     assert _feature("fr_hip_motor_stance_plateau_radps", trajectory) == pytest.approx(
         3.0 + 0.5 * math.sin(math.pi / 4), abs=2e-3

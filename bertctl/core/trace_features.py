@@ -46,6 +46,7 @@ MOTOR_CAP_RADPS = 4.0  # the paper's motor velocity cap
 CAP_FRACTION = 0.975  # "at the cap": |motor velocity| at or above 97.5% of it
 LEGS = ("fr", "fl", "hr", "hl")
 FR_HIP = 0  # [FR_hip, FR_knee, FL_hip, FL_knee, HR_hip, HR_knee, HL_hip, HL_knee]
+PEAK_END_FRACTION = 0.95  # the motor's peak lasts while it stays within 5% of its value
 RINGING_FLOOR = 0.1  # the ringing's half-waves: those down to a tenth of the largest
 _HYSTERESIS = 0.1  # of the 5-95 percentile range, each side of the midpoint
 
@@ -103,10 +104,19 @@ def steady_window(time_s: np.ndarray, edges: np.ndarray) -> np.ndarray:
 
 
 def peak_lag_s(time_s: np.ndarray, joint: np.ndarray, motor: np.ndarray, edges: np.ndarray) -> float:
-    """Mean over steady cycles of the joint's peak time minus the motor's (the paper's points A
-    and B: the joint's peak while the motor is still at its peak, or after it has fallen)."""
-    joints, motors = steady_peaks(time_s, joint, edges), steady_peaks(time_s, motor, edges)
-    return float(np.mean(joints[:, 1] - motors[:, 1])) if len(joints) else float("nan")
+    """Mean over steady cycles of the joint's peak time minus the end of the motor's peak (the
+    cycle's last sample at or above ``PEAK_END_FRACTION`` of the motor's peak in it): the paper's
+    points A and B. Above zero the joint peaks after the motor has started to fall (A, the
+    hand-tuned trot); at or below zero while the motor is still at its peak (B, the optimized).
+    A motor held at its cap has a plateau for a peak, whose end this measures, not its first sample.
+    """
+    lags = []
+    for start, stop in _steady_cycles(edges):
+        inside = np.flatnonzero((time_s >= start) & (time_s < stop))
+        if len(inside):
+            high = inside[motor[inside] >= PEAK_END_FRACTION * np.max(motor[inside])]
+            lags.append(time_s[inside[np.argmax(joint[inside])]] - time_s[high[-1]])
+    return float(np.mean(lags)) if lags else float("nan")
 
 
 def stance_plateau(motor: np.ndarray, stance: np.ndarray, window: np.ndarray) -> float:
@@ -275,7 +285,7 @@ TRACE_FEATURES: tuple[tuple[str, str, Callable[[Any, Trajectory | None], float]]
     ("fr_hip_motor_peak_radps", "FR hip: mean over steady cycles of the motor velocity's peak", _peak(1)),
     ("fr_hip_motor_stance_plateau_radps", "FR hip: median motor velocity over FR stance, steady cycles", _plateau),
     ("fr_hip_motor_cap_share", "FR hip: share of steady time with |motor velocity| >= 97.5% of 4 rad/s", _cap),
-    ("fr_hip_peak_lag_s", "FR hip: mean over steady cycles of joint peak time minus motor peak time", _lag),
+    ("fr_hip_peak_lag_s", "FR hip: mean over steady cycles of joint peak time minus the motor peak's end", _lag),
     ("fr_hip_ringing_frequency_hz", "FR hip: swing ringing frequency of joint - motor velocity", _ringing(0)),
     ("fr_hip_ringing_damping_ratio", "FR hip: swing ringing damping ratio (log decrement)", _ringing(1)),
     ("fr_stance_period_s", "FR: median time between stance onsets", _stance_period),
