@@ -2,26 +2,34 @@
 
 Eight actuators, ordered ``[FR_hip, FR_knee, FL_hip, FL_knee, HR_hip, HR_knee, HL_hip, HL_knee]``.
 Each has a motor-side state (theta, theta_dot) after the gearbox and a linear torsion spring
-to its joint: tau = k (theta - q) (eq. torque). The motor is a position servo whose output
-torque is limited to ``max_motor_torque_nm`` and whose velocity is capped at
-``max_motor_velocity_radps``; the cap is applied after every integration step, so no step
-ever exceeds it. With ``velocity_limit = "reference"`` the servo also tracks a reference slewed
-towards the target at no more than the cap, instead of the target itself (see
-``motor_step_lists``).
+to its joint: tau = k (theta - q) (eq. torque), with an end-stop beyond a maximum deflection
+(off by default). The motor is a position servo whose torque is limited to
+``max_motor_torque_nm``; ``velocity_limit`` says how it keeps to ``max_motor_velocity_radps``:
+clamped after every step (``"clamp"``), tracking a reference slewed at the cap (``"reference"``),
+or that reference within a DC motor's torque-speed envelope, unclamped (``"torque_speed"``: the
+cap is the driver's limit on the commanded motion); see ``motor_step_lists``.
 
-The joint coordinates q here are the paper's (both angles against the trunk's vertical, see
-``bertctl.core.kinematics``); ``paper_from_urdf`` and ``urdf_torques_from_paper`` translate to the
-URDF's relative knee joint through the belt transmission.
+The joint coordinates q here are the paper's; ``bertctl.core.joint_coordinates`` (re-exported
+here) translates to the URDF's relative knee joint through the belt transmission.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from bertctl.core.joint_coordinates import (  # re-exported
+    HIP,
+    KNEE,
+    paper_from_urdf,
+    paper_torques_from_urdf,
+    urdf_from_paper,
+    urdf_torques_from_paper,
+)
 from bertctl.core.model import VELOCITY_LIMITS, RobotModel
+from bertctl.core.model_fields import CHOSEN_DEFAULTS
 from bertctl.core.number import is_finite_number
 from bertctl.errors import ConfigError
 
@@ -29,6 +37,7 @@ __all__ = [
     "HIP",
     "KNEE",
     "ActuatorParams",
+    "endstop_torque_nm",
     "motor_step",
     "motor_step_lists",
     "paper_from_urdf",
@@ -38,9 +47,6 @@ __all__ = [
     "urdf_from_paper",
     "urdf_torques_from_paper",
 ]
-
-HIP = slice(0, 8, 2)
-KNEE = slice(1, 8, 2)
 
 
 @dataclass(frozen=True)
@@ -60,9 +66,11 @@ class ActuatorParams:
         joint_damping_nms_per_rad: viscous friction of bearings and belts on each joint.
         spring_damping_nms_per_rad: a damper in parallel with each spring:
             tau = k (theta - q) + c (theta_dot - q_dot).
-        velocity_limit: how the servo keeps to the velocity cap: ``"clamp"`` (track the target,
-            clamp the velocity after each step) or ``"reference"`` (track a reference slewed at
-            the cap, clamp kept as the safety limit); see ``motor_step_lists``.
+        velocity_limit: ``"clamp"``, ``"reference"`` or ``"torque_speed"``: see the module.
+        stall_torque_nm, no_load_velocity_radps: the envelope of ``"torque_speed"``
+            (``motor_step_lists``); unused otherwise.
+        endstop_deflection_rad, endstop_stiffness_nm_per_rad: beyond this deflection
+            |theta - q| each spring is stiffer by this much (stiffness 0: no end-stop).
     """
 
     stiffness_nm_per_rad: float = 2.75
@@ -76,6 +84,10 @@ class ActuatorParams:
     servo_ki_nm_per_rad_s: float = 0.0
     spring_damping_nms_per_rad: float = 0.0
     velocity_limit: str = "clamp"
+    stall_torque_nm: float = CHOSEN_DEFAULTS["stall_torque_nm"]
+    no_load_velocity_radps: float = CHOSEN_DEFAULTS["no_load_velocity_radps"]
+    endstop_deflection_rad: float = CHOSEN_DEFAULTS["endstop_deflection_rad"]
+    endstop_stiffness_nm_per_rad: float = CHOSEN_DEFAULTS["endstop_stiffness_nm_per_rad"]
 
     @classmethod
     def from_model(cls, model: RobotModel, *, rigid: bool = False) -> ActuatorParams:
@@ -92,7 +104,16 @@ class ActuatorParams:
             servo_ki_nm_per_rad_s=model.servo_ki_nm_per_rad_s,
             spring_damping_nms_per_rad=model.spring_damping_nms_per_rad,
             velocity_limit=model.velocity_limit,
+            stall_torque_nm=model.stall_torque_nm,
+            no_load_velocity_radps=model.no_load_velocity_radps,
+            endstop_deflection_rad=model.endstop_deflection_rad,
+            endstop_stiffness_nm_per_rad=model.endstop_stiffness_nm_per_rad,
         )
+
+    def as_dict(self) -> dict[str, object]:
+        """JSON-able form (a study's provenance): the fields of ``CHOSEN_DEFAULTS`` only where not
+        their defaults, so that every stored actuator from before they existed reads the same."""
+        return {k: v for k, v in asdict(self).items() if k not in CHOSEN_DEFAULTS or v != CHOSEN_DEFAULTS[k]}
 
     def __post_init__(self) -> None:
         positive = (
@@ -101,6 +122,9 @@ class ActuatorParams:
             "max_motor_torque_nm",
             "rotor_inertia_kgm2",
             "servo_kp_nm_per_rad",
+            "stall_torque_nm",
+            "no_load_velocity_radps",
+            "endstop_deflection_rad",
         )
         for name in positive:
             value = getattr(self, name)
@@ -111,6 +135,7 @@ class ActuatorParams:
             "joint_damping_nms_per_rad",
             "servo_ki_nm_per_rad_s",
             "spring_damping_nms_per_rad",
+            "endstop_stiffness_nm_per_rad",
         ):
             value = getattr(self, name)
             if not math.isfinite(value) or value < 0:
@@ -131,10 +156,15 @@ class ActuatorParams:
                 sqrt(k / I) at the smallest inertia (the simulation computes it from the
                 mass matrix).
         """
-        omega_servo = math.sqrt((self.servo_kp_nm_per_rad + self.stiffness_nm_per_rad) / self.rotor_inertia_kgm2)
-        limit_s = 0.5 / max(spring_frequency_radps, omega_servo)
-        if self.servo_kd_nms_per_rad > 0:  # the servo's damping, explicit too: dt * kd / J < 1
-            limit_s = min(limit_s, self.rotor_inertia_kgm2 / self.servo_kd_nms_per_rad)
+        spring = self.stiffness_nm_per_rad + self.endstop_stiffness_nm_per_rad  # the end-stop, where it is
+        omega_servo = math.sqrt((self.servo_kp_nm_per_rad + spring) / self.rotor_inertia_kgm2)
+        omega_spring = spring_frequency_radps * math.sqrt(spring / self.stiffness_nm_per_rad)
+        limit_s = 0.5 / max(omega_spring, omega_servo)
+        damping = self.servo_kd_nms_per_rad  # the servo's damping, explicit too: dt * damping / J < 1
+        if self.velocity_limit == "torque_speed":  # a saturated envelope damps by its slope
+            damping = max(damping, self.stall_torque_nm / self.no_load_velocity_radps)
+        if damping > 0:
+            limit_s = min(limit_s, self.rotor_inertia_kgm2 / damping)
         return limit_s
 
 
@@ -166,6 +196,14 @@ def motor_step_lists(
     approached at the cap instead of by a torque step that the velocity clamp cuts off, which
     made a capped motor chatter between the cap and half of it at every new target.
 
+    With ``"torque_speed"`` (a DC motor behind a driver) the servo tracks that reference too (the
+    cap is the driver's limit on the commanded motion), its torque is clamped to what the motor
+    gives at its speed w, and nothing clamps the velocity: in the direction of motion at most
+    tau_stall (1 - |w| / w_noload) (the back-EMF's line: the stall torque at rest, none at the
+    no-load speed, a braking torque beyond it), against the motion up to tau_stall (1 + |w| /
+    w_noload); both within the torque limit ``max_motor_torque_nm``, which wins where they
+    conflict (a driver's current limit holds at any speed, so braking never exceeds it).
+
     Args:
         theta_rad, theta_dot_radps: motor positions and velocities.
         target_rad: the motors' position targets.
@@ -174,15 +212,17 @@ def motor_step_lists(
         dt_s: step length.
         integral: the servo's state, updated in place: the integral terms in Nm (8,), needed
             when ``servo_ki_nm_per_rad_s`` > 0 (None: no integral action); with
-            ``velocity_limit = "reference"`` (then required) followed by the references (8,),
+            ``velocity_limit = "reference"`` or ``"torque_speed"`` (then required) followed by the references (8,),
             which the first step appends from ``theta_rad`` (a fresh ``[0.0] * 8`` restarts both).
 
     Returns:
         (theta, theta_dot, motor_torque): the new state and the torque each motor produced.
 
     Raises:
-        ValueError: ``velocity_limit = "reference"`` without a state list.
+        ValueError: ``velocity_limit = "reference"`` or ``"torque_speed"`` without a state list.
     """
+    if params.velocity_limit == "torque_speed":  # its own loop: the default's stays as it was
+        return _envelope_step_lists((theta_rad, theta_dot_radps, target_rad, load_torque_nm), params, dt_s, integral)
     kp, kd, ki = params.servo_kp_nm_per_rad, params.servo_kd_nms_per_rad, params.servo_ki_nm_per_rad_s
     limit, cap = params.max_motor_torque_nm, params.max_motor_velocity_radps
     gain = dt_s / params.rotor_inertia_kgm2
@@ -217,6 +257,54 @@ def motor_step_lists(
         velocities.append(velocity)
         torques.append(torque)
     return thetas, velocities, torques
+
+
+def _envelope_step_lists(
+    motors: tuple[list[float], list[float], list[float], list[float]],
+    params: ActuatorParams,
+    dt_s: float,
+    state: list[float] | None,
+) -> tuple[list[float], list[float], list[float]]:
+    """``motor_step_lists`` with ``velocity_limit = "torque_speed"``; ``motors``: its theta,
+    theta_dot, target and load lists."""
+    if state is None:
+        raise ValueError("velocity_limit 'torque_speed' needs the servo's state list (integral)")
+    if len(state) == 8:
+        state.extend(motors[0])
+    kp, kd, ki = params.servo_kp_nm_per_rad, params.servo_kd_nms_per_rad, params.servo_ki_nm_per_rad_s
+    limit, stall = params.max_motor_torque_nm, params.stall_torque_nm
+    slope = stall / params.no_load_velocity_radps  # Nm lost per rad/s of speed
+    gain, step_max = dt_s / params.rotor_inertia_kgm2, params.max_motor_velocity_radps * dt_s
+    thetas, velocities, torques = [], [], []
+    for i, (theta, velocity, target, load) in enumerate(zip(*motors, strict=True)):
+        ref = state[8 + i]
+        move = target - ref
+        ref += -step_max if move < -step_max else step_max if move > step_max else move
+        state[8 + i] = ref
+        torque = kp * (ref - theta) - kd * velocity
+        if ki > 0.0:
+            held = state[i] + ki * dt_s * (ref - theta)
+            state[i] = held = -limit if held < -limit else limit if held > limit else held
+            torque += held
+        high = stall - slope * velocity  # the envelope: [high - 2 stall, high]
+        torque = high if torque > high else high - 2.0 * stall if torque < high - 2.0 * stall else torque
+        torque = -limit if torque < -limit else limit if torque > limit else torque  # the driver's limit wins
+        velocity += gain * (torque - load)  # no clamp: the envelope and the load set the speed
+        thetas.append(theta + dt_s * velocity)
+        velocities.append(velocity)
+        torques.append(torque)
+    return thetas, velocities, torques
+
+
+def endstop_torque_nm(deflection_rad: float, params: ActuatorParams) -> float:
+    """The end-stop's torque for a spring deflection theta - q: k_stop times the deflection beyond
+    ``endstop_deflection_rad`` on either side, 0 within it (and with stiffness 0)."""
+    free, k_stop = params.endstop_deflection_rad, params.endstop_stiffness_nm_per_rad
+    if deflection_rad > free:
+        return k_stop * (deflection_rad - free)
+    if deflection_rad < -free:
+        return k_stop * (deflection_rad + free)
+    return 0.0
 
 
 def sea_step(
@@ -256,6 +344,10 @@ def sea_step(
             qd_hip, qd_knee = qd_urdf_radps[i], qd_urdf_radps[i] + qd_urdf_radps[i + 1]
             load[i] += c * (theta_dot_radps[i] - qd_hip)
             load[i + 1] += c * (theta_dot_radps[i + 1] - qd_knee)
+    if params.endstop_stiffness_nm_per_rad:  # off by default: a pass of its own, the loop above as it was
+        for i in range(0, 8, 2):
+            load[i] += endstop_torque_nm(theta_rad[i] - q_urdf_rad[i], params)
+            load[i + 1] += endstop_torque_nm(theta_rad[i + 1] - q_urdf_rad[i] - q_urdf_rad[i + 1], params)
     theta, theta_dot, _ = motor_step_lists(theta_rad, theta_dot_radps, target_rad, load, params, dt_s, integral)
     torques = [0.0] * 8
     for i in range(0, 8, 2):
@@ -286,36 +378,3 @@ def motor_step(
     )
     theta, velocity, torque = (np.array(column) for column in lists)
     return theta, velocity, torque
-
-
-def paper_from_urdf(q_urdf: np.ndarray) -> np.ndarray:
-    """Paper joint coordinates (absolute knee angle) from the URDF's relative ones.
-    The same map converts velocities."""
-    q = np.array(q_urdf, dtype=float)
-    q[KNEE] += q[HIP]
-    return q
-
-
-def urdf_from_paper(q_paper: np.ndarray) -> np.ndarray:
-    """Inverse of ``paper_from_urdf``."""
-    q = np.array(q_paper, dtype=float)
-    q[KNEE] -= q[HIP]
-    return q
-
-
-def urdf_torques_from_paper(tau_paper: np.ndarray) -> np.ndarray:
-    """Generalized URDF joint torques from torques on the paper's coordinates.
-
-    The knee spring acts between trunk and shank, i.e. on q2 = q_hip + q_knee_rel, so by virtual
-    work it loads both the hip joint and the knee joint: Q = T^T tau with T = [[1, 0], [1, 1]].
-    """
-    tau = np.array(tau_paper, dtype=float)
-    tau[HIP] += tau[KNEE]
-    return tau
-
-
-def paper_torques_from_urdf(tau_urdf: np.ndarray) -> np.ndarray:
-    """Inverse of ``urdf_torques_from_paper``."""
-    tau = np.array(tau_urdf, dtype=float)
-    tau[HIP] -= tau[KNEE]
-    return tau

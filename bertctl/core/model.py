@@ -19,12 +19,24 @@ from typing import Any
 
 from bertctl import defaults
 from bertctl.core.kinematics import LegGeometry
+from bertctl.core.model_fields import (
+    CHOICE_VALUES,
+    CHOSEN_DEFAULTS,
+    COMMAND_INTERPOLATIONS,
+    MODEL_CHOICES,
+    MODEL_PARAMETERS,
+    MODEL_SECTIONS,
+    STORED_ONLY_IF_CHANGED,
+    URDF_HIP_HALF_WIDTH_M,
+    VELOCITY_LIMITS,
+)
 from bertctl.core.number import is_finite_number
 from bertctl.core.paths import project_root
 from bertctl.core.toml_fields import read_toml
 from bertctl.errors import ConfigError, UnknownNameError
 
 __all__ = [
+    "COMMAND_INTERPOLATIONS",
     "DEFAULT_MODEL",
     "LEGACY_MODEL",
     "MODEL_PARAMETERS",
@@ -48,10 +60,6 @@ DEFAULT_MODEL = defaults.MODEL
 LEGACY_MODEL = "nominal"
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
 TOTAL_MASS_KG = 3.1  # paper: "about 3.1 kg"; the trunk takes what the legs leave
-# urdf/bert.urdf's hips sit at y = +-0.09 m (an estimate); a model's ``hip_half_width_m`` moves them.
-URDF_HIP_HALF_WIDTH_M = 0.09
-# How the servo holds the motor to its velocity cap (``RobotModel.velocity_limit``).
-VELOCITY_LIMITS = ("clamp", "reference")
 
 
 @dataclass(frozen=True)
@@ -62,16 +70,19 @@ class RobotModel:
     ``bertctl.core.actuator``; ``spring_damping_nms_per_rad`` is a damper in parallel with the
     spring (tau = k (theta - q) + c (theta_dot - q_dot)); the servo is a PID position loop on the
     motor with integral gain ``servo_ki_nm_per_rad_s``. ``velocity_limit`` (a choice, not a number)
-    is how the servo keeps the motor at ``max_motor_velocity_radps``: ``"clamp"`` (the default)
-    tracks the target itself and clamps the velocity after every step; ``"reference"`` tracks a
-    reference slewed towards the target at the cap (a profiled position servo), clamp kept as the
-    safety limit (see ``bertctl.core.actuator.motor_step_lists``).
+    is how the motor keeps to ``max_motor_velocity_radps``: ``"clamp"`` (the default) tracks the
+    target and clamps the velocity after every step; ``"reference"`` tracks a reference slewed at
+    the cap, clamp kept; ``"torque_speed"`` tracks that reference with a DC motor's torque, which
+    falls with speed from ``stall_torque_nm`` to 0 at ``no_load_velocity_radps``, and no clamp
+    (``bertctl.core.actuator.motor_step_lists``). ``endstop_stiffness_nm_per_rad`` above 0 stiffens
+    each spring beyond ``endstop_deflection_rad`` of deflection (0, the default: no end-stop).
 
     Command path (``[command]``): ``command_hz`` is the rate at which the robot's driver takes a
     new motor target (the authors' loop sends one per 60 Hz control step); the motors hold the
-    last target in between. ``latency_s`` delays every target (the trial noise adds its own).
-    ``cpg_clock_scale`` is the CPG's time per second of the robot's (``CpgSettings.clock_scale``:
-    the authors' loop runs it at 0.9).
+    last target in between (``command_interpolation = "hold"``, the default) or ramp to the new
+    one over the period (``"linear"``, ``bertctl.core.command_path``). ``latency_s`` delays every
+    target (the trial noise adds its own). ``cpg_clock_scale`` is the CPG's time per second of the
+    robot's (``CpgSettings.clock_scale``: the authors' loop runs it at 0.9).
 
     Contacts (``[contact]``): ``contact_stiffness_n_per_m`` 0 keeps PyBullet's rigid contacts;
     otherwise the feet are compliant with that stiffness and ``contact_damping_ns_per_m``.
@@ -113,6 +124,11 @@ class RobotModel:
     hip_half_width_m: float = URDF_HIP_HALF_WIDTH_M
     knee_forward: bool = True
     velocity_limit: str = "clamp"
+    stall_torque_nm: float = CHOSEN_DEFAULTS["stall_torque_nm"]  # chosen, not read: see model_fields
+    no_load_velocity_radps: float = CHOSEN_DEFAULTS["no_load_velocity_radps"]
+    endstop_deflection_rad: float = CHOSEN_DEFAULTS["endstop_deflection_rad"]
+    endstop_stiffness_nm_per_rad: float = CHOSEN_DEFAULTS["endstop_stiffness_nm_per_rad"]
+    command_interpolation: str = "hold"
     name: str = field(default="nominal", compare=False)
     description: str = field(default="", compare=False)
     source: str = field(default="", compare=False)
@@ -127,11 +143,11 @@ class RobotModel:
             object.__setattr__(self, name, float(value))
         if not isinstance(self.knee_forward, bool):
             raise ConfigError(f"model knee_forward must be true or false, got {self.knee_forward!r}")
-        if self.velocity_limit not in VELOCITY_LIMITS:
-            raise ConfigError(
-                f"model velocity_limit must be one of {', '.join(map(repr, VELOCITY_LIMITS))}, "
-                f"got {self.velocity_limit!r}"
-            )
+        for name, allowed in CHOICE_VALUES.items():
+            if getattr(self, name) not in allowed:
+                raise ConfigError(
+                    f"model {name} must be one of {', '.join(map(repr, allowed))}, got {getattr(self, name)!r}"
+                )
         if self.contact_stiffness_n_per_m == 0.0 and self.contact_damping_ns_per_m != 0.0:
             raise ConfigError("contact_damping_ns_per_m needs a contact_stiffness_n_per_m above 0")
 
@@ -163,79 +179,20 @@ class RobotModel:
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-able form: the name and every parameter (stored in each study's provenance).
-        ``velocity_limit`` and ``hip_half_width_m`` only where they are not their defaults
-        (``"clamp"``, the URDF's 0.09 m), so that the provenance of every model from before they
-        existed stays what it was (a stored model without them is read with the defaults)."""
+        The fields of ``STORED_ONLY_IF_CHANGED`` only where they are not their defaults, so that
+        the provenance of every model from before they existed stays what it was (a stored model
+        without them is read with the defaults)."""
         data = asdict(self)
         data.pop("source")
-        if data["velocity_limit"] == "clamp":
-            data.pop("velocity_limit")
-        if data["hip_half_width_m"] == URDF_HIP_HALF_WIDTH_M:
-            data.pop("hip_half_width_m")
+        for name, default in STORED_ONLY_IF_CHANGED.items():
+            if data[name] == default:
+                data.pop(name)
         return data
 
 
-# Every parameter's validity range: physical bounds, not a search space.
-MODEL_PARAMETERS: dict[str, tuple[float, float]] = {
-    "stiffness_nm_per_rad": (0.1, 1000.0),
-    "spring_damping_nms_per_rad": (0.0, 1.0),
-    "joint_damping_nms_per_rad": (0.0, 1.0),
-    "rotor_inertia_kgm2": (1e-5, 1.0),
-    "servo_kp_nm_per_rad": (0.1, 1e4),
-    "servo_kd_nms_per_rad": (0.0, 100.0),
-    "servo_ki_nm_per_rad_s": (0.0, 1e5),
-    "max_motor_torque_nm": (0.01, 100.0),
-    "max_motor_velocity_radps": (0.01, 100.0),
-    "command_hz": (1.0, 1000.0),
-    "latency_s": (0.0, 0.1),
-    "cpg_clock_scale": (0.1, 1.0),
-    "contact_stiffness_n_per_m": (0.0, 1e8),
-    "contact_damping_ns_per_m": (0.0, 1e5),
-    "friction_fr": (0.05, 3.0),
-    "friction_fl": (0.05, 3.0),
-    "friction_hr": (0.05, 3.0),
-    "friction_hl": (0.05, 3.0),
-    "leg_mass_kg": (0.02, 0.5),
-    "shank_mass_share": (0.1, 0.9),
-    "trunk_inertia_scale": (0.2, 5.0),
-    "hip_half_width_m": (0.03, 0.3),  # the legs must clear each other: thighs are 1 cm in radius
-}
-# How a model file groups the parameters (``write_model``'s layout; ``parse_model`` takes each
-# name in its own section only).
-MODEL_SECTIONS: dict[str, tuple[str, ...]] = {
-    "actuator": (
-        "stiffness_nm_per_rad",
-        "spring_damping_nms_per_rad",
-        "joint_damping_nms_per_rad",
-        "rotor_inertia_kgm2",
-        "servo_kp_nm_per_rad",
-        "servo_kd_nms_per_rad",
-        "servo_ki_nm_per_rad_s",
-        "max_motor_torque_nm",
-        "max_motor_velocity_radps",
-    ),
-    "command": ("command_hz", "latency_s", "cpg_clock_scale"),
-    "contact": (
-        "contact_stiffness_n_per_m",
-        "contact_damping_ns_per_m",
-        "friction_fr",
-        "friction_fl",
-        "friction_hr",
-        "friction_hl",
-    ),
-    "mass": ("leg_mass_kg", "shank_mass_share", "trunk_inertia_scale"),
-    "geometry": ("hip_half_width_m",),
-}
-# Settings that are not numbers (not searchable), by section.
-MODEL_CHOICES: dict[str, tuple[str, ...]] = {"actuator": ("velocity_limit",), "geometry": ("knee_forward",)}
-assert sorted(n for names in MODEL_SECTIONS.values() for n in names) == sorted(MODEL_PARAMETERS)
-assert set(MODEL_PARAMETERS) == {f.name for f in fields(RobotModel)} - {
-    "name",
-    "description",
-    "source",
-    "knee_forward",
-    "velocity_limit",
-}
+assert set(MODEL_PARAMETERS) == {f.name for f in fields(RobotModel)} - {"name", "description", "source"} - set(
+    CHOICE_VALUES
+) - {"knee_forward"}
 
 
 def _file_sections() -> dict[str, tuple[str, ...]]:
@@ -330,7 +287,7 @@ def resolve_model(model: RobotModel | str | Path | None) -> RobotModel:
 
 def model_from_dict(data: dict[str, Any]) -> RobotModel:
     """The model a study's provenance stored (``RobotModel.as_dict``); unknown keys are refused."""
-    values = {k: v for k, v in data.items() if k not in ("name", "description", "knee_forward", "velocity_limit")}
+    values = {k: v for k, v in data.items() if k not in ("name", "description", "knee_forward", *CHOICE_VALUES)}
     labels = {"name": str(data.get("name", "stored")), "description": str(data.get("description", ""))}
     # a model stored before the knee was a choice is the nominal one, whose knees bent to the rear
     model = RobotModel().with_parameters(values, **labels)
@@ -338,7 +295,7 @@ def model_from_dict(data: dict[str, Any]) -> RobotModel:
         return replace(
             model,
             knee_forward=bool(data.get("knee_forward", False)),
-            velocity_limit=data.get("velocity_limit", "clamp"),  # stored only when not the default
+            **{name: data.get(name, STORED_ONLY_IF_CHANGED[name]) for name in CHOICE_VALUES},  # stored if changed
         )
     except ConfigError as exc:
         raise ConfigError(f"stored model {labels['name']!r}: {exc}") from None

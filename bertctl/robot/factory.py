@@ -108,7 +108,7 @@ def robot_description(model: RobotModel, *, rigid: bool = False) -> dict[str, An
     sim["urdf_path"] = str(sim["urdf_path"])
     return {
         "model": model.as_dict(),
-        "actuator": asdict(ActuatorParams.from_model(model, rigid=rigid)),
+        "actuator": ActuatorParams.from_model(model, rigid=rigid).as_dict(),
         "geometry": asdict(model.geometry()),
         "cpg": asdict(CpgSettings()),
         "simulation": sim,
