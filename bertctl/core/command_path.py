@@ -8,6 +8,8 @@ from __future__ import annotations
 
 __all__ = ["CommandPath"]
 
+_DONE = -(10**12)  # a ramp's start step long past: the ramp has ended
+
 
 class CommandPath:
     """Sample-and-hold at ``command_period_steps``, then a per-leg delay.
@@ -15,20 +17,37 @@ class CommandPath:
     ``command`` stores the controller's newest targets; ``deliver`` (once per physics step, before
     the motors move) latches them at every command tick and writes into the motors' target list
     each leg's newest latched command whose latency has passed. Between ticks the motors hold
-    the last target they received, as a servo does.
+    the last target they received, as a servo does (``interpolation = "hold"``), or
+    (``"linear"``) the driver ramps each leg's target linearly from where it stands to the
+    command it received, over one command period: at the k-th physics step after the command
+    arrives (k = 0, 1, ...) the target is the fraction min(1, (k + 1) / period) of the way, so
+    half-way at k + 1 = period / 2 and there when the next command is due. A command that
+    arrives before the ramp ends starts the next ramp from where the target stands.
 
     Args:
         command_period_steps: physics steps between two command ticks (physics rate over the
             driver's command rate; need not be whole).
         leg_delay_steps: each leg's latency, in whole physics steps (4,).
         targets: the motors' targets at the start (8,), already delivered.
+        interpolation: ``"hold"`` or ``"linear"``.
     """
 
-    def __init__(self, command_period_steps: float, leg_delay_steps: list[int], targets: list[float]) -> None:
+    def __init__(
+        self,
+        command_period_steps: float,
+        leg_delay_steps: list[int],
+        targets: list[float],
+        interpolation: str = "hold",
+    ) -> None:
         if command_period_steps <= 0:
             raise ValueError("command_period_steps must be positive")
         if len(leg_delay_steps) != 4 or any(d < 0 for d in leg_delay_steps):
             raise ValueError("leg_delay_steps must be 4 non-negative step counts")
+        if interpolation not in ("hold", "linear"):
+            raise ValueError(f"interpolation must be 'hold' or 'linear', got {interpolation!r}")
+        if interpolation == "linear":  # the hold path stays the method itself: no cost by default
+            self.deliver = self._deliver_linear  # type: ignore[method-assign]
+            self._held, self._ramp_from, self._ramp_start = list(targets), list(targets), [_DONE] * 4
         self.period = command_period_steps
         self.delays = list(leg_delay_steps)
         self.commanded = list(targets)
@@ -42,6 +61,8 @@ class CommandPath:
         self._pending = []
         self._applied_at = [-1] * 4
         self._next_tick = 0
+        if hasattr(self, "_ramp_start"):  # a ramp in flight ends: the targets go to what was received
+            self._ramp_start = [_DONE] * 4
 
     def command(self, targets: list[float]) -> None:
         """The controller's newest targets (8,); the driver takes them at its next tick."""
@@ -64,3 +85,19 @@ class CommandPath:
         oldest = min(applied)
         while len(pending) > 1 and pending[1][0] <= oldest:
             pending.pop(0)
+
+    def _deliver_linear(self, step: int, target: list[float]) -> None:
+        """``deliver`` with the driver's ramp: the held targets as ``deliver`` gives them, and
+        ``target`` ramped towards them."""
+        held, start, origin, before = self._held, self._ramp_start, self._ramp_from, list(self._applied_at)
+        CommandPath.deliver(self, step, held)
+        for leg in range(4):
+            j = 2 * leg
+            if self._applied_at[leg] != before[leg]:  # a new command for this leg: ramp from here
+                origin[j], origin[j + 1], start[leg] = target[j], target[j + 1], step
+            share = (step - start[leg] + 1) / self.period
+            if share >= 1.0:
+                target[j], target[j + 1] = held[j], held[j + 1]
+            else:
+                target[j] = origin[j] + (held[j] - origin[j]) * share
+                target[j + 1] = origin[j + 1] + (held[j + 1] - origin[j + 1]) * share

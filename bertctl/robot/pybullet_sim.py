@@ -68,7 +68,7 @@ class PyBulletSim:
         self._theta_dot = np.zeros(8)
         self._target = np.zeros(8)
         self._integral = [0.0] * 8
-        self._path = CommandPath(self.settings.physics_hz / self.model.command_hz, [0] * 4, [0.0] * 8)
+        self._path = self._command_path([0] * 4, [0.0] * 8)
         self._offsets = np.zeros(8)
         self._push_force: list[float] = [0.0, 0.0, 0.0]
         self._push_steps_left = 0
@@ -108,7 +108,7 @@ class PyBulletSim:
         self._stiffness = (self.actuator.stiffness_nm_per_rad * np.asarray(noise.stiffness_scale, dtype=float)).tolist()
         hz = self.settings.physics_hz
         delays = [round((self.model.latency_s + lat) * hz) for lat in noise.leg_latency_s]
-        self._path = CommandPath(hz / self.model.command_hz, delays, (targets + self._offsets).tolist())
+        self._path = self._command_path(delays, (targets + self._offsets).tolist())
         self._target = targets + self._offsets  # the motors settle on their own zeros
         self._step = 0
         self._run_physics(round(self.settings.settle_s * self.settings.physics_hz), track=False)
@@ -181,6 +181,12 @@ class PyBulletSim:
             self._client = None
 
     # -- internals ----------------------------------------------------------------------
+    def _command_path(self, delays: list[int], targets: list[float]) -> CommandPath:
+        """The driver's command path on this model: its rate, each leg's delay in physics steps,
+        the targets it starts from, and how it passes a command on (held or ramped)."""
+        period = self.settings.physics_hz / self.model.command_hz
+        return CommandPath(period, delays, targets, self.model.command_interpolation)
+
     def _start_clock(self) -> Sensors:
         self._step = 0
         self._path.restart_clock()
