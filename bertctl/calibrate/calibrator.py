@@ -9,8 +9,9 @@ optuna-dashboard shows its trials; its provenance holds the target file and the 
 
 ``--trials N`` counts finished trials (complete or pruned) in the study; a study that exists is
 continued only with ``--resume``, against the same target file, base model and seed. The best
-trial's model is written with ``out`` (``models/NAME.toml``); ``export_model`` writes it from a
-finished study without running anything.
+trial's model is written with ``out`` (``models/NAME.toml``), and with ``params_out`` the gait
+parameters it identified (a target file's ``[nuisance]``) as parameter-set files in that folder;
+``export_model`` writes both from a finished study without running anything.
 """
 
 from __future__ import annotations
@@ -25,7 +26,15 @@ from typing import TYPE_CHECKING, Any
 
 from bertctl import defaults
 from bertctl.calibrate.calibrate_workers import CALIBRATION_SAMPLERS, CalibrationSpec, finished_count, run_trials
-from bertctl.calibrate.fit_trial import FAILURE_ATTR, FEATURE_PREFIX, MODEL_ATTR, base_result, base_values
+from bertctl.calibrate.fit_trial import (
+    FAILURE_ATTR,
+    FEATURE_PREFIX,
+    GAITS_ATTR,
+    MODEL_ATTR,
+    base_result,
+    base_values,
+    gait_parameters,
+)
 from bertctl.calibrate.summary import (
     CALIBRATION_ATTR,
     CalibrationSummary,
@@ -33,6 +42,7 @@ from bertctl.calibrate.summary import (
     calibration_config,
     summarize,
     write_calibrated_model,
+    write_identified_param_sets,
 )
 from bertctl.core.calibration_targets import CalibrationTargets, load_targets
 from bertctl.core.interrupt import deferred_interrupts
@@ -62,6 +72,7 @@ class CalibrateRequest:
     ``sampler``: ``tpe`` (multivariate TPE, to fit) or ``random`` (uniform over the search ranges:
     a survey of what the model family can do, every model an unbiased draw). It holds for this
     invocation's trials, is recorded with it, and may differ between invocations of one study.
+    ``params_out``: a folder for the identified gait parameters' parameter-set files.
     """
 
     targets: str
@@ -74,6 +85,7 @@ class CalibrateRequest:
     out: str | None = None
     command_line: str = ""
     sampler: str = defaults.CALIBRATE_SAMPLER
+    params_out: str | None = None
 
     def __post_init__(self) -> None:
         if self.sampler not in CALIBRATION_SAMPLERS:
@@ -89,6 +101,8 @@ class CalibrateRequest:
             raise ConfigError(f"--study {self.study_name[:40]!r}: use letters, digits, '.', '_' and '-' (at most 100)")
         if self.out is not None:
             check_model_path(self.out)
+        if self.params_out is not None and not Path(self.params_out).is_dir():
+            raise ConfigError(f"--params-out {self.params_out}: no such folder")
 
     @property
     def study_name(self) -> str:
@@ -132,6 +146,8 @@ def calibrate(
         InterruptError: Ctrl-C or SIGTERM; finished trials are stored, ``summary`` is attached.
     """
     targets = load_targets(request.targets)
+    if request.params_out is not None and not targets.nuisance:
+        raise ConfigError(f"--params-out: {targets.source} has no [nuisance] table, so no gait parameters to write")
     base = load_model(targets.model)
     url = resolve_storage_url(request.storage, must_exist=request.resume)
     start = time.perf_counter()
@@ -155,9 +171,13 @@ def calibrate(
                 run_trials(spec, request.n_jobs, _reporter(request.trials, base_error, on_progress))
         except KeyboardInterrupt:
             interrupted = True
-        model_path = None
+        model_path, param_paths = None, []
         if request.out is not None and not interrupted:
             model_path = str(write_calibrated_model(study, Path(request.out)))
+        if request.params_out is not None and not interrupted:
+            param_paths = [
+                str(p) for p in write_identified_param_sets(study, display_url(url), Path(request.params_out))
+            ]
         summary = summarize(
             study,
             display_url(url),
@@ -167,6 +187,7 @@ def calibrate(
             interrupted=interrupted,
             wall_s=time.perf_counter() - start,
             model_path=model_path,
+            param_paths=param_paths,
         )
     if interrupted:
         error = InterruptError(f"interrupted; {summary.finished} finished trials are stored in {summary.storage}")
@@ -176,22 +197,32 @@ def calibrate(
 
 
 def export_model(request: CalibrateRequest) -> CalibrationSummary:
-    """Write the best trial's model of a stored calibration study to ``request.out``; runs nothing.
+    """Write the best trial's model of a stored calibration study to ``request.out`` and its
+    identified gait parameters into ``request.params_out``; runs nothing.
 
     Raises:
-        ConfigError: no ``out``.
+        ConfigError: neither ``out`` nor ``params_out``; ``params_out`` for a study without
+            nuisance parameters.
         StorageError, StudyError: no such storage or study, not a calibration study, no finished trial.
     """
-    if request.out is None:
-        raise ConfigError("--export-only writes a model: give --out models/NAME.toml")
+    if request.out is None and request.params_out is None:
+        raise ConfigError(
+            "--export-only writes a model or gait parameters: give --out models/NAME.toml or --params-out"
+        )
     from bertctl.study.optuna_study import load_existing_study
 
     url = resolve_storage_url(request.storage, must_exist=True)
     with opened_storage(url, heartbeat=False, create=False) as storage:
         study = load_existing_study(storage, request.study_name)
         calibration_config(study)
-        path = write_calibrated_model(study, Path(request.out))
-        return summarize(study, display_url(url), finished_count(study), finished_count(study), model_path=str(path))
+        shown = display_url(url)
+        param_paths = []
+        if request.params_out is not None:  # first: it refuses a study without nuisance parameters
+            param_paths = [str(p) for p in write_identified_param_sets(study, shown, Path(request.params_out))]
+        path = write_calibrated_model(study, Path(request.out)) if request.out is not None else None
+        done = finished_count(study)
+        model_path = str(path) if path is not None else None
+        return summarize(study, shown, done, done, model_path=model_path, param_paths=param_paths)
 
 
 def _prepare_study(
@@ -295,7 +326,12 @@ def _add_base_trial(study: optuna.Study, targets: CalibrationTargets, base: Robo
         log.info("the base model lies outside the search ranges: it is not a trial")
         return
     distributions = {p.name: optuna.distributions.FloatDistribution(p.low, p.high, log=p.log) for p in targets.searched}
+    distributions.update(
+        {p.search_name: optuna.distributions.FloatDistribution(p.low, p.high) for p in targets.nuisance}
+    )
     attrs: dict[str, Any] = {BASELINE_ATTR: True, MODEL_ATTR: targets.model_values(values)}
+    if targets.nuisance:
+        attrs[GAITS_ATTR] = gait_parameters(targets, {})
     if "failure" in result:
         state, value, attrs[FAILURE_ATTR] = TrialState.PRUNED, None, result["failure"]
     else:

@@ -6,6 +6,10 @@ The score is sum(weight * ((simulated - value) / scale)^2). Every trial runs the
 compared on the same noise draws. A trial shares one simulated run among all the targets of
 the same gait, parameters and seed.
 
+A target file's nuisance parameters (``[nuisance.GAIT.SET]``: gait parameters the paper does
+not give) are drawn with the model's, one value per trial for every seed of that set's runs;
+the parameters each such set ran with are stored on the trial (``GAITS_ATTR``).
+
 A model the simulation refuses (``ConfigError``: e.g. a physics step too coarse for its
 damping) or that diverges (``SimulationError``) is a pruned trial, its reason in the trial's
 ``failure`` attribute: TPE ranks pruned trials below every finished one and steers away.
@@ -37,13 +41,16 @@ if TYPE_CHECKING:
 __all__ = [
     "FAILURE_ATTR",
     "FEATURE_PREFIX",
+    "GAITS_ATTR",
     "MODEL_ATTR",
     "CalibrationObjective",
     "Simulated",
     "base_result",
     "base_values",
     "calibration_error",
+    "gait_parameters",
     "run_seeds",
+    "sample_nuisance",
     "sample_parameters",
     "simulate_features",
     "simulate_model",
@@ -52,6 +59,7 @@ __all__ = [
 FEATURE_PREFIX = "feature:"  # user attribute "feature:<target label>": the simulated value
 MODEL_ATTR = "model_parameters"  # every model parameter the trial set (fixed ones included)
 FAILURE_ATTR = "failure"  # why a trial was pruned
+GAITS_ATTR = "gait_parameters"  # "GAIT/SET" -> the five parameters it ran with (nuisance drawn)
 
 
 class TrialLike(Protocol):
@@ -75,10 +83,34 @@ def sample_parameters(trial: TrialLike, targets: CalibrationTargets) -> dict[str
     return {p.name: trial.suggest_float(p.name, p.low, p.high, log=p.log) for p in targets.searched}
 
 
+def sample_nuisance(trial: TrialLike, targets: CalibrationTargets) -> dict[str, float]:
+    """One draw of the nuisance parameters (``GAIT/SET:NAME`` -> value), after the model's."""
+    return {p.search_name: trial.suggest_float(p.search_name, p.low, p.high) for p in targets.nuisance}
+
+
+def gait_parameters(targets: CalibrationTargets, nuisance: dict[str, float]) -> dict[str, dict[str, float]]:
+    """``GAIT/SET`` -> the five parameters each set with nuisance parameters runs with."""
+    return {
+        f"{gait}/{name}": targets.run_params(_run_of(targets, gait, name), nuisance).as_dict()
+        for gait, name in targets.nuisance_sets()
+    }
+
+
+def _run_of(targets: CalibrationTargets, gait: str, name: str) -> Run:
+    return next(r for r in targets.runs() if (r.gait, r.params_name) == (gait, name))
+
+
 def base_values(targets: CalibrationTargets, base: RobotModel) -> dict[str, float] | None:
-    """The base model's values of the searched parameters (the calibration's first trial), or None
-    where one lies outside its range or a shared name's parameters differ in the base model."""
+    """The base model's values of the searched parameters (the calibration's first trial), with
+    the named sets' own values of the nuisance parameters; None where one lies outside its range
+    or a shared name's parameters differ in the base model."""
     values = {}
+    sets = targets.nuisance_sets()
+    for p in targets.nuisance:
+        value = getattr(sets[(p.gait, p.params)], p.name)
+        if not p.low <= value <= p.high:
+            return None
+        values[p.search_name] = value
     for entry in targets.searched:
         found = {getattr(base, name) for name in entry.model_names}
         value = found.pop()
@@ -100,10 +132,11 @@ def simulate_features(
     backend: Backend,
     study_seed: int,
     gaits: Callable[[str], GaitConfig] = load_gait,
+    nuisance: dict[str, float] | None = None,
 ) -> Simulated:
     """Run every distinct trial setup of ``targets`` on ``backend`` (a model's simulation) and
     compute each target's feature, averaged over the setup's seeds (NaN where a trial leaves it
-    undefined).
+    undefined). ``nuisance``: the drawn nuisance parameters (none: each set's own values).
 
     Raises:
         SimulationError: the simulation diverged.
@@ -117,10 +150,11 @@ def simulate_features(
         record = any(FEATURES[t.feature].needs_trajectory for t in mine)
         noise = None if run.noise else NoiseSettings.off()
         results = []
+        params = targets.run_params(run, nuisance or {})
         for seed in run_seeds(run, targets, study_seed):
             result = run_trial(
                 gaits(run.gait),
-                run.params,
+                params,
                 backend,
                 seed=seed,
                 noise=noise,
@@ -172,6 +206,9 @@ class CalibrationObjective:
         import optuna
 
         sampled = sample_parameters(trial, self.targets)
+        nuisance = sample_nuisance(trial, self.targets)
+        if nuisance:
+            trial.set_user_attr(GAITS_ATTR, gait_parameters(self.targets, nuisance))
         # ``worker`` marks a trial whose parameters are all chosen (bertctl.study.optuna_study)
         trial.set_user_attr(WORKER_ATTR, worker_id())
         values = self.targets.model_values(sampled)
@@ -182,7 +219,7 @@ class CalibrationObjective:
         except ConfigError as exc:  # e.g. contact damping at a contact stiffness of 0
             outcome = str(exc)
         else:
-            outcome = simulate_model(self.targets, model, self.study_seed, self.gait)
+            outcome = simulate_model(self.targets, model, self.study_seed, self.gait, nuisance)
         if isinstance(outcome, str):
             trial.set_user_attr(FAILURE_ATTR, outcome)
             raise optuna.TrialPruned(outcome)
@@ -198,6 +235,7 @@ def simulate_model(
     model: RobotModel,
     study_seed: int,
     gaits: Callable[[str], GaitConfig] = load_gait,
+    nuisance: dict[str, float] | None = None,
 ) -> Simulated | str:
     """``simulate_features`` on a PyBullet simulation of ``model``, or why the model cannot be
     scored: the simulation refuses it (``ConfigError``), it diverges (``SimulationError``), or a
@@ -215,7 +253,7 @@ def simulate_model(
     except ConfigError as exc:  # a model the physics step cannot hold
         return str(exc)
     try:
-        simulated = simulate_features(targets, backend, study_seed, gaits)
+        simulated = simulate_features(targets, backend, study_seed, gaits, nuisance)
     except SimulationError as exc:
         return str(exc)
     finally:

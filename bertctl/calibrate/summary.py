@@ -14,14 +14,16 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from bertctl.calibrate.fit_trial import FAILURE_ATTR, FEATURE_PREFIX, MODEL_ATTR
+from bertctl.calibrate.fit_trial import FAILURE_ATTR, FEATURE_PREFIX, GAITS_ATTR, MODEL_ATTR
 from bertctl.core.model import RobotModel, model_from_dict, write_model
-from bertctl.errors import StudyError
+from bertctl.errors import ConfigError, StudyError
 from bertctl.study.metadata import study_config
 
 if TYPE_CHECKING:
     import optuna
     from optuna.trial import FrozenTrial
+
+    from bertctl.core.param_set import ParamSet
 
 __all__ = [
     "CALIBRATION_ATTR",
@@ -29,8 +31,10 @@ __all__ = [
     "best_trial",
     "calibrated_model",
     "calibration_config",
+    "identified_param_sets",
     "summarize",
     "write_calibrated_model",
+    "write_identified_param_sets",
 ]
 
 # The one study attribute of a calibration study: the target file's name (optuna-dashboard
@@ -46,7 +50,10 @@ class CalibrationSummary:
     ``base``: the base model's simulated value, with the file's fixed parameters; ``best``: the
     best trial's; ``error``: the best trial's (best - value) / scale). ``parameters``: one row per
     ``[search]`` entry (``name``, ``low``, ``high``, ``log``, ``fixed``, ``base``, ``best``).
-    ``failures``: why each pruned trial was (``trial``, ``reason``).
+    ``nuisance``: one row per nuisance parameter (``name``: ``GAIT/SET:NAME``, ``gait``,
+    ``params``, ``parameter``, ``low``, ``high``, ``source``, ``base``: the set's own value,
+    ``best``: the value the best trial identified). ``failures``: why each pruned trial was
+    (``trial``, ``reason``). ``param_paths``: the parameter-set files of the identified values.
     """
 
     study: str
@@ -66,7 +73,9 @@ class CalibrationSummary:
     targets: list[dict[str, Any]] = field(default_factory=list)
     parameters: list[dict[str, Any]] = field(default_factory=list)
     failures: list[dict[str, Any]] = field(default_factory=list)
+    nuisance: list[dict[str, Any]] = field(default_factory=list)
     model_path: str | None = None
+    param_paths: list[str] = field(default_factory=list)
     reaped_trials: list[int] = field(default_factory=list)
     interrupted: bool = False
     wall_s: float = 0.0
@@ -133,6 +142,7 @@ def summarize(study: optuna.Study, storage: str, target: int, before: int = 0, *
         targets=[_target_row(row, base, best) for row in config["targets"]["targets"]],
         parameters=[_parameter_row(row, config["base_model"], best) for row in config["targets"]["search"]],
         failures=failures,
+        nuisance=[_nuisance_row(row, best) for row in config["targets"].get("nuisance", [])],
         **extra,
     )
 
@@ -174,6 +184,16 @@ def _parameter_row(entry: dict[str, Any], base_model: dict[str, Any], best: Any 
     }
 
 
+def _nuisance_row(entry: dict[str, Any], best: FrozenTrial | None) -> dict[str, Any]:
+    found = best.params.get(entry["search_name"]) if best is not None else None
+    return {
+        "name": entry["search_name"],
+        **{key: entry[key] for key in ("gait", "params", "low", "high", "source", "base")},
+        "parameter": entry["name"],
+        "best": found,
+    }
+
+
 def _model_names(name: str) -> tuple[str, ...]:
     from bertctl.core.calibration_search import SHARED_PARAMETERS
 
@@ -208,6 +228,9 @@ def calibrated_model(study: optuna.Study, name: str) -> tuple[RobotModel, dict[s
         f"Calibrated against {file_name} (study {study.study_name}, trial {best.number}, "
         f"error {_short(best.value)}) from model {base.name}."
     )
+    identified = [f"{row['search_name']} = {best.params[row['search_name']]:.6g}" for row in _nuisance(config)]
+    if identified:  # the gait values the model was fitted with belong beside it
+        description += f" Gait parameters identified with it: {', '.join(identified)}."
     return base.with_parameters(values, name=name, description=description, source=""), comments
 
 
@@ -224,3 +247,63 @@ def write_calibrated_model(study: optuna.Study, path: Path) -> Path:
 
 def _short(value: float) -> str:
     return f"{value:.4g}" if math.isfinite(value) else str(value)
+
+
+def _nuisance(config: dict[str, Any]) -> list[dict[str, Any]]:
+    return list(config["targets"].get("nuisance", []))
+
+
+def identified_param_sets(study: optuna.Study, storage: str) -> list[ParamSet]:
+    """The parameter sets of the best trial: each set with nuisance parameters, as it ran, named
+    ``<gait>-<set>-<study>-trial<N>``, its provenance naming the study, the trial and each
+    identified value's range and source (the other values are the set's own).
+
+    Raises:
+        StudyError: not a calibration study, or no finished trial yet.
+        ConfigError: the study's target file has no nuisance parameters.
+    """
+    import datetime as dt
+
+    from bertctl import __version__
+    from bertctl.core.cpg import CpgParams
+    from bertctl.core.param_set import ParamSet
+
+    config = calibration_config(study)
+    rows = _nuisance(config)
+    if not rows:
+        raise ConfigError(
+            f"study {study.study_name!r} identified no gait parameters (its target file has no [nuisance])"
+        )
+    best = best_trial(study)
+    if best is None:
+        raise StudyError(f"study {study.study_name!r} has no finished trial to identify gait parameters from")
+    sets = []
+    for key, params in best.user_attrs[GAITS_ATTR].items():
+        gait, set_name = key.split("/", 1)
+        mine = [row for row in rows if (row["gait"], row["params"]) == (gait, set_name)]
+        provenance = {
+            "source": f"identified by calibration study {study.study_name} ({storage}), trial {best.number}",
+            "study": study.study_name,
+            "storage": storage,
+            "trial": best.number,
+            "value": best.value,
+            "metric": "calibration_error",
+            "base_set": set_name,
+            "identified": {r["name"]: f"searched in [{r['low']:g}, {r['high']:g}]: {r['source']}" for r in mine},
+            "bertctl_version": __version__,
+            "created_at": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        }
+        name = f"{gait}-{set_name}-{study.study_name}-trial{best.number}"
+        sets.append(ParamSet(gait, name, CpgParams.from_mapping(params), provenance))
+    return sets
+
+
+def write_identified_param_sets(study: optuna.Study, storage: str, folder: Path) -> list[Path]:
+    """Write ``identified_param_sets`` into ``folder``, one ``NAME.toml`` each; returns the paths.
+
+    Raises:
+        StudyError, ConfigError: as ``identified_param_sets``; a file that cannot be written.
+    """
+    from bertctl.core.param_set import write_param_set
+
+    return [write_param_set(s, Path(folder) / f"{s.name}.toml") for s in identified_param_sets(study, storage)]

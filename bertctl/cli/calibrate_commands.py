@@ -48,6 +48,13 @@ CalibrationSamplerOpt = Annotated[
         help="Optuna's sampler: tpe (multivariate, to fit) or random (uniform over the ranges: a survey of the family)."
     ),
 ]
+ParamsOutOpt = Annotated[
+    Path | None,
+    typer.Option(
+        help="Write the gait parameters the best trial identified (the target file's [nuisance]) into this "
+        "folder, one parameter-set file per gait (for simulate --params)."
+    ),
+]
 ExportOnlyFlag = Annotated[
     bool, typer.Option("--export-only", help="Run nothing: write --out from the stored study's best trial.")
 ]
@@ -64,6 +71,7 @@ def calibrate(
     out: OutOpt = None,
     export_only: ExportOnlyFlag = False,
     sampler: CalibrationSamplerOpt = defaults.CALIBRATE_SAMPLER,
+    params_out: ParamsOutOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Fit the simulated robot's physical parameters to a target file's features, every trial kept in a study.
@@ -71,7 +79,8 @@ def calibrate(
     Each trial builds the target file's base model with sampled parameters, runs every target's
     gait on it and scores the weighted squared errors. The study sits beside the optimization
     studies (optuna-dashboard shows it); --resume continues it, --out writes the best trial's
-    model, --export-only writes it from a finished study.
+    model, --params-out the gait parameters it identified (a [nuisance] table), --export-only
+    writes them from a finished study.
 
     Example: bertctl calibrate studies/calibration/paper.toml --trials 200 --n-jobs 2 --out models/paper.toml
     """
@@ -89,6 +98,7 @@ def calibrate(
         out=str(out) if out is not None else None,
         command_line=command_line(),
         sampler=sampler,
+        params_out=str(params_out) if params_out is not None else None,
     )
     if export_only:
         _show(export_model(request).as_dict(), as_json)
@@ -139,6 +149,7 @@ def calibration_tables(summary: dict[str, Any]) -> list[Table]:
         ("base model's error", fmt(summary["base_value"])),
         ("best trial", f"#{best}: error {fmt(summary['best_value'])}" if best is not None else "—"),
         ("model written", short_path(summary["model_path"])),
+        *(("gait parameters written", short_path(path)) for path in summary.get("param_paths", [])),
         ("wall time (s)", fmt(summary["wall_s"])),
     ]
     if summary["failures"]:
@@ -161,4 +172,23 @@ def calibration_tables(summary: dict[str, Any]) -> list[Table]:
     for row in summary["parameters"]:
         span = f"fixed {fmt(row['fixed'])}" if row["fixed"] is not None else f"[{fmt(row['low'])}, {fmt(row['high'])}]"
         parameters.add_row(row["name"], span + (" log" if row["log"] else ""), fmt(row["base"]), fmt(row["best"]))
-    return [facts, targets, parameters]
+    tables = [facts, targets, parameters]
+    if summary.get("nuisance"):
+        tables.append(_nuisance_table(summary["nuisance"]))
+    return tables
+
+
+def _nuisance_table(rows: list[dict[str, Any]]) -> Table:
+    """The gait parameters searched with the model: each range, its source and the fit."""
+    table = new_table("Gait parameters searched with the model (nuisance)")
+    add_column(table, "gait / set")
+    add_column(table, "parameter")
+    for header in ("range", "set's own", "best trial"):
+        add_column(table, header, "right")
+    add_column(table, "range's source")
+    for row in rows:
+        span = f"[{fmt(row['low'])}, {fmt(row['high'])}]"
+        where = escape(f"{row['gait']}/{row['params']}")
+        cells = (span, fmt(row["base"]), fmt(row["best"]), escape(row["source"]))
+        table.add_row(where, escape(row["parameter"]), *cells)
+    return table

@@ -10,25 +10,39 @@ parameter's validity range (``log``: sampled on a log scale) or a ``fixed`` valu
     friction = { low = 0.4, high = 1.2 }
     command_hz = { fixed = 60.0 }
 
+A ``[nuisance.GAIT.SET]`` table names gait parameters the paper does not give for a parameter
+set the targets run (``parse_nuisance``): each is searched with the model, within a range
+that names its source, and the trial runs the set with the values it drew.
+
 Pure.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 from bertctl.core.model import MODEL_PARAMETERS, RobotModel
-from bertctl.core.toml_fields import check_known_keys, number_field, table_field
+from bertctl.core.search_space import SearchSpace
+from bertctl.core.toml_fields import check_known_keys, number_field, string_field, table_field
 from bertctl.errors import ConfigError, UnknownNameError
 
-__all__ = ["SHARED_PARAMETERS", "SearchParameter", "check_corners", "parse_search"]
+__all__ = [
+    "SHARED_PARAMETERS",
+    "NuisanceParameter",
+    "SearchParameter",
+    "check_corners",
+    "parse_nuisance",
+    "parse_search",
+]
 
 # Search names that set several model parameters to one value.
 SHARED_PARAMETERS: dict[str, tuple[str, ...]] = {
     "friction": ("friction_fr", "friction_fl", "friction_hr", "friction_hl"),
 }
 _RANGE_KEYS = {"low", "high", "log"}
+_NUISANCE_KEYS = {"low", "high", "source"}
 
 
 @dataclass(frozen=True)
@@ -124,3 +138,73 @@ def check_corners(base: RobotModel, search: tuple[SearchParameter, ...]) -> None
             base.with_parameters(values)
         except ConfigError as exc:
             raise ConfigError(f"[search] at every range's {end} end the model {base.name} is invalid: {exc}") from None
+
+
+@dataclass(frozen=True)
+class NuisanceParameter:
+    """One entry of a ``[nuisance.GAIT.SET]`` table: a gait parameter the paper does not give,
+    searched with the model within ``[low, high]`` (``source``: where the range comes from)
+    and used for every seed of the targets that run ``gait`` with the parameter set ``params``."""
+
+    gait: str
+    params: str
+    name: str
+    low: float
+    high: float
+    source: str
+
+    @property
+    def search_name(self) -> str:
+        """Its name among the trial's parameters: ``GAIT/SET:NAME``."""
+        return f"{self.gait}/{self.params}:{self.name}"
+
+
+def parse_nuisance(
+    table: dict[str, Any], used: set[tuple[str, str]], spaces: Callable[[str], SearchSpace]
+) -> tuple[NuisanceParameter, ...]:
+    """The ``[nuisance]`` tables, in file order::
+
+        [nuisance.trot.hand-tuned]
+        ground_clearance_m = { low = 0.01, high = 0.048, source = "the slides' foot ellipse" }
+
+    Args:
+        table: the file's ``nuisance`` table.
+        used: the (gait, parameter set) pairs the file's targets run.
+        spaces: a gait's ``[search_space]`` (the bounds a range must stay inside).
+
+    Raises:
+        ConfigError: a table for a pair no target runs, an entry without low, high or source,
+            ``low >= high``, a range outside the gait's search space.
+        UnknownNameError: a name that is not one of the five gait parameters.
+    """
+    entries = []
+    for gait, sets in table_field(table, "[nuisance]").items():
+        for params, spec in table_field(sets, f"[nuisance.{gait}]").items():
+            where = f"[nuisance.{gait}.{params}]"
+            if (gait, params) not in used:
+                raise ConfigError(f"{where}: no target runs gait {gait} with parameter set {params}")
+            space = spaces(gait)
+            for name, entry in table_field(spec, where).items():
+                entries.append(_nuisance_entry(gait, params, name, table_field(entry, f"{where} {name}"), space))
+    return tuple(entries)
+
+
+def _nuisance_entry(gait: str, params: str, name: str, spec: dict[str, Any], space: SearchSpace) -> NuisanceParameter:
+    where = f"[nuisance.{gait}.{params}] {name}"
+    if name not in space.ranges:
+        raise UnknownNameError(f"{where}: unknown gait parameter {name!r}; known: {', '.join(space.ranges)}")
+    check_known_keys(spec, _NUISANCE_KEYS, where)
+    if "low" not in spec or "high" not in spec:
+        raise ConfigError(f"{where} needs a range: low and high")
+    low, high = number_field(spec["low"], f"{where} low"), number_field(spec["high"], f"{where} high")
+    if not low < high:
+        raise ConfigError(f"{where} needs low < high, got [{low:g}, {high:g}]")
+    bounds = space.ranges[name]
+    if low < bounds.low or high > bounds.high:
+        raise ConfigError(
+            f"{where} range [{low:g}, {high:g}] leaves the {gait} search space [{bounds.low:g}, {bounds.high:g}]"
+        )
+    source = string_field(spec.get("source", ""), f"{where} source").strip()
+    if not source:
+        raise ConfigError(f'{where} needs a source = "..." (where its range comes from)')
+    return NuisanceParameter(gait, params, name, low, high, source)

@@ -32,10 +32,13 @@ parameters keep its values), the model parameters to search and the features to 
     params = "paper-optimized"
     feature = "fr_hip_joint_peak_radps"
 
+    [nuisance.trot.hand-tuned]   # gait parameters the paper does not give, searched with the model
+    ground_clearance_m = { low = 0.01, high = 0.048, source = "the slides' foot ellipse" }
+
 A calibration minimises sum(weight * ((simulated - value) / scale)^2) over the targets.
 Everything is checked at load, before anything runs or is stored: an unknown key, feature, model
 parameter, gait or parameter set, a range outside a parameter's validity range (the ``[search]``
-table is read by ``bertctl.core.calibration_search``), a missing recording, a value, weight or
+and ``[nuisance]`` tables are read by ``bertctl.core.calibration_search``), a missing recording, a value, weight or
 scale that is not a positive finite number. Pure.
 """
 
@@ -46,7 +49,13 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from bertctl.core.calibration_search import SearchParameter, check_corners, parse_search
+from bertctl.core.calibration_search import (
+    NuisanceParameter,
+    SearchParameter,
+    check_corners,
+    parse_nuisance,
+    parse_search,
+)
 from bertctl.core.config import load_gait
 from bertctl.core.cpg import CpgParams
 from bertctl.core.features import compute_feature, feature, load_recording
@@ -63,7 +72,7 @@ from bertctl.errors import ConfigError
 
 __all__ = ["CalibrationTargets", "Run", "Target", "load_targets", "parse_targets"]
 
-_TOP_KEYS = {"calibration", "search", "target"}
+_TOP_KEYS = {"calibration", "search", "target", "nuisance"}
 _HEADER_KEYS = {"description", "model", "seeds", "noise", "duration_s"}
 _VALUE_KEYS = {"label", "gait", "params", "feature", "value", "weight", "scale"}
 _RECORDING_KEYS = {"label", "trajectory", "feature", "weight", "scale", "gait", "params"}
@@ -73,13 +82,15 @@ DEFAULT_RELATIVE_SCALE = 0.1
 @dataclass(frozen=True)
 class Run:
     """One simulated trial setup that targets share: a gait, its parameters, a seed (None: each
-    of the calibration's seeds), the noise on or off, the trial length."""
+    of the calibration's seeds), the noise on or off, the trial length, and the name of the
+    gait's parameter set it runs (None: a .npz recording's own parameters)."""
 
     gait: str
     params: CpgParams
     seed: int | None
     noise: bool
     duration_s: float
+    params_name: str | None = None
 
 
 @dataclass(frozen=True)
@@ -114,6 +125,7 @@ class CalibrationTargets:
     duration_s: float
     search: tuple[SearchParameter, ...]
     targets: tuple[Target, ...]
+    nuisance: tuple[NuisanceParameter, ...] = ()
 
     @property
     def searched(self) -> tuple[SearchParameter, ...]:
@@ -130,6 +142,29 @@ class CalibrationTargets:
                 values.update(dict.fromkeys(entry.model_names, float(value)))
         return values
 
+    def run_params(self, run: Run, nuisance: dict[str, float]) -> CpgParams:
+        """The parameters ``run`` is simulated with: its set's, with the values ``nuisance``
+        (``NuisanceParameter.search_name`` -> value) gives its nuisance parameters."""
+        drawn = {
+            p.name: nuisance[p.search_name]
+            for p in self.nuisance
+            if (p.gait, p.params) == (run.gait, run.params_name) and p.search_name in nuisance
+        }
+        return CpgParams.from_mapping({**run.params.as_dict(), **drawn}) if drawn else run.params
+
+    def nuisance_sets(self) -> dict[tuple[str, str], CpgParams]:
+        """The (gait, parameter set) pairs with nuisance parameters, and each set's own values."""
+        sets = {(r.gait, r.params_name): r.params for r in self.runs() if r.params_name is not None}
+        return {(p.gait, p.params): sets[(p.gait, p.params)] for p in self.nuisance}
+
+    def _nuisance_rows(self) -> list[dict[str, Any]]:
+        """The nuisance parameters as data, each with its search name and its set's own value."""
+        sets = self.nuisance_sets()
+        return [
+            {**asdict(p), "search_name": p.search_name, "base": getattr(sets[(p.gait, p.params)], p.name)}
+            for p in self.nuisance
+        ]
+
     def runs(self) -> list[Run]:
         """The distinct simulated trial setups, in the order targets first name them."""
         return list(dict.fromkeys(t.run for t in self.targets))
@@ -144,6 +179,7 @@ class CalibrationTargets:
             "noise": self.noise,
             "duration_s": self.duration_s,
             "search": [asdict(p) for p in self.search],
+            **({"nuisance": self._nuisance_rows()} if self.nuisance else {}),
             "targets": [
                 {**asdict(t), "run": {**asdict(t.run), "params": t.run.params.as_dict()}} for t in self.targets
             ],
@@ -200,6 +236,8 @@ def _parse(data: dict[str, Any], source: Path, text: str) -> CalibrationTargets:
     duplicate = next((name for name in labels if labels.count(name) > 1), None)
     if duplicate is not None:
         raise ConfigError(f'two targets share the label {duplicate!r}; give one a label = "..."')
+    used = {(t.run.gait, t.run.params_name) for t in targets if t.run.params_name is not None}
+    nuisance = parse_nuisance(data.get("nuisance", {}), used, lambda gait: load_gait(gait).search_space)
     return CalibrationTargets(
         name=source.stem,
         source=source,
@@ -211,6 +249,7 @@ def _parse(data: dict[str, Any], source: Path, text: str) -> CalibrationTargets:
         duration_s=duration_s,
         search=search,
         targets=targets,
+        nuisance=nuisance,
     )
 
 
@@ -269,7 +308,7 @@ def _named_run(entry: dict[str, Any], where: str, default_run: tuple[int, bool, 
     gait = load_gait(string_field(entry["gait"], f"{where} gait"))
     source = string_field(entry.get("params", "hand-tuned"), f"{where} params")
     _, noise, duration_s = default_run
-    return Run(gait.name, gait.named_params(source), None, noise, duration_s)
+    return Run(gait.name, gait.named_params(source), None, noise, duration_s, source)
 
 
 def _model_spec(spec: str, folder: Path) -> str:

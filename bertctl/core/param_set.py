@@ -62,6 +62,9 @@ _TOP_KEYS = {"param_set", "params", "provenance"}
 _HEADER_KEYS = {"gait", "name"}
 # What [provenance] may hold (all optional): the export's facts, never read back as settings.
 _PROVENANCE_KEYS = {
+    "source",  # a calibration's identified gait values: "identified by calibration study ..."
+    "base_set",  # ... the named set the values not identified come from
+    "identified",  # ... each identified parameter's range and its source
     "study",
     "storage",
     "trial",
