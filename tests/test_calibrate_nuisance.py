@@ -121,7 +121,7 @@ def test_identified_values_are_written_as_a_parameter_set_with_their_source(
     assert written.provenance["base_set"] == "hand-tuned"
     assert written.provenance["identified"] == {
         "ground_clearance_m": "searched in [0.015, 0.03]: the slides' foot ellipse",
-        "omega_stance_radps": "searched in [12, 20]: the footfall figure",
+        "omega_stance_radps": "searched in [12.0, 20.0]: the footfall figure",
     }
     assert written.params.ground_clearance_m == best.params[CLEARANCE]
     assert written.params.omega_stance_radps == best.params[STANCE]

@@ -289,7 +289,7 @@ def identified_param_sets(study: optuna.Study, storage: str) -> list[ParamSet]:
             "value": best.value,
             "metric": "calibration_error",
             "base_set": set_name,
-            "identified": {r["name"]: f"searched in [{r['low']:g}, {r['high']:g}]: {r['source']}" for r in mine},
+            "identified": {r["name"]: f"searched in [{r['low']!r}, {r['high']!r}]: {r['source']}" for r in mine},
             "bertctl_version": __version__,
             "created_at": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
         }
