@@ -237,8 +237,12 @@ def _prepare_study(
     """
     import optuna
 
+    from bertctl.study.optuna_access import study_names
+    from bertctl.study.optuna_study import load_existing_study
+
     name = request.study_name
-    study = optuna.load_study(study_name=name, storage=storage) if name in optuna.get_all_study_names(storage) else None
+    # names from the studies table alone, and a study with a row Optuna cannot decode refused in one line
+    study = load_existing_study(storage, name) if name in study_names(storage) else None
     # a study a crash left between creating it and storing its configuration is made anew
     exists = study is not None and not _half_made(study)
     if exists and not request.resume:
