@@ -86,7 +86,7 @@ def test_layouts_follow_the_paper_and_empty_columns_say_why(db: Path, tmp_path: 
         "CPG+RL hand-tuned",
         "CPG+RL optimized",
     ]
-    assert by_study["trot"].rows == ["Speed (m/s)", "Mean R"]
+    assert by_study["trot"].rows == ["Speed (m/s)", "Mean R", "Steady R"]
     assert by_study["pronk"].rows == [
         "Mean reward",
         "Drift cost",
@@ -94,6 +94,7 @@ def test_layouts_follow_the_paper_and_empty_columns_say_why(db: Path, tmp_path: 
         "Max height (cm)",
         "Failures",
         "Mean R",
+        "Steady R",
     ]
     assert set(by_study["trot"].missing) == {"RL", "CPG+RL hand-tuned", "CPG+RL optimized"}
     assert all("no RL run" in why for why in by_study["trot"].missing.values())
@@ -152,7 +153,7 @@ def test_every_format_is_written(db: Path, tmp_path: Path) -> None:
     assert "| Swing duration (s)" in markdown and "(most reliable)" in markdown
     assert "paper optimized" in markdown and "optimized / hand-tuned mean speed:" in markdown
     records = list(csv.DictReader(io.StringIO((out / "tables.csv").read_text())))
-    assert len(records) == 2 * 5 + 6 * 4  # Table I cells + Table II cells
+    assert len(records) == 3 * 5 + 7 * 4  # Table I cells + Table II cells
     assert all(r["count"] != "" for r in records)
     html = (out / "report.html").read_text()
     sources = re.findall(r'src="([^"]+)"', html)

@@ -49,6 +49,7 @@ def metrics_table(results: list[dict[str, Any]]) -> Table:
         ("duration (s)", "duration_s"),
         ("speed (m/s)", "speed_mps"),
         ("mean ratio R", "mean_ratio"),
+        ("steady ratio R (after cycle 1)", "steady_mean_ratio"),
         ("max motor velocity (rad/s)", "max_motor_velocity_radps"),
         ("max joint velocity (rad/s)", "max_joint_velocity_radps"),
         ("max height gain (m)", "max_height_gain_m"),
@@ -56,8 +57,8 @@ def metrics_table(results: list[dict[str, Any]]) -> Table:
         ("objective", "objective"),
         ("wall time (s)", "wall_s"),
     ]
-    for name, key in rows:
-        table.add_row(name, *(fmt(r[key]) for r in results))
+    for name, key in rows:  # a stored result from before the steady R lacks it: "—"
+        table.add_row(name, *(fmt(r.get(key)) for r in results))
     terms = dict.fromkeys(t for r in results for t in r["reward_terms"])
     for term in terms:
         table.add_row(f"  reward term {term}", *(fmt(r["reward_terms"].get(term)) for r in results))
@@ -126,6 +127,7 @@ def evaluation_table(summary: dict[str, Any]) -> Table:
     for header in ("episodes", "trial\nvalue", *(["objective"] if show_objective else []), "speed (m/s)"):
         add_column(table, header, "right")
     add_column(table, "mean\nratio R", "right")
+    add_column(table, "steady R\n(cycle 2 on)", "right")
     add_column(table, "falls", "right")
     for candidate in [summary["hand_tuned"], *summary["candidates"]]:
         name = escape(candidate["candidate"])
@@ -134,7 +136,7 @@ def evaluation_table(summary: dict[str, Any]) -> Table:
         cells = [name, str(candidate["objective"]["n"]), fmt(candidate["trial_value"])]
         if show_objective:
             cells.append(_interval(candidate["objective"], stacked=True))
-        cells += [_interval(candidate[key], stacked=True) for key in ("speed_mps", "mean_ratio")]
+        cells += [_interval(candidate[key], stacked=True) for key in ("speed_mps", "mean_ratio", "steady_mean_ratio")]
         table.add_row(*cells, str(candidate["falls"]))
     return table
 
@@ -159,9 +161,10 @@ def _evaluation_rows(table: Table, evaluation: dict[str, Any]) -> None:
         ("speed_mps", "speed (m/s)"),
         ("reward", "reward"),
         ("mean_ratio", "R (joint/motor velocity)"),
+        ("steady_mean_ratio", "steady R (after cycle 1)"),
         ("angular_velocity_cost", "angular velocity cost"),
     ):
-        if evaluation[key]["n"]:
+        if evaluation.get(key, {}).get("n"):
             table.add_row(name, _interval(evaluation[key]))
     table.add_row("falls", str(evaluation["falls"]))
 
@@ -199,9 +202,10 @@ def _comparison(evaluation: dict[str, Any]) -> str:
 
     gain = mean(best, "objective") / mean(hand, "objective") if mean(hand, "objective") else float("nan")
     return (
-        f"optimized CPG ({best['candidate']}): {fmt(mean(best, 'speed_mps'))} m/s, R {fmt(mean(best, 'mean_ratio'))}, "
-        f"objective {fmt(mean(best, 'objective'))}  vs  hand-tuned: {fmt(mean(hand, 'speed_mps'))} m/s, "
-        f"R {fmt(mean(hand, 'mean_ratio'))}, objective {fmt(mean(hand, 'objective'))}  ->  {fmt(gain)}x"
+        f"optimized CPG ({best['candidate']}): {fmt(mean(best, 'speed_mps'))} m/s, R {fmt(mean(best, 'mean_ratio'))} "
+        f"(steady {fmt(mean(best, 'steady_mean_ratio'))}), objective {fmt(mean(best, 'objective'))}  vs  hand-tuned: "
+        f"{fmt(mean(hand, 'speed_mps'))} m/s, R {fmt(mean(hand, 'mean_ratio'))} "
+        f"(steady {fmt(mean(hand, 'steady_mean_ratio'))}), objective {fmt(mean(hand, 'objective'))}  ->  {fmt(gain)}x"
     )
 
 

@@ -6,8 +6,10 @@ import numpy as np
 
 __all__ = [
     "energies_j",
+    "first_cycle_s",
     "forward_speed_mps",
     "max_height_gain_m",
+    "mean_ratio",
     "velocity_ratios",
 ]
 
@@ -22,6 +24,21 @@ def velocity_ratios(peak_joint_radps: np.ndarray, peak_motor_radps: np.ndarray) 
     motor = np.asarray(peak_motor_radps, dtype=float)
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(motor > 1e-6, joint / motor, np.nan)
+
+
+def mean_ratio(ratios: np.ndarray) -> float:
+    """The mean R over the joints whose motor moved forward; NaN where none did."""
+    ratios = np.asarray(ratios, dtype=float)
+    return float(np.nanmean(ratios)) if np.isfinite(ratios).any() else float("nan")
+
+
+def first_cycle_s(swing_duration_s: float, stance_duration_s: float, clock_scale: float) -> float:
+    """How long the gait's first cycle lasts on the robot's clock: one swing and one stance of the
+    CPG (``pi / omega`` each, in CPG time), over the CPG's time per second of the robot's
+    (``CpgSettings.clock_scale``; 0.9 on the authors' loop). The steady-state R is measured
+    from the end of this cycle on: the first step starts from the standing pose, its feet
+    out of phase with the limit cycle, and its peaks are the trial's start, not its gait."""
+    return (swing_duration_s + stance_duration_s) / clock_scale
 
 
 def forward_speed_mps(time_s: np.ndarray, position_m: np.ndarray) -> float:

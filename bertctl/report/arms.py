@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from bertctl.core.stats import Estimate, stratified_bootstrap, stratified_bootstrap_ratio
+from bertctl.study.episodes import steady_ratio
 from bertctl.study.schema import (
     LABEL_CPG_RL_HAND_TUNED,
     LABEL_CPG_RL_OPTIMIZED,
@@ -62,9 +63,14 @@ def reward_term(episode: Episode, name: str) -> float | None:
 
 
 def arm_metrics(gait: str) -> dict[str, Metric]:
-    """What an arm reports per episode, by its key in the results JSON: speed and R, and for
+    """What an arm reports per episode, by its key in the results JSON: speed, R over the whole
+    trial and in steady state (``steady_mean_ratio``, None in a study stored before it), and for
     gaits scored by the pronk reward the angular-velocity cost, the drift cost and the reward."""
-    metrics: dict[str, Metric] = {"speed_mps": lambda e: e.speed_mps, "mean_ratio": lambda e: e.mean_ratio}
+    metrics: dict[str, Metric] = {
+        "speed_mps": lambda e: e.speed_mps,
+        "mean_ratio": lambda e: e.mean_ratio,
+        "steady_mean_ratio": steady_ratio,
+    }
     if gait != "trot":
         metrics["angular_cost"] = lambda e: reward_term(e, "angular_velocity_cost")
         metrics["drift_cost"] = lambda e: reward_term(e, "drift_cost")

@@ -43,6 +43,9 @@ _TABLES = {"Table I": "trot", "Table II": "pronk", "Fig. optim_hist_trot": "trot
 _REQUIRED = {"table": str, "gait": str, "row": str, "column": str, "value": (int, float), "tex_line": int,
              "tex_text": str}  # fmt: skip
 _OPTIONAL = {"plus_minus": (int, float), "episodes": int, "note": str, "no_ratio": str}
+# a row of ours beside another row's paper value: the paper gives one R per cell, over its robot
+# trials; our steady-state R (after the first gait cycle) is set beside it as our whole-trial R is
+PAPER_ROW_OF = {"Steady R": "Mean R"}
 
 
 @dataclass(frozen=True)
@@ -90,8 +93,9 @@ class PaperResults:
     path: Path = field(default=Path())
 
     def get(self, gait: str, row: str, column: str) -> PaperValue | None:
-        """The paper's value beside that cell, None where the paper has none."""
-        return self.values.get((gait, row, column))
+        """The paper's value beside that cell, None where the paper has none (our steady R sits
+        beside the paper's one R, as our whole-trial R does: ``PAPER_ROW_OF``)."""
+        return self.values.get((gait, PAPER_ROW_OF.get(row, row), column))
 
 
 def paper_results_path() -> Path:

@@ -1,8 +1,9 @@
 """The paper's tables, computed only from stored evaluation episodes.
 
-Table I (trot): speed and mean ratio R for RL, CPG hand-tuned, CPG optimized, CPG+RL hand-tuned,
+Table I (trot): speed, mean ratio R over the whole trial and in steady state ("Steady R", after
+the gait's first cycle; ``TrialResult.steady_mean_ratio``) for RL, CPG hand-tuned, CPG optimized, CPG+RL hand-tuned,
 CPG+RL optimized. Table II (pronk): mean reward, drift cost, angular-velocity cost, max height,
-failures and mean R for the four CPG columns. Each cell is a mean with its 95% bootstrap
+failures, mean R and steady R for the four CPG columns. Each cell is a mean with its 95% bootstrap
 interval and its episode count; a column with no episodes says why, and is never filled in
 from anywhere else. An RL column with a seed group of several seeds (``bertctl.report.arms``)
 shows the IQM over its seeds with a stratified-bootstrap interval and how many seeds finished.
@@ -31,6 +32,7 @@ from bertctl.report.arms import (
     rl_arm,
     speed_over_cpg,
 )
+from bertctl.study.episodes import steady_ratio
 from bertctl.study.schema import CONDITION_NOMINAL, CONDITION_PUSH, LABEL_HAND_TUNED, Episode, RlRun
 
 __all__ = [
@@ -148,6 +150,7 @@ _Metric = Callable[[Episode], float | None]
 TROT_ROWS: dict[str, _Metric] = {
     "Speed (m/s)": lambda e: e.speed_mps,
     "Mean R": lambda e: e.mean_ratio,
+    "Steady R": steady_ratio,  # a study stored before it existed: "—"
 }
 PRONK_ROWS: dict[str, _Metric | None] = {
     "Mean reward": lambda e: e.reward,
@@ -156,6 +159,7 @@ PRONK_ROWS: dict[str, _Metric | None] = {
     "Max height (cm)": lambda e: 100.0 * e.max_height_gain_m,
     "Failures": None,  # a count, not a mean
     "Mean R": lambda e: e.mean_ratio,
+    "Steady R": steady_ratio,
 }
 
 

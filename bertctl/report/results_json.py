@@ -5,18 +5,20 @@ Each arm (``bertctl.report.arms``) under its report label (``cpg-hand-tuned``,
 ``cpg-optimized``, ``cpg+rl-hand-tuned``, ``cpg+rl-optimized``, ``rl-scratch``)::
 
     {"over": "seeds", "speed_mps": {"iqm", "ci_low", "ci_high", "mean", "mean_ci_low",
-     "mean_ci_high", "n"}, "mean_ratio": {...}, "falls", "episodes", "n_seeds",
+     "mean_ci_high", "n"}, "mean_ratio": {...}, "steady_mean_ratio": {...}, "falls", "episodes", "n_seeds",
      "n_seeds_started", "n_seeds_asked", "partial", "env_steps", "group", "preset", "learner",
      "seeds": [per-seed rows], ...}
 
 with ``angular_cost``, ``drift_cost`` and ``reward`` besides for gaits scored by the pronk
-reward, and for a trot's CPG+RL arm ``speed_vs_cpg``: ``{"ratio", "ci_low", "ci_high", "n", "of"}``,
-its speed over the speed of the CPG it started from (``bertctl.report.arms.speed_over_cpg``). An
-arm of several seeds is aggregated over its seeds (``over: seeds``: each seed's score is its
-mean over its evaluation episodes); a CPG arm, and a run trained alone, over episodes (``over:
-episodes``). ``n_seeds`` counts the finished seeds (None for a CPG arm); ``partial`` is true
-while fewer finished than started. The nominal table's arms are ``arms``; where the study has
-episodes with lateral pushes, their table's arms are under ``push``.
+reward (``mean_ratio`` is R over the whole trial, ``steady_mean_ratio`` after the gait's first
+cycle, with ``n`` 0 in a study stored before it existed), and for a trot's CPG+RL arm
+``speed_vs_cpg``: ``{"ratio", "ci_low", "ci_high", "n", "of"}``, its speed over the speed of the
+CPG it started from (``bertctl.report.arms.speed_over_cpg``). An arm of several seeds is
+aggregated over its seeds (``over: seeds``: each seed's score is its mean over its evaluation
+episodes); a CPG arm, and a run trained alone, over episodes (``over: episodes``). ``n_seeds``
+counts the finished seeds (None for a CPG arm); ``partial`` is true while fewer finished than
+started. The nominal table's arms are ``arms``; where the study has episodes with lateral pushes,
+their table's arms are under ``push``.
 """
 
 from __future__ import annotations

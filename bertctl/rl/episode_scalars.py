@@ -10,6 +10,7 @@ files beside its ``rollout/`` and ``train/`` scalars:
 |---|---|
 | ``bertctl/speed_mps`` | the episode's mean forward speed (m/s) |
 | ``bertctl/mean_ratio`` | its mean velocity ratio R over the joints (left out when not measured) |
+| ``bertctl/steady_mean_ratio`` | the same after the gait's first cycle (left out when not measured) |
 | ``bertctl/fell`` | 1 if it ended in a fall, else 0 (TensorBoard's smoothing gives the fall rate) |
 | ``bertctl/falls`` | the falls of this segment's training episodes so far |
 | ``bertctl/reward/<term>`` | each reward term summed over the episode (they add up to its return) |
@@ -56,6 +57,7 @@ class EpisodeMeasure(gym.Wrapper):
         return {
             "speed_mps": result.speed_mps,
             "mean_ratio": result.mean_ratio,
+            "steady_mean_ratio": result.steady_mean_ratio,
             "fell": result.fell,
             "falls": self.falls,
             "reward_terms": dict(self._terms),
@@ -73,8 +75,9 @@ def episode_scalars(info: dict[str, Any]) -> dict[str, float]:
         "bertctl/fell": float(measures["fell"]),
         "bertctl/falls": float(measures["falls"]),
     }
-    if measures["mean_ratio"] is not None and math.isfinite(measures["mean_ratio"]):
-        scalars["bertctl/mean_ratio"] = float(measures["mean_ratio"])
+    for key in ("mean_ratio", "steady_mean_ratio"):
+        if measures.get(key) is not None and math.isfinite(measures[key]):
+            scalars[f"bertctl/{key}"] = float(measures[key])
     for name, value in measures["reward_terms"].items():
         scalars[f"bertctl/reward/{name}"] = float(value)
     return scalars

@@ -36,6 +36,7 @@ from bertctl.study.episodes import (
     Candidate,
     claim_episode,
     release_claim,
+    steady_ratio,
     store_episode,
     stored_episodes,
 )
@@ -82,7 +83,7 @@ class RunEvaluation:
         from bertctl.core.stats import bootstrap_mean
 
         def estimate(key: str) -> dict[str, Any]:
-            values = [e[key] for e in self.episodes if e[key] is not None and e[key] == e[key]]
+            values = [e[key] for e in self.episodes if e.get(key) is not None and e[key] == e[key]]
             return bootstrap_mean(values).as_dict()
 
         return {
@@ -92,6 +93,7 @@ class RunEvaluation:
             "speed_mps": estimate("speed_mps"),
             "reward": estimate("reward"),
             "mean_ratio": estimate("mean_ratio"),
+            "steady_mean_ratio": estimate("steady_mean_ratio"),
             "angular_velocity_cost": estimate("angular_velocity_cost"),
             "falls": sum(e["fell"] for e in self.episodes),
         }
@@ -185,6 +187,7 @@ def _episode_summary(result: PolicyEpisode) -> dict[str, Any]:
         "reward": result.reward,
         "episode_return": result.episode_return,
         "mean_ratio": result.mean_ratio,
+        "steady_mean_ratio": result.steady_mean_ratio,
         "fell": result.fell,
         "termination": result.termination,
         "angular_velocity_cost": result.reward_terms.get("angular_velocity_cost"),
@@ -226,6 +229,7 @@ def _episode_summary_row(episode: Episode) -> dict[str, Any]:
         "reward": episode.reward,
         "episode_return": metrics.get("episode_return"),  # None: stored before bertctl kept it
         "mean_ratio": episode.mean_ratio,
+        "steady_mean_ratio": steady_ratio(episode),  # NaN: stored before bertctl measured it
         "fell": episode.fell,
         "termination": episode.termination,
         "angular_velocity_cost": terms.get("angular_velocity_cost"),

@@ -13,7 +13,15 @@ from bertctl.core.sensors import Sensors, TrackingSample
 if TYPE_CHECKING:
     from bertctl.robot.viewer import CameraSettings
 
-__all__ = ["Backend", "PushableBackend", "RenderableBackend", "supports_push", "supports_render"]
+__all__ = [
+    "Backend",
+    "PeakRestartBackend",
+    "PushableBackend",
+    "RenderableBackend",
+    "supports_peak_restart",
+    "supports_push",
+    "supports_render",
+]
 
 
 class Backend(Protocol):
@@ -101,6 +109,28 @@ class PushableBackend(Backend, Protocol):
 def supports_push(backend: Backend) -> TypeGuard[PushableBackend]:
     """Whether ``backend`` declared the push capability (``PushableBackend``)."""
     return getattr(backend, "supports_push", False) is True
+
+
+class PeakRestartBackend(Backend, Protocol):
+    """A backend that can start its velocity peaks over mid-trial, so that a trial measures eq.
+    ratio after the first gait cycle too (the steady-state R, ``bertctl.robot.rollout``).
+
+    A backend declares the capability with ``supports_peak_restart = True`` (the PyBullet model
+    and the fake robot do; protocol v1's driver reports its peaks since the reset only, so on
+    the robot the steady-state R is not measured).
+    """
+
+    supports_peak_restart: ClassVar[bool]
+
+    def restart_peaks(self) -> None:
+        """From the next step on, ``peak_velocities`` holds the peaks since this call, not since
+        the trial clock started (both start from zero)."""
+        ...
+
+
+def supports_peak_restart(backend: Backend) -> TypeGuard[PeakRestartBackend]:
+    """Whether ``backend`` declared the peak-restart capability (``PeakRestartBackend``)."""
+    return getattr(backend, "supports_peak_restart", False) is True
 
 
 class RenderableBackend(Backend, Protocol):

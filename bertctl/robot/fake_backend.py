@@ -103,6 +103,7 @@ class FakeBackend:
     """
 
     name = "fake"
+    supports_peak_restart = True  # a PeakRestartBackend: ``restart_peaks`` (the steady-state R)
 
     def __init__(
         self,
@@ -187,6 +188,9 @@ class FakeBackend:
 
     def peak_velocities(self) -> tuple[np.ndarray, np.ndarray]:
         return np.array(self._peak_joint), np.array(self._peak_motor)
+
+    def restart_peaks(self) -> None:
+        self._peak_joint, self._peak_motor = [0.0] * 8, [0.0] * 8
 
     def end_trial(self) -> None:
         self._pending = []  # a robot would disarm and hold; the fake waits for the next reset

@@ -42,6 +42,7 @@ class PyBulletSim:
     name = "sim"
     supports_push = True  # a PushableBackend: ``push`` applies the lateral-push tests' force
     supports_render = True  # a RenderableBackend: ``render_rgb`` films the tracking camera
+    supports_peak_restart = True  # a PeakRestartBackend: ``restart_peaks`` (the steady-state R)
 
     def __init__(
         self,
@@ -171,6 +172,9 @@ class PyBulletSim:
 
     def peak_velocities(self) -> tuple[np.ndarray, np.ndarray]:
         return self._peak_joint.copy(), self._peak_motor.copy()
+
+    def restart_peaks(self) -> None:
+        self._peak_joint, self._peak_motor = np.zeros(8), np.zeros(8)
 
     def end_trial(self) -> None:
         pass  # the simulation simply waits for the next reset

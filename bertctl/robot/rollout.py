@@ -11,19 +11,21 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from bertctl.core.controller import motor_targets_rad, standing_motor_targets_rad
-from bertctl.core.gait_generator import FootTargetGenerator
+from bertctl.core.gait_generator import CpgGenerator, FootTargetGenerator
 from bertctl.core.interrupt import raise_if_stop_requested
+from bertctl.core.metrics import first_cycle_s
 from bertctl.core.noise import NoiseSettings, sample_noise
 from bertctl.core.push import Push, PushSettings, sample_push
 from bertctl.core.sensors import Sensors, TrackingSample
 from bertctl.errors import ConfigError
-from bertctl.robot.backend import Backend, PushableBackend, supports_push
+from bertctl.robot.backend import Backend, PushableBackend, supports_peak_restart, supports_push
 
-__all__ = ["Rollout", "TrialSettings", "apply_push", "termination_reason"]
+__all__ = ["Rollout", "TrialSettings", "VelocityPeaks", "apply_push", "steady_start_s", "termination_reason"]
 
 # Slack on the clock's comparisons: a step due "at" a time is due a hair before it.
 _CLOCK_SLACK_S = 1e-9
@@ -70,6 +72,23 @@ def apply_push(backend: PushableBackend, push: Push | None, time_s: float) -> Pu
         backend.push(push.force_n, push.duration_s)
         return None
     return push
+
+
+class VelocityPeaks(NamedTuple):
+    """The signed peaks max_t q_dot and max_t theta_dot (8,) of eq. ratio over some window."""
+
+    joint_radps: np.ndarray
+    motor_radps: np.ndarray
+
+
+def steady_start_s(generator: FootTargetGenerator) -> float | None:
+    """When the steady state starts on the episode's clock: the end of the CPG's first cycle
+    (``bertctl.core.metrics.first_cycle_s``: swing plus stance, over the loop's CPG clock
+    scale); None for a generator without a CPG (the RL-from-scratch baseline has no cycle)."""
+    if not isinstance(generator, CpgGenerator) or generator.params is None:
+        return None
+    params, settings = generator.params, generator.controller.settings
+    return first_cycle_s(params.swing_duration_s, params.stance_duration_s, settings.clock_scale)
 
 
 class _Recorder:
@@ -128,6 +147,9 @@ class Rollout:
         drawn_push: the push this episode drew, or None.
         steps: generator periods run so far.
         wall_start: ``time.perf_counter()`` when the episode started.
+        steady_from_s: when the steady-state peaks started (the first generator period ending
+            at or after ``steady_start_s``), or None until then, on a backend that cannot
+            restart its peaks, or without a CPG.
     """
 
     def __init__(
@@ -156,6 +178,9 @@ class Rollout:
         self.steps = 0
         self.wall_start = time.perf_counter()
         self._recorder: _Recorder | None = None
+        self.steady_from_s: float | None = None
+        self._steady_start_s: float | None = None
+        self._first_cycle_peaks: VelocityPeaks | None = None
 
     @property
     def time_s(self) -> float:
@@ -185,6 +210,8 @@ class Rollout:
         sensors = self.backend.reset(noise, standing_motor_targets_rad(self.backend.geometry), self.start_x_m)
         self.tracking = [sensors.tracking]
         self.steps = 0
+        self.steady_from_s, self._first_cycle_peaks = None, None
+        self._steady_start_s = steady_start_s(self.generator)
         self._recorder = _Recorder() if self.record else None
         if self.on_step is not None:
             self.on_step(self)
@@ -214,6 +241,7 @@ class Rollout:
             backend.command(targets)
             new = backend.advance(dt_s)
             self.steps += 1
+            self._start_steady_peaks()
             if self._recorder is not None:
                 self._recorder.add(backend.sensors(), self.generator, targets)
             if new:  # falls and the area are judged at the tracking rate, as on the robot
@@ -223,6 +251,26 @@ class Rollout:
             if self.on_step is not None:
                 self.on_step(self)
         return samples, reason
+
+    def _start_steady_peaks(self) -> None:
+        """At the first period's end past the first cycle: keep the peaks so far, restart them."""
+        start_s = self._steady_start_s
+        if self.steady_from_s is not None or start_s is None or not self.reached(start_s):
+            return
+        if supports_peak_restart(self.backend):
+            self._first_cycle_peaks = VelocityPeaks(*self.backend.peak_velocities())
+            self.backend.restart_peaks()
+            self.steady_from_s = self.time_s
+
+    def peaks(self) -> tuple[VelocityPeaks, VelocityPeaks | None]:
+        """The episode's peaks so far: over the whole episode (as the backend's clock has them),
+        and in steady state (since ``steady_from_s``; None before it or where not measured)."""
+        now = VelocityPeaks(*self.backend.peak_velocities())
+        first = self._first_cycle_peaks
+        if first is None:
+            return now, None
+        joint, motor = np.maximum(first.joint_radps, now.joint_radps), np.maximum(first.motor_radps, now.motor_radps)
+        return VelocityPeaks(joint, motor), now
 
     def trajectory(self) -> dict[str, np.ndarray] | None:
         """The recorded time series so far (see ``_Recorder``), or None without ``record``."""

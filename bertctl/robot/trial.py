@@ -21,7 +21,7 @@ from bertctl.core.controller import CpgController
 from bertctl.core.cpg import CpgParams, CpgSettings
 from bertctl.core.gait_generator import CpgGenerator
 from bertctl.core.gaits import LEGS
-from bertctl.core.metrics import energies_j, forward_speed_mps, max_height_gain_m, velocity_ratios
+from bertctl.core.metrics import energies_j, forward_speed_mps, max_height_gain_m, mean_ratio, velocity_ratios
 from bertctl.core.noise import NoiseSettings
 from bertctl.core.push import PushSettings
 from bertctl.core.rewards import pronk_reward, trot_reward
@@ -46,7 +46,15 @@ JOINT_LABELS: tuple[str, ...] = tuple(f"{leg}_{j}" for leg in LEGS for j in ("hi
 
 @dataclass
 class TrialResult:
-    """What one trial measured. ``as_dict`` gives the JSON form (without the trajectory)."""
+    """What one trial measured. ``as_dict`` gives the JSON form (without the trajectory).
+
+    ``mean_ratio`` and ``ratio_per_joint`` are eq. ratio over the whole trial (as the robot's
+    trials give it); ``steady_mean_ratio`` and ``steady_ratio_per_joint`` the same from
+    ``steady_from_s`` on, the end of the gait's first cycle (``bertctl.robot.rollout.steady_start_s``),
+    NaN where not measured: the trial ended first, the generator has no CPG, or the backend
+    cannot restart its peaks (the robot, on protocol v1). A result stored before the steady R
+    existed lacks the three keys.
+    """
 
     gait: str
     seed: int
@@ -68,6 +76,9 @@ class TrialResult:
     wall_s: float
     version: str = __version__
     push: dict[str, Any] | None = None
+    steady_mean_ratio: float = float("nan")
+    steady_ratio_per_joint: dict[str, float] = field(default_factory=dict)
+    steady_from_s: float | None = None
     trajectory: dict[str, np.ndarray] | None = field(default=None, repr=False)
 
     def as_dict(self) -> dict[str, Any]:
@@ -143,8 +154,9 @@ def measure_trial(gait: GaitConfig, rollout: Rollout, *, seed: int, termination:
     times = np.array([s.time_s for s in tracking])
     positions = np.stack([s.position_m for s in tracking])
     rpys = np.stack([s.rpy_rad for s in tracking])
-    peak_joint, peak_motor = backend.peak_velocities()
+    (peak_joint, peak_motor), steady = rollout.peaks()
     ratios = velocity_ratios(peak_joint, peak_motor)
+    steady_ratios = velocity_ratios(*steady) if steady is not None else np.full(len(ratios), np.nan)
     speed = forward_speed_mps(times, positions)
     if gait.objective == "pronk_reward":
         reward, terms = pronk_reward(times, positions, rpys, gait.pronk_weights)
@@ -166,8 +178,8 @@ def measure_trial(gait: GaitConfig, rollout: Rollout, *, seed: int, termination:
         termination=termination,
         fell=termination == "fell",
         speed_mps=speed,
-        mean_ratio=float(np.nanmean(ratios)) if np.isfinite(ratios).any() else float("nan"),
-        ratio_per_joint={label: float(r) for label, r in zip(JOINT_LABELS, ratios, strict=False)},
+        mean_ratio=mean_ratio(ratios),
+        ratio_per_joint=_per_joint(ratios),
         max_motor_velocity_radps=float(peak_motor.max()),
         max_joint_velocity_radps=float(peak_joint.max()),
         max_height_gain_m=max_height_gain_m(positions),
@@ -176,8 +188,15 @@ def measure_trial(gait: GaitConfig, rollout: Rollout, *, seed: int, termination:
         objective=objective,
         wall_s=time.perf_counter() - rollout.wall_start,
         push=asdict(rollout.drawn_push) if rollout.drawn_push is not None else None,
+        steady_mean_ratio=mean_ratio(steady_ratios),
+        steady_ratio_per_joint=_per_joint(steady_ratios),
+        steady_from_s=rollout.steady_from_s,
         trajectory=trajectory,
     )
+
+
+def _per_joint(ratios: np.ndarray) -> dict[str, float]:
+    return {label: float(r) for label, r in zip(JOINT_LABELS, ratios, strict=False)}
 
 
 def _energies(trajectory: dict[str, np.ndarray], backend: Backend) -> dict[str, np.ndarray]:

@@ -57,6 +57,7 @@ __all__ = [
     "episode_row",
     "pushed",
     "release_claim",
+    "steady_ratio",
     "store_episode",
     "stored_episodes",
 ]
@@ -96,7 +97,9 @@ def pushed(candidate: Candidate) -> Candidate:
 
 @dataclass
 class CandidateStats:
-    """A candidate's stored episodes, summarized."""
+    """A candidate's stored episodes, summarized. ``steady_mean_ratio`` is eq. ratio after the
+    first gait cycle (``TrialResult.steady_mean_ratio``), over the episodes that measured it
+    (none in a study stored before it existed: its estimate then has ``n`` 0)."""
 
     candidate: str
     trial_number: int | None
@@ -105,12 +108,13 @@ class CandidateStats:
     objective: Estimate
     speed_mps: Estimate
     mean_ratio: Estimate
+    steady_mean_ratio: Estimate
     falls: int
 
     def as_dict(self) -> dict[str, Any]:
         """Plain JSON-able data."""
         data = asdict(self)
-        for key in ("objective", "speed_mps", "mean_ratio"):
+        for key in ("objective", "speed_mps", "mean_ratio", "steady_mean_ratio"):
             data[key] = getattr(self, key).as_dict()
         return data
 
@@ -259,5 +263,14 @@ def candidate_stats(
         objective=bootstrap_mean([r.objective for r in rows]),
         speed_mps=bootstrap_mean([r.speed_mps for r in rows]),
         mean_ratio=bootstrap_mean([r.mean_ratio for r in rows if r.mean_ratio is not None]),
+        steady_mean_ratio=bootstrap_mean([steady_ratio(r) for r in rows]),
         falls=sum(r.fell for r in rows),
     )
+
+
+def steady_ratio(episode: Episode) -> float:
+    """An episode's steady-state R, from its stored metrics (its own column would need a schema
+    version; the metrics' JSON holds every ``TrialResult`` field); NaN where it was not measured
+    or the episode was stored before it existed."""
+    value = episode.metrics.get("steady_mean_ratio")
+    return float(value) if isinstance(value, int | float) else float("nan")
