@@ -17,6 +17,7 @@ from optuna.trial import TrialState
 
 from bertctl.core.config import HAND_TUNED_SET, load_gait, parse_gait
 from bertctl.core.cpg import CpgParams
+from bertctl.core.model import load_model
 from bertctl.core.param_set import (
     ParamSet,
     is_param_file,
@@ -58,17 +59,22 @@ def sim_db(tmp_path_factory: pytest.TempPathFactory) -> Path:
 # -- named parameter sets in the gait's study file -----------------------------------------------
 def test_the_paper_optimized_sets_hold_the_papers_durations_and_step() -> None:
     trot, pronk = load_gait("trot"), load_gait("pronk")
-    optimized = trot.named_params("paper-optimized")
-    assert optimized.swing_duration_s == pytest.approx(0.29, abs=1e-6)
-    assert optimized.step_length_m == 0.05
-    assert optimized.stance_duration_s == pytest.approx(0.26, abs=1e-5)  # read off the paper's figures
+    clock = load_model().cpg_clock_scale  # the default model's: the authors' loop, 0.9
+    optimized = trot.named_params("paper-optimized")  # the footfall figure: 0.29 s each on the robot
+    assert optimized.swing_duration_s / clock == pytest.approx(0.29, abs=1e-6)
+    assert optimized.stance_duration_s / clock == pytest.approx(0.29, abs=1e-6)
+    derived = trot.named_params("paper-optimized-derived")  # the text's swing as the CPG's, stance derived
+    assert derived.swing_duration_s == pytest.approx(0.29, abs=1e-6)
+    assert derived.stance_duration_s == pytest.approx(0.26, abs=1e-5)
     unchanged = ("ground_clearance_m", "ground_penetration_m")
-    assert all(getattr(optimized, n) == getattr(trot.hand_tuned, n) for n in unchanged)
+    for params in (optimized, derived):
+        assert params.step_length_m == 0.05
+        assert all(getattr(params, n) == getattr(trot.hand_tuned, n) for n in unchanged)
     jump = pronk.named_params("paper-optimized")
     assert jump.swing_duration_s == pytest.approx(0.10, abs=1e-6)
     assert jump.stance_duration_s == pytest.approx(0.22, abs=1e-6)
     assert trot.named_params(HAND_TUNED_SET) == trot.hand_tuned
-    assert trot.param_set_names == ["hand-tuned", "paper-optimized"]
+    assert trot.param_set_names == ["hand-tuned", "paper-optimized", "paper-optimized-derived"]
 
 
 def _trot_data() -> dict:
