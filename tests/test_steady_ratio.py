@@ -175,3 +175,12 @@ def test_a_study_stored_before_the_steady_ratio_still_reports(study_db: Path, tm
     console.print(evaluation_table(summary))
     row = next(line for line in console.export_text().splitlines() if "hand-tuned" in line)
     assert row.split("│")[-3].strip() == "—"  # the steady R column, left of the falls
+
+
+def test_the_trials_listing_shows_both_ratios(study_db: Path, capfd: pytest.CaptureFixture[str]) -> None:
+    code, out, err = run_cli(capfd, "trials", "--storage", str(study_db), "--study", "trot", "--json")
+    assert code == 0, err
+    rows = json.loads(out)
+    assert rows and all(math.isfinite(r["mean_ratio"]) and math.isfinite(r["steady_mean_ratio"]) for r in rows)
+    code, out, err = run_cli(capfd, "trials", "--storage", str(study_db), "--study", "trot")
+    assert code == 0 and "steady R" in out, err

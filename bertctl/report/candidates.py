@@ -92,6 +92,10 @@ def parameter_table(
     )
     if PAPER_SET in gait.param_sets:
         table.notes.append(f"paper optimized: the gait file's [param_sets.{PAPER_SET}] (studies/{gait.name}.toml)")
+    table.notes.append(
+        "durations in the CPG's time (pi / omega); on the robot's clock each lasts that over the model's "
+        "cpg_clock_scale (0.9 on the authors' loop)"
+    )
     _add_ratio(table, gait, optimized, episodes)
     return table
 
