@@ -89,7 +89,7 @@ def test_trials_show_the_parameters_with_wide(capfd: pytest.CaptureFixture[str],
     assert out.splitlines()[1].count("┳") + 1 == 7  # number, state, value, speed, R, termination, note
     assert "best trial (one" in out and "best trial: Optuna's best" in out  # the note, and the caption under it
     code, out, _ = run_cli(capfd, "trials", "--storage", str(study_db), "--top", "1", "--wide")
-    assert out.splitlines()[1].count("┳") + 1 == 7 + 2 + 5  # and 2 more metrics, the 5 parameters
+    assert out.splitlines()[1].count("┳") + 1 == 7 + 3 + 5  # and 3 more metrics (steady R one), the 5 parameters
 
 
 def test_an_unknown_column_is_one_line_and_exit_2(capfd: pytest.CaptureFixture[str], study_db: Path) -> None:

@@ -182,5 +182,14 @@ def test_the_trials_listing_shows_both_ratios(study_db: Path, capfd: pytest.Capt
     assert code == 0, err
     rows = json.loads(out)
     assert rows and all(math.isfinite(r["mean_ratio"]) and math.isfinite(r["steady_mean_ratio"]) for r in rows)
-    code, out, err = run_cli(capfd, "trials", "--storage", str(study_db), "--study", "trot")
+    code, out, err = run_cli(
+        capfd,
+        "trials",
+        "--storage",
+        str(study_db),
+        "--study",
+        "trot",
+        "--columns",
+        "number,mean_ratio,steady_mean_ratio",
+    )
     assert code == 0 and "steady R" in out, err

@@ -51,7 +51,7 @@ TRIAL_COLUMNS = (
     Column("value", "value", _field("value")),
     Column("speed_mps", "speed (m/s)", _field("speed_mps")),
     Column("mean_ratio", "R", _field("mean_ratio")),
-    Column("steady_mean_ratio", "steady R", _field("steady_mean_ratio")),  # "—" in a trial stored before it
+    Column("steady_mean_ratio", "steady R", _field("steady_mean_ratio"), default=False),  # "—": stored before it
     Column("termination", "end", _field("termination"), justify="left"),
     Column("note", "note", lambda row: row.get("note") or "", justify="left"),
     Column("max_motor_velocity_radps", "max motor (rad/s)", _field("max_motor_velocity_radps"), default=False),
@@ -60,8 +60,8 @@ TRIAL_COLUMNS = (
 
 
 def trials_table(rows: list[dict[str, Any]], wide: bool = False, columns: str | None = None) -> Table:
-    """One row per trial (``list_trials``): its number, state, value, speed, ratio R (the whole
-    trial's and the steady state's), how it ended and its note (the best and the most reliable
+    """One row per trial (``list_trials``): its number, state, value, speed, ratio R (``--wide``
+    adds the steady state's), how it ended and its note (the best and the most reliable
     trial, explained in the caption); ``wide`` adds the CPG parameters, ``columns`` may name any metric or parameter."""
     from bertctl.study import BEST_VS_RELIABLE
 
