@@ -57,3 +57,36 @@ def test_calibrate_resume_refuses_a_study_with_an_unreadable_row(
     assert code == 2, err
     assert len(err.strip().splitlines()) == 1 and "unreadable" in err, err
     assert _digest(db) == before
+
+
+@pytest.fixture(scope="module")
+def optimization_db(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A study "trot" of three finished trials on the fake robot."""
+    from bertctl.optimize import OptimizeRequest, optimize
+
+    db = tmp_path_factory.mktemp("optimization") / "s.db"
+    optimize(OptimizeRequest(gait="trot", trials=3, storage=str(db), backend="fake"))
+    return db
+
+
+@pytest.mark.parametrize("statement", [BAD_TRIAL_ATTRIBUTE, BAD_STUDY_ATTRIBUTE], ids=["trial", "study"])
+@pytest.mark.parametrize("options", [(), ("--study", "trot"), ("--sweep", "trot"), ("--sweep-prefix", "tr")], ids=str)
+def test_report_refuses_a_study_with_an_unreadable_row(
+    optimization_db: Path,
+    statement: str,
+    options: tuple[str, ...],
+    tmp_path: Path,
+    capfd: pytest.CaptureFixture[str],
+) -> None:
+    """The report skipped a trial whose attribute was no JSON (a table that misstates the study),
+    and one bad study attribute was a traceback."""
+    db = tmp_path / "s.db"
+    shutil.copy(optimization_db, db)
+    _sql(db, statement)
+    before = _digest(db)
+    out = tmp_path / "report"
+    code, _, err = run_cli(capfd, "report", "--storage", str(db), "--out", str(out), *options)
+    assert code == 2, err
+    assert len(err.strip().splitlines()) == 1 and "unreadable row" in err, err
+    assert _digest(db) == before
+    assert not out.exists() or not any(out.iterdir())

@@ -121,10 +121,9 @@ def prepare_out(out: Path) -> Path:
 
 
 def _study_names(storage: RDBStorage, requested: tuple[str, ...]) -> list[str]:
-    from bertctl.study.optuna_study import GAIT_ATTR
+    from bertctl.study.optuna_access import study_names
 
-    studies = storage.get_all_studies()  # their attributes, not their trials (summaries would load them)
-    names = sorted(s.study_name for s in studies)
+    names = sorted(study_names(storage))  # the studies table alone: a bad attribute hides no study
     if not names:
         raise StudyError("the storage holds no study; run bertctl optimize first")
     for name in requested:
@@ -133,10 +132,25 @@ def _study_names(storage: RDBStorage, requested: tuple[str, ...]) -> list[str]:
     if requested:
         return list(requested)
     # by default every optimization study: a calibration study beside them is not reported
-    optimizations = sorted(s.study_name for s in studies if GAIT_ATTR in s.user_attrs)
+    optimizations = [name for name in names if _is_optimization(storage, name)]
     if not optimizations:
         raise StudyError(f"the storage holds no study of bertctl optimize; studies: {', '.join(names)}")
     return optimizations
+
+
+def _is_optimization(storage: RDBStorage, name: str) -> bool:
+    """Whether ``bertctl optimize`` made the study (its attributes only, not its trials).
+
+    Raises:
+        StorageError: its attributes cannot be decoded (one line, exit 2).
+    """
+    from bertctl.study.optuna_study import GAIT_ATTR
+    from bertctl.study.trial_rows import UNREADABLE_ERRORS, unreadable_row
+
+    try:
+        return GAIT_ATTR in storage.get_study_user_attrs(storage.get_study_id_from_name(name))
+    except UNREADABLE_ERRORS as exc:
+        raise unreadable_row(name, "the study's attributes", exc) from None
 
 
 @dataclass
@@ -161,15 +175,14 @@ class _StudyData:
 
 
 def _load(storage: RDBStorage, name: str, paper: PaperResults) -> _StudyData:
-    import optuna
-
     from bertctl.core.config import load_gait
     from bertctl.rl.run_table import runs_of
     from bertctl.study.metadata import optimized_cpg
-    from bertctl.study.optuna_study import GAIT_ATTR
+    from bertctl.study.optuna_study import GAIT_ATTR, load_existing_study
     from bertctl.study.schema import CONDITION_PUSH, episodes_of
 
-    study = optuna.load_study(study_name=name, storage=storage)
+    # a row Optuna cannot decode is refused in one line: a report that skipped it would misstate the study
+    study = load_existing_study(storage, name)
     trials = finished_trials(storage, study)
     if not trials:
         raise StudyError(f"study {name!r} has no finished trial yet; nothing to report")

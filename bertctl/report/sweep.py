@@ -163,9 +163,9 @@ def build_sweep(request: SweepRequest) -> SweepResult:
 
 
 def _names(storage: RDBStorage, request: SweepRequest) -> list[str]:
-    import optuna
+    from bertctl.study.optuna_access import study_names
 
-    names = sorted(optuna.get_all_study_names(storage))
+    names = sorted(study_names(storage))  # the studies table alone: one bad attribute hides no study
     if request.prefix is not None:
         chosen = [n for n in names if n.startswith(request.prefix)]
         if not chosen:
@@ -179,13 +179,11 @@ def _names(storage: RDBStorage, request: SweepRequest) -> list[str]:
 
 def _row(storage: RDBStorage, name: str) -> tuple[SweepRow, str]:
     """One study's row, and its objective."""
-    import optuna
-
     from bertctl.report.history import finished_trials
     from bertctl.study.metadata import study_config
-    from bertctl.study.optuna_study import GAIT_ATTR
+    from bertctl.study.optuna_study import GAIT_ATTR, load_existing_study
 
-    study = optuna.load_study(study_name=name, storage=storage)
+    study = load_existing_study(storage, name)  # a row Optuna cannot decode: one line, exit 2
     gait = study.user_attrs.get(GAIT_ATTR)
     if gait is None:
         raise StudyError(f"study {name!r} was not made by bertctl optimize")
