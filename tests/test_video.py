@@ -5,6 +5,7 @@ Filming must not change the trial: the same seed gives the same result with a vi
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import imageio.v2 as imageio
@@ -27,9 +28,19 @@ SHORT = TrialSettings(duration_s=0.5)
 
 
 def _metrics(result: TrialResult) -> dict:
+    """The trial's numbers, comparable with ``==``: a NaN (no steady R in a trial shorter than its
+    first cycle) becomes the text "nan", since NaN equals nothing, not even itself."""
     data = result.as_dict()
     data.pop("wall_s")
-    return data
+    return _nan_as_text(data)
+
+
+def _nan_as_text(value: object) -> object:
+    if isinstance(value, dict):
+        return {key: _nan_as_text(item) for key, item in value.items()}
+    if isinstance(value, float) and math.isnan(value):
+        return "nan"
+    return value
 
 
 @pytest.mark.parametrize("suffix", [".mp4", ".gif"])
