@@ -4,6 +4,7 @@ before its fix. The session rules run on a clock the test moves; loopback only, 
 
 from __future__ import annotations
 
+import contextlib
 import hmac
 import logging
 import selectors
@@ -17,6 +18,7 @@ import pytest
 from bertctl.core.model import load_model
 from bertctl.errors import BertctlError
 from bertctl.hardware.client import HardwareBackend
+from bertctl.hardware.protocol import DriverLostError, open_session
 from bertctl.testing.driver_stub import StubSettings
 from bertctl.testing.stub_rules import FREE_FAILURES
 from tests.test_stub_attacks import CAP_RADPS, TOKEN, ManualClock, Raw, assert_serves, in_process_stub, raw
@@ -266,3 +268,42 @@ def test_a_stub_host_that_cannot_be_a_host_name_is_bad_input(allow_remote: bool)
     with pytest.raises(BertctlError, match="not a host name") as error:
         StubSettings(host="a" * 64 + ".example.org", allow_remote=allow_remote, token="t")
     assert error.value.exit_code == 2
+
+
+# -- the client's side of a flood ----------------------------------------------------------------
+def _closing_server(closes: int) -> tuple[socket.socket, threading.Thread]:
+    """A server that closes its first ``closes`` connections unanswered, then answers one."""
+    server = socket.create_server(("127.0.0.1", 0))
+
+    def serve() -> None:
+        with contextlib.suppress(OSError):  # the test closed the server
+            for index in range(closes + 1):
+                connection, _ = server.accept()
+                with connection:
+                    if index == closes:
+                        connection.recv(4096)
+                        connection.sendall(b'{"type": "refused", "reason": "answered"}\n')
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    return server, thread
+
+
+def test_a_client_pushed_out_before_its_welcome_tries_again() -> None:
+    """Under a flood the stub pushes out its oldest unanswered socket, which may be a real
+    client whose hello it has not read yet (a 64-socket flood kept one out now and then on a
+    loaded machine): a connection closed before any reply is tried again."""
+    server, thread = _closing_server(3)
+    with server:
+        connection, reply = open_session(*server.getsockname()[:2], {"type": "hello"}, timeout_s=5.0, patience_s=30.0)
+        connection.close()
+        thread.join(5.0)
+    assert reply == {"type": "refused", "reason": "answered"}
+
+
+def test_a_driver_that_closes_every_connection_is_lost_after_the_patience() -> None:
+    server, _ = _closing_server(10**9)
+    pauses: list[float] = []
+    with server, pytest.raises(DriverLostError):
+        open_session(*server.getsockname()[:2], {"type": "hello"}, timeout_s=5.0, patience_s=1.0, sleep=pauses.append)
+    assert pauses and pauses[:3] == [0.02, 0.04, 0.08] and max(pauses) <= 0.5

@@ -21,7 +21,6 @@ from __future__ import annotations
 import contextlib
 import logging
 import re
-import socket
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -44,11 +43,10 @@ from bertctl.hardware.plausibility import (
 )
 from bertctl.hardware.protocol import (
     PROTOCOL_VERSION,
-    Connection,
-    DriverLostError,
     DriverTimeoutError,
     ProtocolError,
     excerpt,
+    open_session,
     parse_address,
     shown,
 )
@@ -160,18 +158,10 @@ class HardwareBackend:
             ProtocolError: it refused us, speaks another protocol, or its welcome is malformed or not bert's.
         """
         host, port = parse_address(self._address)
+        hello = {"type": "hello", "protocol": self._protocol, "token": self._token, "client": f"bertctl {__version__}"}
+        self.connection, reply = open_session(host, port, hello, timeout_s=self._timeout_s)
         try:
-            sock = socket.create_connection((host, port), timeout=5.0)
-        except OSError as exc:
-            raise DriverLostError(f"cannot reach the robot driver at {host}:{port}: {exc.strerror or exc}") from None
-        sock.settimeout(self._timeout_s)
-        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        self.connection = Connection(sock)
-        try:
-            self.connection.send(
-                {"type": "hello", "protocol": self._protocol, "token": self._token, "client": f"bertctl {__version__}"}
-            )
-            return self._welcome(self.connection.receive())
+            return self._welcome(reply)
         except BertctlError:
             self.connection.close()
             raise

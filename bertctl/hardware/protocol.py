@@ -23,6 +23,7 @@ import json
 import math
 import socket
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -30,6 +31,7 @@ from bertctl.errors import BertctlError
 
 __all__ = [
     "DEFAULT_PORT",
+    "HANDSHAKE_PATIENCE_S",
     "FAULTS",
     "MAX_DEPTH",
     "MAX_LINE_BYTES",
@@ -41,6 +43,7 @@ __all__ = [
     "check_host",
     "decode_frame",
     "excerpt",
+    "open_session",
     "is_loopback",
     "parse_address",
     "shown",
@@ -54,6 +57,10 @@ MAX_DEPTH = 8  # containers within containers in one frame (a state frame has 4)
 _CHUNK_BYTES = 65536
 MAX_HOST_CHARS = 253  # a DNS name (RFC 1035), dots included
 MAX_LABEL_CHARS = 63  # one label of it
+# Chosen: how long a client keeps trying when a driver closes the connection before its first
+# reply, as the stub does to its oldest unanswered socket while others flood it (a few
+# milliseconds' chance under load). Long enough for a flood, short against the operator's wait.
+HANDSHAKE_PATIENCE_S = 5.0
 
 
 class ProtocolError(BertctlError):
@@ -244,3 +251,49 @@ class Connection:
         """Close both directions."""
         with contextlib.suppress(OSError):
             self.sock.close()
+
+
+def open_session(
+    host: str,
+    port: int,
+    hello: dict[str, Any],
+    *,
+    timeout_s: float,
+    patience_s: float = HANDSHAKE_PATIENCE_S,
+    sleep: Callable[[float], None] = time.sleep,
+) -> tuple[Connection, dict[str, Any]]:
+    """Connect, send ``hello``: the connection and the driver's first reply (not yet checked).
+
+    A connection the driver closes or resets before any reply is tried again, after a pause that
+    grows from 20 ms to 0.5 s, for up to ``patience_s``; a reply that does not come within
+    ``timeout_s`` is not.
+
+    Raises:
+        DriverLostError: the driver cannot be reached, does not answer in time, or closed every
+            connection for ``patience_s``.
+        ProtocolError: its first reply cannot be read.
+    """
+    deadline, pause = time.monotonic() + patience_s, 0.02
+    while True:
+        try:
+            sock = socket.create_connection((host, port), timeout=5.0)
+        except OSError as exc:
+            raise DriverLostError(f"cannot reach the robot driver at {host}:{port}: {exc.strerror or exc}") from None
+        sock.settimeout(timeout_s)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        connection = Connection(sock)
+        try:
+            connection.send(hello)
+            return connection, connection.receive()
+        except DriverTimeoutError:
+            connection.close()
+            raise
+        except DriverLostError:
+            connection.close()
+            if time.monotonic() + pause > deadline:
+                raise
+        except BertctlError:
+            connection.close()
+            raise
+        sleep(pause)
+        pause = min(2 * pause, 0.5)
