@@ -195,12 +195,8 @@ def survey(storage: str, study_name: str, target_file: Path, top: int) -> dict[s
             why = str(trial.user_attrs.get("failure", "?"))
             key = "undefined feature: " + why.split("simulated ")[1].split(" is")[0] if "undefined" in why else why[:60]
             pruned[key] = pruned.get(key, 0) + 1
-    squared = errors**2
-    pairs = {}
-    for i in range(len(labels)):
-        for j in range(i + 1, len(labels)):
-            rho = float(spearmanr(squared[:, i], squared[:, j]).statistic)
-            pairs[f"{labels[i]} ~ {labels[j]}"] = rho
+    pairs = _pair_correlations(errors**2, labels)
+    best_quarter = _pair_correlations(errors[: max(8, len(done) // 4)] ** 2, labels)
     drivers = {
         label: {n: float(spearmanr(params[:, k], errors[:, i]).statistic) for k, n in enumerate(names)}
         for i, label in enumerate(labels)
@@ -214,9 +210,23 @@ def survey(storage: str, study_name: str, target_file: Path, top: int) -> dict[s
             {"number": t.number, "error": t.value, "errors": dict(zip(labels, map(float, e), strict=True))}
             for t, e in zip(done[:top], errors[:top], strict=True)
         ],
-        "squared_error_rank_correlation": dict(sorted(pairs.items(), key=lambda kv: -abs(kv[1]))),
+        "squared_error_rank_correlation": pairs,
+        "squared_error_rank_correlation_best_quarter": best_quarter,
         "parameter_vs_signed_error_rank_correlation": drivers,
     }
+
+
+def _pair_correlations(squared: np.ndarray, labels: list[str]) -> dict[str, float]:
+    """Spearman's rho of every pair of targets' squared errors over the rows, largest first (a
+    negative rho: a trial that fits one misses the other, a conflict)."""
+    from scipy.stats import spearmanr
+
+    pairs = {}
+    for i in range(len(labels)):
+        for j in range(i + 1, len(labels)):
+            if np.ptp(squared[:, i]) > 0 and np.ptp(squared[:, j]) > 0:
+                pairs[f"{labels[i]} ~ {labels[j]}"] = float(spearmanr(squared[:, i], squared[:, j]).statistic)
+    return dict(sorted(pairs.items(), key=lambda kv: kv[1]))
 
 
 def _wall_per_trial(trials: list[Any]) -> dict[str, float]:
