@@ -31,8 +31,8 @@ from bertctl.errors import BertctlError
 
 __all__ = [
     "DEFAULT_PORT",
-    "HANDSHAKE_PATIENCE_S",
     "FAULTS",
+    "HANDSHAKE_PATIENCE_S",
     "MAX_DEPTH",
     "MAX_LINE_BYTES",
     "PROTOCOL_VERSION",
@@ -43,8 +43,8 @@ __all__ = [
     "check_host",
     "decode_frame",
     "excerpt",
-    "open_session",
     "is_loopback",
+    "open_session",
     "parse_address",
     "shown",
 ]
