@@ -14,6 +14,7 @@ import pytest
 
 from tests.conftest import run_cli
 from tests.test_calibrate import TINY
+from tests.test_storage_hostile import db, made  # noqa: F401 - the fixtures: a copy of a study "trot" of 3 trials
 
 BAD_TRIAL_ATTRIBUTE = (
     "UPDATE trial_user_attributes SET value_json='{no' WHERE trial_id=(SELECT MAX(trial_id) FROM trials)"
@@ -21,8 +22,8 @@ BAD_TRIAL_ATTRIBUTE = (
 BAD_STUDY_ATTRIBUTE = "UPDATE study_user_attributes SET value_json='{bad'"
 
 
-def _sql(db: Path, statement: str) -> None:
-    with closing(sqlite3.connect(db)) as connection:
+def _sql(path: Path, statement: str) -> None:
+    with closing(sqlite3.connect(path)) as connection:
         assert connection.execute(statement).rowcount > 0
         connection.commit()
 
@@ -39,40 +40,30 @@ def calibration_db(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path
     folder = tmp_path_factory.mktemp("calibration")
     targets = folder / "tiny.toml"
     targets.write_text(TINY, encoding="utf-8")
-    db = folder / "c.db"
-    calibrate(CalibrateRequest(targets=targets, trials=2, storage=str(db)))
-    return db, targets
+    study = folder / "c.db"
+    calibrate(CalibrateRequest(targets=targets, trials=2, storage=str(study)))
+    return study, targets
 
 
 @pytest.mark.parametrize("statement", [BAD_TRIAL_ATTRIBUTE, BAD_STUDY_ATTRIBUTE], ids=["trial", "study"])
 def test_calibrate_resume_refuses_a_study_with_an_unreadable_row(
     calibration_db: tuple[Path, Path], statement: str, tmp_path: Path, capfd: pytest.CaptureFixture[str]
 ) -> None:
-    made, targets = calibration_db
-    db = tmp_path / "c.db"
-    shutil.copy(made, db)
-    _sql(db, statement)
-    before = _digest(db)
-    code, _, err = run_cli(capfd, "calibrate", str(targets), "--storage", str(db), "--resume", "--trials", "3")
+    source, targets = calibration_db
+    study = tmp_path / "c.db"
+    shutil.copy(source, study)
+    _sql(study, statement)
+    before = _digest(study)
+    code, _, err = run_cli(capfd, "calibrate", str(targets), "--storage", str(study), "--resume", "--trials", "3")
     assert code == 2, err
     assert len(err.strip().splitlines()) == 1 and "unreadable" in err, err
-    assert _digest(db) == before
-
-
-@pytest.fixture(scope="module")
-def optimization_db(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A study "trot" of three finished trials on the fake robot."""
-    from bertctl.optimize import OptimizeRequest, optimize
-
-    db = tmp_path_factory.mktemp("optimization") / "s.db"
-    optimize(OptimizeRequest(gait="trot", trials=3, storage=str(db), backend="fake"))
-    return db
+    assert _digest(study) == before
 
 
 @pytest.mark.parametrize("statement", [BAD_TRIAL_ATTRIBUTE, BAD_STUDY_ATTRIBUTE], ids=["trial", "study"])
 @pytest.mark.parametrize("options", [(), ("--study", "trot"), ("--sweep", "trot"), ("--sweep-prefix", "tr")], ids=str)
 def test_report_refuses_a_study_with_an_unreadable_row(
-    optimization_db: Path,
+    db: Path,  # noqa: F811
     statement: str,
     options: tuple[str, ...],
     tmp_path: Path,
@@ -80,8 +71,6 @@ def test_report_refuses_a_study_with_an_unreadable_row(
 ) -> None:
     """The report skipped a trial whose attribute was no JSON (a table that misstates the study),
     and one bad study attribute was a traceback."""
-    db = tmp_path / "s.db"
-    shutil.copy(optimization_db, db)
     _sql(db, statement)
     before = _digest(db)
     out = tmp_path / "report"
