@@ -8,6 +8,7 @@ time). Then the targets against the best trial, and the best trial's parameters.
 
 Run: .venv/bin/python bench/bench_calibrate.py                 # 200 trials, 2 workers
      .venv/bin/python bench/bench_calibrate.py --trials 10     # a quick check
+     .venv/bin/python bench/bench_calibrate.py --storage /tmp/fit.db   # keep the study (resume it later)
 """
 
 from __future__ import annotations
@@ -34,11 +35,19 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", help="also write the best trial's model here (models/NAME.toml)")
     parser.add_argument("--json", action="store_true", help="print the measurements as JSON")
+    parser.add_argument("--storage", help="a new SQLite file to keep the study in (default: a temporary one)")
+    parser.add_argument("--start-from", help="a model file whose values are the first trial queued")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench-calibrate-") as folder:
-        url = f"sqlite:///{Path(folder) / 'calibrate.db'}"
+        url = f"sqlite:///{Path(args.storage).resolve() if args.storage else Path(folder) / 'calibrate.db'}"
         request = CalibrateRequest(
-            targets=args.targets, trials=args.trials, storage=url, seed=args.seed, n_jobs=args.n_jobs, out=args.out
+            targets=args.targets,
+            trials=args.trials,
+            storage=url,
+            seed=args.seed,
+            n_jobs=args.n_jobs,
+            out=args.out,
+            start_from=args.start_from,
         )
         start = time.perf_counter()
         summary = calibrate(request)

@@ -155,7 +155,7 @@ def test_the_paper_nuisance_example_holds_the_hand_tuned_gaits_unknowns() -> Non
     from bertctl.core.paths import project_root
 
     folder = project_root() / "studies" / "calibration"
-    example, paper = load_targets(folder / "paper-nuisance.toml"), load_targets(folder / "paper.toml")
+    example, tables = load_targets(folder / "paper-nuisance.toml"), load_targets(folder / "paper-tables.toml")
     assert {(p.gait, p.name) for p in example.nuisance} == {
         ("trot", "ground_clearance_m"),
         ("trot", "ground_penetration_m"),
@@ -166,8 +166,9 @@ def test_the_paper_nuisance_example_holds_the_hand_tuned_gaits_unknowns() -> Non
     assert all(p.params == "hand-tuned" and p.source for p in example.nuisance)
     for p in example.nuisance:  # each range holds the hand-tuned guess: the base trial is the baseline
         assert p.low <= getattr(load_gait(p.gait).hand_tuned, p.name) <= p.high
-    assert (example.search, example.targets) == (paper.search, paper.targets)  # the default fit's, unchanged
-    assert paper.nuisance == ()
+    assert (example.search, example.targets) == (tables.search, tables.targets)  # the first fit's, unchanged
+    assert tables.nuisance == ()
+    assert load_targets(folder / "paper.toml").nuisance == example.nuisance  # the default fit searches them too
 
 
 BAD = [

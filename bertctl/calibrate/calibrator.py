@@ -62,6 +62,7 @@ __all__ = ["METRIC_NAME", "CalibrateRequest", "CalibrationProgress", "calibrate"
 
 log = logging.getLogger(__name__)
 METRIC_NAME = "calibration_error"
+START_ATTR = "start_from"  # on a trial queued by --start-from: the model file it came from
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
 
 
@@ -73,6 +74,9 @@ class CalibrateRequest:
     a survey of what the model family can do, every model an unbiased draw). It holds for this
     invocation's trials, is recorded with it, and may differ between invocations of one study.
     ``params_out``: a folder for the identified gait parameters' parameter-set files.
+    ``start_from``: a model file (an earlier fit, say) whose values of the searched parameters
+    are this invocation's first trial, queued before the sampler's (its nuisance parameters: each
+    set's own values); every value must lie inside its range.
     """
 
     targets: str
@@ -86,6 +90,7 @@ class CalibrateRequest:
     command_line: str = ""
     sampler: str = defaults.CALIBRATE_SAMPLER
     params_out: str | None = None
+    start_from: str | None = None
 
     def __post_init__(self) -> None:
         if self.sampler not in CALIBRATION_SAMPLERS:
@@ -149,10 +154,13 @@ def calibrate(
     if request.params_out is not None and not targets.nuisance:
         raise ConfigError(f"--params-out: {targets.source} has no [nuisance] table, so no gait parameters to write")
     base = load_model(targets.model)
+    first = _start_values(targets, request.start_from)  # checked before anything is stored
     url = resolve_storage_url(request.storage, must_exist=request.resume)
     start = time.perf_counter()
     with opened_storage(url, heartbeat=True, create=True) as storage:
         study, seed, reaped = _prepare_study(storage, request, targets, base)
+        if first is not None:
+            study.enqueue_trial(first, user_attrs={START_ATTR: request.start_from})
         base_error = calibration_config(study).get("base_result", {}).get("error")
         before = finished_count(study)
         spec = CalibrationSpec(
@@ -316,6 +324,27 @@ def _set_metric_name(study: optuna.Study) -> None:
     with warnings.catch_warnings():  # "experimental" since Optuna 3.2
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         study.set_metric_names([METRIC_NAME])
+
+
+def _start_values(targets: CalibrationTargets, start_from: str | None) -> dict[str, float] | None:
+    """The searched (and nuisance) values ``--start-from``'s model gives, or None without it.
+
+    Raises:
+        ConfigError, UnknownNameError: no such model, or one of its values outside its range.
+    """
+    if start_from is None:
+        return None
+    model = load_model(start_from)
+    values = base_values(targets, model)
+    if values is None:
+        outside = [
+            f"{p.name} {getattr(model, p.model_names[0]):.6g} (range {p.low:g}-{p.high:g})"
+            for p in targets.searched
+            if not p.low <= getattr(model, p.model_names[0]) <= p.high
+        ]
+        detail = f": {outside[0]}" if outside else ": its shared parameters differ"
+        raise ConfigError(f"--start-from {start_from}: the model lies outside the search ranges{detail}")
+    return values
 
 
 def _add_base_trial(study: optuna.Study, targets: CalibrationTargets, base: RobotModel, result: dict[str, Any]) -> None:

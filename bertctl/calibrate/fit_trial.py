@@ -135,8 +135,8 @@ def simulate_features(
     nuisance: dict[str, float] | None = None,
 ) -> Simulated:
     """Run every distinct trial setup of ``targets`` on ``backend`` (a model's simulation) and
-    compute each target's feature, averaged over the setup's seeds (NaN where a trial leaves it
-    undefined). ``nuisance``: the drawn nuisance parameters (none: each set's own values).
+    compute each target's feature, its seeds' values combined as the target asks (``Target.combine``:
+    the mean, NaN where a seed leaves it undefined; or the median of the seeds that define it). ``nuisance``: the drawn nuisance parameters (none: each set's own values).
 
     Raises:
         SimulationError: the simulation diverged.
@@ -165,7 +165,7 @@ def simulate_features(
             results.append((result.as_dict(), result.trajectory))
         for target in mine:
             per_seed = [compute_feature(target.feature, metrics, trajectory) for metrics, trajectory in results]
-            values[target.label] = sum(per_seed) / len(per_seed)
+            values[target.label] = target.combine(per_seed)
     return Simulated(values, sim_s, time.perf_counter() - start)
 
 

@@ -51,8 +51,15 @@ CalibrationSamplerOpt = Annotated[
 ParamsOutOpt = Annotated[
     Path | None,
     typer.Option(
-        help="Write the gait parameters the best trial identified (the target file's [nuisance]) into this "
+        help="Write the gait parameters the best trial identified (the target file's \\[nuisance]) into this "
         "folder, one parameter-set file per gait (for simulate --params)."
+    ),
+]
+StartFromOpt = Annotated[
+    Path | None,
+    typer.Option(
+        help="A model file (an earlier fit) whose values of the searched parameters are the first trial this "
+        "run queues; each must lie inside its range."
     ),
 ]
 ExportOnlyFlag = Annotated[
@@ -72,6 +79,7 @@ def calibrate(
     export_only: ExportOnlyFlag = False,
     sampler: CalibrationSamplerOpt = defaults.CALIBRATE_SAMPLER,
     params_out: ParamsOutOpt = None,
+    start_from: StartFromOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Fit the simulated robot's physical parameters to a target file's features, every trial kept in a study.
@@ -79,7 +87,7 @@ def calibrate(
     Each trial builds the target file's base model with sampled parameters, runs every target's
     gait on it and scores the weighted squared errors. The study sits beside the optimization
     studies (optuna-dashboard shows it); --resume continues it, --out writes the best trial's
-    model, --params-out the gait parameters it identified (a [nuisance] table), --export-only
+    model, --params-out the gait parameters it identified (a \\[nuisance] table), --export-only
     writes them from a finished study.
 
     Example: bertctl calibrate studies/calibration/paper.toml --trials 200 --n-jobs 2 --out models/paper.toml
@@ -99,6 +107,7 @@ def calibrate(
         command_line=command_line(),
         sampler=sampler,
         params_out=str(params_out) if params_out is not None else None,
+        start_from=str(start_from) if start_from is not None else None,
     )
     if export_only:
         _show(export_model(request).as_dict(), as_json)

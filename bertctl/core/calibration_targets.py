@@ -21,6 +21,8 @@ parameters keep its values), the model parameters to search and the features to 
     feature = "speed_mps"    # bertctl.core.features.FEATURES
     value = 0.15
     scale = 0.01             # one unit of error (default: 10% of |value|); weight defaults to 1
+    over_seeds = "mean"      # how the seeds' values combine: mean (default) or median (of the seeds
+                             # that define the feature; undefined if fewer than half do)
 
     [[target]]               # ... or of a recording (a .npz of bertctl's trajectory format)
     trajectory = "run.npz"   # relative to this file; the target value is the feature of the recording,
@@ -74,9 +76,10 @@ __all__ = ["CalibrationTargets", "Run", "Target", "load_targets", "parse_targets
 
 _TOP_KEYS = {"calibration", "search", "target", "nuisance"}
 _HEADER_KEYS = {"description", "model", "seeds", "noise", "duration_s"}
-_VALUE_KEYS = {"label", "gait", "params", "feature", "value", "weight", "scale"}
-_RECORDING_KEYS = {"label", "trajectory", "feature", "weight", "scale", "gait", "params"}
+_VALUE_KEYS = {"label", "gait", "params", "feature", "value", "weight", "scale", "over_seeds"}
+_RECORDING_KEYS = {"label", "trajectory", "feature", "weight", "scale", "gait", "params", "over_seeds"}
 DEFAULT_RELATIVE_SCALE = 0.1
+OVER_SEEDS = ("mean", "median")
 
 
 @dataclass(frozen=True)
@@ -96,7 +99,8 @@ class Run:
 @dataclass(frozen=True)
 class Target:
     """One ``[[target]]``: the feature of ``run``'s trials should be ``value`` (``scale``: one unit
-    of error; ``source``: the named parameter set or the recording it came from)."""
+    of error; ``source``: the named parameter set or the recording it came from; ``over_seeds``:
+    how the seeds' values combine, ``combine``)."""
 
     label: str
     feature: str
@@ -105,10 +109,22 @@ class Target:
     scale: float
     run: Run
     source: str
+    over_seeds: str = "mean"
 
     def error(self, simulated: float) -> float:
         """The normalised error (simulated - value) / scale."""
         return (simulated - self.value) / self.scale
+
+    def combine(self, per_seed: list[float]) -> float:
+        """The seeds' values as one: their mean (NaN if one is NaN), or the median of the finite
+        ones (NaN if fewer than half are finite: a feature most seeds leave undefined)."""
+        if self.over_seeds == "mean":
+            return sum(per_seed) / len(per_seed)
+        finite = sorted(v for v in per_seed if math.isfinite(v))
+        if not finite or 2 * len(finite) < len(per_seed):
+            return math.nan
+        middle = len(finite) // 2
+        return finite[middle] if len(finite) % 2 else (finite[middle - 1] + finite[middle]) / 2
 
 
 @dataclass(frozen=True)
@@ -300,7 +316,10 @@ def _target(index: int, entry: Any, folder: Path, default_run: tuple[int, bool, 
         raise ConfigError(f"{where} its value is 0: give a scale (the error that counts as one unit)")
     else:
         scale = DEFAULT_RELATIVE_SCALE * abs(value)
-    return Target(label, name, value, weight, scale, run, source)
+    over_seeds = string_field(entry.get("over_seeds", "mean"), f"{where} over_seeds")
+    if over_seeds not in OVER_SEEDS:
+        raise ConfigError(f"{where} over_seeds {over_seeds[:40]!r}: use one of {', '.join(OVER_SEEDS)}")
+    return Target(label, name, value, weight, scale, run, source, over_seeds)
 
 
 def _named_run(entry: dict[str, Any], where: str, default_run: tuple[int, bool, float]) -> Run:
