@@ -185,7 +185,9 @@ def test_the_default_calibration_fits_the_robots_measurements_and_holds_out_the_
 def test_seeds_combine_by_mean_or_by_the_median_of_those_that_define_the_feature(tmp_path: Path) -> None:
     nan = float("nan")
     mean = load_targets(_write(tmp_path, TINY)).targets[0]
-    median = load_targets(_write(tmp_path, TINY.replace("scale = 0.01", "scale = 0.01\nover_seeds = 'median'"))).targets[0]
+    median = load_targets(
+        _write(tmp_path, TINY.replace("scale = 0.01", "scale = 0.01\nover_seeds = 'median'"))
+    ).targets[0]
     assert (mean.over_seeds, median.over_seeds) == ("mean", "median")
     assert mean.combine([1.0, 2.0, 6.0]) == 3.0
     assert np.isnan(mean.combine([1.0, nan, 6.0]))  # the mean: one undefined seed leaves it undefined

@@ -135,8 +135,10 @@ def simulate_features(
     nuisance: dict[str, float] | None = None,
 ) -> Simulated:
     """Run every distinct trial setup of ``targets`` on ``backend`` (a model's simulation) and
-    compute each target's feature, its seeds' values combined as the target asks (``Target.combine``:
-    the mean, NaN where a seed leaves it undefined; or the median of the seeds that define it). ``nuisance``: the drawn nuisance parameters (none: each set's own values).
+    compute each target's feature, its seeds' values combined as the target asks
+    (``Target.combine``: the mean, NaN where a seed leaves it undefined; or the median of the
+    seeds that define it). ``nuisance``: the drawn nuisance parameters (none: each set's own
+    values).
 
     Raises:
         SimulationError: the simulation diverged.
