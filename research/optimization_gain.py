@@ -44,6 +44,31 @@ def _first_reaching(curve: list[float], level: float) -> int | None:
     return next((i + 1 for i, v in enumerate(curve) if v >= level), None)
 
 
+def motor_cap_share(gait_name: str, params: dict, seeds: range) -> dict[str, float]:
+    """Over ``seeds`` trials of ``params``: the share of control samples with |motor velocity| at
+    >= 97.5% of the model's cap, over all eight motors and over the FR hip alone (the trace's)."""
+    import numpy as np
+
+    from bertctl.core.cpg import CpgParams
+    from bertctl.core.model import load_model
+    from bertctl.robot.pybullet_sim import PyBulletSim
+    from bertctl.robot.trial import run_trial
+
+    model = load_model(None)
+    backend = PyBulletSim(model=model)
+    level = 0.975 * model.max_motor_velocity_radps
+    every, fr_hip = [], []
+    try:
+        for seed in seeds:
+            result = run_trial(load_gait(gait_name), CpgParams.from_mapping(params), backend, seed=seed, record=True)
+            velocity = np.abs(np.asarray(result.trajectory["motor_velocity_radps"]))
+            every.append(float(np.mean(velocity >= level)))
+            fr_hip.append(float(np.mean(velocity[:, 0] >= level)))
+    finally:
+        backend.close()
+    return {"all_motors": float(np.mean(every)), "fr_hip": float(np.mean(fr_hip)), "seeds": len(every)}
+
+
 def run_seed(gait: str, seed: int, trials: int, n_jobs: int, top: int, episodes: int, folder: Path) -> dict:
     url = f"sqlite:///{folder / f'{gait}-tpe-{seed}.db'}"
     start = time.perf_counter()
@@ -73,6 +98,9 @@ def run_seed(gait: str, seed: int, trials: int, n_jobs: int, top: int, episodes:
         "opt_falls": best.falls,
         "most_reliable": result.most_reliable,
         "opt_params": best.params,
+        "opt_motor_cap_share": motor_cap_share(gait, best.params, range(episodes)),
+        "hand_motor_cap_share": motor_cap_share(gait, load_gait(gait).hand_tuned.as_dict(), range(episodes)),
+        "storage": url,
     }
 
 
@@ -96,9 +124,12 @@ def main() -> None:
     parser.add_argument("--compare-random", action="store_true")
     parser.add_argument("--compare-at", type=int, default=100)
     parser.add_argument("--out", type=Path, help="also write the results as JSON here")
+    parser.add_argument("--keep", type=Path, help="keep the studies in this (new or empty) folder, for RL on them")
     args = parser.parse_args()
     trials = args.trials or load_gait(args.gait).paper_trials
-    folder = Path(tempfile.mkdtemp(prefix="bertctl-research-"))
+    if args.keep is not None:
+        args.keep.mkdir(parents=True, exist_ok=True)
+    folder = args.keep.resolve() if args.keep is not None else Path(tempfile.mkdtemp(prefix="bertctl-research-"))
     rows = []
     for seed in range(args.seeds):
         rows.append(run_seed(args.gait, seed, trials, args.n_jobs, args.top, args.episodes, folder))

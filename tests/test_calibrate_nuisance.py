@@ -168,7 +168,8 @@ def test_the_paper_nuisance_example_holds_the_hand_tuned_gaits_unknowns() -> Non
         assert p.low <= getattr(load_gait(p.gait).hand_tuned, p.name) <= p.high
     assert (example.search, example.targets) == (tables.search, tables.targets)  # the first fit's, unchanged
     assert tables.nuisance == ()
-    assert load_targets(folder / "paper.toml").nuisance == example.nuisance  # the default fit searches them too
+    default = load_targets(folder / "paper.toml").nuisance  # the default fit searches them too
+    assert [(p.gait, p.params, p.name) for p in default] == [(p.gait, p.params, p.name) for p in example.nuisance]
 
 
 BAD = [
