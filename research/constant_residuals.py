@@ -5,7 +5,7 @@ held for a whole episode in the env the run trained on, on the first evaluation 
 five re-run on five evaluation seeds beside the zero residual. Says whether a constant offset
 of up to the residual's scale already beats the CPG (a gain the optimizer could have found in
 the CPG's own parameters) and how much of the action space breaks the gait (docs/results.md,
-"Residual RL on the calibrated model"). One process; prints the ranking.
+"Residual RL on the tables-only model"). One process; prints the ranking.
 
 Run: .venv/bin/python research/constant_residuals.py studies/rl-trot.runs/run-1
 """

@@ -4,7 +4,7 @@ For each parameter set (a name of the gait file, or a ``bertctl export`` file), 
 trials on the default model with the default noise: the speed, the share of 1 kHz samples after
 the first second at which a motor runs at >= 95% of its cap (all eight motors pooled), and the
 99th percentile of |joint velocity|. A gait whose motors sit at the cap leaves a residual policy
-little to add (docs/results.md, "Residual RL on the calibrated model"). One process.
+little to add (docs/results.md, "Residual RL on the tables-only model"). One process.
 
 Run: .venv/bin/python research/motor_saturation.py trot hand-tuned paper-optimized studies/params/best.toml
 """
