@@ -31,6 +31,8 @@ rank correlations; the suptitle names the targets whose squared error correlates
 Run: .venv/bin/python research/heldout_family.py sqlite:////tmp/fit/paper.db --study calibration-paper \
         --targets studies/calibration/paper.toml --measure pronk-falls --trials 40 --seeds 20 --n-jobs 2 \
         --out research/results/heldout-family-pronk-falls.json --figure docs/figures/heldout-pronk-falls.png
+Run: .venv/bin/python research/heldout_family.py - --from-json research/results/heldout-family-pronk-falls.json \
+        --y median_max_abs_roll_rad_paper --figure docs/figures/heldout-pronk-roll.png   (and --y falls_drawn)
 """
 
 from __future__ import annotations
@@ -123,9 +125,7 @@ def _pronk_sets(attrs: dict[str, Any]) -> dict[str, tuple[str, str | dict[str, f
 
     sets: dict[str, tuple[str, str | dict[str, float]]] = {"paper": ("pronk", "hand-tuned")}
     drawn = attrs.get(GAITS_ATTR, {}).get("pronk/hand-tuned")
-    if drawn is not None:
-        sets["drawn"] = ("pronk", dict(drawn))
-    return sets
+    return sets | ({"drawn": ("pronk", dict(drawn))} if drawn is not None else {})
 
 
 def _pronk_falls(done: dict[str, list[dict[str, Any]]]) -> dict[str, float]:
@@ -137,14 +137,10 @@ def _pronk_falls(done: dict[str, list[dict[str, Any]]]) -> dict[str, float]:
 
 
 def _pronk_height(done: dict[str, list[dict[str, Any]]]) -> dict[str, float]:
-    hand, optimized = _median(done["hand-tuned"], "max_height_gain_m"), _median(done["optimized"], "max_height_gain_m")
-    return {
-        "height_gain_difference_m": optimized - hand,
-        "median_height_gain_hand_tuned_m": hand,
-        "median_height_gain_optimized_m": optimized,
-        "falls_hand_tuned": float(sum(r["fell"] for r in done["hand-tuned"])),
-        "falls_optimized": float(sum(r["fell"] for r in done["optimized"])),
-    }
+    median = {key.replace("-", "_"): _median(rows, "max_height_gain_m") for key, rows in done.items()}
+    falls = {f"falls_{key.replace('-', '_')}": float(sum(r["fell"] for r in rows)) for key, rows in done.items()}
+    heights = {f"median_height_gain_{key}_m": value for key, value in median.items()}
+    return {"height_gain_difference_m": median["optimized"] - median["hand_tuned"], **heights, **falls}
 
 
 MEASURES: dict[str, Measure] = {
@@ -318,11 +314,13 @@ def figure(result: dict[str, Any], path: Path, number: str | None = None) -> Non
     colours = ["#dd5a2b" if r["chosen_as"] == "best" else "#4c72b0" for r in rows]
     for ax, label in zip(axes.flat, labels, strict=False):
         x = np.array([r["errors"][label] for r in rows])
-        ax.axvspan(-1, 1, color="#eeeeee", lw=0)
-        if math.isfinite(low):
-            ax.axhspan(low, min(high, max(np.nanmax(held), low) * 1.1 + 1e-9), color="#d9ead3", lw=0)
+        ax.axvspan(-1, 1, color="#bbbbbb", alpha=0.3, lw=0, zorder=0.5)
         ax.scatter(x, held, c=colours, s=18, alpha=0.7)
         ax.scatter([x[best]], [held[best]], marker="*", s=160, c="black", zorder=3)
+        if math.isfinite(low):  # the whole band in view (an open one up to the data's top)
+            y0, y1 = ax.get_ylim()
+            ax.set_ylim(min(y0, low - 0.05 * (y1 - y0)), max(y1, high if math.isfinite(high) else y1))
+            ax.axhspan(low, min(high, ax.get_ylim()[1]), color="#d9ead3", lw=0, zorder=0)
         c = result["correlations"][primary][label]
         ax.set_title(
             f"{label}\nrho signed {c['signed']['rho']:+.2f}, squared {c['squared']['rho']:+.2f}",
@@ -336,15 +334,16 @@ def figure(result: dict[str, Any], path: Path, number: str | None = None) -> Non
     for ax in axes[:, 0]:
         ax.set_ylabel(result["ylabel"] if primary == result["primary"] else primary, fontsize=8)
     names = ", ".join(f"{label} ({rho:+.2f})" for label, rho in strongest(result, primary)) or "none (a constant)"
+    if primary == result["primary"]:
+        names += f"; in the band: {result['in_band']['trials']} of {result['in_band']['of']} trials"
     fig.suptitle(
-        f"{result['description']} ({primary}) over {len(rows)} trials of {result['study']} "
-        f"({len(result['seeds'])} seeds each): "
-        f"x = the target's signed normalised error, green = held-out band, star = best trial,\n"
-        f"red dots = the {sum(r['chosen_as'] == 'best' for r in rows)} best, blue = drawn at random; "
-        f"squared error most rank-correlated with it: {names}",
+        f"{result['description']}: {primary} over {len(rows)} trials of {result['study']} "
+        f"({len(result['seeds'])} seeds each); x: the target's signed normalised error (grey: within one scale)\n"
+        f"red: the {sum(r['chosen_as'] == 'best' for r in rows)} best, blue: drawn at random, star: the best; "
+        f"green: the held-out band\nsquared error most rank-correlated with it: {names}",
         fontsize=10,
     )
-    fig.tight_layout(rect=(0, 0, 1, 0.95))
+    fig.tight_layout(rect=(0, 0, 1, 0.94))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100, metadata={"Title": f"{result['study']}: {primary} over the family"})
     plt.close(fig)
