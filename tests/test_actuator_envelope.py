@@ -22,6 +22,7 @@ from tests.conftest import run_cli
 
 DT_S = 1e-3
 STALL_NM, NO_LOAD_RADPS = 3.0, 8.0
+OLD_DEFAULT = "calibrated-tables"  # models/calibrated-tables.toml: the default before the trace fit
 EXAMPLE = "torque-speed-example"  # models/torque-speed-example.toml: the options on, not fitted
 
 
@@ -144,8 +145,9 @@ def test_a_stiff_end_stop_tightens_the_stable_physics_step() -> None:
 
 
 # -- the default model's trials, unchanged ------------------------------------------------------
-# The default model (calibrated), hand-tuned trot, seed 3, 1 s: measured on main at df16e8f, before
-# the options existed (speed, R, peak joint velocity, reward).
+# The default model of the time (calibrated, now calibrated-tables), the hand-tuned trot of the time
+# (now hand-tuned-guessed), seed 3, 1 s: measured on main at df16e8f, before the options existed
+# (speed, R, peak joint velocity, reward). A model file written before the options replays as then.
 MAIN_DF16E8F = (0.13172059049896526, 1.2067809091417188, 7.332876627144701, 7.78628220369709)
 
 
@@ -155,26 +157,29 @@ def _short_trot(model: RobotModel) -> tuple[float, float, float, float]:
 
     gait, sim = load_gait("trot"), sim_backend(model)
     try:
-        result = run_trial(gait, gait.hand_tuned, sim, seed=3, settings=TrialSettings(duration_s=1.0))
+        params = gait.param_sets["hand-tuned-guessed"]
+        result = run_trial(gait, params, sim, seed=3, settings=TrialSettings(duration_s=1.0))
     finally:
         sim.close()
     return result.speed_mps, result.mean_ratio, result.max_joint_velocity_radps, result.reward
 
 
 @pytest.mark.sim
-def test_the_default_model_s_trial_is_main_s_digit_for_digit_and_the_explicit_old_choices_s(tmp_path: Path) -> None:
-    assert _short_trot(load_model()) == MAIN_DF16E8F
+def test_the_old_default_model_s_trial_is_main_s_digit_for_digit_and_the_explicit_old_choices_s(
+    tmp_path: Path,
+) -> None:
+    assert _short_trot(load_model(OLD_DEFAULT)) == MAIN_DF16E8F
     path = tmp_path / "explicit.toml"
-    text = Path(load_model().source).read_text()
+    text = Path(load_model(OLD_DEFAULT).source).read_text()
     text = text.replace("[actuator]\n", '[actuator]\nvelocity_limit = "clamp"\nendstop_stiffness_nm_per_rad = 0.0\n')
     path.write_text(text.replace("[command]\n", '[command]\ncommand_interpolation = "hold"\n'))
     assert _short_trot(load_model(str(path))) == MAIN_DF16E8F
 
 
-def test_the_default_model_s_provenance_holds_none_of_the_new_fields() -> None:
+def test_an_old_model_s_provenance_holds_none_of_the_new_fields() -> None:
     from bertctl.robot.factory import robot_description
 
-    description = robot_description(load_model())
+    description = robot_description(load_model(OLD_DEFAULT))
     new = {"command_interpolation", "stall_torque_nm", "no_load_velocity_radps", "endstop_deflection_rad"}
     assert not new & (set(description["model"]) | set(description["actuator"]))
     assert "velocity_limit" not in description["model"] and description["actuator"]["velocity_limit"] == "clamp"

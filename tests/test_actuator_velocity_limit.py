@@ -110,4 +110,5 @@ def test_a_default_model_stores_what_it_stored_before_the_choice_existed() -> No
     stored = RobotModel().as_dict()
     assert "velocity_limit" not in stored
     assert model_from_dict(stored).velocity_limit == "clamp"
-    assert ActuatorParams.from_model(load_model("calibrated")).velocity_limit == "clamp"
+    assert ActuatorParams.from_model(load_model("calibrated-tables")).velocity_limit == "clamp"  # the old default
+    assert ActuatorParams.from_model(load_model("calibrated")).velocity_limit == "torque_speed"  # the trace fit

@@ -51,8 +51,9 @@ def test_nuisance_values_are_drawn_in_their_ranges_and_run_by_every_seed_of_thei
     trials = _study(tmp_path / "s.db").get_trials()
     assert [t.state.name for t in trials] == ["COMPLETE"] * 4
     hand_tuned = load_gait("trot").hand_tuned.as_dict()
-    # the base model's score (before the study) runs the set as it stands; its 0.034 m lies outside
+    # the base model's score (before the study) runs the set as it stands; its clearance lies outside
     # [0.015, 0.03], so it is no trial and each of the 4 trials drew its own values
+    assert not 0.015 <= hand_tuned["ground_clearance_m"] <= 0.03
     assert [params for params, _ in ran[:2]] == [hand_tuned, hand_tuned]
     per_trial = [ran[2 + 2 * i : 4 + 2 * i] for i in range(len(trials))]
     assert len(ran) == 2 + 2 * len(trials)
@@ -70,7 +71,7 @@ def test_nuisance_values_are_drawn_in_their_ranges_and_run_by_every_seed_of_thei
     assert len({t.params[CLEARANCE] for t in trials}) == len(trials)  # a new draw each trial
     rows = {row["parameter"]: row for row in summary.nuisance}
     assert rows["ground_clearance_m"]["source"] == "the slides' foot ellipse"
-    assert rows["omega_stance_radps"]["base"] == 22.43995  # the set's own value
+    assert rows["omega_stance_radps"]["base"] == hand_tuned["omega_stance_radps"]  # the set's own value
     best = min(trials, key=lambda t: t.value)
     assert rows["ground_clearance_m"]["best"] == best.params[CLEARANCE]
 
@@ -78,11 +79,13 @@ def test_nuisance_values_are_drawn_in_their_ranges_and_run_by_every_seed_of_thei
 def test_the_base_trial_is_the_set_as_it_stands_and_sampling_is_a_plain_function(tmp_path: Path) -> None:
     import optuna
 
-    wide = NUISANCE.replace("high = 0.03", "high = 0.04").replace("high = 20.0", "high = 25.0")
-    targets = load_targets(_write(tmp_path, TINY + wide))
+    wide = NUISANCE.replace("low = 0.015, high = 0.03", "low = 0.01, high = 0.05")
+    targets = load_targets(_write(tmp_path, TINY + wide.replace("low = 12.0, high = 20.0", "low = 8.0, high = 25.0")))
     base = base_values(targets, load_model("nominal"))
-    assert base is not None and (base[CLEARANCE], base[STANCE]) == (0.034, 22.43995)
-    # the hand-tuned 0.034 m outside [0.015, 0.03]: the base model is no trial (it lies outside)
+    hand_tuned = load_gait("trot").hand_tuned
+    assert base is not None
+    assert (base[CLEARANCE], base[STANCE]) == (hand_tuned.ground_clearance_m, hand_tuned.omega_stance_radps)
+    # the hand-tuned clearance outside [0.015, 0.03]: the base model is no trial (it lies outside)
     assert base_values(load_targets(_write(tmp_path, TINY + NUISANCE, "narrow.toml")), load_model("nominal")) is None
     fixed = optuna.trial.FixedTrial(
         {
@@ -104,6 +107,7 @@ def test_identified_values_are_written_as_a_parameter_set_with_their_source(
     tmp_path: Path, capfd: pytest.CaptureFixture[str]
 ) -> None:
     path = _write(tmp_path, TINY + NUISANCE)
+    baseline = load_gait("trot").hand_tuned
     db, folder, model_path = tmp_path / "s.db", tmp_path / "params", tmp_path / "fit.toml"
     folder.mkdir()
     args = ["calibrate", str(path), "--storage", str(db), "--trials", "3", "--out", str(model_path)]
@@ -127,7 +131,7 @@ def test_identified_values_are_written_as_a_parameter_set_with_their_source(
     assert written.params.omega_stance_radps == best.params[STANCE]
     assert written.params.step_length_m == load_gait("trot").hand_tuned.step_length_m  # stated: kept
     assert f"{CLEARANCE} = {best.params[CLEARANCE]:.6g}" in load_model(model_path).description
-    assert load_gait("trot").hand_tuned.ground_clearance_m == 0.034  # the study file's baseline untouched
+    assert load_gait("trot").hand_tuned == baseline  # the study file's baseline untouched
 
     again = tmp_path / "again"
     again.mkdir()

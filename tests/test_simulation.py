@@ -47,13 +47,11 @@ def _phase_at(signal: np.ndarray, time_s: np.ndarray, frequency_hz: float) -> co
     return complex(np.sum(centred * np.exp(-2j * math.pi * frequency_hz * time_s)))
 
 
-# The calibrated model matches the paper's speed, height and R, not the trot's footfalls: its
-# hand-tuned trot shuffles (three feet off the ground 1-2% of the time; docs/model.md,
-# "Calibration"). Its pronk lands all four feet together.
-_TROT_MODELS = [
-    "nominal",
-    pytest.param("calibrated", marks=pytest.mark.xfail(strict=True, reason="calibrated: the trot's feet shuffle")),
-]
+# The default model (the trace fit) trots with its diagonals alternating, and so does the first
+# calibration (calibrated-tables) on the hand-tuned trot the trace fit identified; on the guessed
+# one (hand-tuned-guessed) the first calibration's trot shuffled (three feet off the ground 1-2% of
+# the time; docs/model.md, "The first calibration").
+_TROT_MODELS = ["nominal", "calibrated", "calibrated-tables"]
 
 
 @pytest.fixture(scope="module", params=["nominal", "calibrated"])
@@ -102,7 +100,18 @@ def test_hand_tuned_pronk_jumps_with_all_feet_together(footfall_sim: PyBulletSim
 
 
 # -- the actuators -------------------------------------------------------------------------
-def test_motor_velocity_never_exceeds_the_cap(sim: PyBulletSim, trot: GaitConfig, pronk: GaitConfig) -> None:
+@pytest.fixture(scope="module")
+def clamp_sim() -> Iterator[PyBulletSim]:
+    """A model whose motor velocity is clamped at the cap (``velocity_limit = "clamp"``, the model
+    file's default; the default model's torque-speed motor caps the commanded motion instead)."""
+    backend = PyBulletSim(model="calibrated-tables")
+    assert backend.actuator.velocity_limit == "clamp"
+    yield backend
+    backend.close()
+
+
+def test_motor_velocity_never_exceeds_the_cap(clamp_sim: PyBulletSim, trot: GaitConfig, pronk: GaitConfig) -> None:
+    sim = clamp_sim
     cap = sim.actuator.max_motor_velocity_radps
     fast = replace(pronk.hand_tuned, omega_swing_radps=60.0, omega_stance_radps=60.0, ground_clearance_m=0.08)
     for gait, params in ((trot, trot.hand_tuned), (pronk, pronk.hand_tuned), (pronk, fast)):
