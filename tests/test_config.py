@@ -25,15 +25,19 @@ def trot_data() -> dict[str, Any]:
 
 
 def test_trot_hand_tuned_values_are_the_papers() -> None:
-    """Trot: swing 0.14 s (omega = pi / 0.14), step 2.5 cm, symmetric stance."""
+    """Trot: swing 0.14 s (omega = pi / 0.14) and step 2.5 cm, the paper's; the stance the paper
+    does not give is the calibration's (0.264 s); the guessed set keeps the symmetric 0.14 s."""
     gait = load_gait("trot")
     assert gait.name == "trot"
     assert gait.pattern == "trot"
     assert gait.objective == "forward_speed"
-    assert gait.hand_tuned.omega_swing_radps == pytest.approx(math.pi / 0.14, abs=1e-4)
-    assert gait.hand_tuned.swing_duration_s == pytest.approx(0.14, abs=1e-6)
-    assert gait.hand_tuned.stance_duration_s == pytest.approx(0.14, abs=1e-6)
-    assert gait.hand_tuned.step_length_m == pytest.approx(0.025)
+    guessed = gait.named_params("hand-tuned-guessed")
+    for params in (gait.hand_tuned, guessed):
+        assert params.omega_swing_radps == pytest.approx(math.pi / 0.14, abs=1e-4)
+        assert params.swing_duration_s == pytest.approx(0.14, abs=1e-6)
+        assert params.step_length_m == pytest.approx(0.025)
+    assert gait.hand_tuned.stance_duration_s == pytest.approx(0.264, abs=1e-3)  # identified
+    assert guessed.stance_duration_s == pytest.approx(0.14, abs=1e-6)
 
 
 def test_pronk_hand_tuned_values_are_the_papers() -> None:

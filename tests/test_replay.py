@@ -66,15 +66,16 @@ def test_the_paper_optimized_sets_hold_the_papers_durations_and_step() -> None:
     derived = trot.named_params("paper-optimized-derived")  # the text's swing as the CPG's, stance derived
     assert derived.swing_duration_s == pytest.approx(0.29, abs=1e-6)
     assert derived.stance_duration_s == pytest.approx(0.26, abs=1e-5)
-    unchanged = ("ground_clearance_m", "ground_penetration_m")
+    unchanged = ("ground_clearance_m", "ground_penetration_m")  # the slides' ellipse, as guessed
+    guessed = trot.named_params("hand-tuned-guessed")
     for params in (optimized, derived):
         assert params.step_length_m == 0.05
-        assert all(getattr(params, n) == getattr(trot.hand_tuned, n) for n in unchanged)
+        assert all(getattr(params, n) == getattr(guessed, n) for n in unchanged)
     jump = pronk.named_params("paper-optimized")
     assert jump.swing_duration_s == pytest.approx(0.10, abs=1e-6)
     assert jump.stance_duration_s == pytest.approx(0.22, abs=1e-6)
     assert trot.named_params(HAND_TUNED_SET) == trot.hand_tuned
-    assert trot.param_set_names == ["hand-tuned", "paper-optimized", "paper-optimized-derived"]
+    assert trot.param_set_names == ["hand-tuned", "hand-tuned-guessed", "paper-optimized", "paper-optimized-derived"]
 
 
 def _trot_data() -> dict:
@@ -101,7 +102,7 @@ def test_a_bad_param_set_in_a_study_file_is_refused(param_sets: object, message:
 
 
 def test_an_unknown_set_name_lists_the_known_ones() -> None:
-    with pytest.raises(UnknownNameError, match="known: hand-tuned, paper-optimized"):
+    with pytest.raises(UnknownNameError, match="known: hand-tuned, hand-tuned-guessed, paper-optimized"):
         load_gait("trot").named_params("fastest")
 
 

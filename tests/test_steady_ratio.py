@@ -65,9 +65,13 @@ class NoRestart(FakeBackend):
     supports_peak_restart = False
 
 
+SYMMETRIC = "hand-tuned-guessed"  # the trot's 0.14 s swing and 0.14 s stance: a 0.28 s first cycle
+
+
 def _run(trot: GaitConfig, backend: FakeBackend, seconds: float = 1.0, seed: int = 0):  # type: ignore[no-untyped-def]
     settings = TrialSettings(duration_s=seconds)
-    return run_trial(trot, trot.hand_tuned, backend, seed=seed, noise=NoiseSettings.off(), settings=settings)
+    params = trot.named_params(SYMMETRIC)
+    return run_trial(trot, params, backend, seed=seed, noise=NoiseSettings.off(), settings=settings)
 
 
 def test_the_first_cycle_is_a_swing_and_a_stance_on_the_robots_clock() -> None:
@@ -76,7 +80,8 @@ def test_the_first_cycle_is_a_swing_and_a_stance_on_the_robots_clock() -> None:
 
 
 def test_the_steady_ratio_leaves_out_a_first_cycle_that_differs(trot: GaitConfig) -> None:
-    cycle_s = first_cycle_s(trot.hand_tuned.swing_duration_s, trot.hand_tuned.stance_duration_s, 1.0)
+    params = trot.named_params(SYMMETRIC)
+    cycle_s = first_cycle_s(params.swing_duration_s, params.stance_duration_s, 1.0)
     backend = ScriptedPeaks(first=(20.0, 4.0), after=(6.0, 3.0), change_s=cycle_s)
     result = _run(trot, backend)
     assert result.duration_s == pytest.approx(1.0)
@@ -109,7 +114,7 @@ def test_a_trial_that_ends_within_its_first_cycle_has_no_steady_ratio(trot: Gait
 
 @pytest.mark.sim
 def test_simulate_shows_both_ratios(capfd: pytest.CaptureFixture[str]) -> None:
-    code, out, err = run_cli(capfd, "simulate", "trot", "--seconds", "1", "--json")
+    code, out, err = run_cli(capfd, "simulate", "trot", "--seconds", "1", "--params", SYMMETRIC, "--json")
     assert code == 0, err
     data = json.loads(out)
     assert math.isfinite(data["mean_ratio"]) and math.isfinite(data["steady_mean_ratio"])
