@@ -31,12 +31,26 @@ from bertctl._wings import FOUNDATION, WINGS, may_import
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = "bertctl"
-HEAVY = ("pybullet", "torch", "stable_baselines3", "sb3_contrib", "optuna", "sqlalchemy", "gymnasium", "matplotlib")
+HEAVY = (
+    "pybullet",
+    "mujoco",
+    "torch",
+    "stable_baselines3",
+    "sb3_contrib",
+    "optuna",
+    "sqlalchemy",
+    "gymnasium",
+    "matplotlib",
+)
 MAX_LINES = 400
 # Modules that import a name they compute, and why that is safe.
 DYNAMIC_IMPORTERS = {
     f"{PACKAGE}._lazy": "the lazy loader: what it loads are the lazy_exports tables, checked here",
     f"{PACKAGE}.rl.learners": "the --learner libraries, named as strings in LEARNERS (checked here as strings)",
+}
+# Core modules that name a heavy library as data, never to import it, and why.
+NAMED_AS_DATA = {
+    f"{PACKAGE}.core.model_fields": "ENGINES: the physics engines by their packages' names (bertctl.robot imports them)",
 }
 IMPORT_FUNCTIONS = ("import_module", "__import__", "find_spec", "run_module", "resolve_name")
 LAZY_LOADER = "lazy_exports"
@@ -353,6 +367,7 @@ def core_heavy_violations(root: Path, package: str = PACKAGE) -> list[str]:
         f"{imp.importer}:{imp.line} imports {imp.target}" + ("" if imp.how == "import" else f" by {imp.how}")
         for imp in heavy_imports_of(root, package)
         if wing_of(imp.importer) in ("core", "foundation")
+        and not (imp.how == "string" and imp.importer in NAMED_AS_DATA)
     ]
 
 

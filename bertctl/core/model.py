@@ -23,9 +23,11 @@ from bertctl.core.model_fields import (
     CHOICE_VALUES,
     CHOSEN_DEFAULTS,
     COMMAND_INTERPOLATIONS,
+    ENGINES,
     MODEL_CHOICES,
     MODEL_PARAMETERS,
     MODEL_SECTIONS,
+    MUJOCO_DEFAULTS,
     STORED_ONLY_IF_CHANGED,
     URDF_HIP_HALF_WIDTH_M,
     VELOCITY_LIMITS,
@@ -38,6 +40,7 @@ from bertctl.errors import ConfigError, UnknownNameError
 __all__ = [
     "COMMAND_INTERPOLATIONS",
     "DEFAULT_MODEL",
+    "ENGINES",
     "LEGACY_MODEL",
     "MODEL_PARAMETERS",
     "MODEL_SECTIONS",
@@ -98,6 +101,13 @@ class RobotModel:
     pronk's roll stability hinges on it, see docs/model.md); ``knee_forward``, the side the knees
     bend to (a choice, not a number, so not in ``MODEL_PARAMETERS``; see
     ``bertctl.core.kinematics.LegGeometry``).
+
+    Engine (``[engine]``, ``[mujoco]``): ``engine`` is the physics engine that integrates the rigid
+    bodies and the contacts, ``pybullet`` (the default) or ``mujoco``; the actuators, the
+    command path and the noise are the numpy core's on both. ``mujoco_solref_*`` and
+    ``mujoco_solimp_*`` are MuJoCo's contact softness (``solref``: the contact's time constant and
+    damping ratio, a mass-spring-damper of that period; ``solimp``: the impedance at zero and at
+    ``width`` of penetration); PyBullet ignores them, as MuJoCo ignores ``contact_stiffness_*``.
     """
 
     stiffness_nm_per_rad: float = 2.75
@@ -129,6 +139,12 @@ class RobotModel:
     endstop_deflection_rad: float = CHOSEN_DEFAULTS["endstop_deflection_rad"]
     endstop_stiffness_nm_per_rad: float = CHOSEN_DEFAULTS["endstop_stiffness_nm_per_rad"]
     command_interpolation: str = "hold"
+    engine: str = ENGINES[0]
+    mujoco_solref_timeconst_s: float = MUJOCO_DEFAULTS["mujoco_solref_timeconst_s"]  # chosen: MuJoCo's defaults
+    mujoco_solref_dampratio: float = MUJOCO_DEFAULTS["mujoco_solref_dampratio"]
+    mujoco_solimp_dmin: float = MUJOCO_DEFAULTS["mujoco_solimp_dmin"]
+    mujoco_solimp_dmax: float = MUJOCO_DEFAULTS["mujoco_solimp_dmax"]
+    mujoco_solimp_width_m: float = MUJOCO_DEFAULTS["mujoco_solimp_width_m"]
     name: str = field(default="nominal", compare=False)
     description: str = field(default="", compare=False)
     source: str = field(default="", compare=False)
@@ -176,6 +192,18 @@ class RobotModel:
         if unknown:
             raise UnknownNameError(f"unknown model parameter {unknown[0]!r}; known: {', '.join(MODEL_PARAMETERS)}")
         return replace(self, **values, **labels)
+
+    def with_engine(self, engine: str | None) -> RobotModel:
+        """A copy on ``engine`` (one of ``ENGINES``; None: this one), its name and parameters kept.
+
+        Raises:
+            UnknownNameError: an engine not in ``ENGINES``.
+        """
+        if engine is None or engine == self.engine:
+            return self
+        if engine not in ENGINES:
+            raise UnknownNameError(f"unknown engine {engine!r}; known: {', '.join(ENGINES)}")
+        return replace(self, engine=engine)
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-able form: the name and every parameter (stored in each study's provenance).

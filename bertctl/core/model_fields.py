@@ -11,9 +11,11 @@ __all__ = [
     "CHOICE_VALUES",
     "CHOSEN_DEFAULTS",
     "COMMAND_INTERPOLATIONS",
+    "ENGINES",
     "MODEL_CHOICES",
     "MODEL_PARAMETERS",
     "MODEL_SECTIONS",
+    "MUJOCO_DEFAULTS",
     "STORED_ONLY_IF_CHANGED",
     "URDF_HIP_HALF_WIDTH_M",
     "VELOCITY_LIMITS",
@@ -29,6 +31,21 @@ VELOCITY_LIMITS = ("clamp", "reference", "torque_speed")
 # How the driver passes a 60 Hz command to the motors (``RobotModel.command_interpolation``):
 # "hold" it for the period, or ramp "linear" from the last target to it over the period.
 COMMAND_INTERPOLATIONS = ("hold", "linear")
+# The physics engine that integrates the rigid bodies and the contacts (``RobotModel.engine``);
+# the actuators and the command path are the numpy core's on either.
+ENGINES = ("pybullet", "mujoco")
+# MuJoCo's contact softness (``[mujoco]``), its own defaults (MuJoCo's documentation, "Solver
+# parameters"), chosen, not read from bert: ``solref`` as a time constant and damping ratio (the
+# contact behaves as a mass-spring-damper of that period and ratio), ``solimp`` as the impedance
+# at zero and at ``width`` of penetration. PyBullet ignores them, as MuJoCo ignores ``[contact]``'s
+# stiffness and damping.
+MUJOCO_DEFAULTS: dict[str, float] = {
+    "mujoco_solref_timeconst_s": 0.02,
+    "mujoco_solref_dampratio": 1.0,
+    "mujoco_solimp_dmin": 0.9,
+    "mujoco_solimp_dmax": 0.95,
+    "mujoco_solimp_width_m": 0.001,
+}
 
 # Every parameter's validity range: physical bounds, not a search space.
 MODEL_PARAMETERS: dict[str, tuple[float, float]] = {
@@ -61,6 +78,12 @@ MODEL_PARAMETERS: dict[str, tuple[float, float]] = {
     "shank_mass_share": (0.1, 0.9),
     "trunk_inertia_scale": (0.2, 5.0),
     "hip_half_width_m": (0.03, 0.3),  # the legs must clear each other: thighs are 1 cm in radius
+    # MuJoCo's contacts: a time constant below two 1 kHz steps is not resolved (MuJoCo clamps it)
+    "mujoco_solref_timeconst_s": (0.002, 1.0),
+    "mujoco_solref_dampratio": (0.05, 10.0),
+    "mujoco_solimp_dmin": (0.0001, 0.9999),
+    "mujoco_solimp_dmax": (0.0001, 0.9999),
+    "mujoco_solimp_width_m": (1e-5, 0.1),
 }
 # How a model file groups the parameters (``write_model``'s layout; ``parse_model`` takes each
 # name in its own section only).
@@ -91,6 +114,7 @@ MODEL_SECTIONS: dict[str, tuple[str, ...]] = {
     ),
     "mass": ("leg_mass_kg", "shank_mass_share", "trunk_inertia_scale"),
     "geometry": ("hip_half_width_m",),
+    "mujoco": tuple(MUJOCO_DEFAULTS),
 }
 # Settings that are not numbers (not searchable), by section, and the values each takes
 # (``knee_forward``: a TOML boolean).
@@ -98,10 +122,12 @@ MODEL_CHOICES: dict[str, tuple[str, ...]] = {
     "actuator": ("velocity_limit",),
     "command": ("command_interpolation",),
     "geometry": ("knee_forward",),
+    "engine": ("engine",),
 }
 CHOICE_VALUES: dict[str, tuple[str, ...]] = {
     "velocity_limit": VELOCITY_LIMITS,
     "command_interpolation": COMMAND_INTERPOLATIONS,
+    "engine": ENGINES,
 }
 # The defaults of the envelope and the end-stop, chosen, not read (docs/model.md, "The actuator's
 # options"): the stall torque the driver's 4 Nm torque limit; the no-load speed twice the 4 rad/s
@@ -121,7 +147,9 @@ STORED_ONLY_IF_CHANGED: dict[str, object] = {
     "velocity_limit": "clamp",
     "command_interpolation": "hold",
     "hip_half_width_m": URDF_HIP_HALF_WIDTH_M,
+    "engine": ENGINES[0],
     **CHOSEN_DEFAULTS,
+    **MUJOCO_DEFAULTS,
 }
 assert sorted(n for names in MODEL_SECTIONS.values() for n in names) == sorted(MODEL_PARAMETERS)
 assert set(CHOICE_VALUES) | {"knee_forward"} == {n for names in MODEL_CHOICES.values() for n in names}

@@ -25,6 +25,7 @@ import sqlalchemy as sa
 from bertctl import __version__
 from bertctl.core.config import GaitConfig
 from bertctl.core.model import LEGACY_MODEL, RobotModel, load_model, model_from_dict
+from bertctl.core.model_fields import STORED_ONLY_IF_CHANGED
 from bertctl.errors import ConfigError, DuplicateKeyError
 from bertctl.study.optuna_access import engine_of
 from bertctl.study.schema import CONFIG_KEY, LEGACY_ATTRS, OPTIMIZED_KEY, Invocation, StudyMeta, replace_study_fact
@@ -159,9 +160,15 @@ def check_model(where: str, stored: tuple[RobotModel, bool], requested: RobotMod
     if rigid is not None and rigid != was_rigid:
         joints = {True: "rigid joints", False: "springs"}
         raise ConfigError(f"{where} with {joints[was_rigid]}, not {joints[rigid]}")
-    stored_values, asked_values = model.as_dict(), requested.as_dict() if requested is not None else {}
-    for name in (n for n in asked_values if n not in ("name", "description")):  # in the model's order
-        have, asked = stored_values.get(name), asked_values[name]
+    if requested is None:
+        return
+    # a field stored only where it is not its default (``STORED_ONLY_IF_CHANGED``) is its default
+    # where either side left it out: ``engine=pybullet`` against ``mujoco`` is refused both ways
+    stored_values, asked_values = model.as_dict(), requested.as_dict()
+    names = list(asked_values) + [n for n in stored_values if n not in asked_values]
+    for name in (n for n in names if n not in ("name", "description")):  # in the model's order
+        have = stored_values.get(name, STORED_ONLY_IF_CHANGED.get(name))
+        asked = asked_values.get(name, STORED_ONLY_IF_CHANGED.get(name))
         if have != asked:
             raise ConfigError(f"{where} on model {model.name} with {name}={_shown(have)}, not {_shown(asked)}")
 

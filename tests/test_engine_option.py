@@ -1,0 +1,67 @@
+"""The physics engine as part of the robot model (``RobotModel.engine``, ``[engine]`` and
+``[mujoco]`` in a model file): validated at load, stored in a study's provenance only where it is
+not PyBullet (so every older study's provenance stays what it was), and refused when a command
+on a study asks for another one."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from bertctl.core.model import RobotModel, load_model, model_from_dict, write_model
+from bertctl.errors import ConfigError, UnknownNameError
+from bertctl.study.metadata import check_model
+
+
+def test_the_default_engine_is_pybullet_and_is_not_stored() -> None:
+    model = load_model()
+    assert model.engine == "pybullet"
+    assert "engine" not in model.as_dict()
+    assert not any(name.startswith("mujoco_") for name in model.as_dict())
+
+
+def test_a_mujoco_model_stores_its_engine_and_reads_back_the_same() -> None:
+    model = load_model().with_engine("mujoco")
+    stored = model.as_dict()
+    assert stored["engine"] == "mujoco"
+    assert model_from_dict(stored) == model
+
+
+def test_an_unknown_engine_is_refused() -> None:
+    with pytest.raises(UnknownNameError, match="unknown engine 'bullet3'; known: pybullet, mujoco"):
+        load_model().with_engine("bullet3")
+    with pytest.raises(ConfigError, match="engine must be one of"):
+        RobotModel(engine="physx")
+
+
+def test_a_model_file_names_its_engine_and_mujocos_contacts(tmp_path: Path) -> None:
+    path = tmp_path / "soft.toml"
+    model = RobotModel(engine="mujoco", mujoco_solref_timeconst_s=0.01, mujoco_solref_dampratio=0.5)
+    write_model(model, path)
+    text = path.read_text()
+    assert '[engine]\nengine = "mujoco"' in text
+    assert "[mujoco]\nmujoco_solref_timeconst_s = 0.01" in text
+    loaded = load_model(path)
+    assert (loaded.engine, loaded.mujoco_solref_timeconst_s, loaded.mujoco_solref_dampratio) == ("mujoco", 0.01, 0.5)
+
+
+def test_a_model_file_with_contacts_for_no_engine_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "physx.toml"
+    path.write_text("[physx]\ncontact_offset_m = 0.01\n")
+    with pytest.raises(ConfigError, match=r"unknown section \[physx\]"):
+        load_model(path)
+    path.write_text("[mujoco]\nsolref = [0.02, 1.0]\n")
+    with pytest.raises(UnknownNameError, match="unknown model parameter 'solref' in \\[mujoco\\]"):
+        load_model(path)
+    path.write_text("[mujoco]\nmujoco_solref_timeconst_s = 0.0005\n")
+    with pytest.raises(ConfigError, match=r"mujoco_solref_timeconst_s=0\.0005 is outside"):
+        load_model(path)
+
+
+@pytest.mark.parametrize(("stored", "asked"), [("pybullet", "mujoco"), ("mujoco", "pybullet")])
+def test_a_study_refuses_a_second_engine_both_ways(stored: str, asked: str) -> None:
+    model = load_model()
+    with pytest.raises(ConfigError, match=f"with engine={stored}, not {asked}"):
+        check_model("study trot was optimized", (model.with_engine(stored), False), model.with_engine(asked), None)
+    check_model("study trot was optimized", (model.with_engine(stored), False), model.with_engine(stored), None)
