@@ -50,7 +50,7 @@ DYNAMIC_IMPORTERS = {
 }
 # Core modules that name a heavy library as data, never to import it, and why.
 NAMED_AS_DATA = {
-    f"{PACKAGE}.core.model_fields": "ENGINES: the physics engines by their packages' names (bertctl.robot imports them)",
+    f"{PACKAGE}.core.model_fields": "ENGINES: the engines named as their packages (bertctl.robot imports them)",
 }
 IMPORT_FUNCTIONS = ("import_module", "__import__", "find_spec", "run_module", "resolve_name")
 LAZY_LOADER = "lazy_exports"

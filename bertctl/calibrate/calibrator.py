@@ -46,7 +46,7 @@ from bertctl.calibrate.summary import (
 )
 from bertctl.core.calibration_targets import CalibrationTargets, load_targets
 from bertctl.core.interrupt import deferred_interrupts
-from bertctl.core.model import RobotModel, load_model
+from bertctl.core.model import ENGINES, RobotModel, load_model
 from bertctl.errors import ConfigError, InterruptError, StudyError, UnknownNameError
 from bertctl.optimize.objective import MAX_SEED, sampler_seed
 from bertctl.robot.factory import robot_description
@@ -76,7 +76,8 @@ class CalibrateRequest:
     ``params_out``: a folder for the identified gait parameters' parameter-set files.
     ``start_from``: a model file (an earlier fit, say) whose values of the searched parameters
     are this invocation's first trial, queued before the sampler's (its nuisance parameters: each
-    set's own values); every value must lie inside its range.
+    set's own values); every value must lie inside its range. ``engine``: the physics engine the
+    base model runs on (None: its own).
     """
 
     targets: str
@@ -91,8 +92,11 @@ class CalibrateRequest:
     sampler: str = defaults.CALIBRATE_SAMPLER
     params_out: str | None = None
     start_from: str | None = None
+    engine: str | None = None
 
     def __post_init__(self) -> None:
+        if self.engine is not None and self.engine not in ENGINES:
+            raise UnknownNameError(f"unknown engine {self.engine!r}; known: {', '.join(ENGINES)}")
         if self.sampler not in CALIBRATION_SAMPLERS:
             raise UnknownNameError(f"unknown sampler {self.sampler!r}; known: {', '.join(CALIBRATION_SAMPLERS)}")
         if self.trials < 1:
@@ -111,8 +115,12 @@ class CalibrateRequest:
 
     @property
     def study_name(self) -> str:
-        """``--study``, or ``calibration-<target file's stem>``."""
-        return self.study if self.study is not None else f"calibration-{Path(self.targets).stem}"
+        """``--study``, or ``calibration-<target file's stem>`` (``-<engine>`` after it for an
+        engine other than PyBullet, so that each engine's fit is a study of its own)."""
+        if self.study is not None:
+            return self.study
+        suffix = f"-{self.engine}" if self.engine not in (None, ENGINES[0]) else ""
+        return f"calibration-{Path(self.targets).stem}{suffix}"
 
 
 @dataclass(frozen=True)
@@ -153,7 +161,7 @@ def calibrate(
     targets = load_targets(request.targets)
     if request.params_out is not None and not targets.nuisance:
         raise ConfigError(f"--params-out: {targets.source} has no [nuisance] table, so no gait parameters to write")
-    base = load_model(targets.model)
+    base = load_model(targets.model).with_engine(request.engine)
     first = _start_values(targets, request.start_from)  # checked before anything is stored
     url = resolve_storage_url(request.storage, must_exist=request.resume)
     start = time.perf_counter()

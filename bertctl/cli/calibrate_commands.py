@@ -11,7 +11,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from bertctl import defaults
-from bertctl.cli.options import JobsOpt, JsonOpt, StorageOpt, command_line
+from bertctl.cli.options import EngineOpt, JobsOpt, JsonOpt, StorageOpt, command_line
 from bertctl.cli.output import print_json, stderr, stdout
 from bertctl.cli.progress import progress_display
 from bertctl.cli.render import add_column, fmt, new_table, short_path
@@ -80,6 +80,7 @@ def calibrate(
     sampler: CalibrationSamplerOpt = defaults.CALIBRATE_SAMPLER,
     params_out: ParamsOutOpt = None,
     start_from: StartFromOpt = None,
+    engine: EngineOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Fit the simulated robot's physical parameters to a target file's features, every trial kept in a study.
@@ -88,7 +89,8 @@ def calibrate(
     gait on it and scores the weighted squared errors. The study sits beside the optimization
     studies (optuna-dashboard shows it); --resume continues it, --out writes the best trial's
     model, --params-out the gait parameters it identified (a \\[nuisance] table), --export-only
-    writes them from a finished study.
+    writes them from a finished study. --engine fits the base model on another physics engine,
+    in a study of its own (calibration-<targets>-mujoco).
 
     Example: bertctl calibrate studies/calibration/paper.toml --trials 200 --n-jobs 2 --out models/paper.toml
     """
@@ -108,6 +110,7 @@ def calibrate(
         sampler=sampler,
         params_out=str(params_out) if params_out is not None else None,
         start_from=str(start_from) if start_from is not None else None,
+        engine=engine,
     )
     if export_only:
         _show(export_model(request).as_dict(), as_json)

@@ -7,7 +7,7 @@ from typing import Annotated
 import typer
 
 from bertctl import defaults
-from bertctl.cli.options import ModelOpt, TokenOpt
+from bertctl.cli.options import EngineOpt, ModelOpt, TokenOpt
 from bertctl.cli.output import stderr
 
 __all__ = ["driver_stub"]
@@ -42,15 +42,17 @@ def driver_stub(
     realtime: RealtimeOpt = False,
     inject: InjectOpt = None,
     model: ModelOpt = None,
+    engine: EngineOpt = None,
     watchdog_ms: WatchdogOpt = round(defaults.STUB_WATCHDOG_S * 1000),
 ) -> None:
-    """Serve a stand-in for bert's robot driver, backed by the PyBullet model (--model: which one).
+    """Serve a stand-in for bert's robot driver, backed by the simulated robot (--model, --engine: which one).
 
     It speaks protocol v1 over TCP and enforces the velocity cap, the joint limits, a watchdog
     (100 ms by default) and a latched e-stop.
 
     Example: bertctl driver-stub --port 7770 --inject tracking_loss@2000
     """
+    from bertctl.core.model import load_model
     from bertctl.testing import DriverStub, StubSettings, parse_injection
 
     settings = StubSettings(
@@ -61,7 +63,7 @@ def driver_stub(
         realtime=realtime,
         watchdog_s=watchdog_ms / 1000,
         injections=tuple(parse_injection(i) for i in inject or ()),
-        model=model,
+        model=model if engine is None else (model or load_model()).with_engine(engine),
     )
     stub = DriverStub(settings)
     stderr.print(f"driver stub listening on {stub.address[0]}:{stub.address[1]}", highlight=False)

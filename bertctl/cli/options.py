@@ -27,6 +27,7 @@ __all__ = [
     "ColumnsOpt",
     "ControlOpt",
     "DeviceOpt",
+    "EngineOpt",
     "EvalEpisodesOpt",
     "GaitArg",
     "JobsOpt",
@@ -48,6 +49,7 @@ __all__ = [
     "TrainSeedOpt",
     "WideOpt",
     "command_line",
+    "parse_engine",
     "parse_model",
     "parse_stiffness",
 ]
@@ -110,6 +112,33 @@ ModelOpt = Annotated[
         help="Robot model: a model under models/ (bertctl models lists them) or a model file; recorded in the "
         f"study. Default: {defaults.MODEL}, or the model a study was optimized on, which a command on that study "
         "must keep.",
+        show_default=False,
+    ),
+]
+
+
+def parse_engine(raw: str) -> str:
+    """``--engine``: one of the physics engines (``bertctl.core.model_fields.ENGINES``).
+
+    Raises:
+        UnknownNameError: another name.
+    """
+    from bertctl.core.model_fields import ENGINES
+    from bertctl.errors import UnknownNameError
+
+    if raw not in ENGINES:
+        raise UnknownNameError(f"unknown engine {raw!r}; known: {', '.join(ENGINES)}")
+    return raw
+
+
+EngineOpt = Annotated[
+    Any,
+    typer.Option(
+        "--engine",
+        parser=parse_engine,
+        metavar="pybullet|mujoco",
+        help="Physics engine of the robot model (default: the model's own, pybullet unless its file names "
+        "another); recorded in the study with the model, which a command on that study must keep.",
         show_default=False,
     ),
 ]

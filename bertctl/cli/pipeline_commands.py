@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from bertctl import defaults
-from bertctl.cli.options import JobsOpt, JsonOpt, ModelOpt, ReportDirOpt, StorageOpt, command_line
+from bertctl.cli.options import EngineOpt, JobsOpt, JsonOpt, ModelOpt, ReportDirOpt, StorageOpt, command_line
 from bertctl.cli.output import print_json, stderr, stdout
 from bertctl.cli.progress import progress_display
 from bertctl.cli.render import short_path
@@ -36,6 +36,7 @@ def demo(
     storage: StorageOpt = None,
     out: ReportDirOpt = defaults.REPORT_DIR,
     model: ModelOpt = None,
+    engine: EngineOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """The main job: the whole pipeline on the trot, on a small budget.
@@ -54,7 +55,7 @@ def demo(
 
     request = replace(
         DEMO, trials=trials, episodes=episodes, rl_steps=rl_steps, rl_preset=rl_preset, seed=seed, storage=storage,
-        out=out, command_line=command_line(), model=model,
+        out=out, command_line=command_line(), model=model, engine=engine,
     )  # fmt: skip
     _show(_run(request), as_json)
 
@@ -68,6 +69,7 @@ def reproduce(
     rl_preset: RlPresetOpt = defaults.RESIDUAL_PRESET,
     out: ReportDirOpt = defaults.REPORT_DIR,
     model: ModelOpt = None,
+    engine: EngineOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """The paper's experiment for GAIT, with the paper's budgets.
@@ -82,7 +84,7 @@ def reproduce(
 
     request = paper_request(
         gait, n_jobs=n_jobs, rl_steps=rl_steps, rl_preset=rl_preset, seed=seed, storage=storage, out=out,
-        command_line=command_line(), model=model,
+        command_line=command_line(), model=model, engine=engine,
     )  # fmt: skip
     _show(_run(request), as_json)
 

@@ -23,6 +23,7 @@ from bertctl.cli.options import (
     ColumnsOpt,
     ControlOpt,
     DeviceOpt,
+    EngineOpt,
     EvalEpisodesOpt,
     GaitArg,
     JsonOpt,
@@ -108,13 +109,15 @@ def train_residual(
     learner: LearnerOpt = defaults.LEARNER,
     keep_replay_buffer: KeepBufferOpt = False,
     model: ModelOpt = None,
+    engine: EngineOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Learn residual foot offsets on top of a CPG with TQC + gSDE (default preset: authors, the Zoo's TQC for bert).
 
     The run, its learning curve and its artefacts are kept in the study; it ends with an
     evaluation of the deterministic policy. Ctrl-C saves a checkpoint and exits 130. The run
-    trains on the robot model its study was optimized on (--model, if given, must name it).
+    trains on the robot model its study was optimized on (--model and --engine, if given, must
+    name it).
     With --seeds, one run per seed, --n-jobs at a time; a seed that fails leaves the others
     running, and the exit status and the last lines say which failed.
 
@@ -144,6 +147,7 @@ def train_scratch(
     learner: LearnerOpt = defaults.LEARNER,
     keep_replay_buffer: KeepBufferOpt = False,
     model: ModelOpt = None,
+    engine: EngineOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Train the RL baseline without a CPG: TQC, with DroQ's regularised critics, whose actions are foot targets.

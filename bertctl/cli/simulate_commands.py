@@ -10,7 +10,7 @@ import typer
 from rich.markup import escape
 
 from bertctl import defaults
-from bertctl.cli.options import JsonOpt, ModelOpt, StiffnessOpt, StorageOpt, parse_stiffness
+from bertctl.cli.options import EngineOpt, JsonOpt, ModelOpt, StiffnessOpt, StorageOpt, parse_stiffness
 from bertctl.cli.output import print_json, stderr, stdout
 from bertctl.cli.summaries import metrics_table, replay_lines
 from bertctl.errors import ConfigError
@@ -126,6 +126,7 @@ def simulate(
     seed: NoiseSeedOpt = None,
     deterministic: DeterministicOpt = False,
     model: ModelOpt = None,
+    engine: EngineOpt = None,
     stiffness: StiffnessOpt = None,
     urdf: UrdfOpt = None,
     trajectory_path: TrajectoryOpt = None,
@@ -139,7 +140,8 @@ def simulate(
     apply on top. --trial N replays a stored trial (its parameters and seed) and says whether it
     measured the stored value again; --candidate best replays evaluate's most reliable
     candidate; --run RUN runs one episode of a stored RL policy instead. A replay runs on the
-    robot model its study was optimized on unless --model names another.
+    robot model its study was optimized on unless --model names another; --engine runs it on
+    another engine (a sim-to-sim replay: it says what differs from the study's robot).
 
     Example: bertctl simulate trot --param step_length_m=0.04 --seed 3 --json
     """
@@ -162,7 +164,8 @@ def simulate(
         replayed = replay_trial(
             ReplayRequest(
                 trial=trial, candidate=candidate, study=study, storage=storage, gait=gait, overrides=overrides,
-                seed=seed, model=model, stiffness_nm_per_rad=stiffness_nm_per_rad, rigid=rigid, seconds=seconds,
+                seed=seed, model=model, engine=engine, stiffness_nm_per_rad=stiffness_nm_per_rad, rigid=rigid,
+                seconds=seconds,
                 deterministic=deterministic, urdf_path=urdf, record=trajectory_path is not None, video=video, gui=gui,
             )
         )  # fmt: skip
@@ -170,7 +173,7 @@ def simulate(
     else:
         from bertctl.robot import SimulationRequest, simulate_trial
 
-        robot_model = _robot_model(model, stiffness_nm_per_rad)
+        robot_model = _robot_model(model, stiffness_nm_per_rad).with_engine(engine)
         replayed = None
         result = simulate_trial(
             SimulationRequest(
@@ -247,6 +250,7 @@ _NOT_FOR_RUN = {
     "candidate": "--candidate",
     "deterministic": "--deterministic",
     "model": "--model",
+    "engine": "--engine",
     "stiffness": "--stiffness",
     "urdf": "--urdf",
     "trajectory_path": "--save-trajectory",

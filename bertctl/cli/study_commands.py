@@ -13,6 +13,7 @@ from bertctl.cli.listings import studies_table, trials_table
 from bertctl.cli.options import (
     BackendOpt,
     ColumnsOpt,
+    EngineOpt,
     GaitArg,
     JobsOpt,
     JsonOpt,
@@ -64,6 +65,7 @@ def optimize(
     robot: RobotOpt = None,
     token: TokenOpt = None,
     model: ModelOpt = None,
+    engine: EngineOpt = None,
     stiffness: StiffnessOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
@@ -96,6 +98,7 @@ def optimize(
         token=token,
         command_line=command_line(),
         model=model,
+        engine=engine,
         stiffness_nm_per_rad=stiffness_nm_per_rad,
         rigid=rigid,
     )
@@ -119,20 +122,22 @@ def evaluate(
     run_id: RunOpt = None,
     pushes: PushesOpt = None,
     model: ModelOpt = None,
+    engine: EngineOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Re-evaluate the best trials of a study and the hand-tuned gait for more episodes.
 
     Prints each candidate's mean and 95% bootstrap interval and names the most reliable
     one, which later commands use as the optimized CPG. Running it again adds episodes.
-    Episodes run on the robot model the study was optimized on (--model, if given, must name
-    it). With --run RUN it evaluates a stored RL policy instead (deterministic actions).
+    Episodes run on the robot model the study was optimized on (--model and --engine, if given,
+    must name it). With --run RUN it evaluates a stored RL policy instead (deterministic actions).
 
     Example: bertctl evaluate --study trot --top 5 --episodes 5
     """
     if run_id is not None:
-        if model is not None:
-            raise ConfigError("--model does not apply to --run: the policy runs on the model it trained on")
+        for flag, given in (("--model", model), ("--engine", engine)):
+            if given is not None:
+                raise ConfigError(f"{flag} does not apply to --run: the policy runs on the model it trained on")
         _evaluate_policy(storage, run_id, episodes, pushes, as_json)
         return
     from bertctl.optimize import EvaluateRequest
@@ -149,6 +154,7 @@ def evaluate(
         pushes=bool(pushes),
         command_line=command_line(),
         model=model,
+        engine=engine,
     )
     with progress_display(stderr) as display:
         summary = run_evaluation(request, display.episodes(f"evaluate {study}" if study else "evaluate"))

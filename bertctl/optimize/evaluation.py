@@ -82,6 +82,7 @@ class EvaluateRequest:
     command_line: str = ""
     pushes: bool = False  # one lateral push per episode (bertctl.core.push); stored apart, as "<candidate>@push"
     model: RobotModel | None = None  # --model, resolved by the caller: must be the study's (None: the study's)
+    engine: str | None = None  # --engine: must be the study's (None: the study's)
 
     def __post_init__(self) -> None:
         if self.top < 1:
@@ -186,7 +187,7 @@ def _evaluate(
     gait = load_gait(gait_name)
     candidates = _candidates(study, gait, request.top)
     # the study's model: the episodes must measure what its trials measured
-    model, rigid = model_for_study(study, request.model)
+    model, rigid = model_for_study(study, request.model, engine=request.engine)
     create_tables(storage.engine)
     reaped = reap_dead_trials(study)
     record_invocation(

@@ -75,6 +75,7 @@ class OptimizeRequest:
     model: RobotModel | None = None  # --model, resolved by the caller (None: the study's, else the default)
     stiffness_nm_per_rad: float | None = None  # --stiffness K: the model's spring stiffness
     rigid: bool = False  # --stiffness rigid: the no-spring ablation
+    engine: str | None = None  # --engine: the model's physics engine (None: the model's own)
 
     def __post_init__(self) -> None:
         if self.stiffness_nm_per_rad is not None and self.rigid:
@@ -104,15 +105,17 @@ class OptimizeRequest:
         return self.gait if self.study is None else self.study
 
     def requested_model(self, base: RobotModel | None = None) -> RobotModel | None:
-        """The robot model ``--model`` and ``--stiffness K`` ask for, K set on ``--model``'s model
-        or, without one, on ``base`` (the study's, else the default); None if neither is given.
+        """The robot model ``--model``, ``--stiffness K`` and ``--engine`` ask for, K and the
+        engine set on ``--model``'s model or, without one, on ``base`` (the study's, else the
+        default); None if none is given.
 
         Raises:
             ConfigError: K out of range.
+            UnknownNameError: an unknown engine.
         """
-        if self.model is None and self.stiffness_nm_per_rad is None:
+        if self.model is None and self.stiffness_nm_per_rad is None and self.engine is None:
             return None
-        model = self.model if self.model is not None else (base or load_model())
+        model = (self.model if self.model is not None else (base or load_model())).with_engine(self.engine)
         if self.stiffness_nm_per_rad is None:
             return model
         return model.with_parameters({"stiffness_nm_per_rad": self.stiffness_nm_per_rad})

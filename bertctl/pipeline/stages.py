@@ -60,6 +60,7 @@ class PipelineRequest:
     # at 1.7 env steps/s with 2 threads and at 30 with 1 (docs/rl.md)
     rl_torch_threads: int | None = 1
     model: RobotModel | None = None  # the robot model of a new study (None: the study's, else the default)
+    engine: str | None = None  # its physics engine (None: the model's)
 
     def __post_init__(self) -> None:
         if self.rl_steps < 0:
@@ -136,6 +137,7 @@ def run_pipeline(
             n_jobs=request.n_jobs,
             command_line=request.command_line,
             model=request.model,
+            engine=request.engine,
         ),
         on_trial,
     )
@@ -149,6 +151,7 @@ def run_pipeline(
             top_up=True,
             command_line=request.command_line,
             model=request.model,
+            engine=request.engine,
         ),
         on_episode,
     )
@@ -181,6 +184,7 @@ def _train_residual(
         torch_threads=request.rl_torch_threads,
         command_line=request.command_line,
         model=request.model,
+        engine=request.engine,
     )
     found = find_run(wanted)
     if found is not None and found["status"] == "finished":

@@ -121,7 +121,7 @@ def new_run(engine: sa.Engine, url: str, request: TrainRequest, study: optuna.St
     from bertctl.study.optuna_study import GAIT_ATTR
 
     gait = load_gait(study.user_attrs[GAIT_ATTR])
-    robot = model_for_study(study, request.model)
+    robot = model_for_study(study, request.model, engine=request.engine)
     cpg: CpgParams | None = None
     candidate, trial_number, label = None, None, LABEL_RL_SCRATCH
     if request.kind == "residual":
@@ -149,15 +149,18 @@ def run_model(run: RlRun) -> tuple[RobotModel, bool]:
     return kwargs["model"] or load_model(LEGACY_MODEL), kwargs["rigid"]
 
 
-def check_run_model(run: RlRun, requested: RobotModel | None) -> None:
-    """Refuse a ``--model`` other than the one ``run`` trains on (resuming it).
+def check_run_model(run: RlRun, requested: RobotModel | None, engine: str | None = None) -> None:
+    """Refuse a ``--model`` or ``--engine`` other than the one ``run`` trains on (resuming it).
 
     Raises:
         ConfigError: ``run N trained on model A, not B``.
     """
     from bertctl.study.metadata import check_model
 
-    check_model(f"run {run.id} trained", run_model(run), requested, None)
+    stored = run_model(run)
+    if engine is not None:
+        requested = (requested or stored[0]).with_engine(engine)
+    check_model(f"run {run.id} trained", stored, requested, None)
 
 
 def run_config(

@@ -122,6 +122,7 @@ class TrainRequest:
     keep_replay_buffer: bool = False
     command_line: str = ""
     model: RobotModel | None = None
+    engine: str | None = None
 
     def __post_init__(self) -> None:
         get_learner(self.learner)  # an unknown learner: one line, exit 2

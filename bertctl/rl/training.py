@@ -160,7 +160,7 @@ def _run_to_train(storage: RDBStorage, url: str, request: TrainRequest) -> RlRun
             with session_scope(storage.engine) as session:
                 run = get_run(session, request.resume)
                 session.expunge(run)
-            check_run_model(run, request.model)
+            check_run_model(run, request.model, request.engine)
         return claim_for_resume(storage.engine, request.resume)
     study = study_for(storage, request)
     return fetch_run(storage.engine, new_run(storage.engine, url, request, study))

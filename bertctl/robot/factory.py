@@ -26,6 +26,7 @@ from bertctl.errors import ConfigError, UnknownNameError
 
 if TYPE_CHECKING:
     from bertctl.robot.backend import Backend
+    from bertctl.robot.mujoco_sim import MujocoSim
     from bertctl.robot.pybullet_sim import PyBulletSim, SimSettings
 
 __all__ = ["BACKENDS", "check_backend", "make_backend", "robot_description", "sim_backend"]
@@ -52,18 +53,25 @@ def check_backend(kind: str, robot: str | None) -> None:
 
 def sim_backend(
     model: RobotModel | None = None, *, rigid: bool = False, settings: SimSettings | None = None
-) -> PyBulletSim:
-    """A ``PyBulletSim`` of ``model`` (None: the default; rigid joints with ``rigid``), with ``settings``.
+) -> PyBulletSim | MujocoSim:
+    """The simulated bert of ``model`` (None: the default; rigid joints with ``rigid``), with
+    ``settings``, on the model's engine: a ``PyBulletSim`` or a ``MujocoSim``.
 
     Raises:
         ConfigError: a model the physics step cannot hold.
         ModelError: the URDF is missing or broken.
     """
     from bertctl.core.actuator import ActuatorParams
-    from bertctl.robot.pybullet_sim import PyBulletSim
 
     resolved = _or_default(model)
-    return PyBulletSim(settings, ActuatorParams.from_model(resolved, rigid=rigid), model=resolved)
+    actuator = ActuatorParams.from_model(resolved, rigid=rigid)
+    if resolved.engine == "mujoco":
+        from bertctl.robot.mujoco_sim import MujocoSim
+
+        return MujocoSim(settings, actuator, model=resolved)
+    from bertctl.robot.pybullet_sim import PyBulletSim
+
+    return PyBulletSim(settings, actuator, model=resolved)
 
 
 def make_backend(
@@ -74,7 +82,7 @@ def make_backend(
     *,
     rigid: bool = False,
 ) -> Backend:
-    """The backend trials run on: the PyBullet model of ``model`` (None: the default; rigid
+    """The backend trials run on: the simulated bert of ``model`` on its engine (None: the default; rigid
     joints with ``rigid``), a robot driver at ``robot``, or the fake robot (a worker process
     builds its own from the same ``kind`` and model). The fake robot and the hardware ignore
     the model.

@@ -127,16 +127,20 @@ def study_model(study: optuna.Study) -> tuple[RobotModel, bool] | None:
 
 
 def model_for_study(
-    study: optuna.Study, requested: RobotModel | None = None, rigid: bool | None = None
+    study: optuna.Study, requested: RobotModel | None = None, rigid: bool | None = None, engine: str | None = None
 ) -> tuple[RobotModel, bool]:
     """The robot model (and rigid flag) a command that continues ``study`` runs on: the one it
     was optimized on (``study_model``; ``nominal`` for a study with no provenance). ``requested``
-    (``--model``) and ``rigid``, where given, must be that one.
+    (``--model``), ``rigid`` and ``engine`` (``--engine``, on ``requested`` or on the study's
+    model), where given, must be that one.
 
     Raises:
         ConfigError: they are not (``study X was optimized on model A, not B``).
+        UnknownNameError: an unknown engine.
     """
     stored = study_model(study) or (load_model(LEGACY_MODEL), False)  # before models were stored
+    if engine is not None:
+        requested = (requested or stored[0]).with_engine(engine)
     check_model(f"study {study.study_name} was optimized", stored, requested, rigid)
     return stored
 

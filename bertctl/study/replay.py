@@ -216,7 +216,7 @@ class ReplayRequest:
     ``gait``, where given, must be the study's; ``overrides`` replace some of the stored
     parameters; ``seed`` None: the stored trial's seed; ``model`` None: the study's model, with
     ``stiffness_nm_per_rad`` on top (the study's rigid joints are kept unless a stiffness or
-    ``rigid`` is given). The rest is ``SimulationRequest``'s.
+    ``rigid`` is given); ``engine`` None: the model's. The rest is ``SimulationRequest``'s.
     """
 
     trial: int | None = None
@@ -227,6 +227,7 @@ class ReplayRequest:
     overrides: dict[str, float] = field(default_factory=dict)
     seed: int | None = None
     model: RobotModel | None = None
+    engine: str | None = None
     stiffness_nm_per_rad: float | None = None
     rigid: bool = False
     seconds: float = defaults.SIMULATE_SECONDS
@@ -302,8 +303,9 @@ def replay_trial(request: ReplayRequest) -> ReplayedTrial:
 
 def _replay_model(request: ReplayRequest, replay: TrialReplay) -> tuple[RobotModel, bool]:
     """The robot model the replay runs on, and whether its joints are rigid: ``--model``'s, else
-    the study's; ``--stiffness`` on top (the study's rigid joints kept unless it says otherwise)."""
-    chosen = request.model or replay.model
+    the study's; ``--engine`` and ``--stiffness`` on top (the study's rigid joints kept unless it
+    says otherwise). Another engine is a sim-to-sim replay: the warnings name ``model.engine``."""
+    chosen = (request.model or replay.model).with_engine(request.engine)
     rigid = request.rigid
     if request.stiffness_nm_per_rad is not None:
         chosen = chosen.with_parameters({"stiffness_nm_per_rad": request.stiffness_nm_per_rad})
