@@ -15,6 +15,7 @@ from bertctl.core.actuator import ActuatorParams, urdf_from_paper
 from bertctl.core.model import RobotModel
 from bertctl.errors import ModelError
 from bertctl.robot._quiet import quiet_stdout
+from bertctl.robot.sim_settings import spring_rates
 
 __all__ = [
     "RIGID_SOLVER_ITERATIONS",
@@ -124,22 +125,14 @@ def apply_model(client: Any, robot: int, model: RobotModel, foot_links: list[int
 def natural_rates(
     client: Any, robot: int, joint_ids: list[int], actuator: ActuatorParams, q_urdf: np.ndarray
 ) -> tuple[float, float]:
-    """The legs' fastest spring frequency and fastest damping rate at pose ``q_urdf``.
-
-    The frequency is the square root of the largest eigenvalue of M^-1 K (M the joints' mass
-    matrix, K = T^T k T the springs' stiffness in URDF coordinates); the rate the largest
-    eigenvalue of M^-1 C (C = T^T c T for the spring dampers plus the joints' friction). The
-    robot is left in that pose.
+    """The legs' fastest spring frequency and fastest damping rate at pose ``q_urdf``
+    (``bertctl.robot.sim_settings.spring_rates`` on PyBullet's mass matrix). The robot is left in
+    that pose.
     """
     for jid, q in zip(joint_ids, q_urdf, strict=False):
         client.resetJointState(robot, jid, q)
     full = np.array(client.calculateMassMatrix(robot, list(q_urdf)))
-    mass = full[-8:, -8:]  # floating base: the last 8 DoF are the joints
-    coupling = TO_PAPER.T @ TO_PAPER
-    stiffness = actuator.stiffness_nm_per_rad * coupling
-    damping = actuator.spring_damping_nms_per_rad * coupling + actuator.joint_damping_nms_per_rad * np.eye(8)
-    omega = float(math.sqrt(max(np.linalg.eigvals(np.linalg.solve(mass, stiffness)).real)))
-    return omega, float(max(np.linalg.eigvals(np.linalg.solve(mass, damping)).real))
+    return spring_rates(full[-8:, -8:], actuator)  # floating base: the last 8 DoF are the joints
 
 
 # A stiff gear train transmits whatever torque an impact needs; this bound only keeps the

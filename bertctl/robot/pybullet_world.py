@@ -21,10 +21,10 @@ from bertctl.core.actuator import ActuatorParams
 from bertctl.core.gaits import LEGS
 from bertctl.core.model import RobotModel
 from bertctl.core.noise import TrialNoise
-from bertctl.errors import ConfigError, ModelError
+from bertctl.errors import ModelError
 from bertctl.robot.floor import Floor
 from bertctl.robot.pybullet_model import apply_model, load_robot, natural_rates, solver_iterations
-from bertctl.robot.sim_settings import SimSettings
+from bertctl.robot.sim_settings import SimSettings, check_physics_step
 from bertctl.robot.viewer import open_physics_client, texture_floor
 
 __all__ = ["GRAVITY_MPS2", "JOINT_NAMES", "PyBulletWorld"]
@@ -74,7 +74,7 @@ class PyBulletWorld:
         self.spring_frequency_radps, self.damping_rate_per_s = natural_rates(
             self.client, self.robot_id, self.joint_ids, actuator, q_standing_urdf
         )
-        self._check_step_stability(actuator)
+        check_physics_step(self.dt_s, actuator, self.spring_frequency_radps, self.damping_rate_per_s)
         trunk = self.client.getDynamicsInfo(self.robot_id, -1)
         self.nominal_trunk_mass_kg, self.nominal_trunk_inertia_kgm2 = trunk[0], trunk[2]
         self.total_mass_kg = sum(
@@ -121,19 +121,6 @@ class PyBulletWorld:
         # whose only collision shape is the foot sphere.
         ids = [by_name[n] for n in JOINT_NAMES]
         return ids, ids[1::2]
-
-    def _check_step_stability(self, actuator: ActuatorParams) -> None:
-        if actuator.rigid:
-            return
-        limit_s = actuator.stable_physics_step_s(self.spring_frequency_radps)
-        if self.damping_rate_per_s > 0:  # explicit damping is stable while dt * rate < 2: keep < 1
-            limit_s = min(limit_s, 1.0 / self.damping_rate_per_s)
-        if self.dt_s > limit_s:
-            raise ConfigError(
-                f"physics step {self.dt_s * 1e3:.3g} ms is too coarse for k={actuator.stiffness_nm_per_rad:g} Nm/rad, "
-                f"spring damping {actuator.spring_damping_nms_per_rad:g} Nm s/rad and the servo's gains "
-                f"(stable below {limit_s * 1e3:.3g} ms)"
-            )
 
     # -- between trials -----------------------------------------------------------------
     def restore_initial_state(self) -> None:
