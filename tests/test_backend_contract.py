@@ -1,5 +1,5 @@
 """The backend contract (``bertctl.robot.backend.Backend``), one suite over every backend: the
-fake robot, the PyBullet model, and the hardware client talking to ``bertctl driver-stub`` on
+fake robot, the PyBullet model, the MuJoCo model, and the hardware client talking to ``bertctl driver-stub`` on
 loopback. A new backend joins ``KINDS``; passing this suite is what "it works" means.
 """
 
@@ -13,6 +13,7 @@ import pytest
 
 from bertctl.core.config import load_gait
 from bertctl.core.controller import FootTargets, motor_targets_rad
+from bertctl.core.model import load_model
 from bertctl.core.noise import NoiseSettings, TrialNoise, sample_noise
 from bertctl.core.sensors import Sensors
 from bertctl.robot.backend import Backend
@@ -23,6 +24,7 @@ from tests.conftest import StubProcess
 KINDS = [
     pytest.param("fake", id="fake"),
     pytest.param("sim", id="sim", marks=pytest.mark.sim),
+    pytest.param("mujoco", id="mujoco", marks=pytest.mark.sim),
     pytest.param("hardware", id="hardware", marks=pytest.mark.sim),  # the stub runs PyBullet
 ]
 CAP_RADPS = 4.0  # the motors' velocity cap (paper: 4 rad/s)
@@ -41,6 +43,10 @@ def backend(request: pytest.FixtureRequest) -> Iterator[Backend]:
     """A fresh backend of each kind, built as the commands build it (``make_backend``)."""
     if request.param == "hardware":
         made = make_backend("hardware", request.getfixturevalue("driver_stub").address)
+    elif request.param == "mujoco":  # the factory's wiring is the lead's: built directly until then
+        from bertctl.robot.mujoco_sim import MujocoSim
+
+        made = MujocoSim(model=load_model().with_engine("mujoco"))
     else:
         made = make_backend(request.param)
     yield made

@@ -7,9 +7,19 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Floor"]
+__all__ = ["FLOOR_CELL_M", "FLOOR_LENGTH_M", "FLOOR_WIDTH_M", "Floor", "bump_heights_m"]
 
 _PARKED_Z_M = -1.0  # where the unused surface waits, well below the other one
+# The bumpy floor's grid: the treadmill and a margin, centred on the origin, a height every 2 cm.
+FLOOR_LENGTH_M, FLOOR_WIDTH_M, FLOOR_CELL_M = 3.2, 1.2, 0.02
+
+
+def bump_heights_m(roughness_m: float, seed: int, count: int) -> list[float]:
+    """``count`` heights of a bumpy floor (m, mean 0): Gaussian of standard deviation
+    ``roughness_m`` drawn from ``seed`` (both engines' floors lay the same draw)."""
+    heights = np.random.default_rng(seed).normal(0.0, roughness_m, count)
+    heights -= heights.mean()
+    return heights.tolist()
 
 
 class Floor:
@@ -31,9 +41,9 @@ class Floor:
         pb: Any,
         plane: int,
         friction: float,
-        length_m: float = 3.2,
-        width_m: float = 1.2,
-        cell_m: float = 0.02,
+        length_m: float = FLOOR_LENGTH_M,
+        width_m: float = FLOOR_WIDTH_M,
+        cell_m: float = FLOOR_CELL_M,
     ) -> None:
         self._client, self._pb, self.plane, self._friction = client, pb, plane, friction
         self._rows, self._cols = round(length_m / cell_m) + 1, round(width_m / cell_m) + 1
@@ -54,12 +64,11 @@ class Floor:
             c.resetBasePositionAndOrientation(self.plane, [0, 0, 0], [0, 0, 0, 1])
             self.body = self.plane
             return self.body
-        heights = np.random.default_rng(seed).normal(0.0, roughness_m, self._rows * self._cols)
-        heights -= heights.mean()
-        self._lay(heights.tolist())
+        heights = bump_heights_m(roughness_m, seed, self._rows * self._cols)
+        self._lay(heights)
         # Bullet centres a heightfield on the middle of its height range: shift it back so that
         # the heights are heights above z = 0.
-        c.resetBasePositionAndOrientation(self._field, [0, 0, (heights.max() + heights.min()) / 2], [0, 0, 0, 1])
+        c.resetBasePositionAndOrientation(self._field, [0, 0, (max(heights) + min(heights)) / 2], [0, 0, 0, 1])
         c.resetBasePositionAndOrientation(self.plane, [0, 0, _PARKED_Z_M], [0, 0, 0, 1])
         self.body = self._field  # type: ignore[assignment]
         return self.body

@@ -1,0 +1,212 @@
+"""The MuJoCo backend: bert's URDF in MuJoCo, driven through the series-elastic actuator model.
+
+The same robot as ``PyBulletSim`` on another engine: the actuators, the command path and the
+noise are the numpy core's, unchanged; MuJoCo only integrates the rigid bodies and the contacts.
+Every physics step reads the joints (two ``tolist`` slices), integrates the motors
+(``bertctl.core.actuator.sea_step``), writes the joint torques into ``qfrc_applied`` and calls
+``mj_step`` once. ``qfrc_applied`` rather than motor actuators: it is the same one write, and
+``mj_step`` then has no actuator stage to run. The model applied to MuJoCo is
+``bertctl.robot.mujoco_model``'s; the engine's settings are PyBullet's ``SimSettings``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import mujoco
+import numpy as np
+
+from bertctl.core.actuator import ActuatorParams, sea_step, urdf_from_paper
+from bertctl.core.controller import standing_motor_targets_rad
+from bertctl.core.kinematics import LegGeometry
+from bertctl.core.model import RobotModel, resolve_model
+from bertctl.core.noise import TrialNoise
+from bertctl.core.sensors import Sensors
+from bertctl.errors import ConfigError, SimulationError
+from bertctl.robot.mujoco_model import build_bert, place_floor, set_trunk_mass
+from bertctl.robot.pybullet_model import TO_PAPER
+from bertctl.robot.pybullet_world import GRAVITY_MPS2
+from bertctl.robot.sim_settings import SimSettings, check_physics_step, spring_rates
+from bertctl.robot.simulated_robot import SimulatedRobot
+
+__all__ = ["MujocoSim"]
+
+_log = logging.getLogger(__name__)
+
+_FOOT_CLEARANCE_M = 0.012 + 0.001  # foot radius plus 1 mm so the robot starts in the air
+# MuJoCo's own verdict on a step: a position, velocity or acceleration non-finite or above 1e10
+_UNSTABLE = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC)
+
+
+def _log_warning(text: str) -> None:
+    _log.warning("MuJoCo: %s", text)
+
+
+def _route_warnings() -> None:
+    """MuJoCo writes its C-level warnings (a non-convex line search in a diverging step) to
+    stdout unless a handler is set: the library logs them instead (a handler already set is kept)."""
+    if mujoco.get_mju_user_warning() is None:
+        mujoco.set_mju_user_warning(_log_warning)
+
+
+class MujocoSim(SimulatedRobot):
+    """A MuJoCo simulation of bert (headless); implements ``bertctl.robot.Backend`` (its
+    engine-free half is ``SimulatedRobot``'s, as ``PyBulletSim``'s is).
+
+    The constructor is ``PyBulletSim``'s and so are the trial's semantics (settling, noise,
+    tracking, peaks, sensors). The model runs on MuJoCo whatever its ``engine`` says
+    (``self.model.engine`` is ``"mujoco"``).
+
+    Raises:
+        ConfigError: the rigid ablation or a window was asked for (PyBullet's alone), or the
+            physics step is too coarse for the springs.
+        ModelError: the URDF is missing or lacks a joint.
+    """
+
+    engine = "mujoco"
+    supports_render = False  # rendering on MuJoCo is not built yet
+
+    def __init__(
+        self,
+        settings: SimSettings | None = None,
+        actuator: ActuatorParams | None = None,
+        geometry: LegGeometry | None = None,
+        model: RobotModel | str | None = None,
+    ) -> None:
+        self.settings = settings or SimSettings()
+        self.model = resolve_model(model).with_engine("mujoco")
+        self.actuator = actuator or ActuatorParams.from_model(self.model)
+        if self.actuator.rigid:
+            raise ConfigError("the rigid ablation (a stiff transmission) needs the pybullet engine")
+        if self.settings.gui:
+            raise ConfigError("the simulator's window (--gui) needs the pybullet engine")
+        self.geometry = geometry or self.model.geometry()
+        self.cpg_clock_scale = self.model.cpg_clock_scale  # how the robot's loop clocks the CPG
+        self.dt_s = 1.0 / self.settings.physics_hz
+        _route_warnings()
+        self.bert = build_bert(self.settings, self.model)
+        self._m = self.bert.model
+        self.data = mujoco.MjData(self._m)
+        self._qsel, self._vsel = self.bert.joint_qpos, self.bert.joint_dofs
+        q_standing = urdf_from_paper(standing_motor_targets_rad(self.geometry))
+        self.spring_frequency_radps, self.damping_rate_per_s = self._natural_rates(q_standing)
+        check_physics_step(self.dt_s, self.actuator, self.spring_frequency_radps, self.damping_rate_per_s)
+        self.total_mass_kg = sum(float(v) for v in self._m.body_mass[1:])
+        self._feet = self.bert.foot_geoms
+        self._init_state()
+
+    # -- Backend contract ---------------------------------------------------------------
+    def reset(self, noise: TrialNoise, standing_targets_rad: np.ndarray, start_x_m: float | None = None) -> Sensors:
+        m, d = self._m, self.data
+        mujoco.mj_resetData(m, d)  # also forgets the solver's warm start: a seed gives the same episode
+        place_floor(self.bert, noise.settings.floor_roughness_m, noise.floor_seed)
+        self._apply_dynamics_noise(noise)
+        x0 = (self.settings.start_x_m if start_x_m is None else start_x_m) + noise.start_xy_m[0]
+        base_z = -self.geometry.nominal_foot_z_m + _FOOT_CLEARANCE_M
+        half_yaw = 0.5 * noise.start_yaw_rad
+        d.qpos[0:7] = [x0, noise.start_xy_m[1], base_z, math.cos(half_yaw), 0.0, 0.0, math.sin(half_yaw)]
+        targets = np.asarray(standing_targets_rad, dtype=float)
+        d.qpos[self._qsel] = urdf_from_paper(targets + noise.joint_offsets_rad)
+        d.qvel[:] = 0.0
+        self._begin_trial(noise, targets)
+        self._run_physics(round(self.settings.settle_s * self.settings.physics_hz), track=False)
+        return self._start_clock()
+
+    def sensors(self) -> Sensors:
+        d = self.data
+        q = TO_PAPER @ d.qpos[self._qsel]
+        qd = TO_PAPER @ d.qvel[self._vsel]
+        # the free joint's linear velocity is the world frame's, its angular velocity the body's
+        specific_force = (d.qvel[0:3] - self._lin_before) / self._period_s + np.array([0.0, 0.0, GRAVITY_MPS2])
+        touching = self._touching()
+        return self._read_out(
+            q,
+            qd,
+            self._sea_torque_nm(q, qd),
+            (self._trunk_rotation().T @ specific_force, d.qvel[3:6].copy()),
+            (np.array([g in touching for g in self._feet]), not touching.isdisjoint(self.bert.trunk_geoms)),
+        )
+
+    def trunk_on_ground(self) -> bool:
+        return not self._touching().isdisjoint(self.bert.trunk_geoms)
+
+    def close(self) -> None:
+        pass  # MjModel and MjData are freed with the object
+
+    # -- internals ----------------------------------------------------------------------
+    def _natural_rates(self, q_standing_urdf: np.ndarray) -> tuple[float, float]:
+        """``spring_rates`` on MuJoCo's joint mass matrix in the standing pose."""
+        m, d = self._m, self.data
+        d.qpos[self._qsel] = q_standing_urdf
+        mujoco.mj_forward(m, d)
+        full = np.zeros((m.nv, m.nv))
+        mujoco.mj_fullM(m, d, full)
+        dofs = np.arange(m.nv)[self._vsel]
+        return spring_rates(full[np.ix_(dofs, dofs)], self.actuator)
+
+    def _apply_dynamics_noise(self, noise: TrialNoise) -> None:
+        set_trunk_mass(self.bert, self.data, noise.trunk_mass_scale)
+        ground = self.settings.ground_friction
+        for geom, friction, scale in zip(self._feet, self.model.foot_friction, noise.foot_friction_scale, strict=True):
+            self._m.geom_friction[geom, 0] = friction * scale * ground  # PyBullet's product (mujoco_model)
+
+    def _trunk_velocity_mps(self) -> list[float]:
+        return self.data.qvel[0:3].tolist()
+
+    def _run_physics(self, steps: int, *, track: bool) -> None:
+        """The hot path: two slice reads, the actuator model, one write, one ``mj_step``; on
+        Python floats, as ``PyBulletSim``'s (an 8-element numpy call costs about 1 us)."""
+        m, d, act, dt = self._m, self.data, self.actuator, self.dt_s
+        qpos, qvel, qfrc, qsel, vsel, step = d.qpos, d.qvel, d.qfrc_applied, self._qsel, self._vsel, mujoco.mj_step
+        theta, theta_dot, target = self._theta.tolist(), self._theta_dot.tolist(), self._target.tolist()
+        peak_q, peak_m = self._peak_joint.tolist(), self._peak_motor.tolist()
+        stiffness, integral, deliver = self._stiffness, self._integral, self._path.deliver
+        for _ in range(steps):
+            deliver(self._step, target)
+            q_urdf = qpos[qsel].tolist()
+            qd_urdf = qvel[vsel].tolist()
+            theta, theta_dot, torques = sea_step(
+                theta, theta_dot, target, q_urdf, qd_urdf, act, dt, stiffness, integral
+            )
+            qfrc[vsel] = torques
+            if self._push_steps_left:
+                self._apply_push()
+                step(m, d)
+                if not self._push_steps_left:
+                    d.xfrc_applied[self.bert.trunk_body, 0:3] = 0.0
+            else:
+                step(m, d)
+            self._step += 1
+            if track:
+                peak_m = self._track(peak_q, peak_m, qd_urdf, theta_dot)
+        self._keep_state(theta, theta_dot, target, peak_q, peak_m)
+
+    def _apply_push(self) -> None:
+        self.data.xfrc_applied[self.bert.trunk_body, 0:3] = self._push_force  # at the trunk's centre of mass
+        self._push_steps_left -= 1
+
+    def _trunk_rotation(self) -> np.ndarray:
+        """The trunk's rotation matrix from its state now (``xmat`` lags a step behind ``qpos``)."""
+        rotation = np.zeros(9)
+        mujoco.mju_quat2Mat(rotation, self.data.qpos[3:7])
+        return rotation.reshape(3, 3)
+
+    def _touching(self) -> set[int]:
+        """The geoms in contact now (robot geoms meet the floor only)."""
+        contact = self.data.contact
+        return set(contact.geom1.tolist()) | set(contact.geom2.tolist())
+
+    def _sample_tracking(self) -> None:
+        d = self.data
+        if any(d.warning[w].number for w in _UNSTABLE) or not np.isfinite(d.qpos).all():
+            raise SimulationError("the simulation diverged (non-finite state, or beyond MuJoCo's 1e10 bound)")
+        w, x, y, z = d.qpos[3:7].tolist()
+        rpy = np.array(
+            [
+                math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y)),
+                math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x)))),
+                math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)),
+            ]
+        )
+        self._record_tracking(d.qpos[0:3].copy(), rpy)

@@ -1,0 +1,208 @@
+"""What a simulated bert is whatever the engine: the engine-free half of ``PyBulletSim`` and
+``MujocoSim`` (``SimulatedRobot``).
+
+The motors' state, the driver's command path, the trial's noise streams and clock, the tracking
+system's samples, the velocity peaks and the pushes are the same on both engines; an engine's
+backend adds the bodies and contacts: its ``_run_physics`` (the hot loop, ending each step with
+``_track`` and the loop with ``_keep_state``),
+``_trunk_velocity_mps``, the tracking pose and the raw sensor readings.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from bertctl.core.actuator import ActuatorParams
+from bertctl.core.command_path import CommandPath
+from bertctl.core.model import RobotModel
+from bertctl.core.noise import TrialNoise
+from bertctl.core.sensors import Sensors, TrackingSample
+from bertctl.robot.sim_settings import SimSettings
+
+__all__ = ["SimulatedRobot", "track_peaks"]
+
+
+def track_peaks(peak_q: list[float], peak_m: list[float], qd_urdf: list[float], theta_dot: list[float]) -> list[float]:
+    """Eq. ratio's signed peaks, max_t q_dot and max_t theta_dot, on the 1 kHz signals the robot's
+    spring logs hold (the paper's joint velocities: knee = hip + relative). Updates ``peak_q`` in
+    place and returns the motors' new peaks (Python floats: this runs every physics step)."""
+    for i in range(0, 8, 2):
+        hip, knee = qd_urdf[i], qd_urdf[i] + qd_urdf[i + 1]
+        if hip > peak_q[i]:
+            peak_q[i] = hip
+        if knee > peak_q[i + 1]:
+            peak_q[i + 1] = knee
+    return [p if p > v else v for p, v in zip(peak_m, theta_dot, strict=True)]
+
+
+class SimulatedRobot:
+    """The Backend contract's engine-free half; a subclass sets ``settings``, ``model``,
+    ``actuator``, ``dt_s`` and calls ``_init_state`` in its constructor, and calls
+    ``_begin_trial`` then ``_run_physics(settle steps)`` and ``_start_clock`` in its ``reset``.
+    """
+
+    name = "sim"
+    supports_push = True  # a PushableBackend: ``push`` applies the lateral-push tests' force
+    supports_peak_restart = True  # a PeakRestartBackend: ``restart_peaks`` (the steady-state R)
+
+    settings: SimSettings
+    model: RobotModel
+    actuator: ActuatorParams
+    dt_s: float
+
+    def _init_state(self) -> None:
+        self._theta = np.zeros(8)
+        self._theta_dot = np.zeros(8)
+        self._target = np.zeros(8)
+        self._integral = [0.0] * 8
+        self._path = self._command_path([0] * 4, [0.0] * 8)
+        self._offsets = np.zeros(8)
+        self._push_force: list[float] = [0.0, 0.0, 0.0]
+        self._push_steps_left = 0
+
+    # -- Backend contract, the engine-free part ---------------------------------------------
+    def command(self, motor_targets_rad: np.ndarray) -> None:
+        """The newest motor targets: the driver takes the latest at each of its command ticks
+        (``RobotModel.command_hz``) and each leg's motors receive it after that leg's latency;
+        each motor's zero is off by the trial's ``motor_offsets_rad``."""
+        self._path.command((np.asarray(motor_targets_rad, dtype=float) + self._offsets).tolist())
+
+    def push(self, force_n: tuple[float, float, float], duration_s: float) -> None:
+        """Apply a constant world-frame force at the trunk's centre of mass for ``duration_s``,
+        starting with the next physics step (a lateral push)."""
+        self._push_force = [float(f) for f in force_n]
+        self._push_steps_left = max(1, round(duration_s * self.settings.physics_hz))
+
+    def advance(self, duration_s: float) -> tuple[TrackingSample, ...]:
+        steps = max(1, round(duration_s * self.settings.physics_hz))
+        self._lin_before = self._trunk_velocity_mps()
+        self._period_s = steps * self.dt_s
+        self._new_tracking: list[TrackingSample] = []
+        self._run_physics(steps, track=True)
+        return tuple(self._new_tracking)
+
+    def peak_velocities(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._peak_joint.copy(), self._peak_motor.copy()
+
+    def restart_peaks(self) -> None:
+        self._peak_joint, self._peak_motor = np.zeros(8), np.zeros(8)
+
+    def end_trial(self) -> None:
+        pass  # the simulation simply waits for the next reset
+
+    # -- the engine's part ------------------------------------------------------------------
+    def _run_physics(self, steps: int, *, track: bool) -> None:
+        raise NotImplementedError
+
+    def _trunk_velocity_mps(self) -> list[float]:
+        """The trunk's linear velocity now, world frame (for the IMU's specific force)."""
+        raise NotImplementedError
+
+    def _sample_tracking(self) -> None:
+        raise NotImplementedError
+
+    # -- shared internals -------------------------------------------------------------------
+    def _command_path(self, delays: list[int], targets: list[float]) -> CommandPath:
+        """The driver's command path on this model: its rate, each leg's delay in physics steps,
+        the targets it starts from, and how it passes a command on (held or ramped)."""
+        period = self.settings.physics_hz / self.model.command_hz
+        return CommandPath(period, delays, targets, self.model.command_interpolation)
+
+    def _begin_trial(self, noise: TrialNoise, targets: np.ndarray) -> None:
+        """The trial's noise streams, the motors standing on ``targets`` (their own zeros off by
+        the noise), the springs' per-joint stiffness, each leg's latency, no push, no peaks."""
+        self._noise = noise
+        # Two streams from the trial's seed: the sensors' noise and the tracking system's, so that
+        # reading the sensors more often (recording, a policy) leaves the tracking samples alone.
+        sensor_seq, tracking_seq = np.random.SeedSequence(noise.sensor_seed).spawn(2)
+        self._rng, self._tracking_rng = np.random.default_rng(sensor_seq), np.random.default_rng(tracking_seq)
+        self._theta = targets.copy()
+        self._theta_dot = np.zeros(8)
+        self._integral = [0.0] * 8
+        self._push_steps_left = 0
+        self._peak_joint, self._peak_motor = np.zeros(8), np.zeros(8)
+        self._offsets = np.asarray(noise.motor_offsets_rad, dtype=float)
+        self._stiffness = (self.actuator.stiffness_nm_per_rad * np.asarray(noise.stiffness_scale, dtype=float)).tolist()
+        hz = self.settings.physics_hz
+        delays = [round((self.model.latency_s + lat) * hz) for lat in noise.leg_latency_s]
+        self._path = self._command_path(delays, (targets + self._offsets).tolist())
+        self._target = targets + self._offsets  # the motors settle on their own zeros
+        self._step = 0
+
+    def _start_clock(self) -> Sensors:
+        self._step = 0
+        self._path.restart_clock()
+        self._peak_joint = np.zeros(8)
+        self._peak_motor = np.zeros(8)
+        self._track_period = self.settings.physics_hz / self.settings.tracking_hz
+        self._next_track_index = 0
+        self._new_tracking = []
+        self._sample_tracking()
+        self._lin_before = self._trunk_velocity_mps()
+        self._period_s = self.dt_s
+        return self.sensors()
+
+    def sensors(self) -> Sensors:
+        raise NotImplementedError
+
+    def _track(
+        self, peak_q: list[float], peak_m: list[float], qd_urdf: list[float], theta_dot: list[float]
+    ) -> list[float]:
+        """After a tracked physics step: the peaks (``track_peaks``), and a tracking sample when
+        one is due. Returns the motors' new peaks."""
+        peak_m = track_peaks(peak_q, peak_m, qd_urdf, theta_dot)
+        if self._step >= self._next_track_index * self._track_period:
+            self._sample_tracking()
+        return peak_m
+
+    def _keep_state(
+        self, theta: list[float], theta_dot: list[float], target: list[float], peak_q: list[float], peak_m: list[float]
+    ) -> None:
+        """The hot loop's Python floats back into the backend's arrays."""
+        self._theta, self._theta_dot, self._target = np.array(theta), np.array(theta_dot), np.array(target)
+        self._peak_joint, self._peak_motor = np.array(peak_q), np.array(peak_m)
+
+    def _record_tracking(self, position_m: np.ndarray, rpy_rad: np.ndarray) -> None:
+        """A tracking sample of the trunk's pose now, with the tracking system's noise."""
+        s = self._noise.settings
+        sample = TrackingSample(
+            time_s=self._step * self.dt_s,
+            position_m=position_m + self._tracking_rng.normal(0.0, s.tracking_position_sigma_m, 3),
+            rpy_rad=rpy_rad + self._tracking_rng.normal(0.0, s.tracking_angle_sigma_rad, 3),
+        )
+        self._tracking = sample
+        self._new_tracking.append(sample)
+        self._next_track_index += 1
+
+    def _read_out(
+        self,
+        q: np.ndarray,
+        qd: np.ndarray,
+        spring_nm: np.ndarray,
+        imu: tuple[np.ndarray, np.ndarray],
+        contacts: tuple[np.ndarray, bool],
+    ) -> Sensors:
+        """The sensors from the engine's readings (paper joint angles and velocities, spring
+        torques, IMU specific force and angular velocity in the trunk's frame, foot and trunk
+        contacts), with the sensors' noise."""
+        s, noise = self._noise.settings, self._rng.normal(0.0, 1.0, 22)
+        return Sensors(
+            time_s=self._step * self.dt_s,
+            joint_position_rad=q + s.joint_position_sigma_rad * noise[:8],
+            joint_velocity_radps=qd + s.joint_velocity_sigma_radps * noise[8:16],
+            motor_position_rad=self._theta.copy(),
+            motor_velocity_radps=self._theta_dot.copy(),
+            spring_torque_nm=spring_nm,
+            imu_acceleration_mps2=imu[0] + s.imu_acceleration_sigma_mps2 * noise[16:19],
+            imu_angular_velocity_radps=imu[1] + s.imu_gyro_sigma_radps * noise[19:22],
+            tracking=self._tracking,
+            foot_contacts=contacts[0],
+            trunk_contact=contacts[1],
+        )
+
+    def _sea_torque_nm(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """The springs' torques (8,) on the paper's joint angles and velocities."""
+        spring = np.asarray(self._stiffness) * (self._theta - q)
+        if self.actuator.spring_damping_nms_per_rad:
+            spring += self.actuator.spring_damping_nms_per_rad * (self._theta_dot - qd)
+        return spring
