@@ -110,6 +110,29 @@ def test_what_mujoco_cannot_run_is_refused_by_name() -> None:
         MujocoSim(SimSettings(physics_hz=100.0))
 
 
+def test_a_collapsed_robot_rests_on_its_knee_limits_as_on_pybullet(mj: MujocoSim) -> None:
+    """Springs of zero stiffness: the legs fold to the knees' limit (2.6 rad) and hold the trunk
+    up there, as PyBullet's nearly hard limits do (MuJoCo's default softness let them give way)."""
+    limp = replace(_noise(settings=NoiseSettings.off()), stiffness_scale=np.zeros(8))
+    heights = []
+    for backend in (mj, PyBulletSim()):
+        sensors = backend.reset(limp, standing_motor_targets_rad(backend.geometry))
+        knees = sensors.joint_position_rad[1::2] - sensors.joint_position_rad[0::2]  # relative, the URDF's
+        np.testing.assert_allclose(knees, 2.6, atol=0.01)
+        heights.append(sensors.tracking.position_m[2])
+        assert not backend.trunk_on_ground()
+    assert heights[0] == pytest.approx(heights[1], abs=0.002)
+
+
+def test_the_trunk_touching_the_floor_is_a_trunk_contact(mj: MujocoSim) -> None:
+    standing = standing_motor_targets_rad(mj.geometry)
+    mj.reset(_noise(), standing)
+    assert not mj.trunk_on_ground() and not mj.sensors().trunk_contact
+    mj.data.qpos[2] = 0.03  # the trunk's box (7 cm tall) 5 mm into the floor
+    mj.advance(0.001)
+    assert mj.trunk_on_ground() and mj.sensors().trunk_contact
+
+
 # -- reproducibility -------------------------------------------------------------------------
 def test_same_seed_same_trial_number_for_number(mj: MujocoSim, trot: GaitConfig) -> None:
     first = _metrics(run_trial(trot, trot.hand_tuned, mj, seed=11))

@@ -19,6 +19,8 @@ MuJoCo against PyBullet, where a choice was made so that both engines run the sa
   (dmin, dmax, width, midpoint 0.5, power 2) from the model; PyBullet's ``contact_stiffness_*``
   do not apply.
 - Self-collision off, as PyBullet loads the URDF (robot geoms collide with the floor only).
+- Joint limits: the URDF's (mirrored for knees forward), made as stiff as MuJoCo's step allows
+  (``solref`` time constant two physics steps), as PyBullet's are nearly hard.
 """
 
 from __future__ import annotations
@@ -78,7 +80,7 @@ def build_bert(settings: SimSettings, model: RobotModel) -> MujocoBert:
     Raises:
         ModelError: the URDF is missing, unreadable, or lacks one of ``JOINT_NAMES``.
     """
-    spec = _robot_spec(Path(settings.urdf_path), model)
+    spec = _robot_spec(Path(settings.urdf_path), model, 1.0 / settings.physics_hz)
     _set_options(spec, 1.0 / settings.physics_hz)
     _set_contacts(spec, model, settings.ground_friction)
     _add_floor(spec, model)
@@ -122,7 +124,7 @@ def place_floor(bert: MujocoBert, roughness_m: float, seed: int) -> None:
 
 
 # -- building ---------------------------------------------------------------------------
-def _robot_spec(path: Path, model: RobotModel) -> mujoco.MjSpec:
+def _robot_spec(path: Path, model: RobotModel, dt_s: float) -> mujoco.MjSpec:
     if not path.is_file():
         raise ModelError(f"robot model not found: {path}")
     text = urdf_with_hip_width(path, model.hip_half_width_m) or path.read_text(encoding="utf-8")
@@ -141,6 +143,10 @@ def _robot_spec(path: Path, model: RobotModel) -> mujoco.MjSpec:
     spec.compiler.fusestatic = True  # the feet into their shanks, as PyBullet merges them
     for joint in spec.joints:
         joint.damping, joint.armature, joint.frictionloss = [0.0, 0.0, 0.0], 0.0, 0.0  # the actuator model's
+        # The stiffest limit MuJoCo integrates stably (time constant 2 steps): at its default 0.02 s a
+        # limit on these light links gives way, a collapsed knee ends 0.25 rad past 2.6 rad (PyBullet:
+        # at it) and the trunk 17 mm lower; at 2 steps 5 mrad past and the trunk where PyBullet's is.
+        joint.solref_limit = [2.0 * dt_s, 1.0]
     if model.knee_forward:  # the URDF's limits are the knee-to-the-rear robot's, mirrored
         for name in JOINT_NAMES:
             low, high = spec.joint(name).range
