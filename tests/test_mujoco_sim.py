@@ -23,7 +23,7 @@ from bertctl.core.config import GaitConfig
 from bertctl.core.controller import standing_motor_targets_rad
 from bertctl.core.model import load_model
 from bertctl.core.noise import NoiseSettings, TrialNoise, sample_noise
-from bertctl.errors import ConfigError, SimulationError
+from bertctl.errors import ConfigError, ModelError, SimulationError
 from bertctl.robot.floor import FLOOR_CELL_M, FLOOR_LENGTH_M, FLOOR_WIDTH_M, bump_heights_m
 from bertctl.robot.mujoco_sim import MujocoSim
 from bertctl.robot.pybullet_sim import PyBulletSim
@@ -131,6 +131,23 @@ def test_the_trunk_touching_the_floor_is_a_trunk_contact(mj: MujocoSim) -> None:
     mj.data.qpos[2] = 0.03  # the trunk's box (7 cm tall) 5 mm into the floor
     mj.advance(0.001)
     assert mj.trunk_on_ground() and mj.sensors().trunk_contact
+
+
+_NO_LEGS = "<robot name='x'><link name='a'/></robot>"
+_BAD_JOINT = "<robot name='x'><link name='a'/><joint name='j' type='revolute'><parent link='a'/></joint></robot>"
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [(None, "not found"), ("<robot><link name='x'>", "cannot read"), (_NO_LEGS, "no joint"), (_BAD_JOINT, "MuJoCo")],
+)
+def test_a_missing_or_broken_urdf_is_a_one_line_model_error(tmp_path: Path, text: str | None, message: str) -> None:
+    path = tmp_path / "bert.urdf"
+    if text is not None:
+        path.write_text(text)
+    with pytest.raises(ModelError, match=message) as error:
+        MujocoSim(SimSettings(urdf_path=path))
+    assert "\n" not in str(error.value)
 
 
 # -- reproducibility -------------------------------------------------------------------------

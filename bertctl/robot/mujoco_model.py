@@ -87,7 +87,7 @@ def build_bert(settings: SimSettings, model: RobotModel) -> MujocoBert:
     try:
         compiled = spec.compile()
     except ValueError as exc:
-        raise ModelError(f"MuJoCo cannot compile robot model {settings.urdf_path}: {exc}") from None
+        raise ModelError(f"MuJoCo cannot compile robot model {settings.urdf_path}: {_one_line(exc)}") from None
     bert = _handles(compiled)
     _apply_masses(compiled, model)
     mujoco.mj_setConst(compiled, mujoco.MjData(compiled))  # the solver's weights for these masses
@@ -133,7 +133,7 @@ def _robot_spec(path: Path, model: RobotModel, dt_s: float) -> mujoco.MjSpec:
     try:
         spec = mujoco.MjSpec.from_string(ET.tostring(root, encoding="unicode"))
     except ValueError as exc:
-        raise ModelError(f"MuJoCo cannot read robot model {path}: {exc}") from None
+        raise ModelError(f"MuJoCo cannot read robot model {path}: {_one_line(exc)}") from None
     names = {j.name for j in spec.joints}
     missing = [n for n in JOINT_NAMES if n not in names]
     if missing:
@@ -152,6 +152,11 @@ def _robot_spec(path: Path, model: RobotModel, dt_s: float) -> mujoco.MjSpec:
             low, high = spec.joint(name).range
             spec.joint(name).range = [-high, -low]
     return spec
+
+
+def _one_line(exc: Exception) -> str:
+    """MuJoCo's message on one line (it adds the XML element on a second)."""
+    return " ".join(str(exc).split())
 
 
 def _set_options(spec: mujoco.MjSpec, dt_s: float) -> None:
