@@ -22,7 +22,14 @@ import pytest
 
 from bertctl.core.config import GaitConfig, load_gait
 
-_PYBULLET_MODULES = ("pybullet", "pybullet_utils", "pybullet_data", "bertctl.robot.pybullet_sim")
+_PYBULLET_MODULES = (
+    "pybullet",
+    "pybullet_utils",
+    "pybullet_data",
+    "bertctl.robot.pybullet_sim",
+    "mujoco",
+    "bertctl.robot.mujoco_sim",
+)
 
 
 def _names_pybullet(tree: ast.AST) -> bool:

@@ -43,10 +43,9 @@ def backend(request: pytest.FixtureRequest) -> Iterator[Backend]:
     """A fresh backend of each kind, built as the commands build it (``make_backend``)."""
     if request.param == "hardware":
         made = make_backend("hardware", request.getfixturevalue("driver_stub").address)
-    elif request.param == "mujoco":  # the factory's wiring is the lead's: built directly until then
-        from bertctl.robot.mujoco_sim import MujocoSim
-
-        made = MujocoSim(model=load_model().with_engine("mujoco"))
+    elif request.param == "mujoco":  # the simulated bert on the model's engine, as --engine mujoco builds it
+        made = make_backend("sim", model=load_model().with_engine("mujoco"))
+        assert type(made).__name__ == "MujocoSim"
     else:
         made = make_backend(request.param)
     yield made
