@@ -266,3 +266,27 @@ def test_hand_tuned_trot_moves_forward_without_falling(mj: MujocoSim, trot: Gait
     assert result.termination == "timeout" and not result.fell
     assert result.duration_s == pytest.approx(5.0)
     assert result.speed_mps >= 0.08
+
+
+def test_the_gymnasium_env_runs_on_mujoco_when_asked_and_repeats_a_seed() -> None:
+    import gymnasium as gym
+
+    from bertctl.core.config import load_gait
+    from bertctl.rl.env import register_envs
+
+    register_envs()
+
+    def first_steps() -> tuple[str, np.ndarray]:
+        env = gym.make("bertctl/ResidualTrot-v0", params=load_gait("trot").hand_tuned, engine="mujoco")
+        try:
+            obs, _ = env.reset(seed=3)
+            for _ in range(3):
+                obs, *_ = env.step(np.zeros(env.action_space.shape))
+            return type(env.unwrapped.backend).__name__, obs
+        finally:
+            env.close()
+
+    (kind, obs), (_, again) = first_steps(), first_steps()
+    assert kind == "MujocoSim"
+    assert np.isfinite(obs).all()
+    np.testing.assert_array_equal(obs, again)

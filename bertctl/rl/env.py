@@ -120,7 +120,7 @@ class ResidualCpgEnv(gym.Env):
         control_hz: the control rate (default: training's, ``bertctl.rl.train_request.CONTROL_HZ``).
         residual_scale_m: the largest offset an action of 1 means, per axis (x, z) (default:
             training's, ``RESIDUAL_SCALE_M`` on both).
-        backend_factory: builds the backend (default: the PyBullet model, made on first reset).
+        backend_factory: builds the backend (default: the simulated bert, made on first reset).
         noise: trial noise settings.
         settings: trial rules (timeout, fall, area).
         cpg: False for RL from scratch: no CPG, the action is the whole foot target.
@@ -133,6 +133,8 @@ class ResidualCpgEnv(gym.Env):
         model: the robot model of the default backend (a ``RobotModel`` or a model's name or
             file; default: the default model, ``nominal``); a ``backend_factory`` ignores it.
         rigid: the default backend's joints are rigid (the no-spring ablation).
+        engine: the default backend's physics engine (``pybullet`` or ``mujoco``; default: the
+            model's own).
         action_repeat: control periods per policy step (the policy's rate is
             ``control_hz / action_repeat``).
         symmetry: ``trot`` (4 actions mirrored onto the diagonals), ``none`` (8), or ``auto``:
@@ -160,6 +162,7 @@ class ResidualCpgEnv(gym.Env):
         camera: CameraSettings | None = None,
         model: RobotModel | str | None = None,
         rigid: bool = False,
+        engine: str | None = None,
         action_repeat: int = ACTION_REPEAT,
         symmetry: str = "auto",
         reward: str = REWARD,
@@ -196,7 +199,7 @@ class ResidualCpgEnv(gym.Env):
         self.settings = settings or TrialSettings()
         self._backend_factory = backend_factory
         # gym.make's boundary: a name or a file becomes the model here, not at the first reset
-        self.model = resolve_model(model)
+        self.model = resolve_model(model).with_engine(engine)
         self.rigid = rigid
         self._generator_factory = generator_factory or (self._cpg_generator if cpg else ScratchGenerator)
         self.backend: Backend | None = None
