@@ -290,3 +290,33 @@ def test_the_gymnasium_env_runs_on_mujoco_when_asked_and_repeats_a_seed() -> Non
     assert kind == "MujocoSim"
     assert np.isfinite(obs).all()
     np.testing.assert_array_equal(obs, again)
+
+
+def test_sim_to_sim_replays_run_a_policy_and_a_trial_on_the_other_engine(
+    tmp_path: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    """``simulate --run RUN --engine mujoco`` runs a PyBullet-trained policy on MuJoCo (and
+    ``--engine pybullet`` is its stored episode again); ``simulate --trial N --engine mujoco``
+    replays a PyBullet trial there and says the robot description differs in its engine."""
+    from bertctl.optimize.optimizer import OptimizeRequest, optimize
+    from bertctl.rl import TrainRequest, train
+    from tests.conftest import run_cli
+
+    db = tmp_path / "rl.db"
+    optimize(OptimizeRequest(gait="trot", trials=1, storage=str(db), study="trot"))
+    result = train(TrainRequest(storage=str(db), cpg="hand-tuned", steps=64, preset="smoke", eval_episodes=1))
+    stored = result.evaluation.episodes[0]["speed_mps"]
+    speeds = {}
+    for engine in ("pybullet", "mujoco"):
+        code, out, err = run_cli(
+            capfd, "simulate", "--run", str(result.run_id), "--storage", str(db), "--engine", engine, "--json"
+        )
+        assert code == 0, err
+        data = json.loads(out)
+        assert data["replay"]["engine"] == engine
+        speeds[engine] = data["speed_mps"]
+    assert speeds["pybullet"] == stored  # the stored episode, exactly
+    assert speeds["mujoco"] != stored and math.isfinite(speeds["mujoco"])
+    code, _, err = run_cli(capfd, "simulate", "--storage", str(db), "--trial", "0", "--engine", "mujoco")
+    assert code == 0, err
+    assert "model.engine" in err

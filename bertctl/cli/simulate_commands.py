@@ -140,14 +140,14 @@ def simulate(
     apply on top. --trial N replays a stored trial (its parameters and seed) and says whether it
     measured the stored value again; --candidate best replays evaluate's most reliable
     candidate; --run RUN runs one episode of a stored RL policy instead. A replay runs on the
-    robot model its study was optimized on unless --model names another; --engine runs it on
-    another engine (a sim-to-sim replay: it says what differs from the study's robot).
+    robot model its study was optimized on unless --model names another; --engine runs a replay
+    (of a trial or of a --run policy) on another engine: a sim-to-sim replay.
 
     Example: bertctl simulate trot --param step_length_m=0.04 --seed 3 --json
     """
     if run_id is not None:
         _check_run_options(locals())
-        _simulate_policy(run_id, gait, storage, seed, video, gui, as_json)
+        _simulate_policy(run_id, gait, storage, seed, video, gui, as_json, engine)
         return
     _check_output_path(trajectory_path, "--save-trajectory")
     _check_output_path(video, "--video")
@@ -250,7 +250,6 @@ _NOT_FOR_RUN = {
     "candidate": "--candidate",
     "deterministic": "--deterministic",
     "model": "--model",
-    "engine": "--engine",
     "stiffness": "--stiffness",
     "urdf": "--urdf",
     "trajectory_path": "--save-trajectory",
@@ -272,21 +271,31 @@ def _check_run_options(options: dict[str, Any]) -> None:
 
 
 def _simulate_policy(
-    run_id: int, gait: str | None, storage: str | None, seed: int | None, video: Path | None, gui: bool, as_json: bool
+    run_id: int,
+    gait: str | None,
+    storage: str | None,
+    seed: int | None,
+    video: Path | None,
+    gui: bool,
+    as_json: bool,
+    engine: str | None = None,
 ) -> None:
-    """``simulate --run``: one episode of the stored policy, its metrics as simulate prints them."""
+    """``simulate --run``: one episode of the stored policy (on ``engine`` where given: a
+    sim-to-sim replay), its metrics as simulate prints them."""
     from bertctl.rl.replay import PolicyReplayRequest, replay_policy
 
     _check_output_path(video, "--video")
     if seed is None:
         seed = PolicyReplayRequest.seed
-    replayed = replay_policy(PolicyReplayRequest(run_id, gait, storage, seed=seed, video=video, gui=gui))
+    request = PolicyReplayRequest(run_id, gait, storage, seed=seed, video=video, gui=gui, engine=engine)
+    replayed = replay_policy(request)
     data = replayed.episode.as_dict()
     data["replay"] = {
         "run": replayed.run,
         "status": replayed.status,
         "checkpoint_step": replayed.checkpoint_step,
         "pushes": replayed.pushes,
+        "engine": engine,  # None: the engine it trained on
     }
     _written(video, "video", as_json)
     if as_json:
@@ -296,7 +305,8 @@ def _simulate_policy(
     state = "" if replayed.status == "finished" else f", {replayed.status}: its last checkpoint"
     stderr.print(
         f"one episode of {replayed.run}'s deterministic policy (step {replayed.checkpoint_step}{state}) "
-        f"on seed {data['seed']}, {'with' if replayed.pushes else 'without'} pushes; return "
+        f"on seed {data['seed']}{f', on {engine}' if engine else ''}, "
+        f"{'with' if replayed.pushes else 'without'} pushes; return "
         f"{data['episode_return']:.4g} over {data['episode_steps']} steps",
         highlight=False,
         soft_wrap=True,

@@ -41,7 +41,8 @@ REPLAY_ADVICE = "restore the run folder's checkpoint, or train a new run"
 @dataclass(frozen=True)
 class PolicyReplayRequest:
     """Which policy to run again, on which seed, filmed into ``video`` or shown in a window
-    (``gui``); ``gait``, where given, must be the run's."""
+    (``gui``); ``gait``, where given, must be the run's; ``engine``, where given, the physics
+    engine it runs on instead of the one it trained on (a sim-to-sim replay)."""
 
     run_id: int
     gait: str | None = None
@@ -49,6 +50,7 @@ class PolicyReplayRequest:
     seed: int = EVAL_SEED_BASE
     video: Path | None = None
     gui: bool = False
+    engine: str | None = None
 
     def __post_init__(self) -> None:
         if not 0 <= self.seed < 2**63:
@@ -107,13 +109,14 @@ def replay_policy(request: PolicyReplayRequest) -> PolicyReplay:
 
 
 def _env(run: RlRun, request: PolicyReplayRequest) -> ResidualCpgEnv:
-    """The run's env as it trained (its robot model included), with a window for ``gui``,
-    rendering for a video."""
+    """The run's env as it trained (its robot model included, on ``request.engine`` where
+    given), with a window for ``gui``, rendering for a video."""
     from bertctl.rl.env import ResidualCpgEnv
     from bertctl.robot.factory import sim_backend
     from bertctl.robot.pybullet_sim import SimSettings
 
     kwargs = env_kwargs(env_spec_of(run)["kwargs"])
+    kwargs["model"] = kwargs["model"].with_engine(request.engine)
 
     def backend() -> Backend:
         return sim_backend(kwargs["model"], rigid=kwargs["rigid"], settings=SimSettings(gui=request.gui))
