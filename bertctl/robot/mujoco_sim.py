@@ -20,7 +20,7 @@ import numpy as np
 from bertctl.core.actuator import ActuatorParams, sea_step, urdf_from_paper
 from bertctl.core.controller import standing_motor_targets_rad
 from bertctl.core.kinematics import LegGeometry
-from bertctl.core.model import RobotModel, resolve_model
+from bertctl.core.model import RobotModel
 from bertctl.core.noise import TrialNoise
 from bertctl.core.sensors import Sensors
 from bertctl.errors import ConfigError, SimulationError
@@ -74,16 +74,11 @@ class MujocoSim(SimulatedRobot):
         geometry: LegGeometry | None = None,
         model: RobotModel | str | None = None,
     ) -> None:
-        self.settings = settings or SimSettings()
-        self.model = resolve_model(model).with_engine("mujoco")
-        self.actuator = actuator or ActuatorParams.from_model(self.model)
+        self._configure(settings, actuator, geometry, model)
         if self.actuator.rigid:
             raise ConfigError("the rigid ablation (a stiff transmission) needs the pybullet engine")
         if self.settings.gui:
             raise ConfigError("the simulator's window (--gui) needs the pybullet engine")
-        self.geometry = geometry or self.model.geometry()
-        self.cpg_clock_scale = self.model.cpg_clock_scale  # how the robot's loop clocks the CPG
-        self.dt_s = 1.0 / self.settings.physics_hz
         _route_warnings()
         self.bert = build_bert(self.settings, self.model)
         self._m = self.bert.model

@@ -18,7 +18,7 @@ import numpy as np
 from bertctl.core.actuator import ActuatorParams, motor_step_lists, paper_torques_from_urdf, sea_step, urdf_from_paper
 from bertctl.core.controller import standing_motor_targets_rad
 from bertctl.core.kinematics import LegGeometry
-from bertctl.core.model import RobotModel, resolve_model
+from bertctl.core.model import RobotModel
 from bertctl.core.noise import TrialNoise
 from bertctl.core.sensors import Sensors, TrackingSample
 from bertctl.errors import SimulationError
@@ -50,12 +50,7 @@ class PyBulletSim(SimulatedRobot):
         geometry: LegGeometry | None = None,
         model: RobotModel | str | None = None,
     ) -> None:
-        self.settings = settings or SimSettings()
-        self.model = resolve_model(model)
-        self.actuator = actuator or ActuatorParams.from_model(self.model)
-        self.geometry = geometry or self.model.geometry()
-        self.cpg_clock_scale = self.model.cpg_clock_scale  # how the robot's loop clocks the CPG
-        self.dt_s = 1.0 / self.settings.physics_hz
+        self._configure(settings, actuator, geometry, model)
         q_standing = urdf_from_paper(standing_motor_targets_rad(self.geometry))
         self.world = PyBulletWorld(self.settings, self.model, self.actuator, q_standing)
         w = self.world

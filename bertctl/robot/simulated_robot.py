@@ -14,7 +14,8 @@ import numpy as np
 
 from bertctl.core.actuator import ActuatorParams
 from bertctl.core.command_path import CommandPath
-from bertctl.core.model import RobotModel
+from bertctl.core.kinematics import LegGeometry
+from bertctl.core.model import RobotModel, resolve_model
 from bertctl.core.noise import TrialNoise
 from bertctl.core.sensors import Sensors, TrackingSample
 from bertctl.robot.sim_settings import SimSettings
@@ -36,8 +37,8 @@ def track_peaks(peak_q: list[float], peak_m: list[float], qd_urdf: list[float], 
 
 
 class SimulatedRobot:
-    """The Backend contract's engine-free half; a subclass sets ``settings``, ``model``,
-    ``actuator``, ``dt_s`` and calls ``_init_state`` in its constructor, and calls
+    """The Backend contract's engine-free half; a subclass calls ``_configure`` and
+    ``_init_state`` in its constructor, and calls
     ``_begin_trial`` then ``_run_physics(settle steps)`` and ``_start_clock`` in its ``reset``.
     """
 
@@ -45,10 +46,30 @@ class SimulatedRobot:
     supports_push = True  # a PushableBackend: ``push`` applies the lateral-push tests' force
     supports_peak_restart = True  # a PeakRestartBackend: ``restart_peaks`` (the steady-state R)
 
+    engine: str  # the subclass's engine, one of ``bertctl.core.model_fields.ENGINES``
     settings: SimSettings
     model: RobotModel
     actuator: ActuatorParams
+    geometry: LegGeometry
+    cpg_clock_scale: float
     dt_s: float
+
+    def _configure(
+        self,
+        settings: SimSettings | None,
+        actuator: ActuatorParams | None,
+        geometry: LegGeometry | None,
+        model: RobotModel | str | None,
+    ) -> None:
+        """The constructor's shared part: settings, the model on this class's ``engine`` (the
+        model a backend holds says what it runs on), its actuator and geometry, the CPG's clock
+        and the physics step."""
+        self.settings = settings or SimSettings()
+        self.model = resolve_model(model).with_engine(self.engine)
+        self.actuator = actuator or ActuatorParams.from_model(self.model)
+        self.geometry = geometry or self.model.geometry()
+        self.cpg_clock_scale = self.model.cpg_clock_scale  # how the robot's loop clocks the CPG
+        self.dt_s = 1.0 / self.settings.physics_hz
 
     def _init_state(self) -> None:
         self._theta = np.zeros(8)
