@@ -10,6 +10,14 @@ parameter's validity range (``log``: sampled on a log scale) or a ``fixed`` valu
     friction = { low = 0.4, high = 1.2 }
     command_hz = { fixed = 60.0 }
 
+A parameter only one engine reads (``bertctl.core.model_fields.ENGINE_PARAMETERS``: PyBullet's
+contact stiffness and damping, MuJoCo's ``solref``/``solimp``) is searched only when the fit runs
+on that engine; a ``[search.ENGINE]`` table holds such entries for one engine, so one target file
+fits either (``calibrate --engine mujoco`` searches ``[search]`` and ``[search.mujoco]``)::
+
+    [search.mujoco]
+    mujoco_solref_timeconst_s = { low = 0.002, high = 0.05, log = true }
+
 A ``[nuisance.GAIT.SET]`` table names gait parameters the paper does not give for a parameter
 set the targets run (``parse_nuisance``): each is searched with the model, within a range
 that names its source, and the trial runs the set with the values it drew.
@@ -24,6 +32,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from bertctl.core.model import MODEL_PARAMETERS, RobotModel
+from bertctl.core.model_fields import ENGINE_PARAMETERS, ENGINES
 from bertctl.core.search_space import SearchSpace
 from bertctl.core.toml_fields import check_known_keys, number_field, string_field, table_field
 from bertctl.errors import ConfigError, UnknownNameError
@@ -66,34 +75,63 @@ class SearchParameter:
         return self.fixed is None
 
 
-def parse_search(table: dict[str, Any]) -> tuple[SearchParameter, ...]:
-    """The ``[search]`` table's entries, in file order.
+def parse_search(table: dict[str, Any], engine: str = ENGINES[0]) -> tuple[SearchParameter, ...]:
+    """The entries a fit on ``engine`` searches: ``[search]``'s, in file order, less those only
+    another engine reads, then ``[search.ENGINE]``'s. Every engine's entries are checked.
 
     Raises:
-        UnknownNameError: a name that is neither a model parameter nor a shared name.
-        ConfigError: a bad range or fixed value, two entries that set one model parameter, or
-            no entry searched.
+        UnknownNameError: a name that is neither a model parameter, a shared name nor an engine.
+        ConfigError: a bad range or fixed value, an ``[search.ENGINE]`` entry that engine does not
+            read, two entries that set one model parameter, or no entry searched on ``engine``.
     """
-    entries = []
+    common = [_search_entry(name, spec) for name, spec in table.items() if name not in ENGINES]
+    per_engine = {e: _engine_entries(e, table.get(e, {})) for e in ENGINES}
+    chosen: tuple[SearchParameter, ...] = ()
+    for each in ENGINES:
+        entries = (*(p for p in common if _reads(each, p)), *per_engine[each])
+        _check_each_set_once(entries, "" if each == ENGINES[0] else f" (on {each})")
+        chosen = entries if each == engine else chosen
+    if not any(e.searched for e in chosen):
+        raise ConfigError(f"[search] names no parameter to search on {engine} (each is fixed, or there is none)")
+    return chosen
+
+
+def _reads(engine: str, entry: SearchParameter) -> bool:
+    """Whether a trial on ``engine`` reads the model parameters ``entry`` sets."""
+    others = {n for e, names in ENGINE_PARAMETERS.items() if e != engine for n in names}
+    return not others.intersection(entry.model_names)
+
+
+def _engine_entries(engine: str, spec: Any) -> tuple[SearchParameter, ...]:
+    where = f"[search.{engine}]"
+    table = table_field(spec, where)
+    own = ENGINE_PARAMETERS[engine]
+    for name in table:
+        if name not in own:
+            raise ConfigError(
+                f"{where} {name} is not a parameter only {engine} reads ({', '.join(own)}); "
+                "parameters both engines read go in [search]"
+            )
+    return tuple(_search_entry(name, spec, where) for name, spec in table.items())
+
+
+def _check_each_set_once(entries: tuple[SearchParameter, ...], where: str) -> None:
     set_by: dict[str, str] = {}
-    for name, spec in table.items():
-        known = name in MODEL_PARAMETERS or name in SHARED_PARAMETERS
-        if not known:
-            names = ", ".join([*MODEL_PARAMETERS, *SHARED_PARAMETERS])
-            raise UnknownNameError(f"[search] unknown model parameter {name!r}; known: {names}")
-        entry = _search_entry(name, table_field(spec, f"[search] {name}"))
+    for entry in entries:
         for model_name in entry.model_names:
             if model_name in set_by:
-                raise ConfigError(f"[search] {name} and {set_by[model_name]} both set {model_name}")
-            set_by[model_name] = name
-        entries.append(entry)
-    if not any(e.searched for e in entries):
-        raise ConfigError("[search] names no parameter to search (each is fixed, or there is none)")
-    return tuple(entries)
+                raise ConfigError(f"[search] {entry.name} and {set_by[model_name]} both set {model_name}{where}")
+            set_by[model_name] = entry.name
 
 
-def _search_entry(name: str, spec: dict[str, Any]) -> SearchParameter:
-    where = f"[search] {name}"
+def _search_entry(name: str, spec: Any, table: str = "[search]") -> SearchParameter:
+    if name not in MODEL_PARAMETERS and name not in SHARED_PARAMETERS:
+        names = ", ".join([*MODEL_PARAMETERS, *SHARED_PARAMETERS])
+        raise UnknownNameError(
+            f"{table} unknown model parameter {name!r}; known: {names} (and [search.ENGINE] for {', '.join(ENGINES)})"
+        )
+    where = f"{table} {name}"
+    spec = table_field(spec, where)
     bounds = [MODEL_PARAMETERS[n] for n in SHARED_PARAMETERS.get(name, (name,))]
     low_limit, high_limit = max(b[0] for b in bounds), min(b[1] for b in bounds)
     if "fixed" in spec:

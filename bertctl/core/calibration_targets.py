@@ -62,6 +62,7 @@ from bertctl.core.config import load_gait
 from bertctl.core.cpg import CpgParams
 from bertctl.core.features import compute_feature, feature, load_recording
 from bertctl.core.model import is_model_file, load_model
+from bertctl.core.model_fields import ENGINES
 from bertctl.core.toml_fields import (
     check_known_keys,
     number_field,
@@ -142,6 +143,7 @@ class CalibrationTargets:
     search: tuple[SearchParameter, ...]
     targets: tuple[Target, ...]
     nuisance: tuple[NuisanceParameter, ...] = ()
+    engine: str = ENGINES[0]  # the physics engine the search is for (``[search.ENGINE]``)
 
     @property
     def searched(self) -> tuple[SearchParameter, ...]:
@@ -194,6 +196,7 @@ class CalibrationTargets:
             "seeds": self.seeds,
             "noise": self.noise,
             "duration_s": self.duration_s,
+            **({"engine": self.engine} if self.engine != ENGINES[0] else {}),  # older studies: unchanged
             "search": [asdict(p) for p in self.search],
             **({"nuisance": self._nuisance_rows()} if self.nuisance else {}),
             "targets": [
@@ -202,8 +205,9 @@ class CalibrationTargets:
         }
 
 
-def load_targets(path: str | Path) -> CalibrationTargets:
-    """Read and validate a target file.
+def load_targets(path: str | Path, engine: str | None = None) -> CalibrationTargets:
+    """Read and validate a target file, its search for ``engine`` (None: the engine of the
+    file's model).
 
     Raises:
         ConfigError: no such file, not TOML, or any check of ``parse_targets``.
@@ -213,18 +217,19 @@ def load_targets(path: str | Path) -> CalibrationTargets:
     if not path.is_file():
         raise ConfigError(f"no calibration target file {path}")
     text, data = read_toml_text(path, f"{path}: not a readable TOML file")
-    return parse_targets(data, path, text)
+    return parse_targets(data, path, text, engine)
 
 
-def parse_targets(data: dict[str, Any], source: Path, text: str = "") -> CalibrationTargets:
-    """Validate a target file's TOML (see the module's docstring); errors name the file."""
+def parse_targets(data: dict[str, Any], source: Path, text: str = "", engine: str | None = None) -> CalibrationTargets:
+    """Validate a target file's TOML (see the module's docstring) for a fit on ``engine`` (None:
+    its model's engine); errors name the file."""
     try:
-        return _parse(data, Path(source), text)
+        return _parse(data, Path(source), text, engine)
     except ConfigError as exc:
         raise type(exc)(f"{source}: {exc}") from None
 
 
-def _parse(data: dict[str, Any], source: Path, text: str) -> CalibrationTargets:
+def _parse(data: dict[str, Any], source: Path, text: str, engine: str | None) -> CalibrationTargets:
     check_known_keys(data, _TOP_KEYS, "the file")
     header = table_field(data.get("calibration", {}), "[calibration]")
     check_known_keys(header, _HEADER_KEYS, "[calibration]")
@@ -241,8 +246,9 @@ def _parse(data: dict[str, Any], source: Path, text: str) -> CalibrationTargets:
     duration_s = number_field(header.get("duration_s", 5.0), "[calibration] duration_s")
     if not 0 < duration_s <= 60:
         raise ConfigError(f"[calibration] duration_s must be in (0, 60] s, got {duration_s:g}")
-    search = parse_search(table_field(data.get("search", {}), "[search]"))
-    check_corners(load_model(model_name), search)
+    base = load_model(model_name).with_engine(engine)
+    search = parse_search(table_field(data.get("search", {}), "[search]"), base.engine)
+    check_corners(base, search)
     entries = data.get("target", [])
     if not isinstance(entries, list) or not entries:
         raise ConfigError("no [[target]]: name at least one feature to fit")
@@ -266,6 +272,7 @@ def _parse(data: dict[str, Any], source: Path, text: str) -> CalibrationTargets:
         search=search,
         targets=targets,
         nuisance=nuisance,
+        engine=base.engine,
     )
 
 

@@ -12,6 +12,7 @@ __all__ = [
     "CHOSEN_DEFAULTS",
     "COMMAND_INTERPOLATIONS",
     "ENGINES",
+    "ENGINE_PARAMETERS",
     "MODEL_CHOICES",
     "MODEL_PARAMETERS",
     "MODEL_SECTIONS",
@@ -45,6 +46,14 @@ MUJOCO_DEFAULTS: dict[str, float] = {
     "mujoco_solimp_dmin": 0.9,
     "mujoco_solimp_dmax": 0.95,
     "mujoco_solimp_width_m": 0.001,
+}
+
+# The parameters only one engine reads (the contact models differ; everything else, masses,
+# actuator and command path, both read): a calibration searches them only on their engine
+# (``bertctl.core.calibration_search``).
+ENGINE_PARAMETERS: dict[str, tuple[str, ...]] = {
+    "pybullet": ("contact_stiffness_n_per_m", "contact_damping_ns_per_m"),
+    "mujoco": tuple(MUJOCO_DEFAULTS),
 }
 
 # Every parameter's validity range: physical bounds, not a search space.
