@@ -44,10 +44,10 @@ from bertctl.calibrate.summary import (
     write_calibrated_model,
     write_identified_param_sets,
 )
-from bertctl.core.calibration_targets import CalibrationTargets, load_targets, parse_targets
+from bertctl.core.calibration_targets import CalibrationTargets, load_targets
 from bertctl.core.interrupt import deferred_interrupts
 from bertctl.core.model import ENGINES, RobotModel, load_model
-from bertctl.errors import BertctlError, ConfigError, InterruptError, StudyError, UnknownNameError
+from bertctl.errors import ConfigError, InterruptError, StudyError, UnknownNameError
 from bertctl.optimize.objective import MAX_SEED, sampler_seed
 from bertctl.robot.factory import robot_description
 from bertctl.study.metadata import record_invocation, study_config
@@ -301,7 +301,7 @@ def _check_resumable(
 ) -> int:
     config = calibration_config(study)
     name = study.study_name
-    if not _same_targets(config, targets):
+    if not targets.reads_as(config.get("targets_file")):
         raise StudyError(
             f"{targets.source} is not the target file study {name!r} was started with; "
             "start a new study (--study) for new targets"
@@ -312,21 +312,6 @@ def _check_resumable(
     if request.seed is not None and request.seed != seed:
         raise StudyError(f"study {name!r} runs with --seed {seed}, not {request.seed}")
     return seed
-
-
-def _same_targets(config: dict[str, Any], targets: CalibrationTargets) -> bool:
-    """Whether the study's stored target file is ``targets``'s, or reads the same for this fit:
-    a file that gained another engine's ``[search.ENGINE]`` (say) still resumes its studies."""
-    stored = config.get("targets_file")
-    if stored == targets.text:
-        return True
-    import tomllib
-
-    try:
-        before = parse_targets(tomllib.loads(stored), targets.source, stored, targets.engine)
-    except (TypeError, tomllib.TOMLDecodeError, BertctlError):
-        return False
-    return before.as_dict() == targets.as_dict()
 
 
 def _details(request: CalibrateRequest, seed: int) -> dict[str, Any]:

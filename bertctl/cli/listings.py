@@ -30,6 +30,8 @@ if TYPE_CHECKING:
     from bertctl.rl import RlPreset
 
 __all__ = [
+    "comparison_rows",
+    "comparison_table",
     "gait_rows",
     "gaits_table",
     "model_rows",
@@ -208,3 +210,31 @@ def models_table(rows: list[dict[str, Any]], wide: bool = False, columns: str | 
 
 def _model_parameter(name: str) -> Column:
     return Column(name, label(name), lambda row: row["parameters"].get(name), default=False)
+
+
+def comparison_rows(a: RobotModel, b: RobotModel) -> list[dict[str, Any]]:
+    """What ``models --compare A,B --json`` prints: each parameter the two models set apart."""
+    from bertctl.core.model_comparison import compare_models
+
+    return [
+        {
+            "parameter": row.name,
+            a.name: row.a,
+            b.name: row.b,
+            "relative_difference": row.relative_difference,
+            "verdict": row.verdict,
+        }
+        for row in compare_models(a, b)
+    ]
+
+
+def comparison_table(rows: list[dict[str, Any]], a: str, b: str) -> Table:
+    """``comparison_rows`` as a table: a parameter per row, both values, how far apart."""
+    from bertctl.core.model_comparison import AGREEMENT
+
+    table = new_table(f"{a} against {b}: the parameters they set apart (agree: within {AGREEMENT:.0%})")
+    for name, justify in (("parameter", "left"), (a, "right"), (b, "right"), ("difference", "right"), ("", "left")):
+        add_column(table, name, justify=justify)
+    for row in rows:
+        table.add_row(row["parameter"], fmt(row[a]), fmt(row[b]), f"{row['relative_difference']:.0%}", row["verdict"])
+    return table

@@ -47,6 +47,7 @@ scale that is not a positive finite number. Pure.
 from __future__ import annotations
 
 import math
+import tomllib
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -71,7 +72,7 @@ from bertctl.core.toml_fields import (
     string_field,
     table_field,
 )
-from bertctl.errors import ConfigError
+from bertctl.errors import BertctlError, ConfigError
 
 __all__ = ["CalibrationTargets", "Run", "Target", "load_targets", "parse_targets"]
 
@@ -186,6 +187,20 @@ class CalibrationTargets:
     def runs(self) -> list[Run]:
         """The distinct simulated trial setups, in the order targets first name them."""
         return list(dict.fromkeys(t.run for t in self.targets))
+
+    def reads_as(self, text: Any) -> bool:
+        """Whether a target file's ``text`` (a study's stored one) is this file, or reads the same
+        for this fit: a file that gained another engine's ``[search.ENGINE]`` (say) still
+        resumes the studies started with it."""
+        if text == self.text:
+            return True
+        if not isinstance(text, str):
+            return False
+        try:
+            before = parse_targets(tomllib.loads(text), self.source, text, self.engine)
+        except (tomllib.TOMLDecodeError, BertctlError):
+            return False
+        return before.as_dict() == self.as_dict()
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-able summary (the study's provenance stores it beside ``text``)."""
