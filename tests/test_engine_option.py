@@ -99,11 +99,10 @@ def test_optimize_records_the_engine_in_the_study(mujoco_db: Path) -> None:
     "command",
     [
         ("optimize", "trot", "--trials", "3", "--backend", "fake", "--engine", "pybullet"),
-        ("evaluate", "--study", "trot", "--top", "1", "--backend", "fake", "--engine", "pybullet"),
         ("train-residual", "--study", "trot", "--steps", "1000", "--engine", "pybullet"),
     ],
-    ids=["optimize", "evaluate", "train-residual"],
-)
+    ids=["optimize", "train-residual"],
+)  # evaluate --engine on another engine runs sim-to-sim episodes: tests/test_sim_to_sim_eval.py
 def test_a_command_on_a_study_refuses_another_engine(
     mujoco_db: Path, capfd: pytest.CaptureFixture[str], command: tuple[str, ...]
 ) -> None:

@@ -4,7 +4,7 @@ it; ``export`` writes a trial's parameters to a parameter set file."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -25,6 +25,7 @@ from bertctl.cli.options import (
     TokenOpt,
     WideOpt,
     command_line,
+    parse_engine,
     parse_stiffness,
 )
 from bertctl.cli.output import show, stderr
@@ -43,6 +44,17 @@ TopOpt = Annotated[int, typer.Option(help="How many of the best finished trials 
 EpisodesOpt = Annotated[int, typer.Option(help="New episodes per candidate (and for the hand-tuned gait).")]
 RunOpt = Annotated[
     int | None, typer.Option("--run", help="Re-evaluate this RL run's policy instead (see bertctl runs).")
+]
+EvaluateEngineOpt = Annotated[
+    Any,
+    typer.Option(
+        "--engine",
+        parser=parse_engine,
+        metavar="pybullet|mujoco",
+        help="Physics engine to evaluate on (default: the study's, or the run's). Another one than the "
+        "study's runs the same candidates there, stored apart as <candidate>@<engine> (sim-to-sim).",
+        show_default=False,
+    ),
 ]
 PushesOpt = Annotated[
     bool | None,
@@ -122,23 +134,24 @@ def evaluate(
     run_id: RunOpt = None,
     pushes: PushesOpt = None,
     model: ModelOpt = None,
-    engine: EngineOpt = None,
+    engine: EvaluateEngineOpt = None,
     as_json: JsonOpt = False,
 ) -> None:
     """Re-evaluate the best trials of a study and the hand-tuned gait for more episodes.
 
     Prints each candidate's mean and 95% bootstrap interval and names the most reliable
     one, which later commands use as the optimized CPG. Running it again adds episodes.
-    Episodes run on the robot model the study was optimized on (--model and --engine, if given,
-    must name it). With --run RUN it evaluates a stored RL policy instead (deterministic actions).
+    Episodes run on the robot model the study was optimized on (--model, if given, must name it).
+    With --run RUN it evaluates a stored RL policy instead (deterministic actions). --engine
+    naming another engine than the study's (or the run's) runs the same candidates there, on the
+    same model and seeds, stored apart as <candidate>@<engine> (sim-to-sim; not with --pushes).
 
-    Example: bertctl evaluate --study trot --top 5 --episodes 5
+    Example: bertctl evaluate --study trot --top 5 --episodes 5 --engine mujoco
     """
     if run_id is not None:
-        for flag, given in (("--model", model), ("--engine", engine)):
-            if given is not None:
-                raise ConfigError(f"{flag} does not apply to --run: the policy runs on the model it trained on")
-        _evaluate_policy(storage, run_id, episodes, pushes, as_json)
+        if model is not None:
+            raise ConfigError("--model does not apply to --run: the policy runs on the model it trained on")
+        _evaluate_policy(storage, run_id, episodes, pushes, as_json, engine)
         return
     from bertctl.optimize import EvaluateRequest
     from bertctl.optimize import evaluate as run_evaluation
@@ -161,12 +174,15 @@ def evaluate(
     show(summary.as_dict(), evaluation_table, as_json)
 
 
-def _evaluate_policy(storage: str | None, run_id: int, episodes: int, pushes: bool | None, as_json: bool) -> None:
-    """``evaluate --run``: the stored RL policy's deterministic episodes."""
+def _evaluate_policy(
+    storage: str | None, run_id: int, episodes: int, pushes: bool | None, as_json: bool, engine: str | None
+) -> None:
+    """``evaluate --run``: the stored RL policy's deterministic episodes (on ``engine``)."""
     from bertctl.rl import evaluate_stored_run
 
     with progress_display(stderr) as display:
-        result = evaluate_stored_run(storage, run_id, episodes, pushes, display.episodes(f"evaluate run-{run_id}"))
+        progress = display.episodes(f"evaluate run-{run_id}")
+        result = evaluate_stored_run(storage, run_id, episodes, pushes, progress, engine=engine)
     show(result.summary(), run_evaluation_table, as_json)
 
 

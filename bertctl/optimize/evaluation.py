@@ -5,6 +5,11 @@ trial used. Every episode becomes a row of ``bertctl_episodes`` as soon as it en
 use all of a candidate's stored episodes, so running evaluate again adds episodes and never
 duplicates or drops one. The candidate with the best mean objective is recorded on the study
 as "the optimized CPG" (``bertctl.study.metadata.optimized_cpg``), which later commands build on.
+
+With ``engine`` another physics engine than the study's (``evaluate --engine mujoco`` on a
+PyBullet study: sim-to-sim), the same candidates run on the study's robot model with only the
+engine changed, stored apart as ``<candidate>@<engine>`` (condition: the engine's name), on the
+seeds of the nominal episodes; the optimized CPG is not chosen from them.
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ from bertctl.study.episodes import (
     CandidateStats,
     candidate_stats,
     claim_episode,
+    on_engine,
     pushed,
     release_claim,
     store_episode,
@@ -45,7 +51,7 @@ from bertctl.study.optuna_study import (
     pick_study,
     reap_dead_trials,
 )
-from bertctl.study.schema import create_tables
+from bertctl.study.schema import CONDITION_NOMINAL, create_tables
 from bertctl.study.storage import display_url, opened_storage, resolve_storage_url, session_scope
 
 if TYPE_CHECKING:
@@ -82,7 +88,7 @@ class EvaluateRequest:
     command_line: str = ""
     pushes: bool = False  # one lateral push per episode (bertctl.core.push); stored apart, as "<candidate>@push"
     model: RobotModel | None = None  # --model, resolved by the caller: must be the study's (None: the study's)
-    engine: str | None = None  # --engine: must be the study's (None: the study's)
+    engine: str | None = None  # --engine: None or the study's as today; another one: sim-to-sim episodes
 
     def __post_init__(self) -> None:
         if self.top < 1:
@@ -111,6 +117,7 @@ class EvaluationSummary:
     hand_tuned: CandidateStats
     wall_s: float = 0.0
     reaped_trials: list[int] = field(default_factory=list)
+    condition: str = CONDITION_NOMINAL  # "push" with pushes, the engine's name on another engine
 
     def as_dict(self) -> dict[str, Any]:
         """Plain JSON-able data."""
@@ -125,6 +132,7 @@ class EvaluationSummary:
             "hand_tuned": self.hand_tuned.as_dict(),
             "wall_s": self.wall_s,
             "reaped_trials": self.reaped_trials,
+            "condition": self.condition,
         }
 
 
@@ -165,7 +173,7 @@ def evaluate(request: EvaluateRequest, on_episode: Callable[[int, int], None] | 
 
     Raises:
         StorageError, StudyError, ConfigError: bad input (a ``model`` other than the study's
-            included); nothing is written.
+            included, another ``engine`` with pushes or on the real robot); nothing is written.
     """
     start = time.perf_counter()
     url = resolve_storage_url(request.storage, must_exist=True)
@@ -186,20 +194,23 @@ def _evaluate(
         raise StudyError(f"study {study.study_name!r} was not made by bertctl optimize")
     gait = load_gait(gait_name)
     candidates = _candidates(study, gait, request.top)
-    # the study's model: the episodes must measure what its trials measured
-    model, rigid = model_for_study(study, request.model, engine=request.engine)
+    # the study's model: the episodes must measure what its trials measured (on another engine
+    # only where asked: sim-to-sim, everything else of the model kept)
+    own, rigid = model_for_study(study, request.model)
+    other = _other_engine(request, own)
+    model = own.with_engine(other)
     create_tables(storage.engine)
     reaped = reap_dead_trials(study)
-    record_invocation(
-        study,
-        request.command_line,
-        None,
-        {"command": "evaluate", "top": request.top, "episodes": request.episodes, "model": model.name},
-    )
+    options = {"command": "evaluate", "top": request.top, "episodes": request.episodes, "model": model.name}
+    record_invocation(study, request.command_line, None, {**options, **({"engine": other} if other else {})})
     everyone = [Candidate(HAND_TUNED, None, gait.hand_tuned, None), *candidates]
     if request.pushes:
         everyone = [pushed(c) for c in everyone]
+    if other is not None:
+        everyone = [on_engine(c, other) for c in everyone]
     push = PushSettings() if request.pushes else None
+    # an episode on another engine says so in its config: where it ran, and where its study ran
+    config = {"engine": other, "own_engine": own.engine} if other else {}
     backend = make_backend(request.backend, request.robot, request.token, model, rigid=rigid)
     try:
         added = _run_episodes(
@@ -213,6 +224,7 @@ def _evaluate(
             on_episode,
             push,
             robot_description(model, rigid=rigid),
+            config,
         )
     finally:
         backend.close()
@@ -224,7 +236,7 @@ def _evaluate(
             for c in everyone
         ]
     best = max(stats[1:], key=lambda s: s.objective.mean)
-    if not request.pushes:  # the optimized CPG is chosen on nominal episodes only
+    if not request.pushes and other is None:  # the optimized CPG is chosen on nominal episodes only
         set_optimized_cpg(
             study,
             {
@@ -246,7 +258,29 @@ def _evaluate(
         hand_tuned=stats[0],
         wall_s=time.perf_counter() - start,
         reaped_trials=reaped,
+        condition=everyone[0].condition,
     )
+
+
+def _other_engine(request: EvaluateRequest, own: RobotModel) -> str | None:
+    """``--engine`` where it names another engine than the study's (sim-to-sim), else None.
+
+    Raises:
+        UnknownNameError: an unknown engine.
+        ConfigError: another engine with ``--pushes`` (sim-to-sim episodes are nominal ones, paired
+            with the study's nominal episodes) or on the real robot (the engine is the simulator's).
+    """
+    engine = own.with_engine(request.engine).engine
+    if engine == own.engine:
+        return None
+    if request.pushes:
+        raise ConfigError(
+            f"--engine {engine} does not take --pushes: episodes on another engine are nominal ones, "
+            f"compared with the study's nominal episodes on {own.engine}"
+        )
+    if request.backend == "hardware":
+        raise ConfigError(f"--engine {engine} needs the sim backend: the real robot runs on no engine")
+    return engine
 
 
 def _run_episodes(
@@ -260,13 +294,15 @@ def _run_episodes(
     on_episode: Callable[[int, int], None] | None,
     push: PushSettings | None = None,
     robot: dict[str, Any] | None = None,
+    extra: dict[str, Any] | None = None,
 ) -> int:
     """Run and store ``episodes`` new episodes per candidate (with ``top_up``, only as many as
     it lacks to have ``episodes``); each row is committed as soon as its episode ends, with the
-    gait's name and ``robot`` (the robot description, default: the default model's)."""
+    gait's name, ``robot`` (the robot description, default: the default model's) and ``extra``
+    in its config."""
     if robot is None:
         robot = robot_description(load_model())
-    config = json.dumps({"gait": gait.name, "robot": robot})
+    config = json.dumps({"gait": gait.name, "robot": robot, **(extra or {})})
     todo = {}
     for candidate in candidates:
         with session_scope(engine) as session:

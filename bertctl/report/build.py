@@ -9,7 +9,9 @@ format, PNG and SVG figures, and one self-contained HTML file (``bertctl.report.
 clips embedded. ``bertctl.report.sweep`` draws the stiffness sweep across several studies.
 An RL column aggregates its seed group over seeds (``bertctl.report.arms``); with CSV, every RL
 arm's per-seed rows go to ``seeds.csv``, and ``results_json`` writes each study's arms as
-``<study>-rl.json`` (``bertctl.report.results_json``).
+``<study>-rl.json`` (``bertctl.report.results_json``). The main table holds nominal episodes
+only; where episodes ran on another engine (``evaluate --engine``), a sim-to-sim table
+(``bertctl.report.engines``) follows the evaluated candidates.
 """
 
 from __future__ import annotations
@@ -90,6 +92,7 @@ class ReportResult:
     recorded_trajectories: list[str] = field(default_factory=list)
     comparisons: list[SummaryTable] = field(default_factory=list)  # Tables I/II beside the paper's
     rendered_clips: list[str] = field(default_factory=list)
+    sim_to_sim: list[SummaryTable] = field(default_factory=list)  # other-engine episodes beside their own
 
     def as_dict(self) -> dict[str, Any]:
         """Plain JSON-able data."""
@@ -101,6 +104,7 @@ class ReportResult:
             "recorded_trajectories": self.recorded_trajectories,
             "rendered_clips": self.rendered_clips,
             "comparisons": [c.as_dict() for c in self.comparisons],
+            "sim_to_sim": [t.as_dict() for t in self.sim_to_sim],
         }
 
 
@@ -167,6 +171,7 @@ class _StudyData:
     chosen: dict[str, Any] = field(default_factory=dict)  # the optimized CPG (``optimized_cpg``)
     summaries: list[SummaryTable] = field(default_factory=list)  # parameters, evaluated candidates
     comparison: SummaryTable | None = None  # the main table beside the paper's (``bertctl.report.paper``)
+    sim_to_sim: SummaryTable | None = None  # episodes on another engine (``bertctl.report.engines``)
 
     @property
     def tables(self) -> list[ReportTable]:
@@ -176,10 +181,11 @@ class _StudyData:
 
 def _load(storage: RDBStorage, name: str, paper: PaperResults) -> _StudyData:
     from bertctl.core.config import load_gait
-    from bertctl.rl.run_table import runs_of
-    from bertctl.study.metadata import optimized_cpg
+    from bertctl.report.engines import engine_table
+    from bertctl.rl.run_table import run_group, runs_of
+    from bertctl.study.metadata import optimized_cpg, study_model
     from bertctl.study.optuna_study import GAIT_ATTR, load_existing_study
-    from bertctl.study.schema import CONDITION_PUSH, episodes_of
+    from bertctl.study.schema import CONDITION_NOMINAL, CONDITION_PUSH, episodes_of
 
     # a row Optuna cannot decode is refused in one line: a report that skipped it would misstate the study
     study = load_existing_study(storage, name)
@@ -204,13 +210,18 @@ def _load(storage: RDBStorage, name: str, paper: PaperResults) -> _StudyData:
     push_table = None
     if any(e.condition == CONDITION_PUSH for e in episodes):
         push_table = build_table(name, gait.name, episodes, optimized, CONDITION_PUSH, runs, best)
-    nominal = [e for e in episodes if e.condition != CONDITION_PUSH]
+    nominal = [e for e in episodes if e.condition == CONDITION_NOMINAL]  # not pushed, not on another engine
     attach_paper(table, paper)  # the paper ran no pushes: the pushed table has no counterpart
     match = trials_to_match(trials, *hand_tuned_level(nominal, trials))
     comparison = comparison_table(table, paper, match)
+    stored = study_model(study)
+    groups = {run.name: group for run in runs if (group := run_group(run)) is not None}
+    sim_to_sim = engine_table(name, stored[0].engine if stored else "pybullet", episodes, groups)
+    summaries += [sim_to_sim] if sim_to_sim is not None else []
     return _StudyData(
-        name, gait, study, trials, nominal, optimized, table, runs, push_table, chosen, summaries, comparison
-    )
+        name, gait, study, trials, nominal, optimized, table, runs, push_table, chosen, summaries, comparison,
+        sim_to_sim,
+    )  # fmt: skip
 
 
 def _summaries(
@@ -258,13 +269,14 @@ def build_report(request: ReportRequest) -> ReportResult:
             prepare_out(Path(request.results_json))
         result = ReportResult(out=out, files=[], tables=[t for s in studies for t in s.tables])
         result.comparisons = [s.comparison for s in studies if s.comparison is not None]
+        result.sim_to_sim = [s.sim_to_sim for s in studies if s.sim_to_sim is not None]
         media = _media(storage, url, studies, request, result)
         for fmt in request.formats:
             _write(out, fmt, studies, media, url, result)
         if request.results_json is not None:
             from bertctl.report.results_json import write_results_json
 
-            result.files += write_results_json(result.tables, Path(request.results_json))
+            result.files += write_results_json(result.tables, Path(request.results_json), result.sim_to_sim)
     result.wall_s = time.perf_counter() - start
     return result
 

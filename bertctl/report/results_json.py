@@ -18,7 +18,11 @@ aggregated over its seeds (``over: seeds``: each seed's score is its mean over i
 episodes); a CPG arm, and a run trained alone, over episodes (``over: episodes``). ``n_seeds``
 counts the finished seeds (None for a CPG arm); ``partial`` is true while fewer finished than
 started. The nominal table's arms are ``arms``; where the study has episodes with lateral pushes,
-their table's arms are under ``push``.
+their table's arms are under ``push``; where it has episodes on another engine (``evaluate
+--engine``), the sim-to-sim table's rows (``bertctl.report.engines``) are under ``sim_to_sim``:
+``{"title", "rows": [{"candidate", "label", "trained_on", "evaluated_on", "pairs", "unpaired",
+"own_speed_mps", "other_speed_mps", "speed_ratio", "own_mean_ratio", "other_mean_ratio",
+"mean_ratio_ratio" (each {"mean", "low", "high", "n"}), "own_falls", "other_falls"}]}``.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ from bertctl import __version__
 from bertctl.core.stats import Estimate
 from bertctl.errors import ConfigError
 from bertctl.report.arms import ARM_LABELS, Arm, arm_metrics
+from bertctl.report.candidates import SummaryTable
 from bertctl.report.paper_tables import ReportTable
 from bertctl.study.schema import CONDITION_PUSH
 
@@ -86,8 +91,9 @@ def table_arms(table: ReportTable) -> dict[str, dict[str, Any]]:
     return arms
 
 
-def study_results(tables: Sequence[ReportTable]) -> dict[str, Any]:
-    """One study's results: its main table's arms, and its pushed table's under ``push``.
+def study_results(tables: Sequence[ReportTable], sim_to_sim: SummaryTable | None = None) -> dict[str, Any]:
+    """One study's results: its main table's arms, its pushed table's under ``push``, and its
+    sim-to-sim table's rows under ``sim_to_sim`` (where given).
 
     Raises:
         ConfigError: no table, or tables of several studies.
@@ -108,11 +114,16 @@ def study_results(tables: Sequence[ReportTable]) -> dict[str, Any]:
     pushed = [t for t in tables if t.condition == CONDITION_PUSH]
     if pushed:
         data["push"] = {"condition": CONDITION_PUSH, "title": pushed[0].title, "arms": table_arms(pushed[0])}
+    if sim_to_sim is not None:
+        data["sim_to_sim"] = {"title": sim_to_sim.title, "rows": sim_to_sim.data["rows"]}
     return data
 
 
-def write_results_json(tables: Sequence[ReportTable], folder: Path) -> list[Path]:
-    """Write ``<study>-rl.json`` for each study of ``tables`` into ``folder`` (created).
+def write_results_json(
+    tables: Sequence[ReportTable], folder: Path, sim_to_sim: Sequence[SummaryTable] = ()
+) -> list[Path]:
+    """Write ``<study>-rl.json`` for each study of ``tables`` into ``folder`` (created), with the
+    study's sim-to-sim table where ``sim_to_sim`` has one.
 
     Raises:
         ConfigError: the folder cannot be written.
@@ -125,7 +136,9 @@ def write_results_json(tables: Sequence[ReportTable], folder: Path) -> list[Path
         paths = []
         for study, mine in by_study.items():
             path = folder / f"{study}{RESULTS_SUFFIX}"
-            path.write_text(json.dumps(study_results(mine), indent=1, allow_nan=False) + "\n", encoding="utf-8")
+            engines = next((t for t in sim_to_sim if t.study == study), None)
+            text = json.dumps(study_results(mine, engines), indent=1, allow_nan=False)
+            path.write_text(text + "\n", encoding="utf-8")
             paths.append(path)
     except OSError as exc:
         raise ConfigError(f"cannot write the results to {folder}: {exc.strerror or exc}") from None

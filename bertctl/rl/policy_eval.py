@@ -11,6 +11,11 @@ later, and evaluates an unfinished run's checkpoint apart from any final evaluat
 trial's measures, an episode's ``metrics_json`` holds its return (``episode_return``: the sum of
 the env's step rewards, what SB3 calls the return; the row's ``reward`` is the trial's reward,
 summed over the tracking samples) and its length in policy steps (``episode_steps``).
+
+On another physics engine than the one the run trained on (``evaluate --run RUN --engine
+mujoco``: sim-to-sim), the run's env is rebuilt with only its model's engine changed, and its
+episodes are candidate ``run-<id>@<engine>`` (condition: the engine's name), unpushed, on the
+seeds of the run's nominal episodes.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ import sqlalchemy as sa
 from bertctl.core.cpg import CpgParams
 from bertctl.errors import ConfigError, StudyError
 from bertctl.rl.checkpoint import load_model
+from bertctl.rl.env_spec import env_kwargs, env_spec_of
 from bertctl.rl.run_setup import make_env
 from bertctl.rl.run_table import RlRun, get_run, opened_run_storage, reap_dead_runs
 from bertctl.robot.rollout import Rollout
@@ -35,6 +41,7 @@ from bertctl.study.episodes import (
     PUSH_SUFFIX,
     Candidate,
     claim_episode,
+    on_engine,
     release_claim,
     steady_ratio,
     store_episode,
@@ -45,6 +52,8 @@ from bertctl.study.storage import session_scope
 
 if TYPE_CHECKING:
     import gymnasium as gym
+
+    from bertctl.rl.env import ResidualCpgEnv
 
 __all__ = [
     "PolicyEpisode",
@@ -111,9 +120,11 @@ def evaluate_run(
     pushes: bool,
     on_episode: EpisodeCallback | None = None,
     checkpoint: bool = False,
+    on: str | None = None,
 ) -> RunEvaluation:
     """Run ``episodes`` episodes of the run's deterministic policy and store each one in
-    ``bertctl_episodes`` (candidate ``run-<id>``, ``@push`` with pushes) as soon as it ends.
+    ``bertctl_episodes`` (candidate ``run-<id>``, ``@push`` with pushes) as soon as it ends;
+    ``on``, where given, another physics engine than the run trained on (``@<engine>``).
 
     Seeds are the evaluation seeds of ``bertctl evaluate`` (EVAL_SEED_BASE + index), so a
     policy and the CPG it sits on meet the same noise and the same pushes. Each index is
@@ -121,16 +132,23 @@ def evaluate_run(
     of one run at once never run the same seed.
 
     Raises:
-        StudyError: the run has no model file, or it is missing or broken (the message names it).
+        StudyError: the run has no model file, or it is missing or broken, or its spaces are not
+            its env's (on ``on`` too: nothing is stored; the message names the file).
     """
     if not run.model_path:
         raise StudyError(f"run {run.id} has no saved policy yet")
-    env = make_env(run, push=pushes)
+    env, trained_on = _env(run, pushes, on)
     candidate = _candidate(run, pushes, checkpoint)
-    config = json.dumps({"gait": run.gait, "run": run.id, "run_config": run.config})
+    facts: dict[str, Any] = {"gait": run.gait, "run": run.id, "run_config": run.config}
+    label = f"run {run.id}'s model"
+    if on is not None:
+        candidate = on_engine(candidate, on)
+        facts.update(engine=on, own_engine=trained_on)
+        label = f"run {run.id}'s model (trained on {trained_on}, evaluated on {on})"
+    config = json.dumps(facts)
     rows = []
     try:
-        model = load_model(Path(run.model_path), f"run {run.id}'s model", EVALUATE_ADVICE, fits=env, device="cpu")
+        model = load_model(Path(run.model_path), label, EVALUATE_ADVICE, fits=env, device="cpu")
         for done in range(1, episodes + 1):
             index, seed = claim_episode(engine, run.study_name, candidate.name)
             try:
@@ -146,6 +164,18 @@ def evaluate_run(
     finally:
         env.close()
     return RunEvaluation(run=run.name, condition=candidate.condition, episodes=rows)
+
+
+def _env(run: RlRun, pushes: bool, on: str | None) -> tuple[ResidualCpgEnv, str]:
+    """The run's evaluation env (on engine ``on`` where given, all else as it trained), and the
+    engine the run trained on."""
+    if on is None:
+        env = make_env(run, push=pushes)
+        return env, env.model.engine
+    from bertctl.rl.env import ResidualCpgEnv
+
+    kwargs = env_kwargs(env_spec_of(run)["kwargs"], push=pushes)
+    return ResidualCpgEnv(**kwargs, engine=on), kwargs["model"].engine
 
 
 def _candidate(run: RlRun, pushes: bool, checkpoint: bool) -> Candidate:
@@ -242,15 +272,20 @@ def evaluate_stored_run(
     episodes: int,
     pushes: bool | None = None,
     on_episode: EpisodeCallback | None = None,
+    engine: str | None = None,
 ) -> RunEvaluation:
     """``bertctl evaluate --run RUN``: more episodes of a stored policy (with or without pushes;
     default: as it trained). An unfinished run's last checkpoint is evaluated as candidate
     ``run-<id>@step<k>`` (label ``...@checkpoint``): never mixed with a final evaluation, and
-    not in the report's columns.
+    not in the report's columns. ``engine`` (``--engine``) another physics engine than the run
+    trained on: sim-to-sim episodes (``run-<id>@<engine>``), always unpushed; None or the run's
+    own engine: as without it.
 
     Raises:
         StorageError, StudyError: unknown run, one without a saved policy, or one whose model
-            file is missing or broken.
+            file is missing or broken, or whose spaces differ from its env's on ``engine``.
+        ConfigError: another engine with ``pushes`` True.
+        UnknownNameError: an unknown engine.
     """
     if episodes < 1:
         raise ConfigError(f"--episodes must be at least 1, got {episodes}")
@@ -264,6 +299,26 @@ def evaluate_stored_run(
             session.expunge(run)
         if not run.model_path:
             raise StudyError(f"run {run_id} has no saved policy yet")
-        use_pushes = run.config["pushes"] if pushes is None else pushes
+        other = _other_engine(run, engine, pushes)
+        use_pushes = (run.config["pushes"] if pushes is None else pushes) and other is None
         unfinished = run.status != "finished"
-        return evaluate_run(storage.engine, run, episodes, use_pushes, on_episode, checkpoint=unfinished)
+        return evaluate_run(storage.engine, run, episodes, use_pushes, on_episode, checkpoint=unfinished, on=other)
+
+
+def _other_engine(run: RlRun, engine: str | None, pushes: bool | None) -> str | None:
+    """``engine`` where it is another engine than the run trained on, else None.
+
+    Raises:
+        UnknownNameError: an unknown engine.
+        ConfigError: another engine with ``pushes`` True (sim-to-sim episodes are unpushed).
+    """
+    own = env_kwargs(env_spec_of(run)["kwargs"])["model"]
+    other = own.with_engine(engine).engine
+    if other == own.engine:
+        return None
+    if pushes:
+        raise ConfigError(
+            f"--engine {other} does not take --pushes: episodes on another engine are nominal ones, "
+            f"compared with run {run.id}'s nominal episodes on {own.engine}"
+        )
+    return other

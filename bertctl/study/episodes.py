@@ -54,7 +54,9 @@ __all__ = [
     "ClaimedEpisode",
     "candidate_stats",
     "claim_episode",
+    "engine_suffix",
     "episode_row",
+    "on_engine",
     "pushed",
     "release_claim",
     "steady_ratio",
@@ -92,6 +94,21 @@ def pushed(candidate: Candidate) -> Candidate:
     """The same candidate, evaluated with lateral pushes: its episodes are kept apart."""
     return replace(
         candidate, name=f"{candidate.name}{PUSH_SUFFIX}", label=candidate.resolved_label, condition=CONDITION_PUSH
+    )
+
+
+def engine_suffix(engine: str) -> str:
+    """What a candidate's name gets for its episodes on another physics engine (``@mujoco``)."""
+    return f"@{engine}"
+
+
+def on_engine(candidate: Candidate, engine: str) -> Candidate:
+    """The same candidate, evaluated on another physics engine than its study's (sim-to-sim):
+    its episodes are kept apart, named ``<name>@<engine>``, with the engine as their condition.
+    Its episode indices, and so its seeds, start at 0 as the nominal episodes' did: episode k
+    on either engine meets the same noise."""
+    return replace(
+        candidate, name=f"{candidate.name}{engine_suffix(engine)}", label=candidate.resolved_label, condition=engine
     )
 
 

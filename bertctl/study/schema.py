@@ -61,7 +61,9 @@ LABEL_OPTIMIZED_CANDIDATE = "cpg-optimized-candidate"
 LABEL_RL_SCRATCH = "rl-scratch"
 LABEL_CPG_RL_HAND_TUNED = "cpg+rl-hand-tuned"
 LABEL_CPG_RL_OPTIMIZED = "cpg+rl-optimized"
-# The conditions an episode ran under; the report's main table uses nominal episodes only.
+# The conditions an episode ran under; the report's main table uses nominal episodes only. An
+# episode run on another physics engine than its study's (``evaluate --engine``, sim-to-sim) has
+# that engine's name as its condition (``bertctl.core.model_fields.ENGINES``: "mujoco", "pybullet").
 CONDITION_NOMINAL = "nominal"
 CONDITION_PUSH = "push"
 
@@ -82,7 +84,9 @@ class Episode(Base):
     """One evaluation episode of one candidate of a study.
 
     ``candidate`` names what ran: ``hand-tuned``, ``trial-<number>`` or ``run-<id>`` (an RL
-    policy), with ``@push`` appended for episodes with a lateral push (``condition`` "push");
+    policy), with ``@push`` appended for episodes with a lateral push (``condition`` "push"),
+    ``@<engine>`` for episodes on another physics engine than the study's (``condition`` the
+    engine's name, e.g. "mujoco");
     ``episode_index`` counts that candidate's episodes, so a candidate never has two rows for
     the same index.
     """
