@@ -40,11 +40,22 @@ def _optimized_cpg(db: Path) -> str:
 
 @pytest.fixture
 def fake_db(tmp_path: Path) -> Path:
-    """A 3-trial trot study on the fake robot (a PyBullet study: the default model) with two
-    nominal episodes per candidate of ``evaluate --top 1``."""
+    """A 3-trial trot study on the fake robot (a PyBullet study: the default model)."""
     db = tmp_path / "fake.db"
     optimize(OptimizeRequest(gait="trot", trials=3, storage=str(db), backend="fake"))
     return db
+
+
+def test_a_mujoco_study_goes_to_pybullet_the_same_way(tmp_path: Path, capfd: pytest.CaptureFixture[str]) -> None:
+    db = tmp_path / "mj.db"
+    optimize(OptimizeRequest(gait="trot", trials=3, storage=str(db), backend="fake", engine="mujoco"))
+    assert _evaluate(capfd, db, "--backend", "fake")[0] == 0
+    assert _evaluate(capfd, db, "--backend", "fake", "--engine", "pybullet")[0] == 0
+    other = [r for r in _rows(db) if r[1] == "pybullet"]
+    assert {r[0] for r in other} == {f"{r[0]}@pybullet" for r in _rows(db) if r[1] == "nominal"}
+    config = json.loads(other[0][4])
+    assert (config["engine"], config["own_engine"]) == ("pybullet", "mujoco")
+    assert "engine" not in config["robot"]["model"]  # PyBullet, the default, is not stored
 
 
 def _evaluate(capfd: pytest.CaptureFixture[str], db: Path, *args: str) -> tuple[int, str, str]:
