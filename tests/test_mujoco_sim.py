@@ -104,8 +104,6 @@ def test_what_mujoco_cannot_run_is_refused_by_name() -> None:
     rigid = replace(ActuatorParams.from_model(load_model()), rigid=True)
     with pytest.raises(ConfigError, match="pybullet"):
         MujocoSim(actuator=rigid)
-    with pytest.raises(ConfigError, match="pybullet"):
-        MujocoSim(SimSettings(gui=True))
     with pytest.raises(ConfigError, match="too coarse"):
         MujocoSim(SimSettings(physics_hz=100.0))
 

@@ -22,13 +22,15 @@ from bertctl.core.controller import standing_motor_targets_rad
 from bertctl.core.kinematics import LegGeometry
 from bertctl.core.model import RobotModel
 from bertctl.core.noise import TrialNoise
-from bertctl.core.sensors import Sensors
+from bertctl.core.sensors import Sensors, TrackingSample
 from bertctl.errors import ConfigError, SimulationError
 from bertctl.robot.mujoco_model import build_bert, place_floor, set_trunk_mass
+from bertctl.robot.mujoco_render import MujocoFrames, MujocoWindow, open_window
 from bertctl.robot.pybullet_model import TO_PAPER
 from bertctl.robot.pybullet_world import GRAVITY_MPS2
 from bertctl.robot.sim_settings import SimSettings, check_physics_step, spring_rates
 from bertctl.robot.simulated_robot import SimulatedRobot
+from bertctl.robot.viewer import CameraSettings
 
 __all__ = ["MujocoSim"]
 
@@ -51,21 +53,24 @@ def _route_warnings() -> None:
 
 
 class MujocoSim(SimulatedRobot):
-    """A MuJoCo simulation of bert (headless); implements ``bertctl.robot.Backend`` (its
+    """A MuJoCo simulation of bert (headless, or in MuJoCo's viewer); implements ``bertctl.robot.Backend`` (its
     engine-free half is ``SimulatedRobot``'s, as ``PyBulletSim``'s is).
 
     The constructor is ``PyBulletSim``'s and so are the trial's semantics (settling, noise,
     tracking, peaks, sensors). The model runs on MuJoCo whatever its ``engine`` says
     (``self.model.engine`` is ``"mujoco"``).
 
+    Frames (``render_rgb``) and MuJoCo's passive viewer (``SimSettings.gui``) come from
+    ``bertctl.robot.mujoco_render``, which reads the simulation and changes nothing in it.
+
     Raises:
-        ConfigError: the rigid ablation or a window was asked for (PyBullet's alone), or the
-            physics step is too coarse for the springs.
+        ConfigError: the rigid ablation was asked for (PyBullet's alone), a window with no
+            display, or the physics step is too coarse for the springs.
         ModelError: the URDF is missing or lacks a joint.
     """
 
     engine = "mujoco"
-    supports_render = False  # rendering on MuJoCo is not built yet
+    supports_render = True  # a RenderableBackend: ``render_rgb`` films the tracking camera
 
     def __init__(
         self,
@@ -77,8 +82,6 @@ class MujocoSim(SimulatedRobot):
         self._configure(settings, actuator, geometry, model)
         if self.actuator.rigid:
             raise ConfigError("the rigid ablation (a stiff transmission) needs the pybullet engine")
-        if self.settings.gui:
-            raise ConfigError("the simulator's window (--gui) needs the pybullet engine")
         _route_warnings()
         self.bert = build_bert(self.settings, self.model)
         self._m = self.bert.model
@@ -89,6 +92,10 @@ class MujocoSim(SimulatedRobot):
         check_physics_step(self.dt_s, self.actuator, self.spring_frequency_radps, self.damping_rate_per_s)
         self.total_mass_kg = sum(float(v) for v in self._m.body_mass[1:])
         self._feet = self.bert.foot_geoms
+        self._frames: MujocoFrames | None = None  # drawn on the first ``render_rgb``
+        self._window: MujocoWindow | None = None
+        if self.settings.gui:
+            self._window = open_window(self.settings, self.model, self.bert)
         self._init_state()
 
     # -- Backend contract ---------------------------------------------------------------
@@ -107,6 +114,26 @@ class MujocoSim(SimulatedRobot):
         self._begin_trial(noise, targets)
         self._run_physics(round(self.settings.settle_s * self.settings.physics_hz), track=False)
         return self._start_clock()
+
+    def advance(self, duration_s: float) -> tuple[TrackingSample, ...]:
+        samples = super().advance(duration_s)
+        if self._window is not None:
+            self._window.show(self.bert, self.data, self._step * self.dt_s)
+        return samples
+
+    def render_rgb(self, camera: CameraSettings | None = None) -> np.ndarray:
+        """The tracking camera's view now, ``(height_px, width_px, 3)`` uint8 RGB, drawn offscreen;
+        it changes nothing in the simulation.
+
+        Raises:
+            ConfigError: no OpenGL context to draw in (``MUJOCO_GL``).
+        """
+        camera = camera or CameraSettings()
+        size_px = (camera.width_px, camera.height_px)
+        if self._frames is None or size_px[0] > self._frames.size_px[0] or size_px[1] > self._frames.size_px[1]:
+            self._close_frames()
+            self._frames = MujocoFrames(self.settings, self.model, self.bert, size_px)
+        return self._frames.render(self.data, camera)
 
     def sensors(self) -> Sensors:
         d = self.data
@@ -127,9 +154,24 @@ class MujocoSim(SimulatedRobot):
         return not self._touching().isdisjoint(self.bert.trunk_geoms)
 
     def close(self) -> None:
-        pass  # MjModel and MjData are freed with the object
+        """Close the viewer and the drawing context, where there are (MjModel and MjData are
+        freed with the object)."""
+        self._close_frames()
+        if getattr(self, "_window", None) is not None:
+            self._window.close()
+            self._window = None
 
     # -- internals ----------------------------------------------------------------------
+    def _start_clock(self) -> Sensors:
+        if self._window is not None:
+            self._window.start_clock()
+        return super()._start_clock()
+
+    def _close_frames(self) -> None:
+        if getattr(self, "_frames", None) is not None:
+            self._frames.close()
+            self._frames = None
+
     def _natural_rates(self, q_standing_urdf: np.ndarray) -> tuple[float, float]:
         """``spring_rates`` on MuJoCo's joint mass matrix in the standing pose."""
         m, d = self._m, self.data

@@ -23,12 +23,12 @@ import numpy as np
 from bertctl.errors import ConfigError
 from bertctl.robot._quiet import quiet_stdout
 
-__all__ = ["CameraSettings", "follow_in_window", "open_physics_client", "render_frame", "texture_floor"]
+__all__ = ["FLOOR_RGB", "CameraSettings", "follow_in_window", "open_physics_client", "render_frame", "texture_floor"]
 
 # PyBullet's renderers repeat a floor texture every 2 m: 8 x 8 checkers make them 0.25 m, against
 # which a trot of 0.1 m/s reads.
 _FLOOR_CHECKERS = 8
-_FLOOR_RGB = ((232, 232, 232), (150, 172, 218))
+FLOOR_RGB: tuple[tuple[int, int, int], ...] = ((232, 232, 232), (150, 172, 218))
 _NEAR_M, _FAR_M = 0.02, 20.0
 
 
@@ -94,7 +94,7 @@ def texture_floor(client: Any, floor_id: int) -> None:
     """Checker the floor (``_FLOOR_CHECKERS``), for the renderers only."""
     tile_px = 16
     index = np.indices((_FLOOR_CHECKERS * tile_px,) * 2) // tile_px
-    light, dark = (np.array(rgb, np.uint8) for rgb in _FLOOR_RGB)
+    light, dark = (np.array(rgb, np.uint8) for rgb in FLOOR_RGB)
     rgb = np.where((index.sum(axis=0) % 2 == 0)[..., None], light, dark)
     # An uncompressed true-colour TGA (BGR rows): PyBullet loads textures from files only.
     header = struct.pack("<BBB5xHHHHBB", 0, 0, 2, 0, 0, rgb.shape[1], rgb.shape[0], 24, 0x20)
