@@ -17,11 +17,14 @@ import imageio.v2 as imageio
 import mujoco
 import numpy as np
 import pytest
+from PIL import Image
 
 from bertctl.core.config import GaitConfig
 from bertctl.core.cpg import CpgSettings
 from bertctl.core.model import load_model
 from bertctl.errors import ConfigError
+from bertctl.report.clips import CLIP_FPS, cpg_clip
+from bertctl.rl.env import ResidualCpgEnv
 from bertctl.robot import mujoco_render, mujoco_sim
 from bertctl.robot.mujoco_render import MujocoPicture, MujocoWindow
 from bertctl.robot.mujoco_sim import MujocoSim
@@ -75,6 +78,25 @@ def test_filming_on_mujoco_does_not_change_the_trial(mj: MujocoSim, trot: GaitCo
     assert plain.trajectory is not None and filmed.trial.trajectory is not None
     for key, values in plain.trajectory.items():
         np.testing.assert_array_equal(filmed.trial.trajectory[key], values, err_msg=key)
+
+
+def test_report_clips_and_the_envs_frames_come_from_mujoco_on_a_mujoco_model(trot: GaitConfig, tmp_path: Path) -> None:
+    path = tmp_path / "clip.gif"
+    cpg_clip(trot, trot.hand_tuned, 0, load_model().with_engine("mujoco"))(path)
+    with Image.open(path) as gif:  # a whole 5 s episode at the clip's 15 fps and size
+        assert (gif.n_frames, gif.size) == (round(TrialSettings().duration_s * CLIP_FPS), (480, 360))
+    env = ResidualCpgEnv("trot", trot.hand_tuned, render_mode="rgb_array", settings=SHORT, engine="mujoco")
+    try:
+        env.reset(seed=0)
+        first = env.render()
+        for _ in range(5):
+            env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+        assert env.backend.engine == "mujoco"
+        assert (
+            isinstance(first, np.ndarray) and first.shape == (360, 480, 3) and not np.array_equal(first, env.render())
+        )
+    finally:
+        env.close()
 
 
 def test_the_mujoco_camera_stands_where_pybullets_does(mj: MujocoSim) -> None:

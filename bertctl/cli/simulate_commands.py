@@ -110,7 +110,10 @@ VideoOpt = Annotated[
         "of simulated time, with the time and speed written on it; the same trial as without.",
     ),
 ]
-GuiOpt = Annotated[bool, typer.Option("--gui", help="Show the trial in PyBullet's window (needs a display).")]
+GuiOpt = Annotated[
+    bool,
+    typer.Option("--gui", help="Show the trial in real time: PyBullet's window, or MuJoCo's viewer (needs a display)."),
+]
 
 
 def simulate(

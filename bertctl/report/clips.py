@@ -1,7 +1,7 @@
 """Short animated GIF clips of the gaits for the HTML report, kept in ``bertctl_trajectories``.
 
 A clip is one whole evaluation episode (the first evaluation seed, ``EVAL_SEED_BASE``, so it
-shows an episode ``evaluate`` also measured) filmed in PyBullet by the tracking camera at
+shows an episode ``evaluate`` also measured) filmed on the study's engine by the tracking camera at
 ``CLIP_FPS`` frames per second and ``CLIP_CAMERA``'s size: a CPG gait through
 ``bertctl.robot.video.record_video``, an RL policy through ``bertctl.rl.replay``
 (filmed at the video defaults, then reduced to the clip's rate and size). The GIF's bytes are
@@ -69,8 +69,8 @@ def clip_of(engine: sa.Engine, study_name: str, candidate: str, seed: int, rende
 def cpg_clip(
     gait: GaitConfig, params: CpgParams, seed: int, model: RobotModel | None = None, rigid: bool = False
 ) -> Render:
-    """A ``Render`` that films one trial of ``params`` on ``seed`` (headless PyBullet) on the robot
-    ``model`` (a ``RobotModel``; None: the default) with springs or ``rigid``."""
+    """A ``Render`` that films one trial of ``params`` on ``seed`` (headless, on ``model``'s engine)
+    on the robot ``model`` (a ``RobotModel``; None: the default) with springs or ``rigid``."""
 
     def render(path: Path) -> None:
         from bertctl.robot.video import VideoSettings, record_video

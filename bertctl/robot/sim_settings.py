@@ -36,7 +36,8 @@ class SimSettings:
         settle_s: time the robot stands on its springs before the trial clock starts.
         ground_friction: the treadmill belt's friction coefficient (PyBullet multiplies it
             with the feet's).
-        gui: show the trial in PyBullet's window (one per process; needs a display), in real time.
+        gui: show the trial in real time, in PyBullet's window (one per process) or MuJoCo's
+            passive viewer; needs a display.
     """
 
     urdf_path: Path = field(default_factory=default_urdf_path)

@@ -1,4 +1,4 @@
-"""``bertctl simulate``: one trial of a gait on the PyBullet backend, from plain request data;
+"""``bertctl simulate``: one trial of a gait on a simulated backend, from plain request data;
 and ``filming``, the video of an episode another loop steps (a policy's, ``simulate --run``)."""
 
 from __future__ import annotations
@@ -33,10 +33,11 @@ class SimulationRequest:
     gait's study file (``hand-tuned``, the default, or ``paper-optimized``...), a parameter set
     already read (``ParamSet``: the CLI reads ``--params FILE.toml`` once) or a parameter set
     file (``.toml``, ``bertctl export``'s); ``overrides`` replaces some of them by name; ``video``
-    films the trial into an ``.mp4`` or ``.gif`` file; ``gui`` shows it in PyBullet's window
-    (needs a display). ``model`` is the robot model, resolved by the caller (``--model``:
-    ``bertctl.core.model.resolve_model``; None: the default); ``stiffness_nm_per_rad`` replaces its
-    spring stiffness, ``rigid`` replaces the springs by rigid joints."""
+    films the trial into an ``.mp4`` or ``.gif`` file; ``gui`` shows it in the engine's window
+    (PyBullet's, or MuJoCo's passive viewer; needs a display). ``model`` is the robot model,
+    resolved by the caller (``--model``: ``bertctl.core.model.resolve_model``; None: the default);
+    ``stiffness_nm_per_rad`` replaces its spring stiffness, ``rigid`` replaces the springs by rigid
+    joints."""
 
     gait: str
     overrides: dict[str, float] = field(default_factory=dict)

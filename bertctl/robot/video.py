@@ -2,9 +2,11 @@
 time and the forward speed written on it, as ``.mp4`` (H.264) or ``.gif``.
 
 In this field a gait is judged by watching it. The trial is ``run_trial``'s, its frames sampled
-from the episode loop's ``on_step`` hook; rendering (a ``RenderableBackend``'s ``render_rgb``)
-reads the simulation without changing it: a seed gives the same trial with a video as without
-one (``tests/test_video.py`` checks it).
+from the episode loop's ``on_step`` hook. The one engine-specific part is the frame grab, a
+``RenderableBackend``'s ``render_rgb`` (PyBullet's CPU renderer, ``bertctl.robot.viewer``; MuJoCo's
+offscreen OpenGL, ``bertctl.robot.mujoco_render``); the writers here are the engines' both. A
+frame grab reads the simulation without changing it: a seed gives the same trial with a video as
+without one (``tests/test_video.py``, ``tests/test_mujoco_render.py`` check it).
 """
 
 from __future__ import annotations
@@ -128,8 +130,9 @@ def record_video(
     Args:
         gait, params, seed, noise, settings, cpg_settings, record, push: as for ``run_trial``.
         path: the video file; its suffix picks the format.
-        backend: where the trial runs; it must render (a ``RenderableBackend``). Default: a
-            headless ``PyBulletSim`` of ``model``, closed afterwards (a backend handed in stays open).
+        backend: where the trial runs; it must render (a ``RenderableBackend``: ``PyBulletSim`` or
+            ``MujocoSim``). Default: a headless simulation of ``model`` on its engine, closed
+            afterwards (a backend handed in stays open).
         video: frame rate, camera, overlay.
         model, rigid: the robot model of the default backend (None: the default model) and
             whether its joints are rigid.
