@@ -20,8 +20,10 @@ import pytest
 from PIL import Image
 
 from bertctl.core.config import GaitConfig
+from bertctl.core.controller import standing_motor_targets_rad
 from bertctl.core.cpg import CpgSettings
 from bertctl.core.model import load_model
+from bertctl.core.noise import NoiseSettings, sample_noise
 from bertctl.errors import ConfigError
 from bertctl.report.clips import CLIP_FPS, cpg_clip
 from bertctl.rl.env import ResidualCpgEnv
@@ -122,6 +124,29 @@ def test_the_mujoco_camera_stands_where_pybullets_does(mj: MujocoSim) -> None:
     eyes_m = (np.asarray(scene.camera[0].pos) + scene.camera[1].pos) / 2  # a stereo pair about the head
     np.testing.assert_allclose(eyes_m, eye_m, atol=1e-6)
     assert picture.model.vis.global_.fovy == camera.fov_deg
+
+
+def test_the_drawn_floor_is_the_trials_bumps_or_the_plane(mj: MujocoSim) -> None:
+    standing = standing_motor_targets_rad(mj.geometry)
+    frames, picture = [], MujocoPicture(mj.settings, mj.model, mj.bert, (480, 360))
+    for roughness_m, seed in ((0.0, 0), (0.01, 1), (0.01, 2)):
+        mj.reset(sample_noise(NoiseSettings(floor_roughness_m=roughness_m), np.random.default_rng(seed)), standing)
+        frames.append(mj.render_rgb().astype(int))
+        picture.pose(mj.bert, mj.data)
+        shown = picture.field_geom if roughness_m else picture.plane_geom
+        assert [picture.model.geom_group[g] < 3 for g in (picture.plane_geom, picture.field_geom)] == [
+            g == shown for g in (picture.plane_geom, picture.field_geom)
+        ]  # MuJoCo draws groups 0-2
+        drawn_groups = np.array([1, 1, 1, 0, 0, 0], dtype=np.uint8)  # what MuJoCo draws
+        for x, y in ((-0.5, 0.3), (0.2, -0.4), (1.0, 0.1)):  # away from the robot
+            start, down = np.array([x, y, 1.0]), np.array([0.0, 0.0, -1.0])
+            floor = mujoco.mj_rayHfield(mj.bert.model, mj.data, mj.bert.field_geom, start, down) if roughness_m else 1.0
+            hit = np.zeros(1, np.int32)
+            assert mujoco.mj_ray(picture.model, picture.data, start, down, drawn_groups, 1, -1, hit) == pytest.approx(
+                floor, abs=1e-9
+            )
+    flat, rough, other = frames
+    assert np.abs(flat[200:] - rough[200:]).mean() > 1.0 and np.abs(rough[200:] - other[200:]).mean() > 1.0
 
 
 def test_no_opengl_is_one_line_naming_mujoco_gl(

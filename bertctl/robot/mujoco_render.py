@@ -125,7 +125,7 @@ class MujocoPicture:
     its data, posed from a simulation's (``pose``)."""
 
     def __init__(self, settings: SimSettings, model: RobotModel, bert: MujocoBert, size_px: tuple[int, int]) -> None:
-        self.model = _picture_spec(settings, model, size_px).compile()
+        self.model = _picture_spec(settings, model, bert, size_px).compile()
         if self.model.nq != bert.model.nq:
             raise ConfigError(f"the drawn bert has {self.model.nq} positions, the simulated one {bert.model.nq}")
         self.data = mujoco.MjData(self.model)
@@ -133,7 +133,6 @@ class MujocoPicture:
         self.field_geom = self.model.geom("floor_field").id
         self.field_id = self.model.hfield("bumps").id
         self.trunk_body = int(self.model.body_parentid[self.model.jnt_bodyid[self.model.joint(JOINT_NAMES[0]).id]])
-        self.model.hfield_size[self.field_id] = bert.model.hfield_size[bert.model.geom_dataid[bert.field_geom]]
 
     def pose(self, bert: MujocoBert, data: mujoco.MjData) -> bool:
         """Pose the picture as the simulation stands now, its floor as laid for the trial.
@@ -142,7 +141,6 @@ class MujocoPicture:
             Whether the bumps changed (a drawing context must upload the heightfield again).
         """
         m, sim = self.model, bert.model
-        self.data.qpos[:] = data.qpos
         rough = bool(sim.geom_conaffinity[bert.field_geom])
         m.geom_group[self.plane_geom] = _HIDDEN_GROUP if rough else 0
         m.geom_group[self.field_geom] = 0 if rough else _HIDDEN_GROUP
@@ -150,6 +148,8 @@ class MujocoPicture:
         if changed:
             m.hfield_data[:] = sim.hfield_data
             m.geom_pos[self.field_geom] = sim.geom_pos[bert.field_geom]
+            mujoco.mj_setConst(m, self.data)  # a world geom's pose is a constant, computed here
+        self.data.qpos[:] = data.qpos
         mujoco.mj_kinematics(m, self.data)
         mujoco.mj_camlight(m, self.data)
         return changed
@@ -165,9 +165,11 @@ class MujocoPicture:
         self.model.vis.global_.fovy = settings.fov_deg
 
 
-def _picture_spec(settings: SimSettings, model: RobotModel, size_px: tuple[int, int]) -> mujoco.MjSpec:
-    """The URDF with its visual shapes only, a free trunk and the floor (both of the physics
-    model's surfaces: the plane, and the heightfield of its size), lit and sized for ``size_px``."""
+def _picture_spec(
+    settings: SimSettings, model: RobotModel, bert: MujocoBert, size_px: tuple[int, int]
+) -> mujoco.MjSpec:
+    """The URDF with its visual shapes only, a free trunk and the floor (both of ``bert``'s
+    surfaces: the plane, and a heightfield of its grid and size), lit and sized for ``size_px``."""
     text = urdf_with_hip_width(settings.urdf_path, model.hip_half_width_m) or settings.urdf_path.read_text("utf-8")
     root = ET.fromstring(text)
     root.insert(0, ET.fromstring(_COMPILER))
@@ -178,7 +180,7 @@ def _picture_spec(settings: SimSettings, model: RobotModel, size_px: tuple[int, 
         geom.group, geom.contype, geom.conaffinity = 0, 0, 0
     spec.joint(JOINT_NAMES[0]).parent.parent.add_freejoint()
     spec.compiler.fusestatic = True  # the physics model's bodies, so that its qpos poses this one
-    _add_floor(spec)
+    _add_floor(spec, bert.model.hfield_size[bert.model.geom_dataid[bert.field_geom]].tolist())
     spec.visual.global_.offwidth, spec.visual.global_.offheight = size_px
     spec.visual.quality.offsamples = 0  # no multisampling: a software renderer's frame in half the time
     spec.visual.headlight.ambient, spec.visual.headlight.diffuse = [0.45] * 3, [0.5] * 3
@@ -186,7 +188,7 @@ def _picture_spec(settings: SimSettings, model: RobotModel, size_px: tuple[int, 
     return spec
 
 
-def _add_floor(spec: mujoco.MjSpec) -> None:
+def _add_floor(spec: mujoco.MjSpec, field_size: list[float]) -> None:
     light, dark = ([c / 255.0 for c in rgb] for rgb in FLOOR_RGB)
     kind, builtin = mujoco.mjtTexture, mujoco.mjtBuiltin
     checker = {"builtin": builtin.mjBUILTIN_CHECKER, "rgb1": light, "rgb2": dark, "width": 64, "height": 64}
@@ -195,10 +197,9 @@ def _add_floor(spec: mujoco.MjSpec) -> None:
     spec.add_texture(type=kind.mjTEXTURE_SKYBOX, builtin=builtin.mjBUILTIN_FLAT, rgb1=[1.0] * 3, width=8, height=8)
     material = spec.add_material(name="floor", texrepeat=[_TEXTURE_REPEAT_PER_M] * 2, texuniform=True)
     material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "checker"
-    # the physics model's grid (``mujoco_model``); ``MujocoPicture`` copies its size
+    # the physics model's grid (``mujoco_model``: rows along y, columns along x) and size
     field = spec.add_hfield(name="bumps", nrow=round(FLOOR_WIDTH_M / FLOOR_CELL_M) + 1)
-    field.ncol = round(FLOOR_LENGTH_M / FLOOR_CELL_M) + 1
-    field.size = [FLOOR_LENGTH_M / 2, FLOOR_WIDTH_M / 2, 1.0, 0.05]
+    field.ncol, field.size = round(FLOOR_LENGTH_M / FLOOR_CELL_M) + 1, field_size
     field.userdata = [0.0] * (field.nrow * field.ncol)
     for name, kind in (("plane", mujoco.mjtGeom.mjGEOM_PLANE), ("field", mujoco.mjtGeom.mjGEOM_HFIELD)):
         geom = spec.worldbody.add_geom(name=f"floor_{name}", type=kind, size=[0.0, 0.0, 1.0], material="floor")
