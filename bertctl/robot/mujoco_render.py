@@ -86,7 +86,7 @@ def _opened_gl(size_px: tuple[int, int]) -> Any:
 
     Raises:
         ConfigError: it cannot be made (no EGL device, no OSMesa library...), on one line: the
-            failed context is dropped here, with the warnings its finalizer writes.
+            failed context is dropped here, and what its finalizer would print with it.
     """
     context_class, failure = gl_context_class(), ""
     previous_hook, sys.unraisablehook = sys.unraisablehook, lambda _: None
