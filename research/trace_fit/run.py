@@ -23,7 +23,6 @@ import argparse
 import json
 import math
 import shutil
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -145,15 +144,15 @@ def check(model_path: Path, target_file: Path) -> dict[str, Any]:
 
 
 def parameters(model: Any, target_file: Path) -> list[dict[str, Any]]:
-    """Each searched parameter's value, range and where in it it lies (0 low, 1 high)."""
-    search = tomllib.loads(target_file.read_text())["search"]
+    """Each parameter the file searches on the model's engine: its value, range and where in it
+    it lies (0 low, 1 high)."""
+    from bertctl.core.calibration_targets import load_targets
+
     rows = []
-    for name, spec in search.items():
-        if "fixed" in spec:
-            continue
-        value = float(getattr(model, "friction_fr" if name == "friction" else name))
-        low, high = spec["low"], spec["high"]
-        if spec.get("log"):
+    for entry in load_targets(target_file, model.engine).searched:
+        name, low, high = entry.name, entry.low, entry.high
+        value = float(getattr(model, entry.model_names[0]))
+        if entry.log:
             position = (math.log(value) - math.log(low)) / (math.log(high) - math.log(low))
         else:
             position = (value - low) / (high - low)
