@@ -44,18 +44,18 @@ def _first_reaching(curve: list[float], level: float) -> int | None:
     return next((i + 1 for i, v in enumerate(curve) if v >= level), None)
 
 
-def motor_cap_share(gait_name: str, params: dict, seeds: range) -> dict[str, float]:
+def motor_cap_share(gait_name: str, params: dict, seeds: range, model_spec: str | None = None) -> dict[str, float]:
     """Over ``seeds`` trials of ``params``: the share of control samples with |motor velocity| at
     >= 97.5% of the model's cap, over all eight motors and over the FR hip alone (the trace's)."""
     import numpy as np
 
     from bertctl.core.cpg import CpgParams
     from bertctl.core.model import load_model
-    from bertctl.robot.pybullet_sim import PyBulletSim
+    from bertctl.robot.factory import sim_backend
     from bertctl.robot.trial import run_trial
 
-    model = load_model(None)
-    backend = PyBulletSim(model=model)
+    model = load_model(model_spec)
+    backend = sim_backend(model=model)
     level = 0.975 * model.max_motor_velocity_radps
     every, fr_hip = [], []
     try:
@@ -69,10 +69,15 @@ def motor_cap_share(gait_name: str, params: dict, seeds: range) -> dict[str, flo
     return {"all_motors": float(np.mean(every)), "fr_hip": float(np.mean(fr_hip)), "seeds": len(every)}
 
 
-def run_seed(gait: str, seed: int, trials: int, n_jobs: int, top: int, episodes: int, folder: Path) -> dict:
+def run_seed(
+    gait: str, seed: int, trials: int, n_jobs: int, top: int, episodes: int, folder: Path, model: str | None = None
+) -> dict:
+    from bertctl.core.model import load_model
+
     url = f"sqlite:///{folder / f'{gait}-tpe-{seed}.db'}"
     start = time.perf_counter()
-    optimize(OptimizeRequest(gait=gait, trials=trials, storage=url, seed=seed, n_jobs=n_jobs))
+    robot = load_model(model) if model is not None else None
+    optimize(OptimizeRequest(gait=gait, trials=trials, storage=url, seed=seed, n_jobs=n_jobs, model=robot))
     optimize_s = time.perf_counter() - start
     result = evaluate(EvaluateRequest(study=gait, storage=url, top=top, episodes=episodes))
     study = optuna.load_study(study_name=gait, storage=url)
@@ -98,8 +103,8 @@ def run_seed(gait: str, seed: int, trials: int, n_jobs: int, top: int, episodes:
         "opt_falls": best.falls,
         "most_reliable": result.most_reliable,
         "opt_params": best.params,
-        "opt_motor_cap_share": motor_cap_share(gait, best.params, range(episodes)),
-        "hand_motor_cap_share": motor_cap_share(gait, load_gait(gait).hand_tuned.as_dict(), range(episodes)),
+        "opt_motor_cap_share": motor_cap_share(gait, best.params, range(episodes), model),
+        "hand_motor_cap_share": motor_cap_share(gait, load_gait(gait).hand_tuned.as_dict(), range(episodes), model),
         "storage": url,
     }
 
@@ -116,6 +121,7 @@ def random_best(gait: str, seed: int, trials: int, n_jobs: int, folder: Path) ->
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--gait", default="trot")
+    parser.add_argument("--model", help="a model name or file (default: the default model); its engine runs it")
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--trials", type=int, help="default: the paper's budget for the gait")
     parser.add_argument("--n-jobs", type=int, default=2)
@@ -132,7 +138,7 @@ def main() -> None:
     folder = args.keep.resolve() if args.keep is not None else Path(tempfile.mkdtemp(prefix="bertctl-research-"))
     rows = []
     for seed in range(args.seeds):
-        rows.append(run_seed(args.gait, seed, trials, args.n_jobs, args.top, args.episodes, folder))
+        rows.append(run_seed(args.gait, seed, trials, args.n_jobs, args.top, args.episodes, folder, args.model))
         print(json.dumps(rows[-1]), flush=True)
     med = statistics.median
 
