@@ -11,10 +11,15 @@ change says why. The full check over many cases is ``bench/bench_step_identity.p
 
 from __future__ import annotations
 
+import random
+from collections.abc import Iterator
+
 import pytest
 
+from bertctl.core.actuator import ActuatorParams, sea_step
 from bertctl.core.config import load_gait
 from bertctl.core.model import load_model
+from bertctl.core.sea_stepper import sea_stepper
 from bertctl.robot.factory import sim_backend
 from bertctl.robot.rollout import TrialSettings
 from bertctl.robot.trial import run_trial
@@ -73,3 +78,30 @@ def test_a_short_trial_gives_todays_numbers_to_the_last_digit(case: tuple[str, s
         backend.close()
     assert result.termination == "timeout"
     assert {key: getattr(result, key) for key in PINS[case]} == PINS[case]
+
+
+def _random_steps(steps: int, seed: int) -> Iterator[tuple[list[float], ...]]:
+    """Inputs of ``steps`` physics steps: joints, velocities and targets spread wide enough to
+    reach every clamp of the servo, the envelope and the end-stops (1.2 rad of deflection)."""
+    rng = random.Random(seed)
+    for _ in range(steps):
+        yield (
+            [rng.gauss(0.0, 1.0) for _ in range(8)],
+            [rng.gauss(0.0, 15.0) for _ in range(8)],
+            [rng.gauss(0.0, 1.5) for _ in range(8)],
+        )
+
+
+@pytest.mark.parametrize("model", ["calibrated", "nominal", "calibrated-tables", "torque-speed-example"])
+def test_the_set_up_step_gives_sea_step_s_numbers_to_the_last_bit(model: str) -> None:
+    """``sea_stepper``'s step (in place) against ``sea_step`` (new lists), state and all."""
+    params = ActuatorParams.from_model(load_model(model))
+    stiffness = [params.stiffness_nm_per_rad * (1.0 + 0.01 * i) for i in range(8)]
+    theta, theta_dot, state = [0.1 * i for i in range(8)], [0.0] * 8, [0.0] * 8
+    old = (list(theta), list(theta_dot), list(state))
+    step = sea_stepper(params, 1e-3, stiffness, state)
+    for q, qd, target in _random_steps(3000, seed=len(model)):
+        new_theta, new_dot, torques = sea_step(old[0], old[1], target, q, qd, params, 1e-3, stiffness, old[2])
+        old = (new_theta, new_dot, old[2])
+        assert step(theta, theta_dot, target, q, qd) == torques
+        assert (theta, theta_dot, state) == old

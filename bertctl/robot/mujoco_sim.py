@@ -17,7 +17,7 @@ import math
 import mujoco
 import numpy as np
 
-from bertctl.core.actuator import ActuatorParams, sea_step, urdf_from_paper
+from bertctl.core.actuator import ActuatorParams, urdf_from_paper
 from bertctl.core.controller import standing_motor_targets_rad
 from bertctl.core.kinematics import LegGeometry
 from bertctl.core.model import RobotModel
@@ -152,19 +152,16 @@ class MujocoSim(SimulatedRobot):
     def _run_physics(self, steps: int, *, track: bool) -> None:
         """The hot path: two slice reads, the actuator model, one write, one ``mj_step``; on
         Python floats, as ``PyBulletSim``'s (an 8-element numpy call costs about 1 us)."""
-        m, d, act, dt = self._m, self.data, self.actuator, self.dt_s
+        m, d = self._m, self.data
         qpos, qvel, qfrc, qsel, vsel, step = d.qpos, d.qvel, d.qfrc_applied, self._qsel, self._vsel, mujoco.mj_step
         theta, theta_dot, target = self._theta.tolist(), self._theta_dot.tolist(), self._target.tolist()
         peak_q, peak_m = self._peak_joint.tolist(), self._peak_motor.tolist()
-        stiffness, integral, deliver = self._stiffness, self._integral, self._path.deliver
+        sea, deliver = self._sea_step, self._path.deliver
         for _ in range(steps):
             deliver(self._step, target)
             q_urdf = qpos[qsel].tolist()
             qd_urdf = qvel[vsel].tolist()
-            theta, theta_dot, torques = sea_step(
-                theta, theta_dot, target, q_urdf, qd_urdf, act, dt, stiffness, integral
-            )
-            qfrc[vsel] = torques
+            qfrc[vsel] = sea(theta, theta_dot, target, q_urdf, qd_urdf)  # theta, theta_dot in place
             if self._push_steps_left:
                 self._apply_push()
                 step(m, d)

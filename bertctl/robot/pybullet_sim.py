@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from bertctl.core.actuator import ActuatorParams, motor_step_lists, paper_torques_from_urdf, sea_step, urdf_from_paper
+from bertctl.core.actuator import ActuatorParams, motor_step_lists, paper_torques_from_urdf, urdf_from_paper
 from bertctl.core.controller import standing_motor_targets_rad
 from bertctl.core.kinematics import LegGeometry
 from bertctl.core.model import RobotModel
@@ -139,23 +139,20 @@ class PyBulletSim(SimulatedRobot):
         """
         c, robot, ids, act, dt = self._client, self._robot, self._joint_ids, self.actuator, self.dt_s
         get_states, set_array, step_sim = c.getJointStates, c.setJointMotorControlArray, c.stepSimulation
-        torque_mode = self._pb.TORQUE_CONTROL
+        torque_mode, rigid = self._pb.TORQUE_CONTROL, act.rigid
         theta, theta_dot, target = self._theta.tolist(), self._theta_dot.tolist(), self._target.tolist()
         peak_q, peak_m = self._peak_joint.tolist(), self._peak_motor.tolist()
-        stiffness, integral, deliver = self._stiffness, self._integral, self._path.deliver
+        sea, integral, deliver = self._sea_step, self._integral, self._path.deliver
         for _ in range(steps):
             deliver(self._step, target)
             states = get_states(robot, ids)
             q_urdf = [s[0] for s in states]
             qd_urdf = [s[1] for s in states]
-            if act.rigid:
+            if rigid:
                 theta, theta_dot, _ = motor_step_lists(theta, theta_dot, target, _NO_LOAD, act, dt, integral)
                 command_rigid(self._client, self._pb, self._robot, self._joint_ids, theta, theta_dot)
-            else:
-                theta, theta_dot, torques = sea_step(
-                    theta, theta_dot, target, q_urdf, qd_urdf, act, dt, stiffness, integral
-                )
-                set_array(robot, ids, torque_mode, forces=torques)
+            else:  # theta and theta_dot in place
+                set_array(robot, ids, torque_mode, forces=sea(theta, theta_dot, target, q_urdf, qd_urdf))
             if self._push_steps_left:
                 self._apply_push()
             step_sim()

@@ -17,6 +17,7 @@ from bertctl.core.command_path import CommandPath
 from bertctl.core.kinematics import LegGeometry
 from bertctl.core.model import RobotModel, resolve_model
 from bertctl.core.noise import TrialNoise
+from bertctl.core.sea_stepper import sea_stepper
 from bertctl.core.sensors import Sensors, TrackingSample
 from bertctl.robot.sim_settings import SimSettings
 
@@ -144,6 +145,7 @@ class SimulatedRobot:
         self._peak_joint, self._peak_motor = np.zeros(8), np.zeros(8)
         self._offsets = np.asarray(noise.motor_offsets_rad, dtype=float)
         self._stiffness = (self.actuator.stiffness_nm_per_rad * np.asarray(noise.stiffness_scale, dtype=float)).tolist()
+        self._sea_step = sea_stepper(self.actuator, self.dt_s, self._stiffness, self._integral)
         hz = self.settings.physics_hz
         delays = [round((self.model.latency_s + lat) * hz) for lat in noise.leg_latency_s]
         self._path = self._command_path(delays, (targets + self._offsets).tolist())

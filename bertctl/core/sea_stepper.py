@@ -1,0 +1,98 @@
+"""The eight SEAs' physics step set up once for a trial (``sea_stepper``): the same numbers as
+``bertctl.core.actuator.sea_step``, to the last bit, at two thirds of its cost.
+
+It runs at every physics step of both engines. Python floats, as ``sea_step`` (an 8-element numpy
+call costs about 1 us); the cost that goes is the per-step calls, the lists built anew, and the
+parameters looked up again at every step.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from functools import partial
+
+from bertctl.core.actuator import ActuatorParams, sea_step
+
+__all__ = ["SeaStep", "sea_stepper"]
+
+SeaStep = Callable[[list[float], list[float], list[float], list[float], list[float]], list[float]]
+"""``step(theta, theta_dot, target, q_urdf, qd_urdf) -> urdf_torques``: see ``sea_stepper``."""
+
+
+def sea_stepper(
+    params: ActuatorParams, dt_s: float, stiffness_nm_per_rad: list[float], integral: list[float]
+) -> SeaStep:
+    """``sea_step`` set up once for a trial: ``step(theta, theta_dot, target, q_urdf, qd_urdf)``
+    updates the motors' ``theta`` and ``theta_dot`` (8,) in place and returns the URDF torques
+    (a list it reuses), the same numbers as ``sea_step`` to the last bit.
+
+    With ``velocity_limit = "torque_speed"`` it is one fused pass, its constants bound once (the
+    default model's path: the springs, end-stops and envelope of ``sea_step`` and
+    ``motor_step_lists`` cost 10 us a physics step, a third of a MuJoCo trial); every float
+    expression keeps ``sea_step``'s operands and order. Otherwise it calls ``sea_step``.
+    """
+    if params.velocity_limit != "torque_speed":
+        return partial(_general_step, params, dt_s, stiffness_nm_per_rad, integral)
+    kp, kd, ki = params.servo_kp_nm_per_rad, params.servo_kd_nms_per_rad, params.servo_ki_nm_per_rad_s
+    limit, stall, two_stall = params.max_motor_torque_nm, params.stall_torque_nm, 2.0 * params.stall_torque_nm
+    slope, ki_dt = stall / params.no_load_velocity_radps, ki * dt_s
+    gain, step_max = dt_s / params.rotor_inertia_kgm2, params.max_motor_velocity_radps * dt_s
+    friction, c = params.joint_damping_nms_per_rad, params.spring_damping_nms_per_rad
+    free, k_stop, use_integral = params.endstop_deflection_rad, params.endstop_stiffness_nm_per_rad, ki > 0.0
+    ks, state, torques = list(stiffness_nm_per_rad), integral, [0.0] * 8
+
+    def step(
+        theta: list[float], theta_dot: list[float], target: list[float], q: list[float], qd: list[float]
+    ) -> list[float]:
+        if len(state) == 8:
+            state.extend(theta)
+        for i in (0, 2, 4, 6):
+            k = i + 1
+            q_hip, qd_hip, q_rel = q[i], qd[i], q[k]
+            hip, knee = ks[i] * (theta[i] - q_hip), ks[k] * (theta[k] - (q_hip + q_rel))  # the springs' loads
+            if c:
+                hip += c * (theta_dot[i] - qd_hip)
+                knee += c * (theta_dot[k] - (qd_hip + qd[k]))
+            if k_stop:  # endstop_torque_nm, inline
+                bent = theta[i] - q_hip
+                hip += k_stop * (bent - free) if bent > free else k_stop * (bent + free) if bent < -free else 0.0
+                bent = theta[k] - q_hip - q_rel
+                knee += k_stop * (bent - free) if bent > free else k_stop * (bent + free) if bent < -free else 0.0
+            for n, load in ((i, hip), (k, knee)):  # the motor's envelope step (``_envelope_step_lists``)
+                angle, velocity = theta[n], theta_dot[n]
+                ref = state[8 + n]
+                move = target[n] - ref
+                ref += -step_max if move < -step_max else step_max if move > step_max else move
+                state[8 + n] = ref
+                torque = kp * (ref - angle) - kd * velocity
+                if use_integral:
+                    held = state[n] + ki_dt * (ref - angle)
+                    state[n] = held = -limit if held < -limit else limit if held > limit else held
+                    torque += held
+                high = stall - slope * velocity
+                low = high - two_stall
+                torque = high if torque > high else low if torque < low else torque
+                torque = -limit if torque < -limit else limit if torque > limit else torque
+                velocity += gain * (torque - load)
+                theta[n], theta_dot[n] = angle + dt_s * velocity, velocity
+            torques[i] = hip + knee - friction * qd_hip
+            torques[k] = knee - friction * qd[k]
+        return torques
+
+    return step
+
+
+def _general_step(
+    params: ActuatorParams,
+    dt_s: float,
+    stiffness: list[float],
+    integral: list[float],
+    theta: list[float],
+    theta_dot: list[float],
+    target: list[float],
+    q: list[float],
+    qd: list[float],
+) -> list[float]:
+    """``sea_stepper``'s step for the clamped and the reference motor: ``sea_step``, in place."""
+    theta[:], theta_dot[:], torques = sea_step(theta, theta_dot, target, q, qd, params, dt_s, stiffness, integral)
+    return torques
