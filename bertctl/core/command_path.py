@@ -9,6 +9,7 @@ from __future__ import annotations
 __all__ = ["CommandPath"]
 
 _DONE = -(10**12)  # a ramp's start step long past: the ramp has ended
+_LEG_JOINTS = ((0, 0), (1, 2), (2, 4), (3, 6))  # each leg and its hip's index in the targets
 
 
 class CommandPath:
@@ -51,18 +52,24 @@ class CommandPath:
         self.period = command_period_steps
         self.delays = list(leg_delay_steps)
         self.commanded = list(targets)
-        self._pending: list[tuple[int, list[float]]] = []
-        self._applied_at = [-1] * 4
-        self._next_tick = 0
+        self.restart_clock()
 
     def restart_clock(self) -> None:
         """Step 0 again (the trial clock starts after the settle phase): the next ``deliver`` is a
         command tick; what was latched before is forgotten, the motors keep what they hold."""
-        self._pending = []
+        self._pending: list[tuple[int, list[float]]] = []
         self._applied_at = [-1] * 4
-        self._next_tick = 0
+        self._tick(0)
+        # Every leg has received the newest latched command (or none is latched): until the next
+        # tick, ``deliver``'s loop would change nothing, so it is skipped.
+        self._idle = True
         if hasattr(self, "_ramp_start"):  # a ramp in flight ends: the targets go to what was received
             self._ramp_start = [_DONE] * 4
+
+    def _tick(self, index: int) -> None:
+        """The next command tick is the ``index``-th: the step it falls on, computed once."""
+        self._next_tick = index
+        self._tick_at = index * self.period - 1e-9
 
     def command(self, targets: list[float]) -> None:
         """The controller's newest targets (8,); the driver takes them at its next tick."""
@@ -71,12 +78,13 @@ class CommandPath:
     def deliver(self, step: int, target: list[float]) -> None:
         """At physics step ``step``: latch at a command tick, and update ``target`` (8,) in place
         with what each leg's latency lets through."""
-        if step >= self._next_tick * self.period - 1e-9:
+        if step >= self._tick_at:
             self._pending.append((step, self.commanded))
-            self._next_tick += 1
-        pending, delays, applied = self._pending, self.delays, self._applied_at
-        if not pending:
+            self._tick(self._next_tick + 1)
+            self._idle = False
+        if self._idle:
             return
+        pending, delays, applied = self._pending, self.delays, self._applied_at
         for issued, values in pending:
             for leg in range(4):
                 if issued > applied[leg] and issued + delays[leg] <= step:
@@ -85,17 +93,22 @@ class CommandPath:
         oldest = min(applied)
         while len(pending) > 1 and pending[1][0] <= oldest:
             pending.pop(0)
+        self._idle = oldest >= pending[-1][0]
 
     def _deliver_linear(self, step: int, target: list[float]) -> None:
         """``deliver`` with the driver's ramp: the held targets as ``deliver`` gives them, and
         ``target`` ramped towards them."""
-        held, start, origin, before = self._held, self._ramp_start, self._ramp_from, list(self._applied_at)
-        CommandPath.deliver(self, step, held)
-        for leg in range(4):
-            j = 2 * leg
-            if self._applied_at[leg] != before[leg]:  # a new command for this leg: ramp from here
-                origin[j], origin[j + 1], start[leg] = target[j], target[j + 1], step
-            share = (step - start[leg] + 1) / self.period
+        held, start, origin = self._held, self._ramp_start, self._ramp_from
+        if step >= self._tick_at or not self._idle:  # a command may reach a leg: ramp from where it stands
+            before = list(self._applied_at)
+            CommandPath.deliver(self, step, held)
+            for leg, (was, now) in enumerate(zip(before, self._applied_at, strict=True)):
+                if now != was:
+                    j = 2 * leg
+                    origin[j], origin[j + 1], start[leg] = target[j], target[j + 1], step
+        period = self.period
+        for leg, j in _LEG_JOINTS:
+            share = (step - start[leg] + 1) / period
             if share >= 1.0:
                 target[j], target[j + 1] = held[j], held[j + 1]
             else:
