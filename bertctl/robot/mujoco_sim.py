@@ -171,7 +171,7 @@ class MujocoSim(SimulatedRobot):
                 step(m, d)
             self._step += 1
             if track:
-                peak_m = self._track(peak_q, peak_m, qd_urdf, theta_dot)
+                self._track(peak_q, peak_m, qd_urdf, theta_dot)
         self._keep_state(theta, theta_dot, target, peak_q, peak_m)
 
     def _apply_push(self) -> None:

@@ -158,7 +158,7 @@ class PyBulletSim(SimulatedRobot):
             step_sim()
             self._step += 1
             if track:
-                peak_m = self._track(peak_q, peak_m, qd_urdf, theta_dot)
+                self._track(peak_q, peak_m, qd_urdf, theta_dot)
         self._keep_state(theta, theta_dot, target, peak_q, peak_m)
 
     def _apply_push(self) -> None:

@@ -24,17 +24,23 @@ from bertctl.robot.sim_settings import SimSettings
 __all__ = ["SimulatedRobot", "track_peaks"]
 
 
-def track_peaks(peak_q: list[float], peak_m: list[float], qd_urdf: list[float], theta_dot: list[float]) -> list[float]:
+def track_peaks(peak_q: list[float], peak_m: list[float], qd_urdf: list[float], theta_dot: list[float]) -> None:
     """Eq. ratio's signed peaks, max_t q_dot and max_t theta_dot, on the 1 kHz signals the robot's
-    spring logs hold (the paper's joint velocities: knee = hip + relative). Updates ``peak_q`` in
-    place and returns the motors' new peaks (Python floats: this runs every physics step)."""
-    for i in range(0, 8, 2):
-        hip, knee = qd_urdf[i], qd_urdf[i] + qd_urdf[i + 1]
+    spring logs hold (the paper's joint velocities: knee = hip + relative). Updates ``peak_q`` and
+    ``peak_m`` in place (Python floats, one pass: this runs every physics step); a motor's peak
+    takes the new value unless the old one is greater, as ``max(new, old)`` would."""
+    for i in (0, 2, 4, 6):
+        k = i + 1
+        hip = qd_urdf[i]
+        knee = hip + qd_urdf[k]
         if hip > peak_q[i]:
             peak_q[i] = hip
-        if knee > peak_q[i + 1]:
-            peak_q[i + 1] = knee
-    return [p if p > v else v for p, v in zip(peak_m, theta_dot, strict=True)]
+        if knee > peak_q[k]:
+            peak_q[k] = knee
+        if not peak_m[i] > (velocity := theta_dot[i]):
+            peak_m[i] = velocity
+        if not peak_m[k] > (velocity := theta_dot[k]):
+            peak_m[k] = velocity
 
 
 class SimulatedRobot:
@@ -158,7 +164,7 @@ class SimulatedRobot:
         self._peak_joint = np.zeros(8)
         self._peak_motor = np.zeros(8)
         self._track_period = self.settings.physics_hz / self.settings.tracking_hz
-        self._next_track_index = 0
+        self._next_track_index, self._next_track_step = 0, 0.0
         self._new_tracking = []
         self._sample_tracking()
         self._lin_before = self._trunk_velocity_mps()
@@ -168,15 +174,12 @@ class SimulatedRobot:
     def sensors(self) -> Sensors:
         raise NotImplementedError
 
-    def _track(
-        self, peak_q: list[float], peak_m: list[float], qd_urdf: list[float], theta_dot: list[float]
-    ) -> list[float]:
-        """After a tracked physics step: the peaks (``track_peaks``), and a tracking sample when
-        one is due. Returns the motors' new peaks."""
-        peak_m = track_peaks(peak_q, peak_m, qd_urdf, theta_dot)
-        if self._step >= self._next_track_index * self._track_period:
+    def _track(self, peak_q: list[float], peak_m: list[float], qd_urdf: list[float], theta_dot: list[float]) -> None:
+        """After a tracked physics step: the peaks (``track_peaks``, in place), and a tracking
+        sample when one is due."""
+        track_peaks(peak_q, peak_m, qd_urdf, theta_dot)
+        if self._step >= self._next_track_step:
             self._sample_tracking()
-        return peak_m
 
     def _keep_state(
         self, theta: list[float], theta_dot: list[float], target: list[float], peak_q: list[float], peak_m: list[float]
@@ -196,6 +199,7 @@ class SimulatedRobot:
         self._tracking = sample
         self._new_tracking.append(sample)
         self._next_track_index += 1
+        self._next_track_step = self._next_track_index * self._track_period  # when the next is due
 
     def _read_out(
         self,
