@@ -39,44 +39,46 @@ def sea_stepper(
     gain, step_max = dt_s / params.rotor_inertia_kgm2, params.max_motor_velocity_radps * dt_s
     friction, c = params.joint_damping_nms_per_rad, params.spring_damping_nms_per_rad
     free, k_stop, use_integral = params.endstop_deflection_rad, params.endstop_stiffness_nm_per_rad, ki > 0.0
-    ks, state, torques = list(stiffness_nm_per_rad), integral, [0.0] * 8
+    neg_limit, neg_step, neg_free = -limit, -step_max, -free
+    ks, state, loads, torques = list(stiffness_nm_per_rad), integral, [0.0] * 8, [0.0] * 8
 
     def step(
         theta: list[float], theta_dot: list[float], target: list[float], q: list[float], qd: list[float]
     ) -> list[float]:
         if len(state) == 8:
             state.extend(theta)
-        for i in (0, 2, 4, 6):
+        for i in (0, 2, 4, 6):  # per leg: the springs' loads (knee angle = hip + relative) and Q = T^T tau
             k = i + 1
             q_hip, qd_hip, q_rel = q[i], qd[i], q[k]
-            hip, knee = ks[i] * (theta[i] - q_hip), ks[k] * (theta[k] - (q_hip + q_rel))  # the springs' loads
+            hip, knee = ks[i] * (theta[i] - q_hip), ks[k] * (theta[k] - (q_hip + q_rel))
             if c:
                 hip += c * (theta_dot[i] - qd_hip)
                 knee += c * (theta_dot[k] - (qd_hip + qd[k]))
             if k_stop:  # endstop_torque_nm, inline
                 bent = theta[i] - q_hip
-                hip += k_stop * (bent - free) if bent > free else k_stop * (bent + free) if bent < -free else 0.0
+                hip += k_stop * (bent - free) if bent > free else k_stop * (bent + free) if bent < neg_free else 0.0
                 bent = theta[k] - q_hip - q_rel
-                knee += k_stop * (bent - free) if bent > free else k_stop * (bent + free) if bent < -free else 0.0
-            for n, load in ((i, hip), (k, knee)):  # the motor's envelope step (``_envelope_step_lists``)
-                angle, velocity = theta[n], theta_dot[n]
-                ref = state[8 + n]
-                move = target[n] - ref
-                ref += -step_max if move < -step_max else step_max if move > step_max else move
-                state[8 + n] = ref
-                torque = kp * (ref - angle) - kd * velocity
-                if use_integral:
-                    held = state[n] + ki_dt * (ref - angle)
-                    state[n] = held = -limit if held < -limit else limit if held > limit else held
-                    torque += held
-                high = stall - slope * velocity
-                low = high - two_stall
-                torque = high if torque > high else low if torque < low else torque
-                torque = -limit if torque < -limit else limit if torque > limit else torque
-                velocity += gain * (torque - load)
-                theta[n], theta_dot[n] = angle + dt_s * velocity, velocity
+                knee += k_stop * (bent - free) if bent > free else k_stop * (bent + free) if bent < neg_free else 0.0
+            loads[i], loads[k] = hip, knee
             torques[i] = hip + knee - friction * qd_hip
             torques[k] = knee - friction * qd[k]
+        for n in range(8):  # each motor's step under its load (``_envelope_step_lists``)
+            angle, velocity, load, r = theta[n], theta_dot[n], loads[n], n + 8
+            ref = state[r]
+            move = target[n] - ref
+            ref += neg_step if move < neg_step else step_max if move > step_max else move
+            state[r] = ref
+            torque = kp * (ref - angle) - kd * velocity
+            if use_integral:
+                held = state[n] + ki_dt * (ref - angle)
+                state[n] = held = neg_limit if held < neg_limit else limit if held > limit else held
+                torque += held
+            high = stall - slope * velocity  # the envelope: [high - 2 stall, high]
+            low = high - two_stall
+            torque = high if torque > high else low if torque < low else torque
+            torque = neg_limit if torque < neg_limit else limit if torque > limit else torque
+            velocity += gain * (torque - load)
+            theta[n], theta_dot[n] = angle + dt_s * velocity, velocity
         return torques
 
     return step
