@@ -4,9 +4,13 @@ The same model (the default, run on each engine), the same seed, the same 5 s tr
 phase included in the timings); the engines' trials are interleaved, so that a slow spell of the
 machine hits both. Prints per engine the wall time, the process's CPU time (a loaded machine
 stretches wall time, not CPU time), the real-time factor on each, physics steps per second, and
-the trial's speed and R (they differ: two engines, one robot).
+the trial's speed and R (they differ: two engines, one robot). With ``--breakdown``, one more
+trial per engine with the engine's own calls timed (thread CPU time around ``mj_step``, or around
+PyBullet's ``stepSimulation``, ``getJointStates`` and ``setJointMotorControlArray``): the cost per
+physics step of the engine, and of the rest (the shared actuator step, command path, CPG, peaks
+and tracking; the timer's own cost, about 0.2 us a call, falls on the engine's side).
 
-Run: .venv/bin/python bench/bench_engines.py [--repeats 3] [--seed 0]
+Run: .venv/bin/python bench/bench_engines.py [--repeats 3] [--seed 0] [--breakdown]
 """
 
 from __future__ import annotations
@@ -30,6 +34,54 @@ def _backends() -> dict[str, object]:
     return {"pybullet": PyBulletSim(model=model), "mujoco": MujocoSim(model=model.with_engine("mujoco"))}
 
 
+def _engine_timer(name: str, backend: object) -> list[int]:
+    """Wrap the engine's calls of ``backend`` so that they add their thread CPU time (ns) to the
+    returned counter; the physics and every number are unchanged (the same calls, in order)."""
+    spent = [0]
+    clock = time.thread_time_ns
+
+    def timed(call):
+        def run(*args, **kwargs):
+            start = clock()
+            try:
+                return call(*args, **kwargs)
+            finally:
+                spent[0] += clock() - start
+
+        return run
+
+    if name == "mujoco":
+        import types
+
+        import mujoco
+
+        from bertctl.robot import mujoco_sim
+
+        shim = types.ModuleType("mujoco")
+        shim.__dict__.update(mujoco.__dict__)
+        shim.mj_step = timed(mujoco.mj_step)
+        mujoco_sim.mujoco = shim  # the step loop looks mj_step up at each call
+    else:
+        client = backend._client
+        for call in ("stepSimulation", "getJointStates", "setJointMotorControlArray"):
+            setattr(client, call, timed(getattr(client, call)))
+    return spent
+
+
+def _breakdown(backends: dict[str, object], gait: object, seed: int, steps: int) -> None:
+    """One trial per engine with the engine's calls timed: us per physics step, engine and rest."""
+    from bertctl.robot.trial import run_trial
+
+    print("per physics step (one trial, thread CPU time)   total us   engine us   rest us")
+    for name, backend in backends.items():
+        spent = _engine_timer(name, backend)
+        cpu = time.thread_time_ns()
+        run_trial(gait, gait.hand_tuned, backend, seed=seed)
+        total_ns = time.thread_time_ns() - cpu
+        engine_us, total_us = spent[0] / steps / 1e3, total_ns / steps / 1e3
+        print(f"  {name:<44} {total_us:8.1f}   {engine_us:9.1f}   {total_us - engine_us:7.1f}")
+
+
 def main() -> None:
     from bertctl.core.config import load_gait
     from bertctl.robot.trial import run_trial
@@ -37,6 +89,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--breakdown", action="store_true", help="time the engines' own calls in one more trial")
     args = parser.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})  # one core
@@ -69,6 +122,8 @@ def main() -> None:
             f"            {steps / cpu_s:9.0f}      {result.speed_mps:7.4f}  {result.mean_ratio:.3f}"
         )
     print(f"mujoco / pybullet speed-up (cpu): {cpu_median['pybullet'] / cpu_median['mujoco']:.2f}x")
+    if args.breakdown:
+        _breakdown(backends, gait, args.seed, steps)
     for backend in backends.values():
         backend.close()
 
