@@ -154,8 +154,8 @@ class MujocoSim(SimulatedRobot):
         Python floats, as ``PyBulletSim``'s (an 8-element numpy call costs about 1 us)."""
         m, d = self._m, self.data
         qpos, qvel, qfrc, qsel, vsel, step = d.qpos, d.qvel, d.qfrc_applied, self._qsel, self._vsel, mujoco.mj_step
-        theta, theta_dot, target = self._theta.tolist(), self._theta_dot.tolist(), self._target.tolist()
-        peak_q, peak_m = self._peak_joint.tolist(), self._peak_motor.tolist()
+        theta, theta_dot, target = self._motor_theta, self._motor_theta_dot, self._motor_target  # updated in place
+        peak_q, peak_m = self._peak_q, self._peak_m
         sea, deliver = self._sea_step, self._path.deliver
         for _ in range(steps):
             deliver(self._step, target)
@@ -172,7 +172,6 @@ class MujocoSim(SimulatedRobot):
             self._step += 1
             if track:
                 self._track(peak_q, peak_m, qd_urdf, theta_dot)
-        self._keep_state(theta, theta_dot, target, peak_q, peak_m)
 
     def _apply_push(self) -> None:
         self.data.xfrc_applied[self.bert.trunk_body, 0:3] = self._push_force  # at the trunk's centre of mass

@@ -140,8 +140,8 @@ class PyBulletSim(SimulatedRobot):
         c, robot, ids, act, dt = self._client, self._robot, self._joint_ids, self.actuator, self.dt_s
         get_states, set_array, step_sim = c.getJointStates, c.setJointMotorControlArray, c.stepSimulation
         torque_mode, rigid = self._pb.TORQUE_CONTROL, act.rigid
-        theta, theta_dot, target = self._theta.tolist(), self._theta_dot.tolist(), self._target.tolist()
-        peak_q, peak_m = self._peak_joint.tolist(), self._peak_motor.tolist()
+        theta, theta_dot, target = self._motor_theta, self._motor_theta_dot, self._motor_target  # updated in place
+        peak_q, peak_m = self._peak_q, self._peak_m
         sea, integral, deliver = self._sea_step, self._integral, self._path.deliver
         for _ in range(steps):
             deliver(self._step, target)
@@ -149,7 +149,7 @@ class PyBulletSim(SimulatedRobot):
             q_urdf = [s[0] for s in states]
             qd_urdf = [s[1] for s in states]
             if rigid:
-                theta, theta_dot, _ = motor_step_lists(theta, theta_dot, target, _NO_LOAD, act, dt, integral)
+                theta[:], theta_dot[:], _ = motor_step_lists(theta, theta_dot, target, _NO_LOAD, act, dt, integral)
                 command_rigid(self._client, self._pb, self._robot, self._joint_ids, theta, theta_dot)
             else:  # theta and theta_dot in place
                 set_array(robot, ids, torque_mode, forces=sea(theta, theta_dot, target, q_urdf, qd_urdf))
@@ -159,7 +159,6 @@ class PyBulletSim(SimulatedRobot):
             self._step += 1
             if track:
                 self._track(peak_q, peak_m, qd_urdf, theta_dot)
-        self._keep_state(theta, theta_dot, target, peak_q, peak_m)
 
     def _apply_push(self) -> None:
         position = self._client.getBasePositionAndOrientation(self._robot)[0]

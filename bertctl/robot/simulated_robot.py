@@ -3,8 +3,8 @@
 
 The motors' state, the driver's command path, the trial's noise streams and clock, the tracking
 system's samples, the velocity peaks and the pushes are the same on both engines; an engine's
-backend adds the bodies and contacts: its ``_run_physics`` (the hot loop, ending each step with
-``_track`` and the loop with ``_keep_state``),
+backend adds the bodies and contacts: its ``_run_physics`` (the hot loop: ``_sea_step``, set up
+for the trial, updates the motors' state lists in place, and each step ends with ``_track``),
 ``_trunk_velocity_mps``, the tracking pose and the raw sensor readings.
 """
 
@@ -79,9 +79,10 @@ class SimulatedRobot:
         self.dt_s = 1.0 / self.settings.physics_hz
 
     def _init_state(self) -> None:
-        self._theta = np.zeros(8)
-        self._theta_dot = np.zeros(8)
-        self._target = np.zeros(8)
+        # The motors' state and the peaks live as Python float lists, which the hot loop updates
+        # in place (``_run_physics``): no conversion to and from arrays at every control step.
+        self._motor_theta, self._motor_theta_dot, self._motor_target = [0.0] * 8, [0.0] * 8, [0.0] * 8
+        self._peak_q, self._peak_m = [0.0] * 8, [0.0] * 8
         self._integral = [0.0] * 8
         self._path = self._command_path([0] * 4, [0.0] * 8)
         self._offsets = np.zeros(8)
@@ -110,10 +111,20 @@ class SimulatedRobot:
         return tuple(self._new_tracking)
 
     def peak_velocities(self) -> tuple[np.ndarray, np.ndarray]:
-        return self._peak_joint.copy(), self._peak_motor.copy()
+        return np.array(self._peak_q), np.array(self._peak_m)
 
     def restart_peaks(self) -> None:
-        self._peak_joint, self._peak_motor = np.zeros(8), np.zeros(8)
+        self._peak_q, self._peak_m = [0.0] * 8, [0.0] * 8
+
+    @property
+    def _theta(self) -> np.ndarray:
+        """The motors' positions now (8,), a new array (the driver stub holds them on a fault)."""
+        return np.array(self._motor_theta)
+
+    @property
+    def _theta_dot(self) -> np.ndarray:
+        """The motors' velocities now (8,), a new array."""
+        return np.array(self._motor_theta_dot)
 
     def end_trial(self) -> None:
         pass  # the simulation simply waits for the next reset
@@ -144,25 +155,23 @@ class SimulatedRobot:
         # reading the sensors more often (recording, a policy) leaves the tracking samples alone.
         sensor_seq, tracking_seq = np.random.SeedSequence(noise.sensor_seed).spawn(2)
         self._rng, self._tracking_rng = np.random.default_rng(sensor_seq), np.random.default_rng(tracking_seq)
-        self._theta = targets.copy()
-        self._theta_dot = np.zeros(8)
+        self._motor_theta, self._motor_theta_dot = targets.tolist(), [0.0] * 8
         self._integral = [0.0] * 8
         self._push_steps_left = 0
-        self._peak_joint, self._peak_motor = np.zeros(8), np.zeros(8)
+        self._peak_q, self._peak_m = [0.0] * 8, [0.0] * 8
         self._offsets = np.asarray(noise.motor_offsets_rad, dtype=float)
         self._stiffness = (self.actuator.stiffness_nm_per_rad * np.asarray(noise.stiffness_scale, dtype=float)).tolist()
         self._sea_step = sea_stepper(self.actuator, self.dt_s, self._stiffness, self._integral)
         hz = self.settings.physics_hz
         delays = [round((self.model.latency_s + lat) * hz) for lat in noise.leg_latency_s]
         self._path = self._command_path(delays, (targets + self._offsets).tolist())
-        self._target = targets + self._offsets  # the motors settle on their own zeros
+        self._motor_target = (targets + self._offsets).tolist()  # the motors settle on their own zeros
         self._step = 0
 
     def _start_clock(self) -> Sensors:
         self._step = 0
         self._path.restart_clock()
-        self._peak_joint = np.zeros(8)
-        self._peak_motor = np.zeros(8)
+        self._peak_q, self._peak_m = [0.0] * 8, [0.0] * 8
         self._track_period = self.settings.physics_hz / self.settings.tracking_hz
         self._next_track_index, self._next_track_step = 0, 0.0
         self._new_tracking = []
@@ -180,13 +189,6 @@ class SimulatedRobot:
         track_peaks(peak_q, peak_m, qd_urdf, theta_dot)
         if self._step >= self._next_track_step:
             self._sample_tracking()
-
-    def _keep_state(
-        self, theta: list[float], theta_dot: list[float], target: list[float], peak_q: list[float], peak_m: list[float]
-    ) -> None:
-        """The hot loop's Python floats back into the backend's arrays."""
-        self._theta, self._theta_dot, self._target = np.array(theta), np.array(theta_dot), np.array(target)
-        self._peak_joint, self._peak_motor = np.array(peak_q), np.array(peak_m)
 
     def _record_tracking(self, position_m: np.ndarray, rpy_rad: np.ndarray) -> None:
         """A tracking sample of the trunk's pose now, with the tracking system's noise."""
@@ -217,8 +219,8 @@ class SimulatedRobot:
             time_s=self._step * self.dt_s,
             joint_position_rad=q + s.joint_position_sigma_rad * noise[:8],
             joint_velocity_radps=qd + s.joint_velocity_sigma_radps * noise[8:16],
-            motor_position_rad=self._theta.copy(),
-            motor_velocity_radps=self._theta_dot.copy(),
+            motor_position_rad=self._theta,
+            motor_velocity_radps=self._theta_dot,
             spring_torque_nm=spring_nm,
             imu_acceleration_mps2=imu[0] + s.imu_acceleration_sigma_mps2 * noise[16:19],
             imu_angular_velocity_radps=imu[1] + s.imu_gyro_sigma_radps * noise[19:22],
