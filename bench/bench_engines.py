@@ -7,8 +7,9 @@ stretches wall time, not CPU time), the real-time factor on each, physics steps 
 the trial's speed and R (they differ: two engines, one robot). With ``--breakdown``, one more
 trial per engine with the engine's own calls timed (thread CPU time around ``mj_step``, or around
 PyBullet's ``stepSimulation``, ``getJointStates`` and ``setJointMotorControlArray``): the cost per
-physics step of the engine, and of the rest (the shared actuator step, command path, CPG, peaks
-and tracking; the timer's own cost, about 0.2 us a call, falls on the engine's side).
+physics step of the engine, and the rest of the untimed trials' (the shared actuator step, command
+path, CPG, kinematics, peaks and tracking; what the timer adds inside its window, measured on a
+call that does nothing, is taken off the engine's).
 
 Run: .venv/bin/python bench/bench_engines.py [--repeats 3] [--seed 0] [--breakdown]
 """
@@ -34,10 +35,10 @@ def _backends() -> dict[str, object]:
     return {"pybullet": PyBulletSim(model=model), "mujoco": MujocoSim(model=model.with_engine("mujoco"))}
 
 
-def _engine_timer(name: str, backend: object) -> list[int]:
-    """Wrap the engine's calls of ``backend`` so that they add their thread CPU time (ns) to the
-    returned counter; the physics and every number are unchanged (the same calls, in order)."""
-    spent = [0]
+def _timer() -> tuple[list[int], object]:
+    """A counter ``[ns, calls]`` and ``timed(call)``, which wraps a call to add its thread CPU time
+    and one call to the counter."""
+    spent = [0, 0]
     clock = time.thread_time_ns
 
     def timed(call):
@@ -47,8 +48,27 @@ def _engine_timer(name: str, backend: object) -> list[int]:
                 return call(*args, **kwargs)
             finally:
                 spent[0] += clock() - start
+                spent[1] += 1
 
         return run
+
+    return spent, timed
+
+
+def _timer_bias_ns() -> float:
+    """What the timer itself adds to each timed call (the clock read inside its window): the time
+    it measures around a call that does nothing."""
+    spent, timed = _timer()
+    nothing = timed(lambda: None)
+    for _ in range(100_000):
+        nothing()
+    return spent[0] / spent[1]
+
+
+def _engine_timer(name: str, backend: object) -> list[int]:
+    """Wrap the engine's calls of ``backend`` so that they add their thread CPU time (ns) and their
+    count to the returned counter; the physics and every number are unchanged (the same calls)."""
+    spent, timed = _timer()
 
     if name == "mujoco":
         import types
@@ -68,18 +88,18 @@ def _engine_timer(name: str, backend: object) -> list[int]:
     return spent
 
 
-def _breakdown(backends: dict[str, object], gait: object, seed: int, steps: int) -> None:
-    """One trial per engine with the engine's calls timed: us per physics step, engine and rest."""
+def _breakdown(backends: dict[str, object], gait: object, seed: int, steps: int, cpu_s: dict[str, float]) -> None:
+    """One more trial per engine with the engine's calls timed: the engine's us per physics step,
+    and the rest, the untimed trials' median CPU time per step less the engine's."""
     from bertctl.robot.trial import run_trial
 
-    print("per physics step (one trial, thread CPU time)   total us   engine us   rest us")
+    bias_ns = _timer_bias_ns()
+    print(f"per physics step, CPU (timer bias {bias_ns:.0f} ns a call, taken off)   trial us   engine us   rest us")
     for name, backend in backends.items():
         spent = _engine_timer(name, backend)
-        cpu = time.thread_time_ns()
         run_trial(gait, gait.hand_tuned, backend, seed=seed)
-        total_ns = time.thread_time_ns() - cpu
-        engine_us, total_us = spent[0] / steps / 1e3, total_ns / steps / 1e3
-        print(f"  {name:<44} {total_us:8.1f}   {engine_us:9.1f}   {total_us - engine_us:7.1f}")
+        engine_us, trial_us = (spent[0] - spent[1] * bias_ns) / steps / 1e3, cpu_s[name] / steps * 1e6
+        print(f"  {name:<63} {trial_us:7.1f}   {engine_us:9.1f}   {trial_us - engine_us:7.1f}")
 
 
 def main() -> None:
@@ -123,7 +143,7 @@ def main() -> None:
         )
     print(f"mujoco / pybullet speed-up (cpu): {cpu_median['pybullet'] / cpu_median['mujoco']:.2f}x")
     if args.breakdown:
-        _breakdown(backends, gait, args.seed, steps)
+        _breakdown(backends, gait, args.seed, steps, cpu_median)
     for backend in backends.values():
         backend.close()
 
