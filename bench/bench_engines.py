@@ -82,7 +82,7 @@ def _engine_timer(name: str, backend: object) -> list[int]:
         shim.mj_step = timed(mujoco.mj_step)
         mujoco_sim.mujoco = shim  # the step loop looks mj_step up at each call
     else:
-        client = backend._client
+        client = backend.world.client  # the client the step loop calls
         for call in ("stepSimulation", "getJointStates", "setJointMotorControlArray"):
             setattr(client, call, timed(getattr(client, call)))
     return spent

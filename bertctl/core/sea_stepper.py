@@ -1,5 +1,6 @@
 """The eight SEAs' physics step set up once for a trial (``sea_stepper``): the same numbers as
-``bertctl.core.actuator.sea_step``, to the last bit, at two thirds of its cost.
+``bertctl.core.actuator.sea_step``, to the last bit, at 60% of its cost (10.0 -> 6.0 us a
+physics step on the development VM).
 
 It runs at every physics step of both engines. Python floats, as ``sea_step`` (an 8-element numpy
 call costs about 1 us); the cost that goes is the per-step calls, the lists built anew, and the
@@ -26,10 +27,16 @@ def sea_stepper(
     updates the motors' ``theta`` and ``theta_dot`` (8,) in place and returns the URDF torques
     (a list it reuses), the same numbers as ``sea_step`` to the last bit.
 
-    With ``velocity_limit = "torque_speed"`` it is one fused pass, its constants bound once (the
-    default model's path: the springs, end-stops and envelope of ``sea_step`` and
-    ``motor_step_lists`` cost 10 us a physics step, a third of a MuJoCo trial); every float
-    expression keeps ``sea_step``'s operands and order. Otherwise it calls ``sea_step``.
+    With ``velocity_limit = "torque_speed"`` (the default model's) it is fused: one pass per leg
+    for the springs' loads, end-stops and joint torques, then one loop over the motors' envelope
+    step, its constants bound once; every float expression keeps the operands and the order of
+    ``sea_step`` and ``motor_step_lists``. The clamped and the reference motor call ``sea_step``.
+
+    Args:
+        params: the actuators.
+        dt_s: the physics step.
+        stiffness_nm_per_rad: each joint's spring (8,), copied.
+        integral: the servos' state list, updated in place (``motor_step_lists``'s ``integral``).
     """
     if params.velocity_limit != "torque_speed":
         return partial(_general_step, params, dt_s, stiffness_nm_per_rad, integral)
