@@ -42,14 +42,14 @@ def main() -> None:
     from bertctl.core.config import load_gait
     from bertctl.core.model import load_model
     from bertctl.core.param_set import resolve_params
-    from bertctl.robot.pybullet_sim import PyBulletSim
+    from bertctl.robot.factory import sim_backend
     from bertctl.robot.trial import run_trial
 
     gait = load_gait("trot")
     params = resolve_params(gait, "paper-optimized")
     for name in args.models:
         model = load_model(name)
-        sim = PyBulletSim(model=model)
+        sim = sim_backend(model=model)
         try:
             rows = [
                 _trial_row(run_trial(gait, params, sim, seed=seed, record=True), model.max_motor_velocity_radps)

@@ -7,7 +7,7 @@ figure spans the family and not only its optimum. Each trial's model is the base
 ``--targets`` (``load_model(targets.model)``) with the model parameters the trial stored
 (``bertctl.calibrate.fit_trial.MODEL_ATTR``); the held-out quantity ``--measure`` is measured
 on it over seeds 0..S-1 (``--seeds``), default trial noise, no pushes, 5 s trials, one
-PyBulletSim per (trial, parameter set) in a worker of a process pool (``--n-jobs``).
+simulation per (trial, parameter set) in a worker of a process pool (``--n-jobs``).
 
 Measures (``MEASURES``, a registry: a third is one more ``Measure``):
 - ``pronk-falls``: the open-loop hand-tuned pronk's falls of S (the robot: 1 in 5; issue 27's
@@ -68,18 +68,18 @@ class Job(NamedTuple):
 
 
 def run_job(job: Job) -> dict[str, Any]:
-    """The job's trials on one PyBulletSim (in a worker): per seed, the fall, the termination,
+    """The job's trials on one simulation (in a worker): per seed, the fall, the termination,
     the height gain and (recorded) the largest |trunk roll|."""
     from bertctl.core.config import load_gait
     from bertctl.core.cpg import CpgParams
     from bertctl.core.model import load_model
     from bertctl.core.param_set import resolve_params
-    from bertctl.robot.pybullet_sim import PyBulletSim
+    from bertctl.robot.factory import sim_backend
     from bertctl.robot.trial import TrialSettings, run_trial
 
     gait = load_gait(job.gait)
     params = resolve_params(gait, job.params) if isinstance(job.params, str) else CpgParams.from_mapping(job.params)
-    sim = PyBulletSim(model=load_model(job.base_model).with_parameters(job.model_values))
+    sim = sim_backend(model=load_model(job.base_model).with_parameters(job.model_values))
     rows = []
     try:
         for seed in job.seeds:

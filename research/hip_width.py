@@ -33,11 +33,11 @@ def _trials(job: tuple[str | None, float, str, str, list[int]]) -> list[dict[str
     from bertctl.core.config import load_gait
     from bertctl.core.model import load_model
     from bertctl.core.param_set import resolve_params
-    from bertctl.robot.pybullet_sim import PyBulletSim
+    from bertctl.robot.factory import sim_backend
     from bertctl.robot.trial import run_trial
 
     model = load_model(model_name).with_parameters({"hip_half_width_m": width_m})
-    sim = PyBulletSim(model=model)
+    sim = sim_backend(model=model)
     gait = load_gait(gait_name)
     try:
         rows = []

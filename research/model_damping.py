@@ -32,12 +32,12 @@ def measure(damping: float, seeds: int, model_name: str | None, dry_friction_nm:
     from bertctl.core.config import load_gait
     from bertctl.core.model import load_model
     from bertctl.core.param_set import resolve_params
-    from bertctl.robot.pybullet_sim import PyBulletSim
+    from bertctl.robot.factory import sim_backend
     from bertctl.robot.trial import run_trial
 
     base = load_model(model_name)
     model = base.with_parameters({"spring_damping_nms_per_rad": damping}, name=f"{base.name}-damping-{damping}")
-    sim = PyBulletSim(model=model)
+    sim = sim_backend(model=model)
     if dry_friction_nm:
         sim.world.set_joint_dry_friction(dry_friction_nm)  # set once: it outlives the resets
     row: dict[str, Any] = {}

@@ -20,7 +20,7 @@ On MODEL (a model name or file), with the default trial noise and no pushes, see
    and each identified nuisance value against its range;
 5. ``--figure``: the FR hip's joint and motor velocity of ``paper-optimized`` (seed 0), 2 s from
    the motor's first rising edge after 1 s, over the robot's trace aligned on its first edge.
-Every trial builds its own PyBulletSim in a worker of a process pool (``--n-jobs``).
+Every trial builds its own simulation (on the model's engine) in a worker of a process pool (``--n-jobs``).
 
 Run: .venv/bin/python research/model_identity.py research/trace_fit/best.toml --out /tmp/h10-best.json \
         --figure docs/figures/velocity-trace-fit-best.png
@@ -72,17 +72,17 @@ class Job(NamedTuple):
 
 
 def run_job(job: Job) -> dict[str, Any]:
-    """One trial on its own PyBulletSim (in a worker): its metrics, its trace features (a trot)
+    """One trial on its own simulation (in a worker): its metrics, its trace features (a trot)
     and, if asked, the FR hip's recorded joint and motor velocity."""
     from bertctl.core.config import load_gait
     from bertctl.core.features import compute_feature
     from bertctl.core.model import load_model
     from bertctl.core.param_set import resolve_params
-    from bertctl.robot.pybullet_sim import PyBulletSim
+    from bertctl.robot.factory import sim_backend
     from bertctl.robot.trial import run_trial
 
     gait = load_gait(job.gait)
-    sim = PyBulletSim(model=load_model(job.model))
+    sim = sim_backend(model=load_model(job.model))
     try:
         result = run_trial(gait, resolve_params(gait, job.params), sim, seed=job.seed, record=True)
     finally:

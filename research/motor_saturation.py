@@ -28,12 +28,12 @@ def main() -> None:
     from bertctl.core.config import load_gait
     from bertctl.core.model import load_model
     from bertctl.core.param_set import resolve_params
-    from bertctl.robot.pybullet_sim import PyBulletSim
+    from bertctl.robot.factory import sim_backend
     from bertctl.robot.trial import run_trial
 
     model = load_model(args.model)
     cap = model.max_motor_velocity_radps
-    sim = PyBulletSim(model=model)
+    sim = sim_backend(model=model)
     gait = load_gait(args.gait)
     try:
         for name in args.params:

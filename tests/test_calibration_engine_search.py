@@ -102,3 +102,34 @@ def test_a_study_resumes_after_its_file_gains_another_engines_table(
     code, _, err = run_cli(capfd, "calibrate", str(path), "--storage", str(db), "--trials", "3", "--resume")
     assert code == 2 and "is not the target file study" in err
     assert len(_study(db).get_trials()) == 2
+
+
+@pytest.mark.sim
+def test_a_mujoco_fit_scores_its_models_on_mujoco(tmp_path: Path) -> None:
+    """The fit's trial runs the model on the engine it names (once, every trial ran on PyBullet)."""
+    from bertctl.calibrate.fit_trial import simulate_features, simulate_model
+    from bertctl.core.model import load_model
+    from bertctl.robot.mujoco_sim import MujocoSim
+
+    targets = load_targets(_write(tmp_path, TINY), "mujoco")
+    model = load_model("calibrated").with_engine("mujoco")
+    scored = simulate_model(targets, model, study_seed=0)
+    backend = MujocoSim(model=model)
+    try:
+        direct = simulate_features(targets, backend, 0)
+    finally:
+        backend.close()
+    assert not isinstance(scored, str)
+    assert scored.values == direct.values
+    on_pybullet = simulate_model(targets, model.with_engine("pybullet"), study_seed=0)
+    assert not isinstance(on_pybullet, str) and on_pybullet.values != direct.values
+
+
+def test_pybullet_refuses_a_model_made_for_another_engine() -> None:
+    from bertctl.core.model import load_model
+    from bertctl.robot.pybullet_sim import PyBulletSim
+
+    with pytest.raises(ConfigError, match="runs on mujoco, not pybullet"):
+        PyBulletSim(model=load_model("calibrated").with_engine("mujoco"))
+    with pytest.raises(ConfigError, match="model calibrated-mujoco runs on mujoco"):
+        PyBulletSim(model="calibrated-mujoco")

@@ -239,17 +239,17 @@ def simulate_model(
     gaits: Callable[[str], GaitConfig] = load_gait,
     nuisance: dict[str, float] | None = None,
 ) -> Simulated | str:
-    """``simulate_features`` on a PyBullet simulation of ``model``, or why the model cannot be
+    """``simulate_features`` on a simulation of ``model`` on its engine, or why the model cannot be
     scored: the simulation refuses it (``ConfigError``), it diverges (``SimulationError``), or a
     feature comes out undefined (NaN).
 
     Raises:
         ModelError: the URDF is missing or broken (every model would fail alike).
     """
-    from bertctl.robot.pybullet_sim import PyBulletSim
+    from bertctl.robot.factory import sim_backend
 
     try:
-        backend = PyBulletSim(model=model)
+        backend = sim_backend(model=model)  # on the model's engine
     except ModelError:  # a missing or broken URDF is no property of the model: stop
         raise
     except ConfigError as exc:  # a model the physics step cannot hold

@@ -18,10 +18,10 @@ import numpy as np
 from bertctl.core.actuator import ActuatorParams, motor_step_lists, paper_torques_from_urdf, urdf_from_paper
 from bertctl.core.controller import standing_motor_targets_rad
 from bertctl.core.kinematics import LegGeometry
-from bertctl.core.model import RobotModel
+from bertctl.core.model import RobotModel, resolve_model
 from bertctl.core.noise import TrialNoise
 from bertctl.core.sensors import Sensors, TrackingSample
-from bertctl.errors import SimulationError
+from bertctl.errors import ConfigError, SimulationError
 from bertctl.robot.pybullet_model import TO_PAPER, command_rigid
 from bertctl.robot.pybullet_world import GRAVITY_MPS2, JOINT_NAMES, PyBulletWorld
 from bertctl.robot.sim_settings import SimSettings
@@ -50,6 +50,14 @@ class PyBulletSim(SimulatedRobot):
         geometry: LegGeometry | None = None,
         model: RobotModel | str | None = None,
     ) -> None:
+        chosen = resolve_model(model) if model is not None else None
+        if chosen is not None and chosen.engine != self.engine:
+            # a model made for another engine must not run here unseen (a caller that builds
+            # PyBulletSim itself, not through ``bertctl.robot.factory.sim_backend``)
+            raise ConfigError(
+                f"model {chosen.name} runs on {chosen.engine}, not pybullet: build its simulation with "
+                "bertctl.robot.factory.sim_backend"
+            )
         self._configure(settings, actuator, geometry, model)
         q_standing = urdf_from_paper(standing_motor_targets_rad(self.geometry))
         self.world = PyBulletWorld(self.settings, self.model, self.actuator, q_standing)

@@ -62,12 +62,12 @@ def make_home(home: Path) -> None:
 def _trials(gait_name: str, set_name: str, model: Any, seeds: range) -> list[dict[str, Any]]:
     from bertctl.core.config import load_gait
     from bertctl.core.features import compute_feature
-    from bertctl.robot.pybullet_sim import PyBulletSim
+    from bertctl.robot.factory import sim_backend
     from bertctl.robot.trial import run_trial
 
     gait = load_gait(gait_name)
     params = gait.named_params(set_name)
-    sim = PyBulletSim(model=model)
+    sim = sim_backend(model=model)
     rows = []
     try:
         for seed in seeds:
