@@ -11,9 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from bertctl.core import cpg
-from bertctl.core.actuator import HIP, KNEE
 from bertctl.core.gaits import phase_bias_matrix_rad, phase_offsets_rad
-from bertctl.core.kinematics import LegGeometry, inverse_kinematics
+from bertctl.core.kinematics import LegGeometry, inverse_kinematics_lists
 
 __all__ = ["CpgController", "FootTargets", "motor_targets_rad", "standing_motor_targets_rad"]
 
@@ -35,10 +34,10 @@ def motor_targets_rad(
     x, z = cpg_feet.x_m, cpg_feet.z_m
     if residual is not None:
         x, z = x + residual.x_m, z + residual.z_m
-    q1, q2 = inverse_kinematics(x, z, geometry)
-    targets = np.empty(8)
-    targets[HIP], targets[KNEE] = q1, q2
-    return targets
+    # on Python floats: the same bits as ``inverse_kinematics`` (see ``inverse_kinematics_lists``)
+    x_list, z_list = np.asarray(x, dtype=float).tolist(), np.asarray(z, dtype=float).tolist()
+    q1, q2 = inverse_kinematics_lists(x_list, z_list, geometry)
+    return np.array([q1[0], q2[0], q1[1], q2[1], q1[2], q2[2], q1[3], q2[3]])  # (HIP, KNEE) per leg
 
 
 def standing_motor_targets_rad(geometry: LegGeometry) -> np.ndarray:
@@ -62,7 +61,9 @@ class CpgController:
         self.geometry = geometry
         self.settings = settings or cpg.CpgSettings()
         self._offsets = phase_offsets_rad(pattern)
-        self._bias = phase_bias_matrix_rad(pattern)
+        self._bias = np.asarray(phase_bias_matrix_rad(pattern), dtype=float).tolist()
+        self._rk4_params: cpg.CpgParams | None = None
+        self._rk4_settings: cpg.CpgSettings | None = None
         self.reset()
 
     @property
@@ -74,17 +75,34 @@ class CpgController:
         """Back to small amplitude at the gait's phase offsets."""
         self.state = cpg.initial_state(self._offsets, self.settings)
 
+    @property
+    def state(self) -> cpg.CpgState:
+        """The oscillators now (kept as Python floats between steps; the arrays built when read)."""
+        if self._state is None:
+            self._state = cpg.CpgState(rho=np.array(self._rho), phi_rad=np.array(self._phi))
+        return self._state
+
+    @state.setter
+    def state(self, state: cpg.CpgState) -> None:
+        self._rho, self._phi = state.rho.tolist(), state.phi_rad.tolist()
+        self._state: cpg.CpgState | None = state
+
     def step(self) -> FootTargets:
         """Advance the oscillators by one period and return the new foot targets."""
-        dt_s = self.dt_s * self.settings.clock_scale  # CPG time: see CpgSettings.clock_scale
-        self.state = cpg.rk4_step(self.state, self.params, self.settings, self._bias, dt_s)
+        params, settings = self.params, self.settings
+        dt_s = self.dt_s * settings.clock_scale  # CPG time: see CpgSettings.clock_scale
+        if self._rk4_params is not params or self._rk4_settings is not settings:  # set up once (again if replaced)
+            self._rk4_params, self._rk4_settings = params, settings
+            self._rk4 = cpg.rk4_stepper(params, settings, self._bias)
+        self._rho, self._phi = self._rk4(self._rho, self._phi, dt_s)
+        self._state = None
         return self.foot_targets()
 
     def foot_targets(self) -> FootTargets:
         """Foot targets of the current state: nominal point plus eq. cpg_traj."""
-        dx, dz = cpg.foot_offsets_m(self.state, self.params)
-        g = self.geometry
-        return FootTargets(x_m=g.nominal_foot_x_m + dx, z_m=g.nominal_foot_z_m + dz)
+        dx, dz = cpg.foot_offsets_lists(self._rho, self._phi, self.params)
+        x0, z0 = self.geometry.nominal_foot_x_m, self.geometry.nominal_foot_z_m
+        return FootTargets(x_m=np.array([x0 + v for v in dx]), z_m=np.array([z0 + v for v in dz]))
 
     def standing_targets_rad(self) -> np.ndarray:
         """Motor targets of the nominal standing pose."""

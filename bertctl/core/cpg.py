@@ -8,6 +8,7 @@ is in the air) and omega_stance otherwise. The phase-bias matrix chooses the gai
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -20,11 +21,14 @@ __all__ = [
     "CpgParams",
     "CpgSettings",
     "CpgState",
+    "CpgStep",
+    "foot_offsets_lists",
     "foot_offsets_m",
     "hopf_rates",
     "in_swing",
     "initial_state",
     "rk4_step",
+    "rk4_stepper",
 ]
 
 # Physical ranges of the five gait parameters: beyond them the foot leaves bert's workspace
@@ -175,37 +179,82 @@ def rk4_step(
     phase_bias_rad: np.ndarray,
     dt_s: float,
 ) -> CpgState:
-    """One classical Runge-Kutta step of eq. hopf; phases are wrapped to [0, 2 pi).
+    """One classical Runge-Kutta step of eq. hopf; phases are wrapped to [0, 2 pi)."""
+    step = rk4_stepper(params, settings, np.asarray(phase_bias_rad, dtype=float).tolist())
+    rho, phi = step(state.rho.tolist(), state.phi_rad.tolist(), dt_s)
+    return CpgState(rho=np.array(rho), phi_rad=np.array(phi))
 
-    Four values a list, each written out (``_shifted``, ``_rk4_sum``): a comprehension's frame
-    and zip cost more than the arithmetic here (18.6 against 23.7 us a step, the same bits).
+
+CpgStep = Callable[[list[float], list[float], float], tuple[list[float], list[float]]]
+"""``step(rho, phi_rad, dt_s) -> (rho, phi_rad)``: see ``rk4_stepper``."""
+
+
+def rk4_stepper(params: CpgParams, settings: CpgSettings, bias: list[list[float]]) -> CpgStep:
+    """``rk4_step`` set up once for a gait (the controller's, at every control step): on Python
+    floats, eq. hopf's constants bound once, each oscillator's rates written out; the same float
+    operations in the same order as ``hopf_rates`` and ``rk4_step``'s sums, so the same bits.
+
+    Eight values (four amplitudes, four phases) as plain floats: lists and numpy's per-call cost
+    are most of the work on four oscillators. The wrap is Python's float ``%``, numpy's
+    ``np.mod`` to the bit (both take ``fmod`` and add the divisor to a remainder of the other sign).
     """
-    bias = np.asarray(phase_bias_rad, dtype=float).tolist()
-    r, p = state.rho.tolist(), state.phi_rad.tolist()
-    half = 0.5 * dt_s
-    k1r, k1p = hopf_rates(r, p, params, settings, bias)
-    k2r, k2p = hopf_rates(_shifted(r, k1r, half), _shifted(p, k1p, half), params, settings, bias)
-    k3r, k3p = hopf_rates(_shifted(r, k2r, half), _shifted(p, k2p, half), params, settings, bias)
-    k4r, k4p = hopf_rates(_shifted(r, k3r, dt_s), _shifted(p, k3p, dt_s), params, settings, bias)
-    sixth = dt_s / 6.0
-    rho, phi = _rk4_sum(r, (k1r, k2r, k3r, k4r), sixth), _rk4_sum(p, (k1p, k2p, k3p, k4p), sixth)
-    return CpgState(rho=np.array(rho), phi_rad=np.mod(phi, 2 * math.pi))
+    a, mu, w = settings.convergence_gain, settings.mu, settings.coupling_weight
+    swing, stance, sin, two_pi = params.omega_swing_radps, params.omega_stance_radps, math.sin, 2 * math.pi
+    (b00, b01, b02, b03), (b10, b11, b12, b13), (b20, b21, b22, b23), (b30, b31, b32, b33) = bias
 
+    def rates(
+        r0: float, r1: float, r2: float, r3: float, p0: float, p1: float, p2: float, p3: float
+    ) -> tuple[float, ...]:
+        """``hopf_rates``, the (d rho/dt, d phi/dt) of the four oscillators as eight floats."""
+        return (
+            a * (mu - r0 * r0) * r0,
+            a * (mu - r1 * r1) * r1,
+            a * (mu - r2 * r2) * r2,
+            a * (mu - r3 * r3) * r3,
+            (swing if sin(p0) > 0.0 else stance)
+            + w
+            * (r0 * sin(p0 - p0 - b00) + r1 * sin(p1 - p0 - b01) + r2 * sin(p2 - p0 - b02) + r3 * sin(p3 - p0 - b03)),
+            (swing if sin(p1) > 0.0 else stance)
+            + w
+            * (r0 * sin(p0 - p1 - b10) + r1 * sin(p1 - p1 - b11) + r2 * sin(p2 - p1 - b12) + r3 * sin(p3 - p1 - b13)),
+            (swing if sin(p2) > 0.0 else stance)
+            + w
+            * (r0 * sin(p0 - p2 - b20) + r1 * sin(p1 - p2 - b21) + r2 * sin(p2 - p2 - b22) + r3 * sin(p3 - p2 - b23)),
+            (swing if sin(p3) > 0.0 else stance)
+            + w
+            * (r0 * sin(p0 - p3 - b30) + r1 * sin(p1 - p3 - b31) + r2 * sin(p2 - p3 - b32) + r3 * sin(p3 - p3 - b33)),
+        )
 
-def _shifted(values: list[float], rates: list[float], factor: float) -> list[float]:
-    """values + factor * rates, for four values."""
-    return [
-        values[0] + factor * rates[0],
-        values[1] + factor * rates[1],
-        values[2] + factor * rates[2],
-        values[3] + factor * rates[3],
-    ]
+    def step(rho: list[float], phi_rad: list[float], dt_s: float) -> tuple[list[float], list[float]]:
+        r0, r1, r2, r3 = rho
+        p0, p1, p2, p3 = phi_rad
+        h = 0.5 * dt_s
+        a0, a1, a2, a3, a4, a5, a6, a7 = rates(r0, r1, r2, r3, p0, p1, p2, p3)
+        b0, b1, b2, b3, b4, b5, b6, b7 = rates(
+            r0 + h * a0, r1 + h * a1, r2 + h * a2, r3 + h * a3, p0 + h * a4, p1 + h * a5, p2 + h * a6, p3 + h * a7
+        )
+        c0, c1, c2, c3, c4, c5, c6, c7 = rates(
+            r0 + h * b0, r1 + h * b1, r2 + h * b2, r3 + h * b3, p0 + h * b4, p1 + h * b5, p2 + h * b6, p3 + h * b7
+        )
+        h = dt_s
+        d0, d1, d2, d3, d4, d5, d6, d7 = rates(
+            r0 + h * c0, r1 + h * c1, r2 + h * c2, r3 + h * c3, p0 + h * c4, p1 + h * c5, p2 + h * c6, p3 + h * c7
+        )
+        s = dt_s / 6.0  # the classical weights: y + dt / 6 (k1 + 2 k2 + 2 k3 + k4)
+        rho_new = [
+            r0 + s * (a0 + 2 * b0 + 2 * c0 + d0),
+            r1 + s * (a1 + 2 * b1 + 2 * c1 + d1),
+            r2 + s * (a2 + 2 * b2 + 2 * c2 + d2),
+            r3 + s * (a3 + 2 * b3 + 2 * c3 + d3),
+        ]
+        return rho_new, [
+            (p0 + s * (a4 + 2 * b4 + 2 * c4 + d4)) % two_pi,
+            (p1 + s * (a5 + 2 * b5 + 2 * c5 + d5)) % two_pi,
+            (p2 + s * (a6 + 2 * b6 + 2 * c6 + d6)) % two_pi,
+            (p3 + s * (a7 + 2 * b7 + 2 * c7 + d7)) % two_pi,
+        ]
 
-
-def _rk4_sum(values: list[float], k: tuple[list[float], ...], sixth: float) -> list[float]:
-    """values + dt / 6 (k1 + 2 k2 + 2 k3 + k4), for four values."""
-    k1, k2, k3, k4 = k
-    return [values[i] + sixth * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]) for i in (0, 1, 2, 3)]
+    return step
 
 
 def initial_state(phase_offsets_rad: np.ndarray, settings: CpgSettings) -> CpgState:
@@ -227,4 +276,18 @@ def foot_offsets_m(state: CpgState, params: CpgParams) -> tuple[np.ndarray, np.n
     dz = np.where(sin_phi > 0.0, params.ground_clearance_m, params.ground_penetration_m)
     x = -params.step_length_m * state.rho * np.cos(state.phi_rad)
     z = dz * state.rho * sin_phi
+    return x, z
+
+
+def foot_offsets_lists(rho: list[float], phi_rad: list[float], params: CpgParams) -> tuple[list[float], list[float]]:
+    """``foot_offsets_m`` on Python floats (four legs: numpy's per-call cost is most of the
+    arithmetic here), the same bits where numpy's ``sin`` and ``cos`` are libm's, as ``math``'s
+    are (this build's: x86-64-v3, no AVX-512; tests/test_scalar_math.py checks it)."""
+    sin, cos = math.sin, math.cos
+    clearance, penetration, minus_length = params.ground_clearance_m, params.ground_penetration_m, -params.step_length_m
+    x, z = [], []
+    for r, p in zip(rho, phi_rad, strict=True):
+        sin_phi = sin(p)
+        x.append(minus_length * r * cos(p))
+        z.append((clearance if sin_phi > 0.0 else penetration) * r * sin_phi)
     return x, z

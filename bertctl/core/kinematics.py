@@ -17,7 +17,7 @@ import numpy as np
 
 from bertctl.errors import ConfigError
 
-__all__ = ["LegGeometry", "forward_kinematics", "inverse_kinematics"]
+__all__ = ["LegGeometry", "forward_kinematics", "inverse_kinematics", "inverse_kinematics_lists"]
 
 
 @dataclass(frozen=True)
@@ -91,3 +91,39 @@ def inverse_kinematics(x_m: np.ndarray, z_m: np.ndarray, geometry: LegGeometry) 
     if geometry.knee_forward:
         return line_rad - thigh_to_line, line_rad + shank_to_line
     return line_rad + thigh_to_line, line_rad - shank_to_line
+
+
+def inverse_kinematics_lists(
+    x_m: list[float], z_m: list[float], geometry: LegGeometry
+) -> tuple[list[float], list[float]]:
+    """``inverse_kinematics`` on Python floats, one leg after another (it runs at every control
+    step, and numpy's per-call cost is most of the arithmetic on four legs): the same float
+    operations in the same order, so the same bits where numpy's ``arctan2``, ``arccos`` and
+    ``hypot`` are libm's, as ``math.atan2``, ``math.acos`` and complex ``abs`` are (this build's:
+    x86-64-v3, no AVX-512; tests/test_scalar_math.py checks it). ``math.hypot`` is not libm's
+    (it rounds differently); ``abs(complex(x, z))`` is libm's ``hypot``.
+    """
+    l1, l2 = geometry.thigh_length_m, geometry.shank_length_m
+    low, high, forward = geometry.min_reach_m, geometry.max_reach_m, geometry.knee_forward
+    thigh_term, shank_term, thigh_twice, shank_twice = l1 * l1 - l2 * l2, l2 * l2 - l1 * l1, 2 * l1, 2 * l2
+    atan2, q1, q2 = math.atan2, [], []
+    for x, z in zip(x_m, z_m, strict=True):
+        distance = abs(complex(x, z))
+        distance = low if distance < low else distance  # np.maximum's result, NaN included
+        distance = high if distance > high else distance
+        line_rad = atan2(-x, -z)
+        d2 = distance * distance
+        thigh_to_line = _acos((thigh_term + d2) / (thigh_twice * distance))
+        shank_to_line = _acos((shank_term + d2) / (shank_twice * distance))
+        if forward:
+            q1.append(line_rad - thigh_to_line)
+            q2.append(line_rad + shank_to_line)
+        else:
+            q1.append(line_rad + thigh_to_line)
+            q2.append(line_rad - shank_to_line)
+    return q1, q2
+
+
+def _acos(value: float) -> float:
+    """``math.acos``, and numpy's NaN (and warning) outside [-1, 1], where ``math.acos`` raises."""
+    return math.acos(value) if -1.0 <= value <= 1.0 else float(np.arccos(value))
