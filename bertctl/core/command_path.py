@@ -49,6 +49,7 @@ class CommandPath:
         if interpolation == "linear":  # the hold path stays the method itself: no cost by default
             self.deliver = self._deliver_linear  # type: ignore[method-assign]
             self._held, self._ramp_from, self._ramp_start = list(targets), list(targets), [_DONE] * 4
+            self._ramp_span = [0.0] * 8  # held - origin, per joint, of each leg's ramp
         self.period = command_period_steps
         self.delays = list(leg_delay_steps)
         self.commanded = list(targets)
@@ -97,20 +98,24 @@ class CommandPath:
 
     def _deliver_linear(self, step: int, target: list[float]) -> None:
         """``deliver`` with the driver's ramp: the held targets as ``deliver`` gives them, and
-        ``target`` ramped towards them."""
-        held, start, origin = self._held, self._ramp_start, self._ramp_from
+        ``target`` ramped towards them. Each ramp's span ``held - origin`` is taken once, when
+        it starts (the same operands, so the same bits as at every step)."""
+        held, start, origin, span = self._held, self._ramp_start, self._ramp_from, self._ramp_span
         if step >= self._tick_at or not self._idle:  # a command may reach a leg: ramp from where it stands
-            before = list(self._applied_at)
+            applied = self._applied_at
+            before = applied[:]
             CommandPath.deliver(self, step, held)
-            for leg, (was, now) in enumerate(zip(before, self._applied_at, strict=True)):
-                if now != was:
-                    j = 2 * leg
-                    origin[j], origin[j + 1], start[leg] = target[j], target[j + 1], step
+            if applied != before:
+                for leg, j in _LEG_JOINTS:
+                    if applied[leg] != before[leg]:
+                        k = j + 1
+                        origin[j], origin[k], start[leg] = target[j], target[k], step
+                        span[j], span[k] = held[j] - target[j], held[k] - target[k]
         period = self.period
         for leg, j in _LEG_JOINTS:
             share = (step - start[leg] + 1) / period
             if share >= 1.0:
                 target[j], target[j + 1] = held[j], held[j + 1]
             else:
-                target[j] = origin[j] + (held[j] - origin[j]) * share
-                target[j + 1] = origin[j + 1] + (held[j + 1] - origin[j + 1]) * share
+                target[j] = origin[j] + span[j] * share
+                target[j + 1] = origin[j + 1] + span[j + 1] * share

@@ -29,7 +29,7 @@ from bertctl.robot.mujoco_render import MujocoFrames, MujocoWindow, open_window
 from bertctl.robot.pybullet_model import TO_PAPER
 from bertctl.robot.pybullet_world import GRAVITY_MPS2
 from bertctl.robot.sim_settings import SimSettings, check_physics_step, spring_rates
-from bertctl.robot.simulated_robot import SimulatedRobot
+from bertctl.robot.simulated_robot import SimulatedRobot, track_peaks
 from bertctl.robot.viewer import CameraSettings
 
 __all__ = ["MujocoSim"]
@@ -38,7 +38,11 @@ _log = logging.getLogger(__name__)
 
 _FOOT_CLEARANCE_M = 0.012 + 0.001  # foot radius plus 1 mm so the robot starts in the air
 # MuJoCo's own verdict on a step: a position, velocity or acceleration non-finite or above 1e10
-_UNSTABLE = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC)
+_BADQPOS, _BADQVEL, _BADQACC = (
+    int(mujoco.mjtWarning.mjWARN_BADQPOS),
+    int(mujoco.mjtWarning.mjWARN_BADQVEL),
+    int(mujoco.mjtWarning.mjWARN_BADQACC),
+)
 
 
 def _log_warning(text: str) -> None:
@@ -212,8 +216,10 @@ class MujocoSim(SimulatedRobot):
             else:
                 step(m, d)
             self._step += 1
-            if track:
-                self._track(peak_q, peak_m, qd_urdf, theta_dot)
+            if track:  # ``_track``, inline: this runs at every physics step
+                track_peaks(peak_q, peak_m, qd_urdf, theta_dot)
+                if self._step >= self._next_track_step:
+                    self._sample_tracking()
 
     def _apply_push(self) -> None:
         self.data.xfrc_applied[self.bert.trunk_body, 0:3] = self._push_force  # at the trunk's centre of mass
@@ -232,9 +238,11 @@ class MujocoSim(SimulatedRobot):
 
     def _sample_tracking(self) -> None:
         d = self.data
-        if any(d.warning[w].number for w in _UNSTABLE) or not np.isfinite(d.qpos).all():
+        warnings, qpos = d.warning.number.tolist(), d.qpos.tolist()
+        # a non-finite coordinate makes the sum non-finite (a finite one past 1e10 is MuJoCo's warning)
+        if warnings[_BADQPOS] or warnings[_BADQVEL] or warnings[_BADQACC] or not math.isfinite(sum(qpos)):
             raise SimulationError("the simulation diverged (non-finite state, or beyond MuJoCo's 1e10 bound)")
-        w, x, y, z = d.qpos[3:7].tolist()
+        w, x, y, z = qpos[3:7]
         rpy = np.array(
             [
                 math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y)),
@@ -242,4 +250,4 @@ class MujocoSim(SimulatedRobot):
                 math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)),
             ]
         )
-        self._record_tracking(d.qpos[0:3].copy(), rpy)
+        self._record_tracking(np.array(qpos[0:3]), rpy)
