@@ -9,7 +9,7 @@ from __future__ import annotations
 __all__ = ["CommandPath"]
 
 _DONE = -(10**12)  # a ramp's start step long past: the ramp has ended
-_LEG_JOINTS = ((0, 0), (1, 2), (2, 4), (3, 6))  # each leg and its hip's index in the targets
+_LEG_JOINTS = ((0, 0, 1), (1, 2, 3), (2, 4, 5), (3, 6, 7))  # each leg, its hip's and its knee's index
 
 
 class CommandPath:
@@ -87,9 +87,9 @@ class CommandPath:
             return
         pending, delays, applied = self._pending, self.delays, self._applied_at
         for issued, values in pending:
-            for leg in range(4):
+            for leg, j, k in _LEG_JOINTS:
                 if issued > applied[leg] and issued + delays[leg] <= step:
-                    target[2 * leg], target[2 * leg + 1] = values[2 * leg], values[2 * leg + 1]
+                    target[j], target[k] = values[j], values[k]
                     applied[leg] = issued
         oldest = min(applied)
         while len(pending) > 1 and pending[1][0] <= oldest:
@@ -106,16 +106,15 @@ class CommandPath:
             before = applied[:]
             CommandPath.deliver(self, step, held)
             if applied != before:
-                for leg, j in _LEG_JOINTS:
+                for leg, j, k in _LEG_JOINTS:
                     if applied[leg] != before[leg]:
-                        k = j + 1
                         origin[j], origin[k], start[leg] = target[j], target[k], step
                         span[j], span[k] = held[j] - target[j], held[k] - target[k]
         period = self.period
-        for leg, j in _LEG_JOINTS:
+        for leg, j, k in _LEG_JOINTS:
             share = (step - start[leg] + 1) / period
             if share >= 1.0:
-                target[j], target[j + 1] = held[j], held[j + 1]
+                target[j], target[k] = held[j], held[k]
             else:
                 target[j] = origin[j] + span[j] * share
-                target[j + 1] = origin[j + 1] + span[j + 1] * share
+                target[k] = origin[k] + span[k] * share

@@ -16,6 +16,8 @@ from bertctl.core.actuator import ActuatorParams, sea_step
 
 __all__ = ["SeaStep", "sea_stepper"]
 
+_MOTOR_STATE = tuple((n, n + 8) for n in range(8))  # each motor and its servo reference in the state list
+
 SeaStep = Callable[[list[float], list[float], list[float], list[float], list[float]], list[float]]
 """``step(theta, theta_dot, target, q_urdf, qd_urdf) -> urdf_torques``: see ``sea_stepper``."""
 
@@ -57,20 +59,20 @@ def sea_stepper(
         for i in (0, 2, 4, 6):  # per leg: the springs' loads (knee angle = hip + relative) and Q = T^T tau
             k = i + 1
             q_hip, qd_hip, q_rel = q[i], qd[i], q[k]
-            hip, knee = ks[i] * (theta[i] - q_hip), ks[k] * (theta[k] - (q_hip + q_rel))
+            bent = theta[i] - q_hip  # the hip spring's deflection, for its load and its end-stop
+            hip, knee = ks[i] * bent, ks[k] * (theta[k] - (q_hip + q_rel))
             if c:
                 hip += c * (theta_dot[i] - qd_hip)
                 knee += c * (theta_dot[k] - (qd_hip + qd[k]))
             if k_stop:  # endstop_torque_nm, inline
-                bent = theta[i] - q_hip
                 hip += k_stop * (bent - free) if bent > free else k_stop * (bent + free) if bent < neg_free else 0.0
                 bent = theta[k] - q_hip - q_rel
                 knee += k_stop * (bent - free) if bent > free else k_stop * (bent + free) if bent < neg_free else 0.0
             loads[i], loads[k] = hip, knee
             torques[i] = hip + knee - friction * qd_hip
             torques[k] = knee - friction * qd[k]
-        for n in range(8):  # each motor's step under its load (``_envelope_step_lists``)
-            angle, velocity, load, r = theta[n], theta_dot[n], loads[n], n + 8
+        for n, r in _MOTOR_STATE:  # each motor's step under its load (``_envelope_step_lists``)
+            angle, velocity = theta[n], theta_dot[n]
             ref = state[r]
             move = target[n] - ref
             ref += neg_step if move < neg_step else step_max if move > step_max else move
@@ -80,11 +82,13 @@ def sea_stepper(
                 held = state[n] + ki_dt * (ref - angle)
                 state[n] = held = neg_limit if held < neg_limit else limit if held > limit else held
                 torque += held
-            high = stall - slope * velocity  # the envelope: [high - 2 stall, high]
-            low = high - two_stall
-            torque = high if torque > high else low if torque < low else torque
+            high = stall - slope * velocity  # the envelope: [high - 2 stall, high], its low end taken only when reached
+            if torque > high:
+                torque = high
+            elif torque < high - two_stall:
+                torque = high - two_stall
             torque = neg_limit if torque < neg_limit else limit if torque > limit else torque
-            velocity += gain * (torque - load)
+            velocity += gain * (torque - loads[n])
             theta[n], theta_dot[n] = angle + dt_s * velocity, velocity
         return torques
 

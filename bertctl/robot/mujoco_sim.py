@@ -203,8 +203,9 @@ class MujocoSim(SimulatedRobot):
         theta, theta_dot, target = self._motor_theta, self._motor_theta_dot, self._motor_target  # updated in place
         peak_q, peak_m = self._peak_q, self._peak_m
         sea, deliver = self._sea_step, self._path.deliver
-        for _ in range(steps):
-            deliver(self._step, target)
+        first = self._step
+        for n in range(first, first + steps):
+            deliver(n, target)
             q_urdf = qpos[qsel].tolist()
             qd_urdf = qvel[vsel].tolist()
             qfrc[vsel] = sea(theta, theta_dot, target, q_urdf, qd_urdf)  # theta, theta_dot in place
@@ -215,10 +216,10 @@ class MujocoSim(SimulatedRobot):
                     d.xfrc_applied[self.bert.trunk_body, 0:3] = 0.0
             else:
                 step(m, d)
-            self._step += 1
+            self._step = n + 1
             if track:  # ``_track``, inline: this runs at every physics step
                 track_peaks(peak_q, peak_m, qd_urdf, theta_dot)
-                if self._step >= self._next_track_step:
+                if n + 1 >= self._next_track_step:
                     self._sample_tracking()
 
     def _apply_push(self) -> None:
