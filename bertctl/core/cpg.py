@@ -201,6 +201,9 @@ def rk4_stepper(params: CpgParams, settings: CpgSettings, bias: list[list[float]
     a, mu, w = settings.convergence_gain, settings.mu, settings.coupling_weight
     swing, stance, sin, two_pi = params.omega_swing_radps, params.omega_stance_radps, math.sin, 2 * math.pi
     (b00, b01, b02, b03), (b10, b11, b12, b13), (b20, b21, b22, b23), (b30, b31, b32, b33) = bias
+    # an oscillator's own term, sin(phi_i - phi_i - Phi_ii): phi_i - phi_i is 0.0 for a finite
+    # phase, so the sine is a constant of the gait, taken once (a non-finite phase gives NaN either way)
+    s00, s11, s22, s33 = sin(0.0 - b00), sin(0.0 - b11), sin(0.0 - b22), sin(0.0 - b33)
 
     def rates(
         r0: float, r1: float, r2: float, r3: float, p0: float, p1: float, p2: float, p3: float
@@ -212,17 +215,13 @@ def rk4_stepper(params: CpgParams, settings: CpgSettings, bias: list[list[float]
             a * (mu - r2 * r2) * r2,
             a * (mu - r3 * r3) * r3,
             (swing if sin(p0) > 0.0 else stance)
-            + w
-            * (r0 * sin(p0 - p0 - b00) + r1 * sin(p1 - p0 - b01) + r2 * sin(p2 - p0 - b02) + r3 * sin(p3 - p0 - b03)),
+            + w * (r0 * s00 + r1 * sin(p1 - p0 - b01) + r2 * sin(p2 - p0 - b02) + r3 * sin(p3 - p0 - b03)),
             (swing if sin(p1) > 0.0 else stance)
-            + w
-            * (r0 * sin(p0 - p1 - b10) + r1 * sin(p1 - p1 - b11) + r2 * sin(p2 - p1 - b12) + r3 * sin(p3 - p1 - b13)),
+            + w * (r0 * sin(p0 - p1 - b10) + r1 * s11 + r2 * sin(p2 - p1 - b12) + r3 * sin(p3 - p1 - b13)),
             (swing if sin(p2) > 0.0 else stance)
-            + w
-            * (r0 * sin(p0 - p2 - b20) + r1 * sin(p1 - p2 - b21) + r2 * sin(p2 - p2 - b22) + r3 * sin(p3 - p2 - b23)),
+            + w * (r0 * sin(p0 - p2 - b20) + r1 * sin(p1 - p2 - b21) + r2 * s22 + r3 * sin(p3 - p2 - b23)),
             (swing if sin(p3) > 0.0 else stance)
-            + w
-            * (r0 * sin(p0 - p3 - b30) + r1 * sin(p1 - p3 - b31) + r2 * sin(p2 - p3 - b32) + r3 * sin(p3 - p3 - b33)),
+            + w * (r0 * sin(p0 - p3 - b30) + r1 * sin(p1 - p3 - b31) + r2 * sin(p2 - p3 - b32) + r3 * s33),
         )
 
     def step(rho: list[float], phi_rad: list[float], dt_s: float) -> tuple[list[float], list[float]]:

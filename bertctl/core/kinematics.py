@@ -106,15 +106,17 @@ def inverse_kinematics_lists(
     l1, l2 = geometry.thigh_length_m, geometry.shank_length_m
     low, high, forward = geometry.min_reach_m, geometry.max_reach_m, geometry.knee_forward
     thigh_term, shank_term, thigh_twice, shank_twice = l1 * l1 - l2 * l2, l2 * l2 - l1 * l1, 2 * l1, 2 * l2
-    atan2, q1, q2 = math.atan2, [], []
+    atan2, acos, q1, q2 = math.atan2, math.acos, [], []
     for x, z in zip(x_m, z_m, strict=True):
         distance = abs(complex(x, z))
         distance = low if distance < low else distance  # np.maximum's result, NaN included
         distance = high if distance > high else distance
         line_rad = atan2(-x, -z)
         d2 = distance * distance
-        thigh_to_line = _acos((thigh_term + d2) / (thigh_twice * distance))
-        shank_to_line = _acos((shank_term + d2) / (shank_twice * distance))
+        thigh_cos = (thigh_term + d2) / (thigh_twice * distance)
+        shank_cos = (shank_term + d2) / (shank_twice * distance)
+        thigh_to_line = acos(thigh_cos) if -1.0 <= thigh_cos <= 1.0 else _numpy_acos(thigh_cos)
+        shank_to_line = acos(shank_cos) if -1.0 <= shank_cos <= 1.0 else _numpy_acos(shank_cos)
         if forward:
             q1.append(line_rad - thigh_to_line)
             q2.append(line_rad + shank_to_line)
@@ -124,6 +126,6 @@ def inverse_kinematics_lists(
     return q1, q2
 
 
-def _acos(value: float) -> float:
-    """``math.acos``, and numpy's NaN (and warning) outside [-1, 1], where ``math.acos`` raises."""
-    return math.acos(value) if -1.0 <= value <= 1.0 else float(np.arccos(value))
+def _numpy_acos(value: float) -> float:
+    """numpy's NaN (and warning) outside [-1, 1], where ``math.acos`` raises."""
+    return float(np.arccos(value))
