@@ -13,6 +13,9 @@ from __future__ import annotations
 
 import logging
 import math
+import struct
+from collections.abc import Callable
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -43,6 +46,28 @@ _BADQPOS, _BADQVEL, _BADQACC = (
     int(mujoco.mjtWarning.mjWARN_BADQVEL),
     int(mujoco.mjtWarning.mjWARN_BADQACC),
 )
+
+
+_EIGHT_DOUBLES = struct.Struct("=8d")  # the eight joints' values, as MjData holds them (float64, in a row)
+
+
+def _joint_io(index: slice | np.ndarray) -> tuple[Callable[..., Any], Callable[..., None], int]:
+    """How the step loop reads and writes the eight joints' values in an MjData array
+    (``qpos``, ``qvel``, ``qfrc_applied``) at ``index``: ``read(array, at)`` and
+    ``write(array, at, *values)``, and ``at``. Where the joints run in a row (bert's URDF), they
+    are the eight doubles' struct unpacked from and packed into the array's memory at their
+    byte offset (0.6 us a physics step less than a numpy slice's ``tolist`` and assignment; the
+    same bits); otherwise numpy's indexing."""
+    if isinstance(index, slice) and index.step is None and index.stop - index.start == 8:
+        return _EIGHT_DOUBLES.unpack_from, _EIGHT_DOUBLES.pack_into, index.start * _EIGHT_DOUBLES.size // 8
+
+    def read(array: np.ndarray, _at: int) -> list[float]:
+        return array[index].tolist()
+
+    def write(array: np.ndarray, _at: int, *values: float) -> None:
+        array[index] = values
+
+    return read, write, 0
 
 
 def _log_warning(text: str) -> None:
@@ -199,16 +224,17 @@ class MujocoSim(SimulatedRobot):
         """The hot path: two slice reads, the actuator model, one write, one ``mj_step``; on
         Python floats, as ``PyBulletSim``'s (an 8-element numpy call costs about 1 us)."""
         m, d = self._m, self.data
-        qpos, qvel, qfrc, qsel, vsel, step = d.qpos, d.qvel, d.qfrc_applied, self._qsel, self._vsel, mujoco.mj_step
+        qpos, qvel, qfrc, step = d.qpos, d.qvel, d.qfrc_applied, mujoco.mj_step
+        (read_q, _, q_at), (read_qd, write, qd_at) = _joint_io(self._qsel), _joint_io(self._vsel)
         theta, theta_dot, target = self._motor_theta, self._motor_theta_dot, self._motor_target  # updated in place
         peak_q, peak_m = self._peak_q, self._peak_m
         sea, deliver = self._sea_step, self._path.deliver
         first = self._step
         for n in range(first, first + steps):
             deliver(n, target)
-            q_urdf = qpos[qsel].tolist()
-            qd_urdf = qvel[vsel].tolist()
-            qfrc[vsel] = sea(theta, theta_dot, target, q_urdf, qd_urdf)  # theta, theta_dot in place
+            q_urdf = read_q(qpos, q_at)
+            qd_urdf = read_qd(qvel, qd_at)
+            write(qfrc, qd_at, *sea(theta, theta_dot, target, q_urdf, qd_urdf))  # theta, theta_dot in place
             if self._push_steps_left:
                 self._apply_push()
                 step(m, d)
