@@ -131,15 +131,17 @@ def main() -> None:
     print(f"trial: hand-tuned trot, model {backends['mujoco'].model.name}, seed {args.seed}, {steps} physics steps")
     print(
         f"median of {args.repeats}, one core    wall s   cpu s   x real time (wall/cpu)   steps/s (cpu)   speed m/s   R"
+        "   (fastest: cpu s, x real time)"
     )
     cpu_median = {}
     for name in backends:
         wall_s, cpu_s = statistics.median(timings[name][0]), statistics.median(timings[name][1])
-        cpu_median[name] = cpu_s
+        cpu_median[name], fastest_s = cpu_s, min(timings[name][1])  # the fastest: the run least slowed by others
         result = results[name]
         print(
             f"  {name:<28} {wall_s:7.3f} {cpu_s:7.3f}   {sim_s / wall_s:6.1f} / {sim_s / cpu_s:5.1f}"
             f"            {steps / cpu_s:9.0f}      {result.speed_mps:7.4f}  {result.mean_ratio:.3f}"
+            f"   ({fastest_s:.3f}, {sim_s / fastest_s:.1f})"
         )
     print(f"mujoco / pybullet speed-up (cpu): {cpu_median['pybullet'] / cpu_median['mujoco']:.2f}x")
     if args.breakdown:

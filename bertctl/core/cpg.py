@@ -156,9 +156,10 @@ def hopf_rates(
     frequency while sin(phi_i) > 0 and the stance frequency otherwise (w_ii plays no role:
     its term is sin(0) = 0).
 
-    On Python floats, the coupling sum written out for bert's four oscillators: four values are
-    too few for numpy's per-call overhead, and this runs four times per control step (2.6x
-    faster than a generator sum, 5x faster than numpy here).
+    On Python floats, the coupling sum written out for bert's four oscillators (four values are
+    too few for numpy's per-call overhead). ``rk4_stepper``, which integrates it at every control
+    step, writes the same sums out once more per oscillator with the constants bound (the same
+    operations in the same order, so the same bits: tests/test_scalar_math.py).
     """
     a, mu, w = settings.convergence_gain, settings.mu, settings.coupling_weight
     swing, stance = params.omega_swing_radps, params.omega_stance_radps
@@ -192,7 +193,9 @@ CpgStep = Callable[[list[float], list[float], float], tuple[list[float], list[fl
 def rk4_stepper(params: CpgParams, settings: CpgSettings, bias: list[list[float]]) -> CpgStep:
     """``rk4_step`` set up once for a gait (the controller's, at every control step): on Python
     floats, eq. hopf's constants bound once, each oscillator's rates written out; the same float
-    operations in the same order as ``hopf_rates`` and ``rk4_step``'s sums, so the same bits.
+    operations in the same order as ``hopf_rates`` and the classical RK4 sums (but for each
+    oscillator's own coupling sine, a constant of the gait for a finite phase, taken once), so the
+    same bits (tests/test_scalar_math.py).
 
     Eight values (four amplitudes, four phases) as plain floats: lists and numpy's per-call cost
     are most of the work on four oscillators. The wrap is Python's float ``%``, numpy's

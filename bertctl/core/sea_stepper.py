@@ -1,5 +1,5 @@
 """The eight SEAs' physics step set up once for a trial (``sea_stepper``): the same numbers as
-``bertctl.core.actuator.sea_step``, to the last bit, at 60% of its cost (10.0 -> 6.0 us a
+``bertctl.core.actuator.sea_step``, to the last bit, at about half its cost (10.0 -> 5.4 us a
 physics step on the development VM).
 
 It runs at every physics step of both engines. Python floats, as ``sea_step`` (an 8-element numpy

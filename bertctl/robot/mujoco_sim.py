@@ -2,7 +2,7 @@
 
 The same robot as ``PyBulletSim`` on another engine: the actuators, the command path and the
 noise are the numpy core's, unchanged; MuJoCo only integrates the rigid bodies and the contacts.
-Every physics step reads the joints (two ``tolist`` slices), integrates the motors
+Every physics step reads the joints (two struct unpacks, ``_joint_io``), integrates the motors
 (``bertctl.core.actuator.sea_step``), writes the joint torques into ``qfrc_applied`` and calls
 ``mj_step`` once. ``qfrc_applied`` rather than motor actuators: it is the same one write, and
 ``mj_step`` then has no actuator stage to run. The model applied to MuJoCo is
@@ -221,7 +221,7 @@ class MujocoSim(SimulatedRobot):
         return self.data.qvel[0:3].tolist()
 
     def _run_physics(self, steps: int, *, track: bool) -> None:
-        """The hot path: two slice reads, the actuator model, one write, one ``mj_step``; on
+        """The hot path: two joint reads, the actuator model, one write, one ``mj_step``; on
         Python floats, as ``PyBulletSim``'s (an 8-element numpy call costs about 1 us)."""
         m, d = self._m, self.data
         qpos, qvel, qfrc, step = d.qpos, d.qvel, d.qfrc_applied, mujoco.mj_step
