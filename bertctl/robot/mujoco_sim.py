@@ -116,6 +116,7 @@ class MujocoSim(SimulatedRobot):
         self._m = self.bert.model
         self.data = mujoco.MjData(self._m)
         self._qsel, self._vsel = self.bert.joint_qpos, self.bert.joint_dofs
+        self._joint_io = _joint_io(self._qsel), _joint_io(self._vsel)  # the step loop's reads and write
         q_standing = urdf_from_paper(standing_motor_targets_rad(self.geometry))
         self.spring_frequency_radps, self.damping_rate_per_s = self._natural_rates(q_standing)
         check_physics_step(self.dt_s, self.actuator, self.spring_frequency_radps, self.damping_rate_per_s)
@@ -225,7 +226,7 @@ class MujocoSim(SimulatedRobot):
         Python floats, as ``PyBulletSim``'s (an 8-element numpy call costs about 1 us)."""
         m, d = self._m, self.data
         qpos, qvel, qfrc, step = d.qpos, d.qvel, d.qfrc_applied, mujoco.mj_step
-        (read_q, _, q_at), (read_qd, write, qd_at) = _joint_io(self._qsel), _joint_io(self._vsel)
+        (read_q, _, q_at), (read_qd, write, qd_at) = self._joint_io
         theta, theta_dot, target = self._motor_theta, self._motor_theta_dot, self._motor_target  # updated in place
         peak_q, peak_m = self._peak_q, self._peak_m
         sea, deliver = self._sea_step, self._path.deliver

@@ -230,18 +230,20 @@ class Rollout:
         Raises:
             SimulationError: the backend diverged.
         """
-        backend, dt_s = self.backend, self.generator.dt_s
+        backend, generator, dt_s = self.backend, self.generator, self.generator.dt_s
+        due_s = end_s - _CLOCK_SLACK_S  # ``reached``'s comparison, taken apart: this runs every period
         samples: list[TrackingSample] = []
         reason = None
-        while not self.reached(end_s) and reason is None:
+        while not self.steps * dt_s >= due_s and reason is None:
             raise_if_stop_requested()  # a safe point for Ctrl-C (core.interrupt)
             if self._pending is not None and supports_push(backend):
                 self._pending = apply_push(backend, self._pending, self.time_s)
-            targets = motor_targets_rad(self.generator.step(action), backend.geometry)
+            targets = motor_targets_rad(generator.step(action), backend.geometry)
             backend.command(targets)
             new = backend.advance(dt_s)
             self.steps += 1
-            self._start_steady_peaks()
+            if self.steady_from_s is None:  # until the steady state starts
+                self._start_steady_peaks()
             if self._recorder is not None:
                 self._recorder.add(backend.sensors(), self.generator, targets)
             if new:  # falls and the area are judged at the tracking rate, as on the robot
