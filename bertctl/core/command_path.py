@@ -9,7 +9,7 @@ from __future__ import annotations
 __all__ = ["CommandPath"]
 
 _DONE = -(10**12)  # a ramp's start step long past: the ramp has ended
-_LEG_JOINTS = ((0, 0), (1, 2), (2, 4), (3, 6))  # each leg and its hip's index in the targets
+_LEG_JOINTS = ((0, 0, 1), (1, 2, 3), (2, 4, 5), (3, 6, 7))  # each leg, its hip's and its knee's index
 
 
 class CommandPath:
@@ -49,6 +49,7 @@ class CommandPath:
         if interpolation == "linear":  # the hold path stays the method itself: no cost by default
             self.deliver = self._deliver_linear  # type: ignore[method-assign]
             self._held, self._ramp_from, self._ramp_start = list(targets), list(targets), [_DONE] * 4
+            self._ramp_span = [0.0] * 8  # held - origin, per joint, of each leg's ramp
         self.period = command_period_steps
         self.delays = list(leg_delay_steps)
         self.commanded = list(targets)
@@ -86,9 +87,9 @@ class CommandPath:
             return
         pending, delays, applied = self._pending, self.delays, self._applied_at
         for issued, values in pending:
-            for leg in range(4):
+            for leg, j, k in _LEG_JOINTS:
                 if issued > applied[leg] and issued + delays[leg] <= step:
-                    target[2 * leg], target[2 * leg + 1] = values[2 * leg], values[2 * leg + 1]
+                    target[j], target[k] = values[j], values[k]
                     applied[leg] = issued
         oldest = min(applied)
         while len(pending) > 1 and pending[1][0] <= oldest:
@@ -97,20 +98,23 @@ class CommandPath:
 
     def _deliver_linear(self, step: int, target: list[float]) -> None:
         """``deliver`` with the driver's ramp: the held targets as ``deliver`` gives them, and
-        ``target`` ramped towards them."""
-        held, start, origin = self._held, self._ramp_start, self._ramp_from
+        ``target`` ramped towards them. Each ramp's span ``held - origin`` is taken once, when
+        it starts (the same operands, so the same bits as at every step)."""
+        held, start, origin, span = self._held, self._ramp_start, self._ramp_from, self._ramp_span
         if step >= self._tick_at or not self._idle:  # a command may reach a leg: ramp from where it stands
-            before = list(self._applied_at)
+            applied = self._applied_at
+            before = applied[:]
             CommandPath.deliver(self, step, held)
-            for leg, (was, now) in enumerate(zip(before, self._applied_at, strict=True)):
-                if now != was:
-                    j = 2 * leg
-                    origin[j], origin[j + 1], start[leg] = target[j], target[j + 1], step
+            if applied != before:
+                for leg, j, k in _LEG_JOINTS:
+                    if applied[leg] != before[leg]:
+                        origin[j], origin[k], start[leg] = target[j], target[k], step
+                        span[j], span[k] = held[j] - target[j], held[k] - target[k]
         period = self.period
-        for leg, j in _LEG_JOINTS:
+        for leg, j, k in _LEG_JOINTS:
             share = (step - start[leg] + 1) / period
             if share >= 1.0:
-                target[j], target[j + 1] = held[j], held[j + 1]
+                target[j], target[k] = held[j], held[k]
             else:
-                target[j] = origin[j] + (held[j] - origin[j]) * share
-                target[j + 1] = origin[j + 1] + (held[j + 1] - origin[j + 1]) * share
+                target[j] = origin[j] + span[j] * share
+                target[k] = origin[k] + span[k] * share

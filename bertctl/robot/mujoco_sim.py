@@ -2,7 +2,7 @@
 
 The same robot as ``PyBulletSim`` on another engine: the actuators, the command path and the
 noise are the numpy core's, unchanged; MuJoCo only integrates the rigid bodies and the contacts.
-Every physics step reads the joints (two ``tolist`` slices), integrates the motors
+Every physics step reads the joints (two struct unpacks, ``_joint_io``), integrates the motors
 (``bertctl.core.actuator.sea_step``), writes the joint torques into ``qfrc_applied`` and calls
 ``mj_step`` once. ``qfrc_applied`` rather than motor actuators: it is the same one write, and
 ``mj_step`` then has no actuator stage to run. The model applied to MuJoCo is
@@ -13,6 +13,9 @@ from __future__ import annotations
 
 import logging
 import math
+import struct
+from collections.abc import Callable
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -29,7 +32,7 @@ from bertctl.robot.mujoco_render import MujocoFrames, MujocoWindow, open_window
 from bertctl.robot.pybullet_model import TO_PAPER
 from bertctl.robot.pybullet_world import GRAVITY_MPS2
 from bertctl.robot.sim_settings import SimSettings, check_physics_step, spring_rates
-from bertctl.robot.simulated_robot import SimulatedRobot
+from bertctl.robot.simulated_robot import SimulatedRobot, track_peaks
 from bertctl.robot.viewer import CameraSettings
 
 __all__ = ["MujocoSim"]
@@ -38,7 +41,33 @@ _log = logging.getLogger(__name__)
 
 _FOOT_CLEARANCE_M = 0.012 + 0.001  # foot radius plus 1 mm so the robot starts in the air
 # MuJoCo's own verdict on a step: a position, velocity or acceleration non-finite or above 1e10
-_UNSTABLE = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC)
+_BADQPOS, _BADQVEL, _BADQACC = (
+    int(mujoco.mjtWarning.mjWARN_BADQPOS),
+    int(mujoco.mjtWarning.mjWARN_BADQVEL),
+    int(mujoco.mjtWarning.mjWARN_BADQACC),
+)
+
+
+_EIGHT_DOUBLES = struct.Struct("=8d")  # the eight joints' values, as MjData holds them (float64, in a row)
+
+
+def _joint_io(index: slice | np.ndarray) -> tuple[Callable[..., Any], Callable[..., None], int]:
+    """How the step loop reads and writes the eight joints' values in an MjData array
+    (``qpos``, ``qvel``, ``qfrc_applied``) at ``index``: ``read(array, at)`` and
+    ``write(array, at, *values)``, and ``at``. Where the joints run in a row (bert's URDF), they
+    are the eight doubles' struct unpacked from and packed into the array's memory at their
+    byte offset (0.6 us a physics step less than a numpy slice's ``tolist`` and assignment; the
+    same bits); otherwise numpy's indexing."""
+    if isinstance(index, slice) and index.step is None and index.stop - index.start == 8:
+        return _EIGHT_DOUBLES.unpack_from, _EIGHT_DOUBLES.pack_into, index.start * _EIGHT_DOUBLES.size // 8
+
+    def read(array: np.ndarray, _at: int) -> list[float]:
+        return array[index].tolist()
+
+    def write(array: np.ndarray, _at: int, *values: float) -> None:
+        array[index] = values
+
+    return read, write, 0
 
 
 def _log_warning(text: str) -> None:
@@ -87,6 +116,7 @@ class MujocoSim(SimulatedRobot):
         self._m = self.bert.model
         self.data = mujoco.MjData(self._m)
         self._qsel, self._vsel = self.bert.joint_qpos, self.bert.joint_dofs
+        self._joint_io = _joint_io(self._qsel), _joint_io(self._vsel)  # the step loop's reads and write
         q_standing = urdf_from_paper(standing_motor_targets_rad(self.geometry))
         self.spring_frequency_radps, self.damping_rate_per_s = self._natural_rates(q_standing)
         check_physics_step(self.dt_s, self.actuator, self.spring_frequency_radps, self.damping_rate_per_s)
@@ -192,18 +222,20 @@ class MujocoSim(SimulatedRobot):
         return self.data.qvel[0:3].tolist()
 
     def _run_physics(self, steps: int, *, track: bool) -> None:
-        """The hot path: two slice reads, the actuator model, one write, one ``mj_step``; on
+        """The hot path: two joint reads, the actuator model, one write, one ``mj_step``; on
         Python floats, as ``PyBulletSim``'s (an 8-element numpy call costs about 1 us)."""
         m, d = self._m, self.data
-        qpos, qvel, qfrc, qsel, vsel, step = d.qpos, d.qvel, d.qfrc_applied, self._qsel, self._vsel, mujoco.mj_step
+        qpos, qvel, qfrc, step = d.qpos, d.qvel, d.qfrc_applied, mujoco.mj_step
+        (read_q, _, q_at), (read_qd, write, qd_at) = self._joint_io
         theta, theta_dot, target = self._motor_theta, self._motor_theta_dot, self._motor_target  # updated in place
         peak_q, peak_m = self._peak_q, self._peak_m
         sea, deliver = self._sea_step, self._path.deliver
-        for _ in range(steps):
-            deliver(self._step, target)
-            q_urdf = qpos[qsel].tolist()
-            qd_urdf = qvel[vsel].tolist()
-            qfrc[vsel] = sea(theta, theta_dot, target, q_urdf, qd_urdf)  # theta, theta_dot in place
+        first = self._step
+        for n in range(first, first + steps):
+            deliver(n, target)
+            q_urdf = read_q(qpos, q_at)
+            qd_urdf = read_qd(qvel, qd_at)
+            write(qfrc, qd_at, *sea(theta, theta_dot, target, q_urdf, qd_urdf))  # theta, theta_dot in place
             if self._push_steps_left:
                 self._apply_push()
                 step(m, d)
@@ -211,9 +243,11 @@ class MujocoSim(SimulatedRobot):
                     d.xfrc_applied[self.bert.trunk_body, 0:3] = 0.0
             else:
                 step(m, d)
-            self._step += 1
-            if track:
-                self._track(peak_q, peak_m, qd_urdf, theta_dot)
+            self._step = n + 1
+            if track:  # ``_track``, inline: this runs at every physics step
+                track_peaks(peak_q, peak_m, qd_urdf, theta_dot)
+                if n + 1 >= self._next_track_step:
+                    self._sample_tracking()
 
     def _apply_push(self) -> None:
         self.data.xfrc_applied[self.bert.trunk_body, 0:3] = self._push_force  # at the trunk's centre of mass
@@ -232,9 +266,11 @@ class MujocoSim(SimulatedRobot):
 
     def _sample_tracking(self) -> None:
         d = self.data
-        if any(d.warning[w].number for w in _UNSTABLE) or not np.isfinite(d.qpos).all():
+        warnings, qpos = d.warning.number.tolist(), d.qpos.tolist()
+        # a non-finite coordinate makes the sum non-finite (a finite one past 1e10 is MuJoCo's warning)
+        if warnings[_BADQPOS] or warnings[_BADQVEL] or warnings[_BADQACC] or not math.isfinite(sum(qpos)):
             raise SimulationError("the simulation diverged (non-finite state, or beyond MuJoCo's 1e10 bound)")
-        w, x, y, z = d.qpos[3:7].tolist()
+        w, x, y, z = qpos[3:7]
         rpy = np.array(
             [
                 math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y)),
@@ -242,4 +278,4 @@ class MujocoSim(SimulatedRobot):
                 math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)),
             ]
         )
-        self._record_tracking(d.qpos[0:3].copy(), rpy)
+        self._record_tracking(np.array(qpos[0:3]), rpy)
