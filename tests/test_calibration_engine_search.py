@@ -125,11 +125,13 @@ def test_a_mujoco_fit_scores_its_models_on_mujoco(tmp_path: Path) -> None:
     assert not isinstance(on_pybullet, str) and on_pybullet.values != direct.values
 
 
-def test_pybullet_refuses_a_model_made_for_another_engine() -> None:
-    from bertctl.core.model import load_model
+def test_pybullet_refuses_a_model_made_for_another_engine(tmp_path: Path) -> None:
+    from bertctl.core.model import load_model, write_model
     from bertctl.robot.pybullet_sim import PyBulletSim
 
+    on_mujoco = load_model("calibrated").with_engine("mujoco")
     with pytest.raises(ConfigError, match="runs on mujoco, not pybullet"):
-        PyBulletSim(model=load_model("calibrated").with_engine("mujoco"))
-    with pytest.raises(ConfigError, match="model calibrated-mujoco runs on mujoco"):
-        PyBulletSim(model="calibrated-mujoco")
+        PyBulletSim(model=on_mujoco)
+    write_model(on_mujoco, tmp_path / "mine.toml")
+    with pytest.raises(ConfigError, match="model mine runs on mujoco"):
+        PyBulletSim(model=str(tmp_path / "mine.toml"))
