@@ -10,18 +10,49 @@ import typer
 from bertctl import defaults
 from bertctl.cli.options import EngineOpt, JobsOpt, JsonOpt, ModelOpt, ReportDirOpt, StorageOpt, command_line
 from bertctl.cli.output import print_json, stderr, stdout
-from bertctl.cli.progress import progress_display
+from bertctl.cli.progress import ProgressDisplay, Update, progress_display
 from bertctl.cli.render import short_path
+from bertctl.cli.report_commands import ResultsJsonOpt
 from bertctl.cli.summaries import evaluation_table, pipeline_lines
 
 if TYPE_CHECKING:
-    from bertctl.pipeline import PipelineRequest, PipelineResult
+    from collections.abc import Callable
+
+    from bertctl.pipeline import ArmProgress, PipelineRequest, PipelineResult
 
 __all__ = ["demo", "reproduce"]
 
 TrialsOpt = Annotated[int, typer.Option(help="Optimization budget (the paper's: 250).")]
 EpisodesOpt = Annotated[int, typer.Option(help="Evaluation episodes per candidate.")]
 RlStepsOpt = Annotated[int, typer.Option(help="Residual RL steps on the optimized CPG (0: no RL stage).")]
+ReproduceStepsOpt = Annotated[
+    int,
+    typer.Option(
+        "--rl-steps",
+        "--steps",
+        help="RL env steps per run (per seed with --seeds; the paper's: 100000; 0 without --seeds: no RL stage).",
+    ),
+]
+SeedsOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--seeds",
+        help="Train every RL arm of the gait's table over seeds 0..N-1 (trot: rl-scratch, cpg+rl-hand-tuned, "
+        "cpg+rl-optimized; pronk: cpg+rl-optimized and cpg+rl-optimized-push), IQM over seeds in the report. "
+        "Without it: one residual seed.",
+    ),
+]
+ArmsOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--arms",
+        help="With --seeds: the arms, comma-separated (rl-scratch, cpg-hand-tuned, cpg-optimized, "
+        "cpg+rl-hand-tuned, cpg+rl-optimized, cpg+rl-optimized-push), among those of the gait's table.",
+    ),
+]
+ReproduceTrialsOpt = Annotated[
+    int | None, typer.Option("--trials", help="Optimization budget (default: the paper's, 250 trot / 160 pronk).")
+]
 RlPresetOpt = Annotated[str, typer.Option(help="TQC preset of the RL stage.")]
 PaperGaitArg = Annotated[str, typer.Argument(help="trot or pronk (any gait with a study file).")]
 PipelineSeedOpt = Annotated[int, typer.Option(help="Seed of the sampler, of the trial noise and of the RL learner.")]
@@ -62,12 +93,16 @@ def demo(
 
 def reproduce(
     gait: PaperGaitArg,
+    seeds: SeedsOpt = None,
+    arms: ArmsOpt = None,
     storage: StorageOpt = None,
     n_jobs: JobsOpt = defaults.PIPELINE_N_JOBS,
     seed: PipelineSeedOpt = defaults.PIPELINE_SEED,
-    rl_steps: RlStepsOpt = defaults.TRAIN_STEPS,  # the paper's residual budget
+    rl_steps: ReproduceStepsOpt = defaults.TRAIN_STEPS,  # the paper's residual budget
     rl_preset: RlPresetOpt = defaults.RESIDUAL_PRESET,
+    trials: ReproduceTrialsOpt = None,
     out: ReportDirOpt = defaults.REPORT_DIR,
+    results_json: ResultsJsonOpt = None,
     model: ModelOpt = None,
     engine: EngineOpt = None,
     as_json: JsonOpt = False,
@@ -76,15 +111,20 @@ def reproduce(
 
     It optimizes (250 trials for trot, 160 for pronk), evaluates the top 5 for 5 episodes each,
     trains a residual policy on the optimized CPG (TQC + gSDE, 100k steps: about an hour on a
-    laptop CPU) and writes the report. Re-running it resumes every stage.
+    laptop CPU) and writes the report. With --seeds N it trains every RL arm of the gait's table
+    over N seeds, --n-jobs seeds at once from one queue, and the report shows each arm's IQM over
+    its seeds with a stratified-bootstrap interval. Re-running the same command resumes every
+    stage (after Ctrl-C or kill -9 too) and trains no seed twice.
 
-    Example: bertctl reproduce trot
+    Example: bertctl reproduce trot --seeds 5 --results-json results
     """
-    from bertctl.pipeline import paper_request
+    from bertctl.pipeline import paper_request, parse_arms
 
+    chosen = parse_arms(gait, arms) if arms is not None else ()
     request = paper_request(
         gait, n_jobs=n_jobs, rl_steps=rl_steps, rl_preset=rl_preset, seed=seed, storage=storage, out=out,
-        command_line=command_line(), model=model, engine=engine,
+        command_line=command_line(), model=model, engine=engine, seeds=seeds, arms=chosen, trials=trials,
+        results_json=results_json,
     )  # fmt: skip
     _show(_run(request), as_json)
 
@@ -101,7 +141,20 @@ def _run(request: PipelineRequest) -> PipelineResult:
             on_step=display.steps("train residual"),
             on_policy_episode=display.episodes("evaluate policy"),
             on_report=lambda out: display.note(f"report: writing the tables and figures to {short_path(out)}/"),
+            on_arm=_arm_counters(display) if request.seeds is not None else None,
         )
+
+
+def _arm_counters(display: ProgressDisplay) -> Callable[[ArmProgress], None]:
+    """``on_arm``: one counter per RL arm, in env steps over its seeds, with its seeds done."""
+    counters: dict[str, Update] = {}
+
+    def on_arm(p: ArmProgress) -> None:
+        if p.arm not in counters:
+            counters[p.arm] = display.counter(f"train {p.arm}", "steps")
+        counters[p.arm](p.steps_done, p.steps_total, f"seeds done {p.seeds_done}/{p.seeds_total}")
+
+    return on_arm
 
 
 def _show(result: PipelineResult, as_json: bool) -> None:
@@ -118,9 +171,30 @@ def _show(result: PipelineResult, as_json: bool) -> None:
                 "report": result.report.as_dict(),
                 "training": result.training.as_dict() if result.training else None,
                 "rl_verdict": verdict.as_dict() if verdict else None,
+                "arms": [a.as_dict() for a in result.arms],
+                "stages": [s.as_dict() for s in result.timeline.stages],
+                "deviations": result.deviations,
             }
         )
         return
     stdout.print(evaluation_table(result.evaluation.as_dict()))
-    for line in [*pipeline_lines(result), *(verdict.lines() if verdict else [])]:
+    lines = [*pipeline_lines(result), *(verdict.lines() if verdict else [])]
+    for line in lines + (_arm_lines(result) if result.arms or result.deviations else []):
         stdout.print(line, highlight=False, soft_wrap=True)
+
+
+def _arm_lines(result: PipelineResult) -> list[str]:
+    """``--seeds``: each table's arms (its first row's cell), each RL arm's seed group, the
+    deviations from the paper's budgets and each stage's wall time."""
+    lines = []
+    for table in result.report.tables:
+        cells = [f"{column} {table.cells[table.rows[0], column].text()}" for column in table.columns]
+        lines.append(f"{table.title}: {table.rows[0]}: " + "; ".join(cells))
+    for arm in result.arms:
+        state = "complete" if arm.complete else "partial"
+        done = f"{len(arm.finished)} of {len(arm.seeds)} seeds finished ({state})"
+        lines.append(f"{arm.arm}: seed group {arm.group}, {done}")
+        lines += [f"  {note}" for note in arm.notes]
+    lines += [f"deviation from the paper: {d}" for d in result.deviations]
+    lines.append("stages: " + ", ".join(f"{s.stage} {s.wall_s:.1f} s" for s in result.timeline.stages))
+    return lines

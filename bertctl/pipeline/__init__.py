@@ -8,11 +8,14 @@ CLI imports it. It never prints: each stage's progress goes to the callbacks it 
 from bertctl._lazy import lazy_exports
 
 _EXPORTS = {
+    "ArmOutcome": "arm_training",
+    "ArmProgress": "arm_training",
     "DEMO": "stages",
     "PipelineRequest": "stages",
     "PipelineResult": "stages",
     "Verdict": "verdict",
     "paper_request": "stages",
+    "parse_arms": "arms_plan",
     "rl_verdict": "verdict",
     "run_pipeline": "stages",
 }

@@ -1,6 +1,8 @@
 """The whole pipeline on one study: optimize, evaluate, train a residual, report. Every stage resumes.
 
-``bertctl demo`` runs it on a small budget, ``bertctl reproduce GAIT`` with the paper's. Re-running
+``bertctl demo`` runs it on a small budget, ``bertctl reproduce GAIT`` with the paper's;
+``reproduce GAIT --seeds N`` trains every RL arm of the gait's table over N seeds as one queue
+(``bertctl.pipeline.arm_training``), each arm a seed group found again by its arm. Re-running
 either picks up where it stopped: optimize tops the study up to its trial budget, evaluate tops
 each candidate up to its episode count, the residual RL run is reused when one with the same
 settings finished (and resumed when one was interrupted), and the report is redrawn from what
@@ -14,7 +16,7 @@ CPG it sits on; ``bertctl.pipeline.verdict`` says whether CPG+RL ended at or abo
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -30,8 +32,12 @@ from bertctl.optimize import (
     evaluate,
     optimize,
 )
+from bertctl.pipeline.arm_training import ArmOutcome, ArmProgress, train_arms
+from bertctl.pipeline.arms_plan import PUSH_ARM, RL_ARMS, check_seed_options, default_arms
+from bertctl.pipeline.timeline import Timeline, deviations, write_manifest
 from bertctl.report import ReportRequest, ReportResult, build_report
 from bertctl.rl import TrainRequest, TrainResult, find_run, get_preset, train
+from bertctl.study.storage import resolve_storage_url
 
 if TYPE_CHECKING:
     from bertctl.core.model import RobotModel
@@ -61,6 +67,12 @@ class PipelineRequest:
     rl_torch_threads: int | None = 1
     model: RobotModel | None = None  # the robot model of a new study (None: the study's, else the default)
     engine: str | None = None  # its physics engine (None: the model's)
+    # --seeds N: every RL arm of the gait's table over seeds 0..N-1 (bertctl.pipeline.arm_training);
+    # None: one residual run on the optimized CPG, as before seeds were an axis
+    seeds: int | None = None
+    arms: tuple[str, ...] = ()  # with seeds: the arms (arms_plan.check_arms); () the gait's default
+    backend: str = defaults.OPTIMIZE_BACKEND  # of optimize and evaluate (tests: fake)
+    results_json: Path | None = None  # the report's <study>-rl.json goes here
 
     def __post_init__(self) -> None:
         if self.rl_steps < 0:
@@ -68,6 +80,10 @@ class PipelineRequest:
         get_preset(self.rl_preset)  # an unknown preset fails before any stage runs
         if self.rl_torch_threads is not None and self.rl_torch_threads < 1:
             raise ConfigError(f"the RL stage's torch threads must be at least 1, got {self.rl_torch_threads}")
+        if self.seeds is not None:
+            check_seed_options(self.gait, self.seeds, self.arms, self.rl_steps)
+        elif self.arms:
+            raise ConfigError("--arms chooses among the arms --seeds trains: give --seeds N too")
 
 
 DEMO = PipelineRequest(
@@ -88,12 +104,14 @@ def paper_request(gait: str, **options: Any) -> PipelineRequest:
 
     The study file's trial budget (250 for trot, 160 for pronk); the top candidates re-evaluated
     as ``evaluate`` does by default (the paper's 5 for 5 episodes each); ``options`` set the
-    other fields (``rl_steps``, ``rl_preset``, ``n_jobs``, ``seed``, ...).
+    other fields (``rl_steps``, ``rl_preset``, ``n_jobs``, ``seed``, ``seeds``, ``arms``, ...);
+    ``trials`` None is the paper's budget.
 
     Raises:
         ConfigError: unknown gait, or a bad option (see ``PipelineRequest``).
     """
-    trials = load_gait(gait).paper_trials
+    trials = options.pop("trials", None)
+    trials = load_gait(gait).paper_trials if trials is None else trials
     top, episodes = defaults.EVALUATE_TOP, defaults.EVALUATE_EPISODES
     return PipelineRequest(gait=gait, trials=trials, top=top, episodes=episodes, study=gait, **options)
 
@@ -101,13 +119,18 @@ def paper_request(gait: str, **options: Any) -> PipelineRequest:
 @dataclass
 class PipelineResult:
     """What each stage left. ``training`` is None where this run trained nothing (no RL stage, or
-    a finished run with the same settings reused); ``rl_steps`` is the RL stage's budget either way."""
+    a finished run with the same settings reused); ``rl_steps`` is the RL stage's budget either way.
+    With ``--seeds``: ``arms`` holds each RL arm's outcome, ``timeline`` each stage's span and
+    ``deviations`` where the budgets depart from the paper's."""
 
     optimization: OptimizeSummary
     evaluation: EvaluationSummary
     report: ReportResult
     training: TrainResult | None = None
     rl_steps: int = 0
+    arms: list[ArmOutcome] = field(default_factory=list)
+    timeline: Timeline = field(default_factory=Timeline)
+    deviations: list[str] = field(default_factory=list)
 
 
 def run_pipeline(
@@ -117,51 +140,94 @@ def run_pipeline(
     on_step: Callable[[int, int, float | None], None] | None = None,
     on_policy_episode: Callable[[int, int], None] | None = None,
     on_report: Callable[[Path], None] | None = None,
+    on_arm: Callable[[ArmProgress], None] | None = None,
 ) -> PipelineResult:
-    """Optimize, evaluate (top-up), train a residual on the optimized CPG (if ``rl_steps``), report.
-
-    ``on_trial``, ``on_episode``, ``on_step`` and ``on_policy_episode`` report the progress of
-    the optimization, the evaluation, the training and the policy's evaluation; ``on_report(out)``
-    is called as the report starts.
+    """Optimize, evaluate (top-up), train, report. The RL stage: with ``request.seeds``, every RL
+    arm of ``request.arms`` (else the gait's default arms) over that many seeds, as one queue
+    (``bertctl.pipeline.arm_training``); without, one residual run on the optimized CPG (if
+    ``rl_steps``). ``on_trial``, ``on_episode``, ``on_step`` and ``on_policy_episode`` report the
+    progress of the optimization, the evaluation, the one residual run and its evaluation;
+    ``on_arm`` each RL arm's ``ArmProgress`` (``--seeds``); ``on_report(out)`` is called as the
+    report starts.
 
     Raises:
         BertctlError: whatever a stage raises; stages already done stay stored.
     """
-    optimization = optimize(
-        OptimizeRequest(
-            gait=request.gait,
-            trials=request.trials,
-            storage=request.storage,
-            study=request.study,
-            seed=request.seed,
-            n_jobs=request.n_jobs,
-            command_line=request.command_line,
-            model=request.model,
-            engine=request.engine,
-        ),
-        on_trial,
-    )
+    timeline = Timeline()
+    with timeline.stage("optimize"):
+        optimization = optimize(_optimize_request(request), on_trial)
     top = min(request.top, max(1, optimization.complete - 1))
-    evaluation = evaluate(
-        EvaluateRequest(
-            study=optimization.study,
-            storage=request.storage,
-            top=top,
-            episodes=request.episodes,
-            top_up=True,
-            command_line=request.command_line,
-            model=request.model,
-            engine=request.engine,
-        ),
-        on_episode,
-    )
-    training = None
-    if request.rl_steps > 0:
-        training = _train_residual(request, optimization.study, on_step, on_policy_episode)
+    arms = (request.arms or default_arms(request.gait)) if request.seeds is not None else ()
+    with timeline.stage("evaluate"):
+        evaluation = _evaluate(request, optimization.study, top, on_episode, PUSH_ARM in arms)
+    training, outcomes = None, []
+    with timeline.stage("rl"):
+        if request.seeds is not None:
+            outcomes = _train_arms(request, optimization.study, [a for a in arms if a in RL_ARMS], on_arm)
+        elif request.rl_steps > 0:
+            training = _train_residual(request, optimization.study, on_step, on_policy_episode)
     if on_report is not None:
         on_report(request.out)
-    report = build_report(ReportRequest(studies=(optimization.study,), storage=request.storage, out=request.out))
-    return PipelineResult(optimization, evaluation, report, training, request.rl_steps)
+    with timeline.stage("report"):
+        report = build_report(
+            ReportRequest(
+                studies=(optimization.study,), storage=request.storage, out=request.out,
+                results_json=request.results_json,
+            )
+        )  # fmt: skip
+    result = PipelineResult(optimization, evaluation, report, training, request.rl_steps, outcomes, timeline)
+    if request.seeds is not None:
+        result.deviations = deviations(request.gait, request.trials, top, request.episodes, request.rl_steps)
+        _write_manifests(request, result, arms)
+    return result
+
+
+def _optimize_request(request: PipelineRequest) -> OptimizeRequest:
+    return OptimizeRequest(
+        gait=request.gait, trials=request.trials, storage=request.storage, study=request.study, seed=request.seed,
+        n_jobs=request.n_jobs, command_line=request.command_line, model=request.model, engine=request.engine,
+        backend=request.backend,
+    )  # fmt: skip
+
+
+def _evaluate(
+    request: PipelineRequest, study: str, top: int, on_episode: Callable[[int, int], None] | None, pushes: bool
+) -> EvaluationSummary:
+    """Top up the top candidates' episodes; with the pushed arm, their pushed episodes too (the
+    CPG columns of the report's table with pushes)."""
+    wanted = EvaluateRequest(
+        study=study, storage=request.storage, top=top, episodes=request.episodes, top_up=True,
+        command_line=request.command_line, model=request.model, engine=request.engine, backend=request.backend,
+    )  # fmt: skip
+    summary = evaluate(wanted, on_episode)
+    if pushes and request.backend == "sim":
+        evaluate(replace(wanted, pushes=True), on_episode)
+    return summary
+
+
+def _train_arms(
+    request: PipelineRequest, study: str, arms: list[str], on_arm: Callable[[ArmProgress], None] | None
+) -> list[ArmOutcome]:
+    """``--seeds``: every RL arm's seeds over ``request.n_jobs`` processes."""
+    base = TrainRequest(
+        kind="residual", study=study, gait=request.gait, storage=resolve_storage_url(request.storage, must_exist=True),
+        steps=request.rl_steps, preset=request.rl_preset, eval_episodes=request.episodes,
+        torch_threads=request.rl_torch_threads, command_line=request.command_line, model=request.model,
+        engine=request.engine,
+    )  # fmt: skip
+    seeds = list(range(request.seeds or 0))
+    return train_arms(base, arms, seeds, request.n_jobs, on_arm) if arms else []
+
+
+def _write_manifests(request: PipelineRequest, result: PipelineResult, arms: tuple[str, ...]) -> None:
+    """``reproduce.json`` in the report folder (and the results-JSON folder)."""
+    manifest = {
+        "gait": request.gait, "study": result.optimization.study, "arms": list(arms), "seeds": request.seeds,
+        "rl_steps": request.rl_steps, "trials": request.trials, "deviations": result.deviations,
+        "stages": [s.as_dict() for s in result.timeline.stages], "arm_outcomes": [a.as_dict() for a in result.arms],
+    }  # fmt: skip
+    for folder in {request.out, *([request.results_json] if request.results_json else [])}:
+        result.report.files.append(write_manifest(folder, manifest))
 
 
 def _train_residual(

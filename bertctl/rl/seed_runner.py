@@ -173,7 +173,7 @@ class _Stops:
 class _Worker:
     """One seed's process, the thread that reads its events, and what it said so far."""
 
-    def __init__(self, job: SeedJob, command: Sequence[str], events: queue.Queue[Any]) -> None:
+    def __init__(self, job: SeedJob, command: Sequence[str], events: queue.Queue[Any], key: int) -> None:
         self.job = job
         self.outcome = SeedOutcome(job.seed, "running", run_id=job.run_id)
         self.log = tempfile.TemporaryFile()  # noqa: SIM115 - closed in finish(), when the seed ends
@@ -194,7 +194,7 @@ class _Worker:
             raise
         finally:
             os.close(write_fd)
-        threading.Thread(target=_read_events, args=(job.seed, read_fd, events), daemon=True).start()
+        threading.Thread(target=_read_events, args=(key, read_fd, events), daemon=True).start()
         payload = json.dumps({"request": request_record(job.request), "group": job.group}).encode()
         with contextlib.suppress(BrokenPipeError):
             self.proc.stdin.write(payload)  # type: ignore[union-attr]
@@ -240,17 +240,17 @@ class _Worker:
         return outcome
 
 
-def _read_events(seed: int, fd: int, events: queue.Queue[Any]) -> None:
-    """Put each JSON line a worker writes on ``events`` as ``(seed, event)``; ``(seed, None)`` at its end."""
+def _read_events(key: int, fd: int, events: queue.Queue[Any]) -> None:
+    """Put each JSON line a worker writes on ``events`` as ``(key, event)``; ``(key, None)`` at its end."""
     try:
         with os.fdopen(fd, "r", encoding="utf-8", errors="replace") as pipe:
             for line in pipe:
                 with contextlib.suppress(ValueError):
                     event = json.loads(line)
                     if isinstance(event, dict):
-                        events.put((seed, event))
+                        events.put((key, event))
     finally:
-        events.put((seed, None))
+        events.put((key, None))
 
 
 def run_seed_jobs(
@@ -258,13 +258,16 @@ def run_seed_jobs(
     n_jobs: int,
     on_event: SeedEvent | None = None,
     worker: Sequence[str] = WORKER,
+    on_job_event: Callable[[SeedJob, dict[str, Any]], None] | None = None,
 ) -> SeedGroupResult:
     """Run each job in a worker process, ``n_jobs`` at a time, until all have ended.
 
     Args:
-        jobs: one per seed, of one group.
+        jobs: one per seed, of one group; or of several groups (``bertctl reproduce --seeds``
+            queues every arm's seeds at once: a seed number may then come once per group).
         n_jobs: processes at once.
         on_event: called in this thread as ``on_event(seed, event)`` for each worker event.
+        on_job_event: called as ``on_job_event(job, event)`` beside it (the job tells groups apart).
         worker: the worker's command; the number of its event pipe's descriptor is appended.
 
     Raises:
@@ -277,32 +280,34 @@ def run_seed_jobs(
     if not jobs:
         raise ConfigError("no seed to run")
     events: queue.Queue[Any] = queue.Queue()
-    pending: deque[SeedJob] = deque(jobs)
-    running: dict[int, _Worker] = {}
+    pending: deque[tuple[int, SeedJob]] = deque(enumerate(jobs))
+    running: dict[int, _Worker] = {}  # by the job's place in ``jobs``
     ended: dict[int, SeedOutcome] = {}
     trained, halted = False, False
     with _Stops().installed() as stops, _stopped_on_error(running):
         while running or (pending and not stops.count and not halted):
             while pending and len(running) < n_jobs and not stops.count and not halted:
-                job = pending.popleft()
-                running[job.seed] = _Worker(job, worker, events)
+                key, job = pending.popleft()
+                running[key] = _Worker(job, worker, events, key)
             for child in running.values():
                 while child.signalled < min(stops.count, 2):
                     child.stop()
             with contextlib.suppress(queue.Empty):
-                seed, event = events.get(timeout=_POLL_S)
-                if seed in running and event is None:
-                    running[seed].eof = True
-                elif seed in running:
-                    running[seed].handle(event)
+                key, event = events.get(timeout=_POLL_S)
+                if key in running and event is None:
+                    running[key].eof = True
+                elif key in running:
+                    running[key].handle(event)
                     trained = trained or event.get("event") == "progress"
                     if on_event is not None:
-                        on_event(seed, event)
+                        on_event(running[key].job.seed, event)
+                    if on_job_event is not None:
+                        on_job_event(running[key].job, event)
             now = time.monotonic()
-            for seed in [s for s, child in running.items() if child.ended(now)]:
-                ended[seed] = running.pop(seed).finish()
-                halted = halted or (ended[seed].exit_code == 2 and not trained)
-    outcomes = [ended.get(j.seed) or SeedOutcome(j.seed, "not started", run_id=j.run_id) for j in jobs]
+            for key in [k for k, child in running.items() if child.ended(now)]:
+                ended[key] = running.pop(key).finish()
+                halted = halted or (ended[key].exit_code == 2 and not trained)
+    outcomes = [ended.get(k) or SeedOutcome(j.seed, "not started", run_id=j.run_id) for k, j in enumerate(jobs)]
     _raise_shared_bad_input(outcomes)
     return SeedGroupResult(group=str(jobs[0].group.get("name")), outcomes=outcomes, stopped=stops.count > 0)
 
