@@ -82,7 +82,8 @@ class _Tally:
         arm = str(job.group.get("arm"))
         kind = event.get("event")
         if kind == "progress":
-            self.done[arm][job.seed] = int(event.get("steps") or 0)
+            # a seed at its last step still has its final evaluation to run: its arm ends at its result
+            self.done[arm][job.seed] = min(int(event.get("steps") or 0), self.steps - 1)
         elif kind == "result" and (event.get("result") or {}).get("status") == "finished":
             self.done[arm][job.seed] = self.steps
             self.finished[arm].add(job.seed)

@@ -73,6 +73,7 @@ class PipelineRequest:
     arms: tuple[str, ...] = ()  # with seeds: the arms (arms_plan.check_arms); () the gait's default
     backend: str = defaults.OPTIMIZE_BACKEND  # of optimize and evaluate (tests: fake)
     results_json: Path | None = None  # the report's <study>-rl.json goes here
+    report_figures: bool = True  # False: the report's tables only (tests)
 
     def __post_init__(self) -> None:
         if self.rl_steps < 0:
@@ -172,7 +173,7 @@ def run_pipeline(
         report = build_report(
             ReportRequest(
                 studies=(optimization.study,), storage=request.storage, out=request.out,
-                results_json=request.results_json,
+                results_json=request.results_json, figures=request.report_figures,
             )
         )  # fmt: skip
     result = PipelineResult(optimization, evaluation, report, training, request.rl_steps, outcomes, timeline)

@@ -124,10 +124,21 @@ def is_dead(run: RlRun, now: dt.datetime | None = None) -> bool:
     """Whether a ``running`` row's process is gone: on this machine, its pid; on another one,
     a heartbeat silent for ``STALE_HEARTBEAT_S``."""
     if run.host == socket.gethostname():
-        return not pid_alive(run.pid)
+        return not pid_alive(run.pid) or _is_zombie(run.pid)
     now = now or utc_now()
     beat = run.heartbeat_at if run.heartbeat_at.tzinfo else run.heartbeat_at.replace(tzinfo=dt.UTC)
     return (now - beat).total_seconds() > STALE_HEARTBEAT_S
+
+
+def _is_zombie(pid: int) -> bool:
+    """Whether ``pid`` is a process that has exited but was never waited for: the seed worker of
+    a command killed with kill -9 is an orphan, and where no init reaps orphans (a container's
+    first process often does not) it stays a zombie that ``os.kill(pid, 0)`` still finds."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False  # gone, or no /proc (not Linux): pid_alive has said
+    return stat.rsplit(")", 1)[-1].split()[:1] == ["Z"]
 
 
 def reap_dead_runs(session: Session, study_name: str | None = None) -> list[int]:

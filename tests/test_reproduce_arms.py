@@ -1,0 +1,255 @@
+"""``bertctl reproduce GAIT --seeds N``: every RL arm of the gait's table as seed groups, one queue,
+resumed by the same command after a kill -9, and bad input refused before anything is stored.
+
+The plans are checked on hand-made run rows; the queue with the fake worker of
+``tests/test_seeds.py``; the whole command on the fake robot with the ``smoke`` preset.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import pytest
+import sqlalchemy as sa
+from sqlalchemy.orm import Session
+
+from bertctl.errors import ConfigError
+from bertctl.pipeline import PipelineRequest, run_pipeline
+from bertctl.pipeline.arms_plan import ARM_KEY, arm_request, check_arms, default_arms, gait_arms, plan_arm
+from bertctl.rl.run_table import SEED_GROUP_KEY, RlRun
+from bertctl.rl.seed_runner import request_record, run_seed_jobs
+from bertctl.rl.train_request import TrainRequest
+from bertctl.study.schema import LABEL_CPG_RL_OPTIMIZED
+from tests.conftest import bertctl_command
+from tests.test_seeds import FAKE_WORKER
+
+# -- the arms of a gait's table -------------------------------------------------------------
+
+
+def test_each_gait_trains_the_arms_of_its_own_table() -> None:
+    assert default_arms("trot") == (
+        "rl-scratch", "cpg-hand-tuned", "cpg-optimized", "cpg+rl-hand-tuned", "cpg+rl-optimized",
+    )  # fmt: skip
+    assert default_arms("pronk") == ("cpg-hand-tuned", "cpg-optimized", "cpg+rl-optimized", "cpg+rl-optimized-push")
+    assert "rl-scratch" not in gait_arms("pronk") and "cpg+rl-optimized-push" not in gait_arms("trot")
+    assert check_arms("trot", ["cpg+rl-optimized", "rl-scratch"]) == ("rl-scratch", "cpg+rl-optimized")
+    pushed = arm_request("cpg+rl-optimized-push", TrainRequest(preset="smoke"))
+    assert (pushed.kind, pushed.cpg, pushed.pushes, pushed.preset) == ("residual", "best", True, "smoke")
+    scratch = arm_request("rl-scratch", TrainRequest(preset="authors"))
+    assert (scratch.kind, scratch.preset_name) == ("scratch", "scratch")  # the residual default is not scratch's
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["trot", "--seeds", "0"], "--seeds must be in [1, 1000], got 0"),
+        (["trot", "--seeds", "2", "--arms", "rl-scrach"], "unknown arm 'rl-scrach'"),
+        (["pronk", "--seeds", "2", "--arms", "rl-scratch"], "the pronk table has no rl-scratch arm"),
+        (["trot", "--seeds", "2", "--arms", "cpg+rl-optimized,cpg+rl-optimized"], "names cpg+rl-optimized twice"),
+        (["trot", "--arms", "cpg+rl-optimized"], "give --seeds N too"),
+        (["trot", "--seeds", "2", "--steps", "0"], "--steps must be at least 1 with --seeds"),
+    ],
+)
+def test_bad_reproduce_input_is_one_line_exit_2_and_stores_nothing(tmp_path: Path, args: list[str], message: str):
+    db = tmp_path / "never.db"
+    proc = subprocess.run(
+        bertctl_command("reproduce", *args, "--storage", str(db), "--out", str(tmp_path / "report")),
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip().splitlines() == [f"error: {proc.stderr.strip().removeprefix('error: ')}"]
+    assert message in proc.stderr and proc.stdout == ""
+    assert list(tmp_path.iterdir()) == []  # no storage file, no report folder
+
+
+# -- an arm's plan, from its runs -------------------------------------------------------------
+
+_URL = "sqlite:///x.db"
+
+
+def _request(steps: int = 10) -> TrainRequest:
+    return arm_request("cpg+rl-optimized", TrainRequest(storage=_URL, study="trot", steps=steps, preset="smoke"))
+
+
+def _row(run_id: int, seed: int, status: str, record: dict[str, Any], **values: Any) -> RlRun:
+    now = dt.datetime.now(dt.UTC)
+    fields = dict(
+        study_name="trot", kind="residual", gait="trot", label=LABEL_CPG_RL_OPTIMIZED, preset="smoke", seed=seed,
+        status=status, steps_target=10, steps_done=10 if status == "finished" else 4, run_dir="/tmp", host="h",
+        pid=1, heartbeat_at=now, bertctl_version="t", created_at=now, checkpoint_step=0, wall_s=1.0,
+        config_json=json.dumps({SEED_GROUP_KEY: record}),
+    )  # fmt: skip
+    return RlRun(id=run_id, **{**fields, **values})
+
+
+def _record(name: str, seeds: list[int], steps: int = 10, arm: str = "cpg+rl-optimized") -> dict[str, Any]:
+    return {"name": name, "seeds": seeds, "request": {**request_record(_request(steps)), "storage": None}, ARM_KEY: arm}
+
+
+def test_a_new_arm_is_a_new_seed_group_that_names_its_arm() -> None:
+    plan = plan_arm("cpg+rl-optimized", _request(), [0, 1, 2], [])
+    assert [j.seed for j in plan.jobs] == [0, 1, 2] and plan.finished == ()
+    assert all(j.group[ARM_KEY] == "cpg+rl-optimized" and j.group["name"] == plan.group for j in plan.jobs)
+
+
+def test_the_same_arm_resumes_its_group_and_trains_no_finished_or_running_seed_again() -> None:
+    record = _record("seeds-20250102-030405-abcd", [0, 1, 2])
+    runs = [
+        _row(1, 0, "finished", record),
+        _row(2, 1, "interrupted", record, checkpoint_step=4, model_path="m.zip", replay_buffer_path="b.pkl"),
+        _row(3, 2, "running", record),  # a worker of a killed command, training on
+        _row(4, 0, "finished", _record("seeds-20250102-030405-beef", [0], steps=99)),  # other steps: another arm
+        _row(5, 1, "finished", _record("seeds-20250102-030405-cafe", [1], arm="cpg+rl-optimized-push")),
+    ]
+    plan = plan_arm("cpg+rl-optimized", _request(), [0, 1, 2, 3], runs)
+    assert plan.group == "seeds-20250102-030405-abcd" and plan.seeds == (0, 1, 2, 3)
+    assert [(j.seed, j.request.resume) for j in plan.jobs] == [(1, 2), (3, None)]
+    assert plan.finished == (0,) and plan.running == {2: 4}
+    assert all(j.group["name"] == plan.group and j.group["seeds"] == [0, 1, 2, 3] for j in plan.jobs)
+    done = [_row(1, 0, "finished", record), _row(2, 1, "finished", record), _row(3, 2, "finished", record)]
+    assert plan_arm("cpg+rl-optimized", _request(), [0, 1, 2], done).jobs == []
+    other = plan_arm("cpg+rl-optimized", _request(steps=99), [0], runs)
+    assert other.group == "seeds-20250102-030405-beef" and other.jobs == []  # its own group, finished
+
+
+# -- the queue: several arms' seeds at once ---------------------------------------------------
+
+
+def test_one_queue_runs_the_same_seed_of_two_arms_as_two_jobs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    script = tmp_path / "worker.py"
+    script.write_text(FAKE_WORKER)
+    monkeypatch.setenv("FAKE_SEED_MODE", "ok")
+    jobs = [
+        *plan_arm("cpg+rl-optimized", _request(), [0, 1], []).jobs,
+        *plan_arm("cpg+rl-hand-tuned", _request(), [0, 1], []).jobs,
+    ]
+    events: list[tuple[str, int, str]] = []
+    result = run_seed_jobs(
+        jobs, 2, worker=[sys.executable, str(script)],
+        on_job_event=lambda job, e: events.append((job.group[ARM_KEY], job.seed, e["event"])),
+    )  # fmt: skip
+    assert [(o.seed, o.status) for o in result.outcomes] == [(0, "finished"), (1, "finished")] * 2
+    assert Counter((arm, seed) for arm, seed, kind in events if kind == "result") == {
+        (arm, seed): 1 for arm in ("cpg+rl-optimized", "cpg+rl-hand-tuned") for seed in (0, 1)
+    }
+
+
+# -- the whole command on the fake robot ------------------------------------------------------
+
+_ARMS = ("cpg+rl-hand-tuned", "cpg+rl-optimized")
+
+
+def _pipeline(db: Path, seeds: int = 2) -> PipelineRequest:
+    return PipelineRequest(
+        gait="trot", trials=4, top=1, episodes=1, study="trot", storage=str(db), n_jobs=2, out=db.parent / "report",
+        rl_steps=150, rl_preset="smoke", seeds=seeds, arms=_ARMS, backend="fake", results_json=db.parent / "results",
+        report_figures=False,
+    )  # fmt: skip
+
+
+def _runs(db: Path) -> list[RlRun]:
+    engine = sa.create_engine(f"sqlite:///{db}")
+    with Session(engine) as session:
+        runs = list(session.scalars(sa.select(RlRun).order_by(RlRun.id)))
+        session.expunge_all()
+    engine.dispose()
+    return runs
+
+
+def _finished_once(runs: list[RlRun]) -> Counter[tuple[str, int]]:
+    return Counter((r.config[SEED_GROUP_KEY][ARM_KEY], r.seed) for r in runs if r.status == "finished")
+
+
+def test_every_arm_trains_its_seeds_and_the_same_call_again_only_rewrites_the_report(tmp_path: Path) -> None:
+    db = tmp_path / "study.db"
+    first = run_pipeline(_pipeline(db))
+    assert [(a.arm, a.finished, a.complete) for a in first.arms] == [(arm, [0, 1], True) for arm in _ARMS]
+    arms = json.loads((tmp_path / "results" / "trot-rl.json").read_text())["arms"]
+    for arm in _ARMS:
+        assert (arms[arm]["over"], arms[arm]["n_seeds"], arms[arm]["env_steps"]) == ("seeds", 2, 150)
+        assert arms[arm]["speed_mps"]["ci_low"] <= arms[arm]["speed_mps"]["iqm"] <= arms[arm]["speed_mps"]["ci_high"]
+    manifest = json.loads((tmp_path / "report" / "reproduce.json").read_text())
+    assert [s["stage"] for s in manifest["stages"]] == ["optimize", "evaluate", "rl", "report"]
+    assert "RL: 150 env steps per seed (the paper's: 100000)" in manifest["deviations"]
+    before = _runs(db)
+    again = run_pipeline(_pipeline(db))
+    assert all(a.trained == [] and a.complete for a in again.arms)
+    assert [a.group for a in again.arms] == [a.group for a in first.arms]
+    assert [(r.id, r.status) for r in _runs(db)] == [(r.id, r.status) for r in before]
+    assert again.optimization.complete == first.optimization.complete
+
+
+_KILLED_RUN = """
+import sys
+from pathlib import Path
+from tests.test_reproduce_arms import _pipeline
+from bertctl.pipeline import run_pipeline
+
+if __name__ == "__main__":
+    run_pipeline(_pipeline(Path(sys.argv[1])))
+"""
+
+
+def _wait_for(condition: Any, timeout_s: float = 300.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.2)
+
+
+def _running_rows(db: Path) -> list[RlRun]:
+    if not db.exists():
+        return []
+    with sa.create_engine(f"sqlite:///{db}").connect() as connection:
+        tables = sa.inspect(connection).get_table_names()
+    return [r for r in _runs(db) if r.status == "running"] if "bertctl_rl_runs" in tables else []
+
+
+def _key(run: RlRun) -> tuple[str, int]:
+    return run.config[SEED_GROUP_KEY][ARM_KEY], run.seed
+
+
+@pytest.mark.parametrize("killed", ["the command", "the command and its seeds"])
+def test_kill_9_in_the_rl_stage_then_the_same_command_trains_no_seed_twice(tmp_path: Path, killed: str) -> None:
+    db = tmp_path / "study.db"
+    script = tmp_path / "run.py"
+    script.write_text(_KILLED_RUN)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path.cwd()), os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.Popen([sys.executable, str(script), str(db)], env=env, stderr=subprocess.DEVNULL)
+    _wait_for(lambda: _running_rows(db) or proc.poll() is not None)
+    proc.send_signal(signal.SIGSTOP)  # the queue starts no seed while the rows are read
+    assert proc.poll() is None, "the command ended before its RL stage was killed"
+    seeds = _running_rows(db)
+    if killed == "the command and its seeds":  # as a power loss would
+        for run in seeds:
+            os.kill(run.pid, signal.SIGKILL)
+    proc.kill()
+    proc.wait()
+    result = run_pipeline(_pipeline(db))
+    assert all(a.complete for a in result.arms)
+    runs = _runs(db)
+    assert _finished_once(runs) == {(arm, seed): 1 for arm in _ARMS for seed in (0, 1)}
+    assert len({r.config[SEED_GROUP_KEY]["name"] for r in runs}) == 2  # one group per arm, found again
+    trained = {(a.arm, o.seed) for a in result.arms for o in a.trained}
+    killed_ids = {r.id for r in seeds}
+    if killed == "the command":  # its seeds trained on in their own processes: waited for, not trained again
+        assert trained.isdisjoint(_key(r) for r in seeds)
+        assert all(r.status == "finished" for r in runs if r.id in killed_ids)
+    else:  # each killed seed trained again, as a new run of its group
+        assert {_key(r) for r in seeds} <= trained
+        assert all(r.status == "interrupted" for r in runs if r.id in killed_ids)
+
+
+def test_a_request_without_seeds_keeps_one_residual_seed() -> None:
+    with pytest.raises(ConfigError, match="give --seeds N too"):
+        PipelineRequest(gait="trot", trials=4, top=1, episodes=1, arms=("cpg+rl-optimized",))
+    assert PipelineRequest(gait="trot", trials=4, top=1, episodes=1).seeds is None
