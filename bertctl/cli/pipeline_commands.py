@@ -146,13 +146,17 @@ def _run(request: PipelineRequest) -> PipelineResult:
 
 
 def _arm_counters(display: ProgressDisplay) -> Callable[[ArmProgress], None]:
-    """``on_arm``: one counter per RL arm, in env steps over its seeds, with its seeds done."""
-    counters: dict[str, Update] = {}
+    """``on_arm``: one counter for the RL stage, in env steps over every arm's seeds (its rate is
+    the machine's, so its ETA is the queue's), noting each arm's seeds done."""
+    arms: dict[str, ArmProgress] = {}
+    update: list[Update] = []
 
     def on_arm(p: ArmProgress) -> None:
-        if p.arm not in counters:
-            counters[p.arm] = display.counter(f"train {p.arm}", "steps")
-        counters[p.arm](p.steps_done, p.steps_total, f"seeds done {p.seeds_done}/{p.seeds_total}")
+        arms[p.arm] = p
+        if not update:
+            update.append(display.counter("train RL arms", "steps"))
+        done, total = sum(a.steps_done for a in arms.values()), sum(a.steps_total for a in arms.values())
+        update[0](done, total, "; ".join(f"{a.arm} {a.seeds_done}/{a.seeds_total} seeds" for a in arms.values()))
 
     return on_arm
 
