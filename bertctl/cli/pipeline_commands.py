@@ -3,6 +3,7 @@ optimize, evaluate, train a residual and report in one go (``bertctl.pipeline``)
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
@@ -12,7 +13,6 @@ from bertctl.cli.options import EngineOpt, JobsOpt, JsonOpt, ModelOpt, ReportDir
 from bertctl.cli.output import print_json, stderr, stdout
 from bertctl.cli.progress import ProgressDisplay, Update, progress_display
 from bertctl.cli.render import short_path
-from bertctl.cli.report_commands import ResultsJsonOpt
 from bertctl.cli.summaries import evaluation_table, pipeline_lines
 
 if TYPE_CHECKING:
@@ -48,6 +48,15 @@ ArmsOpt = Annotated[
         "--arms",
         help="With --seeds: the arms, comma-separated (rl-scratch, cpg-hand-tuned, cpg-optimized, "
         "cpg+rl-hand-tuned, cpg+rl-optimized, cpg+rl-optimized-push), among those of the gait's table.",
+    ),
+]
+ResultsJsonOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--results-json",
+        metavar="DIR",
+        help="Also write the report's DIR/<study>-rl.json (each arm's IQM and mean with 95% intervals) "
+        "and reproduce.json (stages, deviations).",
     ),
 ]
 ReproduceTrialsOpt = Annotated[
