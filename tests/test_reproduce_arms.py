@@ -188,6 +188,23 @@ def test_every_arm_trains_its_seeds_and_the_same_call_again_only_rewrites_the_re
     assert again.optimization.complete == first.optimization.complete
 
 
+def test_the_pronk_trains_its_residual_with_and_without_pushes_and_the_report_splits_them(tmp_path: Path) -> None:
+    db = tmp_path / "study.db"
+    request = PipelineRequest(
+        gait="pronk", trials=4, top=1, episodes=1, study="pronk", storage=str(db), n_jobs=2, out=tmp_path / "report",
+        rl_steps=150, rl_preset="smoke", seeds=1, backend="fake", results_json=tmp_path / "results",
+        report_figures=False,
+    )  # fmt: skip
+    result = run_pipeline(request)
+    assert [(a.arm, a.finished) for a in result.arms] == [("cpg+rl-optimized", [0]), ("cpg+rl-optimized-push", [0])]
+    pushed = {r.id for r in _runs(db) if r.config["pushes"]}
+    tables = json.loads((tmp_path / "results" / "pronk-rl.json").read_text())
+    nominal, push = tables["arms"]["cpg+rl-optimized"], tables["push"]["arms"]["cpg+rl-optimized"]
+    assert nominal["group"] == result.arms[0].group and push["group"] == result.arms[1].group
+    assert {s["run_id"] for s in push["seeds"]} == pushed and not pushed & {s["run_id"] for s in nominal["seeds"]}
+    assert "rl-scratch" not in tables["arms"]
+
+
 _KILLED_RUN = """
 import sys
 from pathlib import Path
