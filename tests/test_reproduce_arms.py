@@ -10,6 +10,7 @@ from __future__ import annotations
 import datetime as dt
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -22,8 +23,8 @@ import pytest
 import sqlalchemy as sa
 from sqlalchemy.orm import Session
 
-from bertctl.errors import ConfigError, StorageError, StorageFault
-from bertctl.pipeline import PipelineRequest, run_pipeline
+from bertctl.errors import ConfigError, InterruptError, StorageError, StorageFault
+from bertctl.pipeline import ArmProgress, PipelineRequest, run_pipeline
 from bertctl.pipeline.arms_plan import ARM_KEY, arm_request, check_arms, default_arms, gait_arms, plan_arm
 from bertctl.rl.run_table import SEED_GROUP_KEY, RlRun
 from bertctl.rl.seed_runner import request_record, run_seed_jobs
@@ -205,6 +206,25 @@ def test_the_pronk_trains_its_residual_with_and_without_pushes_and_the_report_sp
     assert "rl-scratch" not in tables["arms"]
 
 
+def test_ctrl_c_in_the_rl_stage_exits_130_and_the_same_call_finishes_every_seed_once(tmp_path: Path) -> None:
+    db = tmp_path / "study.db"
+    stops: list[int] = []
+
+    def on_arm(p: ArmProgress) -> None:
+        if p.steps_done > 0 and not stops:  # a worker's first progress: the queue is running
+            stops.append(1)
+            os.kill(os.getpid(), signal.SIGINT)  # as a Ctrl-C at the terminal
+
+    stopped_line = "finished seeds: cpg+rl-hand-tuned 0 of 2, cpg+rl-optimized 0 of 2"
+    with pytest.raises(InterruptError, match=re.escape(stopped_line)):
+        run_pipeline(_pipeline(db), on_arm=on_arm)
+    stopped = _runs(db)
+    assert stopped and all(r.status == "interrupted" for r in stopped)
+    again = run_pipeline(_pipeline(db))
+    assert all(a.complete for a in again.arms)
+    assert _finished_once(_runs(db)) == {(arm, seed): 1 for arm in _ARMS for seed in (0, 1)}
+
+
 _KILLED_RUN = """
 import sys
 from pathlib import Path
@@ -288,7 +308,6 @@ def test_the_rl_stage_is_one_counter_over_every_arm_with_each_arms_seeds_done() 
 
     from bertctl.cli.pipeline_commands import _arm_counters
     from bertctl.cli.progress import ProgressDisplay
-    from bertctl.pipeline import ArmProgress
 
     out = io.StringIO()
     display = ProgressDisplay(Console(file=out), live=False)

@@ -12,10 +12,11 @@ again; one that ended interrupted is then resumed from its checkpoint. Progress 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from bertctl.errors import InterruptError
 from bertctl.pipeline.arms_plan import ArmPlan, arm_request, plan_arm
 from bertctl.rl.run_table import RlRun, opened_run_storage, reap_dead_runs, runs_of
 from bertctl.rl.seed_runner import SeedJob, SeedOutcome, run_seed_jobs
@@ -127,10 +128,11 @@ def train_arms(
         sleep: how to wait for seeds another process trains (tests pass a fake).
 
     Returns:
-        One outcome per arm; a Ctrl-C or SIGTERM ends the stage after the running seeds have
-        checkpointed (the outcomes then say which seeds are unfinished).
+        One outcome per arm.
 
     Raises:
+        InterruptError: a Ctrl-C or SIGTERM stopped the queue, once its running seeds had
+            checkpointed (the same call again resumes them).
         ConfigError: every seed refused the same bad input before any trained.
         StorageError: the storage cannot be read.
     """
@@ -154,7 +156,7 @@ def train_arms(
         if jobs and rounds < _ROUNDS:
             rounds += 1
             if _run_round(jobs, n_jobs, tally, outcomes):
-                break  # stopped: what ran has checkpointed
+                raise InterruptError(_stopped_message(outcomes.values()))
         elif any(p.running for p in plans):
             sleep(WAIT_POLL_S)
         else:
@@ -170,6 +172,12 @@ def _run_round(jobs: list[SeedJob], n_jobs: int, tally: _Tally, outcomes: dict[s
     for arm, done in tally.finished.items():
         outcomes[arm].finished = sorted(done)
     return result.stopped
+
+
+def _stopped_message(outcomes: Iterable[ArmOutcome]) -> str:
+    """``interrupted; finished seeds: rl-scratch 1 of 2, ...; the same command resumes the rest``."""
+    done = ", ".join(f"{o.arm} {len(o.finished)} of {len(o.seeds)}" for o in outcomes)
+    return f"interrupted; finished seeds: {done}; the same command resumes the rest from their checkpoints"
 
 
 def _seed_major(jobs: Sequence[SeedJob]) -> list[SeedJob]:
