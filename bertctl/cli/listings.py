@@ -233,8 +233,10 @@ def comparison_table(rows: list[dict[str, Any]], a: str, b: str) -> Table:
     from bertctl.core.model_comparison import AGREEMENT
 
     table = new_table(f"{a} against {b}: the parameters they set apart (agree: within {AGREEMENT:.0%})")
-    for name, justify in (("parameter", "left"), (a, "right"), (b, "right"), ("difference", "right"), ("", "left")):
-        add_column(table, name, justify=justify)
+    add_column(table, "parameter", no_wrap=True)  # the longest name, 30 characters, fits 80 columns
+    for name in (a, b, "difference"):
+        add_column(table, name, justify="right")
+    add_column(table, "")
     for row in rows:
         table.add_row(row["parameter"], fmt(row[a]), fmt(row[b]), f"{row['relative_difference']:.0%}", row["verdict"])
     return table
