@@ -40,6 +40,8 @@ def report_tables(db: Path, gait: str) -> dict[str, Any]:
 
 
 def _fmt(cell: dict[str, Any] | None) -> str:
+    if cell and "count" in cell:  # a count (falls) out of episodes
+        return f"{cell['count']} of {cell['episodes']}" if cell.get("episodes") else "—"
     if not cell or cell.get("mean") is None:
         return "—"
     low, high = cell.get("low"), cell.get("high")
@@ -58,14 +60,20 @@ def merged_rows(tables: dict[tuple[str, str], dict[str, Any]]) -> list[dict[str,
             for column in shown[0]["columns"]:
                 paper = (shown[0].get("paper", {}).get(row, {}) or {}).get(column)
                 cells = {e: tables[(e, gait)]["cells"].get(row, {}).get(column) for e in ENGINES if (e, gait) in tables}
-                if paper is None and all(not c or c.get("mean") is None for c in cells.values()):
+                if paper is None and all(
+                    not c or (c.get("mean") is None and not c.get("episodes")) for c in cells.values()
+                ):
                     continue
                 rows.append({"gait": gait, "row": row, "column": column, "paper": paper, **cells})
     return rows
 
 
+def _shown(cell: dict[str, Any] | None) -> bool:
+    return bool(cell) and (cell.get("mean") is not None or bool(cell.get("episodes")))
+
+
 def _ratio(a: dict[str, Any] | None, b: dict[str, Any] | None) -> str:
-    if not a or not b or a.get("mean") in (None, 0) or b.get("mean") is None:
+    if not a or not b or "count" in a or a.get("mean") in (None, 0) or b.get("mean") is None:
         return "—"
     return f"{b['mean'] / a['mean']:.2f}"
 
