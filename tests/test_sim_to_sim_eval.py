@@ -271,3 +271,26 @@ def test_a_policy_whose_spaces_differ_on_the_other_engine_is_refused(
     assert lines[0].startswith("error: run 1's model (trained on pybullet, evaluated on mujoco) ")
     assert "is another env's model (observations" in lines[0]
     assert _rows(db) == before
+
+
+def test_the_evaluation_table_marks_the_best_candidate_on_another_engine_as_such() -> None:
+    from rich.console import Console
+
+    from bertctl.cli.summaries import evaluation_table
+
+    estimate = {"mean": 0.3, "low": 0.29, "high": 0.31, "n": 5}
+    row = {"objective": estimate, "trial_value": 0.3, "falls": 0, "speed_mps": estimate}
+    row |= {"mean_ratio": estimate, "steady_mean_ratio": estimate}
+    summary = {"study": "trot", "objective": "forward_speed", "most_reliable": "trial-3@mujoco"}
+    summary |= {
+        "hand_tuned": {**row, "candidate": "hand-tuned@mujoco"},
+        "candidates": [{**row, "candidate": "trial-3@mujoco"}],
+    }
+
+    def shown(condition: str) -> str:
+        console = Console(record=True, width=120)
+        console.print(evaluation_table({**summary, "condition": condition}))
+        return console.export_text()
+
+    assert "(best on mujoco)" in shown("mujoco") and "most reliable" not in shown("mujoco")
+    assert "(most reliable)" in shown("nominal")

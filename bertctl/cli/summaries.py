@@ -11,6 +11,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from bertctl.cli.render import add_column, fmt, label, new_table, short_path
+from bertctl.core.model_fields import ENGINES
 
 if TYPE_CHECKING:
     from bertctl.pipeline import PipelineResult
@@ -129,10 +130,13 @@ def evaluation_table(summary: dict[str, Any]) -> Table:
     add_column(table, "mean\nratio R", "right")
     add_column(table, "steady R\n(cycle 2 on)", "right")
     add_column(table, "falls", "right")
+    # on another engine (sim-to-sim) the best candidate there is not the study's most reliable one
+    condition = summary.get("condition", "nominal")
+    mark = f"(best on {condition})" if condition in ENGINES else "(most reliable)"
     for candidate in [summary["hand_tuned"], *summary["candidates"]]:
         name = escape(candidate["candidate"])
         if candidate["candidate"] == summary["most_reliable"]:
-            name = f"[bold green]{name}\n(most reliable)[/bold green]"
+            name = f"[bold green]{name}\n{mark}[/bold green]"
         cells = [name, str(candidate["objective"]["n"]), fmt(candidate["trial_value"])]
         if show_objective:
             cells.append(_interval(candidate["objective"], stacked=True))
