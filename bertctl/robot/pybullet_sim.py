@@ -58,7 +58,7 @@ class PyBulletSim(SimulatedRobot):
                 f"model {chosen.name} runs on {chosen.engine}, not pybullet: build its simulation with "
                 "bertctl.robot.factory.sim_backend"
             )
-        self._configure(settings, actuator, geometry, model)
+        self._configure(settings, actuator, geometry, chosen)  # the model resolved once
         q_standing = urdf_from_paper(standing_motor_targets_rad(self.geometry))
         self.world = PyBulletWorld(self.settings, self.model, self.actuator, q_standing)
         w = self.world
