@@ -6,7 +6,9 @@ env's default residual), the ``zoo`` preset with its warm-up replaced by ``--war
 random steps and a zero-initialised residual (``zero_init_policy``), seed 0. Each runs
 ``--warmup`` steps, then ``--settle`` learning steps (where SBX compiles its gradient step: a
 one-off cost, reported apart), then ``--steps`` timed learning steps (at most ``--max-s``
-seconds). Printed per candidate: env steps/s over the timed steps (wall clock) and the CPU
+seconds; a candidate with a named preset warms up for its preset's own ``learning_starts``:
+``authors`` against ``authors-sbx`` is today's default against the same preset on SBX).
+Printed per candidate: env steps/s over the timed steps (wall clock) and the CPU
 seconds they took per 1,000 steps (process CPU time, which another job on the machine's other
 core inflates far less than the wall clock), and the ratio to the first candidate (today's
 ``zoo``: sb3-contrib TQC, [400, 300], one torch thread).
@@ -65,6 +67,7 @@ CANDIDATES = {
         Candidate("sbx-crossq", "sbx-crossq", (256, 256)),
         Candidate("sb3-crossq", "sb3-crossq", (256, 256)),
         Candidate("zoo-preset", "sb3-tqc", (400, 300), preset="zoo"),
+        Candidate("authors", "sb3-tqc", (256, 256), preset="authors"),
         Candidate("authors-sbx", "sbx-tqc", (256, 256), preset="authors"),
         Candidate("zoo-preset-sbx", "sbx-tqc", (400, 300), preset="zoo"),
         Candidate("authors-crossq", "sbx-crossq", (256, 256), preset="authors"),
@@ -102,6 +105,7 @@ def bench_speed(candidate: Candidate, warmup: int, settle: int, steps: int, max_
 
     env = _env()
     model = _model(candidate, env, warmup, seed=0)
+    warmup = _preset(candidate, warmup).learning_starts  # a named preset's own warm-up
     marks: dict[str, float] = {}
     start_at = warmup + settle
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import subprocess
+import sys
 import zipfile
 from collections.abc import Iterator
 from dataclasses import replace
@@ -26,6 +28,7 @@ from bertctl.rl.learners import (
     LEARNERS,
     LEGACY_LEARNER,
     build_model,
+    device_used,
     get_learner,
     learner_of_archive,
     learner_of_config,
@@ -191,6 +194,38 @@ def test_each_learner_trains_checkpoints_resumes_and_its_policy_is_evaluated(nam
         first, _ = run.env.unwrapped.reset(seed=seed)
         episode = run_policy_episode(run.model, run.env.unwrapped, first, seed)
     assert episode.episode_steps > 0 and np.isfinite(episode.episode_return)
+
+
+@pytest.mark.parametrize("name", [_installed(n) for n in LEARNERS])
+def test_each_learner_says_where_its_gradient_steps_run(name: str) -> None:
+    env = _env(_spec())
+    try:
+        model = build_model(name, env, get_preset("smoke"), seed=0, device="cpu")
+    finally:
+        env.close()
+    used = device_used(model)
+    if get_learner(name).is_jax:
+        import jax
+
+        leaf = jax.tree_util.tree_leaves(model.policy.actor_state.params)[0]
+        assert used == f"jax-{next(iter(leaf.devices())).platform}"
+    else:
+        assert used == "cpu" and next(model.policy.parameters()).device.type == "cpu"
+
+
+def test_a_run_gives_torch_and_jax_one_thread_each_before_jax_starts() -> None:
+    code = (
+        "import os, sys; os.environ.pop('XLA_FLAGS', None)\n"
+        "from bertctl.rl.learners import limit_cpu_threads\n"
+        "import torch\n"
+        "assert limit_cpu_threads(1) and torch.get_num_threads() == 1\n"
+        "assert 'intra_op_parallelism_threads=1' in os.environ['XLA_FLAGS']\n"
+        "sys.modules['jax'] = object()  # JAX started: its threads are set, the flag is not touched\n"
+        "before = os.environ['XLA_FLAGS']\n"
+        "assert not limit_cpu_threads(2) and torch.get_num_threads() == 2 and os.environ['XLA_FLAGS'] == before\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
 
 
 @pytest.mark.parametrize("name", [_installed(n) for n in LEARNERS])

@@ -58,6 +58,8 @@ def test_each_gait_trains_the_arms_of_its_own_table() -> None:
         (["trot", "--seeds", "2", "--arms", "cpg+rl-optimized,cpg+rl-optimized"], "names cpg+rl-optimized twice"),
         (["trot", "--arms", "cpg+rl-optimized"], "give --seeds N too"),
         (["trot", "--seeds", "2", "--steps", "0"], "--steps must be at least 1 with --seeds"),
+        (["trot", "--seeds", "2", "--learner", "sb4-tqc"], "unknown learner 'sb4-tqc'"),
+        (["trot", "--seeds", "2", "--device", "tpu"], "--device must be auto, cpu or cuda[:N], got 'tpu'"),
     ],
 )
 def test_bad_reproduce_input_is_one_line_exit_2_and_stores_nothing(tmp_path: Path, args: list[str], message: str):
@@ -157,6 +159,12 @@ def _pipeline(db: Path, seeds: int = 2) -> PipelineRequest:
     )  # fmt: skip
 
 
+def _torch_sees_cuda() -> bool:
+    import torch
+
+    return torch.cuda.is_available()
+
+
 def _runs(db: Path) -> list[RlRun]:
     engine = sa.create_engine(f"sqlite:///{db}")
     with Session(engine) as session:
@@ -181,6 +189,12 @@ def test_every_arm_trains_its_seeds_and_the_same_call_again_only_rewrites_the_re
     manifest = json.loads((tmp_path / "report" / "reproduce.json").read_text())
     assert [s["stage"] for s in manifest["stages"]] == ["optimize", "evaluate", "rl", "report"]
     assert "RL: 150 env steps per seed (the paper's: 100000)" in manifest["deviations"]
+    assert not any("learner" in d for d in manifest["deviations"])  # the authors' sb3-contrib TQC
+    # every seed says where its gradient steps ran: torch's device that --device auto picked
+    assert (manifest["learner"], manifest["device"]) == ("sb3-tqc", "auto")
+    used = "cuda:0" if _torch_sees_cuda() else "cpu"
+    assert [a["devices"] for a in manifest["arm_outcomes"]] == [[used]] * len(_ARMS)
+    assert {r.segments[-1]["device"] for r in _runs(db)} == {used}
     before = _runs(db)
     again = run_pipeline(_pipeline(db))
     assert all(a.trained == [] and a.complete for a in again.arms)
@@ -321,3 +335,12 @@ def test_the_rl_stage_is_one_counter_over_every_arm_with_each_arms_seeds_done() 
     assert lines[0] == "train RL arms: 0/300 steps (0%), elapsed 0:00:00; rl-scratch 0/2 seeds"
     assert lines[-1].startswith("train RL arms: 600/600 steps (100%)")
     assert lines[-1].endswith("; rl-scratch 2/2 seeds; cpg+rl-optimized 2/2 seeds")
+
+
+def test_a_learner_other_than_the_authors_is_named_as_a_deviation() -> None:
+    from bertctl.pipeline.timeline import deviations
+
+    assert deviations("trot", 250, 5, 5, 100_000) == []  # the paper's budgets, the authors' learner
+    assert deviations("trot", 250, 5, 5, 100_000, "sbx-tqc") == [
+        "RL: learner sbx-tqc (the authors': sb3-tqc, sb3-contrib's TQC with gSDE)"
+    ]

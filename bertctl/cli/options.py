@@ -172,7 +172,13 @@ ControlOpt = Annotated[
     ),
 ]
 TrainPushOpt = Annotated[bool, typer.Option("--pushes", help="Random lateral pushes in training and evaluation.")]
-DeviceOpt = Annotated[str, typer.Option(help="torch device: auto, cpu or cuda.")]
+DeviceOpt = Annotated[
+    str,
+    typer.Option(
+        help="Where the learner's gradient steps run: auto (a GPU where torch sees one), cpu or cuda[:N]; SBX "
+        "learners run on JAX's default backend. Each run records the device it used."
+    ),
+]
 LearnerOpt = Annotated[
     str,
     typer.Option(

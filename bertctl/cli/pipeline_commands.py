@@ -9,7 +9,17 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from bertctl import defaults
-from bertctl.cli.options import EngineOpt, JobsOpt, JsonOpt, ModelOpt, ReportDirOpt, StorageOpt, command_line
+from bertctl.cli.options import (
+    DeviceOpt,
+    EngineOpt,
+    JobsOpt,
+    JsonOpt,
+    LearnerOpt,
+    ModelOpt,
+    ReportDirOpt,
+    StorageOpt,
+    command_line,
+)
 from bertctl.cli.output import print_json, stderr, stdout
 from bertctl.cli.progress import ProgressDisplay, Update, progress_display
 from bertctl.cli.render import short_path
@@ -109,6 +119,8 @@ def reproduce(
     seed: PipelineSeedOpt = defaults.PIPELINE_SEED,
     rl_steps: ReproduceStepsOpt = defaults.TRAIN_STEPS,  # the paper's residual budget
     rl_preset: RlPresetOpt = defaults.RESIDUAL_PRESET,
+    learner: LearnerOpt = defaults.LEARNER,
+    device: DeviceOpt = defaults.TRAIN_DEVICE,
     trials: ReproduceTrialsOpt = None,
     out: ReportDirOpt = defaults.REPORT_DIR,
     results_json: ResultsJsonOpt = None,
@@ -133,7 +145,7 @@ def reproduce(
     request = paper_request(
         gait, n_jobs=n_jobs, rl_steps=rl_steps, rl_preset=rl_preset, seed=seed, storage=storage, out=out,
         command_line=command_line(), model=model, engine=engine, seeds=seeds, arms=chosen, trials=trials,
-        results_json=results_json,
+        results_json=results_json, rl_learner=learner, rl_device=device,
     )  # fmt: skip
     _show(_run(request), as_json)
 
@@ -206,7 +218,8 @@ def _arm_lines(result: PipelineResult) -> list[str]:
     for arm in result.arms:
         state = "complete" if arm.complete else "partial"
         done = f"{len(arm.finished)} of {len(arm.seeds)} seeds finished ({state})"
-        lines.append(f"{arm.arm}: seed group {arm.group}, {done}")
+        where = f", trained on {' and '.join(arm.devices)}" if arm.devices else ""
+        lines.append(f"{arm.arm}: seed group {arm.group}, {done}{where}")
         lines += [f"  {note}" for note in arm.notes]
     lines += [f"deviation from the paper: {d}" for d in result.deviations]
     lines.append("stages: " + ", ".join(f"{s.stage} {s.wall_s:.1f} s" for s in result.timeline.stages))

@@ -52,6 +52,7 @@ class ArmOutcome:
     finished: list[int] = field(default_factory=list)
     trained: list[SeedOutcome] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    devices: tuple[str, ...] = ()  # where its seeds' gradient steps ran (``learners.device_used``)
 
     @property
     def complete(self) -> bool:
@@ -67,6 +68,7 @@ class ArmOutcome:
             "complete": self.complete,
             "trained": [o.as_dict() for o in self.trained],
             "notes": self.notes,
+            "devices": list(self.devices),
         }
 
 
@@ -145,11 +147,12 @@ def train_arms(
         tally = _Tally(plans, base.steps, on_progress)
         for plan in plans:
             outcome = outcomes[plan.arm]
-            outcome.group, outcome.seeds, outcome.finished, outcome.notes = (
+            outcome.group, outcome.seeds, outcome.finished, outcome.notes, outcome.devices = (
                 plan.group,
                 plan.seeds,
                 sorted(plan.finished),
                 plan.notes,
+                plan.devices,
             )
             tally.show(plan.arm)
         jobs = _seed_major([j for p in plans for j in p.jobs])

@@ -141,6 +141,7 @@ class ArmPlan:
     finished: tuple[int, ...] = ()
     running: dict[int, int] = dataclasses.field(default_factory=dict)  # seed -> steps done, in another process
     notes: list[str] = dataclasses.field(default_factory=list)
+    devices: tuple[str, ...] = ()  # where its runs' gradient steps ran so far (each segment's device)
 
 
 def _record(run: RlRun) -> dict[str, Any] | None:
@@ -194,7 +195,8 @@ def plan_arm(arm: str, request: TrainRequest, seeds: Sequence[int], runs: Sequen
     finished = tuple(s for s in asked if s in newest and newest[s].status == "finished")
     running = {s: newest[s].steps_done for s in asked if s in newest and newest[s].status == "running"}
     todo = [s for s in asked if s not in newest or newest[s].status == "interrupted"]
-    plan = ArmPlan(arm, name, tuple(asked), [], finished, running)
+    devices = tuple(sorted({str(seg["device"]) for r in group for seg in r.segments if seg.get("device")}))
+    plan = ArmPlan(arm, name, tuple(asked), [], finished, running, devices=devices)
     if todo:
         added = [s for s in seeds if s not in record.get("seeds", [])]
         plan.jobs, plan.notes = resume_jobs(request, name, group, added)

@@ -37,6 +37,8 @@ from bertctl.pipeline.arms_plan import PUSH_ARM, RL_ARMS, check_seed_options, de
 from bertctl.pipeline.timeline import Timeline, deviations, write_manifest
 from bertctl.report import ReportRequest, ReportResult, build_report
 from bertctl.rl import TrainRequest, TrainResult, find_run, get_preset, train
+from bertctl.rl.learners import get_learner
+from bertctl.rl.training import check_device
 from bertctl.study.storage import resolve_storage_url
 
 if TYPE_CHECKING:
@@ -65,6 +67,8 @@ class PipelineRequest:
     # core) is ruinous on a shared machine: on 2 cores with other work running, `authors` learned
     # at 1.7 env steps/s with 2 threads and at 30 with 1 (docs/rl.md)
     rl_torch_threads: int | None = 1
+    rl_learner: str = defaults.LEARNER  # the RL library (bertctl.rl.learners): the authors' sb3-contrib TQC
+    rl_device: str = defaults.TRAIN_DEVICE  # where the learners' gradient steps run (auto: a GPU if one is seen)
     model: RobotModel | None = None  # the robot model of a new study (None: the study's, else the default)
     engine: str | None = None  # its physics engine (None: the model's)
     # --seeds N: every RL arm of the gait's table over seeds 0..N-1 (bertctl.pipeline.arm_training);
@@ -78,7 +82,9 @@ class PipelineRequest:
     def __post_init__(self) -> None:
         if self.rl_steps < 0:
             raise ConfigError(f"--rl-steps must be 0 (no RL stage) or more, got {self.rl_steps}")
-        get_preset(self.rl_preset)  # an unknown preset fails before any stage runs
+        get_preset(self.rl_preset)  # an unknown preset, learner or device fails before any stage runs
+        get_learner(self.rl_learner)
+        check_device(self.rl_device)
         if self.rl_torch_threads is not None and self.rl_torch_threads < 1:
             raise ConfigError(f"the RL stage's torch threads must be at least 1, got {self.rl_torch_threads}")
         if self.seeds is not None:
@@ -178,7 +184,9 @@ def run_pipeline(
         )  # fmt: skip
     result = PipelineResult(optimization, evaluation, report, training, request.rl_steps, outcomes, timeline)
     if request.seeds is not None:
-        result.deviations = deviations(request.gait, request.trials, top, request.episodes, request.rl_steps)
+        result.deviations = deviations(
+            request.gait, request.trials, top, request.episodes, request.rl_steps, request.rl_learner
+        )
         _write_manifests(request, result, arms)
     return result
 
@@ -214,7 +222,7 @@ def _train_arms(
         kind="residual", study=study, gait=request.gait, storage=resolve_storage_url(request.storage, must_exist=True),
         steps=request.rl_steps, preset=request.rl_preset, eval_episodes=request.episodes,
         torch_threads=request.rl_torch_threads, command_line=request.command_line, model=request.model,
-        engine=request.engine,
+        engine=request.engine, learner=request.rl_learner, device=request.rl_device,
     )  # fmt: skip
     seeds = list(range(request.seeds or 0))
     return train_arms(base, arms, seeds, request.n_jobs, on_arm) if arms else []
@@ -225,6 +233,7 @@ def _write_manifests(request: PipelineRequest, result: PipelineResult, arms: tup
     manifest = {
         "gait": request.gait, "study": result.optimization.study, "arms": list(arms), "seeds": request.seeds,
         "rl_steps": request.rl_steps, "trials": request.trials, "deviations": result.deviations,
+        "learner": request.rl_learner, "device": request.rl_device,
         "stages": [s.as_dict() for s in result.timeline.stages], "arm_outcomes": [a.as_dict() for a in result.arms],
     }  # fmt: skip
     for folder in {request.out, *([request.results_json] if request.results_json else [])}:
@@ -252,6 +261,8 @@ def _train_residual(
         command_line=request.command_line,
         model=request.model,
         engine=request.engine,
+        learner=request.rl_learner,
+        device=request.rl_device,
     )
     found = find_run(wanted)
     if found is not None and found["status"] == "finished":

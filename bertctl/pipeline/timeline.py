@@ -60,9 +60,12 @@ class Timeline:
         self.stages.append(StageTime(name, started.isoformat(), ended.isoformat(), time.perf_counter() - start_s))
 
 
-def deviations(gait: str, trials: int, top: int, episodes: int, rl_steps: int) -> list[str]:
-    """Where a run's budgets depart from the paper's: the optimization's trials (the gait file's
-    ``paper_trials``), the evaluation (top 5, 5 episodes each) and the RL steps per seed (100k)."""
+def deviations(
+    gait: str, trials: int, top: int, episodes: int, rl_steps: int, learner: str = defaults.LEARNER
+) -> list[str]:
+    """Where a run's budgets and learner depart from the paper's: the optimization's trials (the
+    gait file's ``paper_trials``), the evaluation (top 5, 5 episodes each), the RL steps per seed
+    (100k) and the RL library (the authors': sb3-contrib's TQC with gSDE)."""
     paper_trials = load_gait(gait).paper_trials
     found = []
     if trials != paper_trials:
@@ -74,6 +77,8 @@ def deviations(gait: str, trials: int, top: int, episodes: int, rl_steps: int) -
         )
     if rl_steps != defaults.TRAIN_STEPS:
         found.append(f"RL: {rl_steps} env steps per seed (the paper's: {defaults.TRAIN_STEPS})")
+    if learner != defaults.LEARNER:
+        found.append(f"RL: learner {learner} (the authors': {defaults.LEARNER}, sb3-contrib's TQC with gSDE)")
     return found
 
 

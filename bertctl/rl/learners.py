@@ -40,6 +40,8 @@ from __future__ import annotations
 
 import importlib
 import json
+import os
+import sys
 import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -58,9 +60,11 @@ __all__ = [
     "LEGACY_LEARNER",
     "Learner",
     "build_model",
+    "device_used",
     "get_learner",
     "learner_of_archive",
     "learner_of_config",
+    "limit_cpu_threads",
     "zero_policy_output",
 ]
 
@@ -232,6 +236,39 @@ def build_model(
     if preset.zero_init_policy:
         zero_policy_output(model)
     return model
+
+
+def limit_cpu_threads(threads: int) -> bool:
+    """Give torch ``threads`` CPU threads, and JAX's XLA CPU backend as many where JAX has not
+    started yet in this process (``XLA_FLAGS``; a seed worker, ``train-residual``): two runs on
+    two cores then keep one core each instead of fighting over both. Returns whether JAX's
+    setting took (False: JAX was already running, its threads are as they were)."""
+    import torch
+
+    torch.set_num_threads(threads)
+    if "jax" in sys.modules:
+        return False
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "intra_op_parallelism_threads" not in flags:
+        eigen = "false" if threads == 1 else "true"
+        extra = f"--xla_cpu_multi_thread_eigen={eigen} intra_op_parallelism_threads={threads}"
+        os.environ["XLA_FLAGS"] = f"{flags} {extra}".strip()
+    return True
+
+
+def device_used(model: Any) -> str:
+    """Where ``model``'s gradient steps run, as a run records it: torch's device (``cpu``,
+    ``cuda:0``) for an SB3 learner; for SBX, ``jax-cpu`` / ``jax-gpu``: the platform its actor's
+    parameters live on, whatever ``device`` was asked (SBX leaves placement to JAX)."""
+    if type(model).__module__.startswith("sbx"):
+        import jax
+
+        leaf = jax.tree_util.tree_leaves(model.policy.actor_state.params)[0]
+        return f"jax-{next(iter(leaf.devices())).platform}"
+    device = model.device
+    if getattr(device, "type", None) == "cuda" and device.index is None:
+        return "cuda:0"
+    return str(device)
 
 
 def zero_policy_output(model: Any) -> None:

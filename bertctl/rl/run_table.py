@@ -344,8 +344,11 @@ def _resumable(engine: sa.Engine, run_id: int) -> tuple[str, list[list[float]]]:
         return run.status, [p for p in run.curve if p[0] <= run.checkpoint_step]
 
 
-def add_segment(engine: sa.Engine, run_id: int, start_step: int, buffer_size: int, resume: bool) -> None:
-    """Record one start (or resume) of the run in ``segments_json``."""
+def add_segment(
+    engine: sa.Engine, run_id: int, start_step: int, buffer_size: int, resume: bool, device: str | None = None
+) -> None:
+    """Record one start (or resume) of the run in ``segments_json``, with the device its gradient
+    steps ran on (``bertctl.rl.learners.device_used``)."""
     with session_scope(engine) as session:
         run = session.get(RlRun, run_id)
         segments = json.loads(run.segments_json)
@@ -354,6 +357,7 @@ def add_segment(engine: sa.Engine, run_id: int, start_step: int, buffer_size: in
                 "start_step": start_step,
                 "buffer_size": buffer_size,
                 "resumed": resume,
+                "device": device,
                 "pid": os.getpid(),
                 "started_at": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
             }

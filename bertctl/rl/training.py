@@ -29,6 +29,7 @@ import sqlalchemy as sa
 
 from bertctl.errors import ConfigError, InterruptError, StudyError
 from bertctl.rl.episode_scalars import EpisodeMeasure
+from bertctl.rl.learners import device_used, limit_cpu_threads
 from bertctl.rl.policy_eval import RunEvaluation, evaluate_run, evaluate_stored_run, top_up_evaluation
 from bertctl.rl.presets import get_preset
 from bertctl.rl.run_config import check_run_model, new_run, study_for
@@ -62,6 +63,7 @@ __all__ = [
     "RunEvaluation",
     "TrainRequest",
     "TrainResult",
+    "check_device",
     "evaluate_run",
     "evaluate_stored_run",
     "find_run",
@@ -89,6 +91,7 @@ class TrainResult:
     run_dir: str
     evaluation: RunEvaluation | None
     reaped_runs: list[int]
+    device: str | None = None  # where its gradient steps ran (its newest segment's, learners.device_used)
 
     def as_dict(self) -> dict[str, Any]:
         """Plain JSON-able data."""
@@ -115,16 +118,14 @@ def train(
             whose checkpoint is missing or broken stays interrupted, its error noted).
         InterruptError: Ctrl-C or SIGTERM; a checkpoint was saved and the run is interrupted.
     """
-    _check_device(request.device)
+    check_device(request.device)
     url = resolve_storage_url(request.storage, must_exist=True)
     with opened_run_storage(url) as storage:
         with session_scope(storage.engine) as session:
             reaped = reap_dead_runs(session)
         run = _run_to_train(storage, url, request)
         if request.torch_threads:
-            import torch
-
-            torch.set_num_threads(request.torch_threads)
+            limit_cpu_threads(request.torch_threads)
         checkpoint_every = run.config["checkpoint_every"]
         tracker = Tracker(
             storage.engine, run.id, Path(run.run_dir), checkpoint_every, run.steps_target, run.wall_s, on_progress,
@@ -149,6 +150,7 @@ def train(
         run_dir=final.run_dir,
         evaluation=evaluation,
         reaped_runs=reaped,
+        device=final.segments[-1].get("device") if final.segments else None,
     )
 
 
@@ -166,7 +168,7 @@ def _run_to_train(storage: RDBStorage, url: str, request: TrainRequest) -> RlRun
     return fetch_run(storage.engine, new_run(storage.engine, url, request, study))
 
 
-def _check_device(device: str) -> None:
+def check_device(device: str) -> None:
     """``auto``, ``cpu`` or an available ``cuda[:N]``; anything else is bad input.
 
     Raises:
@@ -206,7 +208,7 @@ def _learn(engine: sa.Engine, run: RlRun, resume: bool, tracker: Tracker) -> int
         if run.checkpoint_step < run.steps_target:
             model = make_learner(run, env, preset, run.config.get("device", "auto"), from_checkpoint)
             start_step = model.num_timesteps
-            add_segment(engine, run.id, start_step, model.replay_buffer.size(), resume)
+            add_segment(engine, run.id, start_step, model.replay_buffer.size(), resume, device_used(model))
             with stop_on_signals(tracker):
                 model.learn(
                     total_timesteps=run.steps_target - start_step,  # SB3 adds num_timesteps back
