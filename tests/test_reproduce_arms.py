@@ -271,8 +271,10 @@ def _key(run: RlRun) -> tuple[str, int]:
 
 # After a kill -9 the study can be a 4 KB file with every row in its WAL; the storage check's
 # read-only probe (bertctl.study.sqlite_file) then at times calls the intact file "malformed" or
-# fails with "disk I/O error" (3 of 6 runs of the power-loss case here; a read-write quick_check
-# says ok). That race is the study wing's; any other failure of the case still fails it.
+# fails with "disk I/O error" (3 of 6 runs of the power-loss case in one session; a read-write
+# quick_check says ok). The probe now reads such a file again read-write (and logs it), and 5 runs
+# since passed without that retry being needed: the race is not reproduced, so the mark stays
+# non-strict. Any other failure of the case still fails it.
 _PROBE_RACE = pytest.mark.xfail(
     raises=(StorageError, StorageFault), strict=False, reason="the storage check's read-only probe after kill -9"
 )

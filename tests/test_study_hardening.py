@@ -307,6 +307,38 @@ def test_a_damaged_page_is_found_before_anything_writes(db: Path, where: str) ->
     assert _digest(db) == before
 
 
+@pytest.mark.parametrize("side_file", [True, False])
+def test_a_read_only_failure_on_a_study_with_a_wal_is_read_again_read_write(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, side_file: bool
+) -> None:
+    path = tmp_path / "killed.db"
+    sqlite_file.create_sqlite_file(path)
+    with closing(sqlite3.connect(path)) as connection:
+        connection.execute("CREATE TABLE trials (trial_id INTEGER, number INTEGER, study_id INTEGER, state TEXT)")
+        connection.commit()
+    wal = path.with_name(path.name + "-wal")
+    if side_file:
+        wal.write_bytes(b"")  # an empty -wal: SQLite reads the file as it is
+    else:
+        wal.unlink(missing_ok=True)
+    real_connect, uris = sqlite3.connect, []
+
+    def connect(database: str, *args: object, **kwargs: object) -> sqlite3.Connection:
+        uris.append(database)
+        if "mode=ro" in database:  # as a read-only connection on a stale -shm index answers
+            raise sqlite3.DatabaseError("database disk image is malformed")
+        return real_connect(database, *args, **kwargs)
+
+    monkeypatch.setattr(sqlite_file.sqlite3, "connect", connect)
+    if side_file:
+        sqlite_file.check_integrity(path)  # the read-write read says ok: the study is usable
+        assert [u.split("?")[1] for u in uris] == ["mode=ro", "mode=rw"]
+    else:
+        with pytest.raises(StorageError, match="is damaged"):  # no -wal: nothing a writer would rebuild
+            sqlite_file.check_integrity(path)
+        assert [u.split("?")[1] for u in uris] == ["mode=ro"]
+
+
 @contextmanager
 def _exclusive(db: Path) -> Iterator[Callable[[], None]]:
     """Another connection's ``BEGIN EXCLUSIVE`` on ``db``, held until the function it yields

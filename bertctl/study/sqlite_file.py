@@ -247,21 +247,42 @@ def check_integrity(path: Path) -> None:
 
 
 def _read_only(path: Path, read: Callable[[sqlite3.Connection], _T]) -> _T:
-    """``read`` on a read-only connection, waiting for another process's lock (announced once)."""
+    """``read`` on a read-only connection, waiting for another process's lock (announced once).
 
-    def attempt(timeout_s: float) -> _T:
-        uri = _read_only_uri(path)
+    A file whose last writer was killed (kill -9, a power loss) can have every row in its
+    ``-wal`` and a stale ``-shm`` index; a read-only connection may not rebuild that index, and
+    then calls the intact file "malformed" or fails with "disk I/O error". Where the folder can
+    be written and a ``-wal`` is there, the read is tried once more on a read-write connection,
+    which rebuilds the index as any writer's first open does: it reads the same rows and changes
+    none (``read`` only reads)."""
+
+    def attempt(timeout_s: float, uri: str = _read_only_uri(path)) -> _T:
         with contextlib.closing(sqlite3.connect(uri, uri=True, timeout=timeout_s)) as connection:
             return read(connection)
 
     try:
-        return _waiting(path, attempt)
+        try:
+            return _waiting(path, attempt)
+        except sqlite3.DatabaseError as exc:
+            if not _stale_wal_index(path, exc):
+                raise
+            log.info("%s: a read-only read failed (%s); reading it again read-write", path, exc)
+            return _waiting(path, lambda timeout_s: attempt(timeout_s, f"file:{path}?mode=rw"))
     except sqlite3.Error as exc:
         if is_fault(exc):
             raise StorageFault(f"cannot read {path} now: {fault_reason(exc)}") from None
         if "malformed" in str(exc):
             raise StorageError(f"{path} is damaged ({exc}); nothing was written. {_REPAIR.format(path=path)}") from None
         raise StorageError(f"cannot read {path}: {exc}") from None
+
+
+def _stale_wal_index(path: Path, exc: sqlite3.DatabaseError) -> bool:
+    """Whether a read-only read's failure may be a stale WAL index that a read-write connection
+    would rebuild: "malformed" or "disk I/O error", a ``-wal`` beside the file, a writable folder."""
+    text = str(exc).lower()
+    if "malformed" not in text and "disk i/o error" not in text:
+        return False
+    return path.with_name(path.name + "-wal").exists() and _folder_writable(path)
 
 
 def _foreign_reason(connection: sqlite3.Connection) -> str | None:
