@@ -10,8 +10,8 @@ seconds; a candidate with a named preset warms up for its preset's own ``learnin
 ``authors`` against ``authors-sbx`` is today's default against the same preset on SBX).
 Printed per candidate: env steps/s over the timed steps (wall clock) and the CPU
 seconds they took per 1,000 steps (process CPU time, which another job on the machine's other
-core inflates far less than the wall clock), and the ratio to the first candidate (today's
-``zoo``: sb3-contrib TQC, [400, 300], one torch thread).
+core inflates far less than the wall clock), and the ratios to the first candidate listed, by
+wall clock and by CPU time (by default ``zoo``: sb3-contrib TQC, [400, 300], one torch thread).
 
 ``curves`` trains each arm of ``--arms`` on ``--seeds`` for ``--eval-at`` steps and evaluates
 the deterministic policy at each of them on ``--episodes`` episodes of the evaluation seeds
@@ -71,6 +71,10 @@ CANDIDATES = {
         Candidate("authors-sbx", "sbx-tqc", (256, 256), preset="authors"),
         Candidate("zoo-preset-sbx", "sbx-tqc", (400, 300), preset="zoo"),
         Candidate("authors-crossq", "sbx-crossq", (256, 256), preset="authors"),
+        # the RL-from-scratch arm's cost per env step: 10 gradient steps (DroQ), or CrossQ's one
+        Candidate("scratch", "sb3-tqc", (256, 256), preset="scratch"),
+        Candidate("scratch-sbx", "sbx-tqc", (256, 256), preset="scratch"),
+        Candidate("scratch-crossq", "sbx-crossq", (256, 256), preset="scratch-crossq"),
     )
 }
 
@@ -241,17 +245,20 @@ def main() -> None:
     )
     print(
         f"{'candidate':<14} {'learner':<11} {'nets':<21} {'torch thr':>9} {'steps':>6} {'env steps/s':>11} "
-        f"{'CPU s/1k':>9} {'x zoo':>6} {'settle s':>8}"
+        f"{'CPU s/1k':>9} {'x 1st':>6} {'x 1st CPU':>9} {'settle s':>8}"
     )
     base: float | None = None
+    base_cpu: float | None = None
     for label in args.candidates:
         c = CANDIDATES[label]
         r = bench_speed(c, args.warmup, args.settle, args.steps, args.max_s)
         base = base or r["steps_per_s"]
+        base_cpu = base_cpu or r["cpu_s_per_1k"]
         nets = "x".join(map(str, c.net_arch)) + (f" ({c.preset})" if c.preset else "")
         print(
             f"{label:<14} {c.learner:<11} {nets:<21} {c.torch_threads:>9} {r['steps']:>6.0f} {r['steps_per_s']:>11.1f} "
-            f"{r['cpu_s_per_1k']:>9.1f} {r['steps_per_s'] / base:>6.2f} {r['settle_s']:>8.1f}",
+            f"{r['cpu_s_per_1k']:>9.1f} {r['steps_per_s'] / base:>6.2f} {base_cpu / r['cpu_s_per_1k']:>9.2f} "
+            f"{r['settle_s']:>8.1f}",
             flush=True,
         )
     print(f"load average at end {os.getloadavg()[0]:.2f}")
