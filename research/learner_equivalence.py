@@ -113,7 +113,7 @@ def group_summary(label: str, db: Path, study: str, group: str, steps: list[int]
             for step in steps
         },
         "eval_speed_iqm": _estimate([s["eval_speed_mps"] for s in finished if s["eval_speed_mps"] is not None]),
-        "curves": {f"run-{r.id}": r.curve for r in runs},
+        "curves": {f"run-{r.id}": (r.curve, r.steps_done) for r in runs},
     }
 
 
@@ -132,14 +132,18 @@ def figure(groups: list[dict[str, Any]], out: Path) -> None:
     grid = np.arange(2_000, 100_001, 2_000)
     fig, ax = plt.subplots(figsize=(7, 4))
     for g in groups:
-        values = np.array([[_at(curve, s) for s in grid] for curve in g["curves"].values()])
+        # a run not yet at a step has no point there (a running seed does not hold its last value)
+        values = np.array(
+            [[_at(curve, s) if s <= done else np.nan for s in grid] for curve, done in g["curves"].values()]
+        )
         iqm, low, high = [], [], []
         for column in values.T:
             e = _estimate([v for v in column if np.isfinite(v)]) if np.isfinite(column).any() else None
             iqm.append(e["iqm"] if e else np.nan)
             low.append(e["low"] if e else np.nan)
             high.append(e["high"] if e else np.nan)
-        ax.plot(grid, iqm, label=f"{g['label']} ({len(values)} seeds)")
+        finished = sum(seed["status"] == "finished" for seed in g["seeds"])
+        ax.plot(grid, iqm, label=f"{g['label']} ({len(values)} seeds, {finished} at 100k)")
         ax.fill_between(grid, low, high, alpha=0.25)
     ax.set_xlabel("env steps")
     ax.set_ylabel("training return (last 10 episodes), IQM over seeds")

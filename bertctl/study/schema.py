@@ -278,8 +278,9 @@ class RlRun(Base):
 
     @property
     def segments(self) -> list[dict[str, Any]]:
-        """Each start and resume of the run."""
-        return json.loads(self.segments_json)
+        """Each start and resume of the run (none for a row not yet stored, whose column default
+        is not applied yet)."""
+        return json.loads(self.segments_json or "[]")
 
 
 # The keys of ``bertctl_study_meta``, and the study attributes of schema 2 and earlier they
