@@ -178,9 +178,11 @@ LEARNERS: dict[str, Learner] = {
 }
 # the learner of a run whose configuration names none (stored before the setting existed)
 LEGACY_LEARNER = "sb3-tqc"
-# bench/bench_learners.py (docs/performance.md) measured the candidates;
-# sbx-tqc ran 2.8x as fast, but it is opt-in (pip install -e .[sbx], ~600 MB) and its learning
-# curve is not yet checked against sb3's at 50k steps: the default stays sb3-contrib's TQC.
+# bench/bench_learners.py (docs/performance.md) measured the candidates: sbx-tqc runs 2.55x
+# sb3-tqc's env steps/s with the authors' preset, and five seeds of each on the optimized trot
+# learned the same within their intervals (docs/performance.md, "The same preset on SBX"). It is
+# opt-in (pip install -e .[sbx], ~600 MB) and not the authors' library (no gSDE exploration
+# matrix): the default stays sb3-contrib's TQC.
 DEFAULT_LEARNER = defaults.LEARNER
 
 
