@@ -205,14 +205,9 @@ def _header(args: argparse.Namespace) -> None:
 def set_jax_threads(threads: int | None) -> bool:
     """Ask XLA's CPU backend for ``threads`` threads (1: one thread; None: XLA's choice) before JAX
     starts; returns False where JAX has already started (the setting is then JAX's as it was)."""
-    if threads is None:
-        return True
-    if "jax" in sys.modules:
-        return False
-    flags = os.environ.get("XLA_FLAGS", "")
-    extra = f"--xla_cpu_multi_thread_eigen={'false' if threads == 1 else 'true'} intra_op_parallelism_threads={threads}"
-    os.environ["XLA_FLAGS"] = f"{flags} {extra}".strip()
-    return True
+    from bertctl.rl.learners import limit_xla_threads
+
+    return True if threads is None else limit_xla_threads(threads)
 
 
 def main() -> None:

@@ -65,6 +65,7 @@ __all__ = [
     "learner_of_archive",
     "learner_of_config",
     "limit_cpu_threads",
+    "limit_xla_threads",
     "zero_policy_output",
 ]
 
@@ -248,6 +249,12 @@ def limit_cpu_threads(threads: int) -> bool:
     import torch
 
     torch.set_num_threads(threads)
+    return limit_xla_threads(threads)
+
+
+def limit_xla_threads(threads: int) -> bool:
+    """Ask JAX's XLA CPU backend for ``threads`` threads (``XLA_FLAGS``) unless JAX has started in
+    this process or the flags already set them; returns False where JAX had started."""
     if "jax" in sys.modules:
         return False
     flags = os.environ.get("XLA_FLAGS", "")
