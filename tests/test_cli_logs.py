@@ -59,9 +59,15 @@ class _Clock:
         return self.now
 
 
-def test_plain_lines_come_every_tenth_of_the_total_or_every_10_s(monkeypatch: pytest.MonkeyPatch) -> None:
-    clock = _Clock()
-    monkeypatch.setattr(progress.time, "perf_counter", clock)
+@pytest.fixture
+def clock(monkeypatch: pytest.MonkeyPatch) -> _Clock:
+    """The display's clock, set by hand."""
+    fake = _Clock()
+    monkeypatch.setattr(progress.time, "perf_counter", fake)
+    return fake
+
+
+def test_plain_lines_come_every_tenth_of_the_total_or_every_10_s(clock: _Clock) -> None:
     sink = io.StringIO()
     with progress_display(Console(file=sink), live=False) as display:
         update = display.counter("evaluate", "episodes")
@@ -82,9 +88,37 @@ def test_plain_lines_come_every_tenth_of_the_total_or_every_10_s(monkeypatch: py
     assert train[1].endswith("; return 1.0") and "steps/s" in train[1]
 
 
-def test_a_stage_ends_with_its_last_state_before_the_next_begins(monkeypatch: pytest.MonkeyPatch) -> None:
-    clock = _Clock()
-    monkeypatch.setattr(progress.time, "perf_counter", clock)
+def test_work_that_joins_a_stage_done_already_does_not_count_in_its_rate(clock: _Clock) -> None:
+    sink = io.StringIO()
+    with progress_display(Console(file=sink), live=False) as display:
+        update = display.counter("train RL arms", "steps")
+        update(60_000, 300_000, "")  # one arm's seeds, resumed at their checkpoints
+        update(90_000, 600_000, "")  # the second arm joins, with a resumed seed of its own
+        for second in range(1, 11):  # then 100 steps/s of training, inside one rate window
+            clock.now = float(second)
+            update(90_000 + 100 * second, 600_000, "")
+    last = sink.getvalue().splitlines()[-1]
+    assert last.startswith("train RL arms: 91000/600000 steps (15%), 100 steps/s, elapsed 0:00:10")
+    assert last.endswith("ETA 1:24:50")  # 509 000 steps at 100 steps/s, not at the jumps' 3100
+
+
+def test_the_live_bars_show_the_same_eta_as_the_plain_lines(clock: _Clock) -> None:
+    sink = io.StringIO()
+    display = ProgressDisplay(Console(file=sink, force_terminal=True, width=200), live=True)
+    update = display.counter("train RL arms", "steps")
+    update(30_000, 100_000, "")  # 30 000 steps resumed from checkpoints: done before this call
+    for second in range(1, 11):
+        clock.now = float(second)
+        update(30_000 + 100 * second, 100_000, "")
+    (stage,) = display._stages
+    assert display._bars is not None
+    task = display._bars.tasks[0]
+    display.close()
+    assert task.completed == 31_000 and task.fields["eta"] == "ETA 0:11:30"  # 69 000 steps at 100/s
+    assert stage.eta_s(clock.now) == pytest.approx(690.0)
+
+
+def test_a_stage_ends_with_its_last_state_before_the_next_begins(clock: _Clock) -> None:
     sink = io.StringIO()
     with progress_display(Console(file=sink), live=False) as display:
         optimize = display.trials("optimize trot")

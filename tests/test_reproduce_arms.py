@@ -116,7 +116,7 @@ def test_the_same_arm_resumes_its_group_and_trains_no_finished_or_running_seed_a
     plan = plan_arm("cpg+rl-optimized", _request(), [0, 1, 2, 3], runs)
     assert plan.group == "seeds-20250102-030405-abcd" and plan.seeds == (0, 1, 2, 3)
     assert [(j.seed, j.request.resume) for j in plan.jobs] == [(1, 2), (3, None)]
-    assert plan.finished == (0,) and plan.running == {2: 4}
+    assert plan.finished == (0,) and plan.running == {2: 4} and plan.resumed == {1: 4}
     assert all(j.group["name"] == plan.group and j.group["seeds"] == [0, 1, 2, 3] for j in plan.jobs)
     done = [_row(1, 0, "finished", record), _row(2, 1, "finished", record), _row(3, 2, "finished", record)]
     assert plan_arm("cpg+rl-optimized", _request(), [0, 1, 2], done).jobs == []
@@ -337,6 +337,25 @@ def test_the_rl_stage_is_one_counter_over_every_arm_with_each_arms_seeds_done() 
     assert lines[0] == "train RL arms: 0/300 steps (0%), elapsed 0:00:00; rl-scratch 0/2 seeds"
     assert lines[-1].startswith("train RL arms: 600/600 steps (100%)")
     assert lines[-1].endswith("; rl-scratch 2/2 seeds; cpg+rl-optimized 2/2 seeds")
+
+
+def test_a_resumed_seed_counts_its_checkpoint_from_the_start_so_the_stage_rate_is_this_calls_work() -> None:
+    from bertctl.pipeline.arm_training import _Tally
+
+    record = _record("seeds-20250102-030405-abcd", [0, 1, 2])
+    runs = [
+        _row(1, 0, "finished", record),
+        _row(2, 1, "interrupted", record, checkpoint_step=4, steps_done=6, model_path="m.zip", replay_buffer_path="b"),
+        _row(3, 2, "interrupted", record),  # stopped before its first checkpoint: starts again from 0
+    ]
+    plan = plan_arm("cpg+rl-optimized", _request(), [0, 1, 2], runs)
+    shown: list[ArmProgress] = []
+    tally = _Tally([plan], 10, shown.append)
+    tally.show("cpg+rl-optimized")
+    assert shown[-1] == ArmProgress("cpg+rl-optimized", 10 + 4, 30, 1, 3)  # not 6: it resumes at 4
+    (resumed,) = [j for j in plan.jobs if j.seed == 1]
+    tally.event(resumed, {"event": "progress", "steps": 5})
+    assert shown[-1].steps_done == 10 + 5  # one step of work, not five
 
 
 def test_a_learner_other_than_the_authors_is_named_as_a_deviation() -> None:

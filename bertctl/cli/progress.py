@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn
 from rich.progress import Progress as LiveBars
 
 from bertctl.cli.render import fmt
@@ -71,6 +71,10 @@ class _Stage:
     task: object = field(default=None)  # the live display's task
 
     def update(self, done: int, total: int, note: str, now: float) -> None:
+        if self.first is not None and total != self.total:
+            # work joined the stage (another arm's seeds, resumed at their checkpoints): what it
+            # brings was not done at this rate, so the rate is measured again from here
+            self.recent.clear()
         self.done, self.total, self.note = done, total, note
         if self.first is None:
             self.first = (now, done)
@@ -84,6 +88,11 @@ class _Stage:
         if self.first is None or now <= t0 or self.done <= self.first[1]:
             return None
         return max(0, self.done - done0) / (now - t0)
+
+    def eta_s(self, now: float) -> float | None:
+        """Seconds left at ``rate_per_s`` (None without a rate, or at the end)."""
+        rate = self.rate_per_s(now)
+        return (self.total - self.done) / rate if rate and self.total > self.done else None
 
     def line_due(self, now: float) -> bool:
         """A line is due at the first update, at the end, every tenth of the total and every
@@ -104,8 +113,9 @@ class _Stage:
             per_s = self.unit in _PER_SECOND
             parts.append(f"{fmt(rate)} {self.unit}/s" if per_s else f"{fmt(60 * rate)} {self.unit}/min")
         parts.append(f"elapsed {_clock(now - self.first[0] if self.first else 0.0)}")
-        if rate and self.total > self.done:
-            parts.append(f"ETA {_clock((self.total - self.done) / rate)}")
+        eta_s = self.eta_s(now)
+        if eta_s is not None:
+            parts.append(f"ETA {_clock(eta_s)}")
         return ", ".join(parts) + (f"; {self.note}" if self.note else "")
 
 
@@ -197,10 +207,13 @@ class ProgressDisplay:
             self._bars = _live_bars(self.console)
             self._bars.start()
         if stage.task is None:
-            stage.task = self._bars.add_task(stage.description, total=stage.total, info="")
+            stage.task = self._bars.add_task(stage.description, total=stage.total, info="", eta="")
         rate = stage.rate_per_s(now) if stage.unit in _PER_SECOND else None
         info = ", ".join(p for p in (f"{fmt(rate)} steps/s" if rate else "", stage.note) if p)
-        self._bars.update(stage.task, completed=min(stage.done, stage.total), total=stage.total, info=info)  # type: ignore[arg-type]
+        eta_s = stage.eta_s(now)
+        eta = f"ETA {_clock(eta_s)}" if eta_s is not None else ""
+        completed = min(stage.done, stage.total)
+        self._bars.update(stage.task, completed=completed, total=stage.total, info=info, eta=eta)  # type: ignore[arg-type]
 
     def _write(self, stage: _Stage, now: float) -> None:
         """One plain line, flushed at once (never wrapped, never markup)."""
@@ -217,8 +230,7 @@ def _live_bars(console: Console) -> LiveBars:
         MofNCompleteColumn(),
         TextColumn("{task.fields[info]}", markup=False),
         TimeElapsedColumn(),
-        TextColumn("ETA"),
-        TimeRemainingColumn(),
+        TextColumn("{task.fields[eta]}", markup=False),  # the plain lines' ETA: one rate, measured here
         console=console,
         transient=False,
     )

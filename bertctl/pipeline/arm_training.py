@@ -77,7 +77,8 @@ class _Tally:
 
     def __init__(self, plans: Sequence[ArmPlan], steps: int, on_progress: Callable[[ArmProgress], None] | None):
         self.steps, self.on_progress = steps, on_progress
-        self.done = {p.arm: {s: steps for s in p.finished} | dict(p.running) for p in plans}
+        # a resumed seed counts its checkpoint's steps from the start: they are not this call's work
+        self.done = {p.arm: {s: steps for s in p.finished} | dict(p.running) | dict(p.resumed) for p in plans}
         self.finished = {p.arm: set(p.finished) for p in plans}
         self.seeds = {p.arm: p.seeds for p in plans}
 

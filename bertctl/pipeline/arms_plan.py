@@ -140,6 +140,7 @@ class ArmPlan:
     jobs: list[SeedJob]
     finished: tuple[int, ...] = ()
     running: dict[int, int] = dataclasses.field(default_factory=dict)  # seed -> steps done, in another process
+    resumed: dict[int, int] = dataclasses.field(default_factory=dict)  # seed -> the checkpoint step its job resumes
     notes: list[str] = dataclasses.field(default_factory=list)
     devices: tuple[str, ...] = ()  # where its runs' gradient steps ran so far (each segment's device)
 
@@ -200,6 +201,7 @@ def plan_arm(arm: str, request: TrainRequest, seeds: Sequence[int], runs: Sequen
     if todo:
         added = [s for s in seeds if s not in record.get("seeds", [])]
         plan.jobs, plan.notes = resume_jobs(request, name, group, added)
+        plan.resumed = {j.seed: newest[j.seed].checkpoint_step for j in plan.jobs if j.request.resume is not None}
     else:
         plan.notes = [f"seed {s}: {newest[s].name} {newest[s].status}" for s in asked if s not in finished]
     return plan
