@@ -237,6 +237,19 @@ def test_ctrl_c_in_the_rl_stage_exits_130_and_the_same_call_finishes_every_seed_
     again = run_pipeline(_pipeline(db))
     assert all(a.complete for a in again.arms)
     assert _finished_once(_runs(db)) == {(arm, seed): 1 for arm in _ARMS for seed in (0, 1)}
+    stopped_call, last_call = _calls(db)  # the run's whole timeline, both calls
+    assert [s["stage"] for s in stopped_call["stages"]] == ["optimize", "evaluate"]
+    assert stopped_call["open_stage"]["stage"] == "rl" and stopped_call["stopped"]["stage"] == "rl"
+    assert stopped_call["stopped"]["why"].startswith("interrupted; finished seeds:")
+    assert [s["stage"] for s in last_call["stages"]] == ["optimize", "evaluate", "rl", "report"]
+    assert last_call["open_stage"] is None and last_call["stopped"] is None
+    evaluated = dt.datetime.fromisoformat(stopped_call["stages"][-1]["ended_utc"])
+    assert evaluated <= dt.datetime.fromisoformat(stopped_call["stopped"]["at_utc"])
+
+
+def _calls(db: Path) -> list[dict[str, Any]]:
+    """``reproduce.json``'s calls: every reproduce call on the study."""
+    return json.loads((db.parent / "report" / "reproduce.json").read_text())["calls"]
 
 
 _KILLED_RUN = """
@@ -303,6 +316,10 @@ def test_kill_9_in_the_rl_stage_then_the_same_command_trains_no_seed_twice(tmp_p
     assert len({r.config[SEED_GROUP_KEY]["name"] for r in runs}) == 2  # one group per arm, found again
     trained = {(a.arm, o.seed) for a in result.arms for o in a.trained}
     killed_ids = {r.id for r in seeds}
+    killed_call, last_call = _calls(db)  # killed outright: its open stage, and no stop
+    assert [s["stage"] for s in killed_call["stages"]] == ["optimize", "evaluate"]
+    assert killed_call["open_stage"]["stage"] == "rl" and killed_call["stopped"] is None
+    assert [s["stage"] for s in last_call["stages"]] == ["optimize", "evaluate", "rl", "report"]
     if killed == "the command":  # its seeds trained on in their own processes: waited for, not trained again
         assert trained.isdisjoint(_key(r) for r in seeds)
         assert all(r.status == "finished" for r in runs if r.id in killed_ids)

@@ -34,11 +34,13 @@ from bertctl.optimize import (
 )
 from bertctl.pipeline.arm_training import ArmOutcome, ArmProgress, train_arms
 from bertctl.pipeline.arms_plan import PUSH_ARM, RL_ARMS, check_seed_options, default_arms
-from bertctl.pipeline.timeline import Timeline, deviations, write_manifest
+from bertctl.pipeline.timeline import CALL_KEY, Timeline, calls_of, deviations, write_manifest
 from bertctl.report import ReportRequest, ReportResult, build_report
 from bertctl.rl import TrainRequest, TrainResult, find_run, get_preset, train
 from bertctl.rl.learners import get_learner
+from bertctl.rl.run_table import opened_run_storage
 from bertctl.rl.training import check_device
+from bertctl.study.metadata import invocations_of, start_invocation, update_invocation
 from bertctl.study.storage import resolve_storage_url
 
 if TYPE_CHECKING:
@@ -163,6 +165,7 @@ def run_pipeline(
     timeline = Timeline()
     with timeline.stage("optimize"):
         optimization = optimize(_optimize_request(request), on_trial)
+    timeline.set_sink(_history_row(request, optimization.study))  # the study exists now
     top = min(request.top, max(1, optimization.complete - 1))
     arms = (request.arms or default_arms(request.gait)) if request.seeds is not None else ()
     with timeline.stage("evaluate"):
@@ -228,13 +231,33 @@ def _train_arms(
     return train_arms(base, arms, seeds, request.n_jobs, on_arm) if arms else []
 
 
+def _history_row(request: PipelineRequest, study: str) -> Callable[[dict[str, Any]], None]:
+    """Where this call keeps its timeline: a row of its own in the study's history, written
+    at once and rewritten as each stage starts and ends (``Timeline.set_sink``)."""
+    url = resolve_storage_url(request.storage, must_exist=True)
+    row: list[int] = []
+
+    def sink(record: dict[str, Any]) -> None:
+        details = {CALL_KEY: record, "gait": request.gait, "seeds": request.seeds, "rl_learner": request.rl_learner}
+        with opened_run_storage(url) as storage:
+            if row:
+                update_invocation(storage.engine, row[0], details)
+            else:
+                row.append(start_invocation(storage.engine, study, request.command_line, details))
+
+    return sink
+
+
 def _write_manifests(request: PipelineRequest, result: PipelineResult, arms: tuple[str, ...]) -> None:
     """``reproduce.json`` in the report folder (and the results-JSON folder)."""
+    with opened_run_storage(resolve_storage_url(request.storage, must_exist=True)) as storage:
+        calls = calls_of(invocations_of(storage.engine, result.optimization.study))
     manifest = {
         "gait": request.gait, "study": result.optimization.study, "arms": list(arms), "seeds": request.seeds,
         "rl_steps": request.rl_steps, "trials": request.trials, "deviations": result.deviations,
         "learner": request.rl_learner, "device": request.rl_device,
         "stages": [s.as_dict() for s in result.timeline.stages], "arm_outcomes": [a.as_dict() for a in result.arms],
+        "calls": calls,
     }  # fmt: skip
     for folder in {request.out, *([request.results_json] if request.results_json else [])}:
         result.report.files.append(write_manifest(folder, manifest))

@@ -40,14 +40,17 @@ __all__ = [
     "LEGACY_ATTRS",
     "OPTIMIZED_KEY",
     "check_model",
+    "invocations_of",
     "model_for_study",
     "optimized_cpg",
     "provenance",
     "record_invocation",
     "set_optimized_cpg",
+    "start_invocation",
     "study_config",
     "study_invocations",
     "study_model",
+    "update_invocation",
 ]
 
 _HISTORY_ATTR = "bertctl_invocations"
@@ -77,18 +80,42 @@ def record_invocation(
         StorageError, StorageFault: the database refused the write.
     """
     engine = engine_of(study)
-    with session_scope(engine) as session:
-        session.add(
-            Invocation(
-                study_name=study.study_name,
-                command_line=command_line,
-                bertctl_version=__version__,
-                started_at=dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
-                details_json=json.dumps(extra),
-            )
-        )
+    start_invocation(engine, study.study_name, command_line, extra)
     if config is not None:
         _put(engine, study.study_name, CONFIG_KEY, config)
+
+
+def start_invocation(engine: sa.Engine, study_name: str, command_line: str, details: dict[str, Any]) -> int:
+    """Add a command to ``study_name``'s history (its own row, this version) and return the
+    row's id, which ``update_invocation`` takes while the command runs on.
+
+    Raises:
+        StorageError, StorageFault: the database refused the write.
+    """
+    row = Invocation(
+        study_name=study_name,
+        command_line=command_line,
+        bertctl_version=__version__,
+        started_at=dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        details_json=json.dumps(details),
+    )
+    with session_scope(engine) as session:
+        session.add(row)
+        session.flush()
+        return int(row.id)
+
+
+def update_invocation(engine: sa.Engine, invocation_id: int, details: dict[str, Any]) -> None:
+    """Replace the details of the history row ``start_invocation`` returned (one command's own
+    row: no other process writes it).
+
+    Raises:
+        StorageError, StorageFault: the database refused the write.
+    """
+    with session_scope(engine) as session:
+        row = session.get(Invocation, invocation_id)
+        if row is not None:
+            row.details_json = json.dumps(details)
 
 
 def set_optimized_cpg(study: optuna.Study, optimized: dict[str, Any]) -> None:
@@ -186,12 +213,17 @@ def study_invocations(study: optuna.Study) -> list[dict[str, Any]]:
     ``bertctl_invocations`` held them (``command_line``, ``bertctl_version``, ``started_at``
     and the command's options)."""
     history = list(study.user_attrs.get(_HISTORY_ATTR, []))  # not moved yet: older than any row
-    engine = engine_of(study)
-    if sa.inspect(engine).has_table(Invocation.__tablename__):
-        with session_scope(engine) as session:
-            query = sa.select(Invocation).where(Invocation.study_name == study.study_name).order_by(Invocation.id)
-            history += [row.as_dict() for row in session.scalars(query)]
-    return history
+    return history + invocations_of(engine_of(study), study.study_name)
+
+
+def invocations_of(engine: sa.Engine, study_name: str) -> list[dict[str, Any]]:
+    """The rows of ``study_name``'s history in bertctl's table, oldest first (none before the
+    table exists)."""
+    if not sa.inspect(engine).has_table(Invocation.__tablename__):
+        return []
+    with session_scope(engine) as session:
+        query = sa.select(Invocation).where(Invocation.study_name == study_name).order_by(Invocation.id)
+        return [row.as_dict() for row in session.scalars(query)]
 
 
 def _fact(study: optuna.Study, key: str) -> Any | None:
