@@ -245,6 +245,8 @@ def test_ctrl_c_in_the_rl_stage_exits_130_and_the_same_call_finishes_every_seed_
     assert last_call["open_stage"] is None and last_call["stopped"] is None
     evaluated = dt.datetime.fromisoformat(stopped_call["stages"][-1]["ended_utc"])
     assert evaluated <= dt.datetime.fromisoformat(stopped_call["stopped"]["at_utc"])
+    began = dt.datetime.fromisoformat(stopped_call["stages"][0]["started_utc"])
+    assert stopped_call["started_at"] == began.isoformat(timespec="seconds")  # the call's start, not its row's
 
 
 def _calls(db: Path) -> list[dict[str, Any]]:

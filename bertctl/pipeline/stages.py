@@ -15,6 +15,7 @@ CPG it sits on; ``bertctl.pipeline.verdict`` says whether CPG+RL ended at or abo
 
 from __future__ import annotations
 
+import datetime as dt
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -233,7 +234,8 @@ def _train_arms(
 
 def _history_row(request: PipelineRequest, study: str) -> Callable[[dict[str, Any]], None]:
     """Where this call keeps its timeline: a row of its own in the study's history, written
-    at once and rewritten as each stage starts and ends (``Timeline.set_sink``)."""
+    at once (dated when the call's first stage began) and rewritten as each stage starts and
+    ends (``Timeline.set_sink``)."""
     url = resolve_storage_url(request.storage, must_exist=True)
     row: list[int] = []
 
@@ -243,7 +245,8 @@ def _history_row(request: PipelineRequest, study: str) -> Callable[[dict[str, An
             if row:
                 update_invocation(storage.engine, row[0], details)
             else:
-                row.append(start_invocation(storage.engine, study, request.command_line, details))
+                started = dt.datetime.fromisoformat(record["stages"][0]["started_utc"]) if record["stages"] else None
+                row.append(start_invocation(storage.engine, study, request.command_line, details, started))
 
     return sink
 

@@ -85,9 +85,12 @@ def record_invocation(
         _put(engine, study.study_name, CONFIG_KEY, config)
 
 
-def start_invocation(engine: sa.Engine, study_name: str, command_line: str, details: dict[str, Any]) -> int:
-    """Add a command to ``study_name``'s history (its own row, this version) and return the
-    row's id, which ``update_invocation`` takes while the command runs on.
+def start_invocation(
+    engine: sa.Engine, study_name: str, command_line: str, details: dict[str, Any], started: dt.datetime | None = None
+) -> int:
+    """Add a command to ``study_name``'s history (its own row, this version; ``started``: when
+    the command began, default now) and return the row's id, which ``update_invocation`` takes
+    while the command runs on.
 
     Raises:
         StorageError, StorageFault: the database refused the write.
@@ -96,7 +99,7 @@ def start_invocation(engine: sa.Engine, study_name: str, command_line: str, deta
         study_name=study_name,
         command_line=command_line,
         bertctl_version=__version__,
-        started_at=dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+        started_at=(started or dt.datetime.now(dt.UTC)).isoformat(timespec="seconds"),
         details_json=json.dumps(details),
     )
     with session_scope(engine) as session:
